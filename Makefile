@@ -1,0 +1,52 @@
+# DeepSpatial — the two commands a user needs: `make demo` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+SHARED ?= $(abspath ../shared)
+
+# The model and the development data are never committed: tests find them through the environment.
+ifneq ($(wildcard $(SHARED)/models/yolox_nano/yolox_nano.onnx),)
+export DEEPSPATIAL_MODEL ?= $(SHARED)/models/yolox_nano/yolox_nano.onnx
+endif
+ifneq ($(wildcard $(SHARED)/data/ucy),)
+export DEEPSPATIAL_UCY_DIR ?= $(SHARED)/data/ucy
+endif
+export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export FASTRTPS_DEFAULT_PROFILES_FILE ?= $(CURDIR)/config/fastdds.xml
+export PIP_DISABLE_PIP_VERSION_CHECK := 1
+
+DURATION ?= 60
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
+QUIET := { grep -v 'is ignored' || true; }
+
+.PHONY: venv test demo bench eval soak clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip 2>&1 | $(QUIET)
+	$(PY) -m pip install -q -e ".[ros,test]" 2>&1 | $(QUIET)
+	$(PY) -c "import numpy, scipy, filterpy, onnxruntime, transitions, fastapi, rclpy"
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider
+
+demo: $(STAMP)
+	$(VENV)/bin/deepspatial demo --duration $(DURATION)
+
+eval: $(STAMP)
+	$(PY) benchmarks/eval_ucy.py
+
+bench: $(STAMP)
+	$(PY) benchmarks/perception_cost.py
+
+soak: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider -m soak
+
+clean:
+	rm -rf $(VENV) .ros_log build *.egg-info

@@ -1,0 +1,1 @@
+"""REST API and dashboard over the supervisor snapshot."""

@@ -1,0 +1,136 @@
+# DeepSpatial default configuration. Every key is validated by supervisor/config.py (unknown keys are errors).
+# Units are in the names: _m metres, _s seconds, _mps metres/second, _rad radians.
+camera:
+  translation_m: [0.0, 0.0, 0.5]
+  rpy_rad: [0.0, 0.0, 0.0]
+  min_range_m: 0.3
+  max_range_m: 6.0
+  sync_slop_s: 0.02
+detector:
+  model_path: null
+  layout: auto
+  input_size: 416
+  score_threshold: 0.3
+  iou_threshold: 0.45
+  classes: null
+  intra_op_threads: 2
+  providers: [CPUExecutionProvider]
+lexical:
+  crop_fraction: 0.2
+  estimator: median
+  min_valid_points: 1
+  hist_bins: 256
+classes:
+  dynamic:
+  - person
+  - bicycle
+  - car
+  - motorbike
+  - aeroplane
+  - bus
+  - train
+  - truck
+  - boat
+  - bird
+  - cat
+  - dog
+  - horse
+  - sheep
+  - cow
+  - elephant
+  - bear
+  - zebra
+  - giraffe
+  - frisbee
+  - snowboard
+  - sports ball
+  - skateboard
+  - surfboard
+  - tennis racket
+  - chair
+  alive:
+  - person
+  - bird
+  - cat
+  - dog
+  - horse
+  - sheep
+  - cow
+  - elephant
+  - bear
+  - zebra
+  - giraffe
+tracker:
+  kind: kalman
+  paper:
+    max_distance_m: 0.7
+    min_distance_m: 0.035
+    max_hist_diff: 30
+    max_gap_s: 0.6
+  kalman:
+    accel_noise_mps2: 1.0
+    jerk_noise_mps3: 1.0
+    accel_damping_s: 1.0
+    measurement_sigma_m: 0.05
+    gate_chi2: 13.8
+    max_gate_m: 1.5
+    max_hist_diff: 60
+    confirm_hits: 3
+    max_misses: 5
+    max_coast_s: 1.5
+    initial_speed_sigma_mps: 1.5
+prediction:
+  kind: damped
+  horizons_s: [1.0, 3.0, 5.0]
+  accel_time_constant_s: 0.5
+  max_accel_mps2: 1.5
+  max_speed_mps: 3.0
+  speed_sigma_mps: 0.25
+  cpa_step_s: 0.1
+collision:
+  threshold_m: 0.5
+  class_thresholds_m: {}
+  alive_threshold_m: 0.7
+policy:
+  name: paper
+  moving_speed_mps: 0.1
+  clear_distance_m: 0.5
+  stop_circle_radius_m: 1.0
+  ttc:
+    max_decel_mps2: 0.8
+    stop_ttc_s: 1.0
+    slow_ttc_s: 4.0
+    min_scale: 0.2
+supervisor:
+  perception_timeout_s: 0.5
+  odom_timeout_s: 0.5
+  cmd_timeout_s: 0.5
+  trigger_cycles: 1
+  release_cycles: 3
+  resume_hold_s: 1.0
+  latch_faults: false
+  watchdog_hz: 20.0
+events:
+  path: deepspatial_events.sqlite
+  queue_size: 10000
+  snapshot_s: 5.0
+  retention_days: 30.0
+  max_size_mb: 512.0
+api:
+  enabled: true
+  host: 127.0.0.1
+  port: 8080
+  token_file: null
+  max_body_bytes: 65536
+  stream_hz: 5.0
+  cors_origins: []
+ros:
+  color_topic: /camera/camera/color/image_raw
+  depth_topic: /camera/camera/aligned_depth_to_color/image_raw
+  camera_info_topic: /camera/camera/color/camera_info
+  odom_topic: /odom
+  cmd_in_topic: cmd_vel_smoothed
+  cmd_out_topic: cmd_vel
+  stamped: false
+  odom_history_s: 2.0
+

@@ -1,0 +1,1 @@
+"""Perception core: frames -> tokens -> tracks -> predictions. Pure Python + numpy, no ROS."""

@@ -1,0 +1,184 @@
+"""The value types that flow through the pipeline, defined once.
+
+Data flows one way: Token (one object in one frame) -> Track (one object over time)
+-> Prediction / Forecast (where it will be) -> policies.Decision. Frames: positions are metres
+in the odom frame (x forward, y left, ground plane) unless a name says ``_cam``.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Protocol, Sequence
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned detection box in image pixels (centre, size)."""
+
+    cx: float
+    cy: float
+    w: float
+    h: float
+
+    @classmethod
+    def from_corners(cls, x1: float, y1: float, x2: float, y2: float) -> "Box":
+        return cls((x1 + x2) / 2.0, (y1 + y2) / 2.0, x2 - x1, y2 - y1)
+
+    @property
+    def corners(self) -> tuple[float, float, float, float]:
+        return (self.cx - self.w / 2, self.cy - self.h / 2, self.cx + self.w / 2, self.cy + self.h / 2)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detector output: a box, a class name and a score, in pixels of the original image."""
+
+    box: Box
+    class_name: str
+    score: float
+
+
+@dataclass(frozen=True)
+class Token:
+    """One detected object in one frame: the papers' lexical output.
+
+    ``position_cam`` is metres in the camera optical frame (z forward); ``position`` is the same point
+    in the odom frame. Both are None when the box crop held no valid depth: such a token is kept
+    for the image but never tracked.
+    """
+
+    class_name: str
+    score: float
+    box: Box
+    stamp_s: float
+    position_cam: Optional[Vec3] = None
+    position: Optional[Vec3] = None
+    hist_peak: int = 0
+    hist_sum: float = 0.0
+    valid_points: int = 0
+
+    @property
+    def has_position(self) -> bool:
+        return self.position is not None
+
+
+class TrackState(str, enum.Enum):
+    TENTATIVE = "tentative"
+    CONFIRMED = "confirmed"
+    LOST = "lost"
+
+
+@dataclass(frozen=True)
+class Track:
+    """One object over time: the papers' syntax output, in the odom frame.
+
+    Velocity is relative to the ground (robot motion already removed by working in odom).
+    ``heading_rad`` is atan2(vy, vx); ``accel_mps2`` is the acceleration along the heading,
+    ``accel`` the vector. ``covariance`` is the 2x2 position covariance (m^2), row-major.
+    """
+
+    id: int
+    class_name: str
+    dynamic: bool
+    alive: bool
+    state: TrackState
+    position: Vec2
+    velocity: Vec2
+    accel: Vec2
+    covariance: tuple[float, float, float, float]
+    hits: int
+    misses: int
+    age_s: float
+    last_stamp_s: float
+    hist_peak: int = 0
+    z_m: float = 0.0
+
+    @property
+    def speed_mps(self) -> float:
+        return math.hypot(*self.velocity)
+
+    @property
+    def heading_rad(self) -> float:
+        return math.atan2(self.velocity[1], self.velocity[0])
+
+    @property
+    def accel_mps2(self) -> float:
+        """Scalar acceleration along the heading (positive = speeding up)."""
+        s = self.speed_mps
+        if s < 1e-9:
+            return 0.0
+        return (self.accel[0] * self.velocity[0] + self.accel[1] * self.velocity[1]) / s
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """The robot's pose in odom and its body-frame speeds (the papers' LVS / AVS)."""
+
+    x: float
+    y: float
+    yaw: float
+    v_mps: float = 0.0
+    w_radps: float = 0.0
+    stamp_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Where one track will be ``horizon_s`` from now, and whether that is a collision."""
+
+    track_id: int
+    horizon_s: float
+    position: Vec2
+    sigma_m: float
+    robot_position: Vec2
+    distance_m: float
+    collision: bool
+
+
+@dataclass(frozen=True)
+class Forecast:
+    """All predictions of one track plus its closest point of approach over [0, max horizon]."""
+
+    track_id: int
+    predictions: tuple[Prediction, ...]
+    cpa_time_s: float
+    cpa_distance_m: float
+    cpa_collision: bool
+    threshold_m: float
+
+    @property
+    def collision(self) -> bool:
+        return self.cpa_collision or any(p.collision for p in self.predictions)
+
+
+class Tracker(Protocol):
+    """Turns the tokens of one frame into the current tracks. Implementations: ``paper``, ``kalman``."""
+
+    def update(self, tokens: Sequence[Token], stamp_s: float) -> list[Track]:
+        """Consume one frame's tokens (odom frame) and return the live tracks."""
+
+    def reset(self) -> None:
+        """Forget every track (odometry jump, clock going backwards)."""
+
+
+class Predictor(Protocol):
+    """Extrapolates a track's position to a horizon. Implementations: ``cv``, ``paper``, ``damped``."""
+
+    def predict(self, track: Track, horizon_s: float) -> tuple[Vec2, float]:
+        """Return (position, 1-sigma uncertainty in metres) ``horizon_s`` ahead."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """What the perception pipeline produced for one camera frame."""
+
+    stamp_s: float
+    tokens: tuple[Token, ...]
+    tracks: tuple[Track, ...]
+    forecasts: tuple[Forecast, ...]
+    robot: Optional[RobotState] = None
+    timings_ms: dict = field(default_factory=dict)

@@ -1,0 +1,1 @@
+"""Decision policies: tracks + forecasts + robot state -> Decision. Pure, no ROS."""
