@@ -1,0 +1,103 @@
+"""JSON-ready dicts <-> the value types, so the tracks topic, the API and the event log share one form.
+
+The papers publish their tokens as text on a topic; we publish JSON built here. ``decode_*`` validates
+what it reads (types, finiteness) and raises ValueError on a malformed message, never returns half a value.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from perception.types import Box, Forecast, Prediction, RobotState, Token, Track, TrackState
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, TrackState):
+        return value.value
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def encode(value: Any) -> Any:
+    """Any value type (or a list of them) -> plain JSON-ready structure. Tracks gain derived fields."""
+    out = _plain(value)
+    if isinstance(value, Track):
+        out.update(speed_mps=value.speed_mps, heading_rad=value.heading_rad, accel_mps2=value.accel_mps2)
+    return out
+
+
+def _num(d: dict, key: str) -> float:
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{key}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _vec(d: dict, key: str, n: int) -> tuple:
+    v = d[key]
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ValueError(f"{key}: expected {n} numbers, got {v!r}")
+    return tuple(_num({key: x}, key) for x in v)
+
+
+def _opt_vec(d: dict, key: str, n: int):
+    return None if d.get(key) is None else _vec(d, key, n)
+
+
+def decode_token(d: dict) -> Token:
+    try:
+        b = d["box"]
+        return Token(
+            class_name=str(d["class_name"]), score=_num(d, "score"),
+            box=Box(_num(b, "cx"), _num(b, "cy"), _num(b, "w"), _num(b, "h")), stamp_s=_num(d, "stamp_s"),
+            position_cam=_opt_vec(d, "position_cam", 3), position=_opt_vec(d, "position", 3),
+            hist_peak=int(d.get("hist_peak", 0)), hist_sum=float(d.get("hist_sum", 0.0)),
+            valid_points=int(d.get("valid_points", 0)),
+        )
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"malformed token: {err!r}") from None
+
+
+def decode_track(d: dict) -> Track:
+    try:
+        return Track(
+            id=int(d["id"]), class_name=str(d["class_name"]), dynamic=bool(d["dynamic"]), alive=bool(d["alive"]),
+            state=TrackState(d["state"]), position=_vec(d, "position", 2), velocity=_vec(d, "velocity", 2),
+            accel=_vec(d, "accel", 2), covariance=_vec(d, "covariance", 4), hits=int(d["hits"]),
+            misses=int(d["misses"]), age_s=_num(d, "age_s"), last_stamp_s=_num(d, "last_stamp_s"),
+            hist_peak=int(d.get("hist_peak", 0)), z_m=float(d.get("z_m", 0.0)),
+        )
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"malformed track: {err!r}") from None
+
+
+def decode_forecast(d: dict) -> Forecast:
+    try:
+        preds = tuple(
+            Prediction(
+                track_id=int(p["track_id"]), horizon_s=_num(p, "horizon_s"), position=_vec(p, "position", 2),
+                sigma_m=_num(p, "sigma_m"), robot_position=_vec(p, "robot_position", 2),
+                distance_m=_num(p, "distance_m"), collision=bool(p["collision"]),
+            )
+            for p in d["predictions"]
+        )
+        return Forecast(
+            track_id=int(d["track_id"]), predictions=preds, cpa_time_s=_num(d, "cpa_time_s"),
+            cpa_distance_m=_num(d, "cpa_distance_m"), cpa_collision=bool(d["cpa_collision"]),
+            threshold_m=_num(d, "threshold_m"),
+        )
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"malformed forecast: {err!r}") from None
+
+
+def decode_robot(d: dict) -> RobotState:
+    try:
+        return RobotState(*(_num(d, k) for k in ("x", "y", "yaw", "v_mps", "w_radps", "stamp_s")))
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"malformed robot state: {err!r}") from None
