@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Optional, Protocol, Sequence
 
@@ -182,3 +183,50 @@ class Frame:
     forecasts: tuple[Forecast, ...]
     robot: Optional[RobotState] = None
     timings_ms: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class OdomSample:
+    """One odometry reading: the base pose in odom (metres, radians) and its body-frame twist.
+
+    What ``perception.egomotion.Egomotion.add`` consumes (nav_msgs/Odometry, reduced to the plane).
+    """
+
+    stamp_s: float
+    x: float
+    y: float
+    yaw: float
+    v_mps: float = 0.0
+    w_radps: float = 0.0
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of the (depth-aligned) colour image, pixels; ``width``/``height`` 0 = unknown.
+
+    Pixel (u, v) sees the ray ((u - cx) / fx, (v - cy) / fy, 1) in the camera optical frame.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int = 0
+    height: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy", "cx", "cy"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise ValueError(f"Intrinsics.{name}: expected a finite number, got {v!r}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise ValueError(f"Intrinsics: focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+        if self.width < 0 or self.height < 0:
+            raise ValueError(f"Intrinsics: negative image size {self.width}x{self.height}")
+
+    @classmethod
+    def from_k(cls, k: Sequence[float], width: int = 0, height: int = 0) -> "Intrinsics":
+        """From a CameraInfo-style row-major 3x3 K: [fx 0 cx, 0 fy cy, 0 0 1]."""
+        if len(k) != 9:
+            raise ValueError(f"Intrinsics.from_k: K must hold 9 numbers, got {len(k)}")
+        return cls(float(k[0]), float(k[4]), float(k[2]), float(k[5]), int(width), int(height))
