@@ -1,0 +1,124 @@
+"""Message <-> numpy/dataclass conversions and QoS profiles for the rclpy edge.
+
+There is no cv_bridge or tf2 on the PyPI Jazzy wheels, so the few conversions the nodes need live here.
+Every decoder validates what it reads and raises ``MessageError`` with the reason: a callback turns that
+into a dropped frame plus a diagnostic, never a crash.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+SENSOR_QOS = qos_profile_sensor_data
+COMMAND_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+STATE_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+DATA_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+_COLOR = {"rgb8": 3, "bgr8": 3}
+_DEPTH = {"16UC1": np.dtype("<u2"), "mono16": np.dtype("<u2"), "32FC1": np.dtype("<f4")}
+
+
+class MessageError(ValueError):
+    """A message could not be used; the text says why (shown in diagnostics, rate-limited in the log)."""
+
+
+def stamp_to_s(stamp) -> float:
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def s_to_stamp(t_s: float, stamp) -> None:
+    """Fill a builtin_interfaces/Time in place from seconds."""
+    sec = math.floor(t_s)
+    stamp.sec = int(sec)
+    stamp.nanosec = min(int(round((t_s - sec) * 1e9)), 999_999_999)
+
+
+def _check_size(msg, channels: int, itemsize: int) -> None:
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if h <= 0 or w <= 0:
+        raise MessageError(f"image has no pixels ({w}x{h})")
+    if h * w > 40_000_000:
+        raise MessageError(f"image too large ({w}x{h})")
+    if step < w * channels * itemsize:
+        raise MessageError(f"step {step} shorter than a row ({w}x{channels}x{itemsize} bytes)")
+    if len(msg.data) < step * h:
+        raise MessageError(f"image data truncated: {len(msg.data)} bytes, expected {step * h}")
+
+
+def color_to_numpy(msg) -> np.ndarray:
+    """sensor_msgs/Image (rgb8/bgr8) -> HxWx3 uint8 in RGB order."""
+    if msg.encoding not in _COLOR:
+        raise MessageError(f"unsupported colour encoding {msg.encoding!r} (rgb8, bgr8)")
+    _check_size(msg, 3, 1)
+    buf = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * msg.height)
+    img = buf.reshape(msg.height, msg.step)[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
+    return img[:, :, ::-1] if msg.encoding == "bgr8" else img
+
+
+def depth_to_numpy(msg) -> np.ndarray:
+    """sensor_msgs/Image (16UC1 millimetres or 32FC1 metres) -> HxW uint16 or float32, as sent."""
+    dtype = _DEPTH.get(msg.encoding)
+    if dtype is None:
+        raise MessageError(f"unsupported depth encoding {msg.encoding!r} (16UC1, 32FC1)")
+    _check_size(msg, 1, dtype.itemsize)
+    if msg.is_bigendian:
+        dtype = dtype.newbyteorder(">")
+    raw = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * msg.height).reshape(msg.height, msg.step)
+    return raw[:, : msg.width * dtype.itemsize].copy().view(dtype).reshape(msg.height, msg.width).astype(dtype.newbyteorder("="))
+
+
+def numpy_to_image(array: np.ndarray, encoding: str, msg) -> None:
+    """Fill a sensor_msgs/Image in place (for the simulator and tests)."""
+    a = np.ascontiguousarray(array)
+    msg.height, msg.width = int(a.shape[0]), int(a.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = int(a.strides[0])
+    msg.data = a.tobytes()
+
+
+def camera_info_to_k(msg) -> tuple[float, float, float, float, int, int]:
+    """sensor_msgs/CameraInfo -> (fx, fy, cx, cy, width, height), validated."""
+    k = [float(v) for v in msg.k]
+    fx, fy, cx, cy = k[0], k[4], k[2], k[5]
+    w, h = int(msg.width), int(msg.height)
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        raise MessageError(f"camera info has invalid intrinsics fx={fx} fy={fy} cx={cx} cy={cy}")
+    if w <= 0 or h <= 0 or not (0 <= cx <= w and 0 <= cy <= h):
+        raise MessageError(f"camera info principal point ({cx}, {cy}) outside a {w}x{h} image")
+    return fx, fy, cx, cy, w, h
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def odometry_to_tuple(msg) -> tuple[float, float, float, float, float, float]:
+    """nav_msgs/Odometry -> (stamp_s, x, y, yaw, v_mps, w_radps); planar, validated finite."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    tw = msg.twist.twist
+    values = (stamp_to_s(msg.header.stamp), p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w),
+              tw.linear.x, tw.angular.z)
+    if not all(math.isfinite(v) for v in values):
+        raise MessageError("odometry has a non-finite field")
+    return tuple(float(v) for v in values)  # type: ignore[return-value]
+
+
+def twist_to_tuple(msg) -> tuple[float, float, float, float, float, float]:
+    """geometry_msgs/Twist (or the .twist of a TwistStamped) -> its six components, as sent (NaN kept)."""
+    return (msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z)
+
+
+def tuple_to_twist(values, msg) -> None:
+    msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z = (float(v) for v in values)
+
+
+def header_stamp(msg) -> Optional[float]:
+    header = getattr(msg, "header", None)
+    return None if header is None else stamp_to_s(header.stamp)

@@ -1,0 +1,98 @@
+"""Run ROS 2 processes for tests over a real DDS graph: isolated domains, line-wise output, bounded waits.
+
+Nothing here sleeps and hopes: every wait is on a condition with a timeout, and a failed wait shows the
+process output so the failure explains itself.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Callable, Optional, Sequence
+
+_domains = itertools.count()
+
+
+def new_domain_id() -> int:
+    """A ROS_DOMAIN_ID unlikely to collide with another test run on this machine (1..100)."""
+    return 1 + (os.getpid() * 7 + next(_domains)) % 100
+
+
+def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(extra)
+    return env
+
+
+def wait_until(condition: Callable[[], object], timeout_s: float, interval_s: float = 0.01, what: str = "") -> object:
+    """Poll ``condition`` until it returns a truthy value; raise TimeoutError naming ``what`` otherwise."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s} s waiting for {what or condition}")
+        time.sleep(interval_s)
+
+
+class RosProcess:
+    """A child Python process (``python -m module ...``) whose output lines are collected as they come."""
+
+    def __init__(self, args: Sequence[str], env: dict[str, str], name: str = ""):
+        self.name = name or " ".join(args[:2])
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        self.proc = subprocess.Popen(
+            [sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+            start_new_session=True,
+        )
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            with self._cond:
+                self.lines.append(line.rstrip("\n"))
+                self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    def wait_for_line(self, predicate: Callable[[str], bool], timeout_s: float, start: int = 0) -> str:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            i = start
+            while True:
+                while i < len(self.lines):
+                    if predicate(self.lines[i]):
+                        return self.lines[i]
+                    i += 1
+                left = deadline - time.monotonic()
+                if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
+                    raise TimeoutError(f"{self.name}: no matching line in {timeout_s} s; output:\n" + self.output())
+                self._cond.wait(min(left, 0.1))
+
+    def output(self, last: int = 60) -> str:
+        return "\n".join(self.lines[-last:])
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> Optional[int]:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self._reader.join(2)
+        return self.proc.returncode

@@ -1,0 +1,82 @@
+"""Message conversions at the ROS edge: round trips, and a clear MessageError for every malformed field."""
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+from geometry_msgs.msg import Twist  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+
+from supervisor import ros_io  # noqa: E402
+
+
+def test_colour_round_trip_and_bgr_swap():
+    rgb = np.random.default_rng(0).integers(0, 255, (4, 5, 3), dtype=np.uint8)
+    msg = Image()
+    ros_io.numpy_to_image(rgb, "rgb8", msg)
+    assert np.array_equal(ros_io.color_to_numpy(msg), rgb)
+    ros_io.numpy_to_image(rgb[:, :, ::-1], "bgr8", msg)
+    assert np.array_equal(ros_io.color_to_numpy(msg), rgb)
+
+
+@pytest.mark.parametrize("array, enc", [(np.arange(12, dtype=np.uint16).reshape(3, 4), "16UC1"),
+                                        (np.linspace(0, 5, 12, dtype=np.float32).reshape(3, 4), "32FC1")])
+def test_depth_round_trip(array, enc):
+    msg = Image()
+    ros_io.numpy_to_image(array, enc, msg)
+    assert np.array_equal(ros_io.depth_to_numpy(msg), array)
+
+
+def test_padded_rows_are_honoured():
+    msg = Image(height=2, width=2, encoding="16UC1", step=6, data=bytes([1, 0, 2, 0, 99, 99, 3, 0, 4, 0, 99, 99]))
+    assert ros_io.depth_to_numpy(msg).tolist() == [[1, 2], [3, 4]]
+
+
+@pytest.mark.parametrize("msg, match", [
+    (Image(height=2, width=2, encoding="mono8", step=2, data=bytes(4)), "encoding"),
+    (Image(height=2, width=2, encoding="rgb8", step=6, data=bytes(7)), "truncated"),
+    (Image(height=2, width=2, encoding="rgb8", step=3, data=bytes(12)), "step"),
+    (Image(height=0, width=2, encoding="rgb8", step=6, data=bytes()), "no pixels"),
+])
+def test_malformed_images_raise_message_error(msg, match):
+    with pytest.raises(ros_io.MessageError, match=match):
+        (ros_io.depth_to_numpy if msg.encoding.endswith("C1") else ros_io.color_to_numpy)(msg)
+
+
+def test_camera_info_validation():
+    info = CameraInfo(width=640, height=480, k=[600.0, 0, 320, 0, 600.0, 240, 0, 0, 1])
+    assert ros_io.camera_info_to_k(info) == (600.0, 600.0, 320.0, 240.0, 640, 480)
+    info.k = [0.0, 0, 320, 0, 600.0, 240, 0, 0, 1]
+    with pytest.raises(ros_io.MessageError):
+        ros_io.camera_info_to_k(info)
+    info.k = [600.0, 0, 5000, 0, 600.0, 240, 0, 0, 1]
+    with pytest.raises(ros_io.MessageError):
+        ros_io.camera_info_to_k(info)
+
+
+def test_odometry_and_twist():
+    odom = Odometry()
+    odom.header.stamp.sec, odom.header.stamp.nanosec = 3, 500_000_000
+    odom.pose.pose.position.x = 1.0
+    odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = math.sin(0.25), math.cos(0.25)
+    odom.twist.twist.linear.x, odom.twist.twist.angular.z = 0.4, 0.1
+    t, x, y, yaw, v, w = ros_io.odometry_to_tuple(odom)
+    assert (t, x, y, v, w) == (3.5, 1.0, 0.0, 0.4, 0.1) and math.isclose(yaw, 0.5)
+    odom.twist.twist.linear.x = float("nan")
+    with pytest.raises(ros_io.MessageError):
+        ros_io.odometry_to_tuple(odom)
+    tw = Twist()
+    ros_io.tuple_to_twist((1, 2, 3, 4, 5, 6), tw)
+    assert ros_io.twist_to_tuple(tw) == (1, 2, 3, 4, 5, 6)
+
+
+def test_stamp_conversion():
+    from builtin_interfaces.msg import Time
+
+    t = Time()
+    ros_io.s_to_stamp(12.999999999, t)
+    assert t.sec in (12, 13) and 0 <= t.nanosec <= 999_999_999
+    ros_io.s_to_stamp(7.25, t)
+    assert ros_io.stamp_to_s(t) == 7.25
