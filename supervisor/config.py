@@ -12,16 +12,9 @@ from typing import Any, Literal, Optional
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from perception.classes import TABLE_I_ALIVE, TABLE_I_DYNAMIC
+
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "default.yaml"
-
-#: Table I of both papers (Pascal VOC / COCO names; COCO variants mapped in perception.classes).
-TABLE_I_DYNAMIC = [
-    "person", "bicycle", "car", "motorbike", "aeroplane", "bus", "train", "truck", "boat", "bird", "cat",
-    "dog", "horse", "sheep", "cow", "elephant", "bear", "zebra", "giraffe", "frisbee", "snowboard",
-    "sports ball", "skateboard", "surfboard", "tennis racket", "chair",
-]
-TABLE_I_ALIVE = ["person", "bird", "cat", "dog", "horse", "sheep", "cow", "elephant", "bear", "zebra", "giraffe"]
-
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
