@@ -16,6 +16,7 @@ from perception.classes import TABLE_I_ALIVE, TABLE_I_DYNAMIC
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "default.yaml"
 
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
