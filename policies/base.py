@@ -1,0 +1,175 @@
+"""What a policy answers (Decision) and the interface every policy keeps (Policy), plus the registry.
+
+A policy turns one perception cycle (tracks, their forecasts, the robot) into one Decision. It is a pure
+function of its inputs and, where documented, of a little state of its own (``reset()`` forgets it).
+Policies take plain parameters (a mapping, e.g. ``PolicyConfig.model_dump()``): they import perception's
+value types only, never the supervisor.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Optional, Protocol, Sequence
+
+from perception.types import Forecast, RobotState, Track
+
+
+class Action(str, enum.Enum):
+    """What the robot should do with the navigation stack's command."""
+
+    CONTINUE = "continue"
+    SLOW = "slow"
+    STOP = "stop"
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One policy answer: the action, why, the limiting track and horizon, and the speed scale in [0, 1].
+
+    ``speed_scale`` is 1 for CONTINUE, 0 for STOP and in [0, 1] for SLOW; anything else is a ValueError,
+    so a malformed decision fails where it is built, never in the gate.
+    """
+
+    action: Action
+    reason: str
+    track_id: Optional[int] = None
+    horizon_s: Optional[float] = None
+    speed_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.action, Action):
+            object.__setattr__(self, "action", Action(self.action))
+        s = self.speed_scale
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s) or not 0.0 <= s <= 1.0:
+            raise ValueError(f"Decision.speed_scale must be a finite number in [0, 1], got {s!r}")
+        if self.action is Action.STOP and s != 0.0:
+            raise ValueError(f"a stop decision has speed_scale 0, got {s!r}")
+        if self.action is Action.CONTINUE and s != 1.0:
+            raise ValueError(f"a continue decision has speed_scale 1, got {s!r}")
+        if self.horizon_s is not None and not math.isfinite(self.horizon_s):
+            raise ValueError(f"Decision.horizon_s must be finite, got {self.horizon_s!r}")
+
+    @classmethod
+    def go(cls, reason: str = "clear") -> "Decision":
+        return cls(Action.CONTINUE, reason, speed_scale=1.0)
+
+    @classmethod
+    def stop(cls, reason: str, track_id: Optional[int] = None, horizon_s: Optional[float] = None) -> "Decision":
+        return cls(Action.STOP, reason, track_id, horizon_s, speed_scale=0.0)
+
+    @classmethod
+    def slow(cls, reason: str, speed_scale: float, track_id: Optional[int] = None,
+             horizon_s: Optional[float] = None) -> "Decision":
+        return cls(Action.SLOW, reason, track_id, horizon_s, speed_scale=float(speed_scale))
+
+    def as_dict(self) -> dict:
+        return {"action": self.action.value, "reason": self.reason, "track_id": self.track_id,
+                "horizon_s": self.horizon_s, "speed_scale": self.speed_scale}
+
+
+class Policy(Protocol):
+    """The decision interface. Implementations: ``paper`` (default), ``ttc``, ``stop_circle``, ``none``."""
+
+    name: str
+
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
+        """One cycle: the tracks of this frame, their forecasts (matched by track id) and the robot."""
+
+    def reset(self) -> None:
+        """Forget any state carried between cycles (back to the initial decision)."""
+
+
+# ---- helpers shared by the policies -------------------------------------------------------------------
+
+
+def distance_now_m(track: Track, robot: RobotState) -> float:
+    """Centre-to-centre distance from the robot to the track, now (metres, ground plane)."""
+    return math.hypot(track.position[0] - robot.x, track.position[1] - robot.y)
+
+
+def robot_velocity(robot: RobotState) -> tuple[float, float]:
+    """The robot's velocity in odom (m/s): its body-frame forward speed along its yaw."""
+    return (robot.v_mps * math.cos(robot.yaw), robot.v_mps * math.sin(robot.yaw))
+
+
+def closing_speed_mps(track: Track, robot: RobotState) -> float:
+    """Component of the object's velocity relative to the robot along object -> robot (> 0 = approaching)."""
+    dx, dy = robot.x - track.position[0], robot.y - track.position[1]
+    d = math.hypot(dx, dy)
+    if d < 1e-9:
+        return 0.0
+    rvx, rvy = robot_velocity(robot)
+    # v_rel = v_obj - v_robot; closing = v_rel . u, u = (robot - obj) / |robot - obj|
+    return ((track.velocity[0] - rvx) * dx + (track.velocity[1] - rvy) * dy) / d
+
+
+def param(params: Mapping[str, Any], key: str, default: float, lo: float, hi: float) -> float:
+    """A finite number from plain params, within [lo, hi]; a clear ValueError names the key otherwise."""
+    v = params.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+        raise ValueError(f"policy parameter {key!r} must be a number in [{lo}, {hi}], got {v!r}")
+    return float(v)
+
+
+# ---- registry -----------------------------------------------------------------------------------------
+
+_FACTORIES: dict[str, Callable[[Mapping[str, Any]], Policy]] = {}
+
+
+def register(name: str) -> Callable:
+    """Class decorator: make a policy constructible by name through ``make_policy``."""
+
+    def deco(factory):
+        _FACTORIES[name] = factory
+        return factory
+
+    return deco
+
+
+def policy_names() -> list[str]:
+    _load_builtin()
+    return sorted(_FACTORIES)
+
+
+def make_policy(name: str, params: Optional[Mapping[str, Any]] = None) -> Policy:
+    """Build the policy called ``name`` from plain params (``PolicyConfig.model_dump()`` fits)."""
+    _load_builtin()
+    try:
+        factory = _FACTORIES[name]
+    except KeyError:
+        raise ValueError(f"unknown policy {name!r}; known: {', '.join(sorted(_FACTORIES))}") from None
+    return factory(dict(params or {}))
+
+
+def _load_builtin() -> None:
+    # Imported here, not at module top, so base.py has no import cycle with its implementations.
+    from policies import paper, stop_circle, ttc  # noqa: F401
+
+
+def earliest_collision(track: Optional[Track], forecast: Optional[Forecast], robot: RobotState,
+                       default_threshold_m: float) -> Optional[tuple[float, float]]:
+    """The earliest predicted collision of one object as (horizon_s, distance_m), or None.
+
+    Candidates: now (0 s, the current distance below the threshold), every colliding prediction, and the
+    closest point of approach when it collides (so a crossing between two horizons is not missed).
+    """
+    threshold = forecast.threshold_m if forecast is not None else default_threshold_m
+    hits: list[tuple[float, float]] = []
+    if track is not None:
+        d = distance_now_m(track, robot)
+        if d < threshold:
+            hits.append((0.0, d))
+    if forecast is not None:
+        hits.extend((p.horizon_s, p.distance_m) for p in forecast.predictions if p.collision)
+        if forecast.cpa_collision:
+            hits.append((forecast.cpa_time_s, forecast.cpa_distance_m))
+    return min(hits) if hits else None
+
+
+def pair_up(tracks: Sequence[Track], forecasts: Sequence[Forecast]):
+    """(track or None, forecast or None) per object id, in id order; a forecast without a track still counts."""
+    by_track = {t.id: t for t in tracks}
+    by_fc = {f.track_id: f for f in forecasts}
+    for tid in sorted(set(by_track) | set(by_fc)):
+        yield tid, by_track.get(tid), by_fc.get(tid)

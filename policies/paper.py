@@ -1,0 +1,74 @@
+"""The default policy: DeepSpatial's application rules (SPEC 3.5, paper section IV).
+
+1. A collision predicted now (0 s), at any horizon (1, 3, 5 s) or at the closest point of approach
+   -> STOP, naming the track and the earliest colliding horizon. (The paper's "save the navigation data"
+   is the supervisor's job: it logs the episode with a navigation snapshot.)
+2. Every object in motion (ground speed >= ``moving_speed_mps``) is not moving towards the robot (its
+   velocity relative to the robot has no positive component along object -> robot) and is farther than
+   ``clear_distance_m`` -> CONTINUE (no unnecessary stop).
+3. Anything else keeps the current decision: an object approaching without a predicted collision, or any
+   object within ``clear_distance_m``, neither starts nor releases a stop.
+
+State: the last decision (initially CONTINUE), so rule 3 can keep it; ``reset()`` forgets it.
+
+Deliberate reading where the paper is silent: a static object (below ``moving_speed_mps``) farther than
+``clear_distance_m`` with no predicted collision does not hold a stop, and an empty scene is clear.
+Otherwise a chair in view, or a person who left the view, would keep the robot stopped forever.
+(Static objects in the robot's path still stop it through rule 1: the predictor moves the robot.)
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Optional, Sequence
+
+from perception.types import Forecast, RobotState, Track
+from policies.base import (Decision, closing_speed_mps, distance_now_m, earliest_collision, pair_up, param,
+                           register)
+
+
+@register("paper")
+class PaperPolicy:
+    """DeepSpatial's stop / continue rules with a one-decision memory (see the module docstring)."""
+
+    name = "paper"
+
+    def __init__(self, params: Optional[Mapping[str, Any]] = None) -> None:
+        p = dict(params or {})
+        self.moving_speed_mps = param(p, "moving_speed_mps", 0.1, 0.0, 10.0)
+        self.clear_distance_m = param(p, "clear_distance_m", 0.5, 0.0, 20.0)
+        #: Threshold for an object that comes without a forecast (a forecast carries its own threshold).
+        self.threshold_m = param(p, "threshold_m", 0.5, 0.0, 20.0)
+        self._last = Decision.go("start: no decision yet")
+
+    @property
+    def last_decision(self) -> Decision:
+        return self._last
+
+    def reset(self, to: Optional[Decision] = None) -> None:
+        """Forget the held decision (back to CONTINUE), or carry ``to`` over (e.g. across a config change)."""
+        self._last = to if to is not None else Decision.go("reset")
+
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
+        # Rule 1: the earliest predicted collision over all objects wins.
+        first: Optional[tuple[float, float, int, str]] = None
+        for tid, track, fc in pair_up(tracks, forecasts):
+            hit = earliest_collision(track, fc, robot, self.threshold_m)
+            if hit is not None:
+                cand = (hit[0], hit[1], tid, track.class_name if track else "unknown")
+                first = cand if first is None or cand < first else first
+        if first is not None:
+            h, d, tid, cls = first
+            when = "now" if h == 0.0 else f"in {h:g} s"
+            self._last = Decision.stop(f"collision predicted {when}: track {tid} ({cls}) at {d:.2f} m", tid, h)
+            return self._last
+
+        # Rule 2 / 3: every object either clears (rule 2) or keeps the current decision (rule 3).
+        for track in tracks:
+            d = distance_now_m(track, robot)
+            if d <= self.clear_distance_m:
+                return self._last  # too close to call: keep
+            if track.speed_mps >= self.moving_speed_mps and closing_speed_mps(track, robot) > 0.0:
+                return self._last  # approaching without a predicted collision: keep
+        n = len(tracks)
+        self._last = Decision.go("no objects" if n == 0 else f"clear: no collision predicted, {n} object(s) "
+                                 "not approaching or out of reach")
+        return self._last

@@ -1,0 +1,47 @@
+"""Two baselines for the benchmark: a distance-only stop circle and no supervision at all.
+
+``stop_circle`` is Nav2 Collision Monitor's stop zone: any object (static or moving, whatever it is doing)
+within ``stop_circle_radius_m`` of the robot's centre -> STOP. No prediction, so it stops late for fast
+objects and needlessly for objects that pass by. ``none`` always continues (the robot without us).
+Both are stateless.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Optional, Sequence
+
+from perception.types import Forecast, RobotState, Track
+from policies.base import Decision, distance_now_m, param, register
+
+
+@register("stop_circle")
+class StopCirclePolicy:
+    name = "stop_circle"
+
+    def __init__(self, params: Optional[Mapping[str, Any]] = None) -> None:
+        self.radius_m = param(dict(params or {}), "stop_circle_radius_m", 1.0, 0.0, 20.0)
+
+    def reset(self) -> None:
+        pass
+
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
+        inside = [(distance_now_m(t, robot), t.id, t.class_name) for t in tracks]
+        inside = [x for x in inside if x[0] < self.radius_m]
+        if inside:
+            d, tid, cls = min(inside)
+            return Decision.stop(f"track {tid} ({cls}) inside the stop circle: {d:.2f} m < {self.radius_m:g} m",
+                                 tid, 0.0)
+        return Decision.go("stop circle empty")
+
+
+@register("none")
+class NoPolicy:
+    name = "none"
+
+    def __init__(self, params: Optional[Mapping[str, Any]] = None) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
+        return Decision.go("no supervision (policy 'none')")
