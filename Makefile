@@ -22,7 +22,7 @@ SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 QUIET := { grep -v 'is ignored' || true; }
 
-.PHONY: venv test demo bench eval soak clean
+.PHONY: venv browser test demo bench eval soak clean
 
 venv: $(STAMP)
 
@@ -33,7 +33,12 @@ $(STAMP): pyproject.toml
 	$(PY) -c "import numpy, scipy, filterpy, onnxruntime, transitions, fastapi, rclpy"
 	touch $(STAMP)
 
-test: $(STAMP)
+# Debian's chromium for the dashboard's browser test (Playwright drives it; no browser download).
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+browser:
+	test -x /usr/bin/chromium || { $(SUDO) apt-get update -q && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
+
+test: $(STAMP) browser
 	$(PY) -m pytest -q -p no:cacheprovider
 
 demo: $(STAMP)

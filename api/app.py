@@ -1,0 +1,56 @@
+"""`create_app(service, settings, token)`: the FastAPI app, built per call (no import-time singleton).
+
+Layers, outermost first: CORS (only the configured origins), request metrics, the body limit (413/415),
+then the /api/v1 routes and the dashboard's static files at /.
+"""
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Optional
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+
+from api import __version__
+from api.metrics import HttpMetricsMiddleware, build_registry
+from api.routes import build_router
+from api.security import BodyLimitMiddleware
+from api.service import SupervisorHandle
+from supervisor.config import ApiSettings
+
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+
+
+def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional[str]) -> FastAPI:
+    """Build the API over ``service``. ``token`` None disables the mutating endpoints (403)."""
+    if "*" in settings.cors_origins:  # ApiSettings already refuses it; a hand-built model must not slip by
+        raise ValueError("api.cors_origins: wildcard CORS origin is not allowed")
+    app = FastAPI(
+        title="DeepSpatial supervisor API", version=__version__,
+        description="Status, tracks, events and live configuration of the DeepSpatial safety supervisor.",
+    )
+    app.state.service = service
+    app.state.settings = settings
+    app.state.api_token = token or None
+    app.state.stopping = threading.Event()  # set by ApiServer.stop(): live streams end before uvicorn exits
+    app.state.registry, http_metrics = build_registry(service)
+
+    app.include_router(build_router())
+
+    @app.get("/", include_in_schema=False)
+    def dashboard() -> FileResponse:
+        return FileResponse(STATIC_DIR / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(HttpMetricsMiddleware, metrics=http_metrics)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware, allow_origins=list(settings.cors_origins), allow_methods=["GET", "PATCH", "POST"],
+            allow_headers=["Authorization", "Content-Type"], allow_credentials=False,
+        )
+    return app

@@ -1,0 +1,134 @@
+"""Prometheus metrics: the supervisor's snapshot read at scrape time, plus the API's own request counts.
+
+Each app gets its own CollectorRegistry (no global default registry), so two apps in one process, or
+one test after another, never share or double-register metrics.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Iterable
+
+from prometheus_client import CollectorRegistry, Counter, Histogram
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+from prometheus_client.registry import Collector
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool):
+        return float(value)
+    if isinstance(value, (int, float)) and math.isfinite(value):
+        return float(value)
+    return None
+
+
+class SupervisorCollector(Collector):
+    """Turns ``service.status()`` and ``service.events.health()`` into metric families on every scrape."""
+
+    def __init__(self, service) -> None:
+        self.service = service
+
+    def collect(self) -> Iterable:
+        status = self.service.status() or {}
+        state = GaugeMetricFamily("deepspatial_state", "1 for the supervisor's current state", labels=["state"])
+        state.add_metric([str(status.get("state", "unknown"))], 1.0)
+        yield state
+        t = _number(status.get("time_in_state_s"))
+        if t is not None:
+            yield GaugeMetricFamily("deepspatial_time_in_state_seconds", "time in the current state", value=t)
+
+        counts = status.get("decision_counts") or {}
+        decisions = CounterMetricFamily("deepspatial_decisions", "decisions taken, by action", labels=["action"])
+        for action, n in sorted(counts.items()):
+            if _number(n) is not None:
+                decisions.add_metric([str(action)], float(n))
+        yield decisions
+
+        ages = GaugeMetricFamily("deepspatial_input_age_seconds", "age of the latest input", labels=["input"])
+        rates = GaugeMetricFamily("deepspatial_input_rate_hz", "measured input rate", labels=["input"])
+        for name, info in sorted((status.get("inputs") or {}).items()):
+            if not isinstance(info, dict):
+                continue
+            age, rate = _number(info.get("age_s")), _number(info.get("rate_hz"))
+            if age is not None:
+                ages.add_metric([str(name)], age)
+            if rate is not None:
+                rates.add_metric([str(name)], rate)
+        yield ages
+        yield rates
+
+        timing = GaugeMetricFamily(
+            "deepspatial_latency_milliseconds", "processing latency by stage and statistic", labels=["stage", "stat"]
+        )
+        for stage, value in sorted((status.get("timings_ms") or {}).items()):
+            if isinstance(value, dict):
+                for stat, v in sorted(value.items()):
+                    if _number(v) is not None:
+                        timing.add_metric([str(stage), str(stat)], float(v))
+            elif _number(value) is not None:
+                timing.add_metric([str(stage), "last"], float(value))
+        yield timing
+
+        dropped = _number(status.get("dropped_frames"))
+        if dropped is not None:
+            yield CounterMetricFamily("deepspatial_dropped_frames", "camera frames dropped", value=dropped)
+
+        health = self.service.events.health() or {}
+        for key, kind, doc in (
+            ("written", CounterMetricFamily, "events written to the log"),
+            ("dropped", CounterMetricFamily, "events dropped because the log queue was full"),
+            ("queue_depth", GaugeMetricFamily, "events waiting to be written"),
+            ("queue_size", GaugeMetricFamily, "capacity of the event queue"),
+            ("writable", GaugeMetricFamily, "1 when the event log is writable"),
+        ):
+            v = _number(health.get(key))
+            if v is not None:
+                yield kind(f"deepspatial_events_{key}", doc, value=v)
+
+
+class HttpMetrics:
+    """Request count and duration per route template (never the raw path: bounded label cardinality)."""
+
+    def __init__(self, registry: CollectorRegistry) -> None:
+        self.requests = Counter(
+            "deepspatial_http_requests", "API requests", ["method", "route", "code"], registry=registry
+        )
+        self.duration = Histogram(
+            "deepspatial_http_request_duration_seconds", "API request handling time", ["route"], registry=registry,
+            buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5),
+        )
+
+
+class HttpMetricsMiddleware:
+    """ASGI middleware feeding HttpMetrics; streams are counted when their response starts."""
+
+    def __init__(self, app, metrics: HttpMetrics, clock=time.perf_counter) -> None:
+        self.app = app
+        self.metrics = metrics
+        self.clock = clock
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        start = self.clock()
+        code = {"value": 500}
+
+        async def send_wrapper(message):
+            if message["type"] == "http.response.start":
+                code["value"] = int(message["status"])
+                self._observe(scope, code["value"], self.clock() - start)
+            await send(message)
+
+        await self.app(scope, receive, send_wrapper)
+
+    def _observe(self, scope, code: int, elapsed_s: float) -> None:
+        route = getattr(scope.get("route"), "path", None) or "unmatched"
+        self.metrics.requests.labels(scope.get("method", "?"), route, str(code)).inc()
+        self.metrics.duration.labels(route).observe(elapsed_s)
+
+
+def build_registry(service) -> tuple[CollectorRegistry, HttpMetrics]:
+    registry = CollectorRegistry(auto_describe=False)
+    registry.register(SupervisorCollector(service))
+    return registry, HttpMetrics(registry)

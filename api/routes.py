@@ -1,0 +1,246 @@
+"""The /api/v1 endpoints. Every handler reads a snapshot from the service or calls one of its methods;
+none holds a lock or waits on the control path."""
+from __future__ import annotations
+
+import json
+import queue
+import threading
+from typing import Any, Iterator, Literal, Optional
+
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
+from fastapi.responses import JSONResponse, Response, StreamingResponse
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from starlette.concurrency import run_in_threadpool
+
+from api import schemas
+from api.sanitize import finite
+from api.security import require_token
+from api.stream import snapshot_stream
+from supervisor.config import Config, ConfigError
+
+API_VERSION = "v1"
+
+_AUTH_RESPONSES = {
+    401: {"model": schemas.ErrorOut, "description": "missing or wrong bearer token"},
+    403: {"model": schemas.ErrorOut, "description": "mutation disabled: no token configured"},
+}
+_BODY_RESPONSES = {
+    413: {"model": schemas.ErrorOut, "description": "request body too large"},
+    415: {"model": schemas.ErrorOut, "description": "request body is not JSON"},
+}
+
+
+def _service(request: Request):
+    return request.app.state.service
+
+
+def _split_errors(message: str) -> list[schemas.FieldError]:
+    """ConfigError text is "key: reason; key: reason" (supervisor.config._explain): one entry per key."""
+    out = []
+    for part in message.split("; "):
+        key, sep, reason = part.partition(": ")
+        out.append(schemas.FieldError(field=key if sep else "<root>", message=reason if sep else part))
+    return out
+
+
+def _config_error(message: str) -> JSONResponse:
+    body = schemas.ConfigErrorOut(detail=message, errors=_split_errors(message))
+    return JSONResponse(status_code=422, content=body.model_dump())
+
+
+def _filters(
+    since_s: Optional[float] = Query(None, description="events at or after this time (s, event-log clock)"),
+    until_s: Optional[float] = Query(None, description="events at or before this time (s)"),
+    class_name: Optional[str] = Query(None, max_length=64),
+    track_id: Optional[int] = Query(None, ge=0, le=2**62),
+) -> dict[str, Any]:
+    return {"since_s": since_s, "until_s": until_s, "class_name": class_name, "track_id": track_id}
+
+
+def _list_filters(
+    base: dict = Depends(_filters),
+    kind: Optional[str] = Query(None, max_length=64, description="collision, transition, fault, config, ..."),
+    horizon_s: Optional[float] = Query(None, ge=0.0, le=60.0),
+) -> dict[str, Any]:
+    return {**base, "kind": kind, "horizon_s": horizon_s}
+
+
+def _in_one_thread(chunks: Iterator[str], depth: int = 64) -> Iterator[str]:
+    """Drive a (SQLite-backed) iterator from one dedicated thread, whatever thread consumes the result.
+
+    SQLite connections belong to the thread that made them; Starlette would otherwise call ``next`` from
+    a different pool thread each time.
+    """
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+    cancelled = threading.Event()
+
+    def pump() -> None:
+        try:
+            for chunk in chunks:
+                while not cancelled.is_set():
+                    try:
+                        q.put(chunk, timeout=0.2)
+                        break
+                    except queue.Full:
+                        continue
+                if cancelled.is_set():
+                    return
+            q.put(done)
+        except BaseException as err:  # handed to the consumer, raised there
+            q.put(err)
+        finally:
+            close = getattr(chunks, "close", None)
+            if close is not None:
+                close()
+
+    threading.Thread(target=pump, name="api-export", daemon=True).start()
+    try:
+        while True:
+            item = q.get()
+            if item is done:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        cancelled.set()
+
+
+def build_router() -> APIRouter:
+    r = APIRouter(prefix=f"/api/{API_VERSION}")
+
+    @r.get("/health", response_model=schemas.HealthOut, tags=["service"])
+    def health() -> schemas.HealthOut:
+        """Liveness: the API thread answers."""
+        from api import __version__
+
+        return schemas.HealthOut(version=__version__)
+
+    @r.get("/ready", response_model=schemas.ReadyOut, tags=["service"],
+           responses={503: {"model": schemas.ReadyOut, "description": "not ready"}})
+    def ready(request: Request):
+        """Readiness: inputs fresh, model loaded, event log writable (503 with the reasons otherwise)."""
+        out = readiness(_service(request).status())
+        return JSONResponse(status_code=200 if out.ready else 503, content=out.model_dump())
+
+    @r.get("/status", response_model=schemas.StatusOut, tags=["service"])
+    def status(request: Request):
+        """State and time in it, decision and reason, input ages and rates, egomotion, timings, log health."""
+        return finite(_service(request).status())
+
+    @r.get("/tracks", response_model=list[schemas.TrackOut], tags=["scene"])
+    def tracks(request: Request):
+        """Current tracks with their predictions at each horizon."""
+        return finite(_service(request).tracks())
+
+    @r.get("/events", response_model=schemas.EventPage, tags=["events"])
+    def events(
+        request: Request, filters: dict = Depends(_list_filters),
+        cursor: Optional[int] = Query(None, ge=0, le=2**62, description="next_cursor of the previous page"),
+        limit: int = Query(100, ge=1, le=1000),
+    ):
+        """Events in ascending id order, filtered, one page at a time."""
+        rows = _service(request).events.query(**filters, after_id=cursor, limit=limit + 1)
+        more = len(rows) > limit
+        rows = rows[:limit]
+        return finite({"items": rows, "next_cursor": rows[-1]["id"] if more else None})
+
+    @r.get("/events/summary", response_model=schemas.SummaryOut, tags=["events"])
+    def summary(request: Request, filters: dict = Depends(_filters)):
+        """DeepSpatial Table II: per horizon, count and mean/min/max of distances and speeds."""
+        return finite({"rows": _service(request).events.summary(**filters)})
+
+    @r.get("/events/export", tags=["events"], response_class=StreamingResponse,
+           responses={200: {"content": {"text/csv": {}, "application/json": {}},
+                            "description": "the filtered events, streamed"}})
+    def export(
+        request: Request, filters: dict = Depends(_list_filters),
+        format: Literal["csv", "json"] = Query("csv"),
+    ):
+        """The filtered events as a CSV or JSON download, streamed."""
+        chunks = _service(request).events.export(format, **filters)
+        media = "text/csv; charset=utf-8" if format == "csv" else "application/json"
+        return StreamingResponse(
+            _in_one_thread(chunks), media_type=media,
+            headers={"Content-Disposition": f'attachment; filename="deepspatial_events.{format}"'},
+        )
+
+    @r.get("/events/{event_id}", response_model=schemas.EventDetailOut, tags=["events"],
+           responses={404: {"model": schemas.ErrorOut, "description": "no such event"}})
+    def event(request: Request, event_id: int = Path(ge=0, le=2**62)):
+        """One event with its navigation snapshot."""
+        row = _service(request).events.get(event_id)
+        if row is None:
+            raise HTTPException(status_code=404, detail=f"no event with id {event_id}")
+        return finite(row)
+
+    @r.get("/config", response_model=Config, tags=["config"])
+    def get_config(request: Request):
+        """The configuration in force."""
+        return _service(request).config()
+
+    @r.patch(
+        "/config", response_model=Config, tags=["config"], dependencies=[Depends(require_token)],
+        responses={**_AUTH_RESPONSES, **_BODY_RESPONSES,
+                   422: {"model": schemas.ConfigErrorOut, "description": "rejected; nothing changed"}},
+        openapi_extra={"requestBody": {"required": True, "content": {"application/json": {"schema": {
+            "type": "object", "description": "a partial config: only the keys to change, nested as in GET /config",
+            "example": {"collision": {"threshold_m": 0.6}}}}}}},
+    )
+    async def patch_config(request: Request):
+        """Change part of the configuration atomically (validated by the one config model)."""
+        raw = await request.body()
+        try:
+            patch = json.loads(raw or b"null")
+        except (ValueError, UnicodeDecodeError) as err:
+            return _config_error(f"<root>: body is not valid JSON: {err}")
+        if not isinstance(patch, dict):
+            return _config_error("<root>: a config patch must be a JSON object")
+        try:
+            return await run_in_threadpool(_service(request).apply_config, patch)
+        except ConfigError as err:
+            return _config_error(str(err))
+
+    @r.post("/supervisor/reset", response_model=schemas.ResetOut, tags=["supervisor"],
+            dependencies=[Depends(require_token)], responses={**_AUTH_RESPONSES, **_BODY_RESPONSES})
+    def reset(request: Request):
+        """Clear a latched fault (reset=false when there was none)."""
+        service = _service(request)
+        cleared = bool(service.reset())
+        return schemas.ResetOut(reset=cleared, state=str(service.status().get("state", "unknown")))
+
+    @r.get("/metrics", tags=["service"], response_class=Response,
+           responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}})
+    def metrics(request: Request):
+        """Prometheus metrics: state, decisions, latencies, input rates, event log, API requests."""
+        return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
+
+    @r.get("/stream", tags=["scene"], response_class=StreamingResponse,
+           responses={200: {"content": {"text/event-stream": {}}, "description": "server-sent events"}})
+    async def stream(request: Request, max_messages: Optional[int] = Query(None, ge=1, le=1_000_000)):
+        """Live status + tracks (``event: snapshot``) at ``api.stream_hz``; ends on disconnect or shutdown."""
+        service = _service(request)
+        settings = request.app.state.settings
+
+        def snapshot() -> dict:
+            return {"status": service.status(), "tracks": service.tracks()}
+
+        return StreamingResponse(
+            snapshot_stream(request, snapshot, settings.stream_hz, request.app.state.stopping, max_messages),
+            media_type="text/event-stream", headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+        )
+
+    return r
+
+
+def readiness(status: dict) -> schemas.ReadyOut:
+    """Ready when inputs are fresh, the model is loaded and the event log is writable (read from status)."""
+    log = status.get("event_log") or {}
+    checks = {
+        "inputs_fresh": bool(status.get("inputs_fresh", False)),
+        "model_loaded": bool(status.get("model_loaded", False)),
+        "log_writable": bool(log.get("writable", False)),
+    }
+    reasons = [name for name, ok in checks.items() if not ok]
+    return schemas.ReadyOut(ready=not reasons, checks=checks, reasons=reasons)

@@ -1,0 +1,59 @@
+"""What the API needs from the running supervisor, written down so the API can be built and tested alone.
+
+The API only reads snapshots and calls these methods; the supervisor guarantees they are thread-safe and
+cheap (a copy under a lock), so a slow HTTP client can never hold up the control path.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterator, Optional, Protocol, runtime_checkable
+
+from supervisor.config import Config
+
+
+@runtime_checkable
+class EventStore(Protocol):
+    """The durable event log (supervisor.events.EventLog) as the API reads it."""
+
+    def query(
+        self, *, since_s: Optional[float] = None, until_s: Optional[float] = None, kind: Optional[str] = None,
+        horizon_s: Optional[float] = None, class_name: Optional[str] = None, track_id: Optional[int] = None,
+        after_id: Optional[int] = None, limit: int = 100,
+    ) -> list[dict]:
+        """Events in ascending id order, without their snapshot; ``after_id`` is the cursor."""
+
+    def get(self, event_id: int) -> Optional[dict]:
+        """One event with its ``snapshot`` and ``detail``, or None."""
+
+    def summary(
+        self, *, since_s: Optional[float] = None, until_s: Optional[float] = None,
+        class_name: Optional[str] = None, track_id: Optional[int] = None,
+    ) -> list[dict]:
+        """DeepSpatial Table II: one row per horizon."""
+
+    def export(self, fmt: str, **filters: Any) -> Iterator[str]:
+        """The filtered events as CSV or JSON text, chunk by chunk."""
+
+    def health(self) -> dict:
+        """{"writable", "queue_depth", "queue_size", "dropped", "written", "last_error"}."""
+
+
+@runtime_checkable
+class SupervisorHandle(Protocol):
+    """The running supervisor service (supervisor.service) as the API sees it."""
+
+    events: EventStore
+
+    def status(self) -> dict:
+        """State, decision, input ages and rates, egomotion, timings: a JSON-ready snapshot."""
+
+    def tracks(self) -> list[dict]:
+        """The current tracks with their predictions, JSON-ready."""
+
+    def config(self) -> Config:
+        """The configuration in force."""
+
+    def apply_config(self, patch: dict) -> Config:
+        """Deep-merge ``patch``, validate, apply atomically; ConfigError (nothing changed) when rejected."""
+
+    def reset(self) -> bool:
+        """Clear a latched fault; True when there was one to clear."""
