@@ -14,6 +14,7 @@ from __future__ import annotations
 import bisect
 import enum
 import math
+import threading
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Optional
@@ -102,10 +103,11 @@ class OdomStatus(str, enum.Enum):
     DUPLICATE = "duplicate"    # same stamp as the newest sample; ignored
     BACKWARDS = "backwards"    # older than the newest sample (bag loop, clock reset): history restarted
     JUMP = "jump"              # moved further than any robot can (relocalisation, odom reset): restarted
+    GAP = "gap"                # silent for longer than the history (driver restart): restarted
 
     @property
     def reset_needed(self) -> bool:
-        return self in (OdomStatus.BACKWARDS, OdomStatus.JUMP)
+        return self in (OdomStatus.BACKWARDS, OdomStatus.JUMP, OdomStatus.GAP)
 
 
 class Egomotion:
@@ -115,8 +117,10 @@ class Egomotion:
     drops (or defers) that image rather than use a wrong pose. The history spans at most ``history_s``
     behind the newest sample. A step between consecutive samples longer than
     ``max_jump_m + max_speed_mps * dt`` (or turning more than ``max_jump_rad + max_yaw_rate_radps * dt``)
-    is a jump; a jump or a stamp going backwards restarts the history from that sample and is reported
+    is a jump; a jump, a stamp going backwards or a silence longer than ``history_s`` restarts the
+    history from that sample and is reported
     through the returned ``OdomStatus`` (``.reset_needed``), so the owner resets its tracker.
+    Safe to feed from an odometry callback while an image callback reads it (one internal lock).
     """
 
     def __init__(self, extrinsic: Optional[CameraExtrinsic] = None, history_s: float = 2.0,
@@ -138,6 +142,7 @@ class Egomotion:
         self.max_yaw_rate_radps = float(max_yaw_rate_radps)
         self._stamps: list[float] = []
         self._samples: list[OdomSample] = []
+        self._lock = threading.Lock()
 
     # --- feeding ------------------------------------------------------------------------------------
 
@@ -146,6 +151,10 @@ class Egomotion:
         for name in ("stamp_s", "x", "y", "yaw", "v_mps", "w_radps"):
             if not math.isfinite(getattr(sample, name)):
                 raise ValueError(f"odometry sample: {name} is not finite ({getattr(sample, name)!r})")
+        with self._lock:
+            return self._add(sample)
+
+    def _add(self, sample: OdomSample) -> OdomStatus:
         if not self._samples:
             self._append(sample)
             return OdomStatus.FIRST
@@ -156,6 +165,9 @@ class Egomotion:
         if dt < 0.0:
             self._restart(sample)
             return OdomStatus.BACKWARDS
+        if dt > self.history_s:
+            self._restart(sample)
+            return OdomStatus.GAP
         step_m = math.hypot(sample.x - last.x, sample.y - last.y)
         turn_rad = abs(wrap_angle(sample.yaw - last.yaw))
         if step_m > self.max_jump_m + self.max_speed_mps * dt or \
@@ -166,11 +178,13 @@ class Egomotion:
         return OdomStatus.OK
 
     def clear(self) -> None:
-        self._stamps.clear()
-        self._samples.clear()
+        with self._lock:
+            self._stamps.clear()
+            self._samples.clear()
 
     def _restart(self, sample: OdomSample) -> None:
-        self.clear()
+        self._stamps.clear()
+        self._samples.clear()
         self._append(sample)
 
     def _append(self, sample: OdomSample) -> None:
@@ -190,22 +204,26 @@ class Egomotion:
     @property
     def span_s(self) -> Optional[tuple[float, float]]:
         """(oldest, newest) stamp held, or None when empty."""
-        return (self._stamps[0], self._stamps[-1]) if self._stamps else None
+        with self._lock:
+            return (self._stamps[0], self._stamps[-1]) if self._stamps else None
 
     @property
     def latest(self) -> Optional[RobotState]:
         """The newest sample as a RobotState, or None before the first sample."""
-        return _state(self._samples[-1], self._samples[-1].stamp_s) if self._samples else None
+        with self._lock:
+            return _state(self._samples[-1], self._samples[-1].stamp_s) if self._samples else None
 
     @property
     def lvs_mps(self) -> Optional[float]:
         """Latest linear velocity of the sensor/base (the papers' LVS), None before any odometry."""
-        return self._samples[-1].v_mps if self._samples else None
+        latest = self.latest
+        return None if latest is None else latest.v_mps
 
     @property
     def avs_radps(self) -> Optional[float]:
         """Latest angular velocity (the papers' AVS), None before any odometry."""
-        return self._samples[-1].w_radps if self._samples else None
+        latest = self.latest
+        return None if latest is None else latest.w_radps
 
     def pose_at(self, stamp_s: float) -> Optional[RobotState]:
         """Base pose at ``stamp_s`` by linear interpolation (yaw along the shorter arc), or None.
@@ -216,6 +234,10 @@ class Egomotion:
         """
         if not math.isfinite(stamp_s):
             raise ValueError(f"pose_at: stamp is not finite ({stamp_s!r})")
+        with self._lock:
+            return self._pose_at(stamp_s)
+
+    def _pose_at(self, stamp_s: float) -> Optional[RobotState]:
         if not self._stamps or stamp_s < self._stamps[0]:
             return None
         if stamp_s >= self._stamps[-1]:

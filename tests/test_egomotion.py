@@ -9,6 +9,7 @@ from dataclasses import astuple
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from perception.egomotion import CameraExtrinsic, Egomotion, OdomStatus, base_to_odom, rotation_rpy
 from perception.types import OdomSample, RobotState
@@ -76,15 +77,16 @@ def test_lvs_avs_are_latest_speeds():
     (OdomSample(1.02, 0.0, 0.0, 1.5), OdomStatus.JUMP),         # yaw flip
     (OdomSample(0.5, 0.0, 0.0, 0.0), OdomStatus.BACKWARDS),     # clock went back
     (OdomSample(1.0, 0.0, 0.0, 0.0), OdomStatus.DUPLICATE),
-    (OdomSample(11.0, 3.0, 0.0, 2.0), OdomStatus.OK),           # a 10 s gap may cover 3 m
+    (OdomSample(2.5, 3.0, 0.0, 2.0), OdomStatus.OK),            # a 1.5 s gap may cover 3 m
+    (OdomSample(3.5, 0.0, 0.0, 0.0), OdomStatus.GAP),           # silent longer than the 2 s history
 ])
-def test_jump_and_backwards_are_reported(nxt, status):
-    ego = _ego()
+def test_jump_backwards_and_gap_are_reported(nxt, status):
+    ego = _ego(history_s=2.0)
     ego.add(OdomSample(0.98, 0.0, 0.0, 0.0))
     ego.add(OdomSample(1.0, 0.0, 0.0, 0.0))
     got = ego.add(nxt)
     assert got is status
-    assert got.reset_needed is (status in (OdomStatus.JUMP, OdomStatus.BACKWARDS))
+    assert got.reset_needed is (status in (OdomStatus.JUMP, OdomStatus.BACKWARDS, OdomStatus.GAP))
     if got.reset_needed:
         # the history restarts at the new sample: nothing before it is interpolated across the jump
         assert len(ego) == 1 and ego.pose_at(0.99) is None
@@ -203,3 +205,30 @@ def test_static_object_reads_still_while_robot_drives_and_turns(seed):
     # the test can fail: the "latest pose" reading of the same frames breaks the bound
     assert naive.max() > 0.1 and naive.max() > 4 * good.max()
     assert np.abs(np.asarray(latest) - world).max() > 0.03
+
+
+# --- properties -----------------------------------------------------------------------------------------
+
+_steps = st.lists(st.tuples(st.floats(0.005, 0.05), st.floats(-0.05, 0.05), st.floats(-0.05, 0.05),
+                            st.floats(-0.2, 0.2)), min_size=2, max_size=40)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_steps, st.floats(-math.pi, math.pi), st.floats(0.0, 1.0))
+def test_interpolation_stays_between_neighbours(steps, yaw0, frac):
+    ego, t, x, y, yaw = Egomotion(), 100.0, 0.0, 0.0, yaw0
+    samples = [OdomSample(t, x, y, yaw)]
+    ego.add(samples[0])
+    for dt, dx, dy, dyaw in steps:
+        t, x, y, yaw = t + dt, x + dx, y + dy, yaw + dyaw
+        samples.append(OdomSample(t, x, y, yaw))
+        assert ego.add(samples[-1]) is OdomStatus.OK
+    for a, b in zip(samples, samples[1:]):
+        assert ego.pose_at(a.stamp_s).x == pytest.approx(a.x)
+        p = ego.pose_at(a.stamp_s + frac * (b.stamp_s - a.stamp_s))
+        assert min(a.x, b.x) - 1e-9 <= p.x <= max(a.x, b.x) + 1e-9
+        assert min(a.y, b.y) - 1e-9 <= p.y <= max(a.y, b.y) + 1e-9
+        # yaw lies on the short arc from a to b
+        assert abs(math.remainder(p.yaw - a.yaw, 2 * math.pi)) <= abs(b.yaw - a.yaw) + 1e-9
+    assert ego.pose_at(samples[0].stamp_s - 1e-6) is None
+    assert ego.pose_at(samples[-1].stamp_s + 0.01) is None
