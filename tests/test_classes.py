@@ -29,10 +29,10 @@ def test_default_table(name, dynamic, alive):
 
 
 def test_perception_table_matches_config_defaults():
-    # The supervisor's config defaults and perception's copy of Table I must not drift apart.
-    assert list(TABLE_I_DYNAMIC) == config.TABLE_I_DYNAMIC
-    assert list(TABLE_I_ALIVE) == config.TABLE_I_ALIVE
+    # The config's defaults are the papers' Table I as defined here.
     cfg = config.ClassesConfig()
+    assert cfg.dynamic == list(TABLE_I_DYNAMIC) and len(TABLE_I_DYNAMIC) == 26
+    assert cfg.alive == list(TABLE_I_ALIVE) and len(TABLE_I_ALIVE) == 11
     t = ClassTable(cfg.dynamic, cfg.alive)
     assert all(t.is_dynamic(n) for n in TABLE_I_DYNAMIC)
     assert all(t.is_alive(n) for n in TABLE_I_ALIVE)
