@@ -68,7 +68,8 @@ tracker:
     max_hist_diff: 30
     max_gap_s: 0.6
   kalman:
-    accel_noise_mps2: 1.0
+    motion_model: cv
+    accel_noise_mps2: 2.0
     jerk_noise_mps3: 1.0
     accel_damping_s: 1.0
     measurement_sigma_m: 0.05
@@ -83,6 +84,7 @@ prediction:
   kind: damped
   horizons_s: [1.0, 3.0, 5.0]
   accel_time_constant_s: 0.5
+  velocity_time_constant_s: 30.0
   max_accel_mps2: 1.5
   max_speed_mps: 3.0
   speed_sigma_mps: 0.25

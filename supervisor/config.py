@@ -76,9 +76,14 @@ class PaperTrackerConfig(_Model):
 
 
 class KalmanTrackerConfig(_Model):
-    """Kalman filter per track (constant acceleration, damped) with global gated assignment."""
+    """Kalman filter per track with global gated assignment (perception.tracking.KalmanParams).
 
-    accel_noise_mps2: float = Field(1.0, gt=0.0, le=100.0)
+    motion_model cv (white acceleration ``accel_noise_mps2``; measured best on UCY) or singer (damped
+    constant acceleration, white jerk ``jerk_noise_mps3``, time constant ``accel_damping_s``).
+    """
+
+    motion_model: Literal["cv", "singer"] = "cv"
+    accel_noise_mps2: float = Field(2.0, gt=0.0, le=100.0)
     jerk_noise_mps3: float = Field(1.0, gt=0.0, le=1000.0)
     accel_damping_s: float = Field(1.0, gt=0.0, le=100.0)
     measurement_sigma_m: float = Field(0.05, gt=0.0, le=5.0)
@@ -101,6 +106,7 @@ class PredictionConfig(_Model):
     kind: Literal["damped", "cv", "paper"] = "damped"
     horizons_s: list[float] = Field(default_factory=lambda: [1.0, 3.0, 5.0])
     accel_time_constant_s: float = Field(0.5, gt=0.0, le=100.0)
+    velocity_time_constant_s: float = Field(30.0, gt=0.0, le=1.0e6)
     max_accel_mps2: float = Field(1.5, ge=0.0, le=100.0)
     max_speed_mps: float = Field(3.0, gt=0.0, le=100.0)
     speed_sigma_mps: float = Field(0.25, ge=0.0, le=10.0)

@@ -1,0 +1,127 @@
+"""Collision prediction (SPEC 3.4): robot future pose, per-horizon distance test, closest point of approach.
+
+The papers move the sensor along its linear speed only; we integrate a unicycle with the current (v, w)
+exactly (an arc; a straight line when w ~ 0), so a turning robot is handled. A collision at horizon T is a
+predicted centre-to-centre distance below the track's threshold (thresholds include the robot radius):
+a per-class override, else the alive margin for alive objects, else the default. The closest point of
+approach is searched over [0, max horizon] on a fine grid with an exact minimum inside every segment
+(relative motion linear between samples), so a crossing between 1 s and 3 s is not missed.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from perception.classes import class_key
+from perception.types import Forecast, Prediction, RobotState, Track, TrackState
+
+
+@dataclass(frozen=True)
+class CollisionParams:
+    """Mirrors ``supervisor.config.CollisionConfig`` plus the CPA grid step."""
+
+    threshold_m: float = 0.5
+    alive_threshold_m: float = 0.7
+    class_thresholds_m: Mapping[str, float] = field(default_factory=dict)
+    cpa_step_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("threshold_m", "alive_threshold_m", "cpa_step_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
+        for k, v in self.class_thresholds_m.items():
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"class_thresholds_m[{k!r}]: expected > 0, got {v!r}")
+        object.__setattr__(self, "_by_key", {class_key(k): float(v) for k, v in self.class_thresholds_m.items()})
+
+    def threshold_for(self, class_name: str, alive: bool) -> float:
+        by_key = self._by_key  # type: ignore[attr-defined]
+        t = by_key.get(class_key(class_name)) if by_key else None
+        if t is not None:
+            return t
+        return self.alive_threshold_m if alive else self.threshold_m
+
+
+def robot_path(robot: RobotState, times_s) -> np.ndarray:
+    """Robot positions (k, 2) in odom at ``times_s`` from its pose, unicycle with constant (v, w)."""
+    T = np.asarray(times_s, dtype=float)
+    v, w, th = robot.v_mps, robot.w_radps, robot.yaw
+    if abs(w) < 1e-6:
+        # w -> 0: straight line along the heading
+        dx, dy = v * T * math.cos(th), v * T * math.sin(th)
+    else:
+        # exact arc: x = x0 + v/w (sin(th + w T) - sin th),  y = y0 - v/w (cos(th + w T) - cos th)
+        r = v / w
+        dx = r * (np.sin(th + w * T) - math.sin(th))
+        dy = -r * (np.cos(th + w * T) - math.cos(th))
+    return np.stack([robot.x + dx, robot.y + dy], axis=-1)
+
+
+def closest_approach(rel: np.ndarray, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact minimum of |r(t)| for a relative path (n, k, 2) piecewise linear between ``times_s`` (k,).
+
+    Returns (time of closest approach (n,), distance (n,)).
+    """
+    n, k = rel.shape[0], rel.shape[1]
+    if k == 1:
+        return np.full(n, times_s[0]), np.hypot(rel[:, 0, 0], rel[:, 0, 1])
+    r0, d = rel[:, :-1, :], np.diff(rel, axis=1)                         # (n, k-1, 2)
+    dd = (d * d).sum(axis=2)
+    # s* = clip(-(r0 . d) / (d . d), 0, 1): minimiser of |r0 + s d| on the segment
+    s = np.clip(-(r0 * d).sum(axis=2) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    closest = r0 + s[..., None] * d
+    dist = np.hypot(closest[..., 0], closest[..., 1])                    # (n, k-1)
+    j = np.argmin(dist, axis=1)
+    rows = np.arange(n)
+    t = times_s[j] + s[rows, j] * np.diff(times_s)[j]
+    return t, dist[rows, j]
+
+
+class Forecaster:
+    """Tracks + robot state -> one ``Forecast`` per dynamic, non-tentative track."""
+
+    def __init__(self, predictor, horizons_s: Sequence[float] = (1.0, 3.0, 5.0),
+                 params: CollisionParams = CollisionParams(), include_tentative: bool = False) -> None:
+        hs = sorted(set(float(h) for h in horizons_s))
+        if not hs or any((not math.isfinite(h)) or h < 0 for h in hs):
+            raise ValueError(f"horizons must be finite and >= 0 s, got {list(horizons_s)!r}")
+        self.predictor = predictor
+        self.horizons_s = tuple(hs)
+        self.params = params
+        self.include_tentative = include_tentative
+        t_max = hs[-1]
+        n_steps = max(1, int(math.ceil(t_max / params.cpa_step_s - 1e-9)))
+        grid = np.linspace(0.0, t_max, n_steps + 1)
+        self._times = np.unique(np.concatenate([grid, hs]))              # CPA grid with the horizons in it
+        self._h_idx = np.searchsorted(self._times, hs)
+
+    def forecast(self, tracks: Sequence[Track], robot: RobotState, stamp_s: float) -> list[Forecast]:
+        """Forecasts at ``stamp_s`` (the tracks' frame stamp); the robot is propagated to it from its stamp."""
+        chosen = [t for t in tracks if t.dynamic and (self.include_tentative or t.state is not TrackState.TENTATIVE)]
+        if not chosen:
+            return []
+        T = self._times
+        obj, sigma = self.predictor.predict_many(chosen, T)                 # (n, k, 2), (n, k)
+        rob = robot_path(robot, T + (stamp_s - robot.stamp_s))             # (k, 2)
+        rel = obj - rob[None, :, :]
+        dist = np.hypot(rel[..., 0], rel[..., 1])                          # (n, k)
+        cpa_t, cpa_d = closest_approach(rel, T)
+        out = []
+        for i, tr in enumerate(chosen):
+            thr = self.params.threshold_for(tr.class_name, tr.alive)
+            preds = tuple(
+                Prediction(
+                    track_id=tr.id, horizon_s=h, position=(float(obj[i, j, 0]), float(obj[i, j, 1])),
+                    sigma_m=float(sigma[i, j]), robot_position=(float(rob[j, 0]), float(rob[j, 1])),
+                    distance_m=float(dist[i, j]), collision=bool(dist[i, j] < thr),
+                )
+                for h, j in zip(self.horizons_s, self._h_idx)
+            )
+            out.append(Forecast(track_id=tr.id, predictions=preds, cpa_time_s=float(cpa_t[i]),
+                                cpa_distance_m=float(cpa_d[i]), cpa_collision=bool(cpa_d[i] < thr),
+                                threshold_m=thr))
+        return out

@@ -1,0 +1,239 @@
+"""Trajectory prediction on real pedestrians (SPEC 9.1): ``deepspatial eval-trajectories``.
+
+Input: ``frame ped_id x y`` rows (UCY/ETH form), time = frame / frame_rate, the file's ground plane as
+the odom frame (the robot does not matter here). A sample is (pedestrian p, annotation k) with at least
+``history`` annotations of p up to k and p's last annotation at or after t_k + max(horizons); every
+method is scored on the same samples. Ground truth at t_k + h is linear interpolation of p's annotations.
+
+Methods: ``cv`` (velocity of the last two annotations), ``ca`` (constant acceleration through the last
+three), ``paper`` (the papers' tracker + eq. 9 with the eq. 10 fix), ``default`` (Kalman tracker +
+damped predictor) and ``kalman_cv`` (Kalman tracker, constant-velocity prediction). Association
+``oracle``: one tracker per pedestrian (prediction alone); ``tracker``: all tokens of a frame into one
+tracker, each sample scored with the track its latest token was assigned to, no confirmed track = missed,
+identity switches counted (a pedestrian's confirmed track id changing).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from perception.pipeline import PipelineParams
+from perception.types import Box, Token, Track, TrackState
+
+#: method -> (tracker kind, predictor kind); None = straight from the annotations.
+METHODS: dict[str, Optional[tuple[str, str]]] = {
+    "cv": None,
+    "ca": None,
+    "paper": ("paper", "paper"),
+    "default": ("kalman", "damped"),
+    "kalman_cv": ("kalman", "cv"),
+}
+ASSOCIATIONS = ("oracle", "tracker")
+_BOX = Box(0.0, 0.0, 0.0, 0.0)
+
+
+def load_trajectories(path: str | Path) -> np.ndarray:
+    """Rows (frame, ped_id, x, y) as an (N, 4) float array; a clear error on a malformed file."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such trajectory file")
+    rows = []
+    with p.open() as f:
+        for n, line in enumerate(f, 1):
+            parts = line.split()
+            if not parts:
+                continue
+            if len(parts) != 4:
+                raise ValueError(f"{p}:{n}: expected 4 columns 'frame ped_id x y', got {len(parts)}")
+            try:
+                rows.append([float(v) for v in parts])
+            except ValueError:
+                raise ValueError(f"{p}:{n}: not a number in {line.strip()!r}") from None
+    data = np.array(rows, dtype=float).reshape(-1, 4)
+    if data.size == 0:
+        raise ValueError(f"{p}: no annotations")
+    if not np.all(np.isfinite(data)):
+        raise ValueError(f"{p}: non-finite values")
+    return data
+
+
+class _Ped:
+    """One pedestrian's annotations in time order."""
+
+    __slots__ = ("id", "t", "xy")
+
+    def __init__(self, pid: float, t: np.ndarray, xy: np.ndarray) -> None:
+        self.id, self.t, self.xy = pid, t, xy
+
+
+def _pedestrians(data: np.ndarray, frame_rate: float) -> list[_Ped]:
+    peds = []
+    for pid in np.unique(data[:, 1]):
+        rows = data[data[:, 1] == pid]
+        rows = rows[np.argsort(rows[:, 0], kind="stable")]
+        t = rows[:, 0] / frame_rate
+        if np.any(np.diff(t) <= 0):
+            raise ValueError(f"pedestrian {pid:g}: two annotations at the same frame")
+        peds.append(_Ped(pid, t, rows[:, 2:4]))
+    return peds
+
+
+def _samples(peds: list[_Ped], history: int, h_max: float) -> list[tuple[int, int]]:
+    """(pedestrian index, annotation index) pairs that qualify as samples."""
+    out = []
+    for i, p in enumerate(peds):
+        ks = np.nonzero((np.arange(p.t.size) >= history - 1) & (p.t[-1] >= p.t + h_max - 1e-9))[0]
+        out.extend((i, int(k)) for k in ks)
+    return out
+
+
+def _ground_truth(peds: list[_Ped], samples, H: np.ndarray) -> np.ndarray:
+    gt = np.empty((len(samples), H.size, 2))
+    for s, (i, k) in enumerate(samples):
+        p = peds[i]
+        tq = p.t[k] + H
+        gt[s, :, 0] = np.interp(tq, p.t, p.xy[:, 0])
+        gt[s, :, 1] = np.interp(tq, p.t, p.xy[:, 1])
+    return gt
+
+
+def _raw_predictions(method: str, peds: list[_Ped], samples, H: np.ndarray) -> np.ndarray:
+    """cv / ca straight from the annotations, vectorised over samples."""
+    i = np.array([s[0] for s in samples])
+    k = np.array([s[1] for s in samples])
+    t = np.stack([np.array([peds[a].t[b - j] for a, b in zip(i, k)]) for j in range(3 if method == "ca" else 2)])
+    x = np.stack([np.array([peds[a].xy[b - j] for a, b in zip(i, k)]) for j in range(t.shape[0])])
+    v = (x[0] - x[1]) / (t[0] - t[1])[:, None]
+    pred = x[0][:, None, :] + v[:, None, :] * H[None, :, None]
+    if method == "ca":
+        v_prev = (x[1] - x[2]) / (t[1] - t[2])[:, None]
+        a = (v - v_prev) / (0.5 * (t[0] - t[2]))[:, None]
+        pred = pred + 0.5 * a[:, None, :] * (H ** 2)[None, :, None]
+    return pred
+
+
+def _token(x: float, y: float, t: float) -> Token:
+    return Token(class_name="person", score=1.0, box=_BOX, stamp_s=t, position=(float(x), float(y), 0.0))
+
+
+def _oracle_tracks(peds: list[_Ped], samples, params: PipelineParams, kind: str) -> list[Track]:
+    """One tracker per pedestrian; the track its token k went to, whatever its state."""
+    wanted: dict[int, set[int]] = {}
+    for i, k in samples:
+        wanted.setdefault(i, set()).add(k)
+    found: dict[tuple[int, int], Track] = {}
+    for i, ks in wanted.items():
+        p = peds[i]
+        tracker = params.make_tracker(kind=kind)
+        last = max(ks)
+        for k in range(last + 1):
+            tracks = tracker.update([_token(p.xy[k, 0], p.xy[k, 1], p.t[k])], float(p.t[k]))
+            if k in ks:
+                tid = tracker.assignment[0]
+                found[(i, k)] = next(tr for tr in tracks if tr.id == tid)
+    return [found[s] for s in samples]
+
+
+def _tracker_tracks(data: np.ndarray, frame_rate: float, peds: list[_Ped], samples, params: PipelineParams,
+                    kind: str) -> tuple[list[Optional[Track]], int]:
+    """All tokens of a frame into one tracker: the confirmed track per sample (None = missed), id switches."""
+    wanted = {(peds[i].id, round(float(peds[i].t[k]), 9)): n for n, (i, k) in enumerate(samples)}
+    out: list[Optional[Track]] = [None] * len(samples)
+    last_id: dict[float, int] = {}
+    switches = 0
+    tracker = params.make_tracker(kind=kind)
+    order = np.argsort(data[:, 0], kind="stable")
+    rows = data[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(rows[:, 0]) != 0])
+    ends = np.r_[starts[1:], len(rows)]
+    for a, b in zip(starts, ends):
+        t = float(rows[a, 0] / frame_rate)
+        frame = rows[a:b]
+        tracks = tracker.update([_token(r[2], r[3], t) for r in frame], t)
+        by_id = {tr.id: tr for tr in tracks}
+        for r, tid in zip(frame, tracker.assignment):
+            tr = by_id.get(tid)
+            confirmed = tr is not None and tr.state is TrackState.CONFIRMED
+            pid = r[1]
+            if confirmed:
+                if pid in last_id and last_id[pid] != tid:
+                    switches += 1
+                last_id[pid] = tid
+            n = wanted.get((pid, round(t, 9)))
+            if n is not None and confirmed:
+                out[n] = tr
+    return out, switches
+
+
+def _stats(err: np.ndarray, H: np.ndarray) -> dict:
+    out = {}
+    for j, h in enumerate(H):
+        e = err[:, j]
+        out[f"{h:g}"] = {"mean_m": float(np.mean(e)) if e.size else None,
+                         "median_m": float(np.median(e)) if e.size else None}
+    return out
+
+
+def evaluate(data: np.ndarray, frame_rate: float, method: str = "default", association: str = "oracle",
+             history: int = 8, horizons: Sequence[float] = (1.0, 3.0, 5.0),
+             params: Optional[PipelineParams] = None) -> dict:
+    """Score one method on annotation rows (N, 4); see the module docstring for the protocol."""
+    if not (isinstance(frame_rate, (int, float)) and math.isfinite(frame_rate) and frame_rate > 0):
+        raise ValueError(f"frame_rate must be a positive number, got {frame_rate!r}")
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {sorted(METHODS)}")
+    if association not in ASSOCIATIONS:
+        raise ValueError(f"unknown association {association!r}; expected one of {list(ASSOCIATIONS)}")
+    if not isinstance(history, int) or history < 3:
+        raise ValueError(f"history must be an integer >= 3 (ca needs three points), got {history!r}")
+    H = np.array(sorted(set(float(h) for h in horizons)))
+    if H.size == 0 or not np.all(np.isfinite(H)) or np.any(H <= 0):
+        raise ValueError(f"horizons must be finite and > 0 s, got {list(horizons)!r}")
+    if METHODS[method] is None and association != "oracle":
+        raise ValueError(f"method {method!r} reads the annotations directly: association must be 'oracle'")
+    params = params if params is not None else PipelineParams()
+    if not isinstance(params, PipelineParams):
+        raise TypeError("params must be a perception.pipeline.PipelineParams "
+                        "(supervisor.perception_factory.pipeline_params(config) makes one)")
+
+    peds = _pedestrians(data, frame_rate)
+    samples = _samples(peds, history, float(H[-1]))
+    result = {"method": method, "association": association, "frame_rate": frame_rate, "history": history,
+              "horizons_s": H.tolist(), "samples": len(samples)}
+    if not samples:
+        result.update(scored=0, horizons={f"{h:g}": {"mean_m": None, "median_m": None} for h in H})
+        if association == "tracker":
+            result.update(missed=0, id_switches=0)
+        return result
+    gt = _ground_truth(peds, samples, H)
+    if METHODS[method] is None:
+        pred = _raw_predictions(method, peds, samples, H)
+        keep = np.ones(len(samples), dtype=bool)
+    else:
+        kind, predictor_kind = METHODS[method]
+        predictor = params.make_predictor(predictor_kind)
+        if association == "oracle":
+            tracks: list[Optional[Track]] = list(_oracle_tracks(peds, samples, params, kind))
+            switches = None
+        else:
+            tracks, switches = _tracker_tracks(data, frame_rate, peds, samples, params, kind)
+        keep = np.array([t is not None for t in tracks])
+        pred = np.zeros_like(gt)
+        if keep.any():
+            pred[keep], _ = predictor.predict_many([t for t in tracks if t is not None], H)
+        if switches is not None:
+            result.update(missed=int((~keep).sum()), id_switches=int(switches))
+    err = np.hypot(*(pred[keep] - gt[keep]).transpose(2, 0, 1))
+    result.update(scored=int(keep.sum()), horizons=_stats(err, H))
+    return result
+
+
+def evaluate_file(path: str | Path, frame_rate: float, method: str = "default", association: str = "oracle",
+                  history: int = 8, horizons: Sequence[float] = (1.0, 3.0, 5.0),
+                  config: Optional[PipelineParams] = None) -> dict:
+    """``evaluate`` on a file; ``config`` is the perception parameters (None: the defaults)."""
+    result = evaluate(load_trajectories(path), frame_rate, method, association, history, horizons, config)
+    return {"file": Path(path).name, **result}

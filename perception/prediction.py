@@ -1,0 +1,142 @@
+"""Where a track will be ``T`` seconds from now (SPEC 3.4): predictors behind the ``Predictor`` protocol.
+
+- ``cv``: constant velocity, P(T) = P + v T.
+- ``paper``: DeepSpatial eq. 9, d(T) = s T + a T^2 / 2 (speed s and acceleration a along the heading D),
+  with the eq. 10 fix P(T) = P + d(T) [cos D, sin D] (the printed form puts d where the angle belongs).
+  Kept literal: a negative acceleration can make d(T) negative (the object "walks back"); that is a finding.
+- ``damped`` (default): the filter's velocity and acceleration, the acceleration capped at ``max_accel_mps2``
+  and decaying with ``accel_time_constant_s``, the velocity itself relaxing with
+  ``velocity_time_constant_s`` (people slow, stop and turn: on real pedestrians the straight-line
+  extrapolation overshoots at 3-5 s), the speed capped at ``max_speed_mps``.
+
+Every predictor gives a 1-sigma uncertainty growing with the horizon:
+sigma(T) = sqrt(tr(P_pos) / 2 + (speed_sigma_mps T)^2). ``predict_many`` is the vectorised form
+(tracks x times) the forecaster uses; ``predict`` is the protocol's one-point form.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from perception.types import Track, Vec2
+
+
+@dataclass(frozen=True)
+class PredictorParams:
+    """Mirrors ``supervisor.config.PredictionConfig`` (horizons live with the forecaster)."""
+
+    accel_time_constant_s: float = 0.5
+    velocity_time_constant_s: float = 30.0
+    max_accel_mps2: float = 1.5
+    max_speed_mps: float = 3.0
+    speed_sigma_mps: float = 0.25
+
+    def __post_init__(self) -> None:
+        for name in ("accel_time_constant_s", "velocity_time_constant_s", "max_speed_mps"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0 and not math.isnan(v)):
+                raise ValueError(f"{name}: expected a number > 0, got {v!r}")
+        for name in ("max_accel_mps2", "speed_sigma_mps"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {v!r}")
+
+
+def track_arrays(tracks: Sequence[Track]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, velocities, acceleration vectors (n, 2) and position variances tr(P)/2 (n,)."""
+    n = len(tracks)
+    a = np.empty((n, 6))
+    var = np.empty(n)
+    for i, t in enumerate(tracks):
+        a[i] = (*t.position, *t.velocity, *t.accel)
+        var[i] = 0.5 * (t.covariance[0] + t.covariance[3])
+    return a[:, 0:2], a[:, 2:4], a[:, 4:6], np.maximum(var, 0.0)
+
+
+def _as_times(times_s) -> np.ndarray:
+    T = np.atleast_1d(np.asarray(times_s, dtype=float))
+    if T.ndim != 1 or not np.all(np.isfinite(T)) or np.any(T < 0):
+        raise ValueError(f"times must be finite and >= 0 s, got {times_s!r}")
+    return T
+
+
+class _Base:
+    """Shared protocol glue: ``predict`` is ``predict_many`` for one track and one time."""
+
+    def __init__(self, params: PredictorParams = PredictorParams()) -> None:
+        self.params = params
+
+    def predict(self, track: Track, horizon_s: float) -> tuple[Vec2, float]:
+        pos, sigma = self.predict_many([track], [horizon_s])
+        return (float(pos[0, 0, 0]), float(pos[0, 0, 1])), float(sigma[0, 0])
+
+    def predict_many(self, tracks: Sequence[Track], times_s) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, k, 2) and 1-sigma uncertainties (n, k) of n tracks at k times from now."""
+        T = _as_times(times_s)
+        if not tracks:
+            return np.zeros((0, T.size, 2)), np.zeros((0, T.size))
+        P, V, A, var = track_arrays(tracks)
+        disp = self._displacement(V, A, T)                              # (n, k, 2)
+        sigma = np.sqrt(var[:, None] + (self.params.speed_sigma_mps * T[None, :]) ** 2)
+        return P[:, None, :] + disp, sigma
+
+    def _displacement(self, V: np.ndarray, A: np.ndarray, T: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class CvPredictor(_Base):
+    """Constant velocity: P(T) = P + v T."""
+
+    def _displacement(self, V, A, T):
+        return V[:, None, :] * T[None, :, None]
+
+
+class PaperPredictor(_Base):
+    """DeepSpatial eq. 9 along the heading, with the eq. 10 fix; literal (no cap, no damping)."""
+
+    def _displacement(self, V, A, T):
+        s = np.hypot(V[:, 0], V[:, 1])                                  # LV_t
+        D = np.arctan2(V[:, 1], V[:, 0])                                # D_t
+        safe = np.where(s > 1e-12, s, 1.0)
+        a = np.where(s > 1e-12, (A * V).sum(axis=1) / safe, 0.0)        # ACC_t along the heading
+        # eq. 9: Ob_d = LV_t T + ACC_t T^2 / 2
+        d = s[:, None] * T[None, :] + a[:, None] * T[None, :] ** 2 / 2.0
+        # eq. 10 (fixed): P_p = P_t + Ob_d [cos D, sin D]
+        u = np.stack([np.cos(D), np.sin(D)], axis=1)
+        return d[:, :, None] * u[:, None, :]
+
+
+class DampedPredictor(_Base):
+    """Velocity relaxing with tau_v, acceleration capped and decaying with tau_a; speed capped."""
+
+    def _displacement(self, V, A, T):
+        p = self.params
+        speed = np.hypot(V[:, 0], V[:, 1])
+        V = V * np.minimum(1.0, p.max_speed_mps / np.maximum(speed, 1e-12))[:, None]
+        amag = np.hypot(A[:, 0], A[:, 1])
+        A = A * np.minimum(1.0, p.max_accel_mps2 / np.maximum(amag, 1e-12))[:, None]
+        tau_a, tau_v = p.accel_time_constant_s, p.velocity_time_constant_s
+        # integral of v0 exp(-t / tau_v): tau_v (1 - exp(-T / tau_v)); tau_v = inf -> T
+        g_v = T if math.isinf(tau_v) else tau_v * -np.expm1(-T / tau_v)
+        # double integral of a0 exp(-t / tau_a): tau_a (T - tau_a (1 - exp(-T / tau_a)))
+        g_a = tau_a * (T + tau_a * np.expm1(-T / tau_a))
+        disp = V[:, None, :] * g_v[None, :, None] + A[:, None, :] * g_a[None, :, None]
+        # the speed cap holds along the path too: never further than max_speed * T
+        dist = np.hypot(disp[..., 0], disp[..., 1])
+        limit = p.max_speed_mps * T[None, :]
+        scale = np.where(dist > limit, limit / np.maximum(dist, 1e-12), 1.0)
+        return disp * scale[..., None]
+
+
+PREDICTORS = {"cv": CvPredictor, "paper": PaperPredictor, "damped": DampedPredictor}
+
+
+def make_predictor(kind: str, params: PredictorParams = PredictorParams()):
+    """The predictor registry: ``cv``, ``paper`` or ``damped`` (default)."""
+    try:
+        return PREDICTORS[kind](params)
+    except KeyError:
+        raise ValueError(f"unknown predictor kind {kind!r}; expected one of {sorted(PREDICTORS)}") from None

@@ -1,0 +1,153 @@
+"""The papers' tracker (SPEC 3.3), kept faithful as a baseline: ``paper``.
+
+I3P Algorithm 2: every token at t against every token at t-1; a pair matches when both are dynamic, of
+the same class, |histogram peak difference| <= ``max_hist_diff`` and ``min_distance_m`` < distance <
+``max_distance_m`` (DeepSpatial's jitter floor and gate). The loop is greedy and keeps every pair, so a
+token at t-1 can be matched by two tokens at t, and a token at t matched by several at t-1; as in the
+papers' loops over ``same_token``, a later pair overwrites an earlier one for the same token at t.
+Algorithms 3-5 then difference the matched pair (the printed t-1 index ``id_(t)`` is a typo: we use the
+t-1 token of the pair): speed = distance / dt, heading = atan2(dy, dx) (I3P's +pi is a display convention,
+not used), acceleration = (speed_t - speed_t-1) / dt only when both speeds exist (are non-zero).
+
+The papers have no track identities; to return ``Track`` values we let a matched token inherit the id of
+its t-1 token (the first claimant in loop order wins, so ids stay unique within a frame) and give every
+other token a new id. A matched token is ``confirmed`` (it has a speed), an unmatched one ``tentative``.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+from perception.classes import ClassTable
+from perception.types import Token, Track, TrackState
+
+IdGenerator = Callable[[], int]
+
+
+@dataclass(frozen=True)
+class PaperParams:
+    """Gates of the papers' association (mirrors ``supervisor.config.PaperTrackerConfig``).
+
+    ``max_gap_s``: a previous frame older than this is not compared (the papers' 0.1-0.5 s frame gap).
+    """
+
+    max_distance_m: float = 0.7
+    min_distance_m: float = 0.035
+    max_hist_diff: int = 30
+    max_gap_s: float = 0.6
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_distance_m) and self.max_distance_m > 0):
+            raise ValueError(f"max_distance_m: expected > 0, got {self.max_distance_m!r}")
+        if not (math.isfinite(self.min_distance_m) and 0 <= self.min_distance_m < self.max_distance_m):
+            raise ValueError(f"min_distance_m: expected in [0, max_distance_m), got {self.min_distance_m!r}")
+        if not (isinstance(self.max_hist_diff, int) and self.max_hist_diff >= 0):
+            raise ValueError(f"max_hist_diff: expected an integer >= 0, got {self.max_hist_diff!r}")
+        if not (math.isfinite(self.max_gap_s) and self.max_gap_s > 0):
+            raise ValueError(f"max_gap_s: expected > 0, got {self.max_gap_s!r}")
+
+
+@dataclass(frozen=True)
+class _Past:
+    """What the papers keep of a token at t-1: its syntax fields."""
+
+    id: int
+    key: str
+    dynamic: bool
+    x: float
+    y: float
+    hist_peak: int
+    speed_mps: float
+    first_stamp_s: float
+    hits: int
+
+
+class PaperTracker:
+    """The papers' greedy frame-to-frame association and differencing, behind the ``Tracker`` protocol.
+
+    ``assignment[i]`` is the id given to token i in the last update (None: no position).
+    """
+
+    def __init__(self, params: PaperParams = PaperParams(), classes: Optional[ClassTable] = None,
+                 ids: Optional[IdGenerator] = None) -> None:
+        self.params = params
+        self.classes = classes if classes is not None else ClassTable()
+        self._new_id: IdGenerator = ids if ids is not None else itertools.count(1).__next__
+        self._past: list[_Past] = []
+        self._past_stamp_s: Optional[float] = None
+        self.assignment: tuple[Optional[int], ...] = ()
+
+    def reset(self) -> None:
+        self._past = []
+        self._past_stamp_s = None
+        self.assignment = ()
+
+    def update(self, tokens: Sequence[Token], stamp_s: float) -> list[Track]:
+        if not math.isfinite(stamp_s):
+            raise ValueError(f"stamp_s must be finite, got {stamp_s!r}")
+        if self._past_stamp_s is not None and stamp_s < self._past_stamp_s:
+            raise ValueError(f"stamp went backwards ({stamp_s} < {self._past_stamp_s}); call reset() first")
+        p = self.params
+        dt = None if self._past_stamp_s is None else stamp_s - self._past_stamp_s
+        past = self._past if dt is not None and 0 < dt <= p.max_gap_s else []
+
+        idx = [i for i, t in enumerate(tokens) if t.position is not None
+               and math.isfinite(t.position[0]) and math.isfinite(t.position[1])]
+        cur = [tokens[i] for i in idx]
+        keys = [self.classes.key(t.class_name) for t in cur]
+        dyn = [self.classes.is_dynamic(t.class_name) for t in cur]
+
+        # Algorithm 2: same_token = every (i, j) pair passing all four checks, in loop order.
+        same_token: list[tuple[int, int]] = []
+        for i, tok in enumerate(cur):
+            if not dyn[i]:
+                continue
+            for j, old in enumerate(past):
+                if not old.dynamic or old.key != keys[i]:
+                    continue
+                if abs(int(tok.hist_peak) - old.hist_peak) > p.max_hist_diff:
+                    continue
+                d = math.hypot(tok.position[0] - old.x, tok.position[1] - old.y)
+                if p.min_distance_m < d < p.max_distance_m:
+                    same_token.append((i, j))
+
+        # Algorithms 3-5 over the matched pairs; a later pair overwrites an earlier one for the same i.
+        match: dict[int, int] = {}
+        for i, j in same_token:
+            match[i] = j
+        tracks: list[Track] = []
+        new_past: list[_Past] = []
+        claimed: set[int] = set()
+        assigned: list[Optional[int]] = [None] * len(tokens)
+        for i, tok in enumerate(cur):
+            x, y = float(tok.position[0]), float(tok.position[1])
+            speed = accel = heading = 0.0
+            j = match.get(i)
+            if j is not None:
+                old = past[j]
+                dx, dy = x - old.x, y - old.y
+                speed = math.hypot(dx, dy) / dt                     # Algorithm 4
+                heading = math.atan2(dy, dx)                        # Algorithm 3 (without I3P's +pi)
+                if speed != 0.0 and old.speed_mps != 0.0:           # Algorithm 5
+                    accel = (speed - old.speed_mps) / dt
+            if j is not None and past[j].id not in claimed:
+                tid, first, hits = past[j].id, past[j].first_stamp_s, past[j].hits + 1
+            else:
+                tid, first, hits = self._new_id(), stamp_s, 1
+            claimed.add(tid)
+            assigned[idx[i]] = tid
+            c, s = math.cos(heading), math.sin(heading)
+            tracks.append(Track(
+                id=tid, class_name=tok.class_name, dynamic=dyn[i], alive=self.classes.is_alive(tok.class_name),
+                state=TrackState.CONFIRMED if j is not None else TrackState.TENTATIVE,
+                position=(x, y), velocity=(speed * c, speed * s), accel=(accel * c, accel * s),
+                covariance=(0.0, 0.0, 0.0, 0.0), hits=hits, misses=0, age_s=stamp_s - first,
+                last_stamp_s=stamp_s, hist_peak=int(tok.hist_peak), z_m=float(tok.position[2]),
+            ))
+            new_past.append(_Past(tid, keys[i], dyn[i], x, y, int(tok.hist_peak), speed, first, hits))
+        self._past = new_past
+        self._past_stamp_s = stamp_s
+        self.assignment = tuple(assigned)
+        return tracks
