@@ -136,23 +136,39 @@ def position_from_depth(depth: np.ndarray, rect: PixelRect, k: Intrinsics,
     rows, cols = np.nonzero(valid)
     zv = z[rows, cols]
     # X = (u - cx) Z / fx ; Y = (v - cy) Z / fy
-    xv = (cols + rect.u0 - k.cx) * zv / k.fx
-    yv = (rows + rect.v0 - k.cy) * zv / k.fy
-    pts = np.stack((xv, yv, zv), axis=1)
-    p = np.median(pts, axis=0) if params.estimator == "median" else pts.sum(axis=0) / n
-    return (float(p[0]), float(p[1]), float(p[2])), n
+    xv = (cols + (rect.u0 - k.cx)) * zv * (1.0 / k.fx)
+    yv = (rows + (rect.v0 - k.cy)) * zv * (1.0 / k.fy)
+    if params.estimator == "median":
+        mx, my, mz = np.median(np.stack((xv, yv, zv)), axis=1)   # per axis, one partition pass
+        return (float(mx), float(my), float(mz)), n
+    # mean over the valid points only (the papers' eq. 2-4 divide by the whole crop: the erratum)
+    return (float(xv.sum() / n), float(yv.sum() / n), float(zv.sum() / n)), n
+
+
+def grey_image(colour: np.ndarray, bgr: bool = False) -> np.ndarray:
+    """HxWx3 (RGB, or BGR when ``bgr``) -> HxW uint8 BT.601 luma, bit-exact with OpenCV's cvtColor.
+
+    A 2-D input is taken as grey already. uint8 goes through OpenCV's 14-bit fixed point
+    (Y = (4899 R + 9617 G + 1868 B + 2^13) >> 14); other dtypes through the float weights.
+    """
+    if colour.ndim == 2:
+        return np.clip(colour, 0, 255).astype(np.uint8) if colour.dtype != np.uint8 else colour
+    r, g, b = (colour[..., 2], colour[..., 1], colour[..., 0]) if bgr else \
+        (colour[..., 0], colour[..., 1], colour[..., 2])
+    if colour.dtype == np.uint8:
+        y = (r.astype(np.int32) * 4899 + g.astype(np.int32) * 9617 + b.astype(np.int32) * 1868 + 8192) >> 14
+        return y.astype(np.uint8)
+    y = np.rint(r.astype(np.float64) * _LUMA_RGB[0] + g * _LUMA_RGB[1] + b * _LUMA_RGB[2])
+    return np.clip(y, 0, 255).astype(np.uint8)
 
 
 def grey_histogram(colour: np.ndarray, rect: PixelRect, bins: int = 256, bgr: bool = False) -> np.ndarray:
-    """Counts of the grey levels (BT.601 luma, 0..255) of ``rect``, in ``bins`` equal bins over [0, 256)."""
-    crop = colour[rect.v0:rect.v1, rect.u0:rect.u1]
-    if crop.ndim == 3:
-        w = _LUMA_RGB[::-1] if bgr else _LUMA_RGB
-        grey = np.rint(crop[..., :3].astype(np.float64) @ w)
-    else:
-        grey = crop.astype(np.float64)
-    g = np.clip(grey, 0, 255).astype(np.intp).ravel()
-    counts = np.bincount(g, minlength=256)
+    """Counts of the grey levels (BT.601 luma, 0..255) of ``rect``, in ``bins`` equal bins over [0, 256).
+
+    ``colour`` is the colour image or, already converted, its ``grey_image``.
+    """
+    grey = grey_image(colour[rect.v0:rect.v1, rect.u0:rect.u1], bgr)
+    counts = np.bincount(grey.ravel(), minlength=256)
     if bins == 256:
         return counts
     return np.add.reduceat(counts, (np.arange(bins) * 256) // bins)
@@ -171,6 +187,14 @@ def histogram_peak_and_sum(counts: np.ndarray) -> tuple[int, float]:
     # bin i holds grey levels [floor(256 i / bins), floor(256 (i + 1) / bins))
     lo, hi = (i * 256) // bins, ((i + 1) * 256) // bins
     return (lo + hi - 1) // 2, float(counts.sum())
+
+
+def _box_area(detections: list[Detection]) -> float:
+    total = 0.0
+    for d in detections:
+        a = d.box.w * d.box.h
+        total += a if math.isfinite(a) and a > 0 else 0.0
+    return total
 
 
 def _check_images(depth: np.ndarray, colour: Optional[np.ndarray], k: Intrinsics) -> tuple[int, int]:
@@ -227,6 +251,9 @@ def tokens_for_frame(detections: Iterable[Detection], depth: np.ndarray, intrins
     if pose is not None and extrinsic is None:
         raise ValueError("tokens_for_frame: a pose needs the camera extrinsic to reach the odom frame")
     w, h = _check_images(depth, colour, intrinsics)
+    detections = list(detections)
+    if colour is not None and colour.ndim == 3 and _box_area(detections) > w * h // 2:
+        colour = grey_image(colour, params.bgr)   # boxes cover much of the image: convert it once
     tokens = []
     for det in detections:
         try:
