@@ -225,3 +225,21 @@ def test_params_take_the_config_values_and_reject_bad_ones():
                 dict(min_range_m=5.0, max_range_m=1.0), dict(depth_unit_m=0.0)):
         with pytest.raises(ValueError):
             LexicalParams(**bad)
+
+
+@pytest.mark.parametrize("bgr", [False, True])
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32])
+def test_frame_histograms_match_single_tokens(bgr, dtype):
+    """Many large boxes make tokens_for_frame convert the image to grey once; the answer is the same."""
+    rng = np.random.default_rng(5)
+    colour = rng.integers(0, 256, (H, W, 3)).astype(dtype)
+    colour[5:40, 5:60] = (250, 20, 130)
+    depth = np.full((H, W), 2.0, np.float32)
+    dets = [_det(0, 0, 64, 48), _det(5, 5, 60, 40), _det(-5, 10, 30, 60)]
+    p = LexicalParams(hist_bins=32, bgr=bgr)
+    frame = tokens_for_frame(dets, depth, K, 0.0, colour, p)
+    single = [token_from_detection(d, depth, K, 0.0, colour, p) for d in dets]
+    assert [(t.hist_peak, t.hist_sum) for t in frame] == [(t.hist_peak, t.hist_sum) for t in single]
+    # the uniform block's luma: 0.299 R + 0.587 G + 0.114 B, channel order honoured
+    r, g, b = (130, 20, 250) if bgr else (250, 20, 130)
+    assert abs(frame[1].hist_peak - (0.299 * r + 0.587 * g + 0.114 * b)) < 8   # one 8-level bin
