@@ -243,3 +243,14 @@ def test_frame_histograms_match_single_tokens(bgr, dtype):
     # the uniform block's luma: 0.299 R + 0.587 G + 0.114 B, channel order honoured
     r, g, b = (130, 20, 250) if bgr else (250, 20, 130)
     assert abs(frame[1].hist_peak - (0.299 * r + 0.587 * g + 0.114 * b)) < 8   # one 8-level bin
+
+
+def test_tokens_survive_the_json_codec():
+    import json
+
+    from perception import codec
+    depth = _slanted_scene(np.random.default_rng(2))
+    colour = np.full((H, W, 3), 77, np.uint8)
+    toks = tokens_for_frame([_det(22, 10, 44, 42)], depth, K, 3.0, colour, pose=RobotState(1, 2, 0.3),
+                            extrinsic=CameraExtrinsic())
+    assert codec.decode_token(json.loads(json.dumps(codec.encode(toks[0])))) == toks[0]
