@@ -52,8 +52,70 @@ def _cmd_eval_trajectories(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _cmd_detect(sub) -> None:
+    p = sub.add_parser("detect", help="run the detector on image files: one JSON line per image")
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (PNG, JPEG, ...)")
+    p.add_argument("--save", metavar="DIR", default=None, help="write annotated copies (<name>_det.png) here")
+    p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    p.add_argument("--model", default=None, help="ONNX model file (overrides detector.model_path)")
+
+    def run(args) -> int:
+        from perception.detector import DetectorError
+        from supervisor.config import load, merge
+        from supervisor.detect_images import detect_files
+        from supervisor.model_store import open_detector
+
+        config = load(args.config)
+        if args.model:
+            config = merge(config, {"detector": {"model_path": args.model}})
+        try:
+            detector = open_detector(config.detector)
+        except DetectorError as err:
+            print(f"deepspatial: detector: {err}", file=sys.stderr)
+            return 2
+        return detect_files(detector, args.images, sys.stdout, args.save)
+
+    p.set_defaults(run=run)
+
+
+def _cmd_model(sub) -> None:
+    p = sub.add_parser("model", help="the detector model: where it is resolved from, download the default")
+    actions = p.add_subparsers(dest="action", required=True)
+    path = actions.add_parser("path", help="print the model path that would be used (config, env, cache)")
+    path.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    fetch = actions.add_parser("fetch", help="download the default model into the user cache, checking sha256")
+    fetch.add_argument("--url", default=None, help="download address (default: the one in PROVENANCE.md)")
+    fetch.add_argument("--sha256", default=None, help="expected digest (default: the default model's)")
+    fetch.add_argument("--dest", default=None, help="target file (default: the user cache path)")
+    fetch.add_argument("--force", action="store_true", help="download even if a matching file is there")
+
+    def run(args) -> int:
+        from perception.detector import DetectorError
+        from supervisor import model_store as ms
+
+        if args.action == "path":
+            from supervisor.config import load
+
+            try:
+                print(ms.resolve_model_path(load(args.config).detector.model_path))
+            except DetectorError as err:
+                print(f"deepspatial: {err}", file=sys.stderr)
+                return 1
+            return 0
+        try:
+            dest = ms.fetch_model(dest=args.dest, url=args.url or ms.DEFAULT_MODEL_URL,
+                                  sha256=args.sha256 or ms.DEFAULT_MODEL_SHA256, force=args.force)
+        except ms.FetchError as err:
+            print(f"deepspatial: model fetch: {err}", file=sys.stderr)
+            return 1
+        print(dest)
+        return 0
+
+    p.set_defaults(run=run)
+
+
 #: Every subcommand, in the order `--help` lists them.
-COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories]
+COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model]
 
 
 def build_parser() -> argparse.ArgumentParser:
