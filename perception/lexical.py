@@ -5,7 +5,8 @@ I3P +-30 % = 0.6) and divide by the crop's full pixel count (DeepSpatial eq. 2-4
 towards the camera whenever depth has holes. We skip invalid depth (0, NaN, inf, outside the camera's
 range, I3P Algorithm 1), divide by the number of *valid* points, and default to the median, which a box
 that bleeds onto the background cannot drag away. No valid point -> no position: the token is kept for
-the image but never tracked.
+the image but never tracked. An organised point cloud (HxWx3, optical frame) is accepted in place of
+the depth image.
 
 Pixel conventions: pixel (u, v) is column u, row v of the array and covers [u, u+1) x [v, v+1) for box
 clipping; deprojection puts its ray at (u - cx) / fx, (v - cy) / fy as ROS' depth_image_proc does.
@@ -127,6 +128,8 @@ def position_from_depth(depth: np.ndarray, rect: PixelRect, k: Intrinsics,
     Invalid depth (0, NaN, inf, < min_range_m, > max_range_m) is skipped; the mean divides by the
     number of valid points (the papers' erratum), the median is taken per axis.
     """
+    if depth.ndim == 3:
+        return position_from_cloud(depth, rect, params)
     z = depth_metres(depth, rect, params.depth_unit_m)
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(z) & (z > 0.0) & (z >= params.min_range_m) & (z <= params.max_range_m)
@@ -143,6 +146,24 @@ def position_from_depth(depth: np.ndarray, rect: PixelRect, k: Intrinsics,
         return (float(mx), float(my), float(mz)), n
     # mean over the valid points only (the papers' eq. 2-4 divide by the whole crop: the erratum)
     return (float(xv.sum() / n), float(yv.sum() / n), float(zv.sum() / n)), n
+
+
+def position_from_cloud(cloud: np.ndarray, rect: PixelRect,
+                        params: LexicalParams) -> tuple[Optional[tuple[float, float, float]], int]:
+    """As ``position_from_depth`` for an organised point cloud (HxWx3 float metres, optical frame).
+
+    A point is valid when all three coordinates are finite and its z is inside the depth range.
+    """
+    pts = cloud[rect.v0:rect.v1, rect.u0:rect.u1, :3].astype(np.float64).reshape(-1, 3)
+    z = pts[:, 2]
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(pts).all(axis=1) & (z > 0.0) & (z >= params.min_range_m) & (z <= params.max_range_m)
+    n = int(np.count_nonzero(valid))
+    if n < params.min_valid_points or n == 0:
+        return None, n
+    v = pts[valid].T
+    p = np.median(v, axis=1) if params.estimator == "median" else v.sum(axis=1) / n
+    return (float(p[0]), float(p[1]), float(p[2])), n
 
 
 def grey_image(colour: np.ndarray, bgr: bool = False) -> np.ndarray:
@@ -198,9 +219,12 @@ def _box_area(detections: list[Detection]) -> float:
 
 
 def _check_images(depth: np.ndarray, colour: Optional[np.ndarray], k: Intrinsics) -> tuple[int, int]:
-    if not isinstance(depth, np.ndarray) or depth.ndim != 2:
-        raise ValueError(f"depth must be an HxW array, got {getattr(depth, 'shape', type(depth))}")
-    h, w = depth.shape
+    cloud = isinstance(depth, np.ndarray) and depth.ndim == 3 and depth.shape[2] == 3 \
+        and np.issubdtype(depth.dtype, np.floating)
+    if not isinstance(depth, np.ndarray) or not (depth.ndim == 2 or cloud):
+        raise ValueError("depth must be an HxW depth image or an HxWx3 float organised point cloud, "
+                         f"got {getattr(depth, 'shape', type(depth))}")
+    h, w = depth.shape[:2]
     if h == 0 or w == 0:
         raise ValueError("depth image is empty")
     if colour is not None:
@@ -218,8 +242,10 @@ def token_from_detection(det: Detection, depth: np.ndarray, intrinsics: Intrinsi
                          params: LexicalParams = LexicalParams()) -> Token:
     """One detection -> a Token with ``position_cam`` (optical frame, m) and no odom position yet.
 
-    Raises ValueError for a degenerate box (NaN, zero area, nothing inside the image) or bad images.
-    Without a colour image the histogram fields stay 0.
+    ``depth`` is the aligned depth image (HxW uint16 counts of ``depth_unit_m`` or float metres) or an
+    organised point cloud (HxWx3 float metres in the optical frame; ``intrinsics`` then only check the
+    size). Raises ValueError for a degenerate box (NaN, zero area, nothing inside the image) or bad
+    images. Without a colour image the histogram fields stay 0.
     """
     w, h = _check_images(depth, colour, intrinsics)
     return _token(det, depth, intrinsics, stamp_s, colour, params, w, h)

@@ -254,3 +254,20 @@ def test_tokens_survive_the_json_codec():
     toks = tokens_for_frame([_det(22, 10, 44, 42)], depth, K, 3.0, colour, pose=RobotState(1, 2, 0.3),
                             extrinsic=CameraExtrinsic())
     assert codec.decode_token(json.loads(json.dumps(codec.encode(toks[0])))) == toks[0]
+
+
+@pytest.mark.parametrize("estimator", ["median", "mean"])
+def test_organised_point_cloud_gives_the_depth_image_answer(estimator):
+    depth = _slanted_scene(np.random.default_rng(9))
+    depth[np.random.default_rng(10).random((H, W)) < 0.2] = np.nan
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    cloud = np.stack(((u - K.cx) * depth / K.fx, (v - K.cy) * depth / K.fy, depth), axis=2).astype(np.float32)
+    cloud[5, :, 0] = np.nan                                 # a broken x alone invalidates the point
+    depth[5, :] = np.nan
+    p = LexicalParams(0.6, estimator)
+    a = token_from_detection(_det(20, 2, 44, 42), depth, K, 0.0, params=p)
+    b = token_from_detection(_det(20, 2, 44, 42), cloud, K, 0.0, params=p)
+    assert a.valid_points == b.valid_points > 0
+    assert a.position_cam == pytest.approx(b.position_cam, abs=1e-5)
+    with pytest.raises(ValueError):
+        token_from_detection(_det(20, 2, 44, 42), cloud[..., :2], K, 0.0)
