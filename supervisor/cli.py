@@ -41,11 +41,16 @@ def _cmd_eval_trajectories(sub) -> None:
     def run(args) -> int:
         from perception.evaluation import evaluate_file
         from supervisor.config import load
+        from supervisor.perception_factory import pipeline_params
 
-        result = evaluate_file(
-            args.file, frame_rate=args.frame_rate, method=args.method, association=args.association,
-            history=args.history, horizons=args.horizons, config=load(args.config),
-        )
+        try:
+            result = evaluate_file(
+                args.file, frame_rate=args.frame_rate, method=args.method, association=args.association,
+                history=args.history, horizons=args.horizons, config=pipeline_params(load(args.config)),
+            )
+        except (ValueError, OSError) as err:
+            print(f"deepspatial: eval-trajectories: {err}", file=sys.stderr)
+            return 2
         print(json.dumps(result))
         return 0
 

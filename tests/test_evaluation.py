@@ -1,0 +1,124 @@
+"""SPEC 9.1 evaluation: sample counting, known answers on synthetic files, and the real UCY acceptance."""
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from perception.evaluation import evaluate, evaluate_file, load_trajectories
+from supervisor.cli import main
+
+UCY = os.environ.get("DEEPSPATIAL_UCY_DIR")
+
+
+def write(path: Path, rows) -> Path:
+    path.write_text("".join(f"{f:g}\t{p:g}\t{x:.6f}\t{y:.6f}\n" for f, p, x, y in rows))
+    return path
+
+
+def straight(ped, n, x0, y0, vx, vy, frame0=0):
+    """n annotations every 10 frames (0.4 s at 25 fps) on a straight line."""
+    return [(frame0 + 10 * k, ped, x0 + vx * 0.4 * k, y0 + vy * 0.4 * k) for k in range(n)]
+
+
+@pytest.fixture
+def lines(tmp_path):
+    rows = straight(1, 30, 0.0, 0.0, 1.0, 0.0) + straight(2, 10, 0.0, 5.0, 0.5, 0.0) \
+        + straight(3, 21, 10.0, -5.0, 0.0, 1.2, frame0=40)
+    return write(tmp_path / "lines.txt", sorted(rows))
+
+
+def test_samples_are_counted_as_the_spec_defines(lines):
+    # ped 1: 30 annotations over 11.6 s; k >= 7 (8 annotations) and t_k + 5 <= 11.6 -> k in 7..16: 10
+    # ped 2: last annotation at 3.6 s: none.  ped 3: 21 annotations, 8.0 s: k in 7..7+ (8.0-5)/0.4 -> 7..7: 1
+    r = evaluate_file(lines, 25.0, method="cv")
+    assert r["samples"] == 10 + 0 + 1
+    # history 12: ped 1 k in 11..16 (6), ped 3 none
+    assert evaluate_file(lines, 25.0, method="cv", history=12)["samples"] == 6
+    # max horizon 1 s: ped 1 k in 7..26 (20), ped 2 none (t_k <= 2.6 s needs k <= 6), ped 3 k in 7..17 (11)
+    assert evaluate_file(lines, 25.0, method="cv", horizons=[1.0])["samples"] == 20 + 11
+
+
+def test_cv_is_exact_on_straight_lines_and_every_method_sees_the_same_samples(lines):
+    results = {m: evaluate_file(lines, 25.0, method=m) for m in ("cv", "ca", "paper", "default", "kalman_cv")}
+    assert {r["samples"] for r in results.values()} == {11}
+    for m in ("cv", "ca"):
+        for h in ("1", "3", "5"):
+            assert results[m]["horizons"][h]["mean_m"] == pytest.approx(0.0, abs=1e-9)
+    # the Kalman filter has converged after 8 annotations of a straight line: cv from it is close
+    assert results["kalman_cv"]["horizons"]["5"]["mean_m"] < 0.05
+    assert set(results["default"]) >= {"method", "association", "samples", "horizons"}
+    assert "missed" not in results["default"]                 # oracle: no misses, no switches
+
+
+def test_known_cv_and_ca_error_on_a_parabola(tmp_path):
+    # x = t^2: cv from the last two annotations errs by h^2 + 0.4 h, ca by 0.4 h (velocity at t - 0.2 s)
+    rows = [(10 * k, 1, (0.4 * k) ** 2, 0.0) for k in range(20)]
+    f = write(tmp_path / "parabola.txt", rows)
+    h = 1.2
+    cv = evaluate_file(f, 25.0, method="cv", horizons=[h])["horizons"]["1.2"]
+    ca = evaluate_file(f, 25.0, method="ca", horizons=[h])["horizons"]["1.2"]
+    assert cv["mean_m"] == pytest.approx(h * h + 0.4 * h, abs=1e-6)
+    assert cv["median_m"] == pytest.approx(h * h + 0.4 * h, abs=1e-6)
+    assert ca["mean_m"] == pytest.approx(0.4 * h, abs=1e-6)
+
+
+def test_tracker_association_on_separated_walkers_has_no_misses_or_switches(lines):
+    oracle = evaluate_file(lines, 25.0, method="default")
+    tracked = evaluate_file(lines, 25.0, method="default", association="tracker")
+    assert tracked["samples"] == oracle["samples"]
+    assert tracked["missed"] == 0 and tracked["id_switches"] == 0
+    assert tracked["horizons"]["3"]["mean_m"] == pytest.approx(oracle["horizons"]["3"]["mean_m"], rel=1e-6)
+
+
+def test_crossing_walkers_are_scored_by_the_track_their_token_took(tmp_path):
+    # two walkers cross head-on 0.2 m apart: whatever the tracker does, each sample is scored or missed
+    rows = sorted(straight(1, 30, 0.0, 0.0, 1.0, 0.0) + straight(2, 30, 11.6, 0.2, -1.0, 0.0))
+    r = evaluate_file(write(tmp_path / "cross.txt", rows), 25.0, method="default", association="tracker")
+    assert r["samples"] == 20 and r["scored"] + r["missed"] == 20
+    assert r["id_switches"] >= 0
+
+
+def test_bad_inputs_are_clear_errors(lines, tmp_path):
+    with pytest.raises(ValueError, match="unknown method"):
+        evaluate_file(lines, 25.0, method="magic")
+    with pytest.raises(ValueError, match="association must be 'oracle'"):
+        evaluate_file(lines, 25.0, method="cv", association="tracker")
+    with pytest.raises(ValueError, match="frame_rate"):
+        evaluate_file(lines, 0.0)
+    with pytest.raises(ValueError, match="horizons"):
+        evaluate_file(lines, 25.0, horizons=[-1.0])
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 1 2.0\n")
+    with pytest.raises(ValueError, match="bad.txt:1: expected 4 columns"):
+        load_trajectories(bad)
+    with pytest.raises(FileNotFoundError):
+        load_trajectories(tmp_path / "missing.txt")
+
+
+def test_cli_prints_one_json_object(lines, capsys):
+    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--method", "cv"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["method"] == "cv" and out["association"] == "oracle" and out["samples"] == 11
+
+
+FILES = ["crowds_zara01.txt", "crowds_zara02.txt", "students001.txt", "students003.txt"]
+
+
+@pytest.mark.skipif(not UCY, reason="DEEPSPATIAL_UCY_DIR not set (the UCY development data)")
+def test_acceptance_on_real_pedestrians():
+    """The issue's targets: default <= cv at 3 s and 5 s averaged over four files, <= 1.1x cv at 1 s;
+    tracker association on zara01 within 15 % of its oracle at 3 s."""
+    mean = {}
+    for m in ("cv", "default"):
+        per_file = [evaluate_file(Path(UCY) / f, 25.0, method=m)["horizons"] for f in FILES]
+        mean[m] = {h: np.mean([r[h]["mean_m"] for r in per_file]) for h in ("1", "3", "5")}
+    print(f"mean over four files: {mean}")
+    assert mean["default"]["3"] <= mean["cv"]["3"] and mean["default"]["5"] <= mean["cv"]["5"]
+    assert mean["default"]["1"] <= 1.1 * mean["cv"]["1"]
+    zara01 = Path(UCY) / "crowds_zara01.txt"
+    oracle = evaluate_file(zara01, 25.0, method="default")["horizons"]["3"]["mean_m"]
+    tracked = evaluate_file(zara01, 25.0, method="default", association="tracker")
+    assert tracked["horizons"]["3"]["mean_m"] <= 1.15 * oracle
+    assert tracked["missed"] < 0.05 * tracked["samples"]

@@ -1,0 +1,247 @@
+"""The default Kalman tracker and the papers' tracker: association, life cycle, kinematics, invariants."""
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from perception.collision import CollisionParams
+from perception.pipeline import Pipeline, PipelineParams
+from perception.tracking import KalmanParams, KalmanTracker, make_tracker
+from perception.tracking_paper import PaperParams, PaperTracker
+from perception.types import Box, RobotState, Token, TrackState
+
+BOX = Box(10.0, 10.0, 4.0, 8.0)
+
+
+def tok(x, y, t, cls="person", hist=100):
+    return Token(class_name=cls, score=0.9, box=BOX, stamp_s=t, position=(x, y, 0.0), hist_peak=hist)
+
+
+def by_id(tracks):
+    return {t.id: t for t in tracks}
+
+
+# --- REQUIRED (a): head-on approach through the real tracker fed noisy tokens --------------------------
+
+def test_head_on_approach_through_the_real_tracker_with_noisy_tokens():
+    rng = np.random.default_rng(7)
+    params = PipelineParams(collision=CollisionParams(threshold_m=0.5, alive_threshold_m=0.5))
+    pipe = Pipeline.build(params)
+    robot = RobotState(0.0, 0.0, 0.0)
+    # 10 Hz, 1 m/s towards the static robot, 2 cm noise, from 4.2 m until it is 3.2 m away
+    for k in range(11):
+        t = k * 0.1
+        x, y = 4.2 - t + rng.normal(0, 0.02), rng.normal(0, 0.02)
+        frame = pipe.step([tok(x, y, t)], t, robot)
+    (fc,) = frame.forecasts
+    (tr,) = frame.tracks
+    assert tr.state is TrackState.CONFIRMED and tr.speed_mps == pytest.approx(1.0, abs=0.15)
+    assert abs(abs(tr.heading_rad) - math.pi) < 0.15
+    h = {p.horizon_s: p for p in fc.predictions}
+    assert h[3.0].collision and not h[1.0].collision and not h[5.0].collision
+    assert fc.cpa_collision
+    assert fc.cpa_time_s == pytest.approx(3.2, abs=0.4) and fc.cpa_distance_m < 0.2
+    assert set(frame.timings_ms) >= {"tracking", "prediction", "total"}
+
+
+# --- REQUIRED (b): two people side by side, 0.6 m apart, 10 s at 10 Hz ---------------------------------
+
+def side_by_side_frames(seed=3, noise_m=0.03):
+    """Back and forth along x (peak speed 1 m/s), 0.6 m apart in y; token order shuffled each frame."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for k in range(101):
+        t = k * 0.1
+        x = 2.0 + 1.6 * math.sin(2 * math.pi * t / 10.0)
+        people = [(0, x, 0.0), (1, x, 0.6)]
+        if rng.random() < 0.5:
+            people.reverse()
+        frames.append((t, [(who, x + rng.normal(0, noise_m), y + rng.normal(0, noise_m)) for who, x, y in people]))
+    return frames
+
+
+def identity_switches(tracker, frames):
+    """How many times a person's track id changed, and the ids each person ended with."""
+    last, switches = {}, 0
+    for t, people in frames:
+        tracker.update([tok(x, y, t) for _, x, y in people], t)
+        for (who, _, _), tid in zip(people, tracker.assignment):
+            if who in last and last[who] != tid:
+                switches += 1
+            last[who] = tid
+    return switches, last
+
+
+def test_two_people_side_by_side_keep_their_identities_with_the_default_tracker(record_property):
+    frames = side_by_side_frames()
+    switches, last = identity_switches(KalmanTracker(), frames)
+    assert switches == 0 and last[0] != last[1]
+    # what the papers' tracker does on the same walk (reported, not asserted)
+    report = {}
+    for name, params in (("paper 0.7 m gate (I3P)", PaperParams()),
+                         ("paper 0.15 m gate (DeepSpatial, 10 Hz)", PaperParams(max_distance_m=0.15))):
+        report[name] = identity_switches(PaperTracker(params), frames)[0]
+    print(f"side by side, 101 frames: default 0 identity switches; {report}")
+    record_property("paper_identity_switches", report)
+
+
+# --- life cycle, classes, histogram, ids -------------------------------------------------------------
+
+def test_tentative_confirmed_lost_deleted():
+    tr = KalmanTracker(KalmanParams(confirm_hits=3, max_misses=2, max_coast_s=10.0))
+    states = [tr.update([tok(0.1 * k, 0.0, 0.1 * k)], 0.1 * k)[0].state for k in range(3)]
+    assert states == [TrackState.TENTATIVE, TrackState.TENTATIVE, TrackState.CONFIRMED]
+    (lost,) = tr.update([], 0.3)
+    assert lost.state is TrackState.LOST and lost.misses == 1
+    assert lost.position[0] == pytest.approx(0.3, abs=0.05)      # coasting: predicted to the frame stamp
+    assert lost.last_stamp_s == pytest.approx(0.2)
+    assert len(tr.update([], 0.4)) == 1
+    assert tr.update([], 0.5) == []                               # a third miss > max_misses = 2
+
+
+def test_tentative_track_dies_on_its_first_miss_and_coast_time_limits_a_lost_one():
+    tr = KalmanTracker(KalmanParams(confirm_hits=3, max_misses=100, max_coast_s=0.5))
+    tr.update([tok(0.0, 0.0, 0.0)], 0.0)
+    assert tr.update([], 0.1) == []
+    for k in range(3):
+        tr.update([tok(0.0, 0.0, 1.0 + 0.1 * k)], 1.0 + 0.1 * k)
+    assert len(tr.update([], 1.6)) == 1
+    assert tr.update([], 1.8) == []                               # 0.6 s without a measurement > 0.5 s
+
+
+def test_confirmed_track_reacquired_after_a_miss_keeps_its_id():
+    tr = KalmanTracker()
+    for k in range(5):
+        tr.update([tok(0.1 * k, 0.0, 0.1 * k)], 0.1 * k)
+    (tid,) = tr.assignment
+    tr.update([], 0.5)
+    (back,) = tr.update([tok(0.6, 0.0, 0.6)], 0.6)
+    assert back.id == tid and back.state is TrackState.CONFIRMED and back.misses == 0
+
+
+def test_class_and_histogram_keep_unlike_tokens_apart():
+    tr = KalmanTracker(KalmanParams(max_hist_diff=40))
+    for k in range(4):
+        tr.update([tok(0.1 * k, 0.0, 0.1 * k)], 0.1 * k)
+    (person,) = tr.assignment
+    tr.update([tok(0.4, 0.0, 0.4, cls="dog")], 0.4)
+    assert tr.assignment[0] != person
+    tr.update([tok(0.5, 0.0, 0.5, hist=200)], 0.5)
+    assert tr.assignment[0] != person
+    tr.update([tok(0.6, 0.0, 0.6, cls="Person", hist=120)], 0.6)   # same class key, close histogram
+    assert tr.assignment[0] == person
+
+
+def test_static_classes_are_tracked_but_flagged_and_coco_names_map():
+    tr = KalmanTracker()
+    tracks = tr.update([tok(1, 0, 0, cls="cup"), tok(3, 0, 0, cls="motorcycle"), tok(5, 0, 0, cls="dog")], 0.0)
+    flags = {t.class_name: (t.dynamic, t.alive) for t in tracks}
+    assert flags == {"cup": (False, False), "motorcycle": (True, False), "dog": (True, True)}
+
+
+def test_ids_come_from_the_injected_generator_and_survive_reset():
+    ids = itertools.count(100)
+    tr = make_tracker("kalman", ids=ids.__next__)
+    assert [t.id for t in tr.update([tok(0, 0, 0), tok(5, 0, 0)], 0.0)] == [100, 101]
+    tr.reset()
+    assert tr.update([tok(0, 0, 1.0)], 1.0)[0].id == 102
+
+
+def test_tokens_without_position_are_not_tracked_and_clock_backwards_is_an_error():
+    tr = KalmanTracker()
+    no_depth = Token("person", 0.9, BOX, 0.0)
+    assert tr.update([no_depth, tok(1, 1, 0)], 0.0)[0].position == (1.0, 1.0)
+    assert tr.assignment[0] is None and tr.assignment[1] is not None
+    with pytest.raises(ValueError, match="backwards"):
+        tr.update([], -1.0)
+    with pytest.raises(ValueError, match="unknown tracker"):
+        make_tracker("magic")
+    with pytest.raises(ValueError, match="gate_chi2"):
+        KalmanParams(gate_chi2=0.0)
+
+
+def test_kalman_velocity_heading_and_singer_acceleration_come_from_the_filter():
+    tr = KalmanTracker(KalmanParams(motion_model="singer", accel_damping_s=5.0, measurement_sigma_m=0.01))
+    for k in range(40):       # accelerating along +y at 0.5 m/s^2 from 1 m/s
+        t = 0.1 * k
+        (track,) = tr.update([tok(0.0, 1.0 * t + 0.25 * t * t, t)], t)
+    assert track.heading_rad == pytest.approx(math.pi / 2, abs=0.02)
+    assert track.speed_mps == pytest.approx(1.0 + 0.5 * 3.9, abs=0.1)
+    assert track.accel_mps2 == pytest.approx(0.5, abs=0.2)
+
+
+# --- the papers' tracker ---------------------------------------------------------------------------
+
+def test_paper_tracker_differences_the_matched_pair():
+    pt = PaperTracker(PaperParams(max_distance_m=0.7, min_distance_m=0.035))
+    (first,) = pt.update([tok(0.0, 0.0, 0.0)], 0.0)
+    assert first.state is TrackState.TENTATIVE and first.speed_mps == 0.0
+    (second,) = pt.update([tok(0.3, 0.4, 0.5)], 0.5)                 # 0.5 m in 0.5 s
+    assert second.id == first.id and second.state is TrackState.CONFIRMED
+    assert second.speed_mps == pytest.approx(1.0)
+    assert second.heading_rad == pytest.approx(math.atan2(0.4, 0.3))
+    assert second.accel_mps2 == 0.0                                  # only one speed so far
+    (third,) = pt.update([tok(0.6, 0.8, 1.0)], 1.0)
+    assert third.accel_mps2 == pytest.approx(0.0)
+    (fourth,) = pt.update([tok(0.9, 1.2, 1.25)], 1.25)               # now 2 m/s: (2 - 1) / 0.25
+    assert fourth.accel_mps2 == pytest.approx(4.0) and fourth.id == first.id
+
+
+def test_paper_tracker_gates_jitter_static_classes_and_gaps():
+    pt = PaperTracker(PaperParams(max_distance_m=0.7, min_distance_m=0.035, max_gap_s=0.6))
+    pt.update([tok(0.0, 0.0, 0.0), tok(5.0, 0.0, 0.0, cls="cup")], 0.0)
+    jitter, cup = pt.update([tok(0.01, 0.0, 0.1), tok(5.1, 0.0, 0.1, cls="cup")], 0.1)
+    assert jitter.state is TrackState.TENTATIVE                     # below the 0.035 m jitter floor
+    assert cup.state is TrackState.TENTATIVE and not cup.dynamic     # static classes never match
+    (late,) = pt.update([tok(0.3, 0.0, 1.0)], 1.0)                   # 0.9 s gap > max_gap_s
+    assert late.state is TrackState.TENTATIVE
+
+
+def test_paper_tracker_greedy_double_match_keeps_ids_unique():
+    pt = PaperTracker()
+    pt.update([tok(0.0, 0.0, 0.0)], 0.0)
+    a, b = pt.update([tok(0.3, 0.0, 0.1), tok(-0.3, 0.0, 0.1)], 0.1)
+    # both current tokens match the one past token (the papers' greedy loop), both get a speed from it
+    assert a.state is b.state is TrackState.CONFIRMED
+    assert a.speed_mps == pytest.approx(3.0) and b.speed_mps == pytest.approx(3.0)
+    assert a.id != b.id
+
+
+# --- REQUIRED (c): invariants, property-based -------------------------------------------------------
+
+frame_strategy = st.lists(
+    st.tuples(st.floats(-4, 4), st.floats(-4, 4), st.sampled_from(["person", "dog"]), st.integers(0, 255)),
+    max_size=8,
+)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(frames=st.lists(st.tuples(st.floats(0.05, 0.6), frame_strategy), min_size=2, max_size=12),
+       kind=st.sampled_from(["kalman", "paper"]))
+def test_no_two_tracks_share_a_token_and_no_track_jumps_beyond_its_gate(frames, kind):
+    kalman = KalmanParams(max_gate_m=1.0, confirm_hits=2, max_hist_diff=60)
+    paper = PaperParams(max_distance_m=0.7, min_distance_m=0.0)
+    tracker = make_tracker(kind, kalman if kind == "kalman" else paper)
+    t, prev = 0.0, {}
+    for dt, dets in frames:
+        t += dt
+        tokens = [tok(x, y, t, cls, hist) for x, y, cls, hist in dets]
+        tracks = tracker.update(tokens, t)
+        ids = [a for a in tracker.assignment if a is not None]
+        assert len(ids) == len(set(ids)) == len(tokens)             # one token -> one track, one track -> one token
+        assert len({tr.id for tr in tracks}) == len(tracks)
+        for token, tid in zip(tokens, tracker.assignment):
+            old = prev.get(tid)
+            if old is None:
+                continue
+            # the gate is around where the track was predicted to be (the previous state moved by F)
+            if kind == "kalman":
+                px, py = old.position[0] + old.velocity[0] * dt, old.position[1] + old.velocity[1] * dt
+                assert math.hypot(token.position[0] - px, token.position[1] - py) <= kalman.max_gate_m + 1e-9
+            else:
+                assert math.dist(token.position[:2], old.position) < paper.max_distance_m
+            assert tracker.classes.same_class(token.class_name, old.class_name)
+        prev = by_id(tracks)
