@@ -1,0 +1,484 @@
+"""The durable event log (SPEC 7): one SQLite file in WAL mode, written off the control path.
+
+``record()`` only appends to a bounded in-memory queue; one writer thread drains it in batches, one
+transaction per batch. A full queue drops the oldest NON-collision row first (transitions, faults, config
+and command rows), then, only if the queue holds nothing else, the oldest collision operation; every drop
+is counted (``health()["dropped"]``). Collision episodes are one row each, opened, updated and closed by
+``supervisor.records`` operations; the rest are one row per ``LogEvent``.
+
+The schema is versioned (``PRAGMA user_version`` and a ``schema_version`` table, one row per migration
+applied): a newer build migrates an older file in place at ``start()``; a file newer than the build is
+refused with a clear error. Retention by age (``retention_days``) and by size (``max_size_mb``, oldest
+rows first) runs at start, then every ``retention_interval_s`` from the writer thread, or on ``retain()``.
+Readers (``query``, ``get``, ``summary``, ``export``) open their own short connections, so the API and the
+CLI read while the supervisor writes. Times are seconds on the ``clock`` the log is given (epoch for real).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+import sqlite3
+import threading
+import time
+from collections import deque
+from contextlib import closing
+from pathlib import Path
+from typing import Any, Callable, Iterator, Optional
+
+from supervisor.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 2
+
+#: Migrations: version -> statements that bring a file from version-1 to version.
+MIGRATIONS: dict[int, tuple[str, ...]] = {
+    1: (
+        """CREATE TABLE IF NOT EXISTS events (
+            id INTEGER PRIMARY KEY AUTOINCREMENT,
+            kind TEXT NOT NULL,
+            start_s REAL NOT NULL,
+            end_s REAL,
+            horizon_s REAL,
+            track_id INTEGER,
+            class_name TEXT,
+            alive INTEGER,
+            predicted_distance_m REAL,
+            actual_distance_m REAL,
+            robot_speed_mps REAL,
+            object_speed_mps REAL,
+            decision TEXT,
+            state TEXT,
+            snapshot TEXT,
+            detail TEXT)""",
+        "CREATE TABLE IF NOT EXISTS schema_version (version INTEGER PRIMARY KEY, applied_s REAL NOT NULL)",
+    ),
+    2: (
+        "ALTER TABLE events ADD COLUMN object_heading_rad REAL",
+        "ALTER TABLE events ADD COLUMN episode TEXT",
+        "ALTER TABLE events ADD COLUMN open INTEGER NOT NULL DEFAULT 0",
+        "ALTER TABLE events ADD COLUMN reason TEXT",
+        "CREATE UNIQUE INDEX IF NOT EXISTS events_episode ON events(episode)",
+        "CREATE INDEX IF NOT EXISTS events_kind_start ON events(kind, start_s)",
+        "CREATE INDEX IF NOT EXISTS events_horizon ON events(horizon_s)",
+    ),
+}
+
+#: The columns ``query`` returns, in order (CSV header); ``get`` adds ``snapshot``.
+COLUMNS = ("id", "kind", "start_s", "end_s", "open", "horizon_s", "track_id", "class_name", "alive",
+           "predicted_distance_m", "actual_distance_m", "robot_speed_mps", "object_speed_mps",
+           "object_heading_rad", "decision", "state", "reason", "detail", "has_snapshot")
+SUMMARY_FIELDS = ("predicted_distance_m", "actual_distance_m", "robot_speed_mps", "object_speed_mps")
+MAX_LIMIT = 10000
+_BATCH = 256
+
+
+class EventLogError(RuntimeError):
+    """The event log file cannot be used (missing, unreadable, or written by a newer build)."""
+
+
+def _clean(value: Any) -> Any:
+    """JSON has no NaN or inf: such numbers become null, so one bad number never loses a batch."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def _json(value: Any) -> Optional[str]:
+    if value is None:
+        return None
+    return json.dumps(_clean(value), allow_nan=False, default=str, separators=(",", ":"))
+
+
+def _finite(v: Optional[float]) -> Optional[float]:
+    return v if v is None or math.isfinite(v) else None
+
+
+def _connect(path: str, *, create: bool) -> sqlite3.Connection:
+    if not create and not Path(path).exists():
+        raise EventLogError(f"{path}: no event log there")
+    uri = f"file:{Path(path).resolve()}?mode={'rwc' if create else 'rw'}"
+    conn = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False, timeout=5.0)
+    conn.row_factory = sqlite3.Row
+    return conn
+
+
+def migrate(conn: sqlite3.Connection, clock: Callable[[], float] = time.time) -> int:
+    """Bring the file to SCHEMA_VERSION; return the version it had. Refuses a newer file."""
+    have = conn.execute("PRAGMA user_version").fetchone()[0]
+    if have > SCHEMA_VERSION:
+        raise EventLogError(f"event log schema v{have} is newer than this build (v{SCHEMA_VERSION}); upgrade")
+    if have == 0:
+        conn.execute("PRAGMA auto_vacuum = INCREMENTAL")  # only takes effect before the first table
+    for v in range(have + 1, SCHEMA_VERSION + 1):
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            for stmt in MIGRATIONS[v]:
+                conn.execute(stmt)
+            conn.execute("INSERT OR REPLACE INTO schema_version (version, applied_s) VALUES (?, ?)", (v, clock()))
+            conn.execute(f"PRAGMA user_version = {v}")
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        log.info("event log migrated to schema v%d", v)
+    return have
+
+
+def _row(r: sqlite3.Row, with_snapshot: bool) -> dict:
+    keys = r.keys()
+    d = {c: (r[c] if c in keys else None) for c in COLUMNS if c not in ("detail", "has_snapshot")}
+    d["open"] = bool(d["open"]) if d["open"] is not None else False
+    d["alive"] = None if d["alive"] is None else bool(d["alive"])
+    d["detail"] = json.loads(r["detail"]) if "detail" in keys and r["detail"] else {}
+    snap = r["snapshot"] if "snapshot" in keys else None
+    d["has_snapshot"] = snap is not None
+    if with_snapshot:
+        d["snapshot"] = json.loads(snap) if snap else None
+    return d
+
+
+def _where(since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None, track_id=None,
+           after_id=None) -> tuple[str, list]:
+    sql, args = [], []
+    for cond, value in (("start_s >= ?", since_s), ("start_s <= ?", until_s), ("kind = ?", kind),
+                        ("abs(horizon_s - ?) < 1e-6", horizon_s), ("class_name = ?", class_name),
+                        ("track_id = ?", track_id), ("id > ?", after_id)):
+        if value is not None:
+            sql.append(cond)
+            args.append(value)
+    return (" WHERE " + " AND ".join(sql)) if sql else "", args
+
+
+class EventLog:
+    """SQLite event log with a writer thread; see the module docstring. The API and CLI read through it."""
+
+    def __init__(self, path, *, queue_size: int = 10000, retention_days: float = 30.0, max_size_mb: float = 512.0,
+                 clock: Callable[[], float] = time.time, retention_interval_s: float = 600.0) -> None:
+        if queue_size < 1:
+            raise ValueError(f"queue_size must be >= 1, got {queue_size}")
+        self.path = str(path)
+        self.queue_size = int(queue_size)
+        self.retention_days = float(retention_days)
+        self.max_size_mb = float(max_size_mb)
+        self.retention_interval_s = float(retention_interval_s)
+        self._clock = clock
+        self._cond = threading.Condition()
+        self._coll: deque = deque()   # (seq, op) collision operations
+        self._other: deque = deque()  # (seq, LogEvent)
+        self._seq = 0
+        self._done_seq = 0
+        self._in_flight = False
+        self._dropped = 0
+        self._written = 0
+        self._errors = 0
+        self._last_error: Optional[str] = None
+        self._retain_req = self._retain_done = 0
+        self._stopping = False
+        self._closed = False
+        self._thread: Optional[threading.Thread] = None
+        self._conn: Optional[sqlite3.Connection] = None
+        self._rowid: dict[str, int] = {}  # episode key -> row id (writer thread only)
+
+    # ---- lifecycle ----------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Open (create or migrate) the file and start the writer. Raises EventLogError if unusable."""
+        if self._thread is not None:
+            return
+        Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+        try:
+            conn = _connect(self.path, create=True)
+            conn.execute("PRAGMA journal_mode = WAL")
+            conn.execute("PRAGMA synchronous = FULL")
+            migrate(conn, self._clock)
+            # Episodes left open by a previous run end where they were last seen.
+            conn.execute("UPDATE events SET open = 0 WHERE open = 1")
+            self._retain(conn)
+        except sqlite3.Error as err:
+            raise EventLogError(f"{self.path}: {err}") from None
+        self._conn = conn
+        self._last_retention = self._clock()
+        self._thread = threading.Thread(target=self._run, name="deepspatial-eventlog", daemon=True)
+        self._thread.start()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Flush what is queued, stop the writer and close the file. Later ``record`` calls are dropped."""
+        with self._cond:
+            if self._closed:
+                return
+            self._closed = True
+        if self._thread is not None:
+            self.flush(timeout_s)
+            with self._cond:
+                self._stopping = True
+                self._cond.notify_all()
+            self._thread.join(timeout_s)
+        if self._conn is not None and (self._thread is None or not self._thread.is_alive()):
+            self._conn.close()
+            self._conn = None
+
+    # ---- the control path's side ----------------------------------------------------------------------------
+
+    def record(self, event) -> None:
+        """Queue one row (a LogEvent or an episode operation). Never blocks, never touches the disk."""
+        if not isinstance(event, (LogEvent, EpisodeOpen, EpisodeUpdate, EpisodeClose)):
+            raise TypeError(f"EventLog.record: not an event: {type(event).__name__}")
+        with self._cond:
+            if self._closed:
+                self._dropped += 1
+                return
+            if len(self._coll) + len(self._other) >= self.queue_size:
+                if self._other:
+                    self._other.popleft()          # the oldest non-collision row goes first
+                elif not event.collision:
+                    self._dropped += 1             # full of collisions: this row is the oldest non-collision
+                    return
+                else:
+                    self._coll.popleft()
+                self._dropped += 1
+            self._seq += 1
+            (self._coll if event.collision else self._other).append((self._seq, event))
+            self._cond.notify()
+
+    def flush(self, timeout_s: float = 5.0) -> bool:
+        """Wait until everything queued before this call is committed; True if so, without write errors."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            target, errors = self._seq, self._errors
+            while not (self._done_seq >= target or (not self._coll and not self._other and not self._in_flight)):
+                left = deadline - time.monotonic()
+                if left <= 0 or self._thread is None or not self._thread.is_alive():
+                    return False
+                self._cond.wait(left)
+            return self._errors == errors
+
+    def retain(self, timeout_s: float = 5.0) -> bool:
+        """Run retention now (from the writer thread) and wait for it; True when done."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            if self._thread is None or not self._thread.is_alive():
+                return False
+            self._retain_req += 1
+            want = self._retain_req
+            self._cond.notify_all()
+            while self._retain_done < want:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
+            return True
+
+    def health(self) -> dict:
+        with self._cond:
+            alive = self._thread is not None and self._thread.is_alive()
+            return {"writable": alive and not self._closed and self._last_error is None,
+                    "queue_depth": len(self._coll) + len(self._other), "queue_size": self.queue_size,
+                    "dropped": self._dropped, "written": self._written, "last_error": self._last_error}
+
+    # ---- writer thread ----------------------------------------------------------------------------------------
+
+    def _take(self) -> list:
+        batch = []
+        while len(batch) < _BATCH and (self._coll or self._other):
+            if not self._other or (self._coll and self._coll[0][0] < self._other[0][0]):
+                batch.append(self._coll.popleft())
+            else:
+                batch.append(self._other.popleft())
+        return batch
+
+    def _run(self) -> None:
+        conn = self._conn
+        while True:
+            with self._cond:
+                while not (self._coll or self._other or self._stopping or self._retain_req > self._retain_done):
+                    self._cond.wait(1.0)
+                    if self._clock() - self._last_retention >= self.retention_interval_s:
+                        break
+                batch = self._take()
+                self._in_flight = bool(batch)
+                stop = self._stopping and not batch
+                retain_want = self._retain_req
+            if batch:
+                ok = self._write(conn, batch)
+                with self._cond:
+                    self._done_seq = max(self._done_seq, batch[-1][0])
+                    self._in_flight = False
+                    if ok:
+                        self._written += len(batch)
+                    else:
+                        self._dropped += len(batch)
+                    self._cond.notify_all()
+            due = self._clock() - self._last_retention >= self.retention_interval_s
+            if retain_want > self._retain_done or due:
+                try:
+                    self._retain(conn)
+                except sqlite3.Error as err:
+                    self._note_error(err)
+                self._last_retention = self._clock()
+                with self._cond:
+                    self._retain_done = retain_want
+                    self._cond.notify_all()
+            if stop:
+                return
+
+    def _note_error(self, err: Exception) -> None:
+        with self._cond:
+            self._errors += 1
+            self._last_error = f"{type(err).__name__}: {err}"
+        log.error("event log write failed: %s", err)
+
+    def _write(self, conn: sqlite3.Connection, batch: list) -> bool:
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+            for _, ev in batch:
+                self._apply(conn, ev)
+            conn.execute("COMMIT")
+        except (sqlite3.Error, ValueError, TypeError) as err:
+            try:
+                conn.execute("ROLLBACK")
+            except sqlite3.Error:
+                pass
+            self._note_error(err)
+            return False
+        with self._cond:
+            self._last_error = None
+        return True
+
+    def _apply(self, conn: sqlite3.Connection, ev) -> None:
+        if isinstance(ev, LogEvent):
+            conn.execute(
+                "INSERT INTO events (kind, start_s, end_s, track_id, decision, state, reason, detail) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (ev.kind, ev.stamp_s, ev.stamp_s, ev.track_id, ev.decision, ev.state, ev.reason, _json(ev.detail)))
+        elif isinstance(ev, EpisodeOpen):
+            cur = conn.execute(
+                "INSERT INTO events (kind, start_s, end_s, open, episode, horizon_s, track_id, class_name, alive, "
+                "predicted_distance_m, actual_distance_m, robot_speed_mps, object_speed_mps, object_heading_rad, "
+                "decision, state, reason, snapshot) VALUES ('collision', ?, ?, 1, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
+                "?, ?)",
+                (ev.start_s, ev.start_s, ev.key, ev.horizon_s, ev.track_id, ev.class_name,
+                 None if ev.alive is None else int(ev.alive), _finite(ev.predicted_distance_m),
+                 _finite(ev.actual_distance_m), _finite(ev.robot_speed_mps), _finite(ev.object_speed_mps),
+                 _finite(ev.object_heading_rad), ev.decision, ev.state, ev.reason, _json(ev.snapshot)))
+            self._rowid[ev.key] = cur.lastrowid
+        elif isinstance(ev, EpisodeUpdate):
+            rid = self._rowid.get(ev.key)
+            if rid is None:
+                return  # its open was dropped
+            conn.execute(
+                "UPDATE events SET end_s = max(coalesce(end_s, ?), ?), "
+                "predicted_distance_m = CASE WHEN ? IS NULL THEN predicted_distance_m "
+                "ELSE min(coalesce(predicted_distance_m, ?), ?) END, "
+                "decision = coalesce(?, decision), state = coalesce(?, state), "
+                "snapshot = coalesce(snapshot, ?) WHERE id = ?",
+                (ev.stamp_s, ev.stamp_s, _finite(ev.predicted_distance_m), _finite(ev.predicted_distance_m),
+                 _finite(ev.predicted_distance_m), ev.decision, ev.state, _json(ev.snapshot), rid))
+        elif isinstance(ev, EpisodeClose):
+            rid = self._rowid.pop(ev.key, None)
+            if rid is not None:
+                conn.execute("UPDATE events SET open = 0, end_s = ? WHERE id = ?", (ev.end_s, rid))
+
+    def _retain(self, conn: sqlite3.Connection) -> int:
+        """Delete rows older than ``retention_days``, then the oldest rows while the file is over size."""
+        cutoff = self._clock() - self.retention_days * 86400.0
+        n = conn.execute("DELETE FROM events WHERE coalesce(end_s, start_s) < ? AND open = 0", (cutoff,)).rowcount
+        limit_b = self.max_size_mb * 1024 * 1024
+        while self._used_bytes(conn) > limit_b:
+            total = conn.execute("SELECT count(*) FROM events").fetchone()[0]
+            if total == 0:
+                break
+            chunk = max(1, total // 10)
+            n += conn.execute("DELETE FROM events WHERE id IN (SELECT id FROM events ORDER BY id LIMIT ?)",
+                              (chunk,)).rowcount
+        if n:
+            conn.execute("PRAGMA incremental_vacuum")
+            conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+            log.info("event log retention removed %d rows", n)
+        return n
+
+    @staticmethod
+    def _used_bytes(conn: sqlite3.Connection) -> int:
+        page = conn.execute("PRAGMA page_size").fetchone()[0]
+        count = conn.execute("PRAGMA page_count").fetchone()[0]
+        free = conn.execute("PRAGMA freelist_count").fetchone()[0]
+        return page * (count - free)
+
+    # ---- readers ---------------------------------------------------------------------------------------------
+
+    def _read(self) -> sqlite3.Connection:
+        try:
+            return _connect(self.path, create=False)
+        except sqlite3.Error as err:
+            raise EventLogError(f"{self.path}: {err}") from None
+
+    def query(self, *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None, track_id=None,
+              after_id=None, limit=100) -> list[dict]:
+        """Rows in ascending id, filtered; page with ``after_id`` = the last id seen. No snapshots."""
+        if isinstance(limit, bool) or not isinstance(limit, int) or not 1 <= limit <= MAX_LIMIT:
+            raise ValueError(f"limit must be an integer in [1, {MAX_LIMIT}], got {limit!r}")
+        where, args = _where(since_s, until_s, kind, horizon_s, class_name, track_id, after_id)
+        with closing(self._read()) as conn:
+            rows = conn.execute(f"SELECT * FROM events{where} ORDER BY id LIMIT ?", args + [limit]).fetchall()
+        return [_row(r, with_snapshot=False) for r in rows]
+
+    def get(self, event_id: int) -> Optional[dict]:
+        """One row with its parsed ``snapshot`` and ``detail``, or None."""
+        with closing(self._read()) as conn:
+            r = conn.execute("SELECT * FROM events WHERE id = ?", (int(event_id),)).fetchone()
+        return None if r is None else _row(r, with_snapshot=True)
+
+    def summary(self, *, since_s=None, until_s=None, class_name=None, track_id=None) -> list[dict]:
+        """DeepSpatial Table II: per horizon, the episode count and mean/min/max of the four quantities."""
+        where, args = _where(since_s, until_s, "collision", None, class_name, track_id, None)
+        cols = ", ".join(f"avg({f}), min({f}), max({f})" for f in SUMMARY_FIELDS)
+        with closing(self._read()) as conn:
+            rows = conn.execute(f"SELECT horizon_s, count(*), {cols} FROM events{where} AND horizon_s IS NOT NULL "
+                                "GROUP BY horizon_s ORDER BY horizon_s", args).fetchall()
+        out = []
+        for r in rows:
+            d = {"horizon_s": r[0], "count": r[1]}
+            for i, f in enumerate(SUMMARY_FIELDS):
+                d[f] = {"mean": r[2 + 3 * i], "min": r[3 + 3 * i], "max": r[4 + 3 * i]}
+            out.append(d)
+        return out
+
+    def export(self, fmt: str = "json", *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None,
+               track_id=None, after_id=None, limit=None) -> Iterator[str]:
+        """The filtered rows as streamed text chunks: ``csv`` (header first) or ``json`` (one array)."""
+        if fmt not in ("csv", "json"):
+            raise ValueError(f"export format must be 'csv' or 'json', got {fmt!r}")
+        self._read().close()  # fail now, not half way through a stream, if the file is not there
+        filters = dict(since_s=since_s, until_s=until_s, kind=kind, horizon_s=horizon_s, class_name=class_name,
+                       track_id=track_id)
+        return self._export(fmt, filters, after_id, limit)
+
+    def _export(self, fmt: str, filters: dict, after_id, limit) -> Iterator[str]:
+        left = math.inf if limit is None else int(limit)
+        first = True
+        yield ",".join(COLUMNS) + "\r\n" if fmt == "csv" else "["
+        while left > 0:
+            page = self.query(**filters, after_id=after_id, limit=int(min(500, left)))
+            if not page:
+                break
+            left -= len(page)
+            after_id = page[-1]["id"]
+            if fmt == "csv":
+                buf = io.StringIO()
+                w = csv.writer(buf)
+                for r in page:
+                    w.writerow([_json(r[c]) if c == "detail" else ("" if r[c] is None else r[c]) for c in COLUMNS])
+                yield buf.getvalue()
+            else:
+                text = ",\n".join(json.dumps(r, allow_nan=False) for r in page)
+                yield ("\n" if first else ",\n") + text
+                first = False
+        if fmt == "json":
+            yield "\n]\n" if not first else "]\n"
