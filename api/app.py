@@ -11,7 +11,7 @@ from typing import Optional
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from api import __version__
@@ -20,6 +20,7 @@ from api.routes import build_router
 from api.security import BodyLimitMiddleware
 from api.service import SupervisorHandle
 from supervisor.config import ApiSettings
+from supervisor.events import EventLogError
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 
@@ -36,9 +37,15 @@ def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional
     app.state.settings = settings
     app.state.api_token = token or None
     app.state.stopping = threading.Event()  # set by ApiServer.stop(): live streams end before uvicorn exits
+    app.state.open_streams = [0]  # live SSE streams (api/stream.py)
     app.state.registry, http_metrics = build_registry(service)
 
     app.include_router(build_router())
+
+    @app.exception_handler(EventLogError)
+    async def _log_unavailable(request, err: EventLogError) -> JSONResponse:
+        # The control path keeps gating without its log; the API says so instead of failing with a 500.
+        return JSONResponse(status_code=503, content={"detail": f"event log unavailable: {err}"})
 
     @app.get("/", include_in_schema=False)
     def dashboard() -> FileResponse:

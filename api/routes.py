@@ -24,6 +24,7 @@ _AUTH_RESPONSES = {
     401: {"model": schemas.ErrorOut, "description": "missing or wrong bearer token"},
     403: {"model": schemas.ErrorOut, "description": "mutation disabled: no token configured"},
 }
+_LOG_RESPONSES = {503: {"model": schemas.ErrorOut, "description": "event log unavailable"}}
 _BODY_RESPONSES = {
     413: {"model": schemas.ErrorOut, "description": "request body too large"},
     415: {"model": schemas.ErrorOut, "description": "request body is not JSON"},
@@ -134,7 +135,7 @@ def build_router() -> APIRouter:
         """Current tracks with their predictions at each horizon."""
         return finite(_service(request).tracks())
 
-    @r.get("/events", response_model=schemas.EventPage, tags=["events"])
+    @r.get("/events", response_model=schemas.EventPage, tags=["events"], responses=_LOG_RESPONSES)
     def events(
         request: Request, filters: dict = Depends(_list_filters),
         cursor: Optional[int] = Query(None, ge=0, le=2**62, description="next_cursor of the previous page"),
@@ -146,14 +147,14 @@ def build_router() -> APIRouter:
         rows = rows[:limit]
         return finite({"items": rows, "next_cursor": rows[-1]["id"] if more else None})
 
-    @r.get("/events/summary", response_model=schemas.SummaryOut, tags=["events"])
+    @r.get("/events/summary", response_model=schemas.SummaryOut, tags=["events"], responses=_LOG_RESPONSES)
     def summary(request: Request, filters: dict = Depends(_filters)):
         """DeepSpatial Table II: per horizon, count and mean/min/max of distances and speeds."""
         return finite({"rows": _service(request).events.summary(**filters)})
 
     @r.get("/events/export", tags=["events"], response_class=StreamingResponse,
            responses={200: {"content": {"text/csv": {}, "application/json": {}},
-                            "description": "the filtered events, streamed"}})
+                            "description": "the filtered events, streamed"}, **_LOG_RESPONSES})
     def export(
         request: Request, filters: dict = Depends(_list_filters),
         format: Literal["csv", "json"] = Query("csv"),
@@ -167,7 +168,7 @@ def build_router() -> APIRouter:
         )
 
     @r.get("/events/{event_id}", response_model=schemas.EventDetailOut, tags=["events"],
-           responses={404: {"model": schemas.ErrorOut, "description": "no such event"}})
+           responses={404: {"model": schemas.ErrorOut, "description": "no such event"}, **_LOG_RESPONSES})
     def event(request: Request, event_id: int = Path(ge=0, le=2**62)):
         """One event with its navigation snapshot."""
         row = _service(request).events.get(event_id)
@@ -227,7 +228,8 @@ def build_router() -> APIRouter:
             return {"status": service.status(), "tracks": service.tracks()}
 
         return StreamingResponse(
-            snapshot_stream(request, snapshot, settings.stream_hz, request.app.state.stopping, max_messages),
+            snapshot_stream(request, snapshot, settings.stream_hz, request.app.state.stopping, max_messages,
+                            open_streams=request.app.state.open_streams),
             media_type="text/event-stream", headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
         )
 

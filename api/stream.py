@@ -24,9 +24,23 @@ def sse_message(event: str, data: dict, event_id: int) -> str:
 
 async def snapshot_stream(
     request: Request, snapshot: Callable[[], dict], rate_hz: float, stopping: threading.Event,
-    max_messages: int | None = None, clock=time.monotonic,
+    max_messages: int | None = None, clock=time.monotonic, open_streams: list | None = None,
 ) -> AsyncIterator[str]:
-    """Yield one snapshot message per period (1 / rate_hz) until disconnect, shutdown or ``max_messages``."""
+    """Yield one snapshot message per period (1 / rate_hz) until disconnect, shutdown or ``max_messages``.
+
+    ``open_streams`` (a one-element list) counts the streams alive, so shutdown and tests can see them end.
+    """
+    if open_streams is not None:
+        open_streams[0] += 1
+    try:
+        async for message in _messages(request, snapshot, rate_hz, stopping, max_messages, clock):
+            yield message
+    finally:
+        if open_streams is not None:
+            open_streams[0] -= 1
+
+
+async def _messages(request, snapshot, rate_hz, stopping, max_messages, clock) -> AsyncIterator[str]:
     period_s = 1.0 / float(rate_hz)
     yield f"retry: {int(max(1000, 2000 * period_s))}\n\n"
     sent = 0

@@ -1,0 +1,292 @@
+"""Every endpoint over real HTTP (uvicorn on a free port, httpx), against the supervisor service with a
+real SQLite event log in tmp_path: filters, pagination, config validation (422 naming the field, nothing
+changed), the reset flow, metrics and the live stream."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import threading
+
+import httpx
+import pytest
+from prometheus_client.parser import text_string_to_metric_families
+
+from _api_live import real_service, seed_events, serve, wait_for
+from supervisor.config import Config
+
+TOKEN = "http-test-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+@pytest.fixture
+def service(tmp_path):
+    with real_service(tmp_path) as svc:
+        yield svc
+
+
+@pytest.fixture
+def client(service):
+    with serve(service, token=TOKEN) as c:
+        yield c
+
+
+def _collisions():
+    """18 collision episodes over three horizons, two classes and three tracks, at stamps 100..117 s."""
+    out = []
+    for i in range(18):
+        out.append(dict(kind="collision", start_s=100.0 + i, horizon_s=(1.0, 3.0, 5.0)[i % 3],
+                        track_id=i % 3 + 1, class_name="person" if i % 2 == 0 else "dog",
+                        predicted_distance_m=0.1 + 0.01 * i, actual_distance_m=2.0 + 0.1 * i,
+                        robot_speed_mps=0.5, object_speed_mps=1.0 + 0.1 * (i % 3)))
+    return out
+
+
+@pytest.fixture
+def seeded(service):
+    return seed_events(service, _collisions())
+
+
+def test_health_and_openapi(client):
+    r = client.get("/api/v1/health")
+    assert r.status_code == 200 and r.json()["status"] == "ok"
+    spec = client.get("/openapi.json").json()
+    assert {"/api/v1/status", "/api/v1/events/{event_id}", "/api/v1/config", "/api/v1/stream"} <= set(spec["paths"])
+    assert client.get("/docs").status_code == 200
+
+
+def test_ready_reports_each_check(client, service):
+    r = client.get("/api/v1/ready")
+    body = r.json()
+    assert set(body["checks"]) == {"inputs_fresh", "model_loaded", "log_writable"}
+    assert r.status_code == (200 if body["ready"] else 503)
+    assert body["reasons"] == [k for k, ok in body["checks"].items() if not ok]
+
+
+def test_status_is_the_service_snapshot(client, service):
+    r = client.get("/api/v1/status")
+    assert r.status_code == 200
+    assert r.json()["state"] == service.status()["state"]
+
+
+def test_tracks_is_a_list_with_predictions(client, service):
+    r = client.get("/api/v1/tracks")
+    assert r.status_code == 200
+    assert r.json() == json.loads(json.dumps(service.tracks()))
+
+
+def test_events_page_through_with_the_cursor(client, seeded):
+    seen, cursor, pages = [], None, 0
+    while True:
+        params = {"limit": 5, **({"cursor": cursor} if cursor is not None else {})}
+        page = client.get("/api/v1/events", params=params).json()
+        seen += page["items"]
+        pages += 1
+        cursor = page["next_cursor"]
+        if cursor is None:
+            break
+        assert len(page["items"]) == 5 and cursor == page["items"][-1]["id"]
+    collisions = [e for e in seen if e["kind"] == "collision"]
+    assert len(collisions) == 18
+    ids = [e["id"] for e in seen]
+    assert ids == sorted(ids) and len(set(ids)) == len(ids)
+    assert pages == -(-len(seen) // 5) + (1 if len(seen) % 5 == 0 else 0)
+    assert all("snapshot" not in e for e in seen)
+
+
+@pytest.mark.parametrize("params, expected", [
+    ({"horizon_s": 3.0}, lambda e: e["horizon_s"] == 3.0),
+    ({"class_name": "dog"}, lambda e: e["class_name"] == "dog"),
+    ({"track_id": 2}, lambda e: e["track_id"] == 2),
+    ({"since_s": 105.0, "until_s": 110.0}, lambda e: 105.0 <= e["start_s"] <= 110.0),
+    ({"class_name": "person", "horizon_s": 1.0}, lambda e: e["class_name"] == "person" and e["horizon_s"] == 1.0),
+])
+def test_event_filters(client, seeded, params, expected):
+    items = client.get("/api/v1/events", params={"kind": "collision", "limit": 1000, **params}).json()["items"]
+    want = [e for e in _collisions() if expected(e)]
+    assert len(items) == len(want) > 0
+    assert all(expected(e) for e in items)
+
+
+def test_event_kind_filter(client, seeded):
+    items = client.get("/api/v1/events", params={"kind": "collision", "limit": 1000}).json()["items"]
+    assert len(items) == 18 and {e["kind"] for e in items} == {"collision"}
+    assert client.get("/api/v1/events", params={"kind": "no-such-kind"}).json() == {"items": [], "next_cursor": None}
+
+
+@pytest.mark.parametrize("params", [{"limit": 0}, {"limit": 1001}, {"cursor": -1}, {"cursor": "abc"},
+                                    {"horizon_s": "soon"}, {"track_id": -3}])
+def test_bad_event_query_is_422(client, params):
+    assert client.get("/api/v1/events", params=params).status_code == 422
+
+
+def test_event_by_id_with_snapshot_and_404(client, seeded):
+    first = client.get("/api/v1/events", params={"kind": "collision", "limit": 1}).json()["items"][0]
+    r = client.get(f"/api/v1/events/{first['id']}")
+    assert r.status_code == 200
+    body = r.json()
+    assert body["id"] == first["id"] and body["kind"] == "collision" and "snapshot" in body
+    assert client.get("/api/v1/events/999999").status_code == 404
+    assert client.get("/api/v1/events/not-a-number").status_code == 422
+
+
+def test_summary_is_table_ii_with_filters(client, seeded):
+    rows = client.get("/api/v1/events/summary").json()["rows"]
+    by_h = {r["horizon_s"]: r for r in rows}
+    assert {h: by_h[h]["count"] for h in (1.0, 3.0, 5.0)} == {1.0: 6, 3.0: 6, 5.0: 6}
+    want = [e["predicted_distance_m"] for e in _collisions() if e["horizon_s"] == 1.0]
+    assert by_h[1.0]["predicted_distance_m"]["min"] == pytest.approx(min(want))
+    assert by_h[1.0]["predicted_distance_m"]["max"] == pytest.approx(max(want))
+    assert by_h[1.0]["predicted_distance_m"]["mean"] == pytest.approx(sum(want) / len(want))
+    dogs = client.get("/api/v1/events/summary", params={"class_name": "dog"}).json()["rows"]
+    assert sum(r["count"] for r in dogs) == 9
+
+
+def test_export_csv_and_json_streamed_with_filters(client, seeded):
+    r = client.get("/api/v1/events/export", params={"format": "csv", "kind": "collision", "horizon_s": 5.0})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    assert "attachment" in r.headers["content-disposition"]
+    rows = list(csv.DictReader(io.StringIO(r.text)))
+    assert len(rows) == 6 and all(float(row["horizon_s"]) == 5.0 for row in rows)
+    r = client.get("/api/v1/events/export", params={"format": "json", "kind": "collision"})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/json")
+    assert len(json.loads(r.text)) == 18
+    assert client.get("/api/v1/events/export", params={"format": "xml"}).status_code == 422
+
+
+def test_get_config_is_the_model(client, service):
+    r = client.get("/api/v1/config")
+    assert r.status_code == 200
+    assert Config.model_validate(r.json()) == service.config()
+
+
+def test_patch_config_applies_a_partial_update(client, service):
+    r = client.patch("/api/v1/config", json={"collision": {"threshold_m": 0.8}, "policy": {"name": "ttc"}},
+                     headers=AUTH)
+    assert r.status_code == 200, r.text
+    assert r.json()["collision"]["threshold_m"] == 0.8
+    cfg = service.config()
+    assert (cfg.collision.threshold_m, cfg.policy.name) == (0.8, "ttc")
+    assert cfg.collision.alive_threshold_m == Config().collision.alive_threshold_m  # untouched keys kept
+    assert client.get("/api/v1/config").json()["policy"]["name"] == "ttc"
+
+
+@pytest.mark.parametrize("body, field", [
+    ({"collision": {"threshold_m": "far"}}, "collision.threshold_m"),          # wrong type
+    ({"collision": {"threshold_m": -1.0}}, "collision.threshold_m"),           # out of range
+    ({"supervisor": {"release_cycles": 0}}, "supervisor.release_cycles"),      # out of range (int)
+    ({"policy": {"nmae": "paper"}}, "policy.nmae"),                            # unknown key
+    ({"no_such_section": {}}, "no_such_section"),                              # unknown section
+    ({"policy": 5}, "policy"),                                                 # wrong shape
+    ({"prediction": {"horizons_s": "1,3,5"}}, "prediction.horizons_s"),        # wrong shape
+    ({"policy": {"name": "magic"}}, "policy.name"),                            # not one of the choices
+    ([{"policy": {"name": "ttc"}}], "<root>"),                                 # not an object
+])
+def test_bad_config_is_422_naming_the_field_and_changes_nothing(client, service, body, field):
+    before = client.get("/api/v1/config").json()
+    r = client.patch("/api/v1/config", json=body, headers=AUTH)
+    assert r.status_code == 422, r.text
+    err = r.json()
+    assert field in [e["field"] for e in err["errors"]], err
+    assert field in err["detail"]
+    assert client.get("/api/v1/config").json() == before
+    assert service.config() == Config.model_validate(before)
+
+
+def test_malformed_json_is_422(client, service):
+    r = client.patch("/api/v1/config", content=b'{"policy": ', headers={**AUTH, "Content-Type": "application/json"})
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "<root>"
+    assert service.config() == Config()
+
+
+def test_metrics_in_prometheus_text_format(client, service):
+    client.get("/api/v1/status")
+    r = client.get("/api/v1/metrics")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
+    families = {f.name: f for f in text_string_to_metric_families(r.text)}
+    state = [s for s in families["deepspatial_state"].samples if s.value == 1.0]
+    assert [s.labels["state"] for s in state] == [service.status()["state"]]
+    assert "deepspatial_events_written" in families and "deepspatial_events_queue_depth" in families
+    reqs = [s for s in families["deepspatial_http_requests"].samples
+            if s.name == "deepspatial_http_requests_total" and s.labels["route"] == "/api/v1/status"]
+    assert reqs and reqs[0].value >= 1
+
+
+def test_each_app_has_its_own_registry(service):
+    with serve(service) as a, serve(service) as b:
+        a.get("/api/v1/status")
+        a.get("/api/v1/status")
+        text_b = b.get("/api/v1/metrics").text
+        assert 'route="/api/v1/status"' not in text_b
+
+
+def _read_sse(response, n):
+    """The first ``n`` SSE messages of a streaming httpx response, as (event, data) pairs."""
+    out, event, data = [], None, []
+    for line in response.iter_lines():
+        if line.startswith("event:"):
+            event = line[6:].strip()
+        elif line.startswith("data:"):
+            data.append(line[5:].strip())
+        elif line == "" and data:
+            out.append((event, json.loads("\n".join(data))))
+            event, data = None, []
+            if len(out) >= n:
+                break
+    return out
+
+
+def test_stream_yields_status_and_tracks_then_closes(service):
+    with serve(service, stream_hz=20.0) as c:
+        with c.stream("GET", "/api/v1/stream", params={"max_messages": 3}) as r:
+            assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
+            messages = _read_sse(r, 10)  # asks for more than the server sends: it must end the stream
+        assert [e for e, _ in messages] == ["snapshot"] * 3
+        assert all(set(d) == {"status", "tracks"} and "state" in d["status"] for _, d in messages)
+
+
+def test_stream_ends_when_the_client_disconnects(service):
+    with serve(service, stream_hz=20.0) as c:
+        streams = c.server.app.state.open_streams
+        with c.stream("GET", "/api/v1/stream") as r:
+            lines = r.iter_lines()
+            assert next(line for line in lines if line.startswith("data:"))
+            wait_for(lambda: streams[0] == 1, what="one open stream")
+            assert next(line for line in lines if line.startswith("data:"))  # still streaming
+        wait_for(lambda: streams[0] == 0, what="the stream to end after the client left")
+
+
+def test_stream_ends_when_the_server_shuts_down(service):
+    with serve(service, stream_hz=20.0) as c:
+        server = c.server
+        got, ended = [], threading.Event()
+
+        def reader():
+            try:
+                with httpx.stream("GET", f"{server.url}/api/v1/stream", timeout=10) as r:
+                    for line in r.iter_lines():
+                        got.append(line)
+            except httpx.HTTPError:
+                pass
+            ended.set()
+
+        t = threading.Thread(target=reader, daemon=True)
+        t.start()
+        wait_for(lambda: any(line.startswith("data:") for line in got), what="a first snapshot")
+        stopper = threading.Thread(target=server.stop, daemon=True)
+        stopper.start()
+        assert ended.wait(10), "the stream did not end on shutdown"
+        stopper.join(10)
+        assert not stopper.is_alive() and not server.running
+
+
+def test_unreadable_event_log_is_503_not_500(tmp_path):
+    from _api_fake import FakeService
+    from supervisor.events import EventLog
+
+    missing = EventLog(tmp_path / "never-started" / "events.sqlite")  # never started: no file to read
+    with serve(FakeService(events=missing)) as c:
+        for path in ("/api/v1/events", "/api/v1/events/summary", "/api/v1/events/1", "/api/v1/events/export"):
+            r = c.get(path)
+            assert r.status_code == 503 and "event log unavailable" in r.json()["detail"], (path, r.text)
+        assert c.get("/api/v1/status").status_code == 200
