@@ -1,0 +1,263 @@
+"""The supervisor core without ROS: what the ROS node and the REST API wrap.
+
+It holds the config, the policy, the state machine, the gate, the event log, the navigation recorder and the
+episode tracker, and is fed by three inputs: ``on_frame`` (a perception cycle: tracks, forecasts, robot),
+``on_odom`` and ``on_command`` (answered at once with the current state and decision), plus ``tick`` (the
+watchdog timer). All public methods are thread-safe (one re-entrant lock) and cheap: the event log writes on
+its own thread. Time: ``clock`` is injected (STYLE #9); input stamps must be in the same timebase, and an
+input's age is ``clock() - its newest stamp``, so a late frame counts as stale.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any, Callable, Optional, Sequence
+
+from perception.codec import encode
+from perception.types import Forecast, RobotState, Track
+from policies.base import Decision, Policy, make_policy
+from supervisor.config import Config, ConfigError, merge
+from supervisor.episodes import EpisodeTracker
+from supervisor.events import EventLog
+from supervisor.gate import ZERO, Command, gate
+from supervisor.machine import State, SupervisorMachine, Transition
+from supervisor.recorder import NavigationRecorder
+from supervisor.records import LogEvent
+
+
+class _InputStat:
+    """Newest stamp, count and a smoothed rate of one input stream."""
+
+    def __init__(self) -> None:
+        self.last_s: Optional[float] = None
+        self.count = 0
+        self._dt_s: Optional[float] = None
+
+    def seen(self, stamp_s: float) -> None:
+        if self.last_s is not None and stamp_s > self.last_s:
+            dt = stamp_s - self.last_s
+            # exponential average of the interval: dt <- dt + 0.2 (dt_new - dt)
+            self._dt_s = dt if self._dt_s is None else self._dt_s + 0.2 * (dt - self._dt_s)
+        if self.last_s is None or stamp_s > self.last_s:
+            self.last_s = stamp_s
+        self.count += 1
+
+    def age_s(self, now_s: float) -> Optional[float]:
+        return None if self.last_s is None else max(0.0, now_s - self.last_s)
+
+    def as_dict(self, now_s: float) -> dict:
+        return {"age_s": self.age_s(now_s), "rate_hz": (1.0 / self._dt_s) if self._dt_s else None,
+                "count": self.count}
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        out.update(_flatten(v, key + ".") if isinstance(v, dict) else {key: v})
+    return out
+
+
+class SupervisorService:
+    """The pure supervisor: inputs in, gated command out, status / tracks / config / events for the API."""
+
+    def __init__(self, config: Optional[Config] = None, *, clock: Callable[[], float] = time.time,
+                 events: Optional[EventLog] = None, episode_key: Optional[Callable[[], str]] = None) -> None:
+        cfg = config or Config()
+        self._lock = threading.RLock()
+        self._clock = clock
+        self._config = cfg
+        self.events = events if events is not None else EventLog(
+            cfg.events.path, queue_size=cfg.events.queue_size, retention_days=cfg.events.retention_days,
+            max_size_mb=cfg.events.max_size_mb, clock=clock)
+        self._policy: Policy = self._build_policy(cfg)
+        self._machine = SupervisorMachine(cfg.supervisor, clock=clock, listener=self._on_transition)
+        self._recorder = NavigationRecorder(cfg.events.snapshot_s)
+        self._episodes = EpisodeTracker(episode_key) if episode_key else EpisodeTracker()
+        self._inputs = {"camera": _InputStat(), "odom": _InputStat(), "commands": _InputStat()}
+        self._failure: Optional[str] = None
+        self._tracks: tuple[Track, ...] = ()
+        self._forecasts: dict[int, Forecast] = {}
+        self._egomotion = {"lvs_mps": 0.0, "avs_radps": 0.0}
+        self._timings_ms: dict[str, float] = {}
+        self._dropped_frames = 0
+        self._invalid_commands = 0
+        self._cmd_was_invalid = False
+
+    # ---- lifecycle -------------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Open the event log (raises EventLogError when the file is unusable: fail at start)."""
+        self.events.start()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        with self._lock:
+            for op in self._episodes.close_all(self._clock()):
+                self.events.record(op)
+        self.events.close(timeout_s)
+
+    # ---- inputs ----------------------------------------------------------------------------------------------
+
+    def on_frame(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState, stamp_s: float,
+                 timings_ms: Optional[dict] = None) -> Decision:
+        """One perception cycle: decide, step the machine, log episodes. Returns the policy's decision."""
+        t0 = time.perf_counter()
+        with self._lock:
+            cam = self._inputs["camera"]
+            if not math.isfinite(stamp_s) or (cam.last_s is not None and stamp_s <= cam.last_s):
+                self._dropped_frames += 1  # out of order or repeated: the newer frame already decided
+                return self._machine.decision
+            cam.seen(stamp_s)
+            try:
+                decision = self._policy.decide(tracks, forecasts, robot)
+                self._failure = None
+            except Exception as err:  # fail closed: a broken policy is a fault, not a crash
+                decision = Decision.stop(f"policy error: {type(err).__name__}")
+                self._failure = f"policy {self._policy.name} raised {type(err).__name__}: {err}"
+            self._machine.step(decision, *self._ages(), failure=self._failure)
+            state = self._machine.state.value
+            for op in self._episodes.update(stamp_s, tracks, forecasts, robot, decision, state,
+                                            lambda: self._recorder.snapshot()):
+                self.events.record(op)
+            self._tracks = tuple(tracks)
+            self._forecasts = {f.track_id: f for f in forecasts}
+            self._timings_ms = {**(timings_ms or {}), "decision_ms": (time.perf_counter() - t0) * 1e3}
+            return decision
+
+    def note_dropped_frames(self, n: int = 1) -> None:
+        """Perception dropped ``n`` frames (queue full, sync failure): counted in status."""
+        with self._lock:
+            self._dropped_frames += int(n)
+
+    def on_odom(self, odom) -> None:
+        """One odometry sample (perception.types.OdomSample or RobotState: stamp_s, x, y, yaw, v_mps, w_radps)."""
+        values = (odom.stamp_s, odom.x, odom.y, odom.yaw, odom.v_mps, odom.w_radps)
+        with self._lock:
+            if not all(math.isfinite(v) for v in values):
+                return  # a broken sample is not a fresh one: the watchdog will fault if nothing good follows
+            self._inputs["odom"].seen(odom.stamp_s)
+            self._recorder.add_odom(*values)
+            self._egomotion = {"lvs_mps": float(odom.v_mps), "avs_radps": float(odom.w_radps)}
+
+    def on_command(self, cmd: Command, stamp_s: float) -> Command:
+        """Gate one input command now, with the current decision (and fresh watchdog ages)."""
+        with self._lock:
+            self._inputs["commands"].seen(stamp_s)
+            self._machine.tick(*self._ages(), failure=self._failure)
+            out = gate(self._machine.state, self._machine.decision, cmd)
+            if not cmd.is_finite():
+                self._invalid_commands += 1
+                if not self._cmd_was_invalid:  # one event per run of bad commands, not one per message
+                    self.events.record(LogEvent("command", stamp_s, "non-finite input command: output zero",
+                                                {"in": cmd.as_dict()}, state=self._machine.state.value))
+                self._cmd_was_invalid = True
+            else:
+                self._cmd_was_invalid = False
+            self._recorder.add_command(stamp_s, cmd.as_tuple(), out.as_tuple())
+            return out
+
+    def tick(self, stamp_s: Optional[float] = None) -> Optional[Command]:
+        """The watchdog: re-check input ages; ZERO to publish when inputs are stale or commands stopped."""
+        with self._lock:
+            state = self._machine.tick(*self._ages(), failure=self._failure)
+            cmd_age = self._inputs["commands"].age_s(self._clock())
+            if state is State.FAULT or cmd_age is None or cmd_age > self._config.supervisor.cmd_timeout_s:
+                return ZERO
+            return None
+
+    def _ages(self) -> tuple[Optional[float], Optional[float]]:
+        now = self._clock()
+        return self._inputs["camera"].age_s(now), self._inputs["odom"].age_s(now)
+
+    # ---- what the API needs -------------------------------------------------------------------------------
+
+    @property
+    def state(self) -> State:
+        return self._machine.state
+
+    def status(self) -> dict:
+        """A JSON-ready snapshot of the supervisor (see the README for the keys)."""
+        with self._lock:
+            now = self._clock()
+            last = self._machine.history[-1].as_dict() if self._machine.history else None
+            return {
+                "state": self._machine.state.value,
+                "state_since_s": self._machine.state_since_s,
+                "latched": self._machine.latched,
+                "policy": self._policy.name,
+                "decision": self._machine.decision.as_dict(),
+                "failure": self._failure,
+                "inputs": {k: v.as_dict(now) for k, v in self._inputs.items()},
+                "egomotion": dict(self._egomotion),
+                "frame_timings_ms": dict(self._timings_ms),
+                "dropped_frames": self._dropped_frames,
+                "invalid_commands": self._invalid_commands,
+                "open_episodes": len(self._episodes.open_keys),
+                "last_transition": last,
+                "events": self.events.health(),
+            }
+
+    def tracks(self) -> list[dict]:
+        """The latest tracks (perception.codec form), each with its ``forecast`` (or None)."""
+        with self._lock:
+            tracks, fcs = self._tracks, self._forecasts
+        return [{**encode(t), "forecast": encode(fcs[t.id]) if t.id in fcs else None} for t in tracks]
+
+    def config(self) -> Config:
+        with self._lock:
+            return self._config
+
+    def apply_config(self, patch: dict) -> Config:
+        """Validate ``patch`` through ``supervisor.config.merge`` and apply it atomically, or raise ConfigError."""
+        with self._lock:
+            old = self._config
+            new = merge(old, patch)  # raises ConfigError naming the key; nothing changed yet
+            for key in ("path", "queue_size"):
+                if getattr(new.events, key) != getattr(old.events, key):
+                    raise ConfigError(f"events.{key}: cannot change while running (restart with the new value)")
+            policy = self._policy
+            if new.policy != old.policy or new.collision.threshold_m != old.collision.threshold_m:
+                policy = self._build_policy(new)
+                if policy.name == self._policy.name and hasattr(policy, "last_decision"):
+                    policy.reset(self._policy.last_decision)  # keep the paper policy's held decision
+            # everything built: swap
+            self._config, self._policy = new, policy
+            self._machine.config = new.supervisor
+            self._recorder.window_s = new.events.snapshot_s
+            self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb
+            a, b = _flatten(old.model_dump()), _flatten(new.model_dump())
+            changed = {k: {"from": a.get(k), "to": b.get(k)} for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
+            self.events.record(LogEvent("config", self._clock(), f"config changed: {', '.join(changed) or 'nothing'}",
+                                        {"patch": patch, "changed": changed}, state=self._machine.state.value))
+            return new
+
+    def reset(self) -> bool:
+        """Clear a (latched) fault if the inputs are fresh again. True when the machine left fault."""
+        with self._lock:
+            was = self._machine.state
+            p, o = self._ages()
+            ok = self._failure is None and p is not None and o is not None and self._machine.reset(p, o)
+            self.events.record(LogEvent("reset", self._clock(), "operator reset " + ("accepted" if ok else "refused"),
+                                        {"from": was.value, "accepted": ok}, state=self._machine.state.value))
+            return ok
+
+    # ---- internals -------------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _build_policy(cfg: Config) -> Policy:
+        params: dict[str, Any] = {**cfg.policy.model_dump(), "threshold_m": cfg.collision.threshold_m}
+        try:
+            return make_policy(cfg.policy.name, params)
+        except ValueError as err:
+            raise ConfigError(f"policy: {err}") from None
+
+    def _on_transition(self, rec: Transition) -> None:
+        decision = self._machine.decision.action.value
+        self.events.record(LogEvent("transition", rec.stamp_s, rec.reason, rec.as_dict(), state=rec.dest.value,
+                                    decision=decision))
+        if rec.dest is State.FAULT:
+            p, o = self._ages()
+            self.events.record(LogEvent("fault", rec.stamp_s, rec.reason,
+                                        {"perception_age_s": p, "odom_age_s": o, "failure": self._failure,
+                                         "from": rec.source.value}, state=rec.dest.value, decision=decision))
