@@ -245,3 +245,15 @@ def test_no_two_tracks_share_a_token_and_no_track_jumps_beyond_its_gate(frames, 
                 assert math.dist(token.position[:2], old.position) < paper.max_distance_m
             assert tracker.classes.same_class(token.class_name, old.class_name)
         prev = by_id(tracks)
+
+
+def test_the_factory_builds_the_configured_chain():
+    from supervisor.config import Config, merge
+    from supervisor.perception_factory import build_pipeline, pipeline_params
+
+    assert isinstance(build_pipeline(Config()).tracker, KalmanTracker)
+    cfg = merge(Config(), {"tracker": {"kind": "paper", "paper": {"max_distance_m": 0.2}},
+                           "collision": {"class_thresholds_m": {"dog": 0.9}}})
+    pipe = build_pipeline(cfg)
+    assert isinstance(pipe.tracker, PaperTracker) and pipe.tracker.params.max_distance_m == 0.2
+    assert pipeline_params(cfg).collision.threshold_for("dog", alive=True) == 0.9
