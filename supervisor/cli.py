@@ -119,8 +119,67 @@ def _cmd_model(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _cmd_events(sub) -> None:
+    p = sub.add_parser("events", help="review the event log: Table II summary, list, export (SPEC 7)")
+    p.add_argument("action", choices=["summary", "list", "export", "show"])
+    p.add_argument("event_id", nargs="?", type=int, help="for 'show': the event id")
+    p.add_argument("--db", default=None, help="SQLite event log (default: events.path of the config)")
+    p.add_argument("--config", default=None)
+    p.add_argument("--format", default=None, help="list/summary: text | json; export: csv | json (default json)")
+    p.add_argument("--since", type=float, default=None, help="start stamp >= SECONDS")
+    p.add_argument("--until", type=float, default=None, help="start stamp <= SECONDS")
+    p.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset")
+    p.add_argument("--horizon", type=float, default=None, help="horizon in seconds (0 = now)")
+    p.add_argument("--class", dest="class_name", default=None)
+    p.add_argument("--track", type=int, default=None)
+    p.add_argument("--after-id", type=int, default=None)
+    p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--output", "-o", default=None, help="export: write to FILE instead of stdout")
+
+    def run(args) -> int:
+        from supervisor.config import load
+        from supervisor.events import EventLog, EventLogError
+        from supervisor.event_report import format_list, format_summary
+
+        log = EventLog(args.db or load(args.config).events.path)
+        window = dict(since_s=args.since, until_s=args.until, class_name=args.class_name, track_id=args.track)
+        filters = dict(window, kind=args.kind, horizon_s=args.horizon, after_id=args.after_id)
+        fmt = args.format or ("json" if args.action in ("export", "show") else "text")
+        try:
+            if args.action == "summary":
+                rows = log.summary(**window)
+                print(json.dumps(rows, indent=2) if fmt == "json" else format_summary(rows))
+            elif args.action == "list":
+                rows = log.query(**filters, limit=args.limit or 100)
+                print(json.dumps(rows, indent=2) if fmt == "json" else format_list(rows))
+            elif args.action == "show":
+                if args.event_id is None:
+                    print("deepspatial: events show needs an event id", file=sys.stderr)
+                    return 2
+                row = log.get(args.event_id)
+                if row is None:
+                    print(f"deepspatial: no event {args.event_id}", file=sys.stderr)
+                    return 1
+                print(json.dumps(row, indent=2))
+            else:
+                chunks = log.export(fmt, **filters, limit=args.limit)
+                out = open(args.output, "w", newline="") if args.output else sys.stdout
+                try:
+                    for chunk in chunks:
+                        out.write(chunk)
+                finally:
+                    if args.output:
+                        out.close()
+        except (EventLogError, ValueError) as err:
+            print(f"deepspatial: {err}", file=sys.stderr)
+            return 1
+        return 0
+
+    p.set_defaults(run=run)
+
+
 #: Every subcommand, in the order `--help` lists them.
-COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model]
+COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model, _cmd_events]
 
 
 def build_parser() -> argparse.ArgumentParser:

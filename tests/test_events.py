@@ -317,3 +317,28 @@ def test_export_csv_and_json(elog):
     assert len(json.loads("".join(chunks))) == 3
     with pytest.raises(ValueError, match="csv"):
         elog.export("xml")
+
+
+# ---- the CLI ------------------------------------------------------------------------------------------
+
+def test_cli_summary_list_export(elog, capsys, tmp_path):
+    from supervisor.cli import main
+
+    _table_ii_rows(elog)
+    assert main(["events", "summary", "--db", elog.path]) == 0
+    out = capsys.readouterr().out
+    assert "4 predicted-collision episode(s)" in out and "0.210" in out   # mean predicted distance at 1 s
+    assert main(["events", "summary", "--db", elog.path, "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["count"] == 3
+    assert main(["events", "list", "--db", elog.path, "--kind", "collision", "--horizon", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "track 1 (person) at 3 s" in out and out.count("\n") == 1
+    dest = tmp_path / "out.csv"
+    assert main(["events", "export", "--format", "csv", "--db", elog.path, "--class", "dog", "-o", str(dest)]) == 0
+    assert [r["class_name"] for r in csv.DictReader(dest.open())] == ["dog"]
+    assert main(["events", "export", "--db", elog.path, "--kind", "transition"]) == 0
+    assert [r["reason"] for r in json.loads(capsys.readouterr().out)] == ["x"]
+    assert main(["events", "show", "1", "--db", elog.path]) == 0
+    assert json.loads(capsys.readouterr().out)["id"] == 1
+    assert main(["events", "list", "--db", str(tmp_path / "none.sqlite")]) == 1
+    assert "no event log" in capsys.readouterr().err
