@@ -85,7 +85,8 @@ class Forecaster:
     """Tracks + robot state -> one ``Forecast`` per dynamic, non-tentative track."""
 
     def __init__(self, predictor, horizons_s: Sequence[float] = (1.0, 3.0, 5.0),
-                 params: CollisionParams = CollisionParams(), include_tentative: bool = False) -> None:
+                 params: CollisionParams = CollisionParams(), include_tentative: bool = False,
+                 max_robot_lag_s: float = 1.0) -> None:
         hs = sorted(set(float(h) for h in horizons_s))
         if not hs or any((not math.isfinite(h)) or h < 0 for h in hs):
             raise ValueError(f"horizons must be finite and >= 0 s, got {list(horizons_s)!r}")
@@ -93,6 +94,7 @@ class Forecaster:
         self.horizons_s = tuple(hs)
         self.params = params
         self.include_tentative = include_tentative
+        self.max_robot_lag_s = max_robot_lag_s
         t_max = hs[-1]
         n_steps = max(1, int(math.ceil(t_max / params.cpa_step_s - 1e-9)))
         grid = np.linspace(0.0, t_max, n_steps + 1)
@@ -100,13 +102,20 @@ class Forecaster:
         self._h_idx = np.searchsorted(self._times, hs)
 
     def forecast(self, tracks: Sequence[Track], robot: RobotState, stamp_s: float) -> list[Forecast]:
-        """Forecasts at ``stamp_s`` (the tracks' frame stamp); the robot is propagated to it from its stamp."""
+        """Forecasts at ``stamp_s`` (the tracks' frame stamp); the robot is propagated to it from its stamp.
+
+        A robot state more than ``max_robot_lag_s`` away from the frame is an error, never extrapolated.
+        """
+        lag_s = stamp_s - robot.stamp_s
+        if not abs(lag_s) <= self.max_robot_lag_s:
+            raise ValueError(f"robot state at {robot.stamp_s} s is {lag_s:.3f} s away from the frame at {stamp_s} s "
+                             f"(more than {self.max_robot_lag_s} s)")
         chosen = [t for t in tracks if t.dynamic and (self.include_tentative or t.state is not TrackState.TENTATIVE)]
         if not chosen:
             return []
         T = self._times
         obj, sigma = self.predictor.predict_many(chosen, T)                 # (n, k, 2), (n, k)
-        rob = robot_path(robot, T + (stamp_s - robot.stamp_s))             # (k, 2)
+        rob = robot_path(robot, T + lag_s)                               # (k, 2)
         rel = obj - rob[None, :, :]
         dist = np.hypot(rel[..., 0], rel[..., 1])                          # (n, k)
         cpa_t, cpa_d = closest_approach(rel, T)

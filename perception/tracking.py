@@ -143,7 +143,7 @@ class _TrackFilter:
         self.first_stamp_s = stamp_s
         self.last_stamp_s = stamp_s
         self.hist_peak = int(token.hist_peak)
-        self.z_m = float(token.position[2])
+        self.z_m = _height(token)
 
     def as_track(self, stamp_s: float) -> Track:
         x, P = self.kf.x, self.kf.P
@@ -155,6 +155,11 @@ class _TrackFilter:
             hits=self.hits, misses=self.misses, age_s=stamp_s - self.first_stamp_s,
             last_stamp_s=self.last_stamp_s, hist_peak=self.hist_peak, z_m=self.z_m,
         )
+
+
+def _height(token: Token) -> float:
+    z = float(token.position[2]) if len(token.position) > 2 else 0.0
+    return z if math.isfinite(z) else 0.0
 
 
 def _usable(token: Token) -> bool:
@@ -213,7 +218,7 @@ class KalmanTracker:
             t.misses = 0
             t.last_stamp_s = stamp_s
             t.hist_peak = int(tok.hist_peak)
-            t.z_m = float(tok.position[2])
+            t.z_m = _height(tok)
             if t.hits >= p.confirm_hits:
                 t.state = TrackState.CONFIRMED
             assigned[idx[c]] = t.id

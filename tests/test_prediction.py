@@ -145,6 +145,8 @@ def test_bad_inputs_are_rejected_clearly():
         make_predictor("cv").predict(track(), -1.0)
     with pytest.raises(ValueError, match="horizons"):
         Forecaster(make_predictor("cv"), [])
+    with pytest.raises(ValueError, match="away from the frame"):
+        Forecaster(make_predictor("cv")).forecast([track()], RobotState(0.0, 0.0, 0.0, stamp_s=0.0), 1.0e9)
     with pytest.raises(ValueError, match="threshold_m"):
         CollisionParams(threshold_m=0.0)
     with pytest.raises(ValueError, match="max_speed_mps"):

@@ -30,12 +30,11 @@ def test_head_on_approach_through_the_real_tracker_with_noisy_tokens():
     rng = np.random.default_rng(7)
     params = PipelineParams(collision=CollisionParams(threshold_m=0.5, alive_threshold_m=0.5))
     pipe = Pipeline.build(params)
-    robot = RobotState(0.0, 0.0, 0.0)
     # 10 Hz, 1 m/s towards the static robot, 2 cm noise, from 4.2 m until it is 3.2 m away
     for k in range(11):
         t = k * 0.1
         x, y = 4.2 - t + rng.normal(0, 0.02), rng.normal(0, 0.02)
-        frame = pipe.step([tok(x, y, t)], t, robot)
+        frame = pipe.step([tok(x, y, t)], t, RobotState(0.0, 0.0, 0.0, stamp_s=t))
     (fc,) = frame.forecasts
     (tr,) = frame.tracks
     assert tr.state is TrackState.CONFIRMED and tr.speed_mps == pytest.approx(1.0, abs=0.15)
