@@ -135,4 +135,10 @@ ros:
   cmd_out_topic: cmd_vel
   stamped: false
   odom_history_s: 2.0
+  tokens_topic: /deepspatial/tokens
+  tracks_topic: /deepspatial/tracks
+  markers_topic: /deepspatial/markers
+  odom_frame_id: odom
+  odom_wait_s: 0.1
+  diagnostics_period_s: 1.0
 

@@ -198,6 +198,13 @@ class RosConfig(_Model):
     cmd_out_topic: str = "cmd_vel"
     stamped: bool = False
     odom_history_s: float = Field(2.0, gt=0.0, le=60.0)
+    tokens_topic: str = "/deepspatial/tokens"
+    tracks_topic: str = "/deepspatial/tracks"
+    markers_topic: str = "/deepspatial/markers"
+    odom_frame_id: str = "odom"
+    # an image stamped after the newest odometry waits this long for odometry to catch up, then drops
+    odom_wait_s: float = Field(0.1, ge=0.0, le=5.0)
+    diagnostics_period_s: float = Field(1.0, gt=0.0, le=60.0)
 
 
 class Config(_Model):
