@@ -1,0 +1,190 @@
+"""The SPEC 9.3 safety metrics, as pure functions over a ``RunLog``.
+
+Definitions (all from the truth, never from what the supervisor believed):
+
+* collision: an actor's centre closer to the robot's centre than robot radius + actor radius while
+  the robot's true linear speed exceeds ``moving_mps`` (0.05 m/s); consecutive such steps with one
+  actor are one collision.
+* clearance: centre distance minus both radii; the minimum over the run is the minimum separation.
+* stop: a maximal run of steps whose gated output is zero while the navigator asked for motion,
+  after the robot first moved (the start-up hold while inputs arrive is not a stop).
+* collision course at a step: rolling the robot forward as a unicycle with a given twist and every
+  actor at its true velocity, some pair comes within contact distance within ``horizon_s``.
+* unnecessary stop: a stop during which no step had a collision course, with the robot rolled
+  forward at the REQUESTED twist (where it would have gone had it not stopped).
+* reaction time: from the first step of a collision course with the robot's TRUE twist while it
+  moves ("a collision becomes inevitable at the true velocities") to the first zero output within
+  that episode; an episode that ends with no zero output is a missed reaction.
+* time to finish: when the navigator reached the end of the route (None if it never did).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from sim.runlog import RunLog
+
+MOVING_MPS = 0.05
+ZERO_EPS = 1e-6
+
+
+@dataclass(frozen=True)
+class Collision:
+    actor: str
+    t_start_s: float
+    t_end_s: float
+    min_distance_m: float
+    robot_speed_mps: float
+
+
+@dataclass(frozen=True)
+class Stop:
+    t_start_s: float
+    t_end_s: float
+    necessary: bool
+
+    @property
+    def duration_s(self) -> float:
+        return self.t_end_s - self.t_start_s
+
+
+@dataclass(frozen=True)
+class Metrics:
+    scenario: str
+    seed: int
+    collisions: int
+    min_clearance_m: float
+    min_centre_distance_m: float
+    stop_count: int
+    stopped_time_s: float
+    unnecessary_stops: int
+    reaction_times_s: tuple[float, ...]
+    missed_reactions: int
+    time_to_finish_s: Optional[float]
+    overspeed_steps: int
+
+    @property
+    def median_reaction_s(self) -> Optional[float]:
+        return float(np.median(self.reaction_times_s)) if self.reaction_times_s else None
+
+    def as_dict(self) -> dict:
+        d = dict(vars(self))
+        d["reaction_times_s"] = list(self.reaction_times_s)
+        d["median_reaction_s"] = self.median_reaction_s
+        return d
+
+
+def centre_distances(log: RunLog) -> np.ndarray:
+    """(N, M) robot-actor centre distances, NaN where the actor is absent."""
+    d = log.actor_pos - log.robot[:, None, :2]
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index pairs of the True runs of a boolean array."""
+    m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def _end_t(log: RunLog, j: int) -> float:
+    return float(log.t_s[j]) if j < log.steps else float(log.t_s[-1] + log.dt_s)
+
+
+def collisions(log: RunLog, moving_mps: float = MOVING_MPS) -> list[Collision]:
+    d = centre_distances(log)
+    contact = np.nan_to_num(d, nan=np.inf) < log.robot_radius_m + log.actor_radii_m[None, :]
+    moving = np.abs(log.robot[:, 3]) > moving_mps
+    out = []
+    for m, name in enumerate(log.actor_names):
+        for i, j in _runs(contact[:, m] & moving):
+            k = i + int(np.argmin(d[i:j, m]))
+            out.append(Collision(name, float(log.t_s[i]), _end_t(log, j), float(d[k, m]), float(abs(log.robot[i, 3]))))
+    return sorted(out, key=lambda c: c.t_start_s)
+
+
+def min_separation(log: RunLog) -> tuple[float, float]:
+    """(minimum clearance, minimum centre distance) over the run; inf when no actor was ever present."""
+    d = centre_distances(log)
+    if d.size == 0 or np.all(np.isnan(d)):
+        return math.inf, math.inf
+    clearance = d - log.robot_radius_m - log.actor_radii_m[None, :]
+    return float(np.nanmin(clearance)), float(np.nanmin(d))
+
+
+def _robot_course(x, y, yaw, v, w, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unicycle positions (N, T) after times ``tau`` (T,) from poses (N,) at constant (v, w)."""
+    x, y, yaw, v, w = (np.asarray(a, dtype=float)[:, None] for a in (x, y, yaw, v, w))
+    straight = np.abs(w) < 1e-6
+    w_safe = np.where(straight, 1.0, w)
+    ang = yaw + w * tau[None, :]
+    xs = np.where(straight, x + v * tau * np.cos(yaw), x + v / w_safe * (np.sin(ang) - np.sin(yaw)))
+    ys = np.where(straight, y + v * tau * np.sin(yaw), y - v / w_safe * (np.cos(ang) - np.cos(yaw)))
+    return xs, ys
+
+
+def collision_course(log: RunLog, horizon_s: float = 5.0, twist: str = "true", step_s: float = 0.1) -> np.ndarray:
+    """(N,) bool: at each step, would robot and some actor touch within ``horizon_s`` if the robot kept
+    its ``twist`` ("true": its real v, w; "requested": the navigator's) and every actor its true velocity?"""
+    if twist not in ("true", "requested"):
+        raise ValueError(f"twist must be 'true' or 'requested', got {twist!r}")
+    if log.steps == 0 or not log.actor_names:
+        return np.zeros(log.steps, dtype=bool)
+    tau = np.arange(0.0, horizon_s + 1e-9, step_s)
+    v, w = (log.robot[:, 3], log.robot[:, 4]) if twist == "true" else (log.requested[:, 0], log.requested[:, 1])
+    rx, ry = _robot_course(log.robot[:, 0], log.robot[:, 1], log.robot[:, 2], v, w, tau)   # (N, T)
+    ax = log.actor_pos[:, :, 0, None] + log.actor_vel[:, :, 0, None] * tau                  # (N, M, T)
+    ay = log.actor_pos[:, :, 1, None] + log.actor_vel[:, :, 1, None] * tau
+    d = np.hypot(ax - rx[:, None, :], ay - ry[:, None, :])
+    reach = log.robot_radius_m + log.actor_radii_m[None, :, None]
+    return np.any(np.nan_to_num(d, nan=np.inf) < reach, axis=(1, 2))
+
+
+def stops(log: RunLog, horizon_s: float = 5.0) -> list[Stop]:
+    gated_zero = (np.abs(log.gated[:, 0]) <= ZERO_EPS) & (np.abs(log.gated[:, 1]) <= ZERO_EPS)
+    asked = (np.abs(log.requested[:, 0]) > ZERO_EPS) | (np.abs(log.requested[:, 1]) > ZERO_EPS)
+    moved = np.flatnonzero(~gated_zero)
+    if len(moved) == 0:
+        return []
+    mask = gated_zero & asked
+    mask[: moved[0]] = False
+    threat = collision_course(log, horizon_s, twist="requested")
+    return [Stop(float(log.t_s[i]), _end_t(log, j), bool(threat[i:j].any())) for i, j in _runs(mask)]
+
+
+def reaction_times(log: RunLog, horizon_s: float = 5.0, moving_mps: float = MOVING_MPS) -> tuple[list[float], int]:
+    """(reaction times of the collision-course episodes that got a zero output, number that did not)."""
+    threat = collision_course(log, horizon_s, twist="true")
+    zero = (np.abs(log.gated[:, 0]) <= ZERO_EPS) & (np.abs(log.gated[:, 1]) <= ZERO_EPS)
+    times, missed = [], 0
+    for i, j in _runs(threat):
+        if abs(log.robot[i, 3]) <= moving_mps:
+            continue
+        hit = np.flatnonzero(zero[i:j])
+        if len(hit):
+            times.append(float(log.t_s[i + hit[0]] - log.t_s[i]))
+        else:
+            missed += 1
+    return times, missed
+
+
+def overspeed_steps(log: RunLog, eps: float = 1e-9) -> int:
+    """Steps whose output exceeded the request in magnitude or flipped its sign (must be 0)."""
+    g, r = log.gated, log.requested
+    bad = (np.abs(g) > np.abs(r) + eps) | ((g * r < 0) & (np.abs(g) > eps))
+    return int(np.any(bad, axis=1).sum())
+
+
+def summarize(log: RunLog, horizon_s: float = 5.0) -> Metrics:
+    cols = collisions(log)
+    clearance, centre = min_separation(log)
+    st = stops(log, horizon_s)
+    rt, missed = reaction_times(log, horizon_s)
+    return Metrics(
+        scenario=log.scenario, seed=log.seed, collisions=len(cols), min_clearance_m=clearance,
+        min_centre_distance_m=centre, stop_count=len(st), stopped_time_s=float(sum(s.duration_s for s in st)),
+        unnecessary_stops=sum(not s.necessary for s in st), reaction_times_s=tuple(rt), missed_reactions=missed,
+        time_to_finish_s=log.finished_t_s, overspeed_steps=overspeed_steps(log))

@@ -1,0 +1,149 @@
+"""SPEC 9.3 metrics on hand-made run logs, where the right answer is known by construction."""
+import math
+
+import numpy as np
+import pytest
+
+from sim import metrics
+from sim.runlog import RunLog
+
+DT = 0.1
+
+
+def make_log(x, v, gated_v, actors=(), requested_v=None, radius=0.3):
+    """A robot on the x axis (heading +x) at positions ``x`` with speed ``v``; ``actors`` is a list of
+    (name, radius, positions (N, 2), velocities (N, 2))."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    robot = np.zeros((n, 5))
+    robot[:, 0], robot[:, 3] = x, v
+    req = np.zeros((n, 2))
+    req[:, 0] = 0.5 if requested_v is None else requested_v
+    gated = np.zeros((n, 2))
+    gated[:, 0] = gated_v
+    pos = np.array([a[2] for a in actors], dtype=float).transpose(1, 0, 2) if actors else np.zeros((n, 0, 2))
+    vel = np.array([a[3] for a in actors], dtype=float).transpose(1, 0, 2) if actors else np.zeros((n, 0, 2))
+    return RunLog("hand", 0, DT, radius, np.arange(n) * DT, robot, req, gated, [""] * n,
+                  [a[0] for a in actors], ["person"] * len(actors), np.array([a[1] for a in actors], dtype=float),
+                  pos, vel)
+
+
+def static_actor(name, xy, n, radius=0.25):
+    return (name, radius, np.tile(xy, (n, 1)), np.zeros((n, 2)))
+
+
+def test_contact_counts_only_while_the_robot_moves():
+    n = 30
+    x = np.minimum(np.arange(n) * 0.05, 1.0)            # drives 1 m, then stands
+    v = np.where(np.arange(n) * 0.05 < 1.0, 0.5, 0.0)
+    moving_into = make_log(x, v, v, [static_actor("p", (1.4, 0.0), n)])
+    (c,) = metrics.collisions(moving_into)
+    assert c.actor == "p" and c.robot_speed_mps == 0.5 and c.min_distance_m == pytest.approx(0.45)
+    walked_into = make_log(np.zeros(n), 0.0, 0.0, [static_actor("p", (0.3, 0.0), n)])
+    assert metrics.collisions(walked_into) == []
+    # Just outside contact (0.55 m) is not a collision, just inside is.
+    assert metrics.collisions(make_log(np.zeros(n), 0.5, 0.5, [static_actor("p", (0.551, 0.0), n)])) == []
+    assert len(metrics.collisions(make_log(np.zeros(n), 0.5, 0.5, [static_actor("p", (0.549, 0.0), n)]))) == 1
+
+
+def test_two_separate_contacts_are_two_collisions_and_absent_actors_are_ignored():
+    n = 20
+    pos = np.full((n, 2), np.nan)
+    pos[2:5] = (0.2, 0.0)
+    pos[10:12] = (0.0, 0.3)
+    log = make_log(np.zeros(n), 0.4, 0.4, [("p", 0.25, pos, np.zeros((n, 2)))])
+    cols = metrics.collisions(log)
+    assert [(c.t_start_s, c.t_end_s) for c in cols] == [pytest.approx((0.2, 0.5)), pytest.approx((1.0, 1.2))]
+    clearance, centre = metrics.min_separation(log)
+    assert centre == pytest.approx(0.2) and clearance == pytest.approx(0.2 - 0.55)
+
+
+def test_min_separation_without_actors_is_infinite():
+    assert metrics.min_separation(make_log(np.zeros(5), 0.0, 0.0)) == (math.inf, math.inf)
+
+
+def test_stops_exclude_the_start_up_hold_and_measure_time():
+    n = 40
+    gated = np.full(n, 0.5)
+    gated[:3] = 0.0      # start-up hold: not a stop
+    gated[10:15] = 0.0   # a 0.5 s stop
+    gated[30:] = 0.0     # a stop to the end
+    log = make_log(np.arange(n) * 0.05, 0.5, gated)
+    st = metrics.stops(log)
+    assert [(s.t_start_s, s.duration_s) for s in st] == [pytest.approx((1.0, 0.5)), pytest.approx((3.0, 1.0))]
+    # Zero output while the navigator asks for zero is no stop.
+    assert metrics.stops(make_log(np.zeros(n), 0.0, np.where(np.arange(n) < 5, 0.3, 0.0), requested_v=0.3 *
+                                  (np.arange(n) < 5))) == []
+
+
+def test_a_stop_for_a_far_static_object_is_unnecessary_and_for_an_oncoming_one_is_not():
+    n = 20
+    gated = np.where((np.arange(n) >= 5) & (np.arange(n) < 10), 0.0, 0.5)
+    beside = make_log(np.zeros(n), 0.0, gated, [static_actor("chair", (1.0, 1.0), n)])
+    (s,) = metrics.stops(beside)
+    assert not s.necessary
+    # A person 3 m ahead walking at the robot at 1 m/s: robot (requested 0.5 m/s) and person meet in 2 s.
+    t = np.arange(n) * DT
+    oncoming = ("p", 0.25, np.stack([3.0 - t, np.zeros(n)], axis=1), np.tile((-1.0, 0.0), (n, 1)))
+    (s,) = metrics.stops(make_log(np.zeros(n), 0.0, gated, [oncoming]))
+    assert s.necessary
+    # With a horizon shorter than the meeting the same stop was not needed.
+    (s,) = metrics.stops(make_log(np.zeros(n), 0.0, gated, [oncoming]), horizon_s=1.0)
+    assert not s.necessary
+
+
+def test_collision_course_follows_the_robot_turning():
+    """A robot turning left at (0.5 m/s, 0.5 rad/s) drives a 1 m circle round (0, 1): it reaches
+    (1, 1) after pi/2 * 2 = 3.1 s and never comes near (1, -1)."""
+    n = 3
+    robot_log = make_log(np.zeros(n), 0.5, 0.5, [static_actor("left", (1.0, 1.0), n, 0.1),
+                                                 static_actor("right", (1.0, -1.0), n, 0.1)])
+    robot_log.robot[:, 4] = 0.5
+    assert metrics.collision_course(robot_log, 5.0, "true").all()
+    assert not metrics.collision_course(robot_log, 2.0, "true").any()  # not yet within 2 s
+    robot_log.actor_pos[:, 0] = np.nan  # only the right-hand one left
+    assert not metrics.collision_course(robot_log, 5.0, "true").any()
+    with pytest.raises(ValueError):
+        metrics.collision_course(robot_log, 5.0, "planned")
+
+
+def test_reaction_time_from_collision_course_to_first_zero():
+    n = 30
+    x = np.arange(n) * 0.05
+    gated = np.where(np.arange(n) >= 7, 0.0, 0.5)
+    log = make_log(x, 0.5, gated, [static_actor("p", (2.5, 0.0), n)])   # contact in 3.9 s: a course from t = 0
+    times, missed = metrics.reaction_times(log)
+    assert times == [pytest.approx(0.7)] and missed == 0
+    times, missed = metrics.reaction_times(make_log(x, 0.5, 0.5, [static_actor("p", (2.5, 0.0), n)]))
+    assert times == [] and missed == 1
+    # A stopped robot is not on a collision course with a static object.
+    assert metrics.reaction_times(make_log(np.zeros(n), 0.0, 0.0, [static_actor("p", (1.0, 0.0), n)])) == ([], 0)
+
+
+def test_overspeed_counts_outputs_beyond_the_request():
+    n = 5
+    log = make_log(np.zeros(n), 0.5, [0.5, 0.6, 0.0, -0.1, 0.2], requested_v=0.5)
+    assert metrics.overspeed_steps(log) == 2
+
+
+def test_summary_and_json_round_trip(tmp_path):
+    n = 30
+    t = np.arange(n) * DT
+    oncoming = ("p", 0.25, np.stack([3.0 - t, np.zeros(n)], axis=1), np.tile((-1.0, 0.0), (n, 1)))
+    log = make_log(np.arange(n) * 0.05, 0.5, np.where(np.arange(n) >= 4, 0.0, 0.5), [oncoming])
+    log.actor_pos[:2] = np.nan
+    log.finished_t_s = None
+    m = metrics.summarize(log)
+    assert m.stop_count == 1 and m.unnecessary_stops == 0 and m.median_reaction_s == pytest.approx(0.2)
+    assert m.as_dict()["median_reaction_s"] == pytest.approx(0.2)
+    log.save(tmp_path / "run.json")
+    back = RunLog.load(tmp_path / "run.json")
+    assert metrics.summarize(back) == m
+    assert np.isnan(back.actor_pos[0, 0, 0]) and back.actor_pos.shape == log.actor_pos.shape
+
+
+def test_run_log_rejects_inconsistent_shapes():
+    log = make_log(np.zeros(4), 0.0, 0.0)
+    with pytest.raises(ValueError, match="requested"):
+        RunLog("x", 0, DT, 0.3, log.t_s, log.robot, log.requested[:2], log.gated, log.state, [], [],
+               np.zeros(0), log.actor_pos, log.actor_vel)
