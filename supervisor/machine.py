@@ -74,6 +74,7 @@ class SupervisorMachine:
         self._clock = clock
         self._listener = listener
         self.decision = Decision.go("no decision yet")
+        self._slow_decision: Optional[Decision] = None
         self.perception_age_s: Optional[float] = None
         self.odom_age_s: Optional[float] = None
         self.failure: Optional[str] = None
@@ -99,12 +100,22 @@ class SupervisorMachine:
         """One perception cycle: a new decision and the inputs' ages (None = never received)."""
         self.decision = decision
         a = decision.action
+        if a is Action.SLOW:
+            self._slow_decision = decision
         self.stop_streak = self.stop_streak + 1 if a is Action.STOP else 0
         self.restrict_streak = self.restrict_streak + 1 if a is not Action.CONTINUE else 0
         self.go_streak = self.go_streak + 1 if a is Action.CONTINUE else 0
         if self.state is State.HOLDING:
             self.hold_cycles = self.hold_cycles + 1 if a is not Action.STOP else 0
         return self.tick(perception_age_s, odom_age_s, failure)
+
+    @property
+    def gate_decision(self) -> Decision:
+        """The decision the gate applies: in ``slowing``, the last slow decision holds until release, so
+        the continue cycles that debounce the release do not already pass full speed."""
+        if self.state is State.SLOWING and self.decision.action is Action.CONTINUE and self._slow_decision:
+            return self._slow_decision
+        return self.decision
 
     def tick(self, perception_age_s: Optional[float], odom_age_s: Optional[float],
              failure: Optional[str] = None) -> State:

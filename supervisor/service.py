@@ -145,7 +145,7 @@ class SupervisorService:
         with self._lock:
             self._inputs["commands"].seen(stamp_s)
             self._machine.tick(*self._ages(), failure=self._failure)
-            out = gate(self._machine.state, self._machine.decision, cmd)
+            out = gate(self._machine.state, self._machine.gate_decision, cmd)
             if not cmd.is_finite():
                 self._invalid_commands += 1
                 if not self._cmd_was_invalid:  # one event per run of bad commands, not one per message

@@ -218,3 +218,11 @@ def test_mermaid_lists_every_table_edge():
     assert "holding --> clear: [hold_done, go_decided]" in text
     assert "fault --> holding: operator_reset [inputs_fresh]" in text
     assert {s.value for s in State} <= set(text.replace(":", " ").split())
+
+
+def test_slowing_keeps_the_last_slow_scale_while_the_release_debounces():
+    m, _, _ = into(State.SLOWING, release_cycles=3)
+    drive(m, GO, 2)
+    assert m.state is State.SLOWING and m.gate_decision is SLOW
+    drive(m, GO)
+    assert m.state is State.CLEAR and m.gate_decision is GO

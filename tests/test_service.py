@@ -197,3 +197,41 @@ def test_apply_config_is_atomic_and_logged(rig):
     # the new policy acts: an object 0.85 m away, standing still, is inside the 1 m stop circle
     rig.run(0.2, lambda t: [track(1, pos=(0.6, 0.6), stamp=t)])
     assert rig.svc.state is State.STOPPED
+
+
+def test_ttc_policy_slows_the_command_in_proportion(tmp_path):
+    rig = Rig(tmp_path)
+    try:
+        rig.svc.apply_config({"policy": {"name": "ttc"}})
+        start = rig.clock.t
+        far = lambda t: [track(2, pos=(3.5 - 1.0 * (t - start), 0.0), vel=(-1.0, 0.0), stamp=t)]
+        _, out, state = rig.run(0.2, far)
+        assert state is State.SLOWING
+        scale = rig.svc.status()["decision"]["speed_scale"]
+        assert 0.2 <= scale < 1.0
+        assert out.linear_x == pytest.approx(CMD.linear_x * scale) and out.angular_z == pytest.approx(0.1 * scale)
+    finally:
+        rig.svc.close()
+
+
+def test_concurrent_inputs_are_safe(rig):
+    import threading
+
+    rig.run(0.2)
+    errors = []
+
+    def commands():
+        try:
+            for i in range(2000):
+                out = rig.svc.on_command(CMD, rig.clock.t)
+                assert abs(out.linear_x) <= CMD.linear_x
+                rig.svc.status()
+        except Exception as err:  # pragma: no cover - reported below
+            errors.append(err)
+
+    th = threading.Thread(target=commands)
+    th.start()
+    start = rig.clock.t
+    rig.run(1.0, lambda t: [track(1, pos=(3.0 - (t - start), 0.0), vel=(-1.0, 0.0), stamp=t)])
+    th.join(30)
+    assert not th.is_alive() and errors == []
