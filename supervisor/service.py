@@ -16,7 +16,7 @@ from typing import Any, Callable, Optional, Sequence
 
 from perception.codec import encode
 from perception.types import Forecast, RobotState, Track
-from policies.base import Decision, Policy, make_policy
+from policies.base import Action, Decision, Policy, make_policy
 from supervisor.config import Config, ConfigError, merge
 from supervisor.episodes import EpisodeTracker
 from supervisor.events import EventLog
@@ -82,6 +82,7 @@ class SupervisorService:
         self._egomotion = {"lvs_mps": 0.0, "avs_radps": 0.0}
         self._timings_ms: dict[str, float] = {}
         self._dropped_frames = 0
+        self._decision_counts = {a.value: 0 for a in Action}
         self._invalid_commands = 0
         self._cmd_was_invalid = False
 
@@ -115,6 +116,7 @@ class SupervisorService:
             except Exception as err:  # fail closed: a broken policy is a fault, not a crash
                 decision = Decision.stop(f"policy error: {type(err).__name__}")
                 self._failure = f"policy {self._policy.name} raised {type(err).__name__}: {err}"
+            self._decision_counts[decision.action.value] += 1
             self._machine.step(decision, *self._ages(), failure=self._failure)
             state = self._machine.state.value
             for op in self._episodes.update(stamp_s, tracks, forecasts, robot, decision, state,
@@ -187,6 +189,8 @@ class SupervisorService:
                 "latched": self._machine.latched,
                 "policy": self._policy.name,
                 "decision": self._machine.decision.as_dict(),
+                "decision_counts": dict(self._decision_counts),
+                "inputs_fresh": self._machine.inputs_fresh(),
                 "failure": self._failure,
                 "inputs": {k: v.as_dict(now) for k, v in self._inputs.items()},
                 "egomotion": dict(self._egomotion),

@@ -160,6 +160,7 @@ def test_status_tracks_and_policy_failure(rig):
     rig.run(0.5, lambda t: [track(3, pos=(4.0, 1.0), stamp=t)])
     st = rig.svc.status()
     assert st["state"] == "clear" and st["decision"]["action"] == "continue" and st["policy"] == "paper"
+    assert st["decision_counts"] == {"continue": 5, "slow": 0, "stop": 0} and st["inputs_fresh"] is True
     assert st["inputs"]["camera"]["rate_hz"] == pytest.approx(10.0)
     assert st["inputs"]["odom"]["rate_hz"] == pytest.approx(20.0) and st["inputs"]["commands"]["age_s"] == 0.0
     assert set(st["egomotion"]) == {"lvs_mps", "avs_radps"} and "decision_ms" in st["frame_timings_ms"]
