@@ -251,6 +251,7 @@ def test_the_factory_builds_the_configured_chain():
     from supervisor.perception_factory import build_pipeline, pipeline_params
 
     assert isinstance(build_pipeline(Config()).tracker, KalmanTracker)
+    assert pipeline_params(Config()) == PipelineParams()          # the plain defaults are the config's
     cfg = merge(Config(), {"tracker": {"kind": "paper", "paper": {"max_distance_m": 0.2}},
                            "collision": {"class_thresholds_m": {"dog": 0.9}}})
     pipe = build_pipeline(cfg)
