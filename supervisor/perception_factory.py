@@ -4,6 +4,9 @@ from __future__ import annotations
 from typing import Callable, Optional
 
 from perception.collision import CollisionParams
+from perception.egomotion import CameraExtrinsic, Egomotion
+from perception.frame_processor import FrameDetector, FrameProcessor
+from perception.lexical import LexicalParams
 from perception.pipeline import Pipeline, PipelineParams
 from perception.prediction import PredictorParams
 from perception.tracking import KalmanParams
@@ -34,3 +37,23 @@ def pipeline_params(cfg: Config) -> PipelineParams:
 def build_pipeline(cfg: Config, ids: Optional[Callable[[], int]] = None) -> Pipeline:
     """The tokens -> tracks -> forecasts chain as configured."""
     return Pipeline.build(pipeline_params(cfg), ids=ids)
+
+
+def lexical_params(cfg: Config) -> LexicalParams:
+    """Box -> 3D point parameters: ``cfg.lexical`` plus the camera's depth range (RGB in, millimetre depth)."""
+    lx, cam = cfg.lexical, cfg.camera
+    return LexicalParams(crop_fraction=lx.crop_fraction, estimator=lx.estimator,
+                         min_valid_points=lx.min_valid_points, hist_bins=lx.hist_bins,
+                         min_range_m=cam.min_range_m, max_range_m=cam.max_range_m)
+
+
+def build_egomotion(cfg: Config) -> Egomotion:
+    """The odometry history (``ros.odom_history_s``) with the camera mounting of ``cfg.camera``."""
+    extrinsic = CameraExtrinsic(tuple(cfg.camera.translation_m), tuple(cfg.camera.rpy_rad))
+    return Egomotion(extrinsic, history_s=cfg.ros.odom_history_s)
+
+
+def build_frame_processor(cfg: Config, detector: FrameDetector,
+                          ids: Optional[Callable[[], int]] = None) -> FrameProcessor:
+    """Detector + lexical + egomotion + pipeline for one synchronised frame, as configured."""
+    return FrameProcessor(detector, build_egomotion(cfg), build_pipeline(cfg, ids), lexical_params(cfg))

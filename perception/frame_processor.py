@@ -1,0 +1,201 @@
+"""One synchronised RGB-D frame through the whole front end: detector -> lexical -> tracker -> prediction.
+
+The perception node is a thin adapter around this (STYLE #2): it decodes messages into arrays and hands
+them here, so everything that decides (which frames to drop and why, when to forget the tracks) is plain
+Python that tests drive without a ROS graph. A frame this cannot use is *dropped with a reason*
+(``last_drop``), never half-processed and never waited on forever: an image stamped outside the
+odometry history cannot be put in the odom frame, so it is dropped, and the node says so in its
+diagnostics.
+
+Odometry arrives on another thread (``on_odom``); a teleport, a clock going backwards or a long silence
+restarts the egomotion history and schedules a tracker reset, applied at the start of the next frame so
+the odometry callback never waits for a frame being processed.
+"""
+from __future__ import annotations
+
+import enum
+import math
+import threading
+import time
+from dataclasses import dataclass, replace
+from typing import Callable, Optional, Protocol
+
+import numpy as np
+
+from perception.egomotion import Egomotion, OdomStatus
+from perception.lexical import LexicalParams, tokens_for_frame
+from perception.pipeline import Pipeline
+from perception.types import Detection, Frame, Intrinsics, OdomSample
+
+
+class FrameDetector(Protocol):
+    """What the processor needs of a detector: RGB HxWx3 uint8 in, detections in its pixels out.
+
+    ``perception.detector.Detector`` is one (RGB is its default order); tests may pass a tiny fake.
+    """
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        """Detections in ``image``; may raise on a broken model (the frame is then dropped)."""
+
+
+class DropReason(str, enum.Enum):
+    """Why a frame produced no tracks. The values name the reason in diagnostics and logs."""
+
+    # found by the node while decoding messages
+    BAD_COLOUR = "bad_colour_image"          # unsupported encoding, truncated data, bad step
+    BAD_DEPTH = "bad_depth_image"
+    NO_CAMERA_INFO = "no_camera_info"        # no (valid) CameraInfo received yet
+    UNPAIRED = "unpaired"                    # colour or depth without a partner within the slop
+    SUPERSEDED = "superseded"                # a newer pair arrived while this one waited (newest wins)
+    # found here
+    SIZE_MISMATCH = "size_mismatch"          # colour vs depth vs CameraInfo sizes
+    BAD_STAMP = "bad_stamp"                  # not finite
+    OUT_OF_ORDER = "out_of_order"            # not after the previous processed frame
+    NO_ODOMETRY = "no_odometry"              # no odometry received yet
+    BEFORE_ODOMETRY = "before_odometry"      # older than the oldest odometry held
+    AFTER_ODOMETRY = "after_odometry"        # newer than the newest odometry (it never caught up)
+    DETECTOR_FAILED = "detector_failed"
+    LEXICAL_FAILED = "lexical_failed"
+
+
+#: The stamp problems that mean "odometry does not cover this image".
+ODOMETRY_REASONS = (DropReason.NO_ODOMETRY, DropReason.BEFORE_ODOMETRY, DropReason.AFTER_ODOMETRY)
+
+
+@dataclass(frozen=True)
+class Drop:
+    """A dropped frame: the reason, a human sentence with the numbers, and the frame's stamp."""
+
+    reason: DropReason
+    detail: str
+    stamp_s: float
+
+    def __str__(self) -> str:
+        return f"{self.reason.value}: {self.detail}"
+
+
+def check_images(rgb: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics) -> Optional[str]:
+    """None when the colour, depth and intrinsics belong together, else why not (a size mismatch)."""
+    if not (isinstance(rgb, np.ndarray) and rgb.ndim == 3 and rgb.shape[2] == 3 and rgb.dtype == np.uint8):
+        return f"colour must be HxWx3 uint8, got {getattr(rgb, 'dtype', type(rgb))} {getattr(rgb, 'shape', '')}"
+    if not (isinstance(depth, np.ndarray) and depth.ndim == 2
+            and (depth.dtype == np.uint16 or np.issubdtype(depth.dtype, np.floating))):
+        return f"depth must be HxW uint16 or float, got {getattr(depth, 'dtype', type(depth))} " \
+               f"{getattr(depth, 'shape', '')}"
+    if rgb.shape[:2] != depth.shape:
+        return f"colour is {rgb.shape[1]}x{rgb.shape[0]} but depth is {depth.shape[1]}x{depth.shape[0]}"
+    h, w = depth.shape
+    if (intrinsics.width and intrinsics.width != w) or (intrinsics.height and intrinsics.height != h):
+        return f"camera info is for {intrinsics.width}x{intrinsics.height} but the images are {w}x{h}"
+    return None
+
+
+class FrameProcessor:
+    """``process(rgb, depth, intrinsics, stamp_s) -> Frame | None``; ``on_odom(sample) -> OdomStatus``.
+
+    ``Frame.timings_ms`` holds ``detector``, ``lexical``, ``tracking``, ``prediction`` and ``total``
+    (frame in -> tracks and forecasts out). ``process`` is called from one thread at a time;
+    ``on_odom`` may be called concurrently from another.
+    """
+
+    def __init__(self, detector: FrameDetector, egomotion: Egomotion, pipeline: Pipeline,
+                 lexical: LexicalParams = LexicalParams(),
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        if lexical.bgr:
+            raise ValueError("FrameProcessor takes RGB images; convert BGR before (LexicalParams.bgr=False)")
+        self.detector = detector
+        self.egomotion = egomotion
+        self.pipeline = pipeline
+        self.lexical = lexical
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._reset_pending = False
+        self._last_stamp_s: Optional[float] = None
+        self.last_drop: Optional[Drop] = None
+        self.resets = 0
+
+    # --- odometry (any thread) ----------------------------------------------------------------------
+
+    def on_odom(self, sample: OdomSample) -> OdomStatus:
+        """Feed one odometry sample; schedules a tracker reset when the history had to restart.
+
+        Raises ValueError on a non-finite field (the caller reports it; nothing is stored).
+        """
+        status = self.egomotion.add(sample)
+        if status.reset_needed:
+            with self._lock:
+                self._reset_pending = True
+                self.resets += 1
+        return status
+
+    # --- frames (one thread) ------------------------------------------------------------------------
+
+    def check_stamp(self, stamp_s: float) -> Optional[Drop]:
+        """None when odometry covers ``stamp_s`` (a pose can be interpolated there), else the Drop."""
+        if not math.isfinite(stamp_s):
+            return Drop(DropReason.BAD_STAMP, f"stamp {stamp_s!r} is not finite", stamp_s)
+        span = self.egomotion.span_s
+        if span is None:
+            return Drop(DropReason.NO_ODOMETRY, "no odometry received yet", stamp_s)
+        oldest, newest = span
+        if stamp_s < oldest:
+            return Drop(DropReason.BEFORE_ODOMETRY,
+                        f"image at {stamp_s:.3f} s is {oldest - stamp_s:.3f} s older than the odometry history "
+                        f"[{oldest:.3f}, {newest:.3f}] s", stamp_s)
+        if stamp_s > newest + self.egomotion.newest_tolerance_s:
+            return Drop(DropReason.AFTER_ODOMETRY,
+                        f"image at {stamp_s:.3f} s is {stamp_s - newest:.3f} s newer than the newest odometry "
+                        f"({newest:.3f} s)", stamp_s)
+        return None
+
+    def process(self, rgb: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics, stamp_s: float) -> Optional[Frame]:
+        """The frame's tokens, tracks and forecasts, or None with ``last_drop`` saying why.
+
+        ``rgb`` is HxWx3 uint8 RGB; ``depth`` the aligned HxW depth (uint16 counts of
+        ``lexical.depth_unit_m``, or float metres); ``stamp_s`` the colour image's stamp.
+        """
+        t0 = self._clock()
+        self.last_drop = None
+        problem = check_images(rgb, depth, intrinsics)
+        if problem:
+            return self._drop(DropReason.SIZE_MISMATCH, problem, stamp_s)
+        self._apply_pending_reset()
+        if math.isfinite(stamp_s) and self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
+            return self._drop(DropReason.OUT_OF_ORDER, f"image at {stamp_s:.3f} s is not after the previous "
+                                                       f"frame at {self._last_stamp_s:.3f} s", stamp_s)
+        drop = self.check_stamp(stamp_s)
+        pose = None if drop else self.egomotion.pose_at(stamp_s)
+        if pose is None:  # (or the history restarted between the check and the read: check again)
+            self.last_drop = drop or self.check_stamp(stamp_s) or \
+                Drop(DropReason.BEFORE_ODOMETRY, "the odometry history restarted", stamp_s)
+            return None
+        td = self._clock()
+        try:
+            detections = self.detector.detect(rgb)
+        except Exception as err:  # a broken model must not take the node down: drop and report
+            return self._drop(DropReason.DETECTOR_FAILED, f"{type(err).__name__}: {err}", stamp_s)
+        t1 = self._clock()
+        try:
+            tokens = tokens_for_frame(detections, depth, intrinsics, stamp_s, colour=rgb, params=self.lexical,
+                                      pose=pose, extrinsic=self.egomotion.extrinsic, skip_invalid=True)
+        except ValueError as err:
+            return self._drop(DropReason.LEXICAL_FAILED, str(err), stamp_s)
+        t2 = self._clock()
+        frame = self.pipeline.step(tokens, stamp_s, pose)
+        t3 = self._clock()
+        self._last_stamp_s = stamp_s
+        timings = {"detector": (t1 - td) * 1e3, "lexical": (t2 - t1) * 1e3,
+                   "tracking": frame.timings_ms.get("tracking", 0.0),
+                   "prediction": frame.timings_ms.get("prediction", 0.0), "total": (t3 - t0) * 1e3}
+        return replace(frame, timings_ms=timings)
+
+    def _apply_pending_reset(self) -> None:
+        with self._lock:
+            pending, self._reset_pending = self._reset_pending, False
+        if pending:
+            self.pipeline.reset()
+            self._last_stamp_s = None
+
+    def _drop(self, reason: DropReason, detail: str, stamp_s: float) -> None:
+        self.last_drop = Drop(reason, detail, stamp_s)
+        return None
