@@ -13,7 +13,7 @@ from supervisor.episodes import EpisodeTracker, firing
 from supervisor.events import SCHEMA_VERSION, EventLog, EventLogError
 from supervisor.recorder import NavigationRecorder
 from supervisor.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
-from tests.decision_fakes import forecast, robot, track
+from decision_fakes import forecast, robot, track
 
 STOP, GO = Decision.stop("collision predicted", 1, 1.0), Decision.go()
 

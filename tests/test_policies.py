@@ -3,7 +3,7 @@ import pytest
 
 from policies.base import Action, Decision, make_policy, policy_names
 from supervisor.config import Config
-from tests.decision_fakes import forecast, robot, scene, track
+from decision_fakes import forecast, robot, scene, track
 
 PARAMS = Config().policy.model_dump()
 

@@ -8,7 +8,7 @@ from supervisor.config import Config, ConfigError, merge
 from supervisor.gate import ZERO, Command
 from supervisor.machine import State
 from supervisor.service import SupervisorService
-from tests.decision_fakes import forecast, robot, track
+from decision_fakes import forecast, robot, track
 
 CMD = Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1)
 
