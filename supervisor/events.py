@@ -115,8 +115,6 @@ def migrate(conn: sqlite3.Connection, clock: Callable[[], float] = time.time) ->
     have = conn.execute("PRAGMA user_version").fetchone()[0]
     if have > SCHEMA_VERSION:
         raise EventLogError(f"event log schema v{have} is newer than this build (v{SCHEMA_VERSION}); upgrade")
-    if have == 0:
-        conn.execute("PRAGMA auto_vacuum = INCREMENTAL")  # only takes effect before the first table
     for v in range(have + 1, SCHEMA_VERSION + 1):
         conn.execute("BEGIN IMMEDIATE")
         try:
@@ -196,6 +194,8 @@ class EventLog:
         Path(self.path).parent.mkdir(parents=True, exist_ok=True)
         try:
             conn = _connect(self.path, create=True)
+            # auto_vacuum only takes effect on a new file, before WAL and the first table; a no-op otherwise
+            conn.execute("PRAGMA auto_vacuum = INCREMENTAL")
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = FULL")
             migrate(conn, self._clock)
@@ -399,7 +399,7 @@ class EventLog:
             n += conn.execute("DELETE FROM events WHERE id IN (SELECT id FROM events ORDER BY id LIMIT ?)",
                               (chunk,)).rowcount
         if n:
-            conn.execute("PRAGMA incremental_vacuum")
+            conn.executescript("PRAGMA incremental_vacuum;")  # execute() would free one page: exec runs it out
             conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
             log.info("event log retention removed %d rows", n)
         return n

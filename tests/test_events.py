@@ -3,6 +3,7 @@ retention, Table II summary and export. Also the pure EpisodeTracker and the Nav
 import csv
 import io
 import json
+import os
 import sqlite3
 import threading
 
@@ -110,6 +111,7 @@ def test_recorder_keeps_the_last_window_only():
 def test_wal_mode_and_schema_version(elog):
     with sqlite3.connect(elog.path) as c:
         assert c.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert c.execute("PRAGMA auto_vacuum").fetchone()[0] == 2   # incremental: retention gives space back
         assert c.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
         assert [r[0] for r in c.execute("SELECT version FROM schema_version ORDER BY version")] == [1, 2]
 
@@ -275,6 +277,7 @@ def test_retention_by_size_removes_oldest_first(tmp_path):
         page, count, free = (c.execute(f"PRAGMA {p}").fetchone()[0] for p in ("page_size", "page_count",
                                                                              "freelist_count"))
     assert page * (count - free) <= 0.25 * 1024 * 1024
+    assert os.path.getsize(log.path) <= 0.3 * 1024 * 1024      # the space went back to the file system
     log.close()
 
 
