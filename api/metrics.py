@@ -33,9 +33,21 @@ class SupervisorCollector(Collector):
         state = GaugeMetricFamily("deepspatial_state", "1 for the supervisor's current state", labels=["state"])
         state.add_metric([str(status.get("state", "unknown"))], 1.0)
         yield state
-        t = _number(status.get("time_in_state_s"))
-        if t is not None:
-            yield GaugeMetricFamily("deepspatial_time_in_state_seconds", "time in the current state", value=t)
+        since = _number(status.get("state_since_s"))
+        if since is not None:
+            yield GaugeMetricFamily("deepspatial_state_since_seconds", "when the current state began (service clock)",
+                                    value=since)
+        latched = _number(status.get("latched"))
+        if latched is not None:
+            yield GaugeMetricFamily("deepspatial_fault_latched", "1 while a fault is latched", value=latched)
+        decision = status.get("decision") or {}
+        if decision.get("action"):
+            current = GaugeMetricFamily("deepspatial_decision", "1 for the current decision", labels=["action"])
+            current.add_metric([str(decision["action"])], 1.0)
+            yield current
+            scale = _number(decision.get("speed_scale"))
+            if scale is not None:
+                yield GaugeMetricFamily("deepspatial_speed_scale", "speed scale of the current decision", value=scale)
 
         counts = status.get("decision_counts") or {}
         decisions = CounterMetricFamily("deepspatial_decisions", "decisions taken, by action", labels=["action"])
@@ -46,21 +58,26 @@ class SupervisorCollector(Collector):
 
         ages = GaugeMetricFamily("deepspatial_input_age_seconds", "age of the latest input", labels=["input"])
         rates = GaugeMetricFamily("deepspatial_input_rate_hz", "measured input rate", labels=["input"])
+        counts_in = CounterMetricFamily("deepspatial_inputs", "inputs received", labels=["input"])
         for name, info in sorted((status.get("inputs") or {}).items()):
             if not isinstance(info, dict):
                 continue
-            age, rate = _number(info.get("age_s")), _number(info.get("rate_hz"))
+            age, rate, n = _number(info.get("age_s")), _number(info.get("rate_hz")), _number(info.get("count"))
             if age is not None:
                 ages.add_metric([str(name)], age)
             if rate is not None:
                 rates.add_metric([str(name)], rate)
+            if n is not None:
+                counts_in.add_metric([str(name)], n)
         yield ages
         yield rates
+        yield counts_in
 
         timing = GaugeMetricFamily(
             "deepspatial_latency_milliseconds", "processing latency by stage and statistic", labels=["stage", "stat"]
         )
-        for stage, value in sorted((status.get("timings_ms") or {}).items()):
+        stages = status.get("frame_timings_ms") or status.get("timings_ms") or {}
+        for stage, value in sorted(stages.items()):
             if isinstance(value, dict):
                 for stat, v in sorted(value.items()):
                     if _number(v) is not None:
@@ -69,9 +86,25 @@ class SupervisorCollector(Collector):
                 timing.add_metric([str(stage), "last"], float(value))
         yield timing
 
-        dropped = _number(status.get("dropped_frames"))
-        if dropped is not None:
-            yield CounterMetricFamily("deepspatial_dropped_frames", "camera frames dropped", value=dropped)
+        for key, doc in (("dropped_frames", "camera frames dropped"),
+                         ("invalid_commands", "non-finite input commands (answered with zero)")):
+            v = _number(status.get(key))
+            if v is not None:
+                yield CounterMetricFamily(f"deepspatial_{key}", doc, value=v)
+        episodes = _number(status.get("open_episodes"))
+        if episodes is not None:
+            yield GaugeMetricFamily("deepspatial_open_episodes", "predicted-collision episodes open now", value=episodes)
+
+        try:
+            table = self.service.events.summary()
+        except Exception:  # an unreadable log must not break the scrape; events_writable says why
+            table = []
+        episodes_h = CounterMetricFamily("deepspatial_collision_episodes", "predicted-collision episodes logged",
+                                         labels=["horizon_s"])
+        for row in table:
+            if _number(row.get("count")) is not None:
+                episodes_h.add_metric([f"{row['horizon_s']:g}"], float(row["count"]))
+        yield episodes_h
 
         health = self.service.events.health() or {}
         for key, kind, doc in (

@@ -122,7 +122,8 @@ def build_router() -> APIRouter:
            responses={503: {"model": schemas.ReadyOut, "description": "not ready"}})
     def ready(request: Request):
         """Readiness: inputs fresh, model loaded, event log writable (503 with the reasons otherwise)."""
-        out = readiness(_service(request).status())
+        service = _service(request)
+        out = readiness(service.status(), service.config())
         return JSONResponse(status_code=200 if out.ready else 503, content=out.model_dump())
 
     @r.get("/status", response_model=schemas.StatusOut, tags=["service"])
@@ -236,13 +237,26 @@ def build_router() -> APIRouter:
     return r
 
 
-def readiness(status: dict) -> schemas.ReadyOut:
-    """Ready when inputs are fresh, the model is loaded and the event log is writable (read from status)."""
-    log = status.get("event_log") or {}
-    checks = {
-        "inputs_fresh": bool(status.get("inputs_fresh", False)),
-        "model_loaded": bool(status.get("model_loaded", False)),
-        "log_writable": bool(log.get("writable", False)),
-    }
+def readiness(status: dict, config: Config) -> schemas.ReadyOut:
+    """Ready = inputs fresh (camera and odometry younger than their watchdog timeouts), the model loaded
+    (the status' ``model_loaded`` where perception runs in-process, else: perception has delivered a
+    frame) and the event log writable. All read from the status snapshot."""
+    inputs = status.get("inputs") or {}
+    log = status.get("events") or status.get("event_log") or {}
+
+    def fresh(name: str, timeout_s: float) -> bool:
+        age = (inputs.get(name) or {}).get("age_s")
+        return isinstance(age, (int, float)) and 0.0 <= age <= timeout_s
+
+    if "inputs_fresh" in status:
+        inputs_fresh = bool(status["inputs_fresh"])
+    else:
+        sup = config.supervisor
+        inputs_fresh = fresh("camera", sup.perception_timeout_s) and fresh("odom", sup.odom_timeout_s)
+    if "model_loaded" in status:
+        model_loaded = bool(status["model_loaded"])
+    else:
+        model_loaded = bool((inputs.get("camera") or {}).get("count"))
+    checks = {"inputs_fresh": inputs_fresh, "model_loaded": model_loaded, "log_writable": bool(log.get("writable"))}
     reasons = [name for name, ok in checks.items() if not ok]
     return schemas.ReadyOut(ready=not reasons, checks=checks, reasons=reasons)

@@ -31,36 +31,72 @@ class ReadyOut(_Closed):
     reasons: list[str] = Field(default_factory=list)
 
 
+class InputOut(_Open):
+    age_s: Optional[float] = None
+    rate_hz: Optional[float] = None
+    count: Optional[int] = None
+
+
 class StatusOut(_Open):
-    """The supervisor snapshot; ``state`` is always there, the rest as the supervisor provides it."""
+    """The supervisor snapshot; ``state`` is always there, the rest as the supervisor provides it.
+
+    ``inputs`` maps camera / odom / commands to their age and measured rate; ``events`` is the event
+    log's queue health; ``decision`` the policy's latest decision and its reason.
+    """
 
     state: str
-    time_in_state_s: Optional[float] = None
+    state_since_s: Optional[float] = None
+    latched: Optional[bool] = None
+    policy: Optional[str] = None
     decision: Optional[dict[str, Any]] = None
-    inputs: Optional[dict[str, Any]] = None
-    egomotion: Optional[dict[str, Any]] = None
-    timings_ms: Optional[dict[str, Any]] = None
+    decision_counts: Optional[dict[str, int]] = None
+    inputs_fresh: Optional[bool] = None
+    failure: Optional[str] = None
+    inputs: Optional[dict[str, InputOut]] = None
+    egomotion: Optional[dict[str, Optional[float]]] = None
+    frame_timings_ms: Optional[dict[str, Optional[float]]] = None
     dropped_frames: Optional[int] = None
-    event_log: Optional[dict[str, Any]] = None
+    invalid_commands: Optional[int] = None
+    open_episodes: Optional[int] = None
+    last_transition: Optional[dict[str, Any]] = None
+    events: Optional[dict[str, Any]] = None
 
 
 class PredictionOut(_Open):
+    """Where the track will be ``horizon_s`` ahead, the robot's predicted position, and collision?"""
+
     horizon_s: float
     position: list[Optional[float]]
-    collision: bool = False
-    distance_m: Optional[float] = None
     sigma_m: Optional[float] = None
+    robot_position: Optional[list[Optional[float]]] = None
+    distance_m: Optional[float] = None
+    collision: bool = False
+
+
+class ForecastOut(_Open):
+    track_id: int
+    predictions: list[PredictionOut]
+    cpa_time_s: Optional[float] = None
+    cpa_distance_m: Optional[float] = None
+    cpa_collision: Optional[bool] = None
+    threshold_m: Optional[float] = None
 
 
 class TrackOut(_Open):
-    """One track with the papers' token attributes and its predicted positions."""
+    """One track (the papers' syntax output: class, dynamic/alive, position, velocity, speed, heading,
+    acceleration, covariance, hits/misses, age) with its forecast at each horizon."""
 
     id: int
     class_name: str
-    dynamic: bool = True
+    dynamic: bool
+    alive: Optional[bool] = None
+    state: Optional[str] = None
     position: list[Optional[float]]
     velocity: Optional[list[Optional[float]]] = None
-    predictions: list[PredictionOut] = Field(default_factory=list)
+    speed_mps: Optional[float] = None
+    heading_rad: Optional[float] = None
+    accel_mps2: Optional[float] = None
+    forecast: Optional[ForecastOut] = None
 
 
 class EventOut(_Open):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 
 import httpx
@@ -38,20 +39,76 @@ def wait_for(predicate, timeout_s=5.0, interval_s=0.02, what="condition"):
 
 
 @contextlib.contextmanager
-def real_service(tmp_path, config=None):
-    """The supervisor service over a real SQLite event log in ``tmp_path``.
-
-    Until supervisor.service lands: the in-test fake service over the REAL EventLog.
-    """
-    from _api_fake import FakeService
+def real_service(tmp_path, config=None, clock=time.time):
+    """The real supervisor service (supervisor.service) over a real SQLite event log in ``tmp_path``."""
+    from supervisor.config import Config
     from supervisor.events import EventLog
+    from supervisor.service import SupervisorService
 
-    log = EventLog(tmp_path / "events.sqlite")
-    log.start()
+    cfg = config or Config()
+    log = EventLog(tmp_path / "events.sqlite", clock=clock)
+    service = SupervisorService(cfg, clock=clock, events=log)
+    service.start()
     try:
-        yield FakeService(events=log)
+        yield service
     finally:
-        log.close()
+        service.close()
+
+
+class ScenePlayer:
+    """A scripted scene fed through the service's real inputs at ``rate_hz``: odometry of a robot parked at
+    the origin facing +x, cruise commands from a stand-in navigation stack, and perception frames from the
+    real pipeline (tokens -> tracker -> forecaster). ``approach()`` sends a person walking at the robot."""
+
+    def __init__(self, service, rate_hz=10.0, start_x_m=8.0, speed_mps=1.0, stop_x_m=1.2):
+        from supervisor.perception_factory import build_pipeline
+
+        self.service = service
+        self.period_s = 1.0 / rate_hz
+        self.start_x_m, self.speed_mps, self.stop_x_m = start_x_m, speed_mps, stop_x_m
+        self.pipeline = build_pipeline(service.config())
+        self.approach_t0 = None
+        self.outputs = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="scene", daemon=True)
+
+    def approach(self):
+        self.approach_t0 = time.time()
+
+    def person_x_m(self, now_s):
+        if self.approach_t0 is None:
+            return None
+        return max(self.stop_x_m, self.start_x_m - self.speed_mps * (now_s - self.approach_t0))
+
+    def _run(self):
+        from perception.types import Box, OdomSample, RobotState, Token
+        from supervisor.gate import Command
+
+        while not self._stop.is_set():
+            now = time.time()
+            self.service.on_odom(OdomSample(now, 0.0, 0.0, 0.0, 0.0, 0.0))
+            robot = RobotState(0.0, 0.0, 0.0, 0.0, 0.0, now)
+            x = self.person_x_m(now)
+            tokens = [] if x is None else [Token(
+                "person", 0.9, Box(320.0, 240.0, 80.0, 200.0), now, position_cam=(0.2, 0.0, x),
+                position=(x, 0.2, 0.9), hist_peak=120, hist_sum=16000.0, valid_points=400)]
+            frame = self.pipeline.step(tokens, now, robot)
+            self.service.on_frame(frame.tracks, frame.forecasts, robot, now, frame.timings_ms)
+            self.outputs.append(self.service.on_command(Command(0.4, 0.0, 0.0, 0.0, 0.0, 0.0), now))
+            self.service.tick()
+            self._stop.wait(self.period_s)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(5.0)
+
+
+def scene_player(service, **kw):
+    return ScenePlayer(service, **kw)
 
 
 def seed_events(service, events):

@@ -12,8 +12,10 @@ import httpx
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from _api_live import real_service, seed_events, serve, wait_for
+from _api_live import real_service, scene_player, seed_events, serve, wait_for
+from perception.types import OdomSample, RobotState
 from supervisor.config import Config
+from supervisor.gate import Command
 
 TOKEN = "http-test-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -55,24 +57,43 @@ def test_health_and_openapi(client):
     assert client.get("/docs").status_code == 200
 
 
-def test_ready_reports_each_check(client, service):
+def test_ready_is_503_until_inputs_arrive_then_200(client, service):
     r = client.get("/api/v1/ready")
+    assert r.status_code == 503
     body = r.json()
-    assert set(body["checks"]) == {"inputs_fresh", "model_loaded", "log_writable"}
-    assert r.status_code == (200 if body["ready"] else 503)
-    assert body["reasons"] == [k for k, ok in body["checks"].items() if not ok]
+    assert body == {"ready": False, "checks": {"inputs_fresh": False, "model_loaded": False, "log_writable": True},
+                    "reasons": ["inputs_fresh", "model_loaded"]}
+    with scene_player(service):
+        r = wait_for(lambda: (lambda r: r if r.status_code == 200 else None)(client.get("/api/v1/ready")),
+                     what="ready")
+        assert r.json() == {"ready": True, "checks": dict.fromkeys(body["checks"], True), "reasons": []}
 
 
 def test_status_is_the_service_snapshot(client, service):
     r = client.get("/api/v1/status")
     assert r.status_code == 200
-    assert r.json()["state"] == service.status()["state"]
+    assert r.json()["state"] == "starting" == service.status()["state"]
+    with scene_player(service):
+        wait_for(lambda: client.get("/api/v1/status").json()["state"] == "clear", what="clear")
+        body = client.get("/api/v1/status").json()
+        assert set(body["inputs"]) == {"camera", "odom", "commands"}
+        assert body["inputs"]["camera"]["count"] >= 1 and body["inputs"]["camera"]["age_s"] is not None
+        assert body["decision"]["action"] == "continue"
+        assert body["events"]["writable"] is True
+        assert {"lvs_mps", "avs_radps"} <= set(body["egomotion"])
 
 
-def test_tracks_is_a_list_with_predictions(client, service):
-    r = client.get("/api/v1/tracks")
-    assert r.status_code == 200
-    assert r.json() == json.loads(json.dumps(service.tracks()))
+def test_tracks_carry_attributes_and_forecasts(client, service):
+    assert client.get("/api/v1/tracks").json() == []
+    with scene_player(service) as scene:
+        scene.approach()
+        tracks = wait_for(lambda: [t for t in client.get("/api/v1/tracks").json() if t["forecast"]],
+                          what="a track with its forecast")
+    t = tracks[0]
+    assert t["class_name"] == "person" and t["dynamic"] and t["alive"]
+    assert {"position", "velocity", "speed_mps", "heading_rad", "accel_mps2", "covariance", "hits", "age_s"} <= set(t)
+    assert [p["horizon_s"] for p in t["forecast"]["predictions"]] == [1.0, 3.0, 5.0]
+    assert all(len(p["position"]) == 2 and isinstance(p["collision"], bool) for p in t["forecast"]["predictions"])
 
 
 def test_events_page_through_with_the_cursor(client, seeded):
@@ -169,6 +190,8 @@ def test_patch_config_applies_a_partial_update(client, service):
     assert (cfg.collision.threshold_m, cfg.policy.name) == (0.8, "ttc")
     assert cfg.collision.alive_threshold_m == Config().collision.alive_threshold_m  # untouched keys kept
     assert client.get("/api/v1/config").json()["policy"]["name"] == "ttc"
+    events = client.get("/api/v1/events", params={"kind": "config"}).json()["items"]
+    assert len(events) == 1 and "collision.threshold_m" in events[0]["reason"] and "policy.name" in events[0]["reason"]
 
 
 @pytest.mark.parametrize("body, field", [
@@ -181,6 +204,7 @@ def test_patch_config_applies_a_partial_update(client, service):
     ({"prediction": {"horizons_s": "1,3,5"}}, "prediction.horizons_s"),        # wrong shape
     ({"policy": {"name": "magic"}}, "policy.name"),                            # not one of the choices
     ([{"policy": {"name": "ttc"}}], "<root>"),                                 # not an object
+    ({"events": {"path": "/tmp/elsewhere.sqlite"}}, "events.path"),            # not changeable while running
 ])
 def test_bad_config_is_422_naming_the_field_and_changes_nothing(client, service, body, field):
     before = client.get("/api/v1/config").json()
@@ -191,12 +215,50 @@ def test_bad_config_is_422_naming_the_field_and_changes_nothing(client, service,
     assert field in err["detail"]
     assert client.get("/api/v1/config").json() == before
     assert service.config() == Config.model_validate(before)
+    assert client.get("/api/v1/events", params={"kind": "config"}).json()["items"] == []
 
 
 def test_malformed_json_is_422(client, service):
     r = client.patch("/api/v1/config", content=b'{"policy": ', headers={**AUTH, "Content-Type": "application/json"})
     assert r.status_code == 422 and r.json()["errors"][0]["field"] == "<root>"
     assert service.config() == Config()
+
+
+def test_reset_flow_clears_a_latched_fault(tmp_path):
+    now = [1000.0]
+    cfg = Config.model_validate({"supervisor": {"latch_faults": True}})
+    with real_service(tmp_path, cfg, clock=lambda: now[0]) as service, serve(service, token=TOKEN) as c:
+        def feed():
+            t = now[0]
+            service.on_odom(OdomSample(t, 0.0, 0.0, 0.0, 0.0, 0.0))
+            service.on_frame([], [], RobotState(0.0, 0.0, 0.0, 0.0, 0.0, t), t)
+            service.on_command(Command(0.3), t)
+
+        def state():
+            return c.get("/api/v1/status").json()
+
+        feed()
+        assert state()["state"] == "clear"
+        assert c.post("/api/v1/supervisor/reset", headers=AUTH).json() == {"reset": False, "state": "clear"}
+        now[0] += 1.0  # inputs go stale
+        service.tick()
+        assert state()["state"] == "fault" and state()["latched"] is True
+        now[0] += 0.05
+        feed()  # inputs are back, but the fault is latched
+        assert state()["state"] == "fault"
+        assert c.post("/api/v1/supervisor/reset").status_code == 401
+        assert state()["state"] == "fault"
+        r = c.post("/api/v1/supervisor/reset", headers=AUTH)
+        assert r.status_code == 200 and r.json() == {"reset": True, "state": "holding"}
+        assert state()["latched"] is False
+        assert c.post("/api/v1/supervisor/reset", headers=AUTH).json() == {"reset": False, "state": "holding"}
+        assert service.events.flush(5.0)
+        faults = c.get("/api/v1/events", params={"kind": "fault"}).json()["items"]
+        resets = c.get("/api/v1/events", params={"kind": "reset"}).json()["items"]
+        assert len(faults) == 1
+        assert [e["reason"] for e in resets] == ["operator reset refused", "operator reset accepted",
+                                                 "operator reset refused"]
+        assert resets[0]["start_s"] == 1000.0
 
 
 def test_metrics_in_prometheus_text_format(client, service):
@@ -281,12 +343,32 @@ def test_stream_ends_when_the_server_shuts_down(service):
 
 
 def test_unreadable_event_log_is_503_not_500(tmp_path):
-    from _api_fake import FakeService
     from supervisor.events import EventLog
+    from supervisor.service import SupervisorService
 
     missing = EventLog(tmp_path / "never-started" / "events.sqlite")  # never started: no file to read
-    with serve(FakeService(events=missing)) as c:
+    with serve(SupervisorService(events=missing)) as c:
         for path in ("/api/v1/events", "/api/v1/events/summary", "/api/v1/events/1", "/api/v1/events/export"):
             r = c.get(path)
             assert r.status_code == 503 and "event log unavailable" in r.json()["detail"], (path, r.text)
         assert c.get("/api/v1/status").status_code == 200
+        assert c.get("/api/v1/ready").json()["checks"]["log_writable"] is False
+        assert c.get("/api/v1/metrics").status_code == 200
+
+
+def test_metrics_follow_the_scene(client, service):
+    with scene_player(service) as scene:
+        scene.approach()
+        wait_for(lambda: service.state.value == "stopped", 15.0, what="the stop")
+        assert service.events.flush(5.0)
+        families = {f.name: f for f in text_string_to_metric_families(client.get("/api/v1/metrics").text)}
+    decisions = {s.labels["action"]: s.value for s in families["deepspatial_decisions"].samples
+                 if s.name == "deepspatial_decisions_total"}
+    assert decisions["stop"] >= 1 and decisions["continue"] >= 1
+    assert [s.labels["state"] for s in families["deepspatial_state"].samples] == ["stopped"]
+    rates = {s.labels["input"]: s.value for s in families["deepspatial_input_rate_hz"].samples}
+    assert set(rates) == {"camera", "odom", "commands"} and all(r > 0 for r in rates.values())
+    episodes = [s for s in families["deepspatial_collision_episodes"].samples if s.name.endswith("_total")]
+    assert sum(s.value for s in episodes) >= 1
+    stages = {s.labels["stage"] for s in families["deepspatial_latency_milliseconds"].samples}
+    assert "decision_ms" in stages

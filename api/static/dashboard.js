@@ -30,9 +30,9 @@ function robotPose(status) {
 }
 
 function predictionsOf(track) {
-  if (Array.isArray(track.predictions)) return track.predictions;
-  if (track.forecast && Array.isArray(track.forecast.predictions)) return track.forecast.predictions;
-  return [];
+  const threshold = track.forecast && Number(track.forecast.threshold_m);
+  const preds = (track.forecast && track.forecast.predictions) || track.predictions || [];
+  return preds.map((p) => ({ threshold_m: threshold, ...p }));
 }
 
 function horizonColour(h) {
@@ -139,14 +139,21 @@ function showStatus(status) {
   document.getElementById("decision-reason").textContent =
     d.action ? `${d.action}: ${d.reason || ""}` : (status.reason || "");
   const dl = document.getElementById("status-list");
-  const rows = [["time in state", `${num(status.time_in_state_s, 1)} s`]];
+  const rows = [];
+  const since = Number(status.state_since_s);
+  if ("time_in_state_s" in status) rows.push(["time in state", `${num(status.time_in_state_s, 1)} s`]);
+  else if (since > 1e9) rows.push(["time in state", `${num(Date.now() / 1000 - since, 1)} s`]);
+  if (status.policy) rows.push(["policy", String(status.policy) + (status.latched ? " · fault LATCHED" : "")]);
+  if (status.failure) rows.push(["failure", String(status.failure)]);
   for (const [name, info] of Object.entries(status.inputs || {})) {
     if (info && typeof info === "object") rows.push([name, `age ${num(info.age_s)} s · ${num(info.rate_hz, 1)} Hz`]);
   }
   const ego = status.egomotion || {};
   if ("lvs_mps" in ego || "avs_radps" in ego) rows.push(["LVS / AVS", `${num(ego.lvs_mps)} m/s · ${num(ego.avs_radps)} rad/s`]);
   if (status.dropped_frames !== undefined) rows.push(["dropped frames", String(status.dropped_frames)]);
-  const log = status.event_log || {};
+  const timings = status.frame_timings_ms || {};
+  if (Object.keys(timings).length) rows.push(["frame ms", Object.entries(timings).map(([k, v]) => `${k.replace(/_ms$/, "")} ${num(v)}`).join(" · ")]);
+  const log = status.events || status.event_log || {};
   if ("queue_depth" in log) rows.push(["event log", `${log.writable ? "writable" : "NOT writable"} · queue ${log.queue_depth}/${log.queue_size} · dropped ${log.dropped}`]);
   dl.replaceChildren(...rows.flatMap(([k, v]) => {
     const dt = document.createElement("dt"); dt.textContent = k;

@@ -1,0 +1,62 @@
+"""The dashboard in a real headless Chromium (Debian's, driven by Playwright), over the running service
+fed a scripted scene through its real methods: a person walks at the robot until the supervisor stops.
+The page must show the robot, the track with its three predicted points, and the banner turning to
+``stopped``. A screenshot is saved as artifacts/dashboard.png."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from _api_live import real_service, scene_player, serve
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts"
+
+pytestmark = pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
+                                reason=f"{CHROMIUM} missing: `make browser` installs Debian's chromium")
+
+
+def _dataset(page, selector):
+    return page.eval_on_selector(selector, "e => ({...e.dataset})")
+
+
+def test_dashboard_shows_the_scene_and_the_stop(tmp_path):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with real_service(tmp_path) as service, serve(service, stream_hz=10.0) as client, \
+            scene_player(service) as scene, sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1300, "height": 900})
+            errors = []
+            page.on("pageerror", lambda err: errors.append(str(err)))
+            page.goto(f"{client.base_url}/")
+            page.wait_for_function("document.getElementById('stream-status').dataset.connected === 'true'",
+                                   timeout=10_000)
+            page.wait_for_function("document.getElementById('state-banner').dataset.state === 'clear'",
+                                   timeout=15_000)  # inputs fresh, nothing in view: commands pass
+            scene.approach()  # the person appears far away, walking at the robot
+            page.wait_for_function(
+                "(() => { const d = document.getElementById('scene').dataset;"
+                " return d.robotDrawn === 'true' && Number(d.trackCount) >= 1 && Number(d.predictionCount) >= 3; })()",
+                timeout=15_000)
+            track = page.eval_on_selector("#track-list li", "e => ({...e.dataset})")
+            assert track["className"] == "person" and track["shape"] == "arrow"
+            assert int(track["predictionCount"]) == 3
+            assert _dataset(page, "#state-banner")["state"] != "stopped" or service.state.value == "stopped"
+            page.wait_for_function("document.getElementById('state-banner').dataset.state === 'stopped'",
+                                   timeout=15_000)
+            assert page.inner_text("#state-banner").strip().lower() == "stopped"
+            assert "state-stopped" in page.get_attribute("#state-banner", "class")
+            page.wait_for_function("Number(document.getElementById('scene').dataset.collisionCount) >= 1",
+                                   timeout=10_000)
+            page.wait_for_function("document.querySelectorAll('#events-table tbody tr').length >= 1", timeout=10_000)
+            page.wait_for_function("document.getElementById('horizon-plot').dataset.bars !== ''", timeout=10_000)
+            ARTIFACTS.mkdir(exist_ok=True)
+            page.screenshot(path=str(ARTIFACTS / "dashboard.png"), full_page=True)
+            assert not errors, errors
+        finally:
+            browser.close()
