@@ -9,7 +9,7 @@ import dataclasses
 import math
 from typing import Any
 
-from perception.types import Box, Forecast, Prediction, RobotState, Token, Track, TrackState
+from perception.types import Box, Forecast, Frame, Prediction, RobotState, Token, Track, TrackState
 
 
 def _plain(value: Any) -> Any:
@@ -101,3 +101,44 @@ def decode_robot(d: dict) -> RobotState:
         return RobotState(*(_num(d, k) for k in ("x", "y", "yaw", "v_mps", "w_radps", "stamp_s")))
     except (KeyError, TypeError) as err:
         raise ValueError(f"malformed robot state: {err!r}") from None
+
+
+def encode_frame(frame: Frame, frame_id: str = "odom", tokens: bool = False) -> dict:
+    """The tracks message of one frame: robot state, tracks (with derived fields) and their forecasts.
+
+    ``{"stamp_s", "frame_id", "robot", "tracks": [...], "forecasts": [...], "timings_ms"}``, plus
+    ``"tokens": [...]`` when ``tokens`` (the tokens topic sends ``{"stamp_s", "frame_id", "tokens"}``).
+    """
+    out = {"stamp_s": frame.stamp_s, "frame_id": frame_id,
+           "robot": None if frame.robot is None else encode(frame.robot),
+           "tracks": [encode(t) for t in frame.tracks], "forecasts": [encode(f) for f in frame.forecasts],
+           "timings_ms": {k: _plain(float(v)) for k, v in frame.timings_ms.items()}}
+    if tokens:
+        out["tokens"] = [encode(t) for t in frame.tokens]
+    return out
+
+
+def encode_tokens(frame: Frame, frame_id: str = "odom") -> dict:
+    """The tokens message of one frame (the papers' textual lexical topic)."""
+    return {"stamp_s": frame.stamp_s, "frame_id": frame_id, "tokens": [encode(t) for t in frame.tokens]}
+
+
+def decode_frame(d: dict) -> Frame:
+    """A tracks (or tokens) message -> Frame; absent lists are empty, ``robot`` may be null."""
+    if not isinstance(d, dict):
+        raise ValueError(f"malformed frame: expected an object, got {type(d).__name__}")
+    try:
+        lists = {k: d.get(k) or [] for k in ("tokens", "tracks", "forecasts")}
+        for k, v in lists.items():
+            if not isinstance(v, list):
+                raise ValueError(f"malformed frame: {k} must be a list")
+        timings = d.get("timings_ms") or {}
+        if not isinstance(timings, dict):
+            raise ValueError("malformed frame: timings_ms must be an object")
+        return Frame(stamp_s=_num(d, "stamp_s"), tokens=tuple(decode_token(t) for t in lists["tokens"]),
+                     tracks=tuple(decode_track(t) for t in lists["tracks"]),
+                     forecasts=tuple(decode_forecast(f) for f in lists["forecasts"]),
+                     robot=None if d.get("robot") is None else decode_robot(d["robot"]),
+                     timings_ms={str(k): float(v) for k, v in timings.items() if isinstance(v, (int, float))})
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"malformed frame: {err!r}") from None

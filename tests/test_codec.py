@@ -38,3 +38,39 @@ def test_malformed_track_is_a_value_error(mutate):
     mutate(d)
     with pytest.raises(ValueError):
         codec.decode_track(d)
+
+
+def _frame():
+    from perception.types import Frame
+
+    tok = Token("person", 0.9, Box(10, 20, 30, 40), 1.5, (0.1, 0.2, 3.0), (3.0, -0.1, 0.3), 80, 1234.0, 55)
+    fc = Forecast(7, (Prediction(7, 1.0, (1.5, 1.5), 0.3, (0.2, 0.0), 1.9, False),), 2.5, 0.3, True, 0.5)
+    return Frame(1.5, (tok,), (_track(),), (fc,), RobotState(1, 2, 0.3, 0.5, 0.1, 1.5),
+                 {"detector": 8.0, "total": 11.5})
+
+
+def test_frame_message_round_trips_and_tokens_are_optional():
+    frame = _frame()
+    msg = json.loads(json.dumps(codec.encode_frame(frame, "map")))
+    assert msg["frame_id"] == "map" and "tokens" not in msg and msg["tracks"][0]["speed_mps"] > 0
+    back = codec.decode_frame(msg)
+    assert back.tracks == frame.tracks and back.forecasts == frame.forecasts and back.robot == frame.robot
+    assert back.tokens == () and back.timings_ms == frame.timings_ms and back.stamp_s == 1.5
+    assert codec.decode_frame(json.loads(json.dumps(codec.encode_frame(frame, tokens=True)))) == frame
+    tokens_only = codec.decode_frame(json.loads(json.dumps(codec.encode_tokens(frame))))
+    assert tokens_only.tokens == frame.tokens and tokens_only.tracks == () and tokens_only.robot is None
+
+
+@pytest.mark.parametrize("mutate", [
+    lambda d: d.pop("stamp_s"),
+    lambda d: d.__setitem__("tracks", {"id": 1}),
+    lambda d: d["tracks"][0].pop("id"),
+    lambda d: d["forecasts"][0].__setitem__("predictions", [{"horizon_s": 1.0}]),
+    lambda d: d.__setitem__("robot", {"x": 1.0}),
+    lambda d: d.__setitem__("timings_ms", [1, 2]),
+])
+def test_malformed_frame_message_is_a_value_error(mutate):
+    d = json.loads(json.dumps(codec.encode_frame(_frame())))
+    mutate(d)
+    with pytest.raises(ValueError):
+        codec.decode_frame(d)
