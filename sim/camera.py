@@ -1,0 +1,280 @@
+"""A synthetic RGB-D camera: RealSense-like colour, aligned depth (uint16 mm) and intrinsics from a scene.
+
+Objects are fronto-parallel billboards cut from real photos (``sim.sprites``), placed at 3D positions and
+scaled by the pinhole model over a background wall (and optionally a floor); painter's order plus a
+z-test against the background give the occlusions. Depth holds each billboard's z on its mask pixels and the background's elsewhere, with the
+D435's faults: range-dependent noise (sigma = k * z^2), random dropout, holes along depth edges, and
+the invalid band on the left of near objects (the right imager cannot see there; width
+fx * baseline * (1/z_near - 1/z_far)). Deterministic for a seed: the random fields come from banks drawn
+once at construction, offset per frame by the camera's own generator.
+
+Field of view: ONE horizontal FOV, square pixels. Default 55.0 deg at 640x480 (fx = fy ~= 615 px), the
+D435's colour stream at 640x480 (its 69x42 deg sensor, cropped to 4:3). Aligned depth is resampled into
+the colour camera, so it has the colour intrinsics, not the depth imager's 87x58 deg.
+
+Frames: optical frame x right, y down, z forward (metres). A ``CameraPose`` (world x forward, y left,
+z up, REP 103) lets scenes be written in a world frame instead.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d
+
+from perception.types import Box, Intrinsics
+from sim.sprites import Sprite, sprite_for
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """One billboard: its class (picks the sprite), the 3D point of its centre, its physical height.
+
+    ``position_m`` is in the optical frame, or in the world frame when the frame is rendered with a pose.
+    ``height_m`` None = the sprite's default (person 1.7 m).
+    """
+
+    class_name: str
+    position_m: Vec3
+    height_m: Optional[float] = None
+
+
+@dataclass(frozen=True)
+class CameraPose:
+    """The camera's optical centre in the world (x forward, y left, z up) and its yaw/pitch (rad)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    yaw_rad: float = 0.0
+    pitch_rad: float = 0.0
+
+    def to_optical(self, p_world: Vec3) -> Vec3:
+        """World point -> optical frame: undo the pose, then body (x fwd, y left, z up) -> (x right, y down, z fwd)."""
+        dx, dy, dz = p_world[0] - self.x, p_world[1] - self.y, p_world[2] - self.z
+        cy, sy = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        bx, by = cy * dx + sy * dy, -sy * dx + cy * dy  # yaw^-1
+        cp, sp = math.cos(self.pitch_rad), math.sin(self.pitch_rad)
+        bx, bz = cp * bx - sp * dz, sp * bx + cp * dz    # pitch^-1 (positive pitch looks down)
+        return (-by, -bz, bx)
+
+
+@dataclass(frozen=True)
+class RenderedObject:
+    """Ground truth of one object in one frame: optical-frame centre, visible box (None = unseen)."""
+
+    class_name: str
+    position_cam: Vec3
+    box: Optional[Box]
+    visible_px: int
+
+
+@dataclass(frozen=True)
+class RgbdFrame:
+    """What a RealSense driver would publish for one frame, plus the truth the renderer knows."""
+
+    color: np.ndarray          # HxWx3 uint8 RGB
+    depth_mm: np.ndarray       # HxW uint16 millimetres, 0 = no depth
+    intrinsics: Intrinsics
+    stamp_s: float
+    truth: tuple[RenderedObject, ...]
+
+
+def _bilinear(img: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """Sample ``img`` (HxWxC) at the grid ys x xs (continuous pixel-centre coordinates, clamped)."""
+    h, w = img.shape[:2]
+    ys = np.clip(ys, 0.0, h - 1.0)
+    xs = np.clip(xs, 0.0, w - 1.0)
+    y0, x0 = ys.astype(np.intp), xs.astype(np.intp)
+    y1, x1 = np.minimum(y0 + 1, h - 1), np.minimum(x0 + 1, w - 1)
+    wy = (ys - y0).astype(np.float32)[:, None, None]
+    wx = (xs - x0).astype(np.float32)[None, :, None]
+    top = np.take(img, y0, axis=0)
+    rows = np.take(img, y1, axis=0)
+    rows -= top
+    rows *= wy
+    rows += top  # top + (bottom - top) * wy
+    left = np.take(rows, x0, axis=1)
+    out = np.take(rows, x1, axis=1)
+    out -= left
+    out *= wx
+    out += left
+    return out
+
+
+class SyntheticCamera:
+    """Renders ``RgbdFrame`` values. One instance = one camera with its own random stream (``seed``).
+
+    Depth model (metres): z + N(0, (noise_coeff_per_m * z^2)^2), quantised to mm; 0 where the pixel
+    drops out (``dropout_fraction``), sits on a depth edge (``edge_dropout``), lies in the left occlusion
+    band (``baseline_m``) or falls outside [min_depth_m, max_depth_m]. 0.001 per m is a well-textured
+    scene; a stock D435 (subpixel 0.08, 50 mm baseline) is nearer 0.004.
+    """
+
+    def __init__(self, width: int = 640, height: int = 480, hfov_deg: float = 55.0, *, seed: int = 0,
+                 wall_depth_m: float = 8.0, camera_height_m: Optional[float] = None,
+                 noise_coeff_per_m: float = 0.001, dropout_fraction: float = 0.01, edge_dropout: float = 0.5,
+                 baseline_m: float = 0.05, min_depth_m: float = 0.2, max_depth_m: float = 10.0,
+                 color_noise: float = 2.0) -> None:
+        if width < 8 or height < 8 or not 1.0 < hfov_deg < 170.0:
+            raise ValueError(f"camera: need width, height >= 8 and 1 < hfov_deg < 170, got {width}x{height}, {hfov_deg}")
+        if wall_depth_m <= 0 or not 0 <= dropout_fraction < 1 or not 0 <= edge_dropout <= 1:
+            raise ValueError("camera: wall_depth_m > 0, 0 <= dropout_fraction < 1, 0 <= edge_dropout <= 1")
+        self.width, self.height = int(width), int(height)
+        fx = (self.width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+        self.intrinsics = Intrinsics(fx, fx, (self.width - 1) / 2.0, (self.height - 1) / 2.0, self.width, self.height)
+        self.wall_depth_m = float(wall_depth_m)
+        self.noise_coeff_per_m = float(noise_coeff_per_m)
+        self.dropout_fraction = float(dropout_fraction)
+        self.edge_dropout = float(edge_dropout)
+        self.baseline_m = float(baseline_m)
+        self.min_depth_m, self.max_depth_m = float(min_depth_m), float(max_depth_m)
+        self.color_noise = float(color_noise)
+        self._rng = np.random.default_rng(seed)
+        n = self.width * self.height
+        bank_rng = np.random.default_rng(seed + 7919)
+        self._gauss = bank_rng.standard_normal(2 * n, dtype=np.float32)
+        self._uniform = bank_rng.integers(0, 65536, 2 * n, dtype=np.uint16)
+        self._bg_color, self._bg_depth = self._background(camera_height_m, bank_rng)
+
+    # -- the static background ------------------------------------------------------------------------
+    def _background(self, camera_height_m: Optional[float], rng) -> tuple[np.ndarray, np.ndarray]:
+        """A lit grey wall at ``wall_depth_m`` (soft vertical gradient, faint texture), a darker floor."""
+        h, w = self.height, self.width
+        k = self.intrinsics
+        v = np.arange(h, dtype=np.float32)[:, None]
+        shade = 150.0 + 40.0 * (1.0 - v / h) + 6.0 * rng.standard_normal((h, w), dtype=np.float32)
+        color = np.repeat(shade[:, :, None], 3, axis=2) * np.array([1.0, 0.98, 0.94], np.float32)
+        depth = np.full((h, w), self.wall_depth_m, np.float32)
+        if camera_height_m is not None and camera_height_m > 0:
+            below = (v - k.cy) > 0.5
+            z_floor = np.where(below, camera_height_m * k.fy / np.maximum(v - k.cy, 0.5), np.inf)
+            floor = np.broadcast_to(z_floor < self.wall_depth_m, (h, w))
+            depth = np.where(floor, np.broadcast_to(z_floor, (h, w)), depth).astype(np.float32)
+            floor_shade = 90.0 + 30.0 * (v / h) + 5.0 * rng.standard_normal((h, w), dtype=np.float32)
+            color = np.where(floor[:, :, None], floor_shade[:, :, None] * np.array([0.9, 0.85, 0.8], np.float32), color)
+        return color.astype(np.float32), depth
+
+    # -- projection -------------------------------------------------------------------------------------
+    def project(self, p_cam: Vec3) -> tuple[float, float]:
+        """Pinhole projection of an optical-frame point to pixel (u, v) (pixel centres at integers)."""
+        k = self.intrinsics
+        return k.fx * p_cam[0] / p_cam[2] + k.cx, k.fy * p_cam[1] / p_cam[2] + k.cy
+
+    def _extent(self, sprite: Sprite, p: Vec3, height_m: float):
+        """Continuous pixel rect of a billboard and the integer pixels whose centres it covers."""
+        k = self.intrinsics
+        width_m = height_m * sprite.aspect
+        u_left = k.cx + k.fx * (p[0] - width_m / 2.0) / p[2]
+        v_top = k.cy + k.fy * (p[1] - height_m / 2.0) / p[2]
+        scale = k.fy * height_m / p[2] / sprite.levels[0].shape[0]  # frame px per sprite px
+        u_right = u_left + scale * sprite.levels[0].shape[1]
+        v_bottom = v_top + k.fy * height_m / p[2]
+        u0, u1 = max(0, math.ceil(u_left)), min(self.width, math.ceil(u_right))
+        v0, v1 = max(0, math.ceil(v_top)), min(self.height, math.ceil(v_bottom))
+        return u_left, v_top, scale, u0, u1, v0, v1
+
+    def _bank(self, bank: np.ndarray) -> np.ndarray:
+        n = self.width * self.height
+        off = int(self._rng.integers(0, n))
+        return bank[off:off + n].reshape(self.height, self.width)
+
+    # -- one frame --------------------------------------------------------------------------------------
+    def render(self, objects: Sequence[SceneObject], pose: Optional[CameraPose] = None,
+               stamp_s: float = 0.0) -> RgbdFrame:
+        """Render ``objects`` (optical frame, or world frame when ``pose`` is given) into one frame."""
+        placed = []
+        for obj in objects:
+            p = pose.to_optical(obj.position_m) if pose is not None else tuple(float(c) for c in obj.position_m)
+            if not all(math.isfinite(c) for c in p):
+                raise ValueError(f"render: non-finite position {obj.position_m!r} for {obj.class_name}")
+            sprite = sprite_for(obj.class_name)
+            height = sprite.height_m if obj.height_m is None else float(obj.height_m)
+            if height <= 0:
+                raise ValueError(f"render: height_m must be > 0, got {height} for {obj.class_name}")
+            placed.append((p, sprite, height))
+        color = self._bg_color.copy()
+        z = self._bg_depth.copy()
+        ids = np.full((self.height, self.width), -1, np.int16)
+        rects = [None] * len(placed)
+        for i in sorted(range(len(placed)), key=lambda j: -placed[j][0][2]):  # far to near: painter's order
+            p, sprite, height = placed[i]
+            if p[2] <= 0.05:
+                continue  # behind or at the lens
+            u_left, v_top, scale, u0, u1, v0, v1 = self._extent(sprite, p, height)
+            if u0 >= u1 or v0 >= v1:
+                continue
+            level = min(len(sprite.levels) - 1, max(0, int(math.floor(math.log2(1.0 / scale))))) if scale < 1 else 0
+            img = sprite.levels[level]
+            s = scale * (2 ** level)  # frame px per level px
+            ys = (np.arange(v0, v1, dtype=np.float64) - v_top) / s - 0.5
+            xs = (np.arange(u0, u1, dtype=np.float64) - u_left) / s - 0.5
+            rgba = _bilinear(img, ys, xs)
+            in_front = z[v0:v1, u0:u1] > p[2]  # z-test against the background (a wall, the floor)
+            if not in_front.all():
+                rgba *= in_front[:, :, None]
+            a = rgba[:, :, 3:4]
+            region = color[v0:v1, u0:u1]
+            region *= 1.0 - a
+            region += rgba[:, :, :3]
+            mask = a[:, :, 0] > 0.5
+            np.copyto(z[v0:v1, u0:u1], np.float32(p[2]), where=mask)
+            np.copyto(ids[v0:v1, u0:u1], np.int16(i), where=mask)
+            rects[i] = (u0, u1, v0, v1)
+        truth, holes = self._truth_and_shadows(placed, rects, ids, z)
+        depth_mm = self._depth_faults(z, holes)
+        if self.color_noise > 0:
+            color += self.color_noise * self._bank(self._gauss)[:, :, None]
+        rgb = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
+        return RgbdFrame(rgb, depth_mm, self.intrinsics, float(stamp_s), tuple(truth))
+
+    def _truth_and_shadows(self, placed, rects, ids, z):
+        """Visible boxes from the id buffer; the occlusion band left of each object (depth holes)."""
+        holes = np.zeros(z.shape, bool)
+        truth = []
+        fb = self.intrinsics.fx * self.baseline_m
+        for i, (p, sprite, _) in enumerate(placed):
+            if rects[i] is None:
+                truth.append(RenderedObject(sprite.class_name, p, None, 0))
+                continue
+            u0, u1, v0, v1 = rects[i]
+            mine = ids[v0:v1, u0:u1] == i
+            n = int(np.count_nonzero(mine))
+            box = None
+            if n:
+                rr = np.flatnonzero(mine.any(axis=1))
+                cc = np.flatnonzero(mine.any(axis=0))
+                box = Box.from_corners(float(u0 + cc[0]), float(v0 + rr[0]), float(u0 + cc[-1] + 1), float(v0 + rr[-1] + 1))
+                band = int(round(fb * (1.0 / p[2] - 1.0 / self.wall_depth_m)))
+                if band > 0:
+                    # pixel j is shadowed if a mask pixel lies in (j, j + band]: a running max (O(n))
+                    b0 = max(0, u0 - band)
+                    ext = np.zeros((v1 - v0, u1 - b0 + 1), np.uint8)
+                    ext[:, u0 - b0:u1 - b0] = mine
+                    ahead = maximum_filter1d(ext, size=band, axis=1, origin=-(band // 2), mode="constant")[:, 1:]
+                    behind = z[v0:v1, b0:u1] > p[2] + 0.05
+                    holes[v0:v1, b0:u1] |= (ahead > 0) & behind
+            truth.append(RenderedObject(sprite.class_name, p, box, n))
+        return truth, holes
+
+    def _depth_faults(self, z: np.ndarray, holes: np.ndarray) -> np.ndarray:
+        """Noise, dropout, edge holes and range limits; metres float32 -> uint16 millimetres."""
+        edge = np.zeros(z.shape, bool)
+        jump_x = np.abs(z[:, 1:] - z[:, :-1]) > 0.05 * np.minimum(z[:, 1:], z[:, :-1])
+        jump_y = np.abs(z[1:] - z[:-1]) > 0.05 * np.minimum(z[1:], z[:-1])
+        edge[:, 1:] |= jump_x
+        edge[:, :-1] |= jump_x
+        edge[1:] |= jump_y
+        edge[:-1] |= jump_y
+        u = self._bank(self._uniform)
+        drop = holes | (u < int(self.dropout_fraction * 65536)) | (edge & (u > 65535 - int(self.edge_dropout * 65536)))
+        sigma = self.noise_coeff_per_m * z * z
+        noisy = z + sigma * self._bank(self._gauss)
+        drop |= (noisy < self.min_depth_m) | (noisy > self.max_depth_m)
+        mm = np.rint(noisy * 1000.0)
+        mm[drop] = 0
+        return mm.astype(np.uint16)
