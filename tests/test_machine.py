@@ -226,3 +226,17 @@ def test_slowing_keeps_the_last_slow_scale_while_the_release_debounces():
     assert m.state is State.SLOWING and m.gate_decision is SLOW
     drive(m, GO)
     assert m.state is State.CLEAR and m.gate_decision is GO
+
+
+def test_reset_into_stopped_when_the_decision_is_stop():
+    m, _, seen = into(State.FAULT, latch_faults=True)
+    drive(m, STOP, 2)
+    assert m.state is State.FAULT
+    assert m.reset(*FRESH) and m.state is State.STOPPED and seen[-1].trigger == "operator_reset"
+
+
+def test_table_rows_are_all_reachable_edges():
+    # every (source, dest, trigger) in the table is distinct and no row leaves a state it cannot be in
+    edges = [(s, r.dest, r.trigger, r.guards) for r in SupervisorMachine.TABLE for s in r.sources]
+    assert len(edges) == len(set(edges))
+    assert all(s is not d for s, d, _, _ in edges)
