@@ -57,7 +57,7 @@ class PaperPolicy:
                 first = cand if first is None or cand < first else first
         if first is not None:
             h, d, tid, cls = first
-            when = "now" if h == 0.0 else f"in {h:g} s"
+            when = "now" if h == 0.0 else f"in {round(h, 2):g} s"
             self._last = Decision.stop(f"collision predicted {when}: track {tid} ({cls}) at {d:.2f} m", tid, h)
             return self._last
 
