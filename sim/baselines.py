@@ -1,13 +1,14 @@
 """The two reference supervisors of the safety benchmark: none, and a distance-only stop circle.
 
-Both have the runner's ``supervise(requested, tokens, odom, t_s) -> Cmd`` shape and a ``state``.
+Both have the runner's ``supervise(requested, frame, odom, t_s) -> Cmd`` shape and a ``state``.
 """
 from __future__ import annotations
 
 import math
 from typing import Optional
 
-from perception.types import OdomSample, Token
+from perception.types import OdomSample
+from sim.token_sensor import TokenFrame
 from sim.world import Cmd, ZERO
 
 
@@ -16,7 +17,7 @@ class PassThrough:
 
     state = "clear"
 
-    def __call__(self, requested: Cmd, tokens: Optional[tuple[Token, ...]], odom: Optional[OdomSample],
+    def __call__(self, requested: Cmd, frame: Optional[TokenFrame], odom: Optional[OdomSample],
                  t_s: float) -> Cmd:
         return requested
 
@@ -43,16 +44,16 @@ class StopCircle:
             return "starting"
         return "stopped" if self.inside else "clear"
 
-    def __call__(self, requested: Cmd, tokens: Optional[tuple[Token, ...]], odom: Optional[OdomSample],
+    def __call__(self, requested: Cmd, frame: Optional[TokenFrame], odom: Optional[OdomSample],
                  t_s: float) -> Cmd:
         if odom is not None:
             self.odom = odom
-        if tokens is not None and self.odom is not None:
-            self.frame_t_s = t_s
+        if frame is not None and self.odom is not None:
+            self.frame_t_s = frame.stamp_s
             o = self.odom
             self.inside = any(tok.position is not None
                               and math.hypot(tok.position[0] - o.x, tok.position[1] - o.y) < self.radius_m
-                              for tok in tokens)
+                              for tok in frame.tokens)
         if self.odom is None or self.frame_t_s is None or t_s - self.frame_t_s > self.timeout_s or self.inside:
             return ZERO
         return requested

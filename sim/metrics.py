@@ -14,7 +14,8 @@ Definitions (all from the truth, never from what the supervisor believed):
   forward at the REQUESTED twist (where it would have gone had it not stopped).
 * reaction time: from the first step of a collision course with the robot's TRUE twist while it
   moves ("a collision becomes inevitable at the true velocities") to the first zero output within
-  that episode; an episode that ends with no zero output is a missed reaction.
+  that episode; an episode that ends with no zero output is a missed reaction. The slow-down reaction
+  time is the same up to the first output below the request.
 * time to finish: when the navigator reached the end of the route (None if it never did).
 """
 from __future__ import annotations
@@ -63,6 +64,7 @@ class Metrics:
     unnecessary_stops: int
     reaction_times_s: tuple[float, ...]
     missed_reactions: int
+    slowdown_reaction_times_s: tuple[float, ...]
     time_to_finish_s: Optional[float]
     overspeed_steps: int
 
@@ -73,6 +75,7 @@ class Metrics:
     def as_dict(self) -> dict:
         d = dict(vars(self))
         d["reaction_times_s"] = list(self.reaction_times_s)
+        d["slowdown_reaction_times_s"] = list(self.slowdown_reaction_times_s)
         d["median_reaction_s"] = self.median_reaction_s
         return d
 
@@ -155,15 +158,23 @@ def stops(log: RunLog, horizon_s: float = 5.0) -> list[Stop]:
     return [Stop(float(log.t_s[i]), _end_t(log, j), bool(threat[i:j].any())) for i, j in _runs(mask)]
 
 
-def reaction_times(log: RunLog, horizon_s: float = 5.0, moving_mps: float = MOVING_MPS) -> tuple[list[float], int]:
-    """(reaction times of the collision-course episodes that got a zero output, number that did not)."""
+def reaction_times(log: RunLog, horizon_s: float = 5.0, moving_mps: float = MOVING_MPS,
+                   to: str = "zero") -> tuple[list[float], int]:
+    """(reaction times of the collision-course episodes that got a response, number that did not).
+
+    ``to="zero"`` (SPEC 9.3): the response is the first zero output. ``to="restrict"``: the first
+    output below the request (a slow-down counts), for policies that slow before they stop.
+    """
+    if to not in ("zero", "restrict"):
+        raise ValueError(f"to must be 'zero' or 'restrict', got {to!r}")
     threat = collision_course(log, horizon_s, twist="true")
     zero = (np.abs(log.gated[:, 0]) <= ZERO_EPS) & (np.abs(log.gated[:, 1]) <= ZERO_EPS)
+    respond = zero if to == "zero" else zero | (np.abs(log.gated[:, 0]) < np.abs(log.requested[:, 0]) - 1e-3)
     times, missed = [], 0
     for i, j in _runs(threat):
         if abs(log.robot[i, 3]) <= moving_mps:
             continue
-        hit = np.flatnonzero(zero[i:j])
+        hit = np.flatnonzero(respond[i:j])
         if len(hit):
             times.append(float(log.t_s[i + hit[0]] - log.t_s[i]))
         else:
@@ -183,8 +194,10 @@ def summarize(log: RunLog, horizon_s: float = 5.0) -> Metrics:
     clearance, centre = min_separation(log)
     st = stops(log, horizon_s)
     rt, missed = reaction_times(log, horizon_s)
+    slow, _ = reaction_times(log, horizon_s, to="restrict")
     return Metrics(
         scenario=log.scenario, seed=log.seed, collisions=len(cols), min_clearance_m=clearance,
         min_centre_distance_m=centre, stop_count=len(st), stopped_time_s=float(sum(s.duration_s for s in st)),
         unnecessary_stops=sum(not s.necessary for s in st), reaction_times_s=tuple(rt), missed_reactions=missed,
-        time_to_finish_s=log.finished_t_s, overspeed_steps=overspeed_steps(log))
+        slowdown_reaction_times_s=tuple(slow), time_to_finish_s=log.finished_t_s,
+        overspeed_steps=overspeed_steps(log))

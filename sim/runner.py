@@ -5,10 +5,11 @@ captured (tokens stamped with the capture time) and delivered ``latency_s`` late
 latency); the navigator publishes its REQUESTED command; the supervisor returns the GATED command;
 the world applies it. The supervisor is any callable
 
-    supervise(requested: Cmd, tokens: tuple[Token, ...] | None, odom: OdomSample | None, t_s) -> Cmd
+    supervise(requested: Cmd, frame: TokenFrame | None, odom: OdomSample | None, t_s) -> Cmd
 
-where ``tokens`` is None on steps without a new frame (an empty tuple is a frame with nothing in
-it) and ``odom`` is None on steps without a new odometry sample. If it has a ``state`` attribute
+where ``frame`` (the tokens and the image stamp) is None on steps without a new frame (a frame with
+no tokens is still a frame: the stamp tells the watchdog the camera is alive) and ``odom`` is None on
+steps without a new odometry sample. If it has a ``state`` attribute
 (a string), that is logged every step. The run ends when the route is finished or at the
 scenario's duration.
 """
@@ -21,15 +22,15 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from perception.types import OdomSample, Token
+from perception.types import OdomSample
 from sim.navigator import Navigator
 from sim.odometry import Odometry, OdometryNoise
 from sim.runlog import RunLog
 from sim.scenarios import Scenario
-from sim.token_sensor import CameraMount, SensorNoise, TokenSensor
+from sim.token_sensor import CameraMount, SensorNoise, TokenFrame, TokenSensor
 from sim.world import Cmd, World
 
-Supervise = Callable[[Cmd, Optional[tuple], Optional[OdomSample], float], Cmd]
+Supervise = Callable[[Cmd, Optional[TokenFrame], Optional[OdomSample], float], Cmd]
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
     sensor = sensor if sensor is not None else TokenSensor(config.mount, config.sensor, np.random.default_rng(seeds[1]))
     duration = config.duration_s if config.duration_s is not None else scenario.duration_s
     camera, odom_clock = _Every(config.camera_hz, config.dt_s), _Every(config.odom_hz, config.dt_s)
-    in_flight: deque[tuple[float, tuple[Token, ...]]] = deque()
+    in_flight: deque[tuple[float, TokenFrame]] = deque()
     names = [a.name for a in world.actors]
     rec_t, rec_robot, rec_req, rec_gated, rec_state, rec_odom = [], [], [], [], [], []
     rec_pos, rec_vel, frame_t, frame_n = [], [], [], []
@@ -95,14 +96,14 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
         odom = sample if odom_clock.due(t) else None
         actors = world.actors_at(t)
         if camera.due(t):
-            in_flight.append((t + config.latency_s, tuple(sensor.observe(truth, sample, actors, t))))
-        tokens = None
+            in_flight.append((t + config.latency_s, TokenFrame(t, tuple(sensor.observe(truth, sample, actors, t)))))
+        frame = None
         while in_flight and in_flight[0][0] <= t + 1e-9:
-            tokens = in_flight.popleft()[1]  # a late supervisor sees only the newest frame
+            frame = in_flight.popleft()[1]  # frames arrive in order; one per step at most at sane rates
             frame_t.append(t)
-            frame_n.append(len(tokens))
+            frame_n.append(len(frame.tokens))
         requested = nav.command(truth)
-        gated = supervise(requested, tokens, odom, t)
+        gated = supervise(requested, frame, odom, t)
         if not isinstance(gated, Cmd):
             raise TypeError(f"supervise must return a sim.world.Cmd, got {type(gated).__name__}")
         rec_t.append(t)

@@ -9,7 +9,9 @@ skip image synthesis and the detector. What it models:
   [min_range_m, max_range_m]. Boxes are the projection of the object's cylinder (radius, height),
   clipped to the image; a box mostly hidden behind a nearer one is occluded.
 * Position: the measured point is on the object's front surface (depth comes from the surface the
-  camera sees, as in the lexical step), at the height of the clipped box centre. Noise grows with
+  camera sees, as in the lexical step): ``surface_fraction`` (0.5) of the footprint radius nearer than
+  the centre along the ray (a person's chest is ~0.12 m in front of their axis), at the height of the
+  clipped box centre. Noise grows with
   range like a stereo depth camera's: along the optical axis ``sigma_z = base + k_z * z**2``;
   across it ``sigma = base + z * pixel_sigma / f`` (box-centre jitter).
 * Misses: detection probability ``detect_prob`` up to ``0.6 * max_range``, falling linearly to
@@ -44,6 +46,14 @@ def _rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     return rz @ ry @ rx
+
+
+@dataclass(frozen=True)
+class TokenFrame:
+    """One camera frame's tokens and its image stamp (an empty frame still has a stamp: it is news)."""
+
+    stamp_s: float
+    tokens: tuple[Token, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -88,7 +98,7 @@ class CameraMount:
 @dataclass(frozen=True)
 class SensorNoise:
     base_sigma_m: float = 0.01
-    depth_k_per_m: float = 0.005
+    depth_k_per_m: float = 0.0025
     pixel_sigma: float = 2.0
     detect_prob: float = 0.95
     far_detect_prob: float = 0.7
@@ -97,6 +107,7 @@ class SensorNoise:
     hist_sigma: float = 3.0
     crop_fraction: float = 0.2
     surface_bias: bool = True
+    surface_fraction: float = 0.5
     occlusion: bool = True
 
     def __post_init__(self) -> None:
@@ -104,7 +115,7 @@ class SensorNoise:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"SensorNoise.{name} must be >= 0, got {v!r}")
-        for name in ("detect_prob", "far_detect_prob", "crop_fraction"):
+        for name in ("detect_prob", "far_detect_prob", "crop_fraction", "surface_fraction"):
             v = getattr(self, name)
             if not 0 <= v <= 1:
                 raise ValueError(f"SensorNoise.{name} must be in [0, 1], got {v!r}")
@@ -217,7 +228,7 @@ class TokenSensor:
         p = axis_opt.copy()
         p[1] = (cv - k.cy) * p[2] / k.fy  # the crop centre's height, not the axis' mid-height
         if n.surface_bias:
-            shrink = max(0.1, 1.0 - radius_m / math.hypot(p[0], p[2]))
+            shrink = max(0.1, 1.0 - n.surface_fraction * radius_m / math.hypot(p[0], p[2]))
             p[0] *= shrink
             p[2] *= shrink
         p += rng.normal(0.0, 1.0, 3) * np.array(n.sigmas(max(p[2], 0.0), k.fx, k.fy))

@@ -116,6 +116,12 @@ def test_reaction_time_from_collision_course_to_first_zero():
     assert times == [pytest.approx(0.7)] and missed == 0
     times, missed = metrics.reaction_times(make_log(x, 0.5, 0.5, [static_actor("p", (2.5, 0.0), n)]))
     assert times == [] and missed == 1
+    # A slow-down (half the request) from 0.3 s is a slow-down reaction, not a stop.
+    slowed = make_log(x, 0.5, np.where(np.arange(n) >= 3, 0.25, 0.5), [static_actor("p", (2.5, 0.0), n)])
+    assert metrics.reaction_times(slowed, to="restrict") == ([pytest.approx(0.3)], 0)
+    assert metrics.reaction_times(slowed) == ([], 1)
+    with pytest.raises(ValueError):
+        metrics.reaction_times(slowed, to="later")
     # A stopped robot is not on a collision course with a static object.
     assert metrics.reaction_times(make_log(np.zeros(n), 0.0, 0.0, [static_actor("p", (1.0, 0.0), n)])) == ([], 0)
 

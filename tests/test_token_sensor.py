@@ -68,7 +68,7 @@ def test_odom_positions_use_the_odometry_pose():
 def test_surface_bias_puts_the_point_on_the_front_of_the_object():
     s = TokenSensor(CameraMount(), dataclasses.replace(SensorNoise.perfect(), surface_bias=True))
     (tok,) = s.observe(ROBOT, ODOM, [person(3.0, 0.0)], 0.0)
-    assert tok.position[0] == pytest.approx(2.75)
+    assert tok.position[0] == pytest.approx(3.0 - 0.5 * 0.25)
 
 
 def test_noise_grows_with_range():

@@ -1,0 +1,55 @@
+"""Scenarios through the real stack (egomotion, Kalman tracker, predictor, paper policy, state machine,
+gate, SQLite event log) plugged into the simulator by ``sim.stack.StackSupervisor``."""
+import pytest
+
+from sim import metrics, scenarios
+from sim.runner import RunConfig, run
+from sim.stack import StackSupervisor
+from sim.token_sensor import SensorNoise
+from supervisor.config import Config
+
+
+def _run(name, tmp_path, seed=3):
+    sup = StackSupervisor(Config(), tmp_path / f"{name}.sqlite")
+    try:
+        log = run(scenarios.get(name), sup, RunConfig(seed=seed, mount=sup.mount()))
+    finally:
+        sup.close()
+    return sup, log
+
+
+@pytest.mark.parametrize("name", ["head_on", "turning_person"])
+def test_the_default_stack_stops_before_the_person_and_logs_the_episode(tmp_path, name):
+    sup, log = _run(name, tmp_path)
+    m = metrics.summarize(log)
+    assert m.collisions == 0, m
+    assert m.stop_count >= 1 and m.reaction_times_s and m.overspeed_steps == 0
+    assert m.time_to_finish_s is not None  # it resumed once the person had stepped aside
+    assert {"starting", "clear", "stopped"} <= set(log.state)
+    assert sup.frames > 0 and sup.dropped_frames == 0
+    episodes = sup.events.query(kind="collision")
+    assert episodes and all(e["class_name"] == "person" for e in episodes)
+
+
+def test_with_an_ideal_sensor_a_static_chair_reads_still_while_the_robot_drives(tmp_path):
+    """The adapter's egomotion path: camera points -> odom through the pose at the image stamp. With
+    no sensor noise any chair velocity would be a frame error; the chair must read ~0 and never fire."""
+    sup = StackSupervisor(Config(), tmp_path / "chair.sqlite")
+    speeds = []
+    original = sup.pipeline.step
+
+    def step(tokens, stamp_s, robot):
+        frame = original(tokens, stamp_s, robot)
+        speeds.extend(t.speed_mps for t in frame.tracks if t.class_name == "chair" and t.hits >= 5)
+        return frame
+
+    sup.pipeline.step = step
+    try:
+        log = run(scenarios.get("static_objects"), sup,
+                  RunConfig(seed=3, mount=sup.mount(), sensor=SensorNoise.perfect()))
+    finally:
+        sup.close()
+    m = metrics.summarize(log)
+    assert m.collisions == 0 and m.stop_count == 0 and m.time_to_finish_s is not None
+    assert len(speeds) > 20 and max(speeds) < 0.05
+    assert not sup.events.query(kind="collision")
