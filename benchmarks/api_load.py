@@ -1,0 +1,183 @@
+"""Does the REST API slow the control path? The gate's latency (SupervisorService.on_command, timed
+around each call from a 20 Hz thread) while idle, then while a separate process sends 200 requests/s to
+GET /api/v1/status for the same duration. Target: p99 under load within 2x of the idle p99.
+
+    python benchmarks/api_load.py [--duration 10] [--rate 200] [--cmd-hz 20] [--objects 10]
+
+The service is the real one over a real SQLite event log in a temporary directory, served by uvicorn in
+its own thread (api.server.ApiServer) exactly as in production; perception frames from the real pipeline
+(``--objects`` walking people) arrive at 15 Hz in both phases so /status has something to say. The load
+generator runs in its own process, like a real client, paced open-loop (no waiting for slow replies).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from api.app import create_app  # noqa: E402
+from api.server import ApiServer  # noqa: E402
+from perception.types import Box, OdomSample, RobotState, Token  # noqa: E402
+from supervisor.config import Config  # noqa: E402
+from supervisor.events import EventLog  # noqa: E402
+from supervisor.gate import Command  # noqa: E402
+from supervisor.perception_factory import build_pipeline  # noqa: E402
+from supervisor.service import SupervisorService  # noqa: E402
+
+
+def _percentile(xs, q):
+    return float(np.percentile(np.asarray(xs), q)) if xs else math.nan
+
+
+def _load(url: str, rate_hz: float, duration_s: float, threads: int, out: "mp.Queue") -> None:
+    """Child process: ``rate_hz`` GETs per second for ``duration_s``, spread over ``threads`` clients."""
+    import httpx
+
+    lat, codes, late = [], {}, [0]
+    lock = threading.Lock()
+    start = time.perf_counter() + 0.2
+
+    def worker(k: int) -> None:
+        period = threads / rate_hz
+        n = int(duration_s * rate_hz / threads)
+        with httpx.Client(timeout=5.0) as c:
+            for i in range(n):
+                due = start + (i + k / threads) * period
+                wait = due - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                elif wait < -period:
+                    with lock:
+                        late[0] += 1
+                t0 = time.perf_counter()
+                try:
+                    code = c.get(url).status_code
+                except httpx.HTTPError as err:
+                    code = type(err).__name__
+                dt = time.perf_counter() - t0
+                with lock:
+                    lat.append(dt)
+                    codes[str(code)] = codes.get(str(code), 0) + 1
+
+    ws = [threading.Thread(target=worker, args=(k,)) for k in range(threads)]
+    for w in ws:
+        w.start()
+    for w in ws:
+        w.join()
+    elapsed = time.perf_counter() - start
+    out.put({"requests": len(lat), "elapsed_s": elapsed, "codes": codes, "late": late[0],
+             "p50_ms": _percentile(lat, 50) * 1e3, "p99_ms": _percentile(lat, 99) * 1e3})
+
+
+class Feeder:
+    """Odometry + perception frames at ``frame_hz`` (a robot parked at the origin, people walking past)."""
+
+    def __init__(self, service: SupervisorService, objects: int, frame_hz: float = 15.0) -> None:
+        self.service, self.objects, self.period_s = service, objects, 1.0 / frame_hz
+        self.pipeline = build_pipeline(service.config())
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run, daemon=True)
+        self.t0 = time.time()
+
+    def run(self) -> None:
+        rng = np.random.default_rng(3)
+        y0 = rng.uniform(2.0, 6.0, self.objects)
+        x0 = rng.uniform(-4.0, 4.0, self.objects)
+        v = rng.uniform(0.5, 1.2, self.objects) * rng.choice([-1, 1], self.objects)
+        while not self.stop.is_set():
+            now = time.time()
+            t = now - self.t0
+            self.service.on_odom(OdomSample(now, 0.0, 0.0, 0.0, 0.0, 0.0))
+            robot = RobotState(0.0, 0.0, 0.0, 0.0, 0.0, now)
+            xs = (x0 + v * t + 4.0) % 8.0 - 4.0  # walk across the view, wrap around
+            tokens = [Token("person", 0.9, Box(320.0, 240.0, 60.0, 160.0), now, position=(float(y0[i]), float(xs[i]), 0.9),
+                            hist_peak=100 + i % 50, valid_points=300) for i in range(self.objects)]
+            frame = self.pipeline.step(tokens, now, robot)
+            self.service.on_frame(frame.tracks, frame.forecasts, robot, now, frame.timings_ms)
+            self.stop.wait(self.period_s)
+
+
+def gate_phase(service: SupervisorService, cmd_hz: float, duration_s: float) -> list[float]:
+    """Call on_command at ``cmd_hz`` for ``duration_s``; return each call's wall time (s)."""
+    period, n = 1.0 / cmd_hz, int(duration_s * cmd_hz)
+    out = []
+    start = time.perf_counter()
+    cmd = Command(0.4, 0.0, 0.0, 0.0, 0.0, 0.2)
+    for i in range(n):
+        wait = start + i * period - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        t0 = time.perf_counter()
+        service.on_command(cmd, time.time())
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def _summary(xs: list[float]) -> dict:
+    us = [x * 1e6 for x in xs]
+    return {"n": len(us), "median_us": _percentile(us, 50), "p99_us": _percentile(us, 99), "max_us": max(us)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="seconds per phase")
+    ap.add_argument("--rate", type=float, default=200.0, help="API requests per second under load")
+    ap.add_argument("--cmd-hz", type=float, default=20.0)
+    ap.add_argument("--objects", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=4, help="client threads in the load process")
+    args = ap.parse_args(argv)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Config()
+        service = SupervisorService(cfg, events=EventLog(os.path.join(tmp, "events.sqlite")))
+        service.start()
+        server = ApiServer(create_app(service, cfg.api, None), "127.0.0.1", 0).start()
+        feeder = Feeder(service, args.objects)
+        feeder.thread.start()
+        try:
+            gate_phase(service, args.cmd_hz, 1.0)  # warm up: state clear, caches hot
+            idle = gate_phase(service, args.cmd_hz, args.duration)
+            ctx = mp.get_context("spawn")
+            q = ctx.Queue()
+            loader = ctx.Process(target=_load, args=(f"{server.url}/api/v1/status", args.rate, args.duration,
+                                                     args.threads, q))
+            loader.start()
+            time.sleep(0.5)  # the child imports httpx and paces from its own start
+            loaded = gate_phase(service, args.cmd_hz, args.duration)
+            load = q.get(timeout=args.duration + 30)
+            loader.join(10)
+            state = service.status()["state"]
+        finally:
+            feeder.stop.set()
+            feeder.thread.join(5)
+            server.stop()
+            service.close()
+
+    i, l = _summary(idle), _summary(loaded)
+    ratio = l["p99_us"] / i["p99_us"] if i["p99_us"] > 0 else math.inf
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(f"perception: {args.objects} walking people at 15 Hz; gate: on_command at {args.cmd_hz:g} Hz; state {state}")
+    print(f"API load: {load['requests']} GET /api/v1/status in {load['elapsed_s']:.1f} s "
+          f"= {load['requests'] / load['elapsed_s']:.0f} req/s, codes {load['codes']}, "
+          f"HTTP p50 {load['p50_ms']:.2f} ms p99 {load['p99_ms']:.2f} ms, late sends {load['late']}")
+    print(f"gate idle : n={i['n']} median {i['median_us']:.1f} us  p99 {i['p99_us']:.1f} us  max {i['max_us']:.1f} us")
+    print(f"gate load : n={l['n']} median {l['median_us']:.1f} us  p99 {l['p99_us']:.1f} us  max {l['max_us']:.1f} us")
+    verdict = "PASS" if ratio <= 2.0 else "FAIL"
+    print(f"p99 load/idle = {ratio:.2f}x (target <= 2x): {verdict}")
+    print(json.dumps({"idle": i, "load": l, "api": load, "p99_ratio": ratio, "verdict": verdict}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
