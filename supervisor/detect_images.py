@@ -5,6 +5,7 @@ The quick check a user runs on a new model or a new camera before wiring it into
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Iterable, Optional, TextIO
 
@@ -24,7 +25,9 @@ def read_rgb(path: Path) -> np.ndarray:
     """An image file as HxWx3 uint8 RGB (grey is replicated, alpha dropped, 16-bit scaled down)."""
     import imageio.v3 as iio
 
-    img = np.asarray(iio.imread(path))
+    with warnings.catch_warnings():  # imageio's legacy plugins warn while it probes an unknown file
+        warnings.simplefilter("ignore", DeprecationWarning)
+        img = np.asarray(iio.imread(path))
     if img.ndim == 2:
         img = np.repeat(img[:, :, None], 3, axis=2)
     if img.ndim != 3 or img.shape[2] not in (3, 4):
