@@ -8,9 +8,9 @@ is counted (``health()["dropped"]``). Collision episodes are one row each, opene
 
 The schema is versioned (``PRAGMA user_version`` and a ``schema_version`` table, one row per migration
 applied): a newer build migrates an older file in place at ``start()``; a file newer than the build is
-refused with a clear error. Retention by age (``retention_days``) and by size (``max_size_mb``, oldest
-rows first) runs at start, then every ``retention_interval_s`` from the writer thread, or on ``retain()``.
-Readers (``query``, ``get``, ``summary``, ``export``) open their own short connections, so the API and the
+refused with a clear error (the format and its migrations: supervisor/event_schema.py). Retention by age
+(``retention_days``) and by size (``max_size_mb``, oldest rows first) runs at start, then every
+``retention_interval_s`` from the writer thread, or on ``retain()``. Readers (``query``, ``get``, ``summary``, ``export``) open their own short connections, so the API and the
 CLI read while the supervisor writes. Times are seconds on the ``clock`` the log is given (epoch for real).
 """
 from __future__ import annotations
@@ -28,56 +28,14 @@ from contextlib import closing
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
 
+from supervisor.event_schema import (COLUMNS, SCHEMA_VERSION, SUMMARY_FIELDS, EventLogError,  # noqa: F401 (re-exported)
+                                     migrate, row_dict, where_clause)
 from supervisor.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
 
 log = logging.getLogger(__name__)
 
-SCHEMA_VERSION = 2
-
-#: Migrations: version -> statements that bring a file from version-1 to version.
-MIGRATIONS: dict[int, tuple[str, ...]] = {
-    1: (
-        """CREATE TABLE IF NOT EXISTS events (
-            id INTEGER PRIMARY KEY AUTOINCREMENT,
-            kind TEXT NOT NULL,
-            start_s REAL NOT NULL,
-            end_s REAL,
-            horizon_s REAL,
-            track_id INTEGER,
-            class_name TEXT,
-            alive INTEGER,
-            predicted_distance_m REAL,
-            actual_distance_m REAL,
-            robot_speed_mps REAL,
-            object_speed_mps REAL,
-            decision TEXT,
-            state TEXT,
-            snapshot TEXT,
-            detail TEXT)""",
-        "CREATE TABLE IF NOT EXISTS schema_version (version INTEGER PRIMARY KEY, applied_s REAL NOT NULL)",
-    ),
-    2: (
-        "ALTER TABLE events ADD COLUMN object_heading_rad REAL",
-        "ALTER TABLE events ADD COLUMN episode TEXT",
-        "ALTER TABLE events ADD COLUMN open INTEGER NOT NULL DEFAULT 0",
-        "ALTER TABLE events ADD COLUMN reason TEXT",
-        "CREATE UNIQUE INDEX IF NOT EXISTS events_episode ON events(episode)",
-        "CREATE INDEX IF NOT EXISTS events_kind_start ON events(kind, start_s)",
-        "CREATE INDEX IF NOT EXISTS events_horizon ON events(horizon_s)",
-    ),
-}
-
-#: The columns ``query`` returns, in order (CSV header); ``get`` adds ``snapshot``.
-COLUMNS = ("id", "kind", "start_s", "end_s", "open", "horizon_s", "track_id", "class_name", "alive",
-           "predicted_distance_m", "actual_distance_m", "robot_speed_mps", "object_speed_mps",
-           "object_heading_rad", "decision", "state", "reason", "detail", "has_snapshot")
-SUMMARY_FIELDS = ("predicted_distance_m", "actual_distance_m", "robot_speed_mps", "object_speed_mps")
 MAX_LIMIT = 10000
 _BATCH = 256
-
-
-class EventLogError(RuntimeError):
-    """The event log file cannot be used (missing, unreadable, or written by a newer build)."""
 
 
 def _clean(value: Any) -> Any:
@@ -108,51 +66,6 @@ def _connect(path: str, *, create: bool) -> sqlite3.Connection:
     conn = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False, timeout=5.0)
     conn.row_factory = sqlite3.Row
     return conn
-
-
-def migrate(conn: sqlite3.Connection, clock: Callable[[], float] = time.time) -> int:
-    """Bring the file to SCHEMA_VERSION; return the version it had. Refuses a newer file."""
-    have = conn.execute("PRAGMA user_version").fetchone()[0]
-    if have > SCHEMA_VERSION:
-        raise EventLogError(f"event log schema v{have} is newer than this build (v{SCHEMA_VERSION}); upgrade")
-    for v in range(have + 1, SCHEMA_VERSION + 1):
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            for stmt in MIGRATIONS[v]:
-                conn.execute(stmt)
-            conn.execute("INSERT OR REPLACE INTO schema_version (version, applied_s) VALUES (?, ?)", (v, clock()))
-            conn.execute(f"PRAGMA user_version = {v}")
-            conn.execute("COMMIT")
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        log.info("event log migrated to schema v%d", v)
-    return have
-
-
-def _row(r: sqlite3.Row, with_snapshot: bool) -> dict:
-    keys = r.keys()
-    d = {c: (r[c] if c in keys else None) for c in COLUMNS if c not in ("detail", "has_snapshot")}
-    d["open"] = bool(d["open"]) if d["open"] is not None else False
-    d["alive"] = None if d["alive"] is None else bool(d["alive"])
-    d["detail"] = json.loads(r["detail"]) if "detail" in keys and r["detail"] else {}
-    snap = r["snapshot"] if "snapshot" in keys else None
-    d["has_snapshot"] = snap is not None
-    if with_snapshot:
-        d["snapshot"] = json.loads(snap) if snap else None
-    return d
-
-
-def _where(since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None, track_id=None,
-           after_id=None) -> tuple[str, list]:
-    sql, args = [], []
-    for cond, value in (("start_s >= ?", since_s), ("start_s <= ?", until_s), ("kind = ?", kind),
-                        ("abs(horizon_s - ?) < 1e-6", horizon_s), ("class_name = ?", class_name),
-                        ("track_id = ?", track_id), ("id > ?", after_id)):
-        if value is not None:
-            sql.append(cond)
-            args.append(value)
-    return (" WHERE " + " AND ".join(sql)) if sql else "", args
 
 
 class EventLog:
@@ -424,20 +337,20 @@ class EventLog:
         """Rows in ascending id, filtered; page with ``after_id`` = the last id seen. No snapshots."""
         if isinstance(limit, bool) or not isinstance(limit, int) or not 1 <= limit <= MAX_LIMIT:
             raise ValueError(f"limit must be an integer in [1, {MAX_LIMIT}], got {limit!r}")
-        where, args = _where(since_s, until_s, kind, horizon_s, class_name, track_id, after_id)
+        where, args = where_clause(since_s, until_s, kind, horizon_s, class_name, track_id, after_id)
         with closing(self._read()) as conn:
             rows = conn.execute(f"SELECT * FROM events{where} ORDER BY id LIMIT ?", args + [limit]).fetchall()
-        return [_row(r, with_snapshot=False) for r in rows]
+        return [row_dict(r, with_snapshot=False) for r in rows]
 
     def get(self, event_id: int) -> Optional[dict]:
         """One row with its parsed ``snapshot`` and ``detail``, or None."""
         with closing(self._read()) as conn:
             r = conn.execute("SELECT * FROM events WHERE id = ?", (int(event_id),)).fetchone()
-        return None if r is None else _row(r, with_snapshot=True)
+        return None if r is None else row_dict(r, with_snapshot=True)
 
     def summary(self, *, since_s=None, until_s=None, class_name=None, track_id=None) -> list[dict]:
         """DeepSpatial Table II: per horizon, the episode count and mean/min/max of the four quantities."""
-        where, args = _where(since_s, until_s, "collision", None, class_name, track_id, None)
+        where, args = where_clause(since_s, until_s, "collision", None, class_name, track_id, None)
         cols = ", ".join(f"avg({f}), min({f}), max({f})" for f in SUMMARY_FIELDS)
         with closing(self._read()) as conn:
             rows = conn.execute(f"SELECT horizon_s, count(*), {cols} FROM events{where} AND horizon_s IS NOT NULL "
