@@ -10,8 +10,9 @@ The schema is versioned (``PRAGMA user_version`` and a ``schema_version`` table,
 applied): a newer build migrates an older file in place at ``start()``; a file newer than the build is
 refused with a clear error (the format and its migrations: supervisor/event_schema.py). Retention by age
 (``retention_days``) and by size (``max_size_mb``, oldest rows first) runs at start, then every
-``retention_interval_s`` from the writer thread, or on ``retain()``. Readers (``query``, ``get``, ``summary``, ``export``) open their own short connections, so the API and the
-CLI read while the supervisor writes. Times are seconds on the ``clock`` the log is given (epoch for real).
+``retention_interval_s`` from the writer thread, or on ``retain()``. Readers (``query``, ``get``,
+``summary``, ``export``) open their own short connections, so the API and the CLI read while the
+supervisor writes. Times are seconds on the ``clock`` the log is given (epoch for real).
 """
 from __future__ import annotations
 
