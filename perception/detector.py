@@ -98,7 +98,8 @@ def resize_bilinear_chw(src: np.ndarray, out: np.ndarray) -> None:
     np.add(left, right, out=out)  # out = left + (right - left) * wx
 
 
-def letterbox_into(image: np.ndarray, blob: np.ndarray, pre: Preprocess, *, flip_channels: bool = False) -> "Letterbox":
+def letterbox_into(image: np.ndarray, blob: np.ndarray, pre: Preprocess, *,
+                   flip_channels: bool = False) -> "Letterbox":
     """Scale ``image`` (HxWx3 uint8) to fit the network input ``blob`` (1x3xHxW float32, written in place)
     keeping its aspect; pad the rest with ``pre.pad_value``; multiply by ``pre.scale``.
 
@@ -239,7 +240,8 @@ class Detector:
     ``input_size`` is the square network input used when the model's input is dynamic; a model with a
     fixed input must agree with it (a silent mismatch would letterbox to the wrong size). ``classes``
     keeps only those class names (None = all). ``layout`` is 'auto' (chosen from the output shape) or
-    one of ``perception.decoders.DECODERS``.
+    one of ``perception.decoders.DECODERS``. One ``detect`` at a time per instance (the network input
+    buffer is reused across frames); give each worker thread its own Detector.
     """
 
     def __init__(self, model_path: str | Path, *, layout: str = "auto", input_size: int = 416,

@@ -2,11 +2,11 @@
 
 Objects are fronto-parallel billboards cut from real photos (``sim.sprites``), placed at 3D positions and
 scaled by the pinhole model over a background wall (and optionally a floor); painter's order plus a
-z-test against the background give the occlusions. Depth holds each billboard's z on its mask pixels and the background's elsewhere, with the
-D435's faults: range-dependent noise (sigma = k * z^2), random dropout, holes along depth edges, and
-the invalid band on the left of near objects (the right imager cannot see there; width
-fx * baseline * (1/z_near - 1/z_far)). Deterministic for a seed: the random fields come from banks drawn
-once at construction, offset per frame by the camera's own generator.
+z-test against the background give the occlusions. Depth holds each billboard's z on its mask pixels
+and the background's elsewhere, with the D435's faults: range-dependent noise (sigma = k * z^2), random
+dropout, holes along depth edges, and the invalid band on the left of near objects (the right imager
+cannot see there; width fx * baseline * (1/z_near - 1/z_far)). Deterministic for a seed: the random
+fields come from banks drawn once at construction, offset per frame by the camera's own generator.
 
 Field of view: ONE horizontal FOV, square pixels. Default 55.0 deg at 640x480 (fx = fy ~= 615 px), the
 D435's colour stream at 640x480 (its 69x42 deg sensor, cropped to 4:3). Aligned depth is resampled into

@@ -1,7 +1,7 @@
 """Billboard sprites cut out of real photos that scikit-image ships (so the detector sees real texture).
 
-A sprite is a premultiplied RGBA image (float32, 0-255 colour, 0-1 alpha) with a mip pyramid (2x2 box averages) so the camera can sample
-it at any distance without aliasing, and a default physical height. The cut-outs are hand-drawn
+A sprite is a premultiplied RGBA image (float32, 0-255 colour, 0-1 alpha) with a mip pyramid (2x2 box
+averages) so the camera can sample it at any distance without aliasing, and a default physical height. The cut-outs are hand-drawn
 polygons/ellipses over the photos with a slightly blurred edge (no learned segmentation needed):
 
 - ``person``: the astronaut of ``skimage.data.astronaut()`` (head, collar and suit; flag and the
