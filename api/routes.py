@@ -186,9 +186,11 @@ def build_router() -> APIRouter:
         "/config", response_model=Config, tags=["config"], dependencies=[Depends(require_token)],
         responses={**_AUTH_RESPONSES, **_BODY_RESPONSES,
                    422: {"model": schemas.ConfigErrorOut, "description": "rejected; nothing changed"}},
-        openapi_extra={"requestBody": {"required": True, "content": {"application/json": {"schema": {
-            "type": "object", "description": "a partial config: only the keys to change, nested as in GET /config",
-            "example": {"collision": {"threshold_m": 0.6}}}}}}},
+        # The body is the Config schema itself: every key has a default, so any subset of it is a patch.
+        openapi_extra={"requestBody": {"required": True, "description": "only the keys to change, nested as in "
+                                       "GET /config, e.g. {\"collision\": {\"threshold_m\": 0.6}}",
+                                       "content": {"application/json": {"schema": {
+                                           "$ref": "#/components/schemas/Config"}}}}},
     )
     async def patch_config(request: Request):
         """Change part of the configuration atomically (validated by the one config model)."""

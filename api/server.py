@@ -85,3 +85,21 @@ class ApiServer:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def start_api(service, settings, environ=None) -> Optional[ApiServer]:
+    """Serve ``service`` as configured (``settings`` = Config.api): None when the API is disabled.
+
+    The token comes from the environment or ``settings.token_file`` (api.security.resolve_token); without
+    one the API still serves reads and answers 403 to mutations. Raises ConfigError for an unreadable
+    token file and RuntimeError when the port cannot be bound: both are start-up errors.
+    """
+    import os
+
+    from api.app import create_app
+    from api.security import resolve_token
+
+    if not settings.enabled:
+        return None
+    token = resolve_token(settings, os.environ if environ is None else environ)
+    return ApiServer(create_app(service, settings, token), settings.host, settings.port).start()

@@ -58,14 +58,17 @@ def real_service(tmp_path, config=None, clock=time.time):
 class ScenePlayer:
     """A scripted scene fed through the service's real inputs at ``rate_hz``: odometry of a robot parked at
     the origin facing +x, cruise commands from a stand-in navigation stack, and perception frames from the
-    real pipeline (tokens -> tracker -> forecaster). ``approach()`` sends a person walking at the robot."""
+    real pipeline (tokens -> tracker -> forecaster). A potted plant stands to the right (a static object);
+    ``approach()`` sends a person walking at the robot."""
 
-    def __init__(self, service, rate_hz=10.0, start_x_m=8.0, speed_mps=1.0, stop_x_m=1.2):
+    def __init__(self, service, rate_hz=10.0, start_x_m=8.0, speed_mps=1.0, stop_x_m=1.2,
+                 static=(("potted plant", 3.0, -1.5),)):
         from supervisor.perception_factory import build_pipeline
 
         self.service = service
         self.period_s = 1.0 / rate_hz
         self.start_x_m, self.speed_mps, self.stop_x_m = start_x_m, speed_mps, stop_x_m
+        self.static = tuple(static)
         self.pipeline = build_pipeline(service.config())
         self.approach_t0 = None
         self.outputs = []
@@ -92,6 +95,8 @@ class ScenePlayer:
             tokens = [] if x is None else [Token(
                 "person", 0.9, Box(320.0, 240.0, 80.0, 200.0), now, position_cam=(0.2, 0.0, x),
                 position=(x, 0.2, 0.9), hist_peak=120, hist_sum=16000.0, valid_points=400)]
+            tokens += [Token(name, 0.8, Box(500.0, 300.0, 60.0, 90.0), now, position=(sx, sy, 0.4), hist_peak=60,
+                             hist_sum=5000.0, valid_points=200) for name, sx, sy in self.static]
             frame = self.pipeline.step(tokens, now, robot)
             self.service.on_frame(frame.tracks, frame.forecasts, robot, now, frame.timings_ms)
             self.outputs.append(self.service.on_command(Command(0.4, 0.0, 0.0, 0.0, 0.0, 0.0), now))

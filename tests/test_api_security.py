@@ -140,3 +140,27 @@ def test_token_never_logged(service, caplog):
             c.patch("/api/v1/config", json=PATCH, headers=AUTH)
             c.patch("/api/v1/config", json=PATCH, headers={"Authorization": "Bearer nope"})
     assert TOKEN not in caplog.text
+
+
+def test_start_api_as_configured(tmp_path, service):
+    from api.server import start_api
+
+    assert start_api(service, ApiSettings(enabled=False), environ={}) is None
+    server = start_api(service, ApiSettings(port=0), environ={TOKEN_ENV: TOKEN})
+    try:
+        assert server.host == "127.0.0.1"
+        r = httpx.patch(f"{server.url}/api/v1/config", json=PATCH, headers=AUTH, timeout=5)
+        assert r.status_code == 200
+    finally:
+        server.stop()
+    with pytest.raises(ConfigError, match="token_file"):
+        start_api(service, ApiSettings(port=0, token_file=str(tmp_path / "nope")), environ={})
+
+
+def test_port_in_use_is_a_clear_start_error(service):
+    with serve(service) as c:
+        from api.app import create_app
+        from api.server import ApiServer
+
+        with pytest.raises(RuntimeError, match="failed to start"):
+            ApiServer(create_app(service, ApiSettings(), None), "127.0.0.1", c.server.port).start()

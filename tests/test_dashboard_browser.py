@@ -41,11 +41,12 @@ def test_dashboard_shows_the_scene_and_the_stop(tmp_path):
             scene.approach()  # the person appears far away, walking at the robot
             page.wait_for_function(
                 "(() => { const d = document.getElementById('scene').dataset;"
-                " return d.robotDrawn === 'true' && Number(d.trackCount) >= 1 && Number(d.predictionCount) >= 3; })()",
+                " return d.robotDrawn === 'true' && Number(d.trackCount) >= 2 && Number(d.predictionCount) >= 3; })()",
                 timeout=15_000)
-            track = page.eval_on_selector("#track-list li", "e => ({...e.dataset})")
-            assert track["className"] == "person" and track["shape"] == "arrow"
-            assert int(track["predictionCount"]) == 3
+            person = page.eval_on_selector("#track-list li[data-class-name='person']", "e => ({...e.dataset})")
+            assert person["shape"] == "arrow" and int(person["predictionCount"]) == 3
+            plant = page.eval_on_selector("#track-list li[data-class-name='potted plant']", "e => ({...e.dataset})")
+            assert plant["shape"] == "circle" and int(plant["predictionCount"]) == 0
             assert _dataset(page, "#state-banner")["state"] != "stopped" or service.state.value == "stopped"
             page.wait_for_function("document.getElementById('state-banner').dataset.state === 'stopped'",
                                    timeout=15_000)
