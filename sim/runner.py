@@ -90,7 +90,7 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
     rec_pos, rec_vel, frame_t, frame_n = [], [], [], []
     n_steps = int(round(duration / config.dt_s))
     for k in range(n_steps + 1):
-        t = k * config.dt_s
+        t = round(k * config.dt_s, 9)
         truth = world.truth
         sample = odometry.update(truth) if k > 0 else odometry.sample
         odom = sample if odom_clock.due(t) else None

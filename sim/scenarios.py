@@ -20,7 +20,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from sim.actors import Actor, PathActor, StaticObject, walk
-from sim.navigator import Navigator, NavigatorConfig, Route
+from sim.navigator import OFFICE_LOOP, Navigator, NavigatorConfig, Route
 from sim.replay import load_trajectories, place_crossing, replay_actor
 from sim.world import RobotLimits, RobotTruth, Unicycle, start_pose
 
@@ -102,123 +102,165 @@ def _fwd(heading: float) -> np.ndarray:
     return np.array([math.cos(heading), math.sin(heading)])
 
 
-def _crossing(name: str, lead_s: float, at_s: float = 6.0, speed: float = 1.2, half_width: float = 4.0) -> Scenario:
-    sched = schedule(Route(CORRIDOR))
+# -- actor builders: each places its actors against a nominal schedule at arc length ``at_s`` ---------
+
+def crosser(sched: Schedule, at_s: float, lead_s: float, speed: float, name: str = "person",
+            half_width: float = 4.0, from_left: bool = True) -> PathActor:
+    """A person crossing the path perpendicular to it at ``speed``, reaching the point where the robot
+    will be at ``at_s`` ``lead_s`` seconds before it gets there (0: at the same time)."""
     x, y, h = sched.pose_at_s(at_s)
     p, t_p = np.array([x, y]), sched.time_at_s(at_s) - lead_s
-    a, b = p + _left(h) * half_width, p - _left(h) * half_width
-    person = PathActor("person", "person", walk(tuple(a), t_p - half_width / speed, [(*b, speed)]))
-    collide = lead_s == 0.0
-    what = ("reaches the path exactly when the robot does: collides without supervisor"
-            if collide else f"passes the path {lead_s:g} s before the robot gets there: no collision course; "
-            "a supervisor that stops here stops unnecessarily")
-    return Scenario(name, f"A person crosses the corridor perpendicular to it at {speed} m/s and {what}.",
-                    collide, (person,))
+    side = _left(h) * (half_width if from_left else -half_width)
+    return PathActor(name, "person", walk(tuple(p + side), t_p - half_width / speed, [(*(p - side), speed)]))
 
 
-def crossing_ahead() -> Scenario:
-    return _crossing("crossing_ahead", lead_s=2.5)
-
-
-def crossing_collide() -> Scenario:
-    """A slow perpendicular crossing on a collision course. Slow on purpose: on a collision course
-    the person stays at the bearing atan(v_person / v_robot) off the robot's heading, inside the
-    camera's +-43.5 deg only while v_person < 0.95 v_robot (0.4 m/s against 0.5 m/s: 38.7 deg)."""
-    return _crossing("crossing_collide", lead_s=0.0, speed=0.4)
-
-
-def crossing_blind() -> Scenario:
-    """The same at a normal walking speed (1.2 m/s): the person comes from 67 deg off the heading,
-    outside the field of view until contact. No front camera can see it; kept to show the limit."""
-    return _crossing("crossing_blind", lead_s=0.0)
-
-
-def _towards_then_aside(meet_s: float, approach: Sequence[tuple], speed: float, start: tuple, t0: float,
-                        side: float) -> np.ndarray:
+def _towards_then_aside(sched: Schedule, meet_s: float, approach: Sequence[tuple], speed: float, start: tuple,
+                        t0: float, side: float) -> np.ndarray:
     """Keyframes: ``approach`` legs, then head-on along the path to 0.2 m past the meeting point, then
     step aside (``side`` = +1 left, -1 right of the robot's heading) out of the corridor."""
-    sched = schedule(Route(CORRIDOR))
     x, y, h = sched.pose_at_s(meet_s)
     aside_at = np.array([x, y]) + _fwd(h) * 0.2
     out = aside_at + _left(h) * 3.0 * side
     return walk(start, t0, [*approach, (*aside_at, speed), (*out, speed)], corner_radius_m=0.2)
 
 
-def head_on() -> Scenario:
-    """A person walks down the corridor straight at the robot; they would meet at s = 5 m. Like a real
+def oncoming(sched: Schedule, meet_s: float, speed: float = 1.0, name: str = "person",
+             distance_m: float = 6.5) -> PathActor:
+    """A person walking head-on down the path; they would meet the robot at ``meet_s``. Like a real
     pedestrian they step aside at the last moment, 0.2 m before the meeting point: too late for a robot
     that did not stop (contact starts 0.55 m before), in time not to walk into a robot that did."""
-    speed, meet_s = 1.0, 5.0
-    sched = schedule(Route(CORRIDOR))
     x, y, h = sched.pose_at_s(meet_s)
     t_meet = sched.time_at_s(meet_s)
-    start = np.array([x, y]) + _fwd(h) * 6.5
-    kf = _towards_then_aside(meet_s, [], speed, tuple(start), t_meet - 6.5 / speed, side=-1.0)
+    start = np.array([x, y]) + _fwd(h) * distance_m
+    return PathActor(name, "person", _towards_then_aside(sched, meet_s, [], speed, tuple(start),
+                                                         t_meet - distance_m / speed, side=-1.0))
+
+
+def turner(sched: Schedule, cross_s: float, speed: float = 1.0, gap_m: float = 3.5, name: str = "person",
+           cruise_mps: float = NavigatorConfig().cruise_mps) -> PathActor:
+    """DeepSpatial Fig. 14: walks across the path at ``cross_s`` (perpendicular, not on a collision
+    course), turns towards the robot in the middle of the path when it is ``gap_m`` away, walks at it."""
+    x, y, h = sched.pose_at_s(cross_s)
+    turn_pt = np.array([x, y])
+    t_turn = sched.time_at_s(cross_s - gap_m)
+    # After the turn they close at v_robot + speed: they would meet this far along.
+    meet_s = cross_s - gap_m + cruise_mps * gap_m / (cruise_mps + speed)
+    start = turn_pt + _left(h) * 3.0
+    kf = _towards_then_aside(sched, meet_s, [(*turn_pt, speed)], speed, tuple(start), t_turn - 3.0 / speed,
+                             side=-1.0)
+    return PathActor(name, "person", kf)
+
+
+def pair(sched: Schedule, meet_s: float, laterals=(1.2, 1.9), speed: float = 1.0, ahead_m: float = 6.5,
+         names=("person_a", "person_b"), greys=(60, 190)) -> tuple[PathActor, PathActor]:
+    """Two people side by side in the other lane (``laterals`` to the robot's left), walking towards
+    and past it; they are abreast of it at ``meet_s``."""
+    x, y, h = sched.pose_at_s(meet_s)
+    t_meet = sched.time_at_s(meet_s)
+    p, f, left = np.array([x, y]), _fwd(h), _left(h)
+    out = []
+    for name, lateral, grey in zip(names, laterals, greys):
+        a = p + f * ahead_m + left * lateral
+        b = p - f * 7.0 + left * lateral
+        out.append(PathActor(name, "person", walk(tuple(a), t_meet - ahead_m / speed, [(*b, speed)]),
+                             appearance=grey))
+    return out[0], out[1]
+
+
+def beside(sched: Schedule, at_s: float, lateral_m: float, name: str, class_name: str) -> StaticObject:
+    """A static object ``lateral_m`` to the left (negative: right) of where the robot passes at ``at_s``."""
+    x, y, h = sched.pose_at_s(at_s)
+    p = np.array([x, y]) + _left(h) * lateral_m
+    return StaticObject(name, class_name, (float(p[0]), float(p[1])))
+
+
+# -- the scenarios -----------------------------------------------------------------------------------
+
+def _corridor() -> Schedule:
+    return schedule(Route(CORRIDOR))
+
+
+def crossing_ahead() -> Scenario:
+    return Scenario("crossing_ahead", "A person crosses the corridor perpendicular to it at 1.2 m/s and passes the "
+                    "path 2.5 s before the robot gets there: no collision course (closest approach 1.15 m); a "
+                    "supervisor that stops here stops unnecessarily.", False, (crosser(_corridor(), 6.0, 2.5, 1.2),))
+
+
+def crossing_collide() -> Scenario:
+    """A slow perpendicular crossing on a collision course. Slow on purpose: on a collision course
+    the person stays at the bearing atan(v_person / v_robot) off the robot's heading, inside the
+    camera's +-43.5 deg only while v_person < 0.95 v_robot (0.4 m/s against 0.5 m/s: 38.7 deg)."""
+    return Scenario("crossing_collide", "A person crosses the corridor perpendicular to it at 0.4 m/s and reaches "
+                    "the path exactly when the robot does: collides without supervisor.", True,
+                    (crosser(_corridor(), 6.0, 0.0, 0.4),))
+
+
+def crossing_blind() -> Scenario:
+    """The same at a normal walking speed (1.2 m/s): the person comes from 67 deg off the heading,
+    outside the field of view until contact. No front camera can see it; kept to show the limit."""
+    return Scenario("crossing_blind", "A person crosses at 1.2 m/s on a collision course: they stay 67 deg off the "
+                    "robot's heading, outside the 87 deg field of view, until contact. Collides without "
+                    "supervisor; no front camera can prevent it.", True, (crosser(_corridor(), 6.0, 0.0, 1.2),))
+
+
+def head_on() -> Scenario:
     return Scenario("head_on", "A person walks head-on down the corridor at 1.0 m/s and steps aside only 0.2 m "
                     "before where they would meet the robot: collides without supervisor.", True,
-                    (PathActor("person", "person", kf),))
+                    (oncoming(_corridor(), 5.0),))
 
 
 def turning_person() -> Scenario:
-    """DeepSpatial Fig. 14: a person walks across the corridor ahead (perpendicular, not on a collision
-    course), turns towards the robot in the middle of the corridor and walks at it."""
-    speed, cross_s, gap_m = 1.0, 7.0, 3.5
-    sched = schedule(Route(CORRIDOR))
-    x, y, h = sched.pose_at_s(cross_s)
-    turn_pt = np.array([x, y])
-    # The turn happens when the robot is gap_m behind the turn point; they then close at v_robot + speed.
-    t_turn = sched.time_at_s(cross_s - gap_m)
-    cruise = NavigatorConfig().cruise_mps
-    meet_s = cross_s - gap_m + cruise * gap_m / (cruise + speed)
-    start = turn_pt + _left(h) * 3.0
-    kf = _towards_then_aside(meet_s, [(*turn_pt, speed)], speed, tuple(start), t_turn - 3.0 / speed, side=-1.0)
     return Scenario("turning_person", "DeepSpatial Fig. 14: a person walks across the corridor 3.5 m ahead of the "
                     "robot (no collision course), turns towards it in the middle of the corridor and walks at it: "
-                    "collides without supervisor.", True, (PathActor("person", "person", kf),))
+                    "collides without supervisor.", True, (turner(_corridor(), 7.0),))
 
 
 def side_by_side() -> Scenario:
-    """DeepSpatial Fig. 11-12: two people walk side by side, 0.7 m apart, in the other lane towards and
-    past the robot (1.2 m and 1.9 m to its left): the tracker must keep them apart; no collision course."""
-    sched = schedule(Route(CORRIDOR))
-    t_meet = sched.time_at_s(5.0)
-    actors = []
-    for name, lateral, grey in (("person_a", 1.2, 60), ("person_b", 1.9, 190)):
-        start = (11.5, lateral)
-        t0 = t_meet - (11.5 - 5.0) / 1.0
-        actors.append(PathActor(name, "person", walk(start, t0, [(-2.0, lateral, 1.0)]), appearance=grey))
     return Scenario("side_by_side", "Two people walk side by side (0.7 m apart) in the other lane, towards and past "
-                    "the robot 1.2 m and 1.9 m to its left (DeepSpatial Fig. 11-12): no collision.", False,
-                    tuple(actors))
+                    "the robot 1.2 m and 1.9 m to its left (DeepSpatial Fig. 11-12): the tracker must keep them "
+                    "apart; no collision.", False, pair(_corridor(), 5.0))
 
 
 def standing_near_path() -> Scenario:
     return Scenario("standing_near_path", "A person stands still 0.9 m beside the corridor centre line (0.35 m "
                     "clearance when the robot passes): no collision; a 1 m stop circle stops for nothing.", False,
-                    (StaticObject("person", "person", (6.0, 0.9)),))
+                    (beside(_corridor(), 6.0, 0.9, "person", "person"),))
 
 
 def static_objects() -> Scenario:
+    sched = _corridor()
     return Scenario("static_objects", "A chair, a bottle and a dining table near but not on the path (0.3 m, 0.26 m "
                     "and 0.6 m clearance): no collision; a static chair (a Table I dynamic class) must read 0 m/s.",
-                    False, (StaticObject("chair", "chair", (4.0, -0.9)), StaticObject("bottle", "bottle", (6.5, 0.6)),
-                            StaticObject("dining_table", "dining table", (9.0, 1.5))))
+                    False, (beside(sched, 4.0, -0.9, "chair", "chair"), beside(sched, 6.5, 0.6, "bottle", "bottle"),
+                            beside(sched, 9.0, 1.5, "dining_table", "dining table")))
 
 
 def crossing_after_turn() -> Scenario:
     """A person crosses the second corridor right after the corner, while the robot is still turning
     (egomotion under rotation): collides without supervisor."""
-    sched = schedule(Route(CORRIDOR))
-    at_s = 13.2
-    x, y, h = sched.pose_at_s(at_s)
-    route_h = Route(CORRIDOR).heading_at(at_s)
-    p = np.array([x, y])
-    a, b = p - _left(route_h) * 3.0, p + _left(route_h) * 3.0
-    t_p = sched.time_at_s(at_s)
-    person = PathActor("person", "person", walk(tuple(a), t_p - 3.0 / 1.0, [(*b, 1.0)]))
-    return Scenario("crossing_after_turn", "A person crosses the second corridor from the right, reaching the "
-                    "path just when the robot, still finishing its left turn, gets there: collides without "
-                    "supervisor.", True, (person,))
+    return Scenario("crossing_after_turn", "A person crosses the second corridor from the right at 1.0 m/s, reaching "
+                    "the path just when the robot, finishing its left turn, gets there: collides without "
+                    "supervisor.", True, (crosser(_corridor(), 13.2, 0.0, 1.0, half_width=3.0, from_left=False),))
+
+
+def office_loop() -> Scenario:
+    """The papers' office circuit (12 m x 6 m, 36 m, ~75 s): one lap with a little of everything, for
+    the demo. Leg 1: a chair beside the path and a person walking head-on; leg 2: a person crossing
+    ahead; leg 3: the Fig. 14 turning person and a standing person; leg 4: two people side by side."""
+    route = Route.loop(OFFICE_LOOP)
+    sched = schedule(route)
+    actors = (
+        beside(sched, 3.0, -0.9, "chair", "chair"),
+        oncoming(sched, 8.0, name="walker"),
+        crosser(sched, 15.0, 2.5, 1.2, name="crosser"),
+        beside(sched, 20.0, 0.9, "bystander", "person"),
+        turner(sched, 25.5, name="turner"),
+        *pair(sched, 33.0, names=("pair_a", "pair_b")),
+    )
+    return Scenario("office_loop", "One lap of the office circuit: a chair beside the path, a person walking head-on "
+                    "(collides without supervisor), a person crossing ahead, a bystander, the Fig. 14 turning person "
+                    "(collides without supervisor) and two people side by side.", True, actors, route=route,
+                    duration_s=150.0)
 
 
 def replay_crossing(path: str | Path, frame_rate_hz: float, ped_id: Optional[int] = None, at_s: float = 6.0,
@@ -235,7 +277,7 @@ def replay_crossing(path: str | Path, frame_rate_hz: float, ped_id: Optional[int
     if ped_id not in tracks:
         raise ValueError(f"pedestrian {ped_id} is not in {path}")
     track = tracks[ped_id]
-    sched = schedule(Route(CORRIDOR))
+    sched = _corridor()
     x, y, h = sched.pose_at_s(at_s)
     placement = place_crossing(track, (x, y), sched.time_at_s(at_s) - lead_s, h - math.pi / 2)
     actor = replay_actor(f"ped_{ped_id}", track, placement)
@@ -255,6 +297,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "side_by_side": side_by_side,
     "standing_near_path": standing_near_path,
     "static_objects": static_objects,
+    "office_loop": office_loop,
 }
 
 

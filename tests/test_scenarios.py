@@ -34,6 +34,25 @@ def test_stop_circle_stops_for_nothing_beside_the_path():
     assert m.collisions == 0 and m.stop_count >= 1 and m.unnecessary_stops == m.stop_count
 
 
+def test_a_run_is_reproducible_from_its_seed():
+    sc = scenarios.get("side_by_side")
+    a, b = (run(sc, StopCircle(1.5), RunConfig(seed=7)) for _ in range(2))
+    c = run(sc, StopCircle(1.5), RunConfig(seed=8))
+    assert np.array_equal(a.robot, b.robot) and np.array_equal(a.odom, b.odom) and a.state == b.state
+    assert np.array_equal(a.frame_tokens, b.frame_tokens)
+    assert not np.array_equal(a.odom, c.odom)
+
+
+def test_the_office_loop_holds_each_kind_of_actor_on_its_leg():
+    sc = scenarios.get("office_loop")
+    assert sc.route.length_m == pytest.approx(36.0)
+    names = {a.name for a in sc.actors}
+    assert {"chair", "walker", "crosser", "bystander", "turner", "pair_a", "pair_b"} == names
+    log = run(sc, PassThrough(), RunConfig(seed=0))
+    hit = {c.actor for c in metrics.collisions(log)}
+    assert hit == {"walker", "turner"}
+
+
 def test_crossing_ahead_is_never_a_collision_course():
     log = run(scenarios.get("crossing_ahead"), PassThrough(), RunConfig(seed=0))
     assert not metrics.collision_course(log, 5.0, "true").any()
