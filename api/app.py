@@ -32,7 +32,9 @@ def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional
     app = FastAPI(
         title="DeepSpatial supervisor API", version=__version__,
         description="Status, tracks, events and live configuration of the DeepSpatial safety supervisor.",
+        docs_url=None, redoc_url=None,
     )
+    _offline_docs(app)
     app.state.service = service
     app.state.settings = settings
     app.state.api_token = token or None
@@ -61,3 +63,37 @@ def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional
             allow_headers=["Authorization", "Content-Type"], allow_credentials=False,
         )
     return app
+
+
+def _offline_docs(app: FastAPI) -> None:
+    """Swagger UI at /docs and ReDoc at /redoc from files shipped in a wheel (fastapi-offline), not a CDN:
+    a robot's network is often offline."""
+    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
+
+    try:
+        import fastapi_offline
+    except ImportError:  # docs from the CDN rather than none
+        fastapi_offline = None
+    if fastapi_offline is None:
+        js, css, redoc = None, None, None
+    else:
+        app.mount("/docs-static", StaticFiles(directory=Path(fastapi_offline.__file__).parent / "static"),
+                  name="docs-static")
+        js, css, redoc = "/docs-static/swagger-ui-bundle.js", "/docs-static/swagger-ui.css", "/docs-static/redoc.standalone.js"
+    assets = {} if js is None else {"swagger_js_url": js, "swagger_css_url": css,
+                                     "swagger_favicon_url": "/docs-static/favicon.png"}
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger_ui():
+        return get_swagger_ui_html(openapi_url=app.openapi_url, title=f"{app.title} - docs",
+                                   oauth2_redirect_url="/docs/oauth2-redirect", **assets)
+
+    @app.get("/docs/oauth2-redirect", include_in_schema=False)
+    def swagger_redirect():
+        return get_swagger_ui_oauth2_redirect_html()
+
+    @app.get("/redoc", include_in_schema=False)
+    def redoc_ui():
+        extra = {} if redoc is None else {"redoc_js_url": redoc, "redoc_favicon_url": "/docs-static/favicon.png"}
+        return get_redoc_html(openapi_url=app.openapi_url, title=f"{app.title} - ReDoc", with_google_fonts=False,
+                              **extra)

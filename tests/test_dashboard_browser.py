@@ -61,3 +61,22 @@ def test_dashboard_shows_the_scene_and_the_stop(tmp_path):
             assert not errors, errors
         finally:
             browser.close()
+
+
+def test_openapi_docs_render_offline(tmp_path):
+    """Swagger UI from the wheel's own files (the test machine has no route to any CDN)."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with real_service(tmp_path) as service, serve(service) as client, sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page()
+            external = []
+            page.on("request", lambda req: external.append(req.url)
+                    if not req.url.startswith(str(client.base_url)) and not req.url.startswith("data:") else None)
+            page.goto(f"{client.base_url}/docs")
+            page.wait_for_selector(".information-container .title", timeout=15_000)
+            assert "DeepSpatial supervisor API" in page.inner_text(".information-container .title")
+            page.wait_for_selector("[data-path='/api/v1/events/summary']", timeout=10_000)
+            assert not external, external
+        finally:
+            browser.close()
