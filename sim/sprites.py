@@ -7,8 +7,10 @@ polygons/ellipses over the photos with a slightly blurred edge (no learned segme
 - ``person``: the astronaut of ``skimage.data.astronaut()`` (head, collar and suit; flag and the
   helmet's outer part left out). The photo is a half-length portrait; its default height is that of
   a standing adult (1.7 m) so that its apparent size at a given range matches a real person's.
-- ``cat``: the head of ``skimage.data.chelsea()`` (0.25 m).
-- ``cup``: the cup and saucer of ``skimage.data.coffee()`` (0.12 m).
+- ``cat``: ``skimage.data.chelsea()`` as a photo panel (0.3 m), its own blurred background kept: an
+  elliptical cut-out of the head reads as a donut to YOLOX-Nano, the panel as a cat (0.79 at 0.8 m).
+- ``cup``: the cup, saucer and a margin of table from ``skimage.data.coffee()`` (0.15 m); the table
+  context is what lets a nano model call it a cup (0.79 at 0.4 m, 0.74 at 0.6 m, nothing at 0.8 m).
 """
 from __future__ import annotations
 
@@ -20,8 +22,8 @@ import numpy as np
 
 # Outline of the astronaut in the 512x512 photo, (x, y) pixels, clockwise from the top of the hair.
 ASTRONAUT_OUTLINE = (
-    (160, 60), (175, 30), (205, 15), (240, 14), (275, 25), (295, 50), (302, 90), (298, 122), (276, 127),
-    (264, 140), (272, 153), (298, 170), (306, 215), (305, 250), (330, 262), (352, 285), (362, 330),
+    (160, 60), (175, 30), (205, 15), (240, 14), (275, 25), (295, 50), (302, 90), (300, 120), (272, 127),
+    (259, 132), (257, 160), (254, 176), (277, 183), (297, 200), (304, 222), (305, 250), (330, 262), (352, 285), (362, 330),
     (366, 400), (368, 511), (20, 511), (18, 420), (22, 340), (28, 300), (45, 268), (80, 250), (112, 235),
     (113, 200), (125, 170), (150, 156), (178, 150), (190, 140), (182, 126), (158, 118), (153, 90),
 )
@@ -80,25 +82,22 @@ def astronaut() -> Sprite:
 
 @functools.lru_cache(maxsize=None)
 def cat() -> Sprite:
-    from skimage import data, draw
+    from skimage import data
 
     img = data.chelsea()
     mask = np.zeros(img.shape[:2], bool)
-    rr, cc = draw.ellipse(165, 200, 160, 195, shape=mask.shape)
-    mask[rr, cc] = True
-    return make_sprite("cat", img, _soft(mask), 0.25)
+    mask[:, :400] = True  # the whole head; the empty right strip left out
+    return make_sprite("cat", img, _soft(mask), 0.3)
 
 
 @functools.lru_cache(maxsize=None)
 def cup() -> Sprite:
-    from skimage import data, draw
+    from skimage import data
 
     img = data.coffee()
     mask = np.zeros(img.shape[:2], bool)
-    for r, c, rr_, cr_ in ((235, 278, 148, 202), (110, 290, 95, 120)):  # saucer, then the cup's rim
-        rr, cc = draw.ellipse(r, c, rr_, cr_, shape=mask.shape)
-        mask[rr, cc] = True
-    return make_sprite("cup", img, _soft(mask), 0.12)
+    mask[5:395, 60:500] = True  # cup, saucer, spoon and a margin of the table
+    return make_sprite("cup", img, _soft(mask), 0.15)
 
 
 #: Sprite factories by the detector class name they depict.
