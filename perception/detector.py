@@ -14,7 +14,7 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Optional, Sequence
+from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -240,14 +240,16 @@ class Detector:
     ``input_size`` is the square network input used when the model's input is dynamic; a model with a
     fixed input must agree with it (a silent mismatch would letterbox to the wrong size). ``classes``
     keeps only those class names (None = all). ``layout`` is 'auto' (chosen from the output shape) or
-    one of ``perception.decoders.DECODERS``. One ``detect`` at a time per instance (the network input
+    one of ``perception.decoders.DECODERS``. ``provider_options`` maps a provider name to its onnxruntime
+    options (e.g. the TensorRT engine cache); options of a provider not chosen are ignored. One ``detect`` at a time per instance (the network input
     buffer is reused across frames); give each worker thread its own Detector.
     """
 
     def __init__(self, model_path: str | Path, *, layout: str = "auto", input_size: int = 416,
                  score_threshold: float = 0.3, iou_threshold: float = 0.45,
                  classes: Optional[Iterable[str]] = None, intra_op_threads: int = 2,
-                 providers: Sequence[str] = ("CPUExecutionProvider",)) -> None:
+                 providers: Sequence[str] = ("CPUExecutionProvider",),
+                 provider_options: Optional[Mapping[str, Mapping[str, str]]] = None) -> None:
         self.path = Path(model_path)
         if layout != "auto" and layout not in DECODERS:
             raise DetectorError(f"{self.path}: unknown layout {layout!r}; choose auto or one of {sorted(DECODERS)}")
@@ -256,6 +258,7 @@ class Detector:
         self.score_threshold = float(score_threshold)
         self.iou_threshold = float(iou_threshold)
         self.providers = select_providers(providers)
+        self._provider_options = {k: dict(v) for k, v in (provider_options or {}).items()}
         self._session = self._open_session(int(intra_op_threads))
         inp = self._session.get_inputs()[0]
         self._input_name = inp.name
@@ -281,7 +284,9 @@ class Detector:
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         opts.log_severity_level = 3
         try:
-            return ort.InferenceSession(str(self.path), sess_options=opts, providers=self.providers)
+            chosen = [(p, self._provider_options[p]) if p in self._provider_options else p
+                      for p in self.providers]
+            return ort.InferenceSession(str(self.path), sess_options=opts, providers=chosen)
         except Exception as err:  # onnxruntime raises its own pybind types (InvalidProtobuf, Fail, ...)
             raise DetectorError(f"{self.path}: not a loadable ONNX model ({type(err).__name__}: {err})") from None
 

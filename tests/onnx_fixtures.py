@@ -14,9 +14,12 @@ from onnx import TensorProto, helper, numpy_helper
 
 
 def constant_output_model(path: Path, output: np.ndarray, input_hw: tuple[int, int] = (64, 64),
-                          metadata: Optional[Mapping[str, str]] = None) -> Path:
-    """Write an ONNX model whose single output ``output`` equals ``output`` (float32) for any input."""
-    h, w = input_hw
+                          metadata: Optional[Mapping[str, str]] = None, dynamic_input: bool = False) -> Path:
+    """Write an ONNX model whose single output ``output`` equals ``output`` (float32) for any input.
+
+    ``dynamic_input`` declares the input as [1, 3, "height", "width"] (the size then comes from config).
+    """
+    h, w = ("height", "width") if dynamic_input else input_hw
     images = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, h, w])
     out = helper.make_tensor_value_info("output", TensorProto.FLOAT, list(output.shape))
     nodes = [

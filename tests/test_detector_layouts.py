@@ -165,6 +165,13 @@ def test_fixed_input_size_must_match_config(tmp_path):
         Detector(path, input_size=416)
 
 
+def test_dynamic_input_takes_its_size_from_config(tmp_path):
+    path = constant_output_model(tmp_path / "dyn.onnx", np.zeros((1, 84, 85)), dynamic_input=True)
+    assert Detector(path, input_size=64).input_hw == (64, 64)  # 84 cells = a 64x64 grid
+    with pytest.raises(DetectorError, match="matches no known layout for input 416x416"):
+        Detector(path, input_size=416)
+
+
 def test_bad_layout_name_and_bad_image(tmp_path):
     path = constant_output_model(tmp_path / "m.onnx", np.zeros((1, 84, 85)))
     with pytest.raises(DetectorError, match="unknown layout"):
@@ -229,3 +236,10 @@ def test_provider_selection_skips_unavailable_and_rejects_unknown():
     assert auto[-1] == "CPUExecutionProvider" and set(auto) <= set(ort.get_available_providers())
     with pytest.raises(DetectorError, match="unknown execution provider"):
         select_providers(["WarpDriveExecutionProvider"])
+
+
+def test_options_of_a_provider_not_chosen_are_ignored(tmp_path):
+    path = constant_output_model(tmp_path / "m.onnx", np.zeros((1, 84, 85)))
+    det = Detector(path, input_size=64, providers=["auto"],
+                   provider_options={"TensorrtExecutionProvider": {"trt_engine_cache_enable": "True"}})
+    assert det.providers[-1] == "CPUExecutionProvider" and det.detect(image()) == []
