@@ -153,8 +153,8 @@ def turner(sched: Schedule, cross_s: float, speed: float = 1.0, gap_m: float = 3
 
 def pair(sched: Schedule, meet_s: float, laterals=(1.2, 1.9), speed: float = 1.0, ahead_m: float = 6.5,
          names=("person_a", "person_b"), greys=(60, 190)) -> tuple[PathActor, PathActor]:
-    """Two people side by side in the other lane (``laterals`` to the robot's left), walking towards
-    and past it; they are abreast of it at ``meet_s``."""
+    """Two people side by side in the other lane (``laterals`` to the robot's left, negative: right),
+    walking towards and past it; they are abreast of it at ``meet_s``."""
     x, y, h = sched.pose_at_s(meet_s)
     t_meet = sched.time_at_s(meet_s)
     p, f, left = np.array([x, y]), _fwd(h), _left(h)
@@ -255,12 +255,14 @@ def office_loop() -> Scenario:
         crosser(sched, 15.0, 2.5, 1.2, name="crosser"),
         beside(sched, 20.0, 0.9, "bystander", "person"),
         turner(sched, 25.5, name="turner"),
-        *pair(sched, 33.0, names=("pair_a", "pair_b")),
+        # To the robot's right, outside the loop: a delayed robot must not meet them on another leg.
+        *pair(sched, 33.0, laterals=(-1.2, -1.9), names=("pair_a", "pair_b")),
     )
     return Scenario("office_loop", "One lap of the office circuit: a chair beside the path, a person walking head-on "
                     "(collides without supervisor), a person crossing ahead, a bystander, the Fig. 14 turning person "
-                    "(collides without supervisor) and two people side by side.", True, actors, route=route,
-                    duration_s=150.0)
+                    "(collides without supervisor) and two people side by side. Actors keep the nominal schedule, so a "
+                    "robot delayed by stops meets them later; none crosses another leg of the loop.", True, actors,
+                    route=route, duration_s=150.0)
 
 
 def replay_crossing(path: str | Path, frame_rate_hz: float, ped_id: Optional[int] = None, at_s: float = 6.0,
