@@ -56,10 +56,7 @@ class DropReason(str, enum.Enum):
     AFTER_ODOMETRY = "after_odometry"        # newer than the newest odometry (it never caught up)
     DETECTOR_FAILED = "detector_failed"
     LEXICAL_FAILED = "lexical_failed"
-
-
-#: The stamp problems that mean "odometry does not cover this image".
-ODOMETRY_REASONS = (DropReason.NO_ODOMETRY, DropReason.BEFORE_ODOMETRY, DropReason.AFTER_ODOMETRY)
+    INTERNAL_ERROR = "internal_error"        # a bug: reported, the node goes on with the next frame
 
 
 @dataclass(frozen=True)
@@ -160,15 +157,15 @@ class FrameProcessor:
         if problem:
             return self._drop(DropReason.SIZE_MISMATCH, problem, stamp_s)
         self._apply_pending_reset()
-        if math.isfinite(stamp_s) and self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
-            return self._drop(DropReason.OUT_OF_ORDER, f"image at {stamp_s:.3f} s is not after the previous "
-                                                       f"frame at {self._last_stamp_s:.3f} s", stamp_s)
         drop = self.check_stamp(stamp_s)
         pose = None if drop else self.egomotion.pose_at(stamp_s)
         if pose is None:  # (or the history restarted between the check and the read: check again)
             self.last_drop = drop or self.check_stamp(stamp_s) or \
                 Drop(DropReason.BEFORE_ODOMETRY, "the odometry history restarted", stamp_s)
             return None
+        if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
+            return self._drop(DropReason.OUT_OF_ORDER, f"image at {stamp_s:.3f} s is not after the previous "
+                                                       f"frame at {self._last_stamp_s:.3f} s", stamp_s)
         td = self._clock()
         try:
             detections = self.detector.detect(rgb)

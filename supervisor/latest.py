@@ -1,0 +1,43 @@
+"""Hand the newest item from one thread to another: a slow consumer skips stale items, never queues them.
+
+The perception node's worker takes the newest colour/depth pair; a pair that is replaced before the
+worker gets to it is returned by ``put`` so the caller counts it (dropped as superseded, not lost silently).
+"""
+from __future__ import annotations
+
+import threading
+from typing import Generic, Optional, TypeVar
+
+T = TypeVar("T")
+
+
+class LatestSlot(Generic[T]):
+    """A one-item mailbox: ``put`` replaces (and returns) an untaken item; ``take`` waits for one."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item: Optional[T] = None
+        self._closed = False
+
+    def put(self, item: T) -> Optional[T]:
+        with self._cond:
+            old, self._item = self._item, item
+            self._cond.notify_all()
+            return old
+
+    def take(self, timeout_s: Optional[float] = None) -> Optional[T]:
+        """The newest item (removing it), or None after ``timeout_s`` or once closed."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._item is not None or self._closed, timeout_s)
+            item, self._item = self._item, None
+            return item
+
+    def close(self) -> None:
+        """Wake every waiting ``take``; later takes return what is left, then None at once."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed

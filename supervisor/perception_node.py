@@ -1,0 +1,284 @@
+"""The perception ROS 2 node (SPEC 5): RGB-D + odometry in; tokens, tracks, markers and diagnostics out.
+
+A thin adapter (STYLE #2): messages are decoded by ``supervisor.ros_io``, paired by ``FrameSync``, run
+through ``perception.frame_processor.FrameProcessor`` and the results encoded by ``perception.codec``;
+every decision lives in those pure modules. Colour, depth and camera info use sensor-data QoS; a
+colour/depth pair matches when the stamps agree within ``camera.sync_slop_s``.
+
+Threads: the executor thread only receives messages (cheap: push into the pairer, feed odometry) and
+publishes diagnostics; one worker thread takes the *newest* pair and runs detector -> lexical ->
+tracker -> prediction, so odometry keeps flowing while a frame is processed. A pair replaced before the
+worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
+waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (encoding other
+than rgb8/bgr8 and 16UC1/32FC1, truncated data, colour/depth/camera-info size mismatch, no camera
+info, a stamp outside the odometry history, a failing model) is dropped, counted under its reason in
+``/diagnostics`` and logged at most once per reason every 5 s — never a crash, never a silent stall.
+
+Topics (defaults from ``RosConfig``): in ``/camera/camera/color/image_raw``,
+``/camera/camera/aligned_depth_to_color/image_raw``, ``/camera/camera/color/camera_info``, ``/odom``;
+out ``/deepspatial/tokens`` and ``/deepspatial/tracks`` (std_msgs/String JSON, reliable depth 10),
+``/deepspatial/markers`` (visualization_msgs/MarkerArray), ``/diagnostics`` (DiagnosticArray, one status
+named ``deepspatial_perception`` every ``ros.diagnostics_period_s``).
+
+The tracks message (one per processed frame; positions in metres in ``frame_id``, the odom frame,
+velocities relative to the ground, angles in radians, stamps in seconds of the camera clock)::
+
+    {"stamp_s": 12.4, "frame_id": "odom",
+     "robot": {"x", "y", "yaw", "v_mps", "w_radps", "stamp_s"},          # base pose at the image stamp
+     "tracks": [{"id", "class_name", "dynamic", "alive", "state": "tentative|confirmed|lost",
+                 "position": [x, y], "velocity": [vx, vy], "accel": [ax, ay],
+                 "covariance": [xx, xy, yx, yy], "hits", "misses", "age_s", "last_stamp_s",
+                 "hist_peak", "z_m", "speed_mps", "heading_rad", "accel_mps2"}],
+     "forecasts": [{"track_id", "cpa_time_s", "cpa_distance_m", "cpa_collision", "threshold_m",
+                    "predictions": [{"track_id", "horizon_s", "position": [x, y], "sigma_m",
+                                     "robot_position": [x, y], "distance_m", "collision"}]}],
+     "timings_ms": {"detector", "lexical", "tracking", "prediction", "total"}}
+
+``perception.codec.decode_frame`` reads it back. The tokens message is
+``{"stamp_s", "frame_id", "tokens": [{"class_name", "score", "box": {"cx", "cy", "w", "h"}, "stamp_s",
+"position_cam": [x, y, z] | null, "position": [x, y, z] | null, "hist_peak", "hist_sum",
+"valid_points"}]}`` (``position_cam`` in the camera optical frame, null without valid depth).
+
+Run: ``python -m supervisor.perception_node [--config FILE] [--ros-args ...]``. The Fast DDS profile
+``config/fastdds.xml`` (16 MB shared memory, SPEC 8) is used unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Callable, Optional
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from perception import codec
+from perception.frame_processor import Drop, DropReason, FrameProcessor
+from perception.types import Intrinsics, OdomSample
+from supervisor import ros_io
+from supervisor.config import Config
+from supervisor.frame_sync import FrameSync, Pair
+from supervisor.latest import LatestSlot
+from supervisor.markers import build_markers
+from supervisor.perception_stats import PerceptionStats
+
+FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds.xml"
+NODE_NAME = "deepspatial_perception"
+# Odometry comes at 50-200 Hz: a deeper best-effort queue than the sensor profile's 5 so a busy moment
+# does not lose samples (best effort matches both reliable and best-effort publishers).
+ODOM_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+_WAIT_FOR = (DropReason.NO_ODOMETRY, DropReason.AFTER_ODOMETRY)   # odometry may still come for these
+
+
+class PerceptionNode(Node):
+    """Subscriptions, publishers and the worker thread around one ``FrameProcessor``."""
+
+    def __init__(self, cfg: Config, processor: FrameProcessor, clock: Callable[[], float] = time.monotonic,
+                 **node_kwargs) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.cfg = cfg
+        self.processor = processor
+        self._now = clock
+        self._frame_id = cfg.ros.odom_frame_id
+        self._odom_wait_s = cfg.ros.odom_wait_s
+        self.stats = PerceptionStats(odom_timeout_s=cfg.supervisor.odom_timeout_s)
+        self._sync = FrameSync(cfg.camera.sync_slop_s)
+        self._slot: LatestSlot[tuple[Pair, float]] = LatestSlot()
+        self._odom_cond = threading.Condition()
+        self._intrinsics: Optional[Intrinsics] = None
+        self._info_problem = f"no CameraInfo received on {cfg.ros.camera_info_topic}"
+        r = cfg.ros
+        self.create_subscription(Image, r.color_topic, self._on_color, ros_io.SENSOR_QOS)
+        self.create_subscription(Image, r.depth_topic, self._on_depth, ros_io.SENSOR_QOS)
+        self.create_subscription(CameraInfo, r.camera_info_topic, self._on_info, ros_io.SENSOR_QOS)
+        self.create_subscription(Odometry, r.odom_topic, self._on_odom, ODOM_QOS)
+        self._tokens_pub = self.create_publisher(String, r.tokens_topic, ros_io.DATA_QOS)
+        self._tracks_pub = self.create_publisher(String, r.tracks_topic, ros_io.DATA_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, r.markers_topic, ros_io.DATA_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.DATA_QOS)
+        self.create_timer(r.diagnostics_period_s, self._publish_diagnostics)
+        self._stopping = threading.Event()
+        self._worker = threading.Thread(target=self._work, name="perception-worker", daemon=True)
+        self._worker.start()
+
+    # --- executor thread: receive --------------------------------------------------------------------
+
+    def _on_color(self, msg: Image) -> None:
+        self._paired(self._sync.push_color(ros_io.stamp_to_s(msg.header.stamp), msg))
+
+    def _on_depth(self, msg: Image) -> None:
+        self._paired(self._sync.push_depth(ros_io.stamp_to_s(msg.header.stamp), msg))
+
+    def _paired(self, pair: Optional[Pair]) -> None:
+        now = self._now()
+        unpaired, self._sync.dropped = self._sync.dropped, 0
+        if unpaired:
+            self._log(self.stats.dropped(now, Drop(
+                DropReason.UNPAIRED, f"colour or depth image without a partner within {self._sync.slop_s:g} s",
+                float("nan")), unpaired))
+        if pair is None:
+            return
+        self.stats.pair_received(now)
+        old = self._slot.put((pair, now))
+        if old is not None:
+            self._log(self.stats.dropped(now, Drop(
+                DropReason.SUPERSEDED, "a newer frame arrived before this one was processed", old[0].stamp_s)))
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        try:
+            fx, fy, cx, cy, w, h = ros_io.camera_info_to_k(msg)
+            self._intrinsics = Intrinsics(fx, fy, cx, cy, w, h)
+        except (ros_io.MessageError, ValueError) as err:   # fail closed: no trusted intrinsics, no frames
+            self._intrinsics = None
+            self._info_problem = f"camera info rejected: {err}"
+
+    def _on_odom(self, msg: Odometry) -> None:
+        now = self._now()
+        try:
+            t, x, y, yaw, v, w = ros_io.odometry_to_tuple(msg)
+            status = self.processor.on_odom(OdomSample(t, x, y, yaw, v, w))
+        except ValueError as err:   # MessageError is one
+            self._log(self.stats.note(now, "bad_odometry", f"odometry rejected: {err}"))
+            return
+        self.stats.odom_received(now)
+        if status.reset_needed:
+            self.stats.odom_reset()
+            self._log(self.stats.note(now, "odometry_reset", f"odometry {status.value} at {t:.3f} s: "
+                                                             "odometry history restarted, tracks reset"))
+        with self._odom_cond:
+            self._odom_cond.notify_all()
+
+    # --- worker thread: process ----------------------------------------------------------------------
+
+    def _work(self) -> None:
+        while not self._stopping.is_set():
+            item = self._slot.take(timeout_s=0.2)
+            if item is None or self._stopping.is_set():
+                continue
+            pair, received_s = item
+            try:
+                self._handle(pair, received_s)
+            except Exception as err:  # a bug must not stop perception: report it and take the next frame
+                if self._stopping.is_set() or not rclpy.ok(context=self.context):
+                    return
+                self._log(self.stats.dropped(self._now(), Drop(
+                    DropReason.INTERNAL_ERROR, f"{type(err).__name__}: {err}", pair.stamp_s)))
+                self.get_logger().debug(traceback.format_exc())
+
+    def _handle(self, pair: Pair, received_s: float) -> None:
+        stamp = pair.stamp_s
+        try:
+            rgb = ros_io.color_to_numpy(pair.color)
+        except ros_io.MessageError as err:
+            return self._drop(Drop(DropReason.BAD_COLOUR, str(err), stamp))
+        try:
+            depth = ros_io.depth_to_numpy(pair.depth)
+        except ros_io.MessageError as err:
+            return self._drop(Drop(DropReason.BAD_DEPTH, str(err), stamp))
+        intrinsics = self._intrinsics
+        if intrinsics is None:
+            return self._drop(Drop(DropReason.NO_CAMERA_INFO, self._info_problem, stamp))
+        self._wait_for_odometry(stamp)
+        frame = self.processor.process(rgb, depth, intrinsics, stamp)
+        if frame is None:
+            return self._drop(self.processor.last_drop)
+        self._tokens_pub.publish(String(data=json.dumps(codec.encode_tokens(frame, self._frame_id))))
+        self._tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame, self._frame_id))))
+        self._markers_pub.publish(build_markers(frame.tracks, frame.forecasts, frame.stamp_s, self._frame_id))
+        now = self._now()
+        self.stats.frame_processed(now, frame, (now - received_s) * 1e3)
+
+    def _wait_for_odometry(self, stamp_s: float) -> None:
+        """Images usually beat odometry by a few ms: give it ``odom_wait_s`` to cover the stamp."""
+        deadline = self._now() + self._odom_wait_s
+        with self._odom_cond:
+            while not self._stopping.is_set():
+                drop = self.processor.check_stamp(stamp_s)
+                left = deadline - self._now()
+                if drop is None or drop.reason not in _WAIT_FOR or left <= 0:
+                    return
+                self._odom_cond.wait(left)
+
+    def _drop(self, drop: Drop) -> None:
+        self._log(self.stats.dropped(self._now(), drop))
+
+    def _log(self, line: Optional[str]) -> None:
+        if line:
+            self.get_logger().warning(line)
+
+    # --- diagnostics ----------------------------------------------------------------------------------
+
+    def _publish_diagnostics(self) -> None:
+        report = self.stats.report(self._now())
+        status = DiagnosticStatus(level=bytes([report.level]), name=NODE_NAME, message=report.message,
+                                  hardware_id=self.cfg.ros.color_topic,
+                                  values=[KeyValue(key=k, value=v) for k, v in report.values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    def close(self) -> None:
+        """Stop the worker (it finishes the frame in hand); call before destroying the node."""
+        self._stopping.set()
+        self._slot.close()
+        with self._odom_cond:
+            self._odom_cond.notify_all()
+        self._worker.join(timeout=10.0)
+
+
+def _parse(argv: Optional[list[str]]) -> tuple[argparse.Namespace, list[str]]:
+    parser = argparse.ArgumentParser(prog="python -m supervisor.perception_node", description=__doc__.split("\n")[0])
+    parser.add_argument("--config", help="YAML config file (default: config/default.yaml)")
+    return parser.parse_known_args(argv)
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """Load config and model (clear error, exit 2, if either is bad), then spin until SIGINT/SIGTERM."""
+    # before rclpy.init creates the DDS participant
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
+    args, ros_args = _parse(sys.argv[1:] if argv is None else argv)
+    from perception.detector import DetectorError
+    from supervisor import config as config_mod
+    from supervisor.model_store import open_detector
+    from supervisor.perception_factory import build_frame_processor
+
+    try:
+        cfg = config_mod.load(args.config)
+        detector = open_detector(cfg.detector)
+    except (config_mod.ConfigError, DetectorError) as err:
+        print(f"perception node: {err}", file=sys.stderr)
+        return 2
+    rclpy.init(args=[sys.argv[0], *ros_args])
+    node = PerceptionNode(cfg, build_frame_processor(cfg, detector))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    node.get_logger().info(f"perception node ready: {detector!r}; colour {cfg.ros.color_topic}, "
+                           f"depth {cfg.ros.depth_topic}, odometry {cfg.ros.odom_topic} -> {cfg.ros.tracks_topic}")
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close()
+        node.get_logger().info(f"perception node stopped: {node.stats.frames_processed} frames processed, "
+                               f"drops {dict(node.stats.drops)}")
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
