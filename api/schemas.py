@@ -60,6 +60,7 @@ class StatusOut(_Open):
     open_episodes: Optional[int] = None
     last_transition: Optional[dict[str, Any]] = None
     events: Optional[dict[str, Any]] = None
+    robot: Optional[dict[str, Any]] = None
 
 
 class PredictionOut(_Open):
