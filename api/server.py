@@ -56,7 +56,7 @@ class ApiServer:
                 raise RuntimeError(f"API server failed to start on {self.host}:{self._requested_port}: {self._error}")
             if time.monotonic() > deadline:
                 self.stop()
-                raise TimeoutError(f"API server did not start within {timeout_s} s")
+                raise RuntimeError(f"API server did not start within {timeout_s} s")
             time.sleep(0.01)
         return self
 
