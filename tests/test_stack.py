@@ -1,5 +1,7 @@
 """Scenarios through the real stack (egomotion, Kalman tracker, predictor, paper policy, state machine,
 gate, SQLite event log) plugged into the simulator by ``sim.stack.StackSupervisor``."""
+import os
+
 import pytest
 
 from sim import metrics, scenarios
@@ -53,3 +55,26 @@ def test_with_an_ideal_sensor_a_static_chair_reads_still_while_the_robot_drives(
     assert m.collisions == 0 and m.stop_count == 0 and m.time_to_finish_s is not None
     assert len(speeds) > 20 and max(speeds) < 0.05
     assert not sup.events.query(kind="collision")
+
+
+@pytest.mark.model
+def test_the_whole_chain_on_rendered_frames_stops_for_the_head_on_person(tmp_path):
+    """Synthetic RGB-D frames -> real YOLOX detector -> lexical -> egomotion -> tracker -> policy -> gate."""
+    path = os.environ.get("DEEPSPATIAL_MODEL")
+    if not path:
+        pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it when ../shared/models exists)")
+    from perception.detector import Detector
+    from sim.camera import SyntheticCamera
+    from sim.camera_sensor import CameraSensor
+
+    sup = StackSupervisor(Config(), tmp_path / "camera.sqlite")
+    sensor = CameraSensor(SyntheticCamera(seed=1), Detector(path), sup.mount())
+    try:
+        log = run(scenarios.get("head_on"), sup, RunConfig(seed=1, camera_hz=10.0, duration_s=16.0, mount=sup.mount()),
+                  sensor=sensor)
+    finally:
+        sup.close()
+    m = metrics.summarize(log)
+    assert log.frame_tokens.sum() > 20  # the detector really saw the person, frame after frame
+    assert m.collisions == 0 and m.stop_count >= 1 and m.reaction_times_s
+    assert [e for e in sup.events.query(kind="collision") if e["class_name"] == "person"]
