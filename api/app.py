@@ -23,6 +23,8 @@ from supervisor.config import ApiSettings
 from supervisor.events import EventLogError
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
+#: Live streams served at once (a dashboard holds one; each costs a snapshot per 1/stream_hz).
+MAX_STREAMS = 16
 
 
 def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional[str]) -> FastAPI:
@@ -40,6 +42,7 @@ def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional
     app.state.api_token = token or None
     app.state.stopping = threading.Event()  # set by ApiServer.stop(): live streams end before uvicorn exits
     app.state.open_streams = [0]  # live SSE streams (api/stream.py)
+    app.state.max_streams = MAX_STREAMS
     app.state.registry, http_metrics = build_registry(service)
 
     app.include_router(build_router())

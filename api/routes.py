@@ -221,11 +221,14 @@ def build_router() -> APIRouter:
         return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
 
     @r.get("/stream", tags=["scene"], response_class=StreamingResponse,
-           responses={200: {"content": {"text/event-stream": {}}, "description": "server-sent events"}})
+           responses={200: {"content": {"text/event-stream": {}}, "description": "server-sent events"},
+                      503: {"model": schemas.ErrorOut, "description": "too many live streams"}})
     async def stream(request: Request, max_messages: Optional[int] = Query(None, ge=1, le=1_000_000)):
         """Live status + tracks (``event: snapshot``) at ``api.stream_hz``; ends on disconnect or shutdown."""
         service = _service(request)
-        settings = request.app.state.settings
+        settings, state = request.app.state.settings, request.app.state
+        if state.open_streams[0] >= state.max_streams:  # each stream costs a snapshot per period: bound them
+            raise HTTPException(status_code=503, detail=f"too many live streams (max {state.max_streams})")
 
         def snapshot() -> dict:
             return {"status": service.status(), "tracks": service.tracks()}

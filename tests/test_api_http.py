@@ -372,3 +372,16 @@ def test_metrics_follow_the_scene(client, service):
     assert sum(s.value for s in episodes) >= 1
     stages = {s.labels["stage"] for s in families["deepspatial_latency_milliseconds"].samples}
     assert "decision_ms" in stages
+
+
+def test_live_streams_are_bounded(service):
+    with serve(service, stream_hz=20.0) as c:
+        c.server.app.state.max_streams = 1
+        with c.stream("GET", "/api/v1/stream") as first:
+            lines = first.iter_lines()
+            assert next(line for line in lines if line.startswith("data:"))
+            second = c.get("/api/v1/stream")
+            assert second.status_code == 503 and "too many live streams" in second.json()["detail"]
+        wait_for(lambda: c.server.app.state.open_streams[0] == 0, what="the first stream to end")
+        with c.stream("GET", "/api/v1/stream", params={"max_messages": 1}) as again:
+            assert again.status_code == 200
