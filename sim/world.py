@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable
 
 from sim.actors import Actor, ActorState
 
@@ -147,7 +147,3 @@ class World:
 def start_pose(x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> RobotTruth:
     return RobotTruth(0.0, float(x), float(y), float(yaw))
 
-
-__all__: Sequence[str] = (
-    "Cmd", "ZERO", "RobotLimits", "RobotTruth", "Unicycle", "World", "integrate_arc", "wrap_angle", "start_pose",
-)

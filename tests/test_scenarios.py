@@ -185,3 +185,18 @@ def test_real_ucy_pedestrian_replayed_across_the_route():
     assert log.robot[i, 0] == pytest.approx(6.0, abs=0.6)
     ahead = scenarios.replay_crossing(path, 25.0, at_s=6.0, lead_s=4.0)
     assert not ahead.collides_unsupervised
+
+
+def test_python_m_sim_prints_the_metrics_and_writes_the_log(tmp_path, capsys):
+    import json
+
+    from sim.__main__ import main
+    from sim.runlog import RunLog
+
+    assert main(["--scenario", "head_on", "--supervisor", "circle", "--radius", "1.5", "--seed", "4",
+                 "--log", str(tmp_path / "run.json")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scenario"] == "head_on" and out["collisions"] == 0 and out["stop_count"] >= 1
+    assert RunLog.load(tmp_path / "run.json").steps > 1000
+    assert main(["--scenario", "nope"]) == 2
+    assert "unknown scenario" in capsys.readouterr().err
