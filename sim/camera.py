@@ -28,6 +28,7 @@ from perception.types import Box, Intrinsics
 from sim.sprites import Sprite, sprite_for
 
 Vec3 = tuple[float, float, float]
+BACKGROUND_VARIANTS = 4
 
 
 @dataclass(frozen=True)
@@ -98,8 +99,11 @@ def _bilinear(img: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
     rows -= top
     rows *= wy
     rows += top  # top + (bottom - top) * wy
-    left = np.take(rows, x0, axis=1)
-    out = np.take(rows, x1, axis=1)
+    c = img.shape[2]
+    flat = rows.reshape(rows.shape[0], -1)  # gathering flat columns is ~2.5x faster than (h, w, c) takes
+    lanes = np.arange(c)
+    left = flat[:, (x0[:, None] * c + lanes).ravel()].reshape(rows.shape[0], xs.size, c)
+    out = flat[:, (x1[:, None] * c + lanes).ravel()].reshape(rows.shape[0], xs.size, c)
     out -= left
     out *= wx
     out += left
@@ -140,6 +144,15 @@ class SyntheticCamera:
         self._gauss = bank_rng.standard_normal(2 * n, dtype=np.float32)
         self._uniform = bank_rng.integers(0, 65536, 2 * n, dtype=np.uint16)
         self._bg_color, self._bg_depth = self._background(camera_height_m, bank_rng)
+        # A few noisy copies of the empty scene, drawn once: a frame starts from one of them and redoes
+        # the noise only where objects are (rendering cost follows the objects' area, not the frame's).
+        no_holes = np.zeros(self._bg_depth.shape, bool)
+        self._bg_rgb, self._bg_mm = [], []
+        for _ in range(BACKGROUND_VARIANTS):
+            noisy = self._bg_color + self.color_noise * self._bank(self._gauss)[:, :, None]
+            self._bg_rgb.append(np.clip(noisy + 0.5, 0.0, 255.0).astype(np.uint8))
+            self._bg_mm.append(self._depth_faults(self._bg_depth, no_holes, self._bank(self._gauss),
+                                                  self._bank(self._uniform)))
 
     # -- the static background ------------------------------------------------------------------------
     def _background(self, camera_height_m: Optional[float], rng) -> tuple[np.ndarray, np.ndarray]:
@@ -171,8 +184,9 @@ class SyntheticCamera:
         width_m = height_m * sprite.aspect
         u_left = k.cx + k.fx * (p[0] - width_m / 2.0) / p[2]
         v_top = k.cy + k.fy * (p[1] - height_m / 2.0) / p[2]
-        scale = k.fy * height_m / p[2] / sprite.levels[0].shape[0]  # frame px per sprite px
-        u_right = u_left + scale * sprite.levels[0].shape[1]
+        sprite_h, sprite_w = sprite.size_px
+        scale = k.fy * height_m / p[2] / sprite_h  # frame px per sprite px
+        u_right = u_left + scale * sprite_w
         v_bottom = v_top + k.fy * height_m / p[2]
         u0, u1 = max(0, math.ceil(u_left)), min(self.width, math.ceil(u_right))
         v0, v1 = max(0, math.ceil(v_top)), min(self.height, math.ceil(v_bottom))
@@ -197,10 +211,12 @@ class SyntheticCamera:
             if height <= 0:
                 raise ValueError(f"render: height_m must be > 0, got {height} for {obj.class_name}")
             placed.append((p, sprite, height))
-        color = self._bg_color.copy()
+        variant = int(self._rng.integers(0, BACKGROUND_VARIANTS))
+        rgb = self._bg_rgb[variant].copy()
         z = self._bg_depth.copy()
         ids = np.full((self.height, self.width), -1, np.int16)
         rects = [None] * len(placed)
+        color_noise = self._bank(self._gauss)
         for i in sorted(range(len(placed)), key=lambda j: -placed[j][0][2]):  # far to near: painter's order
             p, sprite, height = placed[i]
             if p[2] <= 0.05:
@@ -209,33 +225,44 @@ class SyntheticCamera:
             if u0 >= u1 or v0 >= v1:
                 continue
             level = min(len(sprite.levels) - 1, max(0, int(math.floor(math.log2(1.0 / scale))))) if scale < 1 else 0
-            img = sprite.levels[level]
+            colour_l, alpha_l = sprite.levels[level]
             s = scale * (2 ** level)  # frame px per level px
             ys = (np.arange(v0, v1, dtype=np.float64) - v_top) / s - 0.5
             xs = (np.arange(u0, u1, dtype=np.float64) - u_left) / s - 0.5
-            rgba = _bilinear(img, ys, xs)
+            a = _bilinear(alpha_l, ys, xs)
             in_front = z[v0:v1, u0:u1] > p[2]  # z-test against the background (a wall, the floor)
             if not in_front.all():
-                rgba *= in_front[:, :, None]
-            a = rgba[:, :, 3:4]
-            region = color[v0:v1, u0:u1]
-            region *= 1.0 - a
-            region += rgba[:, :, :3]
+                a *= in_front[:, :, None]
+            # colour = premultiplied sprite + (1 - a) * what is behind + a * sensor noise
+            out = rgb[v0:v1, u0:u1] * (1.0 - a)
+            premult = _bilinear(colour_l, ys, xs)
+            if not in_front.all():
+                premult *= in_front[:, :, None]
+            out += premult
+            if self.color_noise > 0:
+                out += a * (self.color_noise * color_noise[v0:v1, u0:u1, None])
+            out += 0.5
+            np.clip(out, 0.0, 255.0, out=out)
+            rgb[v0:v1, u0:u1] = out  # truncation after +0.5: rounding
             mask = a[:, :, 0] > 0.5
             np.copyto(z[v0:v1, u0:u1], np.float32(p[2]), where=mask)
             np.copyto(ids[v0:v1, u0:u1], np.int16(i), where=mask)
             rects[i] = (u0, u1, v0, v1)
-        truth, holes = self._truth_and_shadows(placed, rects, ids, z)
-        depth_mm = self._depth_faults(z, holes)
-        if self.color_noise > 0:
-            color += self.color_noise * self._bank(self._gauss)[:, :, None]
-        rgb = np.clip(color, 0.0, 255.0, out=color).astype(np.uint8)
+        truth, holes, dirty = self._truth_and_shadows(placed, rects, ids, z)
+        depth_mm = self._bg_mm[variant].copy()
+        if dirty is not None:
+            u0, u1, v0, v1 = dirty
+            window = (slice(v0, v1), slice(u0, u1))
+            depth_mm[window] = self._depth_faults(z[window], holes[window], self._bank(self._gauss)[window],
+                                                  self._bank(self._uniform)[window])
         return RgbdFrame(rgb, depth_mm, self.intrinsics, float(stamp_s), tuple(truth))
 
     def _truth_and_shadows(self, placed, rects, ids, z):
-        """Visible boxes from the id buffer; the occlusion band left of each object (depth holes)."""
+        """Visible boxes from the id buffer; the occlusion band left of each object (depth holes); the
+        window (u0, u1, v0, v1) that holds every object, its band and a 1 px margin (None = no object)."""
         holes = np.zeros(z.shape, bool)
         truth = []
+        dirty = None
         fb = self.intrinsics.fx * self.baseline_m
         for i, (p, sprite, _) in enumerate(placed):
             if rects[i] is None:
@@ -248,8 +275,12 @@ class SyntheticCamera:
             if n:
                 rr = np.flatnonzero(mine.any(axis=1))
                 cc = np.flatnonzero(mine.any(axis=0))
-                box = Box.from_corners(float(u0 + cc[0]), float(v0 + rr[0]), float(u0 + cc[-1] + 1), float(v0 + rr[-1] + 1))
+                box = Box.from_corners(float(u0 + cc[0]), float(v0 + rr[0]),
+                                       float(u0 + cc[-1] + 1), float(v0 + rr[-1] + 1))
                 band = int(round(fb * (1.0 / p[2] - 1.0 / self.wall_depth_m)))
+                win = (max(0, u0 - max(band, 0) - 1), min(self.width, u1 + 1), max(0, v0 - 1), min(self.height, v1 + 1))
+                dirty = win if dirty is None else (min(dirty[0], win[0]), max(dirty[1], win[1]),
+                                                   min(dirty[2], win[2]), max(dirty[3], win[3]))
                 if band > 0:
                     # pixel j is shadowed if a mask pixel lies in (j, j + band]: a running max (O(n))
                     b0 = max(0, u0 - band)
@@ -259,10 +290,12 @@ class SyntheticCamera:
                     behind = z[v0:v1, b0:u1] > p[2] + 0.05
                     holes[v0:v1, b0:u1] |= (ahead > 0) & behind
             truth.append(RenderedObject(sprite.class_name, p, box, n))
-        return truth, holes
+        return truth, holes, dirty
 
-    def _depth_faults(self, z: np.ndarray, holes: np.ndarray) -> np.ndarray:
-        """Noise, dropout, edge holes and range limits; metres float32 -> uint16 millimetres."""
+    def _depth_faults(self, z: np.ndarray, holes: np.ndarray, gauss: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Noise, dropout, edge holes and range limits; metres float32 -> uint16 millimetres.
+
+        ``gauss`` (N(0, 1)) and ``u`` (uniform uint16) are random fields of z's shape."""
         edge = np.zeros(z.shape, bool)
         jump_x = np.abs(z[:, 1:] - z[:, :-1]) > 0.05 * np.minimum(z[:, 1:], z[:, :-1])
         jump_y = np.abs(z[1:] - z[:-1]) > 0.05 * np.minimum(z[1:], z[:-1])
@@ -270,10 +303,9 @@ class SyntheticCamera:
         edge[:, :-1] |= jump_x
         edge[1:] |= jump_y
         edge[:-1] |= jump_y
-        u = self._bank(self._uniform)
         drop = holes | (u < int(self.dropout_fraction * 65536)) | (edge & (u > 65535 - int(self.edge_dropout * 65536)))
         sigma = self.noise_coeff_per_m * z * z
-        noisy = z + sigma * self._bank(self._gauss)
+        noisy = z + sigma * gauss
         drop |= (noisy < self.min_depth_m) | (noisy > self.max_depth_m)
         mm = np.rint(noisy * 1000.0)
         mm[drop] = 0

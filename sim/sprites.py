@@ -31,17 +31,26 @@ ASTRONAUT_OUTLINE = (
 
 @dataclass(frozen=True)
 class Sprite:
-    """A cut-out: ``levels[k]`` is the premultiplied RGBA (float32 HxWx4) at 1/2^k of full size."""
+    """A cut-out: ``levels[k]`` = (premultiplied colour HxWx3, alpha HxWx1), float32, at 1/2^k size.
+
+    Colour and alpha are separate contiguous arrays: compositing on strided RGBA views costs 3x more.
+    """
 
     class_name: str
     height_m: float
-    levels: tuple[np.ndarray, ...]
+    levels: tuple[tuple[np.ndarray, np.ndarray], ...]
 
     @property
     def aspect(self) -> float:
         """Width / height of the cut-out."""
-        h, w = self.levels[0].shape[:2]
+        h, w = self.levels[0][1].shape[:2]
         return w / h
+
+    @property
+    def size_px(self) -> tuple[int, int]:
+        """(height, width) of the full-size cut-out."""
+        h, w = self.levels[0][1].shape[:2]
+        return h, w
 
 
 def _half(img: np.ndarray) -> np.ndarray:
@@ -54,11 +63,10 @@ def make_sprite(class_name: str, rgb: np.ndarray, alpha: np.ndarray, height_m: f
     """Crop to the alpha's bounding box (so the billboard centre is the cut-out's centre), build mips."""
     rows, cols = np.nonzero(alpha > 0.5)
     r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
-    a = np.asarray(alpha[r0:r1, c0:c1], dtype=np.float32)[:, :, None]
-    rgba = np.concatenate([np.asarray(rgb[r0:r1, c0:c1], dtype=np.float32) * a, a], axis=2)
-    levels = [np.ascontiguousarray(rgba)]
-    while min(levels[-1].shape[:2]) >= 8:
-        levels.append(np.ascontiguousarray(_half(levels[-1])))
+    a = np.ascontiguousarray(alpha[r0:r1, c0:c1], dtype=np.float32)[:, :, None]
+    levels = [(np.ascontiguousarray(np.asarray(rgb[r0:r1, c0:c1], dtype=np.float32) * a), a)]
+    while min(levels[-1][1].shape[:2]) >= 8:
+        levels.append(tuple(np.ascontiguousarray(_half(x)) for x in levels[-1]))
     return Sprite(class_name, float(height_m), tuple(levels))
 
 

@@ -32,7 +32,7 @@ def test_billboard_projects_where_the_pinhole_model_says(cam, pos):
     u, v = k.fx * pos[0] / pos[2] + k.cx, k.fy * pos[1] / pos[2] + k.cy
     assert abs(t.box.h - h_px) <= 2 and abs(t.box.w - w_px) <= 2
     assert abs(t.box.cx - u) <= 1.0 and abs(t.box.cy - v) <= 1.0
-    fill = float(np.mean(astronaut().levels[0][:, :, 3] > 0.5))  # the cut-out's share of its box
+    fill = float(np.mean(astronaut().levels[0][1] > 0.5))  # the cut-out's share of its box
     assert t.position_cam == pos and t.visible_px == pytest.approx(fill * h_px * w_px, rel=0.03)
 
 
