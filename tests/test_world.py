@@ -131,3 +131,12 @@ def test_bad_configuration_is_rejected():
         Route([(0.0, 0.0), (0.0, 0.0)])
     with pytest.raises(ValueError):
         RunConfig(dt_s=0.0)
+
+
+def test_navigator_turns_on_the_spot_when_facing_away_then_drives():
+    route = Route([(0.0, 0.0), (4.0, 0.0)])
+    sc = Scenario("back", "", False, (), route=route, start=start_pose(yaw=math.pi), duration_s=30.0)
+    log = run(sc, PassThrough(), RunConfig(seed=0))
+    assert log.requested[0, 0] == 0.0 and log.requested[0, 1] != 0.0  # rotate first
+    assert log.finished_t_s is not None and log.robot[-1, 0] == pytest.approx(4.0, abs=0.2)
+    assert np.all(log.robot[:, 0] > -0.5)  # never drove off backwards
