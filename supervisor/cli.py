@@ -178,8 +178,27 @@ def _cmd_events(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _cmd_run(sub) -> None:
+    p = sub.add_parser("run", help="run perception + supervision (ROS 2), or one side with --only")
+    p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    p.add_argument("--only", choices=["perception", "supervisor"], default=None,
+                   help="run one side (perception on the camera computer, supervisor beside the base)")
+    p.add_argument("--api", action=argparse.BooleanOptionalAction, default=None,
+                   help="serve the REST API (default: api.enabled of the config)")
+    p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
+                   help="the rest goes to ROS (e.g. --ros-args -r cmd_vel:=/base/cmd_vel)")
+
+    def run(args) -> int:
+        from supervisor.config import load
+        from supervisor.run import run as run_nodes
+
+        return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args)
+
+    p.set_defaults(run=run)
+
+
 #: Every subcommand, in the order `--help` lists them.
-COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model, _cmd_events]
+COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model, _cmd_events, _cmd_run]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,137 @@
+"""`deepspatial run`: perception and supervision in one process, or one side of the Jetson + NUC split.
+
+``only=None`` builds the perception node and the supervisor node in one MultiThreadedExecutor; frames go
+from the perception worker straight into the supervisor (``FrameTap``), and the gate's callback group never
+waits behind the detector (which runs on the perception worker thread). ``only="perception"`` publishes
+the tracks topic for a supervisor elsewhere; ``only="supervisor"`` consumes it. The REST API serves the
+supervisor when ``api.enabled`` (``api`` overrides it). SIGINT and SIGTERM stop the executor; the
+supervisor then publishes zero, the API stops and the event log is flushed and closed.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from pathlib import Path
+from typing import Optional
+
+FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds.xml"
+SIDES = ("perception", "supervisor")
+
+
+class _StopRequested:
+    """SIGINT/SIGTERM -> KeyboardInterrupt in the main thread, once (a second signal does not break cleanup)."""
+
+    def __init__(self) -> None:
+        self.signum: Optional[int] = None
+
+    def __call__(self, signum, frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+            raise KeyboardInterrupt
+
+
+def build_service(cfg):
+    """The supervisor core with an event log that also feeds the collision-alert topic."""
+    from supervisor.service import SupervisorService
+    from supervisor.supervisor_node import AlertingEventLog
+
+    e = cfg.events
+    events = AlertingEventLog(e.path, queue_size=e.queue_size, retention_days=e.retention_days,
+                              max_size_mb=e.max_size_mb)
+    return SupervisorService(cfg, events=events)
+
+
+def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
+        out=sys.stderr) -> int:
+    """Run until SIGINT/SIGTERM. Start-up errors (model, event log, API port) print one line, return 2."""
+    if only not in (None, *SIDES):
+        raise ValueError(f"only must be one of {SIDES}, got {only!r}")
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # before rclpy.init
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from supervisor.events import EventLogError
+
+    want_perception, want_supervisor = only != "supervisor", only != "perception"
+    processor = service = None
+    try:
+        if want_perception:
+            from perception.detector import DetectorError
+            from supervisor.model_store import open_detector
+            from supervisor.perception_factory import build_frame_processor
+
+            try:
+                processor = build_frame_processor(cfg, open_detector(cfg.detector))
+            except DetectorError as err:
+                print(f"deepspatial run: detector: {err}", file=out)
+                return 2
+        if want_supervisor:
+            service = build_service(cfg)
+            service.start()
+    except EventLogError as err:
+        print(f"deepspatial run: event log: {err}", file=out)
+        return 2
+
+    stop = _StopRequested()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=["deepspatial", "--ros-args", *(ros_args or [])] if ros_args else None,
+               signal_handler_options=SignalHandlerOptions.NO)
+    nodes, sup, perc, server = [], None, None, None
+    try:
+        if want_supervisor:
+            from supervisor.supervisor_node import FrameTap, SupervisorNode
+
+            sup = SupervisorNode(cfg, service, subscribe_tracks=not want_perception)
+            nodes.append(sup)
+            if processor is not None:
+                processor = FrameTap(processor, sup.on_frame)
+        if want_perception:
+            from supervisor.perception_node import PerceptionNode
+
+            perc = PerceptionNode(cfg, processor)
+            nodes.append(perc)
+        use_api = cfg.api.enabled if api is None else api
+        if use_api and service is not None:
+            from api.server import start_api
+
+            try:
+                server = start_api(service, cfg.api.model_copy(update={"enabled": True}))
+            except RuntimeError as err:
+                print(f"deepspatial run: api: {err}", file=out)
+                return 2
+        executor = MultiThreadedExecutor(num_threads=4) if len(nodes) > 1 else SingleThreadedExecutor()
+        for n in nodes:
+            executor.add_node(n)
+        sides = " + ".join(SIDES if only is None else (only,))
+        api_text = f", API {server.url}" if server else ""
+        nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
+                                   f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown(timeout_sec=2.0)
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        try:
+            if sup is not None:
+                sup.stop()   # zero out before anything else goes away
+            if perc is not None:
+                perc.close()
+            if server is not None:
+                server.stop()
+            if service is not None:
+                service.close()
+            for n in nodes:
+                n.destroy_node()
+        finally:
+            rclpy.try_shutdown()
+            for s, h in old.items():
+                signal.signal(s, h)
+            if sup is not None:
+                print(f"deepspatial run: stopped in state {service.state.value}; event log closed", file=out)

@@ -1,0 +1,282 @@
+"""The supervisor ROS 2 node (SPEC 4, 5): a thin adapter between the DDS graph and ``SupervisorService``.
+
+In: the tracks topic (``/deepspatial/tracks``, std_msgs/String JSON as written by the perception node and
+read by ``perception.codec.decode_frame``) — or, in one process with perception, frames handed straight to
+``on_frame`` by ``FrameTap`` — odometry (``/odom``, best effort so any publisher matches) and the
+navigation stack's commands (``cmd_vel_smoothed``; Twist, or TwistStamped when ``ros.stamped``).
+Out: the gated ``cmd_vel`` (the input's type; a TwistStamped keeps the input's header),
+``/deepspatial/state`` (String JSON, transient-local, on each state change), ``/deepspatial/collision_alert``
+(String JSON, when a predicted-collision episode opens) and ``/diagnostics``.
+
+Gating is event-driven: each command is answered in its own callback with the current decision, so the
+gate adds one lock and one comparison per component to the DDS hop. The watchdog timer
+(``supervisor.watchdog_hz``) publishes zero while commands are older than ``cmd_timeout_s`` or the machine
+is in fault (perception or odometry older than their timeouts). Commands and the watchdog share one
+mutually exclusive callback group (a zero from the timer never overtakes a fresher answer); tracks and
+odometry have their own group, so a multi-threaded executor never queues the gate behind them. A
+malformed tracks message is counted and reported in ``/diagnostics``, never a crash: perception then
+goes stale and the watchdog faults. ``stop()`` publishes zero and waits (bounded) for it to be delivered.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import threading
+import time
+from typing import Callable, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from perception import codec
+from perception.types import Frame, OdomSample
+from supervisor import ros_io
+from supervisor.config import Config
+from supervisor.events import EventLog
+from supervisor.gate import ZERO, Command
+from supervisor.machine import State
+from supervisor.records import EpisodeOpen
+from supervisor.service import SupervisorService
+
+NODE_NAME = "deepspatial_supervisor"
+STATE_TOPIC = "/deepspatial/state"
+ALERT_TOPIC = "/deepspatial/collision_alert"
+# Best effort matches reliable and best-effort odometry publishers alike (sensor-data compatible).
+ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+_LEVEL = {State.FAULT: 2, State.STARTING: 1}   # diagnostic_msgs levels: 0 OK, 1 WARN, 2 ERROR
+_LOG_PERIOD_S = 5.0
+
+
+class AlertingEventLog(EventLog):
+    """The event log, plus a hook called with every episode-open operation (the collision alert)."""
+
+    on_episode_open: Optional[Callable[[EpisodeOpen], None]] = None
+
+    def record(self, event) -> None:
+        hook = self.on_episode_open
+        if hook is not None and isinstance(event, EpisodeOpen):
+            try:
+                hook(event)
+            except Exception:  # an alert must never break the control path or the log
+                pass
+        super().record(event)
+
+
+def alert_dict(op: EpisodeOpen) -> dict:
+    """The collision-alert JSON: the episode's Table II fields at detection (no snapshot), NaN as null."""
+    d = {k: v for k, v in dataclasses.asdict(op).items() if k != "snapshot"}
+    d["episode"] = d.pop("key")
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+class FrameTap:
+    """Wraps a FrameProcessor so every frame it produces also goes to ``sink`` (perception in-process).
+
+    Everything else (``on_odom``, ``check_stamp``, ``last_drop`` ...) is the processor's own.
+    """
+
+    def __init__(self, processor, sink: Callable[[Frame], None]) -> None:
+        self._processor = processor
+        self._sink = sink
+
+    def process(self, *args, **kwargs) -> Optional[Frame]:
+        frame = self._processor.process(*args, **kwargs)
+        if frame is not None:
+            self._sink(frame)
+        return frame
+
+    def __getattr__(self, name):
+        return getattr(self._processor, name)
+
+
+class _Counts:
+    """Problems with inputs: counted for diagnostics, logged at most once per kind every few seconds."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.malformed_tracks = 0
+        self.bad_odometry = 0
+        self.last_problem = ""
+        self.since_report = 0
+        self._logged_s: dict[str, float] = {}
+
+    def problem(self, kind: str, text: str, now_s: float) -> bool:
+        """Count one; True when it should be logged now."""
+        with self.lock:
+            if kind == "malformed_tracks":
+                self.malformed_tracks += 1
+            else:
+                self.bad_odometry += 1
+            self.last_problem = f"{kind}: {text}"
+            self.since_report += 1
+            if now_s - self._logged_s.get(kind, -math.inf) < _LOG_PERIOD_S:
+                return False
+            self._logged_s[kind] = now_s
+            return True
+
+
+class SupervisorNode(Node):
+    """Subscriptions and publishers around one ``SupervisorService`` (see the module docstring)."""
+
+    def __init__(self, cfg: Config, service: SupervisorService, *, subscribe_tracks: bool = True,
+                 clock: Callable[[], float] = time.time, **node_kwargs) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.cfg = cfg
+        self.service = service
+        self._now = clock   # the service's timebase (epoch seconds, as message stamps)
+        self._stamped = cfg.ros.stamped
+        self._msg_type = TwistStamped if self._stamped else Twist
+        self._frame_id = ""
+        self._last_state: Optional[State] = None
+        self._state_lock = threading.Lock()
+        self.counts = _Counts()
+        self.stopped = False
+        r = cfg.ros
+        gate_group, input_group, report_group = (MutuallyExclusiveCallbackGroup() for _ in range(3))
+        self._cmd_pub = self.create_publisher(self._msg_type, r.cmd_out_topic, ros_io.COMMAND_QOS)
+        self._state_pub = self.create_publisher(String, STATE_TOPIC, ros_io.STATE_QOS)
+        self._alert_pub = self.create_publisher(String, ALERT_TOPIC, ros_io.DATA_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.DATA_QOS)
+        if isinstance(service.events, AlertingEventLog):
+            service.events.on_episode_open = self._publish_alert
+        self.create_subscription(self._msg_type, r.cmd_in_topic, self._on_command, ros_io.COMMAND_QOS,
+                                 callback_group=gate_group)
+        self.create_timer(1.0 / cfg.supervisor.watchdog_hz, self._on_watchdog, callback_group=gate_group)
+        self.create_subscription(Odometry, r.odom_topic, self._on_odom, ODOM_QOS, callback_group=input_group)
+        if subscribe_tracks:
+            self.create_subscription(String, r.tracks_topic, self._on_tracks, ros_io.DATA_QOS,
+                                     callback_group=input_group)
+        self.create_timer(r.diagnostics_period_s, self._publish_diagnostics, callback_group=report_group)
+        self._publish_state()
+
+    # --- the gate ---------------------------------------------------------------------------------------
+
+    def _on_command(self, msg) -> None:
+        now = self._now()
+        twist = msg.twist if self._stamped else msg
+        out = self.service.on_command(Command.from_tuple(ros_io.twist_to_tuple(twist)), now)
+        self._publish_command(out, msg.header if self._stamped else None)
+        if self.service.state is not self._last_state:
+            self._publish_state()
+
+    def _on_watchdog(self) -> None:
+        if self.stopped:
+            return
+        out = self.service.tick(self._now())
+        if out is not None:
+            self._publish_command(out)
+        if self.service.state is not self._last_state:
+            self._publish_state()
+
+    def _publish_command(self, cmd: Command, header=None) -> None:
+        msg = self._msg_type()
+        if self._stamped:
+            if header is not None:
+                msg.header = header
+                self._frame_id = header.frame_id
+            else:
+                ros_io.s_to_stamp(self._now(), msg.header.stamp)
+                msg.header.frame_id = self._frame_id
+            ros_io.tuple_to_twist(cmd.as_tuple(), msg.twist)
+        else:
+            ros_io.tuple_to_twist(cmd.as_tuple(), msg)
+        self._cmd_pub.publish(msg)
+
+    # --- inputs -----------------------------------------------------------------------------------------
+
+    def _on_tracks(self, msg: String) -> None:
+        try:
+            frame = codec.decode_frame(json.loads(msg.data))
+            if frame.robot is None:
+                raise ValueError("no robot state in the tracks message")
+        except (ValueError, TypeError, RecursionError) as err:  # json's errors are ValueErrors
+            self._problem("malformed_tracks", f"{type(err).__name__}: {err}")
+            return
+        self.on_frame(frame)
+
+    def on_frame(self, frame: Frame) -> None:
+        """One perception cycle (from the tracks topic, or from the perception worker via FrameTap)."""
+        if frame.robot is None:
+            self._problem("malformed_tracks", "a frame without a robot state")
+            return
+        self.service.on_frame(frame.tracks, frame.forecasts, frame.robot, frame.stamp_s, frame.timings_ms)
+        if self.service.state is not self._last_state:
+            self._publish_state()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            self.service.on_odom(OdomSample(*ros_io.odometry_to_tuple(msg)))
+        except ros_io.MessageError as err:
+            self._problem("bad_odometry", str(err))
+
+    def _problem(self, kind: str, text: str) -> None:
+        if self.counts.problem(kind, text[:300], time.monotonic()):
+            self.get_logger().warning(f"{kind} ({self.counts.malformed_tracks} tracks, "
+                                      f"{self.counts.bad_odometry} odometry so far): {text[:300]}")
+
+    # --- reports ----------------------------------------------------------------------------------------
+
+    def _publish_state(self) -> None:
+        with self._state_lock:
+            st = self.service.status()
+            state = State(st["state"])
+            if state is self._last_state:
+                return
+            self._last_state = state
+            last = st["last_transition"] or {}
+            body = {"state": st["state"], "since_s": st["state_since_s"], "latched": st["latched"],
+                    "decision": st["decision"], "reason": last.get("reason", ""), "from": last.get("from"),
+                    "inputs_fresh": st["inputs_fresh"], "policy": st["policy"]}
+            self._state_pub.publish(String(data=json.dumps(body)))
+
+    def _publish_alert(self, op: EpisodeOpen) -> None:
+        self._alert_pub.publish(String(data=json.dumps(alert_dict(op))))
+
+    def _publish_diagnostics(self) -> None:
+        st = self.service.status()
+        c = self.counts
+        with c.lock:
+            recent, c.since_report = c.since_report, 0
+            malformed, bad_odom, last_problem = c.malformed_tracks, c.bad_odometry, c.last_problem
+        state = State(st["state"])
+        level = _LEVEL.get(state, 1 if recent else 0)
+        reason = (st["last_transition"] or {}).get("reason", "")
+        message = f"{state.value}: {reason}" if reason else state.value
+        if recent:
+            message += f"; {recent} bad input messages since the last report ({last_problem})"
+        inputs = st["inputs"]
+
+        def fmt(v) -> str:
+            return "none" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+
+        values = [("state", state.value), ("policy", st["policy"]), ("decision", st["decision"]["action"]),
+                  ("decision_reason", st["decision"]["reason"]), ("latched", str(st["latched"])),
+                  *((f"{k}_age_s", fmt(v["age_s"])) for k, v in inputs.items()),
+                  *((f"{k}_rate_hz", fmt(v["rate_hz"])) for k, v in inputs.items()),
+                  ("malformed_tracks", str(malformed)), ("bad_odometry", str(bad_odom)),
+                  ("last_problem", last_problem), ("dropped_frames", str(st["dropped_frames"])),
+                  ("invalid_commands", str(st["invalid_commands"])), ("open_episodes", str(st["open_episodes"])),
+                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items())]
+        msg = DiagnosticArray(status=[DiagnosticStatus(
+            level=bytes([level]), name=NODE_NAME, message=message, hardware_id=self.cfg.ros.cmd_out_topic,
+            values=[KeyValue(key=k, value=v) for k, v in values])])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    # --- shutdown ---------------------------------------------------------------------------------------
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        """Publish zero and wait up to ``timeout_s`` for subscribers to acknowledge it (call after the
+        executor stopped, before destroying the node)."""
+        self.stopped = True
+        self._publish_command(ZERO)
+        try:
+            self._cmd_pub.wait_for_all_acked(timeout_sec=timeout_s)
+        except Exception:  # noqa: BLE001 - best effort: the zero was published
+            pass
