@@ -272,8 +272,9 @@ def main(argv: Optional[list[str]] = None) -> int:
         pass
     finally:
         node.close()
-        node.get_logger().info(f"perception node stopped: {node.stats.frames_processed} frames processed, "
-                               f"drops {dict(node.stats.drops)}")
+        # plain print: after SIGINT/SIGTERM the context (and with it /rosout) is already shut down
+        print(f"perception node stopped: {node.stats.frames_processed} frames processed, "
+              f"drops {dict(node.stats.drops)}", flush=True)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

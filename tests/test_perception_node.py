@@ -25,18 +25,19 @@ from perception.types import TrackState  # noqa: E402
 from supervisor import ros_io  # noqa: E402
 from ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
-pytestmark = [pytest.mark.ros, pytest.mark.model, pytest.mark.timeout(90)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
 
 MODEL = os.environ.get("DEEPSPATIAL_MODEL")
 PERSON_SPEED_MPS, ROBOT_SPEED_MPS, RATE_HZ = 1.0, 0.2, 15.0
 
 
-@pytest.fixture(autouse=True)
-def _need_model():
+@pytest.fixture
+def model():
     if not MODEL:
         pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it from ../shared/models/yolox_nano)")
     if not os.path.isfile(MODEL):
         pytest.skip(f"DEEPSPATIAL_MODEL={MODEL} is not a file")
+    return MODEL
 
 
 class Listener:
@@ -116,7 +117,8 @@ def _last_frame(listener: Listener, start: dict, done: dict, node: RosProcess) -
         raise AssertionError("no tracks for the last frame; node output:\n" + node.output()) from None
 
 
-def test_walking_person_is_one_confirmed_track_at_its_true_speed_with_predictions(graph):
+@pytest.mark.model
+def test_walking_person_is_one_confirmed_track_at_its_true_speed_with_predictions(model, graph):
     listener, start_graph = graph
     node, pub = start_graph("--person-speed", str(PERSON_SPEED_MPS),
                             "--robot-speed", str(ROBOT_SPEED_MPS), "--start-range", "6.0", "--end-range", "3.2")
@@ -150,7 +152,8 @@ def test_walking_person_is_one_confirmed_track_at_its_true_speed_with_prediction
     assert any("perception node stopped" in line for line in node.lines), node.output()
 
 
-def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_processed(graph):
+@pytest.mark.model
+def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_processed(model, graph):
     listener, start_graph = graph
     node, pub = start_graph("--scenario", "malformed", "--phase-frames", "5", "--frames", "20",
                             "--person-speed", "1.0", "--start-range", "5.5", "--end-range", "3.5")
@@ -183,8 +186,112 @@ def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_process
         assert int(report[f"dropped.{reason}"]) >= 1, report
         assert text in report[f"last.{reason}"], (reason, report)
     assert int(report["dropped.bad_colour_image"]) >= 2               # mono8 and truncated
-    assert any(d["_level"] >= 1 and "dropped" in d["_message"] for d in listener.diagnostics)
+    # while only bad frames came, the status was not OK and its message named the reason
+    assert any(d["_level"] >= 1 and any(r in d["_message"] for r in expected) for d in listener.diagnostics)
     # each kind of problem is logged, once: five bad frames of a kind within the 5 s log period
     logged = "\n".join(node.lines)
     for text in ("unsupported colour encoding 'mono8'", *expected.values()):
         assert logged.count(text) == 1, (text, node.output())
+
+
+class BlockingDetector:
+    """Holds every detect() until released, so the test can feed odometry while a frame is in hand."""
+
+    def __init__(self):
+        self.entered = threading.Event()
+        self.release = threading.Event()
+        self.calls = 0
+
+    def detect(self, image):
+        from perception.types import Box, Detection
+
+        self.calls += 1
+        self.entered.set()
+        assert self.release.wait(20.0)
+        h, w = image.shape[:2]
+        return [Detection(Box(w / 2, h / 2, w / 4, h / 2), "person", 0.9)]
+
+
+def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins():
+    """In one process, no model: the node's worker holds a frame in the detector; odometry still lands,
+    two more frames arrive (the older is superseded), and after release tokens, tracks and markers flow."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import CameraInfo, Image
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    import numpy as np
+
+    from supervisor import config, perception_factory
+    from supervisor.perception_node import PerceptionNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=new_domain_id(), signal_handler_options=SignalHandlerOptions.NO)
+    cfg = config.merge(config.Config(), {"ros": {"diagnostics_period_s": 0.1}})
+    detector = BlockingDetector()
+    node = PerceptionNode(cfg, perception_factory.build_frame_processor(cfg, detector), context=ctx)
+    io = rclpy.create_node("fake_camera", context=ctx)
+    got = {"tokens": [], "tracks": [], "markers": []}
+    io.create_subscription(String, "/deepspatial/tokens", lambda m: got["tokens"].append(json.loads(m.data)),
+                           ros_io.DATA_QOS)
+    io.create_subscription(String, "/deepspatial/tracks", lambda m: got["tracks"].append(json.loads(m.data)),
+                           ros_io.DATA_QOS)
+    io.create_subscription(MarkerArray, "/deepspatial/markers", lambda m: got["markers"].append(m), ros_io.DATA_QOS)
+    pubs = {k: io.create_publisher(t, topic, ros_io.SENSOR_QOS) for k, t, topic in (
+        ("color", Image, cfg.ros.color_topic), ("depth", Image, cfg.ros.depth_topic),
+        ("info", CameraInfo, cfg.ros.camera_info_topic), ("odom", Odometry, cfg.ros.odom_topic))}
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(io)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+    try:
+        wait_until(lambda: all(p.get_subscription_count() for p in pubs.values()), 10.0, what="node subscriptions")
+        wait_until(lambda: io.count_publishers("/deepspatial/markers") > 0, 10.0, what="node publishers")
+        rgb = np.full((48, 64, 3), 100, np.uint8)
+        depth = np.full((48, 64), 3000, np.uint16)
+
+        def odom(t):
+            m = Odometry()
+            ros_io.s_to_stamp(t, m.header.stamp)
+            m.pose.pose.orientation.w = 1.0
+            pubs["odom"].publish(m)
+
+        def frame(t):
+            info = CameraInfo(width=64, height=48, k=[50.0, 0, 32, 0, 50.0, 24, 0, 0, 1])
+            pubs["info"].publish(info)
+            for key, arr, enc in (("color", rgb, "rgb8"), ("depth", depth, "16UC1")):
+                m = Image()
+                ros_io.numpy_to_image(arr, enc, m)
+                ros_io.s_to_stamp(t, m.header.stamp)
+                pubs[key].publish(m)
+
+        odom(0.0)
+        odom(0.1)
+        wait_until(lambda: node.processor.egomotion.span_s == (0.0, 0.1), 10.0, what="first odometry")
+        frame(0.05)
+        assert detector.entered.wait(10.0), "the frame never reached the detector"
+        for k in range(2, 11):                     # the worker is blocked in detect(); odometry must still land
+            odom(0.1 * k)
+        wait_until(lambda: node.processor.egomotion.span_s[1] == pytest.approx(1.0), 10.0,
+                   what="odometry received while the detector is busy")
+        frame(0.5)
+        wait_until(lambda: node.stats.pairs_received >= 2, 10.0, what="second frame paired")
+        frame(0.9)
+        wait_until(lambda: node.stats.drops["superseded"] == 1, 10.0, what="the 0.5 s frame superseded")
+        detector.release.set()
+        wait_until(lambda: len(got["tracks"]) >= 2 and got["markers"] and got["tokens"], 10.0,
+                   what="tokens, tracks and markers of the two processed frames")
+        assert [m["stamp_s"] for m in got["tracks"][:2]] == [pytest.approx(0.05), pytest.approx(0.9)]
+        assert detector.calls == 2 and node.stats.frames_processed == 2
+        last = got["tracks"][1]
+        assert len(last["tracks"]) == 1 and last["tracks"][0]["position"][0] == pytest.approx(3.0, abs=0.01)
+        assert got["tokens"][0]["tokens"][0]["class_name"] == "person"
+        assert got["markers"][-1].markers[0].action == Marker.DELETEALL and len(got["markers"][-1].markers) >= 2
+    finally:
+        detector.release.set()
+        node.close()
+        ex.shutdown()
+        node.destroy_node()
+        io.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        spinner.join(5.0)

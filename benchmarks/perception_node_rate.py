@@ -1,0 +1,158 @@
+"""The lexical front end on 640x480 RGB-D frames: detector and frame -> tracks latency, and the node's rate.
+
+1. In-process: ``FrameProcessor`` (real detector from DEEPSPATIAL_MODEL, lexical, Kalman tracker,
+   damped predictor) on rendered frames of the astronaut walking at the camera (``sim.camera``):
+   detector latency and whole frame -> tracks latency, median and p99.
+2. Cross-process, real DDS: ``sim.ros_camera_publisher`` at 15 Hz -> ``supervisor.perception_node`` ->
+   this process listening on the tracks topic: frames published vs tracks messages received, the
+   node's drops by reason and its receive -> publish latency (from its /diagnostics).
+
+The machine is shared: the load average is printed before and after. Targets (issue 3): frame ->
+tracks median <= 25 ms with YOLOX-Nano; the node keeps up with a 15 Hz camera without dropping frames.
+Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/perception_node_rate.py [--frames 300] [--duration 20]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "fastdds.xml"))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def _q(values) -> str:
+    a = np.asarray(values, float)
+    return f"median {np.median(a):6.2f} ms  p99 {np.percentile(a, 99):6.2f} ms  (n={a.size})"
+
+
+def _load() -> str:
+    return "load average %.2f %.2f %.2f" % os.getloadavg()
+
+
+def in_process(n_frames: int) -> None:
+    from perception.types import OdomSample
+    from sim.ros_camera_publisher import Walk, render_frames
+    from supervisor import config, perception_factory
+    from supervisor.model_store import open_detector
+
+    cfg = config.Config()
+    detector = open_detector(cfg.detector)
+    fp = perception_factory.build_frame_processor(cfg, detector)
+    walk = Walk(person_speed_mps=1.0, start_range_m=6.0, end_range_m=2.5)
+    rate = 15.0
+    frames = render_frames(walk, int(2 * walk.walk_s * rate), rate, 0.5, loop=True)
+    stages = {k: [] for k in ("detector", "lexical", "tracking", "prediction", "total")}
+    warmup = 10
+    for k in range(n_frames + warmup):
+        t = 1000.0 + k / rate
+        fp.on_odom(OdomSample(t, 0.0, 0.0, 0.0))
+        f = frames[k % len(frames)]
+        frame = fp.process(f.color, f.depth_mm, f.intrinsics, t)
+        if frame is None:
+            raise SystemExit(f"frame dropped: {fp.last_drop}")
+        if k >= warmup:
+            for name in stages:
+                stages[name].append(frame.timings_ms[name])
+    print(f"in-process, 640x480, {detector!r}")
+    for name, values in stages.items():
+        print(f"  {name:10s} {_q(values)}")
+
+
+def cross_process(duration_s: float, rate_hz: float) -> None:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from std_msgs.msg import String
+
+    from supervisor import ros_io
+
+    domain = 1 + os.getpid() % 100
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("perception_rate_listener", context=ctx)
+    stamps: list[float] = []
+    diags: list[dict] = []
+    node.create_subscription(String, "/deepspatial/tracks", lambda m: stamps.append(json.loads(m.data)["stamp_s"]),
+                             ros_io.DATA_QOS)
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == "deepspatial_perception":
+                diags.append({kv.key: kv.value for kv in st.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, ros_io.DATA_QOS)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "cfg.yaml"
+        cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n")
+        env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
+        perc = subprocess.Popen([sys.executable, "-m", "supervisor.perception_node", "--config", str(cfg)],
+                                cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        pub = subprocess.Popen([sys.executable, "-m", "sim.ros_camera_publisher", "--loop", "--duration",
+                                str(duration_s), "--rate", str(rate_hz), "--start-range", "6.0", "--end-range", "2.5",
+                                "--linger", "1.0"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+        events = {}
+        for line in pub.stdout:
+            if line.startswith("{"):
+                ev = json.loads(line)
+                events[ev["event"]] = ev
+        pub.wait(30)
+        time.sleep(1.5)  # let the last tracks and one more diagnostics report arrive (benchmark, not a test)
+        perc.terminate()
+        out, _ = perc.communicate(timeout=20)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    if "done" not in events:
+        raise SystemExit("publisher did not finish: " + json.dumps(events) + "\nnode output:\n" + out[-3000:])
+    t0, t_end = events["start"]["t0"], events["done"]["t_end"]
+    sent = events["done"]["frames"]
+    got = sorted(s for s in stamps if s >= t0)
+    span = (got[-1] - got[0]) if len(got) > 1 else float("nan")
+    last = diags[-1] if diags else {}
+    drops = {k[len("dropped."):]: int(v) for k, v in last.items() if k.startswith("dropped.")}
+    print(f"cross-process at {rate_hz:g} Hz for {t_end - t0:.1f} s (Fast DDS, {Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).name})")
+    print(f"  frames published {sent}, tracks messages received {len(got)} ({len(got) / max(sent, 1):.1%}), "
+          f"sustained {(len(got) - 1) / span:.2f} Hz")
+    print(f"  node drops by reason: {drops or 'none'}")
+    for key in ("detector_ms", "frame_to_tracks_ms", "receive_to_publish_ms"):
+        print(f"  node {key:22s} median {last.get(key + '_median', '?')} ms  p99 {last.get(key + '_p99', '?')} ms "
+              f"(last {300} frames)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=300, help="in-process frames")
+    ap.add_argument("--duration", type=float, default=20.0, help="cross-process seconds")
+    ap.add_argument("--rate", type=float, default=15.0)
+    ap.add_argument("--skip-ros", action="store_true")
+    args = ap.parse_args()
+    if not os.environ.get("DEEPSPATIAL_MODEL"):
+        raise SystemExit("set DEEPSPATIAL_MODEL to the detector model (make sets it from ../shared/models)")
+    print(f"{os.cpu_count()} CPUs, {_load()}")
+    in_process(args.frames)
+    print(_load())
+    if not args.skip_ros:
+        cross_process(args.duration, args.rate)
+        print(_load())
+
+
+if __name__ == "__main__":
+    main()
