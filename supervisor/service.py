@@ -80,6 +80,7 @@ class SupervisorService:
         self._tracks: tuple[Track, ...] = ()
         self._forecasts: dict[int, Forecast] = {}
         self._egomotion = {"lvs_mps": 0.0, "avs_radps": 0.0}
+        self._robot: Optional[dict] = None  # the latest odometry pose, for the dashboard
         self._timings_ms: dict[str, float] = {}
         self._dropped_frames = 0
         self._decision_counts = {a.value: 0 for a in Action}
@@ -141,6 +142,7 @@ class SupervisorService:
             self._inputs["odom"].seen(odom.stamp_s)
             self._recorder.add_odom(*values)
             self._egomotion = {"lvs_mps": float(odom.v_mps), "avs_radps": float(odom.w_radps)}
+            self._robot = dict(zip(("stamp_s", "x", "y", "yaw", "v_mps", "w_radps"), map(float, values)))
 
     def on_command(self, cmd: Command, stamp_s: float) -> Command:
         """Gate one input command now, with the current decision (and fresh watchdog ages)."""
@@ -186,6 +188,8 @@ class SupervisorService:
             return {
                 "state": self._machine.state.value,
                 "state_since_s": self._machine.state_since_s,
+                "time_in_state_s": max(0.0, now - self._machine.state_since_s),
+                "robot": dict(self._robot) if self._robot else None,
                 "latched": self._machine.latched,
                 "policy": self._policy.name,
                 "decision": self._machine.decision.as_dict(),

@@ -236,3 +236,12 @@ def test_concurrent_inputs_are_safe(rig):
     rig.run(1.0, lambda t: [track(1, pos=(3.0 - (t - start), 0.0), vel=(-1.0, 0.0), stamp=t)])
     th.join(30)
     assert not th.is_alive() and errors == []
+
+
+def test_status_carries_the_latest_robot_pose_and_time_in_state(rig):
+    assert rig.svc.status()["robot"] is None
+    rig.svc.on_odom(OdomSample(rig.clock.t, 1.5, -0.5, 0.25, 0.4, 0.1))
+    rig.clock.t += 2.0
+    st = rig.svc.status()
+    assert st["robot"] == {"stamp_s": 1000.0, "x": 1.5, "y": -0.5, "yaw": 0.25, "v_mps": 0.4, "w_radps": 0.1}
+    assert st["time_in_state_s"] == pytest.approx(rig.clock.t - st["state_since_s"])
