@@ -82,30 +82,57 @@ def _bilinear_taps(h: int, w: int, out_h: int, out_w: int):
     return y0, y1, wy, x0, x1, wx
 
 
-def resize_bilinear_chw(src: np.ndarray, out: np.ndarray) -> None:
-    """Bilinear resize of a planar C x H x W image into the float32 view ``out`` (C x out_h x out_w)."""
-    _, h, w = src.shape
-    y0, y1, wy, x0, x1, wx = _bilinear_taps(h, w, out.shape[1], out.shape[2])
-    rows = src[:, y0].astype(np.float32)
-    bottom = src[:, y1].astype(np.float32)
+class _Workspace:
+    """Per-geometry scratch buffers, so a frame allocates nothing: fresh multi-MB arrays every frame
+    cost page faults that tripled the letterbox time here."""
+
+    def __init__(self) -> None:
+        self._buffers: dict = {}
+
+    def get(self, name: str, shape: tuple, dtype) -> np.ndarray:
+        key = (name, shape, np.dtype(dtype))
+        buf = self._buffers.get(key)
+        if buf is None:
+            if len(self._buffers) > 32:  # the image size changed many times: start over
+                self._buffers.clear()
+            buf = self._buffers[key] = np.empty(shape, dtype)
+        return buf
+
+
+def resize_bilinear_chw(src: np.ndarray, out: np.ndarray, work: Optional[_Workspace] = None) -> None:
+    """Bilinear resize of a planar C x H x W uint8 image into the float32 view ``out`` (C x out_h x out_w)."""
+    work = work or _Workspace()
+    c, h, w = src.shape
+    oh, ow = out.shape[1], out.shape[2]
+    y0, y1, wy, x0, x1, wx = _bilinear_taps(h, w, oh, ow)
+    gathered = work.get("gathered", (c, oh, w), src.dtype)
+    rows = work.get("rows", (c, oh, w), np.float32)
+    bottom = work.get("bottom", (c, oh, w), np.float32)
+    np.take(src, y0, axis=1, out=gathered)
+    np.copyto(rows, gathered)
+    np.take(src, y1, axis=1, out=gathered)
+    np.copyto(bottom, gathered)
     bottom -= rows
     bottom *= wy
     rows += bottom  # rows = top + (bottom - top) * wy
-    left = rows[:, :, x0]
-    right = rows[:, :, x1]
+    left = work.get("left", (c, oh, ow), np.float32)
+    right = work.get("right", (c, oh, ow), np.float32)
+    np.take(rows, x0, axis=2, out=left)
+    np.take(rows, x1, axis=2, out=right)
     right -= left
     right *= wx
     np.add(left, right, out=out)  # out = left + (right - left) * wx
 
 
 def letterbox_into(image: np.ndarray, blob: np.ndarray, pre: Preprocess, *,
-                   flip_channels: bool = False) -> "Letterbox":
+                   flip_channels: bool = False, work: Optional[_Workspace] = None) -> "Letterbox":
     """Scale ``image`` (HxWx3 uint8) to fit the network input ``blob`` (1x3xHxW float32, written in place)
     keeping its aspect; pad the rest with ``pre.pad_value``; multiply by ``pre.scale``.
 
     YOLOX pads bottom/right (image in the top-left corner, size int(w*r) as its reference code does);
     ultralytics centres the image (size round(w*r), padding split as its LetterBox does).
     """
+    work = work or _Workspace()
     in_h, in_w = blob.shape[2], blob.shape[3]
     h, w = image.shape[:2]
     r = min(in_h / h, in_w / w)
@@ -115,11 +142,12 @@ def letterbox_into(image: np.ndarray, blob: np.ndarray, pre: Preprocess, *,
     else:
         new_w, new_h = max(1, min(in_w, int(w * r))), max(1, min(in_h, int(h * r)))
         pad_x = pad_y = 0
-    src = image.transpose(2, 0, 1)
-    src = np.ascontiguousarray(src[::-1] if flip_channels else src)
+    planar = image.transpose(2, 0, 1)
+    src = work.get("planar", planar.shape, image.dtype)
+    np.copyto(src, planar[::-1] if flip_channels else planar)
     blob.fill(pre.pad_value)
     view = blob[0, :, pad_y:pad_y + new_h, pad_x:pad_x + new_w]
-    resize_bilinear_chw(src, view)
+    resize_bilinear_chw(src, view, work)
     if pre.scale != 1.0:
         blob *= np.float32(pre.scale)
     return Letterbox(r, float(pad_x), float(pad_y), w, h)
@@ -270,6 +298,7 @@ class Detector:
         self.layout = self.decoder.name
         self._class_mask = self._make_class_mask(classes)
         self._blob = np.empty((1, 3, *self.input_hw), dtype=np.float32)  # reused: one detect at a time
+        self._work = _Workspace()
 
     # -- load-time checks -------------------------------------------------------------------------
     def _open_session(self, threads: int):
@@ -349,7 +378,7 @@ class Detector:
         if image.shape[0] < 1 or image.shape[1] < 1:
             raise ValueError(f"detect: empty image {image.shape}")
         lb = letterbox_into(image, self._blob, self.decoder.preprocess,
-                            flip_channels=self.decoder.preprocess.bgr != bgr)
+                            flip_channels=self.decoder.preprocess.bgr != bgr, work=self._work)
         blob = self._blob if self._input_dtype == np.float32 else self._blob.astype(self._input_dtype)
         out = self._run(blob)
         return self.postprocess(out, lb)

@@ -85,25 +85,45 @@ class RgbdFrame:
     truth: tuple[RenderedObject, ...]
 
 
-def _bilinear(img: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """Sample ``img`` (HxWxC) at the grid ys x xs (continuous pixel-centre coordinates, clamped)."""
-    h, w = img.shape[:2]
+class _Scratch:
+    """Reusable buffers handed out as contiguous arrays of any shape. Fresh multi-MB arrays every frame
+    cost page faults (the allocator hands big blocks back to the OS) that doubled the render time."""
+
+    def __init__(self) -> None:
+        self._buffers: dict[str, np.ndarray] = {}
+
+    def __call__(self, name: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
+        n = int(np.prod(shape))
+        dt = np.dtype(dtype)
+        buf = self._buffers.get(name)
+        if buf is None or buf.dtype != dt or buf.size < n:
+            buf = self._buffers[name] = np.empty(max(n, 1), dt)
+        return buf[:n].reshape(shape)
+
+
+def _bilinear(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, scratch: _Scratch, tag: str) -> np.ndarray:
+    """Sample ``img`` (HxWxC) at the grid ys x xs (continuous pixel-centre coordinates, clamped).
+
+    The result lives in ``scratch`` under ``tag``: valid until the next call with the same tag."""
+    h, w, c = img.shape
     ys = np.clip(ys, 0.0, h - 1.0)
     xs = np.clip(xs, 0.0, w - 1.0)
     y0, x0 = ys.astype(np.intp), xs.astype(np.intp)
     y1, x1 = np.minimum(y0 + 1, h - 1), np.minimum(x0 + 1, w - 1)
     wy = (ys - y0).astype(np.float32)[:, None, None]
     wx = (xs - x0).astype(np.float32)[None, :, None]
-    top = np.take(img, y0, axis=0)
-    rows = np.take(img, y1, axis=0)
+    oh, ow = ys.size, xs.size
+    top = np.take(img, y0, axis=0, out=scratch(tag + "top", (oh, w, c)), mode="clip")
+    rows = np.take(img, y1, axis=0, out=scratch(tag + "rows", (oh, w, c)), mode="clip")
     rows -= top
     rows *= wy
     rows += top  # top + (bottom - top) * wy
-    c = img.shape[2]
-    flat = rows.reshape(rows.shape[0], -1)  # gathering flat columns is ~2.5x faster than (h, w, c) takes
+    flat = rows.reshape(oh, w * c)  # gathering flat columns is ~2x faster than (h, w, c) takes
     lanes = np.arange(c)
-    left = flat[:, (x0[:, None] * c + lanes).ravel()].reshape(rows.shape[0], xs.size, c)
-    out = flat[:, (x1[:, None] * c + lanes).ravel()].reshape(rows.shape[0], xs.size, c)
+    left = np.take(flat, (x0[:, None] * c + lanes).ravel(), axis=1, out=scratch(tag + "left", (oh, ow * c)),
+                   mode="clip").reshape(oh, ow, c)
+    out = np.take(flat, (x1[:, None] * c + lanes).ravel(), axis=1, out=scratch(tag + "out", (oh, ow * c)),
+                  mode="clip").reshape(oh, ow, c)
     out -= left
     out *= wx
     out += left
@@ -139,6 +159,7 @@ class SyntheticCamera:
         self.min_depth_m, self.max_depth_m = float(min_depth_m), float(max_depth_m)
         self.color_noise = float(color_noise)
         self._rng = np.random.default_rng(seed)
+        self._scratch = _Scratch()
         n = self.width * self.height
         bank_rng = np.random.default_rng(seed + 7919)
         self._gauss = bank_rng.standard_normal(2 * n, dtype=np.float32)
@@ -151,8 +172,9 @@ class SyntheticCamera:
         for _ in range(BACKGROUND_VARIANTS):
             noisy = self._bg_color + self.color_noise * self._bank(self._gauss)[:, :, None]
             self._bg_rgb.append(np.clip(noisy + 0.5, 0.0, 255.0).astype(np.uint8))
-            self._bg_mm.append(self._depth_faults(self._bg_depth, no_holes, self._bank(self._gauss),
-                                                  self._bank(self._uniform)))
+            mm = np.empty(self._bg_depth.shape, np.uint16)
+            self._depth_faults(self._bg_depth, no_holes, self._bank(self._gauss), self._bank(self._uniform), mm)
+            self._bg_mm.append(mm)
 
     # -- the static background ------------------------------------------------------------------------
     def _background(self, camera_height_m: Optional[float], rng) -> tuple[np.ndarray, np.ndarray]:
@@ -213,8 +235,11 @@ class SyntheticCamera:
             placed.append((p, sprite, height))
         variant = int(self._rng.integers(0, BACKGROUND_VARIANTS))
         rgb = self._bg_rgb[variant].copy()
-        z = self._bg_depth.copy()
-        ids = np.full((self.height, self.width), -1, np.int16)
+        sc = self._scratch
+        z = sc("z", self._bg_depth.shape)
+        np.copyto(z, self._bg_depth)
+        ids = sc("ids", z.shape, np.int16)
+        ids.fill(-1)
         rects = [None] * len(placed)
         color_noise = self._bank(self._gauss)
         for i in sorted(range(len(placed)), key=lambda j: -placed[j][0][2]):  # far to near: painter's order
@@ -229,22 +254,26 @@ class SyntheticCamera:
             s = scale * (2 ** level)  # frame px per level px
             ys = (np.arange(v0, v1, dtype=np.float64) - v_top) / s - 0.5
             xs = (np.arange(u0, u1, dtype=np.float64) - u_left) / s - 0.5
-            a = _bilinear(alpha_l, ys, xs)
-            in_front = z[v0:v1, u0:u1] > p[2]  # z-test against the background (a wall, the floor)
+            hw = (v1 - v0, u1 - u0)
+            a = _bilinear(alpha_l, ys, xs, sc, "a_")
+            premult = _bilinear(colour_l, ys, xs, sc, "c_")
+            in_front = np.greater(z[v0:v1, u0:u1], p[2], out=sc("front", hw, bool))  # z-test vs the background
             if not in_front.all():
                 a *= in_front[:, :, None]
-            # colour = premultiplied sprite + (1 - a) * what is behind + a * sensor noise
-            out = rgb[v0:v1, u0:u1] * (1.0 - a)
-            premult = _bilinear(colour_l, ys, xs)
-            if not in_front.all():
                 premult *= in_front[:, :, None]
+            # colour = premultiplied sprite + (1 - a) * what is behind + a * sensor noise
+            out = sc("mix", (*hw, 3))
+            np.copyto(out, rgb[v0:v1, u0:u1])  # uint8 -> float32 first: a mixed-type multiply is 3x slower
+            out *= np.subtract(1.0, a, out=sc("inv", a.shape))
             out += premult
             if self.color_noise > 0:
-                out += a * (self.color_noise * color_noise[v0:v1, u0:u1, None])
+                noise = np.multiply(a, color_noise[v0:v1, u0:u1, None], out=sc("noise", a.shape))
+                noise *= self.color_noise
+                out += noise
             out += 0.5
             np.clip(out, 0.0, 255.0, out=out)
             rgb[v0:v1, u0:u1] = out  # truncation after +0.5: rounding
-            mask = a[:, :, 0] > 0.5
+            mask = np.greater(a[:, :, 0], 0.5, out=sc("mask", hw, bool))
             np.copyto(z[v0:v1, u0:u1], np.float32(p[2]), where=mask)
             np.copyto(ids[v0:v1, u0:u1], np.int16(i), where=mask)
             rects[i] = (u0, u1, v0, v1)
@@ -253,14 +282,15 @@ class SyntheticCamera:
         if dirty is not None:
             u0, u1, v0, v1 = dirty
             window = (slice(v0, v1), slice(u0, u1))
-            depth_mm[window] = self._depth_faults(z[window], holes[window], self._bank(self._gauss)[window],
-                                                  self._bank(self._uniform)[window])
+            self._depth_faults(z[window], holes[window], self._bank(self._gauss)[window],
+                               self._bank(self._uniform)[window], depth_mm[window])
         return RgbdFrame(rgb, depth_mm, self.intrinsics, float(stamp_s), tuple(truth))
 
     def _truth_and_shadows(self, placed, rects, ids, z):
         """Visible boxes from the id buffer; the occlusion band left of each object (depth holes); the
         window (u0, u1, v0, v1) that holds every object, its band and a 1 px margin (None = no object)."""
-        holes = np.zeros(z.shape, bool)
+        holes = self._scratch("holes", z.shape, bool)
+        holes.fill(False)
         truth = []
         dirty = None
         fb = self.intrinsics.fx * self.baseline_m
@@ -292,21 +322,41 @@ class SyntheticCamera:
             truth.append(RenderedObject(sprite.class_name, p, box, n))
         return truth, holes, dirty
 
-    def _depth_faults(self, z: np.ndarray, holes: np.ndarray, gauss: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Noise, dropout, edge holes and range limits; metres float32 -> uint16 millimetres.
+    def _depth_faults(self, z: np.ndarray, holes: np.ndarray, gauss: np.ndarray, u: np.ndarray,
+                      out: np.ndarray) -> None:
+        """Noise, dropout, edge holes and range limits: metres float32 -> uint16 millimetres into ``out``.
 
         ``gauss`` (N(0, 1)) and ``u`` (uniform uint16) are random fields of z's shape."""
-        edge = np.zeros(z.shape, bool)
-        jump_x = np.abs(z[:, 1:] - z[:, :-1]) > 0.05 * np.minimum(z[:, 1:], z[:, :-1])
-        jump_y = np.abs(z[1:] - z[:-1]) > 0.05 * np.minimum(z[1:], z[:-1])
-        edge[:, 1:] |= jump_x
-        edge[:, :-1] |= jump_x
-        edge[1:] |= jump_y
-        edge[:-1] |= jump_y
-        drop = holes | (u < int(self.dropout_fraction * 65536)) | (edge & (u > 65535 - int(self.edge_dropout * 65536)))
-        sigma = self.noise_coeff_per_m * z * z
-        noisy = z + sigma * gauss
-        drop |= (noisy < self.min_depth_m) | (noisy > self.max_depth_m)
-        mm = np.rint(noisy * 1000.0)
-        mm[drop] = 0
-        return mm.astype(np.uint16)
+        sc = self._scratch
+        shape = z.shape
+        edge = sc("edge", shape, bool)
+        edge.fill(False)
+        for axis in (0, 1):
+            a = z[1:] if axis == 0 else z[:, 1:]
+            b = z[:-1] if axis == 0 else z[:, :-1]
+            d = np.abs(np.subtract(a, b, out=sc("dz", a.shape)), out=sc("dz", a.shape))
+            m = np.minimum(a, b, out=sc("mz", a.shape))
+            m *= 0.05
+            jump = np.greater(d, m, out=sc("jump", a.shape, bool))  # |dz| > 5 % of the nearer side
+            if axis == 0:
+                edge[1:] |= jump
+                edge[:-1] |= jump
+            else:
+                edge[:, 1:] |= jump
+                edge[:, :-1] |= jump
+        drop = np.less(u, int(self.dropout_fraction * 65536), out=sc("drop", shape, bool))
+        drop |= holes
+        flag = np.greater(u, 65535 - int(self.edge_dropout * 65536), out=sc("flag", shape, bool))
+        flag &= edge
+        drop |= flag
+        # z_noisy = z + (k z^2) n
+        noisy = np.multiply(z, z, out=sc("noisy", shape))
+        noisy *= self.noise_coeff_per_m
+        noisy *= gauss
+        noisy += z
+        drop |= np.less(noisy, self.min_depth_m, out=flag)
+        drop |= np.greater(noisy, self.max_depth_m, out=flag)
+        noisy *= 1000.0
+        np.rint(noisy, out=noisy)
+        np.copyto(noisy, 0.0, where=drop)
+        np.copyto(out, noisy, casting="unsafe")
