@@ -38,8 +38,9 @@ class Decoder(Protocol):
     def num_classes(self, shape: tuple[int, ...]) -> int:
         """Classes in an output of ``shape``; ValueError when this layout cannot have that shape."""
 
-    def decode(self, output: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Candidate boxes and their per-class scores (objectness already folded in)."""
+    def decode(self, output: np.ndarray, min_score: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes and per-class scores (objectness folded in) of the rows whose best score reaches
+        ``min_score``; the rest are dropped before any per-row work (most of a frame's 3549-8400 rows)."""
 
 
 def grid_cells(input_hw: tuple[int, int], strides: tuple[int, ...] = STRIDES) -> int:
@@ -84,10 +85,13 @@ class YoloxDecoder:
                              f"got {list(shape)}")
         return shape[2] - 5
 
-    def decode(self, output: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def decode(self, output: np.ndarray, min_score: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         p = output[0]
-        xy = (p[:, 0:2] + self._grid) * self._stride
-        wh = np.exp(np.minimum(p[:, 2:4], 20.0)) * self._stride
+        rows = np.flatnonzero(p[:, 5:].max(axis=1) * p[:, 4] >= min_score)
+        p = p[rows]
+        stride = self._stride[rows]
+        xy = (p[:, 0:2] + self._grid[rows]) * stride
+        wh = np.exp(np.minimum(p[:, 2:4], 20.0)) * stride
         boxes = _corners(np.concatenate([xy, wh], axis=1))
         return boxes, p[:, 4:5] * p[:, 5:]
 
@@ -107,8 +111,9 @@ class Yolov5Decoder:
             raise ValueError(f"yolov5 output must be [1, N, 5+C], got {list(shape)}")
         return shape[2] - 5
 
-    def decode(self, output: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def decode(self, output: np.ndarray, min_score: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         p = output[0]
+        p = p[np.flatnonzero(p[:, 5:].max(axis=1) * p[:, 4] >= min_score)]
         return _corners(p[:, 0:4]), p[:, 4:5] * p[:, 5:]
 
 
@@ -127,8 +132,9 @@ class Yolov8Decoder:
             raise ValueError(f"yolov8 output must be [1, 4+C, N], got {list(shape)}")
         return shape[1] - 4
 
-    def decode(self, output: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = output[0].T
+    def decode(self, output: np.ndarray, min_score: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        p = output[0]
+        p = p[:, np.flatnonzero(p[4:].max(axis=0) >= min_score)].T
         return _corners(p[:, 0:4]), p[:, 4:]
 
 
