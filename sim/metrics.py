@@ -15,7 +15,9 @@ Definitions (all from the truth, never from what the supervisor believed):
 * reaction time: from the first step of a collision course with the robot's TRUE twist while it
   moves ("a collision becomes inevitable at the true velocities") to the first zero output within
   that episode; an episode that ends with no zero output is a missed reaction. The slow-down reaction
-  time is the same up to the first output below the request.
+  time is the same up to the first output below the request; the seen reaction time starts the episode
+  when the course holds for an actor inside the camera's view and range (a hazard that starts 7 m
+  away, beyond the 6 m camera, cannot be reacted to before it comes into range).
 * time to finish: when the navigator reached the end of the route (None if it never did).
 """
 from __future__ import annotations
@@ -65,6 +67,7 @@ class Metrics:
     reaction_times_s: tuple[float, ...]
     missed_reactions: int
     slowdown_reaction_times_s: tuple[float, ...]
+    seen_reaction_times_s: tuple[float, ...]
     time_to_finish_s: Optional[float]
     overspeed_steps: int
 
@@ -76,6 +79,7 @@ class Metrics:
         d = dict(vars(self))
         d["reaction_times_s"] = list(self.reaction_times_s)
         d["slowdown_reaction_times_s"] = list(self.slowdown_reaction_times_s)
+        d["seen_reaction_times_s"] = list(self.seen_reaction_times_s)
         d["median_reaction_s"] = self.median_reaction_s
         return d
 
@@ -129,13 +133,13 @@ def _robot_course(x, y, yaw, v, w, tau: np.ndarray) -> tuple[np.ndarray, np.ndar
     return xs, ys
 
 
-def collision_course(log: RunLog, horizon_s: float = 5.0, twist: str = "true", step_s: float = 0.1) -> np.ndarray:
-    """(N,) bool: at each step, would robot and some actor touch within ``horizon_s`` if the robot kept
-    its ``twist`` ("true": its real v, w; "requested": the navigator's) and every actor its true velocity?"""
+def course_per_actor(log: RunLog, horizon_s: float = 5.0, twist: str = "true", step_s: float = 0.1) -> np.ndarray:
+    """(N, M) bool: at each step, would the robot and actor m touch within ``horizon_s`` if the robot kept
+    its ``twist`` ("true": its real v, w; "requested": the navigator's) and the actor its true velocity?"""
     if twist not in ("true", "requested"):
         raise ValueError(f"twist must be 'true' or 'requested', got {twist!r}")
     if log.steps == 0 or not log.actor_names:
-        return np.zeros(log.steps, dtype=bool)
+        return np.zeros((log.steps, len(log.actor_names)), dtype=bool)
     tau = np.arange(0.0, horizon_s + 1e-9, step_s)
     v, w = (log.robot[:, 3], log.robot[:, 4]) if twist == "true" else (log.requested[:, 0], log.requested[:, 1])
     rx, ry = _robot_course(log.robot[:, 0], log.robot[:, 1], log.robot[:, 2], v, w, tau)   # (N, T)
@@ -143,7 +147,12 @@ def collision_course(log: RunLog, horizon_s: float = 5.0, twist: str = "true", s
     ay = log.actor_pos[:, :, 1, None] + log.actor_vel[:, :, 1, None] * tau
     d = np.hypot(ax - rx[:, None, :], ay - ry[:, None, :])
     reach = log.robot_radius_m + log.actor_radii_m[None, :, None]
-    return np.any(np.nan_to_num(d, nan=np.inf) < reach, axis=(1, 2))
+    return np.any(np.nan_to_num(d, nan=np.inf) < reach, axis=2)
+
+
+def collision_course(log: RunLog, horizon_s: float = 5.0, twist: str = "true", step_s: float = 0.1) -> np.ndarray:
+    """(N,) bool: a collision course with any actor at each step (see ``course_per_actor``)."""
+    return course_per_actor(log, horizon_s, twist, step_s).any(axis=1)
 
 
 def stops(log: RunLog, horizon_s: float = 5.0) -> list[Stop]:
@@ -158,16 +167,26 @@ def stops(log: RunLog, horizon_s: float = 5.0) -> list[Stop]:
     return [Stop(float(log.t_s[i]), _end_t(log, j), bool(threat[i:j].any())) for i, j in _runs(mask)]
 
 
-def reaction_times(log: RunLog, horizon_s: float = 5.0, moving_mps: float = MOVING_MPS,
-                   to: str = "zero") -> tuple[list[float], int]:
+def reaction_times(log: RunLog, horizon_s: float = 5.0, moving_mps: float = MOVING_MPS, to: str = "zero",
+                   onset: str = "course") -> tuple[list[float], int]:
     """(reaction times of the collision-course episodes that got a response, number that did not).
 
     ``to="zero"`` (SPEC 9.3): the response is the first zero output. ``to="restrict"``: the first
     output below the request (a slow-down counts), for policies that slow before they stop.
+    ``onset="course"`` (SPEC 9.3): an episode starts when the collision course does, wherever the actor
+    is; ``onset="in_view"``: when the course holds for an actor inside the camera's view and range
+    (``log.actor_in_view``), i.e. when the hazard first became observable.
     """
     if to not in ("zero", "restrict"):
         raise ValueError(f"to must be 'zero' or 'restrict', got {to!r}")
-    threat = collision_course(log, horizon_s, twist="true")
+    if onset not in ("course", "in_view"):
+        raise ValueError(f"onset must be 'course' or 'in_view', got {onset!r}")
+    per_actor = course_per_actor(log, horizon_s, twist="true")
+    if onset == "in_view":
+        if log.actor_in_view is None:
+            raise ValueError("onset='in_view' needs a log with actor_in_view")
+        per_actor = per_actor & log.actor_in_view
+    threat = per_actor.any(axis=1)
     zero = (np.abs(log.gated[:, 0]) <= ZERO_EPS) & (np.abs(log.gated[:, 1]) <= ZERO_EPS)
     respond = zero if to == "zero" else zero | (np.abs(log.gated[:, 0]) < np.abs(log.requested[:, 0]) - 1e-3)
     times, missed = [], 0
@@ -195,9 +214,10 @@ def summarize(log: RunLog, horizon_s: float = 5.0) -> Metrics:
     st = stops(log, horizon_s)
     rt, missed = reaction_times(log, horizon_s)
     slow, _ = reaction_times(log, horizon_s, to="restrict")
+    seen = reaction_times(log, horizon_s, onset="in_view")[0] if log.actor_in_view is not None else []
     return Metrics(
         scenario=log.scenario, seed=log.seed, collisions=len(cols), min_clearance_m=clearance,
         min_centre_distance_m=centre, stop_count=len(st), stopped_time_s=float(sum(s.duration_s for s in st)),
         unnecessary_stops=sum(not s.necessary for s in st), reaction_times_s=tuple(rt), missed_reactions=missed,
-        slowdown_reaction_times_s=tuple(slow), time_to_finish_s=log.finished_t_s,
+        slowdown_reaction_times_s=tuple(slow), seen_reaction_times_s=tuple(seen), time_to_finish_s=log.finished_t_s,
         overspeed_steps=overspeed_steps(log))

@@ -34,6 +34,7 @@ class RunLog:
     frame_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # delivery time of each camera frame
     frame_tokens: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # tokens per frame
     finished_t_s: Optional[float] = None
+    actor_in_view: Optional[np.ndarray] = None  # (N, M) bool: centre inside the camera's view and range
 
     def __post_init__(self) -> None:
         n, m = len(self.t_s), len(self.actor_names)
@@ -43,6 +44,8 @@ class RunLog:
             got = np.shape(getattr(self, name))
             if got != shape:
                 raise ValueError(f"RunLog.{name}: expected shape {shape}, got {got}")
+        if self.actor_in_view is not None and np.shape(self.actor_in_view) != (n, m):
+            raise ValueError(f"RunLog.actor_in_view: expected shape {(n, m)}, got {np.shape(self.actor_in_view)}")
         if len(self.state) != n or len(self.actor_classes) != m:
             raise ValueError("RunLog: state needs one entry per step, actor_classes one per actor")
 
@@ -53,6 +56,9 @@ class RunLog:
     def to_dict(self) -> dict:
         out = {}
         for k, v in vars(self).items():
+            if isinstance(v, np.ndarray) and v.dtype == bool:
+                out[k] = v.tolist()
+                continue
             out[k] = np.where(np.isnan(v), None, v).tolist() if isinstance(v, np.ndarray) and v.dtype.kind == "f" \
                 else (v.tolist() if isinstance(v, np.ndarray) else v)
         return out
@@ -66,6 +72,8 @@ class RunLog:
         for k, shape in shapes.items():
             kw[k] = np.array(d[k], dtype=float).reshape(shape)
         kw["frame_tokens"] = np.array(d["frame_tokens"], dtype=int)
+        if d.get("actor_in_view") is not None:
+            kw["actor_in_view"] = np.array(d["actor_in_view"], dtype=bool).reshape(n, m)
         return cls(**kw)
 
     def save(self, path: str | Path) -> None:

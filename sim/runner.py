@@ -87,7 +87,7 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
     in_flight: deque[tuple[float, TokenFrame]] = deque()
     names = [a.name for a in world.actors]
     rec_t, rec_robot, rec_req, rec_gated, rec_state, rec_odom = [], [], [], [], [], []
-    rec_pos, rec_vel, frame_t, frame_n = [], [], [], []
+    rec_pos, rec_vel, rec_view, frame_t, frame_n = [], [], [], [], []
     n_steps = int(round(duration / config.dt_s))
     for k in range(n_steps + 1):
         t = round(k * config.dt_s, 9)
@@ -115,6 +115,7 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
         by_name = {a.name: a for a in actors}
         rec_pos.append([by_name[n].position if n in by_name else (math.nan, math.nan) for n in names])
         rec_vel.append([by_name[n].velocity if n in by_name else (math.nan, math.nan) for n in names])
+        rec_view.append([n in by_name and config.mount.in_view(truth, by_name[n]) for n in names])
         if nav.finished:
             break
         world.step(gated, config.dt_s)
@@ -127,4 +128,5 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
         actor_pos=np.array(rec_pos, dtype=float).reshape(len(rec_t), m, 2),
         actor_vel=np.array(rec_vel, dtype=float).reshape(len(rec_t), m, 2),
         odom=np.array(rec_odom), frame_t_s=np.array(frame_t), frame_tokens=np.array(frame_n, dtype=int),
-        finished_t_s=rec_t[-1] if nav.finished else None)
+        finished_t_s=rec_t[-1] if nav.finished else None,
+        actor_in_view=np.array(rec_view, dtype=bool).reshape(len(rec_t), m))

@@ -94,6 +94,18 @@ class CameraMount:
         """(R, t) with p_base = R @ p_optical + t."""
         return _rpy(*self.rpy_rad) @ _LINK_FROM_OPTICAL, np.asarray(self.translation_m, dtype=float)
 
+    def in_view(self, truth: RobotTruth, a: ActorState) -> bool:
+        """Whether the centre of ``a`` (at half its height) is inside the field of view and the depth range:
+        pure geometry, no detection luck (metrics use it for when a hazard became observable)."""
+        R, t = self.base_from_optical
+        c, s = math.cos(truth.yaw), math.sin(truth.yaw)
+        dx, dy = a.position[0] - truth.x, a.position[1] - truth.y
+        x, y, z = R.T @ (np.array([c * dx + s * dy, -s * dx + c * dy, a.height_m / 2.0]) - t)
+        if not self.min_range_m <= z <= self.max_range_m:
+            return False
+        return (abs(math.atan2(x, z)) <= math.radians(self.hfov_deg) / 2.0
+                and abs(math.atan2(y, z)) <= math.radians(self.vfov_deg) / 2.0)
+
 
 @dataclass(frozen=True)
 class SensorNoise:

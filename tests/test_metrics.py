@@ -116,6 +116,13 @@ def test_reaction_time_from_collision_course_to_first_zero():
     assert times == [pytest.approx(0.7)] and missed == 0
     times, missed = metrics.reaction_times(make_log(x, 0.5, 0.5, [static_actor("p", (2.5, 0.0), n)]))
     assert times == [] and missed == 1
+    # Seen onset: the same course, but the actor only comes into view at step 10.
+    log.actor_in_view = np.arange(n)[:, None] >= 10
+    assert metrics.reaction_times(log, onset="in_view") == ([0.0], 0)
+    log.actor_in_view = np.arange(n)[:, None] >= 3
+    assert metrics.reaction_times(log, onset="in_view") == ([pytest.approx(0.4)], 0)
+    with pytest.raises(ValueError):
+        metrics.reaction_times(make_log(x, 0.5, gated), onset="in_view")  # no visibility in the log
     # A slow-down (half the request) from 0.3 s is a slow-down reaction, not a stop.
     slowed = make_log(x, 0.5, np.where(np.arange(n) >= 3, 0.25, 0.5), [static_actor("p", (2.5, 0.0), n)])
     assert metrics.reaction_times(slowed, to="restrict") == ([pytest.approx(0.3)], 0)
@@ -142,10 +149,14 @@ def test_summary_and_json_round_trip(tmp_path):
     m = metrics.summarize(log)
     assert m.stop_count == 1 and m.unnecessary_stops == 0 and m.median_reaction_s == pytest.approx(0.2)
     assert m.as_dict()["median_reaction_s"] == pytest.approx(0.2)
+    log.actor_in_view = np.ones((n, 1), dtype=bool)
+    m = metrics.summarize(log)
+    assert m.seen_reaction_times_s == m.reaction_times_s
     log.save(tmp_path / "run.json")
     back = RunLog.load(tmp_path / "run.json")
     assert metrics.summarize(back) == m
     assert np.isnan(back.actor_pos[0, 0, 0]) and back.actor_pos.shape == log.actor_pos.shape
+    assert back.actor_in_view.dtype == bool and back.actor_in_view.all()
 
 
 def test_run_log_rejects_inconsistent_shapes():

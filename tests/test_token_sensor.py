@@ -44,6 +44,13 @@ def test_outside_the_field_of_view_or_range_is_not_seen(xy):
     assert perfect().observe(ROBOT, ODOM, [person(*xy)], 0.0) == ()
 
 
+@pytest.mark.parametrize("xy, seen", [((3.0, 0.0), True), ((3.0, 2.5), True), ((2.0, 2.5), False), ((6.5, 0.0), False),
+                                      ((-1.0, 0.0), False)])
+def test_in_view_is_the_field_of_view_and_range_geometry(xy, seen):
+    assert CameraMount().in_view(ROBOT, person(*xy)) is seen
+    assert bool(perfect().observe(ROBOT, ODOM, [person(*xy)], 0.0)) is seen
+
+
 def test_the_mount_and_the_robot_pose_move_the_view():
     turned = RobotTruth(0.0, 1.0, 1.0, math.pi / 2)
     (tok,) = perfect().observe(turned, OdomSample(0.0, 1.0, 1.0, math.pi / 2), [person(1.0, 4.0)], 0.0)
