@@ -9,6 +9,7 @@
 
 The machine is shared: the load average is printed before and after. Targets (issue 3): frame ->
 tracks median <= 25 ms with YOLOX-Nano; the node keeps up with a 15 Hz camera without dropping frames.
+The node itself runs with the configured ``detector.intra_op_threads`` (default 2).
 Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/perception_node_rate.py [--frames 300] [--duration 20]
 """
 from __future__ import annotations
@@ -40,13 +41,13 @@ def _load() -> str:
     return "load average %.2f %.2f %.2f" % os.getloadavg()
 
 
-def in_process(n_frames: int) -> None:
+def in_process(n_frames: int, threads: int) -> None:
     from perception.types import OdomSample
     from sim.ros_camera_publisher import Walk, render_frames
     from supervisor import config, perception_factory
     from supervisor.model_store import open_detector
 
-    cfg = config.Config()
+    cfg = config.merge(config.Config(), {"detector": {"intra_op_threads": threads}})
     detector = open_detector(cfg.detector)
     fp = perception_factory.build_frame_processor(cfg, detector)
     walk = Walk(person_speed_mps=1.0, start_range_m=6.0, end_range_m=2.5)
@@ -64,7 +65,7 @@ def in_process(n_frames: int) -> None:
         if k >= warmup:
             for name in stages:
                 stages[name].append(frame.timings_ms[name])
-    print(f"in-process, 640x480, {detector!r}")
+    print(f"in-process, 640x480, {detector!r}, intra_op_threads={threads}")
     for name, values in stages.items():
         print(f"  {name:10s} {_q(values)}")
 
@@ -118,6 +119,7 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
         perc.terminate()
         out, _ = perc.communicate(timeout=20)
     ex.shutdown()
+    spin.join(5.0)
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
     if "done" not in events:
@@ -134,7 +136,7 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
     print(f"  node drops by reason: {drops or 'none'}")
     for key in ("detector_ms", "frame_to_tracks_ms", "receive_to_publish_ms"):
         print(f"  node {key:22s} median {last.get(key + '_median', '?')} ms  p99 {last.get(key + '_p99', '?')} ms "
-              f"(last {300} frames)")
+              "(last 300 frames)")
 
 
 def main() -> None:
@@ -142,13 +144,15 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300, help="in-process frames")
     ap.add_argument("--duration", type=float, default=20.0, help="cross-process seconds")
     ap.add_argument("--rate", type=float, default=15.0)
+    ap.add_argument("--threads", default="2,1", help="detector intra-op thread counts to try in-process")
     ap.add_argument("--skip-ros", action="store_true")
     args = ap.parse_args()
     if not os.environ.get("DEEPSPATIAL_MODEL"):
         raise SystemExit("set DEEPSPATIAL_MODEL to the detector model (make sets it from ../shared/models)")
     print(f"{os.cpu_count()} CPUs, {_load()}")
-    in_process(args.frames)
-    print(_load())
+    for threads in (int(t) for t in args.threads.split(",")):
+        in_process(args.frames, threads)
+        print(_load())
     if not args.skip_ros:
         cross_process(args.duration, args.rate)
         print(_load())
