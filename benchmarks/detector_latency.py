@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from perception.detector import Detector, letterbox_into
+from perception.detector import Detector, _Workspace, letterbox_into
 from sim.camera import SceneObject, SyntheticCamera
 
 
@@ -38,7 +38,9 @@ def main() -> None:
         raise SystemExit("set DEEPSPATIAL_MODEL or pass --model (run `deepspatial model fetch` first)")
     det = Detector(args.model, intra_op_threads=args.threads)
     cam = SyntheticCamera(seed=0)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; {det}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+          f"load average {load:.2f} at start; {det}")
 
     render_ms, frames = [], []
     for i in range(args.frames):
@@ -50,10 +52,10 @@ def main() -> None:
     for f in frames[:10]:
         det.detect(f.color)  # warm-up
     pre_ms, infer_ms, post_ms, detect_ms, found = [], [], [], [], 0
-    blob = np.empty((1, 3, *det.input_hw), np.float32)
+    blob, work = np.empty((1, 3, *det.input_hw), np.float32), _Workspace()
     for f in frames:
         t0 = time.perf_counter()
-        lb = letterbox_into(f.color, blob, det.decoder.preprocess, flip_channels=True)
+        lb = letterbox_into(f.color, blob, det.decoder.preprocess, flip_channels=True, work=work)
         t1 = time.perf_counter()
         out = det._run(blob)
         t2 = time.perf_counter()
