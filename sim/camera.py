@@ -136,7 +136,8 @@ class SyntheticCamera:
     Depth model (metres): z + N(0, (noise_coeff_per_m * z^2)^2), quantised to mm; 0 where the pixel
     drops out (``dropout_fraction``), sits on a depth edge (``edge_dropout``), lies in the left occlusion
     band (``baseline_m``) or falls outside [min_depth_m, max_depth_m]. 0.001 per m is a well-textured
-    scene; a stock D435 (subpixel 0.08, 50 mm baseline) is nearer 0.004.
+    scene; a stock D435 (subpixel 0.08, 50 mm baseline) is nearer 0.004. One ``render`` at a time per
+    instance (scratch buffers are reused); the returned arrays are the caller's.
     """
 
     def __init__(self, width: int = 640, height: int = 480, hfov_deg: float = 55.0, *, seed: int = 0,
