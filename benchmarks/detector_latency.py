@@ -48,6 +48,12 @@ def main() -> None:
         frames.append(cam.render(scene(i, 15.0), stamp_s=i / 15.0))
         render_ms.append((time.perf_counter() - t0) * 1e3)
     print(f"render (sim.camera, 640x480, 3 objects)    {stats(render_ms)}")
+    close_ms = []
+    for i in range(min(args.frames, 100)):
+        t0 = time.perf_counter()
+        cam.render([SceneObject("person", (0.0, 0.0, 1.0))])
+        close_ms.append((time.perf_counter() - t0) * 1e3)
+    print(f"render (a person at 1 m filling the frame) {stats(close_ms)}")
 
     for f in frames[:10]:
         det.detect(f.color)  # warm-up
