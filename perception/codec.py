@@ -12,6 +12,18 @@ from typing import Any
 from perception.types import Box, Forecast, Frame, Prediction, RobotState, Token, Track, TrackState
 
 
+#: Longest list a decoded message may hold (tokens, tracks, forecasts, predictions): the detector keeps
+#: 300 detections, so a longer list is a broken or hostile publisher, refused before any decoding work.
+MAX_ITEMS = 10_000
+
+
+def _finite_number(v) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _plain(value: Any) -> Any:
     if dataclasses.is_dataclass(value):
         return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
@@ -34,9 +46,17 @@ def encode(value: Any) -> Any:
 
 def _num(d: dict, key: str) -> float:
     v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{key}: expected a finite number, got {v!r}")
+    try:  # an int past float range (JSON allows 1e400 as an integer) overflows: not a usable number either
+        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+    except OverflowError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{key}: expected a finite number, got {v!r:.80}")
     return float(v)
+
+
+def _num_or(d: dict, key: str, default: float) -> float:
+    return default if d.get(key) is None else _num(d, key)
 
 
 def _vec(d: dict, key: str, n: int) -> tuple:
@@ -44,6 +64,14 @@ def _vec(d: dict, key: str, n: int) -> tuple:
     if not isinstance(v, (list, tuple)) or len(v) != n:
         raise ValueError(f"{key}: expected {n} numbers, got {v!r}")
     return tuple(_num({key: x}, key) for x in v)
+
+
+def _bounded(v, key: str):
+    if not isinstance(v, (list, tuple)):
+        raise ValueError(f"{key}: expected a list, got {type(v).__name__}")
+    if len(v) > MAX_ITEMS:
+        raise ValueError(f"{key}: {len(v)} items, more than {MAX_ITEMS}")
+    return v
 
 
 def _opt_vec(d: dict, key: str, n: int):
@@ -57,10 +85,10 @@ def decode_token(d: dict) -> Token:
             class_name=str(d["class_name"]), score=_num(d, "score"),
             box=Box(_num(b, "cx"), _num(b, "cy"), _num(b, "w"), _num(b, "h")), stamp_s=_num(d, "stamp_s"),
             position_cam=_opt_vec(d, "position_cam", 3), position=_opt_vec(d, "position", 3),
-            hist_peak=int(d.get("hist_peak", 0)), hist_sum=float(d.get("hist_sum", 0.0)),
+            hist_peak=int(d.get("hist_peak", 0)), hist_sum=_num_or(d, "hist_sum", 0.0),
             valid_points=int(d.get("valid_points", 0)),
         )
-    except (KeyError, TypeError) as err:
+    except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed token: {err!r}") from None
 
 
@@ -71,9 +99,9 @@ def decode_track(d: dict) -> Track:
             state=TrackState(d["state"]), position=_vec(d, "position", 2), velocity=_vec(d, "velocity", 2),
             accel=_vec(d, "accel", 2), covariance=_vec(d, "covariance", 4), hits=int(d["hits"]),
             misses=int(d["misses"]), age_s=_num(d, "age_s"), last_stamp_s=_num(d, "last_stamp_s"),
-            hist_peak=int(d.get("hist_peak", 0)), z_m=float(d.get("z_m", 0.0)),
+            hist_peak=int(d.get("hist_peak", 0)), z_m=_num_or(d, "z_m", 0.0),
         )
-    except (KeyError, TypeError) as err:
+    except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed track: {err!r}") from None
 
 
@@ -85,21 +113,21 @@ def decode_forecast(d: dict) -> Forecast:
                 sigma_m=_num(p, "sigma_m"), robot_position=_vec(p, "robot_position", 2),
                 distance_m=_num(p, "distance_m"), collision=bool(p["collision"]),
             )
-            for p in d["predictions"]
+            for p in _bounded(d["predictions"], "predictions")
         )
         return Forecast(
             track_id=int(d["track_id"]), predictions=preds, cpa_time_s=_num(d, "cpa_time_s"),
             cpa_distance_m=_num(d, "cpa_distance_m"), cpa_collision=bool(d["cpa_collision"]),
             threshold_m=_num(d, "threshold_m"),
         )
-    except (KeyError, TypeError) as err:
+    except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed forecast: {err!r}") from None
 
 
 def decode_robot(d: dict) -> RobotState:
     try:
         return RobotState(*(_num(d, k) for k in ("x", "y", "yaw", "v_mps", "w_radps", "stamp_s")))
-    except (KeyError, TypeError) as err:
+    except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed robot state: {err!r}") from None
 
 
@@ -132,6 +160,8 @@ def decode_frame(d: dict) -> Frame:
         for k, v in lists.items():
             if not isinstance(v, list):
                 raise ValueError(f"malformed frame: {k} must be a list")
+            if len(v) > MAX_ITEMS:
+                raise ValueError(f"malformed frame: {len(v)} {k}, more than {MAX_ITEMS}")
         timings = d.get("timings_ms") or {}
         if not isinstance(timings, dict):
             raise ValueError("malformed frame: timings_ms must be an object")
@@ -139,6 +169,8 @@ def decode_frame(d: dict) -> Frame:
                      tracks=tuple(decode_track(t) for t in lists["tracks"]),
                      forecasts=tuple(decode_forecast(f) for f in lists["forecasts"]),
                      robot=None if d.get("robot") is None else decode_robot(d["robot"]),
-                     timings_ms={str(k): float(v) for k, v in timings.items() if isinstance(v, (int, float))})
-    except (KeyError, TypeError) as err:
+                     timings_ms={str(k): _num(timings, k) for k, v in timings.items()
+                                 if isinstance(v, (int, float)) and not isinstance(v, bool)
+                                 and _finite_number(v)})
+    except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed frame: {err!r}") from None

@@ -390,7 +390,9 @@ class Detector:
             class_scores = np.where(self._class_mask[None, :], class_scores, 0.0)
         class_ids = np.argmax(class_scores, axis=1)
         scores = class_scores[np.arange(class_scores.shape[0]), class_ids]
-        keep = np.flatnonzero(scores >= self.score_threshold)
+        # a broken model's NaN/inf score or box (obj * class overflowing) is no detection at all
+        usable = np.isfinite(scores) & np.isfinite(boxes).all(axis=1)
+        keep = np.flatnonzero(usable & (scores >= self.score_threshold))
         if keep.size > MAX_CANDIDATES:
             keep = keep[np.argsort(-scores[keep], kind="stable")[:MAX_CANDIDATES]]
         boxes, scores, class_ids = boxes[keep].astype(np.float64), scores[keep], class_ids[keep]

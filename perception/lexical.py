@@ -255,6 +255,9 @@ def _token(det: Detection, depth: np.ndarray, k: Intrinsics, stamp_s: float, col
            params: LexicalParams, w: int, h: int) -> Token:
     crop = central_crop(det.box, params.crop_fraction, w, h)
     position_cam, n = position_from_depth(depth, crop, k, params)
+    if position_cam is not None and not all(math.isfinite(c) for c in position_cam):
+        # absurd intrinsics (fx ~ 1e-300) or a cloud of 1e308s: an infinite point must not reach the tracker
+        raise ValueError(f"box {det.box} deprojects to a non-finite point {position_cam}")
     peak, total = 0, 0.0
     if colour is not None:
         peak, total = histogram_peak_and_sum(grey_histogram(colour, box_pixels(det.box, w, h),

@@ -21,6 +21,8 @@ STATE_QOS = QoSProfile(
 DATA_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 _COLOR = {"rgb8": 3, "bgr8": 3}
+#: Plausible focal lengths (pixels): a 0.1 mm pinhole to a long telephoto on a large sensor.
+MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1.0e6
 _DEPTH = {"16UC1": np.dtype("<u2"), "mono16": np.dtype("<u2"), "32FC1": np.dtype("<f4")}
 
 
@@ -90,6 +92,9 @@ def camera_info_to_k(msg) -> tuple[float, float, float, float, int, int]:
     w, h = int(msg.width), int(msg.height)
     if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
         raise MessageError(f"camera info has invalid intrinsics fx={fx} fy={fy} cx={cx} cy={cy}")
+    # a focal length of 1e-300 px is finite but deprojects every pixel to infinity: bound it to real optics
+    if not (MIN_FOCAL_PX <= fx <= MAX_FOCAL_PX and MIN_FOCAL_PX <= fy <= MAX_FOCAL_PX):
+        raise MessageError(f"camera info focal length fx={fx} fy={fy} outside [{MIN_FOCAL_PX:g}, {MAX_FOCAL_PX:g}] px")
     if w <= 0 or h <= 0 or not (0 <= cx <= w and 0 <= cy <= h):
         raise MessageError(f"camera info principal point ({cx}, {cy}) outside a {w}x{h} image")
     return fx, fy, cx, cy, w, h
@@ -103,8 +108,13 @@ def odometry_to_tuple(msg) -> tuple[float, float, float, float, float, float]:
     """nav_msgs/Odometry -> (stamp_s, x, y, yaw, v_mps, w_radps); planar, validated finite."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     tw = msg.twist.twist
-    values = (stamp_to_s(msg.header.stamp), p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w),
-              tw.linear.x, tw.angular.z)
+    quat = (q.x, q.y, q.z, q.w)
+    # every field read must be finite: atan2 can turn an infinite quaternion component into a finite yaw
+    if not all(math.isfinite(v) for v in (p.x, p.y, tw.linear.x, tw.angular.z, *quat)):
+        raise MessageError("odometry has a non-finite field")
+    if math.fsum(c * c for c in quat) < 1e-12:
+        raise MessageError("odometry orientation is a zero quaternion")
+    values = (stamp_to_s(msg.header.stamp), p.x, p.y, yaw_from_quaternion(*quat), tw.linear.x, tw.angular.z)
     if not all(math.isfinite(v) for v in values):
         raise MessageError("odometry has a non-finite field")
     return tuple(float(v) for v in values)  # type: ignore[return-value]
