@@ -151,3 +151,20 @@ def test_rendered_person_becomes_a_token_at_its_true_position(detector, pos):
     rng = float(np.linalg.norm(pos))
     tolerance = 0.05 if rng <= 2.5 else 0.02 * rng
     assert err <= tolerance, f"token at {token.position_cam}, truth {pos}: error {err:.3f} m > {tolerance:.3f} m"
+
+
+@pytest.mark.model
+@pytest.mark.parametrize("world", [(3.0, 0.4, 0.85), (4.0, -0.8, 0.85), (5.5, 1.2, 0.85)])
+def test_person_standing_on_the_floor_seen_from_a_robot_camera(detector, world):
+    """World frame: camera 0.5 m above a floor, a 1.7 m person standing on it (centre 0.85 m up)."""
+    lexical = pytest.importorskip("perception.lexical")
+    cam = SyntheticCamera(seed=4, camera_height_m=0.5)
+    frame = cam.render([SceneObject("person", world)], pose=CameraPose(z=0.5))
+    truth = frame.truth[0].position_cam
+    assert truth == pytest.approx((-world[1], -0.35, world[0]))
+    people = [d for d in detector.detect(frame.color) if d.class_name == "person"]
+    assert people, f"the detector found no person at {world}"
+    [token] = lexical.tokens_for_frame([max(people, key=lambda d: d.score)], frame.depth_mm,
+                                       frame.intrinsics, frame.stamp_s)
+    err = float(np.linalg.norm(np.subtract(token.position_cam, truth)))
+    assert err <= 0.02 * float(np.linalg.norm(truth)), f"token at {token.position_cam}, truth {truth}"
