@@ -385,7 +385,8 @@ class Detector:
 
     def postprocess(self, output: np.ndarray, lb: Letterbox) -> list[Detection]:
         """Raw output -> thresholded, class-filtered, per-class-NMS'd detections in image pixels."""
-        boxes, class_scores = self.decoder.decode(output, self.score_threshold)
+        with np.errstate(over="ignore", invalid="ignore"):  # garbage in: filtered below, not warned per frame
+            boxes, class_scores = self.decoder.decode(output, self.score_threshold)
         if self._class_mask is not None:
             class_scores = np.where(self._class_mask[None, :], class_scores, 0.0)
         class_ids = np.argmax(class_scores, axis=1)
