@@ -1,8 +1,10 @@
 """`deepspatial run`: perception and supervision in one process, or one side of the Jetson + NUC split.
 
-``only=None`` builds the perception node and the supervisor node in one MultiThreadedExecutor; frames go
-from the perception worker straight into the supervisor (``FrameTap``), and the gate's callback group never
-waits behind the detector (which runs on the perception worker thread). ``only="perception"`` publishes
+``only=None`` builds the perception node and the supervisor node in one process, each spun by its own
+single-threaded executor (the supervisor's in the main thread), so the gate never waits behind perception's
+callbacks, and the detector runs on the perception worker thread; frames go from that worker straight into
+the supervisor (``FrameTap``), with no JSON and no DDS hop. ``DEEPSPATIAL_EXECUTOR=multi`` puts both nodes in
+one MultiThreadedExecutor instead (callback groups keep the gate apart), slower here: see ``_executors``. ``only="perception"`` publishes
 the tracks topic for a supervisor elsewhere; ``only="supervisor"`` consumes it. The REST API serves the
 supervisor when ``api.enabled`` (``api`` overrides it). SIGINT and SIGTERM stop the executor; the
 supervisor then publishes zero, the API stops and the event log is flushed and closed.
@@ -12,6 +14,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Optional
 
@@ -29,6 +32,39 @@ class _StopRequested:
         if self.signum is None:
             self.signum = signum
             raise KeyboardInterrupt
+
+
+def _executors(sup, perc, kind: str = "split") -> list:
+    """The executors to spin, the first in the main thread. ``split``: one single-threaded executor per
+    node, so the gate's path is one thread (wait, take, callback, publish) with no hand-off to a pool;
+    ``multi``: both nodes in one MultiThreadedExecutor (4 threads) with the nodes' callback groups.
+    Measured here (benchmarks/gate_latency.py, perception at 15 Hz in-process): ``multi`` added 4-5 ms
+    to the median and reached a p99 of 44-58 ms; ``split`` added 0.4-0.6 ms."""
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
+    nodes = [n for n in (sup, perc) if n is not None]
+    if len(nodes) == 1 or kind == "split":
+        out = []
+        for n in nodes:
+            ex = SingleThreadedExecutor()
+            ex.add_node(n)
+            out.append(ex)
+        return out
+    if kind != "multi":
+        raise ValueError(f"DEEPSPATIAL_EXECUTOR must be split or multi, got {kind!r}")
+    ex = MultiThreadedExecutor(num_threads=4)
+    for n in nodes:
+        ex.add_node(n)
+    return [ex]
+
+
+def _spin_quietly(executor) -> None:
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
 
 
 def build_service(cfg):
@@ -49,7 +85,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
         raise ValueError(f"only must be one of {SIDES}, got {only!r}")
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # before rclpy.init
     import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     from supervisor.events import EventLogError
@@ -101,19 +137,20 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
             except RuntimeError as err:
                 print(f"deepspatial run: api: {err}", file=out)
                 return 2
-        executor = MultiThreadedExecutor(num_threads=4) if len(nodes) > 1 else SingleThreadedExecutor()
-        for n in nodes:
-            executor.add_node(n)
+        executors = _executors(sup, perc, os.environ.get("DEEPSPATIAL_EXECUTOR", "split"))
+        for side in executors[1:]:
+            threading.Thread(target=_spin_quietly, args=(side,), name="perception-executor", daemon=True).start()
         sides = " + ".join(SIDES if only is None else (only,))
         api_text = f", API {server.url}" if server else ""
         nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
                                    f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
         try:
-            executor.spin()
+            executors[0].spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
-            executor.shutdown(timeout_sec=2.0)
+            for ex in executors:
+                ex.shutdown(timeout_sec=2.0)
         return 0
     except KeyboardInterrupt:
         return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sqlite3
 import threading
 import time
@@ -51,7 +52,7 @@ def _person(x: float, y: float, t: float) -> Token:
 class Driver:
     """The test's own node: perception (tracks + odometry) out; state, alerts, diagnostics in."""
 
-    def __init__(self, domain: int) -> None:
+    def __init__(self, domain: int, perception: bool = True) -> None:
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("test_driver", context=self.ctx)
@@ -72,8 +73,9 @@ class Driver:
         n.create_subscription(String, "/deepspatial/collision_alert",
                               lambda m: self._add(self.alerts, json.loads(m.data)), ros_io.DATA_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, ros_io.DATA_QOS)
-        n.create_timer(1 / 15, self._publish_tracks)
-        n.create_timer(0.02, self._publish_odom)
+        if perception:
+            n.create_timer(1 / 15, self._publish_tracks)
+            n.create_timer(0.02, self._publish_odom)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -172,12 +174,12 @@ def _config(tmp_path: Path, stamped: bool = False) -> Path:
     return path
 
 
-def _start(tmp_path: Path, stamped: bool = False):
+def _start(tmp_path: Path, stamped: bool = False, only: tuple[str, ...] = ("--only", "supervisor")):
     domain = new_domain_id()
     env = ros_env(domain)
     flag = ["--stamped"] if stamped else []
     procs = {
-        "supervisor": RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--no-api",
+        "supervisor": RosProcess(["-m", "supervisor.cli", "run", *only, "--no-api",
                                   "--config", str(_config(tmp_path, stamped))], env, "supervisor"),
         "nav": RosProcess(["-m", "sim.ros_standins", "nav", *flag], env, "nav"),
         "base": RosProcess(["-m", "sim.ros_standins", "base", *flag], env, "base"),
@@ -342,6 +344,31 @@ def test_twist_stamped_passes_with_its_header_and_zeros_carry_a_fresh_stamp(tmp_
         zeros = wait_until(lambda: (lambda z: z if len(z) >= 3 else None)(rec.outputs(last_pub + 0.5)), 5.0,
                            what="stamped watchdog zeros")
         assert all(z["v"] == [0.0] * 6 and z["stamp"] > last_pub for z in zeros)
+        assert procs["supervisor"].stop() == 0, procs["supervisor"].output()
+    finally:
+        drv.close()
+        _stop_all(procs)
+
+
+@pytest.mark.model
+def test_in_process_perception_stops_the_robot_for_a_person_walking_at_it(tmp_path):
+    """``deepspatial run`` (both sides, one process) on synthetic RGB-D: detector -> tracker -> gate."""
+    if not os.environ.get("DEEPSPATIAL_MODEL"):
+        pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
+    db = tmp_path / "events.sqlite"
+    domain, procs = _start(tmp_path, only=[])
+    procs["camera"] = RosProcess(["-m", "sim.ros_camera_publisher", "--person-speed", "1.0", "--end-range",
+                                  "2.0", "--wait-subscribers", "60"], ros_env(domain), "camera")
+    drv = Driver(domain, perception=False)
+    rec = Records(procs["nav"], procs["base"])
+    try:
+        _, stopped = drv.state("stopped", timeout_s=60.0)
+        assert "person" in stopped["reason"], stopped
+        wait_until(lambda: any(o["v"] == [0.0] * 6 for o in rec.outputs(stopped["since_s"])), 5.0,
+                   what="a zero after the stop")
+        assert rec.passed_while(stopped["since_s"], time.time()) == []
+        episodes = _wait_rows(db, "collision")
+        assert episodes[0]["class_name"] == "person"
         assert procs["supervisor"].stop() == 0, procs["supervisor"].output()
     finally:
         drv.close()

@@ -1,0 +1,233 @@
+"""The gate's added latency across processes: command publish -> gated command received, through the
+supervisor node, against a plain relay node (cmd_vel_smoothed -> cmd_vel, nothing else) in the same run.
+
+    python benchmarks/gate_latency.py [--seconds 20] [--rate 50] [--perception auto|inprocess|topic]
+
+Target: the supervisor's median within 0.5 ms of the relay's, its p99 <= 5 ms, while perception runs at
+15 Hz in the supervisor's process. ``inprocess`` (the default when DEEPSPATIAL_MODEL is set) runs
+``deepspatial run`` exactly as deployed, perception node + supervisor node in one MultiThreadedExecutor,
+fed 15 Hz synthetic RGB-D frames of a person walking slowly at the robot (``sim.ros_camera_publisher``;
+the person never comes close enough to stop it). ``topic`` runs ``deepspatial run --only supervisor`` and
+this process publishes 15 Hz tracks messages and 50 Hz odometry instead (no detector anywhere).
+
+This process alternates one command to the supervisor and one to the relay (``--rate`` Hz each, 1/(2 rate)
+apart) and times each from just before ``publish`` to its callback here (perf_counter, both ends in this
+process), so both paths pay the same DDS hops and the same executor costs at this end. Each command's
+``linear.x`` carries its id; a command the supervisor zeroed (it was not clear) counts as ``zeroed``, not as
+a latency. Prints one JSON object: both paths' median / p99 / max / n, the load average seen, the
+perception rate the perception node reported, and whether the targets held.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "fastdds.xml"))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_LOG_DIR", str(ROOT / ".ros_log"))
+
+from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+
+BASE_X = 0.1
+ID_STEP = 1e-6
+
+
+def _stats(xs_ms: list[float]) -> dict:
+    if not xs_ms:
+        return {"n": 0, "median_ms": None, "p99_ms": None, "max_ms": None}
+    a = np.asarray(xs_ms)
+    return {"n": int(a.size), "median_ms": round(float(np.median(a)), 3),
+            "p99_ms": round(float(np.percentile(a, 99)), 3), "max_ms": round(float(a.max()), 3)}
+
+
+class Bench:
+    """This process's node: both command paths, the state and diagnostics, and (topic mode) perception."""
+
+    def __init__(self, domain: int, feed_tracks: bool) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
+
+        from supervisor import ros_io
+
+        self.rclpy, self.Twist, self.String, self.Odometry, self.ros_io = rclpy, Twist, String, Odometry, ros_io
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        n = self.node = rclpy.create_node("gate_latency_bench", context=self.ctx)
+        self.sent: dict[tuple[str, int], float] = {}
+        self.lat_ms: dict[str, list[float]] = {"supervisor": [], "relay": []}
+        self.zeroed = 0
+        self.first_id = 0   # answers to earlier ids (the warm-up) are not timed
+        self.state = None
+        self.perception_hz: list[float] = []
+        self._lock = threading.Lock()
+        q = ros_io.COMMAND_QOS
+        self.pub = {"supervisor": n.create_publisher(Twist, "cmd_vel_smoothed", q),
+                    "relay": n.create_publisher(Twist, "bench/relay_in", q)}
+        n.create_subscription(Twist, "cmd_vel", lambda m: self._got("supervisor", m), q)
+        n.create_subscription(Twist, "bench/relay_out", lambda m: self._got("relay", m), q)
+        n.create_subscription(String, "/deepspatial/state", self._on_state, ros_io.STATE_QOS)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, ros_io.DATA_QOS)
+        if feed_tracks:
+            self.tracks_pub = n.create_publisher(String, "/deepspatial/tracks", ros_io.DATA_QOS)
+            self.odom_pub = n.create_publisher(Odometry, "/odom", ros_io.DATA_QOS)
+            n.create_timer(1 / 15, self._tracks)
+            n.create_timer(0.02, self._odom)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(n)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - context shut down at the end
+            pass
+
+    def _got(self, path: str, msg) -> None:
+        t = time.perf_counter()
+        if msg.linear.x == 0.0:
+            if path == "supervisor":
+                with self._lock:
+                    self.zeroed += 1   # a zero answer (or a watchdog zero): no id to time
+            return
+        key = (path, round((msg.linear.x - BASE_X) / ID_STEP))
+        with self._lock:
+            t0 = self.sent.pop(key, None)
+            if t0 is not None and key[1] >= self.first_id:
+                self.lat_ms[path].append((t - t0) * 1e3)
+
+    def _on_state(self, msg) -> None:
+        self.state = json.loads(msg.data)["state"]
+
+    def _on_diag(self, msg) -> None:
+        for s in msg.status:
+            if s.name == "deepspatial_perception":
+                for kv in s.values:
+                    if kv.key == "frame_rate_hz":
+                        self.perception_hz.append(float(kv.value))
+
+    def _tracks(self) -> None:
+        t = time.time()
+        body = {"stamp_s": t, "frame_id": "odom", "tracks": [], "forecasts": [], "timings_ms": {},
+                "robot": {"x": 0.0, "y": 0.0, "yaw": 0.0, "v_mps": 0.0, "w_radps": 0.0, "stamp_s": t}}
+        self.tracks_pub.publish(self.String(data=json.dumps(body)))
+
+    def _odom(self) -> None:
+        m = self.Odometry()
+        self.ros_io.s_to_stamp(time.time(), m.header.stamp)
+        m.pose.pose.orientation.w = 1.0
+        self.odom_pub.publish(m)
+
+    def send(self, path: str, i: int) -> None:
+        m = self.Twist()
+        m.linear.x = BASE_X + i * ID_STEP
+        m.angular.z = 0.2
+        with self._lock:
+            self.sent[(path, i)] = time.perf_counter()
+        self.pub[path].publish(m)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=20.0, help="measuring time")
+    p.add_argument("--rate", type=float, default=50.0, help="commands per second on each path")
+    p.add_argument("--perception", choices=["auto", "inprocess", "topic"], default="auto")
+    p.add_argument("--warmup", type=float, default=2.0, help="s of commands before measuring")
+    p.add_argument("--detector-threads", type=int, default=None,
+                   help="detector.intra_op_threads for the supervisor's process (default: the config's)")
+    args = p.parse_args(argv)
+    mode = args.perception
+    if mode == "auto":
+        mode = "inprocess" if os.environ.get("DEEPSPATIAL_MODEL") else "topic"
+    if mode == "inprocess" and not os.environ.get("DEEPSPATIAL_MODEL"):
+        p.error("--perception inprocess needs DEEPSPATIAL_MODEL (the detector model)")
+
+    tmp = Path(tempfile.mkdtemp(prefix="gate_latency_"))
+    cfg = tmp / "config.yaml"
+    overrides: dict = {"events": {"path": str(tmp / "events.sqlite")}, "api": {"enabled": False}}
+    if args.detector_threads:
+        overrides["detector"] = {"intra_op_threads": args.detector_threads}
+    cfg.write_text(yaml.safe_dump(overrides))
+    domain = new_domain_id()
+    env = ros_env(domain)
+    procs = {"relay": RosProcess(["-m", "sim.ros_standins", "relay", "--cmd-in", "bench/relay_in",
+                                  "--cmd-out", "bench/relay_out"], env, "relay")}
+    run_args = ["-m", "supervisor.cli", "run", "--no-api", "--config", str(cfg)]
+    if mode == "topic":
+        run_args += ["--only", "supervisor"]
+    procs["supervisor"] = RosProcess(run_args, env, "supervisor")
+    if mode == "inprocess":
+        duration = args.seconds + args.warmup + 90
+        procs["camera"] = RosProcess(["-m", "sim.ros_camera_publisher", "--loop", "--duration", str(duration),
+                                      "--person-speed", "0.3", "--start-range", "6.0", "--end-range", "4.0",
+                                      "--wait-subscribers", "60"], env, "camera")
+    bench = Bench(domain, feed_tracks=(mode == "topic"))
+    result: dict = {"mode": mode, "rate_hz": args.rate, "seconds": args.seconds,
+                    "detector_threads": args.detector_threads}
+    try:
+        wait_until(lambda: bench.state == "clear", 90.0, interval_s=0.05,
+                   what="the supervisor to be clear: " + procs["supervisor"].output(20))
+        period = 1.0 / args.rate
+        n_warm, n = int(args.warmup * args.rate), int(args.seconds * args.rate)
+        load0 = os.getloadavg()
+        t_next = time.perf_counter()
+        for i in range(n_warm + n):
+            if i == n_warm:
+                with bench._lock:
+                    bench.lat_ms = {"supervisor": [], "relay": []}
+                    bench.zeroed, bench.first_id = 0, n_warm
+            for k, path in enumerate(("supervisor", "relay")):
+                t_due = t_next + k * period / 2
+                while (left := t_due - time.perf_counter()) > 0:
+                    time.sleep(left)
+                bench.send(path, i)
+            t_next += period
+        time.sleep(0.2)   # let the last answers arrive (not part of any figure)
+        load1 = os.getloadavg()
+        with bench._lock:
+            sup, rel = _stats(bench.lat_ms["supervisor"]), _stats(bench.lat_ms["relay"])
+            zeroed = bench.zeroed
+        hz = [h for h in bench.perception_hz if h > 0]
+        result.update({
+            "supervisor": sup, "relay": rel, "zeroed": zeroed, "sent_per_path": n,
+            "median_added_ms": None if sup["n"] == 0 else round(sup["median_ms"] - rel["median_ms"], 3),
+            "perception_rate_hz": round(float(np.median(hz)), 2) if hz else None,
+            "loadavg_1min_before_after": [round(load0[0], 2), round(load1[0], 2)],
+            "cpus": os.cpu_count(), "machine": platform.processor() or platform.machine(),
+        })
+        if sup["n"]:
+            result["targets_met"] = {"median_within_0.5ms": sup["median_ms"] - rel["median_ms"] <= 0.5,
+                                     "p99_le_5ms": sup["p99_ms"] <= 5.0}
+    finally:
+        bench.close()
+        for proc in procs.values():
+            proc.stop()
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
