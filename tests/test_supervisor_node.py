@@ -351,12 +351,17 @@ def test_twist_stamped_passes_with_its_header_and_zeros_carry_a_fresh_stamp(tmp_
 
 
 @pytest.mark.model
-def test_in_process_perception_stops_the_robot_for_a_person_walking_at_it(tmp_path):
-    """``deepspatial run`` (both sides, one process) on synthetic RGB-D: detector -> tracker -> gate."""
+@pytest.mark.parametrize("split", [False, True], ids=["one-process", "two-processes"])
+def test_perception_stops_the_robot_for_a_person_walking_at_it(tmp_path, split):
+    """``deepspatial run`` on synthetic RGB-D, detector -> tracker -> gate: perception in the supervisor's
+    process, or (the Jetson + NUC split) ``--only perception`` and ``--only supervisor`` over the tracks topic."""
     if not os.environ.get("DEEPSPATIAL_MODEL"):
         pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
     db = tmp_path / "events.sqlite"
-    domain, procs = _start(tmp_path, only=[])
+    domain, procs = _start(tmp_path, only=("--only", "supervisor") if split else ())
+    if split:
+        procs["perception"] = RosProcess(["-m", "supervisor.cli", "run", "--only", "perception", "--no-api",
+                                          "--config", str(tmp_path / "config.yaml")], ros_env(domain), "perception")
     procs["camera"] = RosProcess(["-m", "sim.ros_camera_publisher", "--person-speed", "1.0", "--end-range",
                                   "2.0", "--wait-subscribers", "60"], ros_env(domain), "camera")
     drv = Driver(domain, perception=False)
