@@ -201,6 +201,39 @@ def _cmd_run(sub) -> None:
 COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model, _cmd_events, _cmd_run]
 
 
+def _cmd_bench(sub) -> None:
+    p = sub.add_parser("bench", help="the SPEC 9.3 safety benchmark: scenarios x seeds x policies, simulated time")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per scenario (default 3)")
+    p.add_argument("--quick", action="store_true", help="1 seed, 4 scenarios (CI smoke run, under a minute)")
+    p.add_argument("--scenarios", default=None, help="comma-separated scenario names (default: the whole suite)")
+    p.add_argument("--radii", type=_floats, default=None, help="stop-circle radii to sweep, metres (default 0.6..2.5)")
+    p.add_argument("--no-sweep", dest="sweep", action="store_false", help="skip tuning the stop circle")
+    p.add_argument("--out", default=None, metavar="DIR", help="write bench.json and bench.png here")
+    p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    p.add_argument("--quiet", action="store_true", help="no per-run progress on stderr")
+
+    def run(args) -> int:
+        from sim import bench, bench_report  # sim only at the CLI edge: nothing below imports it
+
+        names = [n.strip() for n in args.scenarios.split(",") if n.strip()] if args.scenarios else None
+        progress = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+        try:
+            result, written = bench.main(names, args.seeds, args.quick, args.out, args.config, args.radii,
+                                         args.sweep, progress)
+        except ValueError as err:
+            print(f"deepspatial: bench: {err}", file=sys.stderr)
+            return 2
+        print(bench_report.report(result))
+        for path in written:
+            print(f"wrote {path}")
+        return 0
+
+    p.set_defaults(run=run)
+
+
+COMMANDS.append(_cmd_bench)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deepspatial", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)

@@ -1,0 +1,263 @@
+"""The SPEC 9.3 safety benchmark: the scenario suite x seeds x policies, at simulated time.
+
+Policies (``POLICIES``): ``none`` (no supervisor: the base gets the navigator's command), ``stop_circle``
+(Nav2 Collision Monitor's stop zone, radius ``policy.stop_circle_radius_m``), ``paper`` (the papers'
+tracker, eq. 9 predictor and rules) and ``default`` (the configuration as loaded: Kalman tracker, damped
+predictor, paper rules). Every supervised policy runs through the same real stack (``sim.stack``: egomotion,
+tracker, predictor, policy, state machine, gate, SQLite event log) on the token sensor; only the config differs.
+
+Also "the distance-only circle tuned to the same zero-collision result": the smallest radius of a grid at
+which the stop circle has no collision over the whole suite and every seed (``tune_circle``).
+The metrics are ``sim.metrics``; this module only runs, aggregates and reports them.
+"""
+from __future__ import annotations
+
+import math
+import statistics
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+from sim import metrics, scenarios
+from sim.baselines import PassThrough
+from sim.runner import RunConfig, run
+from supervisor.config import Config, merge
+
+#: The benchmark's policies, in report order: name -> (label, config patch; None = no supervisor).
+POLICIES: dict[str, tuple[str, Optional[dict]]] = {
+    "none": ("no supervisor", None),
+    "stop_circle": ("distance-only stop circle", {"policy": {"name": "stop_circle"}}),
+    "paper": ("papers' tracker + rules", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
+                                          "policy": {"name": "paper"}}),
+    "default": ("default (kalman + damped + paper rules)", {}),
+}
+
+#: The scenarios of ``--quick``: the two built to collide, one crossing ahead, the static objects.
+QUICK_SCENARIOS = ("head_on", "turning_person", "crossing_ahead", "static_objects")
+#: Stop-circle radii tried by the tuning sweep (m), ascending.
+DEFAULT_RADII_M = tuple(round(0.6 + 0.1 * i, 2) for i in range(20))
+#: The route-time target: at most this much longer than without a supervisor.
+ROUTE_TIME_MARGIN = 0.25
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    scenarios: tuple[str, ...] = tuple(scenarios.SCENARIOS)
+    seeds: int = 3
+    radii_m: tuple[float, ...] = DEFAULT_RADII_M
+    sweep: bool = True
+    run: RunConfig = RunConfig()
+
+    def __post_init__(self) -> None:
+        if self.seeds < 1:
+            raise ValueError(f"seeds must be at least 1, got {self.seeds}")
+        if not self.scenarios:
+            raise ValueError("at least one scenario is needed")
+        for name in self.scenarios:
+            scenarios.get(name)  # ValueError naming the known ones
+        if any(not (math.isfinite(r) and r > 0) for r in self.radii_m):
+            raise ValueError("stop circle radii must be positive")
+
+    @property
+    def reaction_budget_s(self) -> float:
+        """One camera frame + the detector latency: the reaction-time target."""
+        return 1.0 / self.run.camera_hz + self.run.latency_s
+
+
+def policy_config(base: Config, policy: str, radius_m: Optional[float] = None) -> Optional[Config]:
+    """The stack config of ``policy`` over ``base`` (None for ``none``: no supervisor at all)."""
+    label, patch = POLICIES[policy]
+    if patch is None:
+        return None
+    cfg = merge(base, patch)
+    if radius_m is not None:
+        cfg = merge(cfg, {"policy": {"stop_circle_radius_m": float(radius_m)}})
+    return cfg
+
+
+def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, run_config: RunConfig = RunConfig(),
+            radius_m: Optional[float] = None) -> dict:
+    """One run: its SPEC 9.3 metrics as a dict, plus policy, radius, logged collision episodes and wall time."""
+    import dataclasses
+
+    from sim.stack import StackSupervisor
+
+    sc = scenarios.get(scenario)
+    cfg = policy_config(base, policy, radius_m)
+    t0 = time.perf_counter()
+    events = None
+    if cfg is None:
+        log = run(sc, PassThrough(), dataclasses.replace(run_config, seed=seed))
+    else:
+        db = tmp_dir / f"{policy}_{radius_m or 'cfg'}_{scenario}_{seed}.sqlite"
+        sup = StackSupervisor(cfg, db)
+        try:
+            log = run(sc, sup, dataclasses.replace(run_config, seed=seed, mount=sup.mount()))
+        finally:
+            sup.close()
+        events = len(sup.events.query(kind="collision", limit=10000))
+    out = metrics.summarize(log).as_dict()
+    out.update(policy=policy, seed=seed, events=events, wall_s=time.perf_counter() - t0,
+               radius_m=(cfg.policy.stop_circle_radius_m if cfg is not None and cfg.policy.name == "stop_circle"
+                         else None), duration_s=float(log.t_s[-1]))
+    return out
+
+
+def _median(xs: Sequence[float]) -> Optional[float]:
+    return float(statistics.median(xs)) if xs else None
+
+
+def aggregate(runs: Sequence[dict]) -> dict:
+    """Totals over a set of runs (one policy): counts summed, times pooled, route time per scenario."""
+    by_sc: dict[str, list[dict]] = {}
+    for r in runs:
+        by_sc.setdefault(r["scenario"], []).append(r)
+    reaction = [t for r in runs for t in r["reaction_times_s"]]
+    seen = [t for r in runs for t in r["seen_reaction_times_s"]]
+    unfinished = sum(r["time_to_finish_s"] is None for r in runs)
+    # Route time: the mean finishing time per scenario, summed; an unfinished run counts its whole duration.
+    route = sum(statistics.fmean(r["time_to_finish_s"] if r["time_to_finish_s"] is not None else r["duration_s"]
+                                 for r in rs) for rs in by_sc.values())
+    return {
+        "runs": len(runs),
+        "collisions": sum(r["collisions"] for r in runs),
+        "min_clearance_m": min(r["min_clearance_m"] for r in runs),
+        "stops": sum(r["stop_count"] for r in runs),
+        "stopped_time_s": sum(r["stopped_time_s"] for r in runs),
+        "unnecessary_stops": sum(r["unnecessary_stops"] for r in runs),
+        "median_reaction_s": _median(reaction),
+        "median_seen_reaction_s": _median(seen),
+        "reactions": len(reaction),
+        "missed_reactions": sum(r["missed_reactions"] for r in runs),
+        "route_time_s": route,
+        "unfinished": unfinished,
+        "overspeed_steps": sum(r["overspeed_steps"] for r in runs),
+        "events": sum(r["events"] or 0 for r in runs),
+        "colliding_scenarios": sorted({r["scenario"] for r in runs if r["collisions"]}),
+    }
+
+
+def tune_circle(names: Sequence[str], seeds: int, base: Config, tmp_dir: Path, radii_m: Sequence[float],
+                run_config: RunConfig = RunConfig(), progress: Progress = lambda s: None) -> dict:
+    """The smallest radius of ``radii_m`` with zero collisions over every scenario and seed.
+
+    Radii are tried in ascending order; the scenarios built to collide go first, so a radius that
+    lets one collide is dropped after a few runs. Returns the radius (None if no radius in the grid
+    is collision-free), its runs and, per radius tried, the first collision found.
+    """
+    ordered = sorted(names, key=lambda n: not scenarios.get(n).collides_unsupervised)
+    tried = []
+    for r in sorted(radii_m):
+        runs, failed = [], None
+        for name in ordered:
+            for seed in range(seeds):
+                res = run_one(name, "stop_circle", seed, base, tmp_dir, run_config, radius_m=r)
+                runs.append(res)
+                if res["collisions"]:
+                    failed = f"{name} seed {seed}"
+                    break
+            if failed:
+                break
+        tried.append({"radius_m": r, "collision": failed})
+        progress(f"circle r={r:g} m: " + (f"collides ({failed})" if failed else "no collision over the suite"))
+        if failed is None:
+            return {"radius_m": r, "runs": runs, "tried": tried}
+    return {"radius_m": None, "runs": [], "tried": tried}
+
+
+def targets(by_policy: dict, tuned: Optional[dict], budget_s: float, policy: str) -> list[dict]:
+    """The issue's four targets for ``policy`` over the suite: value, bound, met."""
+    p, none = by_policy[policy], by_policy["none"]
+    out = [{"target": "zero collisions while moving", "value": p["collisions"], "bound": 0,
+            "met": p["collisions"] == 0}]
+    if tuned is not None:
+        out.append({"target": f"fewer unnecessary stops than the tuned circle (r = {tuned['radius_m']:g} m)",
+                    "value": p["unnecessary_stops"], "bound": tuned["unnecessary_stops"],
+                    "met": p["unnecessary_stops"] < tuned["unnecessary_stops"]})
+    else:
+        out.append({"target": "fewer unnecessary stops than the tuned circle", "value": p["unnecessary_stops"],
+                    "bound": None, "met": None, "note": "no radius in the grid is collision-free"})
+    ratio = p["route_time_s"] / none["route_time_s"] - 1.0
+    out.append({"target": f"route time at most {ROUTE_TIME_MARGIN:.0%} longer than without supervisor",
+                "value": ratio, "bound": ROUTE_TIME_MARGIN,
+                "met": ratio <= ROUTE_TIME_MARGIN and p["unfinished"] == 0})
+    for key, onset in (("median_reaction_s", "SPEC onset: collision course begins"),
+                       ("median_seen_reaction_s", "in-view onset: course holds with the actor in view")):
+        v = p[key]
+        out.append({"target": f"median reaction <= one frame + detector latency ({onset})", "value": v,
+                    "bound": budget_s, "met": v is not None and v <= budget_s})
+    return out
+
+
+def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None) -> dict:
+    """Every policy on every scenario and seed, the circle sweep, the aggregates and the targets."""
+    t0 = time.perf_counter()
+    runs: list[dict] = []
+    total = len(POLICIES) * len(bc.scenarios) * bc.seeds
+    with tempfile.TemporaryDirectory(prefix="deepspatial-bench-") as tmp:
+        for policy in POLICIES:
+            for name in bc.scenarios:
+                for seed in range(bc.seeds):
+                    res = run_one(name, policy, seed, base, Path(tmp), bc.run)
+                    runs.append(res)
+                    progress(f"[{len(runs)}/{total}] {policy:11s} {name:20s} seed {seed}: {res['collisions']} "
+                             f"collision(s), {res['stop_count']} stop(s) ({res['wall_s']:.1f} s)")
+        tuned = tune_circle(bc.scenarios, bc.seeds, base, Path(tmp), bc.radii_m, bc.run, progress) \
+            if bc.sweep else None
+    by_policy = {p: aggregate([r for r in runs if r["policy"] == p]) for p in POLICIES}
+    by_scenario = {p: {n: aggregate([r for r in runs if r["policy"] == p and r["scenario"] == n])
+                       for n in bc.scenarios} for p in POLICIES}
+    tuned_agg = None
+    if tuned is not None and tuned["radius_m"] is not None:
+        tuned_agg = {**aggregate(tuned["runs"]), "radius_m": tuned["radius_m"]}
+    budget = bc.reaction_budget_s
+    return {
+        "scenarios": list(bc.scenarios), "seeds": bc.seeds,
+        "camera_hz": bc.run.camera_hz, "latency_s": bc.run.latency_s, "reaction_budget_s": budget,
+        "stop_circle_radius_m": base.policy.stop_circle_radius_m,
+        "policies": {p: label for p, (label, _) in POLICIES.items()},
+        "by_policy": by_policy, "by_scenario": by_scenario,
+        "tuned_circle": None if tuned is None else {"radius_m": tuned["radius_m"], "tried": tuned["tried"],
+                                                    "totals": tuned_agg},
+        "targets": {p: targets(by_policy, tuned_agg, budget, p) for p in ("default", "paper")},
+        "runs": runs + ([] if tuned is None else [{**r, "policy": "stop_circle_tuned"} for r in tuned["runs"]]),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_dir: Optional[str],
+         config_path: Optional[str], radii_m: Optional[Sequence[float]] = None, sweep: bool = True,
+         progress: Progress = lambda s: None) -> tuple[dict, list[Path]]:
+    """``deepspatial bench``: run, then write bench.json and bench.png into ``out_dir`` (if given)."""
+    import json
+
+    from sim import bench_report
+    from supervisor.config import load
+
+    names = tuple(scenario_names) if scenario_names else (QUICK_SCENARIOS if quick else tuple(scenarios.SCENARIOS))
+    bc = BenchConfig(scenarios=names, seeds=1 if quick else seeds, radii_m=tuple(radii_m or DEFAULT_RADII_M),
+                     sweep=sweep)
+    result = run_bench(bc, load(config_path), progress)
+    written = []
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "bench.json").write_text(json.dumps(_finite(result), indent=1, allow_nan=False))
+        written.append(out / "bench.json")
+        written.append(bench_report.plot(result, out / "bench.png"))
+    return result, written
+
+
+def _finite(v):
+    """Strict JSON: a non-finite number (the clearance of a run with no actor) becomes null."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    return v

@@ -1,0 +1,161 @@
+"""The benchmark's views: markdown tables for the terminal and the README, and one PNG figure.
+
+Pure functions of the ``sim.bench.run_bench`` result; matplotlib is imported only to draw (Agg backend).
+"""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+from typing import Optional
+
+_COLUMNS = ("policy", "collisions", "min clearance (m)", "stops", "unnecessary stops", "stopped (s)",
+            "median reaction, SPEC onset (s)", "median reaction, in-view onset (s)", "missed reactions",
+            "route time (s)", "vs none", "unfinished runs", "logged episodes")
+
+
+def _f(v, fmt: str = ".2f") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and v == float("inf"):
+        return "inf"
+    return format(v, fmt)
+
+
+def rows(result: dict) -> list[tuple[str, dict]]:
+    """(label, totals) in report order: none, circle at the config radius, the tuned circle, paper, default."""
+    bp = result["by_policy"]
+    out = [("no supervisor", bp["none"]),
+           (f"stop circle r = {result['stop_circle_radius_m']:g} m", bp["stop_circle"])]
+    tuned = result.get("tuned_circle")
+    if tuned and tuned["totals"] is not None:
+        out.append((f"stop circle tuned, r = {tuned['radius_m']:g} m", tuned["totals"]))
+    out += [("papers' tracker + rules", bp["paper"]), ("default (kalman + damped)", bp["default"])]
+    return out
+
+
+def _line(cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def suite_table(result: dict) -> str:
+    none_route = result["by_policy"]["none"]["route_time_s"]
+    lines = [_line(_COLUMNS), _line(["---"] * len(_COLUMNS))]
+    for label, t in rows(result):
+        events = "-" if label == "no supervisor" else t["events"]
+        lines.append(_line([label, t["collisions"], _f(t["min_clearance_m"]), t["stops"], t["unnecessary_stops"],
+                            _f(t["stopped_time_s"], ".1f"), _f(t["median_reaction_s"]),
+                            _f(t["median_seen_reaction_s"]), t["missed_reactions"], _f(t["route_time_s"], ".1f"),
+                            f"{t['route_time_s'] / none_route - 1:+.1%}", t["unfinished"], events]))
+    return "\n".join(lines)
+
+
+def scenario_table(result: dict) -> str:
+    """Per scenario and policy: collisions / unnecessary stops / mean route time (s; '-' = never finished)."""
+    pols = list(result["by_scenario"])
+    lines = [_line(["scenario"] + [result["policies"][p] for p in pols]), _line(["---"] * (len(pols) + 1))]
+    for name in result["scenarios"]:
+        cells = [name]
+        for p in pols:
+            t = result["by_scenario"][p][name]
+            route = "-" if t["unfinished"] == t["runs"] else _f(t["route_time_s"] / 1.0, ".1f")
+            cells.append(f"{t['collisions']} / {t['unnecessary_stops']} / {route}"
+                         + (f" ({t['unfinished']} unfinished)" if 0 < t["unfinished"] < t["runs"] else ""))
+        lines.append(_line(cells))
+    return "\n".join(lines)
+
+
+def _target_value(t: dict) -> str:
+    v = t["value"]
+    if "route time" in t["target"]:
+        return f"{v:+.1%}"
+    if "reaction" in t["target"]:
+        return f"{_f(v, '.3f')} s"
+    return str(v)
+
+
+def _target_bound(t: dict) -> str:
+    b = t["bound"]
+    if b is None:
+        return "-"
+    if "route time" in t["target"]:
+        return f"<= {b:+.0%}"
+    if "reaction" in t["target"]:
+        return f"<= {b:.3f} s"
+    if "unnecessary" in t["target"]:
+        return f"< {b}"
+    return f"= {b}"
+
+
+def targets_table(result: dict) -> str:
+    pols = list(result["targets"])
+    lines = [_line(["target", "bound"] + pols), _line(["---"] * (len(pols) + 2))]
+    for i, t in enumerate(result["targets"][pols[0]]):
+        cells = [t["target"], _target_bound(t)]
+        for p in pols:
+            tp = result["targets"][p][i]
+            mark = "n/a" if tp["met"] is None else ("met" if tp["met"] else "NOT met")
+            cells.append(f"{_target_value(tp)} ({mark})")
+        lines.append(_line(cells))
+    return "\n".join(lines)
+
+
+def report(result: dict) -> str:
+    tuned = result.get("tuned_circle")
+    sweep = ""
+    if tuned is not None:
+        sweep = ("\n\nStop-circle sweep (smallest radius with zero collisions over the suite): "
+                 + ", ".join(f"{t['radius_m']:g} m " + (f"collides ({t['collision']})" if t["collision"] else "clear")
+                             for t in tuned["tried"]))
+    return (f"Safety benchmark (SPEC 9.3): {len(result['scenarios'])} scenarios x {result['seeds']} seed(s), "
+            f"camera {result['camera_hz']:g} Hz, detector latency {result['latency_s'] * 1e3:.0f} ms, "
+            f"{result['wall_s']:.0f} s wall\n\n"
+            f"Suite totals\n\n{suite_table(result)}\n\n"
+            f"Per scenario: collisions / unnecessary stops / route time (s), over all seeds\n\n"
+            f"{scenario_table(result)}{sweep}\n\nTargets\n\n{targets_table(result)}")
+
+
+def plot(result: dict, path: str | Path, title: Optional[str] = None) -> Path:
+    """Four panels over the suite, one bar per policy: collisions, unnecessary stops, route time vs none,
+    median reaction time (both onsets, with the one-frame + latency budget)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = rows(result)
+    labels = [textwrap.fill(lab, 16) for lab, _ in data]
+    none_route = result["by_policy"]["none"]["route_time_s"]
+    colours = ["#888888", "#d08c2c", "#e8b860", "#6a8fc7", "#2f7d4f"][: len(data)]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    x = range(len(data))
+
+    def bars(ax, values, ylabel, fmt):
+        b = ax.bar(x, values, color=colours)
+        ax.set_ylabel(ylabel)
+        ax.set_xticks(list(x), labels, fontsize=7)
+        for rect, v in zip(b, values):
+            ax.annotate(fmt(v), (rect.get_x() + rect.get_width() / 2, rect.get_height()), ha="center",
+                        va="bottom", fontsize=8)
+
+    bars(axes[0, 0], [t["collisions"] for _, t in data], "collisions while moving", str)
+    bars(axes[0, 1], [t["unnecessary_stops"] for _, t in data], "unnecessary stops", str)
+    bars(axes[1, 0], [100.0 * (t["route_time_s"] / none_route - 1.0) for _, t in data],
+         "route time vs no supervisor (%)", lambda v: f"{v:+.0f}%")
+    axes[1, 0].axhline(100.0 * 0.25, color="k", ls="--", lw=0.8)
+    ax = axes[1, 1]
+    w = 0.38
+    spec = [t["median_reaction_s"] or 0.0 for _, t in data]
+    seen = [t["median_seen_reaction_s"] or 0.0 for _, t in data]
+    ax.bar([i - w / 2 for i in x], spec, w, label="SPEC onset (course begins)", color="#b0b0b0")
+    ax.bar([i + w / 2 for i in x], seen, w, label="in-view onset", color=colours)
+    ax.axhline(result["reaction_budget_s"], color="k", ls="--", lw=0.8, label="one frame + detector latency")
+    ax.set_ylabel("median reaction time (s)")
+    ax.set_xticks(list(x), labels, fontsize=7)
+    ax.legend(fontsize=7)
+    fig.suptitle(title or f"DeepSpatial safety benchmark: {len(result['scenarios'])} scenarios x "
+                          f"{result['seeds']} seed(s), simulated time", fontsize=11)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
