@@ -2,6 +2,7 @@
 supervisor node, against a plain relay node (cmd_vel_smoothed -> cmd_vel, nothing else) in the same run.
 
     python benchmarks/gate_latency.py [--seconds 20] [--rate 50] [--perception auto|inprocess|topic]
+                                      [--executor split|multi] [--detector-threads N]
 
 Target: the supervisor's median within 0.5 ms of the relay's, its p99 <= 5 ms, while perception runs at
 15 Hz in the supervisor's process. ``inprocess`` (the default when DEEPSPATIAL_MODEL is set) runs
@@ -156,6 +157,8 @@ def main(argv=None) -> int:
     p.add_argument("--rate", type=float, default=50.0, help="commands per second on each path")
     p.add_argument("--perception", choices=["auto", "inprocess", "topic"], default="auto")
     p.add_argument("--warmup", type=float, default=2.0, help="s of commands before measuring")
+    p.add_argument("--executor", choices=["split", "multi"], default="split",
+                   help="in-process: one single-threaded executor per node, or one MultiThreadedExecutor")
     p.add_argument("--detector-threads", type=int, default=None,
                    help="detector.intra_op_threads for the supervisor's process (default: the config's)")
     args = p.parse_args(argv)
@@ -178,7 +181,7 @@ def main(argv=None) -> int:
     run_args = ["-m", "supervisor.cli", "run", "--no-api", "--config", str(cfg)]
     if mode == "topic":
         run_args += ["--only", "supervisor"]
-    procs["supervisor"] = RosProcess(run_args, env, "supervisor")
+    procs["supervisor"] = RosProcess(run_args, {**env, "DEEPSPATIAL_EXECUTOR": args.executor}, "supervisor")
     if mode == "inprocess":
         duration = args.seconds + args.warmup + 90
         procs["camera"] = RosProcess(["-m", "sim.ros_camera_publisher", "--loop", "--duration", str(duration),
@@ -186,7 +189,7 @@ def main(argv=None) -> int:
                                       "--wait-subscribers", "60"], env, "camera")
     bench = Bench(domain, feed_tracks=(mode == "topic"))
     result: dict = {"mode": mode, "rate_hz": args.rate, "seconds": args.seconds,
-                    "detector_threads": args.detector_threads}
+                    "detector_threads": args.detector_threads, "executor": args.executor}
     try:
         wait_until(lambda: bench.state == "clear", 90.0, interval_s=0.05,
                    what="the supervisor to be clear: " + procs["supervisor"].output(20))

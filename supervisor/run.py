@@ -38,8 +38,8 @@ def _executors(sup, perc, kind: str = "split") -> list:
     """The executors to spin, the first in the main thread. ``split``: one single-threaded executor per
     node, so the gate's path is one thread (wait, take, callback, publish) with no hand-off to a pool;
     ``multi``: both nodes in one MultiThreadedExecutor (4 threads) with the nodes' callback groups.
-    Measured here (benchmarks/gate_latency.py, perception at 15 Hz in-process): ``multi`` added 4-5 ms
-    to the median and reached a p99 of 44-58 ms; ``split`` added 0.4-0.6 ms."""
+    Measured on a shared 2-core machine (benchmarks/gate_latency.py, perception at 15 Hz in-process, over a
+    plain relay): ``multi`` added 4-5.6 ms to the median (p99 44-78 ms); ``split`` added 0.4-0.6 ms."""
     from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 
     nodes = [n for n in (sup, perc) if n is not None]

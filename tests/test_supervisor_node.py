@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sqlite3
 import threading
 import time
@@ -326,7 +327,7 @@ def test_supervisor_gates_a_live_graph(tmp_path):
         assert edge in path, path
 
 
-def test_twist_stamped_passes_with_its_header_and_zeros_carry_a_fresh_stamp(tmp_path):
+def test_twist_stamped_passes_with_its_header_zeros_carry_a_fresh_stamp_and_sigterm_stops(tmp_path):
     domain, procs = _start(tmp_path, stamped=True)
     drv = Driver(domain)
     rec = Records(procs["nav"], procs["base"])
@@ -344,7 +345,8 @@ def test_twist_stamped_passes_with_its_header_and_zeros_carry_a_fresh_stamp(tmp_
         zeros = wait_until(lambda: (lambda z: z if len(z) >= 3 else None)(rec.outputs(last_pub + 0.5)), 5.0,
                            what="stamped watchdog zeros")
         assert all(z["v"] == [0.0] * 6 and z["stamp"] > last_pub for z in zeros)
-        assert procs["supervisor"].stop() == 0, procs["supervisor"].output()
+        assert procs["supervisor"].stop(signal.SIGTERM) == 0, procs["supervisor"].output()
+        assert "event log closed" in procs["supervisor"].output()
     finally:
         drv.close()
         _stop_all(procs)
