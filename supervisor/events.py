@@ -73,7 +73,10 @@ class EventLog:
     """SQLite event log with a writer thread; see the module docstring. The API and CLI read through it."""
 
     def __init__(self, path, *, queue_size: int = 10000, retention_days: float = 30.0, max_size_mb: float = 512.0,
-                 clock: Callable[[], float] = time.time, retention_interval_s: float = 600.0) -> None:
+                 clock: Callable[[], float] = time.time, retention_interval_s: float = 600.0,
+                 on_commit: Optional[Callable[[list[int]], None]] = None) -> None:
+        """``on_commit(seqs)`` is called from the writer thread after each committed batch with the
+        sequence numbers ``record`` returned for its rows: the per-row durability acknowledgement."""
         if queue_size < 1:
             raise ValueError(f"queue_size must be >= 1, got {queue_size}")
         self.path = str(path)
@@ -82,6 +85,7 @@ class EventLog:
         self.max_size_mb = float(max_size_mb)
         self.retention_interval_s = float(retention_interval_s)
         self._clock = clock
+        self._on_commit = on_commit
         self._cond = threading.Condition()
         self._coll: deque = deque()   # (seq, op) collision operations
         self._other: deque = deque()  # (seq, LogEvent)
@@ -141,26 +145,32 @@ class EventLog:
 
     # ---- the control path's side ----------------------------------------------------------------------------
 
-    def record(self, event) -> None:
-        """Queue one row (a LogEvent or an episode operation). Never blocks, never touches the disk."""
+    def record(self, event) -> Optional[int]:
+        """Queue one row (a LogEvent or an episode operation). Never blocks, never touches the disk.
+
+        Returns the row's sequence number (what ``on_commit`` acknowledges), or None when it was refused at
+        once (log closed, or a full queue of collisions). A queued row can still be dropped later, oldest
+        first, by a full queue: only ``on_commit`` says it reached the file.
+        """
         if not isinstance(event, (LogEvent, EpisodeOpen, EpisodeUpdate, EpisodeClose)):
             raise TypeError(f"EventLog.record: not an event: {type(event).__name__}")
         with self._cond:
             if self._closed:
                 self._dropped += 1
-                return
+                return None
             if len(self._coll) + len(self._other) >= self.queue_size:
                 if self._other:
                     self._other.popleft()          # the oldest non-collision row goes first
                 elif not event.collision:
                     self._dropped += 1             # full of collisions: this row is the oldest non-collision
-                    return
+                    return None
                 else:
                     self._coll.popleft()
                 self._dropped += 1
             self._seq += 1
             (self._coll if event.collision else self._other).append((self._seq, event))
             self._cond.notify()
+            return self._seq
 
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Wait until everything queued before this call is committed; True if so, without write errors."""
@@ -230,6 +240,11 @@ class EventLog:
                     else:
                         self._dropped += len(batch)
                     self._cond.notify_all()
+                if ok and self._on_commit is not None:
+                    try:
+                        self._on_commit([seq for seq, _ in batch])
+                    except Exception:  # noqa: BLE001 - an observer must never stop the writer
+                        log.exception("event log on_commit callback failed")
             due = self._clock() - self._last_retention >= self.retention_interval_s
             if retain_want > self._retain_done or due:
                 try:
