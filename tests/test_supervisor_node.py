@@ -149,6 +149,13 @@ class Records:
     def outputs(self, since_s: float = -math.inf) -> list[dict]:
         return [d for d in self._json(self.base.lines) if "v" in d and d["t"] >= since_s]
 
+    def since_first_pass(self, since_s: float) -> list[dict]:
+        """Outputs from the first traced (passed) one received after ``since_s``: before the navigation
+        stand-in's first command arrives, the watchdog rightly publishes zeros."""
+        outs = self.outputs(since_s)
+        first = next((i for i, o in enumerate(outs) if self.seq(o) is not None), len(outs))
+        return outs[first:]
+
     @staticmethod
     def seq(out: dict) -> int | None:
         """The input an output answers (None for a zero, which carries no sequence)."""
@@ -226,9 +233,9 @@ def test_supervisor_gates_a_live_graph(tmp_path):
         # messages in between are counted, not fatal
         drv.tracks_pub.publish(String(data="{not json"))
         drv.tracks_pub.publish(String(data=json.dumps({"stamp_s": "soon", "tracks": []})))
-        wait_until(lambda: len(rec.outputs(clear["since_s"] + 0.2)) >= 20, 10.0, what="20 outputs in clear")
+        wait_until(lambda: len(rec.since_first_pass(clear["since_s"])) >= 20, 10.0, what="20 outputs in clear")
         inputs = rec.inputs()
-        for out in rec.outputs(clear["since_s"] + 0.2)[:20]:
+        for out in rec.since_first_pass(clear["since_s"])[:20]:
             s = rec.seq(out)
             assert s in inputs, out
             assert out["v"] == [VX + s * SEQ_STEP, 0.0, 0.0, 0.0, 0.0, WZ]
@@ -333,10 +340,11 @@ def test_twist_stamped_passes_with_its_header_zeros_carry_a_fresh_stamp_and_sigt
     rec = Records(procs["nav"], procs["base"])
     try:
         _, clear = drv.state("clear", timeout_s=30.0)
-        wait_until(lambda: len(rec.outputs(clear["since_s"] + 0.2)) >= 10, 10.0, what="10 stamped outputs")
+        wait_until(lambda: len(rec.since_first_pass(clear["since_s"])) >= 10, 10.0, what="10 stamped outputs")
         inputs = rec.inputs()
-        for out in rec.outputs(clear["since_s"] + 0.2)[:10]:
+        for out in rec.since_first_pass(clear["since_s"])[:10]:
             s = rec.seq(out)
+            assert s is not None, (out, drv.states)
             assert out["v"] == [VX + s * SEQ_STEP, 0.0, 0.0, 0.0, 0.0, WZ]
             assert out["stamp"] == pytest.approx(inputs[s], abs=1e-6)   # the input's own header
         drv.nav_mode("silent")
