@@ -234,6 +234,39 @@ def _cmd_bench(sub) -> None:
 COMMANDS.append(_cmd_bench)
 
 
+def _cmd_demo(sub) -> None:
+    p = sub.add_parser("demo", help="the whole service on a simulated robot: rendered RGB-D, real detector, "
+                                    "supervisor, event log, REST API and dashboard")
+    p.add_argument("--duration", type=float, default=60.0, help="simulated seconds, paced to the wall clock (60)")
+    p.add_argument("--scenario", default="showcase", help="showcase (default) or a bench scenario, e.g. office_loop")
+    p.add_argument("--port", type=int, default=None, help="API / dashboard port (default api.port; 0 = a free one)")
+    p.add_argument("--fast", action="store_true", help="do not pace to the wall clock")
+    p.add_argument("--camera-hz", type=float, default=10.0, help="rendered frames per simulated second (10)")
+    p.add_argument("--runs-dir", default="runs", help="each run writes its event log under DIR/demo-<time>-<pid>/")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+
+    def run(args) -> int:
+        from perception.detector import DetectorError
+        from sim.demo import run_demo  # sim only at the CLI edge: nothing below imports it
+        from supervisor.config import load
+
+        try:
+            return run_demo(load(args.config), args.scenario, args.duration, args.port, args.fast, args.runs_dir,
+                            args.camera_hz, args.seed)
+        except DetectorError as err:
+            print(f"deepspatial: demo: {err}", file=sys.stderr)
+            return 2
+        except (ValueError, RuntimeError, OSError) as err:
+            print(f"deepspatial: demo: {err}", file=sys.stderr)
+            return 2
+
+    p.set_defaults(run=run)
+
+
+COMMANDS.append(_cmd_demo)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deepspatial", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)

@@ -1,0 +1,90 @@
+"""`deepspatial bench` (SPEC 9.3): each scenario through the bench's own run path, the aggregates and
+targets, and the command end to end (tables, bench.json, bench.png) on a small suite."""
+import json
+
+import pytest
+
+from sim import bench, scenarios
+from supervisor import cli
+from supervisor.config import Config
+
+
+@pytest.fixture(scope="module")
+def base():
+    return Config()
+
+
+@pytest.mark.parametrize("name", list(scenarios.SCENARIOS))
+def test_the_default_policy_passes_every_scenario_the_baseline_collides_where_built_to(name, base, tmp_path):
+    """The default stack never collides, finishes the route and never exceeds the request; without a
+    supervisor the robot collides exactly in the scenarios built for it (same seed, same bench path)."""
+    sc = scenarios.get(name)
+    default = bench.run_one(name, "default", 1, base, tmp_path)
+    assert default["collisions"] == 0, default
+    assert default["time_to_finish_s"] is not None and default["overspeed_steps"] == 0
+    none = bench.run_one(name, "none", 1, base, tmp_path)
+    assert (none["collisions"] > 0) == sc.collides_unsupervised, none
+    if sc.collides_unsupervised:  # the default avoided it by stopping, and logged the predicted collision
+        assert default["stop_count"] >= 1 and default["events"] >= 1
+
+
+def test_the_stop_circle_runs_through_the_stack_with_the_radius_it_is_given(base, tmp_path):
+    small = bench.run_one("head_on", "stop_circle", 0, base, tmp_path, radius_m=0.6)
+    big = bench.run_one("head_on", "stop_circle", 0, base, tmp_path, radius_m=1.5)
+    assert small["radius_m"] == 0.6 and big["radius_m"] == 1.5
+    assert small["collisions"] > 0 and big["collisions"] == 0  # too small a circle stops too late
+    assert bench.policy_config(base, "none") is None
+    paper = bench.policy_config(base, "paper")
+    assert (paper.tracker.kind, paper.prediction.kind, paper.policy.name) == ("paper", "paper", "paper")
+
+
+def _run(scenario, seed, **kw):
+    r = {"scenario": scenario, "seed": seed, "collisions": 0, "min_clearance_m": 1.0, "stop_count": 0,
+         "stopped_time_s": 0.0, "unnecessary_stops": 0, "reaction_times_s": [], "seen_reaction_times_s": [],
+         "missed_reactions": 0, "time_to_finish_s": 30.0, "duration_s": 30.0, "overspeed_steps": 0, "events": 0}
+    r.update(kw)
+    return r
+
+
+def test_aggregate_pools_reactions_and_counts_an_unfinished_run_at_its_duration():
+    t = bench.aggregate([_run("a", 0, reaction_times_s=[0.1, 0.3]), _run("a", 1, reaction_times_s=[0.2]),
+                         _run("b", 0, time_to_finish_s=None, duration_s=60.0, collisions=2, unnecessary_stops=1)])
+    assert t["median_reaction_s"] == pytest.approx(0.2) and t["reactions"] == 3
+    assert t["route_time_s"] == pytest.approx(30.0 + 60.0) and t["unfinished"] == 1
+    assert t["collisions"] == 2 and t["colliding_scenarios"] == ["b"] and t["unnecessary_stops"] == 1
+
+
+def test_targets_say_met_and_not_met():
+    none = bench.aggregate([_run("a", 0, time_to_finish_s=40.0)])
+    good = bench.aggregate([_run("a", 0, time_to_finish_s=48.0, reaction_times_s=[0.1], seen_reaction_times_s=[0.1])])
+    slow = bench.aggregate([_run("a", 0, time_to_finish_s=51.0, collisions=1, unnecessary_stops=3,
+                                 reaction_times_s=[0.5], seen_reaction_times_s=[0.1])])
+    tuned = {**bench.aggregate([_run("a", 0, unnecessary_stops=2)]), "radius_m": 1.2}
+    by = {"none": none, "default": good, "paper": slow}
+    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "default")] == [True, True, True, True, True]
+    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "paper")] == [False, False, False, False, True]
+    assert bench.targets(by, None, 0.117, "default")[1]["met"] is None  # no collision-free radius in the grid
+
+
+def test_bad_bench_settings_are_refused():
+    with pytest.raises(ValueError, match="unknown scenario"):
+        bench.BenchConfig(scenarios=("nope",))
+    with pytest.raises(ValueError):
+        bench.BenchConfig(seeds=0)
+    assert cli.main(["bench", "--scenarios", "nope"]) == 2
+
+
+def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, capsys):
+    rc = cli.main(["bench", "--scenarios", "head_on", "--seeds", "1", "--radii", "0.6,1.5", "--out", str(tmp_path),
+                   "--quiet"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    for text in ("Suite totals", "stop circle tuned, r = 1.5 m", "papers' tracker + rules", "Targets",
+                 "zero collisions while moving", "in-view onset"):
+        assert text in out
+    result = json.loads((tmp_path / "bench.json").read_text())
+    assert result["tuned_circle"]["radius_m"] == 1.5
+    assert [t["collision"] is not None for t in result["tuned_circle"]["tried"]] == [True, False]
+    assert result["by_policy"]["none"]["collisions"] >= 1 and result["by_policy"]["default"]["collisions"] == 0
+    assert {r["policy"] for r in result["runs"]} == {"none", "stop_circle", "paper", "default", "stop_circle_tuned"}
+    assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

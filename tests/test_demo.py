@@ -1,0 +1,80 @@
+"""`deepspatial demo`: the whole service on the simulated robot, as a user runs it (a subprocess), with the
+dashboard's API queried over real HTTP while it runs; and a missing model fails with the fetch hint."""
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+_SCRIPT = Path(sys.executable).parent / "deepspatial"
+CLI = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "supervisor.cli"]
+
+
+def _env(**extra):
+    env = {k: v for k, v in os.environ.items() if k != "_ROS_WHEELS_BOOTSTRAP_COMPLETE"}
+    env.update(extra)
+    return env
+
+
+@pytest.mark.model
+def test_a_ten_second_demo_logs_the_head_on_and_turning_person_and_nothing_for_the_chair(tmp_path):
+    model = os.environ.get("DEEPSPATIAL_MODEL")
+    if not model:
+        pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it when ../shared/models exists)")
+    proc = subprocess.Popen(CLI + ["demo", "--duration", "10", "--port", "0", "--runs-dir", str(tmp_path)], cwd=ROOT,
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines, status = [], {}
+    try:
+        for line in proc.stdout:  # up to the dashboard address: the API is up from here on
+            lines.append(line)
+            m = re.match(r"dashboard: (http://127\.0\.0\.1:\d+)/", line)
+            if m:
+                url = m.group(1)
+                break
+        else:
+            pytest.fail("no dashboard address printed:\n" + "".join(lines))
+        rest = []
+        reader = threading.Thread(target=lambda: rest.extend(proc.stdout), daemon=True)
+        reader.start()
+        r = httpx.get(url + "/api/v1/status", timeout=5.0)
+        assert r.status_code == 200
+        status = r.json()
+        assert httpx.get(url + "/", timeout=5.0).status_code == 200  # the dashboard page
+        assert proc.wait(timeout=120) == 0
+        reader.join(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    out = "".join(lines + rest)
+    assert status["state"] in {"starting", "clear", "stopped", "holding", "slowing"}
+    assert re.search(r"t +\d+\.\d s +state \w+ +tracks", out), out  # the live status line
+    assert "predicted-collision episode(s)" in out and "deepspatial events summary --db" in out
+    summary_path = Path(re.search(r"run summary: (\S+)", out).group(1))
+    summary = json.loads(summary_path.read_text())
+    by_actor = summary["episodes_by_actor"]
+    assert by_actor.get("turner", 0) >= 1 and by_actor.get("walker", 0) >= 1, out
+    assert by_actor.get("chair", 0) == 0, out  # a static chair must read still and never fire
+    assert summary["metrics"]["collisions"] == 0 and summary["frames"] >= 80
+    db = Path(summary["events_db"])
+    assert db.is_file() and db.parent.parent == tmp_path
+    review = subprocess.run(CLI + ["events", "summary", "--db", str(db), "--format", "json"], cwd=ROOT, env=_env(),
+                            capture_output=True, text=True, timeout=60)
+    rows = json.loads(review.stdout)
+    assert sum(r["count"] for r in rows) == sum(by_actor.values()) >= 2
+
+
+def test_without_a_model_the_demo_says_how_to_fetch_one(tmp_path):
+    env = _env(DEEPSPATIAL_MODEL=str(tmp_path / "missing.onnx"), XDG_CACHE_HOME=str(tmp_path / "cache"),
+               HOME=str(tmp_path))
+    r = subprocess.run(CLI + ["demo", "--duration", "1", "--port", "0", "--runs-dir", str(tmp_path / "runs")],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "deepspatial model fetch" in r.stderr and "missing.onnx" in r.stderr
+    assert not (tmp_path / "runs").exists()  # it failed before starting anything
