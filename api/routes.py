@@ -199,6 +199,8 @@ def build_router() -> APIRouter:
             patch = json.loads(raw or b"null")
         except (ValueError, UnicodeDecodeError) as err:
             return _config_error(f"<root>: body is not valid JSON: {err}")
+        except RecursionError:  # [[[[... nested past the parser's depth: a 500 before this
+            return _config_error("<root>: body is nested too deeply")
         if not isinstance(patch, dict):
             return _config_error("<root>: a config patch must be a JSON object")
         try:

@@ -141,6 +141,7 @@ def test_sigkill_while_logging_loses_no_acknowledged_row(tmp_path):
 
 
 @pytest.mark.soak
+@pytest.mark.timeout(1800)
 def test_sigkill_soak(tmp_path):
     figures = _kill_loop(tmp_path, kills=200, seed=11)
     print(f"durability soak: {figures}")
