@@ -21,11 +21,15 @@ import time
 from contextlib import closing, contextmanager
 from pathlib import Path
 
+import httpx
 import pytest
 
 from _api_live import serve, wait_for
 from supervisor.events import EventLog, EventLogError
 from supervisor.records import LogEvent
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "procs"))
+from gating_check import SimClock, clear_service, feed, gating_still_works  # noqa: E402
 
 PROCS = Path(__file__).resolve().parent / "procs"
 ROOT = PROCS.parent.parent
@@ -193,49 +197,6 @@ def tiny_tmpfs(path: Path, size_kb: int):
         subprocess.run(["umount", "-l", str(path)], check=False)
 
 
-class _Clock:
-    def __init__(self) -> None:
-        self.t = 1.0e9
-
-    def __call__(self) -> float:
-        return self.t
-
-
-def _clear_service(db: Path, clock: _Clock):
-    from supervisor.config import Config
-    from supervisor.service import SupervisorService
-
-    svc = SupervisorService(Config(), clock=clock, events=EventLog(db, clock=clock))
-    svc.start()
-    return svc
-
-
-def _feed(svc, clock: _Clock, cycles: int = 1) -> None:
-    from perception.types import OdomSample, RobotState
-
-    for _ in range(cycles):
-        clock.t += 0.05
-        svc.on_odom(OdomSample(clock.t, 0.0, 0.0, 0.0, 0.2, 0.0))
-        svc.on_frame([], [], RobotState(0.0, 0.0, 0.0, 0.2, 0.0, clock.t), clock.t)
-
-
-def _gating_still_works(svc, clock: _Clock) -> None:
-    """Fresh inputs: the command passes; inputs stale: the watchdog faults and the output is zero."""
-    from supervisor.gate import ZERO, Command
-
-    _feed(svc, clock, 5)
-    cmd = Command(0.4, 0.0, 0.0, 0.0, 0.0, 0.2)
-    assert svc.state.value == "clear"
-    assert svc.on_command(cmd, clock.t) == cmd
-    assert svc.on_command(Command(math.nan), clock.t) == ZERO
-    clock.t += 2.0  # no frames for 2 s
-    assert svc.tick() == ZERO and svc.state.value == "fault"
-    assert svc.on_command(cmd, clock.t) == ZERO
-    # inputs back: a fault without latch clears after the resume hold (simulated time moves with each frame)
-    wait_for(lambda: (_feed(svc, clock), svc.tick(), svc.state.value)[2] == "clear", what="the service in clear")
-    assert svc.on_command(cmd, clock.t) == cmd
-
-
 def _fill_disk(directory: Path) -> Path:
     """Take every free byte of the file system with a ballast file (ENOSPC for everything after)."""
     ballast = directory / "ballast"
@@ -250,18 +211,18 @@ def _fill_disk(directory: Path) -> Path:
     return ballast
 
 
-def _fill(svc, clock: _Clock, rows: int) -> None:
+def _fill(svc, clock: SimClock, rows: int) -> None:
     for i in range(rows):
         svc.events.record(LogEvent("command", clock.t, f"filler {i}", {"pad": "x" * 2000}))
 
 
 @pytest.mark.timeout(60)
 def test_disk_full_gating_continues_and_the_api_reports_the_log_unhealthy(tmp_path):
-    clock = _Clock()
+    clock = SimClock()
     with tiny_tmpfs(tmp_path / "fs", 1024):
-        svc = _clear_service(tmp_path / "fs" / "events.sqlite", clock)
+        svc = clear_service(tmp_path / "fs" / "events.sqlite", clock)
         try:
-            _feed(svc, clock, 5)
+            feed(svc, clock, 5)
             assert svc.events.flush(5.0) and svc.events.health()["writable"]
             ballast = _fill_disk(tmp_path / "fs")
             _fill(svc, clock, 100)  # ~200 kB of rows onto a full disk
@@ -269,7 +230,7 @@ def test_disk_full_gating_continues_and_the_api_reports_the_log_unhealthy(tmp_pa
             wait_for(lambda: not svc.events.health()["writable"], what="the log to notice the full disk")
             health = svc.events.health()
             assert "full" in health["last_error"], health
-            _gating_still_works(svc, clock)
+            gating_still_works(svc, clock)
             with serve(svc) as c:
                 r = c.get("/api/v1/ready")
                 assert r.status_code == 503
@@ -286,7 +247,7 @@ def test_disk_full_gating_continues_and_the_api_reports_the_log_unhealthy(tmp_pa
 
 
 def test_read_only_file_at_start_is_a_start_error(tmp_path):
-    clock = _Clock()
+    clock = SimClock()
     with tiny_tmpfs(tmp_path / "fs", 4096) as remount:
         db = tmp_path / "fs" / "events.sqlite"
         log = EventLog(db, clock=clock)
@@ -295,6 +256,43 @@ def test_read_only_file_at_start_is_a_start_error(tmp_path):
         remount("ro")
         try:
             with pytest.raises(EventLogError, match=str(db)):
-                _clear_service(db, clock)
+                clear_service(db, clock)
         finally:
             remount("rw")
+
+
+def test_file_size_limit_gating_continues_and_the_api_reports_it(tmp_path):
+    """The same without root: RLIMIT_FSIZE in a child process makes its log file unable to grow."""
+    db = tmp_path / "events.sqlite"
+    proc = subprocess.Popen([sys.executable, str(PROCS / "full_disk_service.py"), str(db)], cwd=ROOT,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line, proc.stderr.read() if proc.poll() is not None else "no report"
+        report = json.loads(line)
+        assert report["gating"] == "ok", report
+        assert report["health"]["writable"] is False and report["health"]["last_error"], report
+        r = httpx.get(f"http://127.0.0.1:{report['port']}/api/v1/ready", timeout=5)
+        assert r.status_code == 503 and r.json()["checks"]["log_writable"] is False, r.text
+    finally:
+        proc.stdin.close()
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    _check_file(db)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores permission bits (the tmpfs variant covers root)")
+def test_read_only_file_at_start_is_a_start_error_without_root(tmp_path):
+    db = tmp_path / "ro" / "events.sqlite"
+    log = EventLog(db)
+    log.start()
+    log.close()
+    db.chmod(0o444)
+    db.parent.chmod(0o555)
+    try:
+        with pytest.raises(EventLogError, match=str(db)):
+            clear_service(db, SimClock())
+    finally:
+        db.parent.chmod(0o755)
