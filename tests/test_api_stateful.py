@@ -13,12 +13,9 @@ already covers (401/403, 413 with and without Content-Length, 415 for three type
 from __future__ import annotations
 
 import inspect
-import json
 import logging
-import math
 import socket
 import threading
-import time
 
 import httpx
 import pytest
@@ -194,8 +191,8 @@ def test_body_limit_boundary_and_reset_body_limit(service):
         assert c.patch("/api/v1/config", content=exact + b" ", headers=JSON).status_code == 413
 
 
-@pytest.mark.parametrize("ctype, status", [("application/json; charset=utf-8", 200), ("application/merge-patch+json", 200),
-                                           ("APPLICATION/JSON", 200), ("multipart/form-data; boundary=x", 415),
+@pytest.mark.parametrize("ctype, status", [("application/json; charset=utf-8", 200),
+                                           ("application/merge-patch+json", 200), ("APPLICATION/JSON", 200), ("multipart/form-data; boundary=x", 415),
                                            ("application/xml", 415), ("application/jsonx", 415)])
 def test_content_types(service, ctype, status):
     with serve(service, token=TOKEN) as c:

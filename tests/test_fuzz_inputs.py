@@ -20,7 +20,8 @@ from perception import codec
 from perception.detector import Detector, DetectorError, Letterbox
 from perception.egomotion import CameraExtrinsic
 from perception.lexical import LexicalParams, token_from_detection, tokens_for_frame
-from perception.types import Box, Detection, Forecast, Intrinsics, Prediction, RobotState, Token, Track, TrackState
+from perception.types import (Box, Detection, Forecast, Frame, Intrinsics, Prediction, RobotState, Token, Track,
+                              TrackState)
 from supervisor.frame_sync import FrameSync
 
 pytest.importorskip("rclpy")
@@ -278,9 +279,8 @@ VALID = {
     "track": (codec.decode_track, codec.encode(_TRACK)),
     "forecast": (codec.decode_forecast, codec.encode(_FORECAST)),
     "robot": (codec.decode_robot, codec.encode(_ROBOT)),
-    "frame": (codec.decode_frame, codec.encode_frame(
-        __import__("perception.types", fromlist=["Frame"]).Frame(10.0, (_TOKEN,), (_TRACK,), (_FORECAST,), _ROBOT,
-                                                                 {"total": 3.0}), tokens=True)),
+    "frame": (codec.decode_frame, codec.encode_frame(Frame(10.0, (_TOKEN,), (_TRACK,), (_FORECAST,), _ROBOT,
+                                                           {"total": 3.0}), tokens=True)),
 }
 
 
@@ -372,7 +372,8 @@ def test_enormous_lists_are_refused_before_decoding(key):
         codec.decode_forecast(fc)
 
 
-@pytest.mark.parametrize("raw", ['{"stamp_s": 1e999}', '{"stamp_s": NaN}', '{"stamp_s": 1, "robot": {"x": 1}}', '[]', '"frame"', 'null',
+@pytest.mark.parametrize("raw", ['{"stamp_s": 1e999}', '{"stamp_s": NaN}', '{"stamp_s": 1, "robot": {"x": 1}}', '[]',
+                                 '"frame"', 'null',
                                  '{"stamp_s": 1, "tokens": [{"class_name": "a", "score": 1, "stamp_s": 1,'
                                  ' "box": {"cx": 1, "cy": 1, "w": 1, "h": 1}, "hist_peak": Infinity}]}',
                                  '{"stamp_s": ' + "9" * 400 + '}'])
