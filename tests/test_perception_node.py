@@ -50,8 +50,8 @@ class Listener:
         self.tracks: list[dict] = []
         self.diagnostics: list[dict] = []
         self._lock = threading.Lock()
-        self.node.create_subscription(String, "/deepspatial/tracks", self._on_tracks, ros_io.DATA_QOS)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, ros_io.DATA_QOS)
+        self.subs = [self.node.create_subscription(String, "/deepspatial/tracks", self._on_tracks, ros_io.DATA_QOS),
+                     self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, ros_io.DATA_QOS)]
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -69,15 +69,18 @@ class Listener:
                 with self._lock:
                     self.diagnostics.append(d)
 
+    def matched(self) -> bool:
+        return all(sub.get_publisher_count() > 0 for sub in self.subs)
+
     def tracks_at(self, stamp_s: float):
         with self._lock:
             return next((m for m in self.tracks if abs(m["stamp_s"] - stamp_s) < 1e-4), None)
 
     def close(self):
         self.executor.shutdown()
+        self._thread.join(5)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._thread.join(5)
 
 
 @pytest.fixture
@@ -92,9 +95,15 @@ def graph(tmp_path):
 
     def start(*publisher_args):
         node = RosProcess(["-m", "supervisor.perception_node", "--config", str(cfg)], env, name="perception node")
+        procs.append(node)
+        # the publisher starts once this process hears the node, so no diagnostics are missed
+        try:
+            wait_until(listener.matched, 30.0, what="the node's tracks and diagnostics publishers")
+        except TimeoutError:
+            raise AssertionError("the node never published; its output:\n" + node.output()) from None
         pub = RosProcess(["-m", "sim.ros_camera_publisher", "--rate", str(RATE_HZ), "--camera-height", "0.5",
                           *publisher_args], env, name="camera publisher")
-        procs.extend([pub, node])
+        procs.insert(0, pub)
         return node, pub
 
     yield listener, start
@@ -187,7 +196,8 @@ def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_process
         assert text in report[f"last.{reason}"], (reason, report)
     assert int(report["dropped.bad_colour_image"]) >= 2               # mono8 and truncated
     # while only bad frames came, the status was not OK and its message named the reason
-    assert any(d["_level"] >= 1 and any(r in d["_message"] for r in expected) for d in listener.diagnostics)
+    assert any(d["_level"] >= 1 and any(r in d["_message"] for r in expected) for d in listener.diagnostics), \
+        [(d["_level"], d["_message"]) for d in listener.diagnostics]
     # each kind of problem is logged, once: five bad frames of a kind within the 5 s log period
     logged = "\n".join(node.lines)
     for text in ("unsupported colour encoding 'mono8'", *expected.values()):
@@ -291,7 +301,7 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
         detector.release.set()
         node.close()
         ex.shutdown()
+        spinner.join(5.0)
         node.destroy_node()
         io.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        spinner.join(5.0)
