@@ -44,6 +44,7 @@ def test_harness_reports_an_escaping_exception(tmp_path):
 
 
 @pytest.mark.soak
+@pytest.mark.timeout(900)
 def test_decoders_long_fuzz(tmp_path):
     proc = _fuzz(tmp_path, runs=2_000_000, max_s=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
