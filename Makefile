@@ -41,7 +41,9 @@ browser:
 test: $(STAMP) browser
 	$(PY) -m pytest -q -p no:cacheprovider
 
+# Without ../shared (a user's own machine) the model is downloaded once, sha256-checked, into the user cache.
 demo: $(STAMP)
+	$(VENV)/bin/deepspatial model path >/dev/null 2>&1 || $(VENV)/bin/deepspatial model fetch
 	$(VENV)/bin/deepspatial demo --duration $(DURATION)
 
 eval: $(STAMP)
