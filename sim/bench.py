@@ -12,6 +12,8 @@ The metrics are ``sim.metrics``; this module only runs, aggregates and reports t
 """
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import statistics
 import tempfile
@@ -23,7 +25,8 @@ from typing import Callable, Optional, Sequence
 from sim import metrics, scenarios
 from sim.baselines import PassThrough
 from sim.runner import RunConfig, run
-from supervisor.config import Config, merge
+from sim.stack import StackSupervisor
+from supervisor.config import Config, load, merge
 
 #: The benchmark's policies, in report order: name -> (label, config patch; None = no supervisor).
 POLICIES: dict[str, tuple[str, Optional[dict]]] = {
@@ -70,7 +73,7 @@ class BenchConfig:
 
 def policy_config(base: Config, policy: str, radius_m: Optional[float] = None) -> Optional[Config]:
     """The stack config of ``policy`` over ``base`` (None for ``none``: no supervisor at all)."""
-    label, patch = POLICIES[policy]
+    _, patch = POLICIES[policy]
     if patch is None:
         return None
     cfg = merge(base, patch)
@@ -82,10 +85,6 @@ def policy_config(base: Config, policy: str, radius_m: Optional[float] = None) -
 def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, run_config: RunConfig = RunConfig(),
             radius_m: Optional[float] = None) -> dict:
     """One run: its SPEC 9.3 metrics as a dict, plus policy, radius, logged collision episodes and wall time."""
-    import dataclasses
-
-    from sim.stack import StackSupervisor
-
     sc = scenarios.get(scenario)
     cfg = policy_config(base, policy, radius_m)
     t0 = time.perf_counter()
@@ -233,10 +232,7 @@ def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_d
          config_path: Optional[str], radii_m: Optional[Sequence[float]] = None, sweep: bool = True,
          progress: Progress = lambda s: None) -> tuple[dict, list[Path]]:
     """``deepspatial bench``: run, then write bench.json and bench.png into ``out_dir`` (if given)."""
-    import json
-
-    from sim import bench_report
-    from supervisor.config import load
+    from sim import bench_report  # matplotlib only when a figure is drawn
 
     names = tuple(scenario_names) if scenario_names else (QUICK_SCENARIOS if quick else tuple(scenarios.SCENARIOS))
     bc = BenchConfig(scenarios=names, seeds=1 if quick else seeds, radii_m=tuple(radii_m or DEFAULT_RADII_M),

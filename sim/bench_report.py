@@ -129,25 +129,32 @@ def plot(result: dict, path: str | Path, title: Optional[str] = None) -> Path:
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     x = range(len(data))
 
-    def bars(ax, values, ylabel, fmt):
+    def bars(ax, values, ylabel, texts):
         b = ax.bar(x, values, color=colours)
         ax.set_ylabel(ylabel)
         ax.set_xticks(list(x), labels, fontsize=7)
-        for rect, v in zip(b, values):
-            ax.annotate(fmt(v), (rect.get_x() + rect.get_width() / 2, rect.get_height()), ha="center",
+        ax.set_ylim(0, max(max(values), 1) * 1.15)
+        for rect, text in zip(b, texts):
+            ax.annotate(text, (rect.get_x() + rect.get_width() / 2, rect.get_height()), ha="center",
                         va="bottom", fontsize=8)
 
-    bars(axes[0, 0], [t["collisions"] for _, t in data], "collisions while moving", str)
-    bars(axes[0, 1], [t["unnecessary_stops"] for _, t in data], "unnecessary stops", str)
-    bars(axes[1, 0], [100.0 * (t["route_time_s"] / none_route - 1.0) for _, t in data],
-         "route time vs no supervisor (%)", lambda v: f"{v:+.0f}%")
-    axes[1, 0].axhline(100.0 * 0.25, color="k", ls="--", lw=0.8)
+    coll = [t["collisions"] for _, t in data]
+    bars(axes[0, 0], coll, "collisions while moving (robot speed > 0.05 m/s)", [str(v) for v in coll])
+    unnec = [t["unnecessary_stops"] for _, t in data]
+    bars(axes[0, 1], unnec, "unnecessary stops", [f"{v} of {t['stops']}" for v, (_, t) in zip(unnec, data)])
+    route = [100.0 * (t["route_time_s"] / none_route - 1.0) for _, t in data]
+    bars(axes[1, 0], route, "route time vs no supervisor (%)",
+         [f"{v:+.0f}%" + (f"\n({t['unfinished']} unfinished)" if t["unfinished"] else "")
+          for v, (_, t) in zip(route, data)])
+    axes[1, 0].set_ylim(0, max(max(route), 25.0) * 1.25)
+    axes[1, 0].axhline(100.0 * 0.25, color="k", ls="--", lw=0.8, label="target: +25 %")
+    axes[1, 0].legend(fontsize=7, loc="upper left")
     ax = axes[1, 1]
     w = 0.38
     spec = [t["median_reaction_s"] or 0.0 for _, t in data]
     seen = [t["median_seen_reaction_s"] or 0.0 for _, t in data]
     ax.bar([i - w / 2 for i in x], spec, w, label="SPEC onset (course begins)", color="#b0b0b0")
-    ax.bar([i + w / 2 for i in x], seen, w, label="in-view onset", color=colours)
+    ax.bar([i + w / 2 for i in x], seen, w, label="in-view onset (coloured)", color=colours)
     ax.axhline(result["reaction_budget_s"], color="k", ls="--", lw=0.8, label="one frame + detector latency")
     ax.set_ylabel("median reaction time (s)")
     ax.set_xticks(list(x), labels, fontsize=7)

@@ -28,12 +28,12 @@ def test_the_default_policy_passes_every_scenario_the_baseline_collides_where_bu
         assert default["stop_count"] >= 1 and default["events"] >= 1
 
 
-def test_the_stop_circle_runs_through_the_stack_with_the_radius_it_is_given(base, tmp_path):
-    small = bench.run_one("head_on", "stop_circle", 0, base, tmp_path, radius_m=0.6)
-    big = bench.run_one("head_on", "stop_circle", 0, base, tmp_path, radius_m=1.5)
-    assert small["radius_m"] == 0.6 and big["radius_m"] == 1.5
-    assert small["collisions"] > 0 and big["collisions"] == 0  # too small a circle stops too late
+def test_each_policy_is_a_config_of_the_same_stack(base):
+    """(The sweep in the CLI test below runs the stop circle at 0.6 m, which collides, and 1.5 m, which does not.)"""
     assert bench.policy_config(base, "none") is None
+    circle = bench.policy_config(base, "stop_circle", radius_m=0.6)
+    assert circle.policy.name == "stop_circle" and circle.policy.stop_circle_radius_m == 0.6
+    assert circle.tracker == base.tracker and circle.prediction == base.prediction
     paper = bench.policy_config(base, "paper")
     assert (paper.tracker.kind, paper.prediction.kind, paper.policy.name) == ("paper", "paper", "paper")
 
@@ -84,7 +84,8 @@ def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, c
         assert text in out
     result = json.loads((tmp_path / "bench.json").read_text())
     assert result["tuned_circle"]["radius_m"] == 1.5
-    assert [t["collision"] is not None for t in result["tuned_circle"]["tried"]] == [True, False]
+    assert [t["collision"] is not None for t in result["tuned_circle"]["tried"]] == [True, False]  # 0.6 m too late
+    assert {r["radius_m"] for r in result["runs"] if r["policy"] == "stop_circle_tuned"} == {1.5}
     assert result["by_policy"]["none"]["collisions"] >= 1 and result["by_policy"]["default"]["collisions"] == 0
     assert {r["policy"] for r in result["runs"]} == {"none", "stop_circle", "paper", "default", "stop_circle_tuned"}
     assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
