@@ -80,6 +80,16 @@ tracker:
     max_misses: 5
     max_coast_s: 1.5
     initial_speed_sigma_mps: 1.5
+    # R per token from its camera depth z (stereo: sigma = base + max(k z^2, bearing z)); fixed: measurement_sigma_m
+    measurement_model: fixed
+    depth_sigma_base_m: 0.01
+    depth_sigma_k_per_m: 0.0025
+    bearing_sigma_rad: 0.006
+    # still or moving: velocity significant against sensor noise (2 dof chi2), hysteresis, speed floor
+    motion_chi2: 5.99
+    motion_hold_chi2: 2.0
+    motion_min_speed_mps: 0.1
+    motion_test: camera   # camera: tracks fed by camera tokens; all: replayed annotations too
 prediction:
   kind: damped
   horizons_s: [1.0, 3.0, 5.0]

@@ -99,7 +99,8 @@ def decode_track(d: dict) -> Track:
             state=TrackState(d["state"]), position=_vec(d, "position", 2), velocity=_vec(d, "velocity", 2),
             accel=_vec(d, "accel", 2), covariance=_vec(d, "covariance", 4), hits=int(d["hits"]),
             misses=int(d["misses"]), age_s=_num(d, "age_s"), last_stamp_s=_num(d, "last_stamp_s"),
-            hist_peak=int(d.get("hist_peak", 0)), z_m=_num_or(d, "z_m", 0.0),
+            hist_peak=int(d.get("hist_peak", 0)), z_m=_num_or(d, "z_m", 0.0), moving=bool(d.get("moving", True)),
+            filter_velocity=_opt_vec(d, "filter_velocity", 2),
         )
     except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed track: {err!r}") from None

@@ -10,8 +10,10 @@
   extrapolation overshoots at 3-5 s), the speed capped at ``max_speed_mps``.
 
 Every predictor gives a 1-sigma uncertainty growing with the horizon:
-sigma(T) = sqrt(tr(P_pos) / 2 + (speed_sigma_mps T)^2). ``predict_many`` is the vectorised form
-(tracks x times) the forecaster uses; ``predict`` is the protocol's one-point form.
+sigma(T) = sqrt(tr(P_pos) / 2 + (speed_sigma_mps T)^2). A track the tracker judged still
+(``Track.moving`` False: velocity and acceleration reported zero) stays where it is, with the position
+part of that uncertainty only. ``predict_many`` is the vectorised form (tracks x times) the forecaster
+uses; ``predict`` is the protocol's one-point form.
 """
 from __future__ import annotations
 
@@ -79,8 +81,9 @@ class _Base:
         if not tracks:
             return np.zeros((0, T.size, 2)), np.zeros((0, T.size))
         P, V, A, var = track_arrays(tracks)
-        disp = self._displacement(V, A, T)                              # (n, k, 2)
-        sigma = np.sqrt(var[:, None] + (self.params.speed_sigma_mps * T[None, :]) ** 2)
+        moving = np.array([t.moving for t in tracks], dtype=float)      # still: no displacement, no growth
+        disp = self._displacement(V, A, T) * moving[:, None, None]       # (n, k, 2)
+        sigma = np.sqrt(var[:, None] + moving[:, None] * (self.params.speed_sigma_mps * T[None, :]) ** 2)
         return P[:, None, :] + disp, sigma
 
     def _displacement(self, V: np.ndarray, A: np.ndarray, T: np.ndarray) -> np.ndarray:

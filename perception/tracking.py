@@ -10,6 +10,31 @@ filter state. Tracks live tentative -> confirmed (``confirm_hits``) -> lost (mis
 
 Positions of returned tracks are the filter state at the frame stamp (a coasting track is predicted
 forward); ``last_stamp_s`` is the stamp of the last measurement.
+
+Measurement noise (``measurement_model``): ``fixed`` (default) is R = measurement_sigma_m^2 I for every
+token; ``stereo`` takes R from the token's camera depth z like a stereo depth camera (RealSense D435):
+sigma = depth_sigma_base_m + max(depth_sigma_k_per_m z^2, bearing_sigma_rad z), isotropic (the larger
+of the along-axis and across-axis terms: a bound, as the tracker does not know the camera's heading);
+a token without a camera point (replayed annotations) gets ``measurement_sigma_m``. Measured in the
+simulator, ``stereo`` is the honest R but makes head-on reactions 0.1-0.5 s slower (at 5-6 m its larger
+R needs more frames before a walker's velocity counts) and the velocity noisier near the robot, so it
+is not the default.
+
+Still or moving: with ``accel_noise_mps2`` sized for walking people, the filter's velocity follows the
+measurement noise, and a still chair reads 0.1-0.3 m/s -- enough for a 5 s prediction to put it in
+the robot's path. So each track also carries C, the covariance its estimate error would have if the
+object were still (the filter's own gains and R, no process noise: C = (I - KH) F C F^T (I - KH)^T +
+K R K^T, from C = diag(R, 0) at birth, when the zero initial velocity is exact for a still object).
+Under that hypothesis the velocity estimate v is N(0, C_v), so d^2 = v^T C_v^-1 v is chi-square with
+2 dof. A still track turns ``moving`` when d^2 > ``motion_chi2`` (5.99: 5 % false alarms per frame)
+and stays moving while d^2 > ``motion_hold_chi2`` (hysteresis: a slow walker near the threshold does
+not flicker); below ``motion_min_speed_mps`` a track is always still. The test is against camera noise:
+under ``motion_test: camera`` (default) it runs on tracks whose last token came with a camera point;
+replayed annotations (SPEC 9.1: near noise-free, 2.5 Hz, where R = measurement_sigma_m would make the
+filter's velocity noise 0.18 m/s and every walker slower than ~0.45 m/s read still) keep the filter
+velocity; ``all`` tests them too. A still track is reported with
+zero velocity and acceleration (the raw filter velocity stays in ``Track.filter_velocity``) and the
+predictors keep it where it is; the filter itself is untouched.
 """
 from __future__ import annotations
 
@@ -38,6 +63,9 @@ class KalmanParams:
     ``motion_model``: ``cv`` = constant velocity, white acceleration noise (``accel_noise_mps2``);
     ``singer`` = constant acceleration decaying with ``accel_damping_s`` (Singer), white jerk noise
     (``jerk_noise_mps3``). ``gate_chi2`` bounds the squared Mahalanobis distance d^2 (2 dof; 13.8 = 99.9 %).
+    ``measurement_model`` and the ``depth_sigma_*`` / ``bearing_sigma_rad`` terms give R per token, and
+    ``motion_chi2`` / ``motion_min_speed_mps`` the still-or-moving test (module docstring; 0 turns a
+    test off).
     """
 
     motion_model: Literal["cv", "singer"] = "cv"
@@ -45,6 +73,14 @@ class KalmanParams:
     jerk_noise_mps3: float = 1.0
     accel_damping_s: float = 1.0
     measurement_sigma_m: float = 0.05
+    measurement_model: Literal["fixed", "stereo"] = "fixed"
+    depth_sigma_base_m: float = 0.01
+    depth_sigma_k_per_m: float = 0.0025
+    bearing_sigma_rad: float = 0.006
+    motion_chi2: float = 5.99
+    motion_hold_chi2: float = 2.0
+    motion_min_speed_mps: float = 0.1
+    motion_test: Literal["camera", "all"] = "camera"
     gate_chi2: float = 13.8
     max_gate_m: float = 1.5
     max_hist_diff: int = 60
@@ -58,12 +94,21 @@ class KalmanParams:
     def __post_init__(self) -> None:
         if self.motion_model not in ("cv", "singer"):
             raise ValueError(f"motion_model: expected 'cv' or 'singer', got {self.motion_model!r}")
+        if self.measurement_model not in ("fixed", "stereo"):
+            raise ValueError(f"measurement_model: expected 'fixed' or 'stereo', got {self.measurement_model!r}")
+        if self.motion_test not in ("camera", "all"):
+            raise ValueError(f"motion_test: expected 'camera' or 'all', got {self.motion_test!r}")
         for name in ("accel_noise_mps2", "jerk_noise_mps3", "accel_damping_s", "measurement_sigma_m",
                      "gate_chi2", "max_gate_m", "max_coast_s", "initial_speed_sigma_mps",
-                     "initial_accel_sigma_mps2"):
+                     "initial_accel_sigma_mps2", "depth_sigma_base_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
+        for name in ("depth_sigma_k_per_m", "bearing_sigma_rad", "motion_chi2", "motion_hold_chi2",
+                     "motion_min_speed_mps"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {v!r}")
         if self.hist_cost_weight < 0:
             raise ValueError(f"hist_cost_weight: expected >= 0, got {self.hist_cost_weight!r}")
         for name in ("max_hist_diff", "confirm_hits", "max_misses"):
@@ -74,6 +119,16 @@ class KalmanParams:
     @property
     def dim_x(self) -> int:
         return 4 if self.motion_model == "cv" else 6
+
+    def measurement_var(self, token: Token) -> float:
+        """sigma^2 of R = sigma^2 I for one token: the stereo model at its camera depth, else the fixed sigma."""
+        pc = token.position_cam
+        if self.measurement_model == "stereo" and pc is not None and len(pc) > 2 and math.isfinite(pc[2]) \
+                and pc[2] > 0:
+            z = float(pc[2])
+            sigma = self.depth_sigma_base_m + max(self.depth_sigma_k_per_m * z * z, self.bearing_sigma_rad * z)
+            return sigma * sigma
+        return self.measurement_sigma_m ** 2
 
 
 class MotionModel:
@@ -117,20 +172,24 @@ class _TrackFilter:
     """One track's filter and life-cycle counters (mutable, private to the tracker)."""
 
     __slots__ = ("id", "class_name", "key", "dynamic", "alive", "kf", "hits", "misses", "state",
-                 "first_stamp_s", "last_stamp_s", "hist_peak", "z_m")
+                 "first_stamp_s", "last_stamp_s", "hist_peak", "z_m", "still_cov", "moving", "sensed")
 
     def __init__(self, track_id: int, token: Token, key: str, dynamic: bool, alive: bool,
-                 params: KalmanParams, stamp_s: float) -> None:
+                 params: KalmanParams, stamp_s: float, r_var: float) -> None:
         n = params.dim_x
         kf = KalmanFilter(dim_x=n, dim_z=2)
         kf.x = np.zeros(n)
         kf.x[:2] = token.position[:2]
-        var = [params.measurement_sigma_m ** 2] * 2 + [params.initial_speed_sigma_mps ** 2] * 2
+        var = [r_var] * 2 + [params.initial_speed_sigma_mps ** 2] * 2
         if n == 6:
             var += [params.initial_accel_sigma_mps2 ** 2] * 2
         kf.P = np.diag(var)
         kf.H = np.eye(2, n)
-        kf.R = np.eye(2) * params.measurement_sigma_m ** 2
+        kf.R = np.eye(2) * r_var
+        # C: the estimate error covariance if the object is still (exact zero initial velocity)
+        self.still_cov = np.diag([r_var, r_var] + [0.0] * (n - 2))
+        self.moving = False
+        self.sensed = token.position_cam is not None
         self.id = track_id
         self.class_name = token.class_name
         self.key = key
@@ -145,15 +204,57 @@ class _TrackFilter:
         self.hist_peak = int(token.hist_peak)
         self.z_m = _height(token)
 
+    def predict(self, F: np.ndarray, Q: np.ndarray) -> None:
+        self.kf.predict(F=F, Q=Q)
+        self.still_cov = F @ self.still_cov @ F.T
+
+    def update(self, z: np.ndarray, r_var: float) -> None:
+        R = np.eye(2) * r_var
+        self.kf.update(z, R=R)
+        self.kf.R = R
+        K = self.kf.K
+        A = np.eye(self.still_cov.shape[0]) - K @ self.kf.H
+        self.still_cov = A @ self.still_cov @ A.T + r_var * (K @ K.T)
+
+    def judge_motion(self, params: KalmanParams) -> None:
+        """Moving iff v^T C_v^-1 v > motion_chi2 and |v| >= motion_min_speed_mps (module docstring)."""
+        if not self.sensed and params.motion_test == "camera":
+            self.moving = True
+            return
+        v = self.kf.x[2:4]
+        speed = math.hypot(v[0], v[1])
+        if speed < params.motion_min_speed_mps:
+            self.moving = False
+            return
+        if params.motion_chi2 <= 0.0:
+            self.moving = True
+            return
+        # d^2 = v^T C_v^-1 v, closed-form 2x2 inverse; a C_v of ~0 (no update yet) makes any v significant
+        a, b, c = self.still_cov[2, 2], self.still_cov[2, 3], self.still_cov[3, 3]
+        det = a * c - b * b
+        if det <= 1e-18:
+            self.moving = speed > 0.0
+            return
+        d2 = (c * v[0] * v[0] - 2.0 * b * v[0] * v[1] + a * v[1] * v[1]) / det
+        # hysteresis: a moving track stays moving while d^2 is above the lower hold level
+        self.moving = bool(d2 > (min(params.motion_hold_chi2, params.motion_chi2) if self.moving
+                                 else params.motion_chi2))
+
     def as_track(self, stamp_s: float) -> Track:
         x, P = self.kf.x, self.kf.P
-        accel = (float(x[4]), float(x[5])) if x.shape[0] == 6 else (0.0, 0.0)
+        raw_v = (float(x[2]), float(x[3]))
+        if self.moving:
+            velocity = raw_v
+            accel = (float(x[4]), float(x[5])) if x.shape[0] == 6 else (0.0, 0.0)
+        else:
+            velocity = accel = (0.0, 0.0)
         return Track(
             id=self.id, class_name=self.class_name, dynamic=self.dynamic, alive=self.alive, state=self.state,
-            position=(float(x[0]), float(x[1])), velocity=(float(x[2]), float(x[3])), accel=accel,
+            position=(float(x[0]), float(x[1])), velocity=velocity, accel=accel,
             covariance=(float(P[0, 0]), float(P[0, 1]), float(P[1, 0]), float(P[1, 1])),
             hits=self.hits, misses=self.misses, age_s=stamp_s - self.first_stamp_s,
             last_stamp_s=self.last_stamp_s, hist_peak=self.hist_peak, z_m=self.z_m,
+            moving=self.moving, filter_velocity=raw_v,
         )
 
 
@@ -202,18 +303,20 @@ class KalmanTracker:
         if dt > 0.0:
             F, Q = self._model.matrices(dt)
             for t in self._tracks:
-                t.kf.predict(F=F, Q=Q)
+                t.predict(F, Q)
         self._tracks = [t for t in self._tracks if stamp_s - t.last_stamp_s <= p.max_coast_s]
 
         idx = [i for i, tok in enumerate(tokens) if _usable(tok)]
         keys = [self.classes.key(tokens[i].class_name) for i in idx]
-        rows, cols = self._associate([tokens[i] for i in idx], keys)
+        r_var = [p.measurement_var(tokens[i]) for i in idx]
+        rows, cols = self._associate([tokens[i] for i in idx], keys, np.array(r_var))
 
         assigned: list[Optional[int]] = [None] * len(tokens)
         matched_tracks = set()
         for r, c in zip(rows, cols):
             t, tok = self._tracks[r], tokens[idx[c]]
-            t.kf.update(np.asarray(tok.position[:2], dtype=float))
+            t.update(np.asarray(tok.position[:2], dtype=float), r_var[c])
+            t.sensed = tok.position_cam is not None
             t.hits += 1
             t.misses = 0
             t.last_stamp_s = stamp_s
@@ -239,14 +342,16 @@ class KalmanTracker:
                 continue
             tok = tokens[i]
             t = _TrackFilter(self._new_id(), tok, keys[c], self.classes.is_dynamic(tok.class_name),
-                             self.classes.is_alive(tok.class_name), p, stamp_s)
+                             self.classes.is_alive(tok.class_name), p, stamp_s, r_var[c])
             survivors.append(t)
             assigned[i] = t.id
         self._tracks = survivors
         self.assignment = tuple(assigned)
+        for t in self._tracks:
+            t.judge_motion(p)
         return [t.as_track(stamp_s) for t in self._tracks]
 
-    def _associate(self, tokens: list[Token], keys: list[str]) -> tuple[list[int], list[int]]:
+    def _associate(self, tokens: list[Token], keys: list[str], r_var: np.ndarray) -> tuple[list[int], list[int]]:
         """Globally optimal token <-> track pairs inside every gate: (track rows, token columns)."""
         if not self._tracks or not tokens:
             return [], []
@@ -256,12 +361,14 @@ class KalmanTracker:
         z = np.array([tok.position[:2] for tok in tokens], dtype=float)      # (m, 2)
         # y = z - H x  (innovation of every token against every track)
         y = z[None, :, :] - x[:, None, :]                                    # (n, m, 2)
-        # S = H P H^T + R
-        S = P + self._tracks[0].kf.R
-        S_inv = np.linalg.inv(S)
-        # d^2 = y^T S^-1 y  (squared Mahalanobis distance)
-        d2 = np.einsum("nmi,nij,nmj->nm", y, S_inv, y)
-        dist_m = np.sqrt(np.einsum("nmi,nmi->nm", y, y))
+        # S = H P H^T + R, R = r I per token: S = [[a, b], [b, c]] per (track, token)
+        a = P[:, 0, 0][:, None] + r_var[None, :]
+        b = P[:, 0, 1][:, None] + np.zeros_like(r_var)[None, :]
+        c = P[:, 1, 1][:, None] + r_var[None, :]
+        # d^2 = y^T S^-1 y  (squared Mahalanobis distance), closed-form 2x2 inverse
+        y0, y1 = y[..., 0], y[..., 1]
+        d2 = (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / (a * c - b * b)
+        dist_m = np.hypot(y0, y1)
         track_keys = np.array([t.key for t in self._tracks], dtype=object)
         same_class = track_keys[:, None] == np.array(keys, dtype=object)[None, :]
         hist_diff = np.abs(np.array([t.hist_peak for t in self._tracks])[:, None]

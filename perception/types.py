@@ -80,6 +80,11 @@ class Track:
     Velocity is relative to the ground (robot motion already removed by working in odom).
     ``heading_rad`` is atan2(vy, vx); ``accel_mps2`` is the acceleration along the heading,
     ``accel`` the vector. ``covariance`` is the 2x2 position covariance (m^2), row-major.
+
+    ``moving`` is the tracker's motion-significance verdict: False when the estimated velocity is no
+    larger than what sensor noise alone makes a still object read; ``velocity`` and ``accel`` are then
+    reported as zero and predictors keep the object where it is. ``filter_velocity`` is the filter's raw
+    velocity estimate whatever the verdict (None: the tracker has no separate one, e.g. ``paper``).
     """
 
     id: int
@@ -97,6 +102,8 @@ class Track:
     last_stamp_s: float
     hist_peak: int = 0
     z_m: float = 0.0
+    moving: bool = True
+    filter_velocity: Optional[Vec2] = None
 
     @property
     def speed_mps(self) -> float:

@@ -81,6 +81,13 @@ class KalmanTrackerConfig(_Model):
 
     motion_model cv (white acceleration ``accel_noise_mps2``; measured best on UCY) or singer (damped
     constant acceleration, white jerk ``jerk_noise_mps3``, time constant ``accel_damping_s``).
+    measurement_model stereo: R from each token's camera depth z, sigma = depth_sigma_base_m +
+    max(depth_sigma_k_per_m z^2, bearing_sigma_rad z) (a D435-like stereo camera); fixed, and tokens
+    without a camera point: measurement_sigma_m. A track is reported moving only when its velocity is
+    significant against what noise makes a still object read (d^2 > motion_chi2, 2 dof; it stays moving
+    while d^2 > motion_hold_chi2) and its speed is >= motion_min_speed_mps; else velocity 0 (0: test off).
+    motion_test camera: only tracks fed by camera tokens (with a depth point) are tested; all: replayed
+    annotations too.
     """
 
     motion_model: Literal["cv", "singer"] = "cv"
@@ -95,6 +102,14 @@ class KalmanTrackerConfig(_Model):
     max_misses: int = Field(5, ge=1, le=1000)
     max_coast_s: float = Field(1.5, gt=0.0, le=60.0)
     initial_speed_sigma_mps: float = Field(1.5, gt=0.0, le=50.0)
+    measurement_model: Literal["fixed", "stereo"] = "fixed"
+    depth_sigma_base_m: float = Field(0.01, gt=0.0, le=5.0)
+    depth_sigma_k_per_m: float = Field(0.0025, ge=0.0, le=1.0)
+    bearing_sigma_rad: float = Field(0.006, ge=0.0, le=1.0)
+    motion_chi2: float = Field(5.99, ge=0.0, le=1000.0)
+    motion_hold_chi2: float = Field(2.0, ge=0.0, le=1000.0)
+    motion_min_speed_mps: float = Field(0.1, ge=0.0, le=10.0)
+    motion_test: Literal["camera", "all"] = "camera"
 
 
 class TrackerConfig(_Model):
