@@ -78,3 +78,33 @@ def test_without_a_model_the_demo_says_how_to_fetch_one(tmp_path):
     assert r.returncode == 2
     assert "deepspatial model fetch" in r.stderr and "missing.onnx" in r.stderr
     assert not (tmp_path / "runs").exists()  # it failed before starting anything
+
+
+def test_tracks_are_attributed_to_the_actor_they_followed_most_often():
+    from types import SimpleNamespace
+
+    from sim.actors import PathActor, StaticObject
+    from sim.demo import TrackAttribution
+
+    walker = PathActor("walker", "person", [[0.0, 5.0, 0.0], [10.0, -5.0, 0.0]])  # (0, 0) at t = 5 s
+    attribution = TrackAttribution([StaticObject("chair", "chair", (0.0, 2.0)), walker])
+    for t_s in (4.8, 5.0, 5.2):
+        attribution.observe([SimpleNamespace(id=1, position=(0.0, 1.9)), SimpleNamespace(id=2, position=(0.1, 0.3)),
+                             SimpleNamespace(id=3, position=(8.0, 8.0))], t_s)
+    assert [attribution.actor_of(i) for i in (1, 2, 3, 4, None)] == ["chair", "walker", None, None, None]
+
+
+def test_the_status_line_is_rewritten_on_a_terminal_and_rate_limited_otherwise():
+    import io
+
+    from sim.demo import StatusLine
+
+    plain, tty = io.StringIO(), io.StringIO()
+    a, b = StatusLine(plain, tty=False, period_s=2.0), StatusLine(tty, tty=True)
+    for now in (0.0, 0.5, 1.0, 2.5, 3.0):
+        for line in (a, b):
+            if line.due(now):
+                line.update(now, f"t {now}")
+    b.finish()
+    assert plain.getvalue() == "t 0.0\nt 2.5\n"
+    assert tty.getvalue() == "\rt 0.0\rt 0.5\rt 1.0\rt 2.5\rt 3.0\n"
