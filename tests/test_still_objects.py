@@ -211,3 +211,19 @@ def test_the_default_stack_does_not_stop_for_a_person_standing_beside_the_path(t
     assert len(person) > 50 and np.median(person) < 0.05
     assert m.collisions == 0 and m.stop_count == 0
     assert not sup.events.query(kind="collision")
+
+
+def test_the_verdict_and_the_raw_velocity_round_trip_through_json():
+    import json
+
+    from perception import codec
+
+    still = Track(3, "chair", True, False, TrackState.CONFIRMED, (2.0, 0.0), (0.0, 0.0), (0.0, 0.0),
+                  (0.01, 0.0, 0.0, 0.01), 9, 0, 1.0, 0.0, moving=False, filter_velocity=(0.2, -0.1))
+    back = codec.decode_track(json.loads(json.dumps(codec.encode(still))))
+    assert back == still and not back.moving and back.filter_velocity == (0.2, -0.1)
+    old = codec.encode(still)
+    del old["moving"], old["filter_velocity"]                   # a message from before the fields existed
+    assert codec.decode_track(old).moving and codec.decode_track(old).filter_velocity is None
+    with pytest.raises(ValueError):
+        codec.decode_track({**codec.encode(still), "filter_velocity": [float("nan"), 0.0]})
