@@ -1,6 +1,7 @@
 """`deepspatial demo`: the whole service on a simulated robot, watchable in a browser.
 
-Simulator -> rendered RGB-D frames -> the real detector and lexical step (``sim.camera_sensor``) ->
+Simulator -> rendered RGB-D frames -> the real detector and lexical step (``sim.camera_sensor``; classes
+without a photo sprite, the chair, through the token-level model in the same frames: ``sim.mixed_sensor``) ->
 egomotion, tracker, predictor, policy, state machine, gate (``sim.stack``) -> the SQLite event log, with
 the REST API and dashboard serving the same ``SupervisorService``. The simulation is paced to the wall
 clock (``--fast``: as fast as the machine goes); its clock is the service's clock, so stamps are simulated
@@ -17,6 +18,8 @@ import os
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 from typing import Callable, Optional, Sequence, TextIO
 
 from sim.actors import Actor
@@ -47,6 +50,13 @@ class TrackAttribution:
                 self._votes[tr.id][best.name] += 1
             else:
                 self._votes[tr.id][None] += 1
+
+    def frames_by_actor(self) -> dict[Optional[str], int]:
+        """How many track-frames followed each actor (None: tracks near no actor)."""
+        out: collections.Counter = collections.Counter()
+        for votes in self._votes.values():
+            out.update(votes)
+        return dict(out)
 
     def actor_of(self, track_id: Optional[int]) -> Optional[str]:
         votes = self._votes.get(track_id) if track_id is not None else None
@@ -172,6 +182,9 @@ def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.
     from sim import metrics, scenarios
     from sim.camera import SyntheticCamera
     from sim.camera_sensor import CameraSensor
+    from sim.mixed_sensor import MixedSensor
+    from sim.sprites import SPRITES
+    from sim.token_sensor import SensorNoise, TokenSensor
     from sim.runner import RunConfig, run
     from sim.showcase import showcase
     from sim.stack import StackSupervisor
@@ -198,15 +211,28 @@ def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.
               f"{cfg.policy.name}, tracker {cfg.tracker.kind}, predictor {cfg.prediction.kind}", file=out)
         print(f"  {scenario.description}", file=out)
         print(f"dashboard: {url}/   (API: {url}/api/v1/status)", file=out, flush=True)
-        sensor = CameraSensor(SyntheticCamera(seed=seed + 1), detector, stack.mount(), lexical_params(cfg))
+        camera = SyntheticCamera(seed=seed + 1)
+        k = camera.intrinsics
+        # One field of view for everything: the rendered camera's (the D435 colour stream), so the
+        # token-level model and the metrics' "in view" agree with what the detector can see.
+        mount = stack.mount(hfov_deg=math.degrees(2 * math.atan(k.width / 2 / k.fx)),
+                            vfov_deg=math.degrees(2 * math.atan(k.height / 2 / k.fy)),
+                            width_px=k.width, height_px=k.height)
+        sensor = MixedSensor(CameraSensor(camera, detector, mount, lexical_params(cfg)),
+                             TokenSensor(mount, SensorNoise(false_positive_rate=0.0), np.random.default_rng(seed + 2)))
+        modelled = sorted({a.class_name for a in scenario.actors if a.class_name not in SPRITES})
+        if modelled:
+            print(f"  no photo sprite for {', '.join(modelled)}: rendered frames carry the people, the token-level "
+                  f"sensor model carries the {', '.join(modelled)} (same camera geometry, depth noise, misses)",
+                  file=out)
         attribution = TrackAttribution(scenario.actors)
         status = StatusLine(out)
         paced = PacedStack(stack, attribution, status, detector, speed=None if fast else 1.0)
         log, interrupted = None, False
         t0 = time.monotonic()
         try:
-            log = run(scenario, paced, RunConfig(seed=seed, camera_hz=camera_hz, duration_s=duration_s,
-                                                 mount=stack.mount()), sensor=sensor)
+            log = run(scenario, paced, RunConfig(seed=seed, camera_hz=camera_hz, duration_s=duration_s, mount=mount),
+                      sensor=sensor)
         except KeyboardInterrupt:
             interrupted = True
         wall_s = time.monotonic() - t0
@@ -231,15 +257,18 @@ def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.
     print("\nEpisodes by simulated actor (each episode's track, matched to the actor it followed):", file=out)
     names = [a.name for a in scenario.actors]
     classes = {a.name: a.class_name for a in scenario.actors}
+    tracked = attribution.frames_by_actor()
     for name in names + (["-"] if "-" in by_actor else []):
         eps = by_actor.get(name, [])
         horizons = sorted({e["horizon_s"] for e in eps})
-        print(f"  {name:<12} {classes.get(name, 'no actor (false positive)'):<14} {len(eps):3d} episode(s)"
+        print(f"  {name:<12} {classes.get(name, 'no actor (false positive)'):<14} tracked in "
+              f"{tracked.get(None if name == '-' else name, 0):4d} frame(s)  {len(eps):3d} episode(s)"
               + (f"  horizons {', '.join(f'{h:g}' for h in horizons)} s" if eps else ""), file=out)
     summary = {
         "scenario": scenario.name, "duration_s": duration_s, "simulated_s": paced.t_s, "wall_s": wall_s,
         "interrupted": interrupted, "frames": stack.frames, "detector_ms": detector.ms, "events_db": str(db),
         "episodes_by_actor": {k: len(v) for k, v in by_actor.items()},
+        "track_frames_by_actor": {k or "-": v for k, v in tracked.items()},
         "actor_classes": classes, "metrics": None if m is None else m.as_dict(),
         "table_ii": stack.events.summary(),
     }

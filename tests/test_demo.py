@@ -60,7 +60,8 @@ def test_a_ten_second_demo_logs_the_head_on_and_turning_person_and_nothing_for_t
     summary = json.loads(summary_path.read_text())
     by_actor = summary["episodes_by_actor"]
     assert by_actor.get("turner", 0) >= 1 and by_actor.get("walker", 0) >= 1, out
-    assert by_actor.get("chair", 0) == 0, out  # a static chair must read still and never fire
+    assert summary["track_frames_by_actor"].get("chair", 0) >= 50, out  # the chair was in view and tracked...
+    assert by_actor.get("chair", 0) == 0, out  # ...and, static, must read still and never fire
     assert summary["metrics"]["collisions"] == 0 and summary["frames"] >= 80
     db = Path(summary["events_db"])
     assert db.is_file() and db.parent.parent == tmp_path
