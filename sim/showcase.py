@@ -19,8 +19,8 @@ from sim.navigator import OFFICE_LOOP, Route
 from sim.scenarios import Scenario, beside, crosser, oncoming, pair, schedule, turner
 
 #: Seconds by which the later actors (legs 2-4) are shifted: the supervised robot's delay after the
-#: two early stops (measured with the default stack: about 7 s).
-LATER_DELAY_S = 7.0
+#: two early stops (measured with the default stack: about 8.5 s).
+LATER_DELAY_S = 8.5
 
 
 def _later(actor: PathActor, delay_s: float) -> PathActor:
