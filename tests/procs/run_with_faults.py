@@ -1,0 +1,74 @@
+"""Child process: ``deepspatial run`` (the real ``supervisor.run.run``) with two test-only fault hooks, for
+tests/test_faults.py. Nothing in the product imports this; the hooks wrap the real parts from outside.
+
+- SIGUSR1: the API's uvicorn server exits and its thread ends ("the API thread dies"); the nodes go on.
+- ``DEEPSPATIAL_FAULT_FILE``: while that file exists the detector raises (a model session failing mid-run);
+  remove it and the next frame runs the real model again.
+
+Usage: ``python tests/procs/run_with_faults.py [deepspatial run arguments...]``; prints
+``{"event": "api_stopped"}`` once the API thread has ended after SIGUSR1.
+"""
+import json
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import api.server  # noqa: E402
+import supervisor.model_store  # noqa: E402
+from supervisor.cli import main  # noqa: E402
+
+_servers = []
+
+
+class FaultyDetector:
+    """The real detector, raising while the fault file exists."""
+
+    def __init__(self, inner, flag: str) -> None:
+        self._inner, self._flag = inner, flag
+
+    def detect(self, image):
+        if os.path.exists(self._flag):
+            raise RuntimeError("injected fault: the model session failed")
+        return self._inner.detect(image)
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+    def __repr__(self) -> str:
+        return f"FaultyDetector({self._inner!r})"
+
+
+def _install() -> None:
+    real_start_api, real_open = api.server.start_api, supervisor.model_store.open_detector
+
+    def start_api(*args, **kwargs):
+        server = real_start_api(*args, **kwargs)
+        _servers.append(server)
+        return server
+
+    def open_detector(*args, **kwargs):
+        return FaultyDetector(real_open(*args, **kwargs), os.environ["DEEPSPATIAL_FAULT_FILE"])
+
+    api.server.start_api = start_api
+    if os.environ.get("DEEPSPATIAL_FAULT_FILE"):
+        supervisor.model_store.open_detector = open_detector
+
+    def kill_api(signum, frame) -> None:
+        def stop() -> None:
+            for s in _servers:
+                s._server.should_exit = True
+                if s._thread is not None:
+                    s._thread.join(10.0)
+            print(json.dumps({"event": "api_stopped", "alive": any(s.running for s in _servers)}), flush=True)
+        threading.Thread(target=stop, daemon=True).start()
+
+    signal.signal(signal.SIGUSR1, kill_api)
+
+
+if __name__ == "__main__":
+    _install()
+    sys.exit(main(["run", *sys.argv[1:]]))
