@@ -168,7 +168,8 @@ def tune_circle(names: Sequence[str], seeds: int, base: Config, tmp_dir: Path, r
     return {"radius_m": None, "runs": [], "tried": tried}
 
 
-def targets(by_policy: dict, tuned: Optional[dict], budget_s: float, policy: str) -> list[dict]:
+def targets(by_policy: dict, tuned: Optional[dict], budget_s: float, policy: str,
+            no_tuned_note: str = "no radius in the grid is collision-free") -> list[dict]:
     """The issue's four targets for ``policy`` over the suite: value, bound, met."""
     p, none = by_policy[policy], by_policy["none"]
     out = [{"target": "zero collisions while moving", "value": p["collisions"], "bound": 0,
@@ -179,7 +180,7 @@ def targets(by_policy: dict, tuned: Optional[dict], budget_s: float, policy: str
                     "met": p["unnecessary_stops"] < tuned["unnecessary_stops"]})
     else:
         out.append({"target": "fewer unnecessary stops than the tuned circle", "value": p["unnecessary_stops"],
-                    "bound": None, "met": None, "note": "no radius in the grid is collision-free"})
+                    "bound": None, "met": None, "note": no_tuned_note})
     ratio = p["route_time_s"] / none["route_time_s"] - 1.0
     out.append({"target": f"route time at most {ROUTE_TIME_MARGIN:.0%} longer than without supervisor",
                 "value": ratio, "bound": ROUTE_TIME_MARGIN,
@@ -222,7 +223,9 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
         "by_policy": by_policy, "by_scenario": by_scenario,
         "tuned_circle": None if tuned is None else {"radius_m": tuned["radius_m"], "tried": tuned["tried"],
                                                     "totals": tuned_agg},
-        "targets": {p: targets(by_policy, tuned_agg, budget, p) for p in ("default", "paper")},
+        "targets": {p: targets(by_policy, tuned_agg, budget, p,
+                               "no radius in the grid is collision-free" if bc.sweep else "sweep skipped")
+                    for p in ("default", "paper")},
         "runs": runs + ([] if tuned is None else [{**r, "policy": "stop_circle_tuned"} for r in tuned["runs"]]),
         "wall_s": time.perf_counter() - t0,
     }
