@@ -268,7 +268,9 @@ COMMANDS.append(_cmd_demo)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="deepspatial", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="deepspatial",
+        description="DeepSpatial: a collision-predicting cmd_vel supervisor. Run it, review its events, evaluate it.")
     sub = parser.add_subparsers(dest="command", required=True)
     for register in COMMANDS:
         register(sub)
