@@ -17,7 +17,26 @@ Definitions (all from the truth, never from what the supervisor believed):
   that episode; an episode that ends with no zero output is a missed reaction. The slow-down reaction
   time is the same up to the first output below the request; the seen reaction time starts the episode
   when the course holds for an actor inside the camera's view and range (a hazard that starts 7 m
-  away, beyond the 6 m camera, cannot be reacted to before it comes into range).
+  away, beyond the 6 m camera, cannot be reacted to before it comes into range). Both onsets are a
+  PREDICTED collision (the robot keeps its twist), not yet an unavoidable one.
+* point of no return at a step (``no_return``): the robot is moving (true |v| > ``moving_mps``) and, with
+  every actor continuing at its true velocity and the robot braking at its maximum deceleration
+  (``RobotLimits.max_decel_mps2``) from its true speed along its current arc (curvature w / v kept, the
+  path it is on), some actor's centre comes closer than robot radius + actor radius before the braking
+  robot's speed falls to ``moving_mps``: a SPEC 9.3 collision can no longer be avoided by stopping, the
+  only manoeuvre a supervisor has. This is the onset the word "inevitable" describes.
+* no-return reaction time: for each maximal run of point-of-no-return steps (an episode, onset t_p), the
+  first zero output answering it minus t_p. If the output at t_p is already zero, that is the start t_z of
+  the zero-output run containing t_p, so the value is t_z - t_p <= 0; otherwise the first zero output
+  within the episode (>= 0); none is a missed reaction. Negative = the supervisor stopped before the
+  collision became inevitable (what a predictive supervisor is for).
+* stopped before inevitable (pre-empted): a stop (as above) that answered no episode and contains no
+  point-of-no-return step is measured on its counterfactual within the same run: from the true pose at
+  the stop's first zero output t_z, the robot continues at the REQUESTED twist of that step (constant v, w)
+  while the actors do what the log says they did (they are scripted and ignore the robot); t_n is the
+  first step, within ``horizon_s``, whose counterfactual state (that pose, speed v_req, the actors' logged
+  positions and velocities) is a point of no return. Its margin t_z - t_n <= 0 counts as a no-return
+  reaction time. A stop with no such t_n within the horizon answered no hazard and has no value.
 * time to finish: when the navigator reached the end of the route (None if it never did).
 """
 from __future__ import annotations
@@ -29,9 +48,14 @@ from typing import Optional
 import numpy as np
 
 from sim.runlog import RunLog
+from sim.world import RobotLimits
 
 MOVING_MPS = 0.05
 ZERO_EPS = 1e-6
+#: The simulated base's braking limit (m/s^2): the default for the point of no return.
+DECEL_MPS2 = RobotLimits().max_decel_mps2
+#: Samples of the braking interval per no-return check (the end, where the robot slows to moving_mps, included).
+BRAKE_SAMPLES = 41
 
 
 @dataclass(frozen=True)
@@ -68,6 +92,9 @@ class Metrics:
     missed_reactions: int
     slowdown_reaction_times_s: tuple[float, ...]
     seen_reaction_times_s: tuple[float, ...]
+    no_return_reaction_times_s: tuple[float, ...]
+    pre_empted_margins_s: tuple[float, ...]
+    no_return_missed: int
     time_to_finish_s: Optional[float]
     overspeed_steps: int
 
@@ -75,12 +102,21 @@ class Metrics:
     def median_reaction_s(self) -> Optional[float]:
         return float(np.median(self.reaction_times_s)) if self.reaction_times_s else None
 
+    @property
+    def median_no_return_reaction_s(self) -> Optional[float]:
+        """Over the episodes that reached a point of no return and the stops that pre-empted one."""
+        xs = self.no_return_reaction_times_s + self.pre_empted_margins_s
+        return float(np.median(xs)) if xs else None
+
     def as_dict(self) -> dict:
         d = dict(vars(self))
         d["reaction_times_s"] = list(self.reaction_times_s)
         d["slowdown_reaction_times_s"] = list(self.slowdown_reaction_times_s)
         d["seen_reaction_times_s"] = list(self.seen_reaction_times_s)
+        d["no_return_reaction_times_s"] = list(self.no_return_reaction_times_s)
+        d["pre_empted_margins_s"] = list(self.pre_empted_margins_s)
         d["median_reaction_s"] = self.median_reaction_s
+        d["median_no_return_reaction_s"] = self.median_no_return_reaction_s
         return d
 
 
@@ -201,6 +237,99 @@ def reaction_times(log: RunLog, horizon_s: float = 5.0, moving_mps: float = MOVI
     return times, missed
 
 
+def _no_return_check(x, y, yaw, v, w, apos: np.ndarray, avel: np.ndarray, reach: np.ndarray, decel_mps2: float,
+                     moving_mps: float) -> np.ndarray:
+    """(K, M) bool: robot poses/twists (K,), actors (K, M, 2) at constant velocity, contact distances (M,):
+    does braking at ``decel_mps2`` along the current arc still touch an actor while |v| > ``moving_mps``?"""
+    x, y, yaw, v, w = (np.asarray(a, dtype=float)[:, None] for a in (x, y, yaw, v, w))
+    speed = np.abs(v)
+    moving = speed[:, 0] > moving_mps
+    tau = np.linspace(0.0, 1.0, BRAKE_SAMPLES)[None, :] * (np.maximum(speed - moving_mps, 0.0) / decel_mps2)  # (K, T)
+    s = np.sign(v) * (speed * tau - 0.5 * decel_mps2 * tau ** 2)        # signed arc length braked along
+    kappa = np.where(speed > moving_mps, w / np.where(speed > 0, v, 1.0), 0.0)
+    straight = np.abs(kappa) < 1e-9
+    k_safe = np.where(straight, 1.0, kappa)
+    ang = yaw + kappa * s
+    rx = np.where(straight, x + s * np.cos(yaw), x + (np.sin(ang) - np.sin(yaw)) / k_safe)
+    ry = np.where(straight, y + s * np.sin(yaw), y - (np.cos(ang) - np.cos(yaw)) / k_safe)
+    ax = apos[:, :, 0, None] + avel[:, :, 0, None] * tau[:, None, :]    # (K, M, T)
+    ay = apos[:, :, 1, None] + avel[:, :, 1, None] * tau[:, None, :]
+    d = np.nan_to_num(np.hypot(ax - rx[:, None, :], ay - ry[:, None, :]), nan=np.inf)
+    return np.any(d < reach[None, :, None], axis=2) & moving[:, None]
+
+
+def no_return(log: RunLog, decel_mps2: float = DECEL_MPS2, moving_mps: float = MOVING_MPS) -> np.ndarray:
+    """(N,) bool: the steps that are a point of no return (module docstring): braking at ``decel_mps2``
+    from the true state, a collision while moving can no longer be avoided."""
+    if not (math.isfinite(decel_mps2) and decel_mps2 > 0):
+        raise ValueError(f"decel_mps2 must be a positive finite number, got {decel_mps2!r}")
+    if log.steps == 0 or not log.actor_names:
+        return np.zeros(log.steps, dtype=bool)
+    r = log.robot
+    reach = log.robot_radius_m + log.actor_radii_m
+    return _no_return_check(r[:, 0], r[:, 1], r[:, 2], r[:, 3], r[:, 4], log.actor_pos, log.actor_vel, reach,
+                            decel_mps2, moving_mps).any(axis=1)
+
+
+def _counterfactual_no_return(log: RunLog, z: int, horizon_s: float, decel_mps2: float,
+                              moving_mps: float) -> Optional[int]:
+    """The first step n >= z whose counterfactual state (robot from its true pose at z at the requested
+    twist of step z; actors as logged) is a point of no return, within ``horizon_s``; None if none."""
+    if not log.actor_names:
+        return None
+    end = min(log.steps, z + int(math.floor(horizon_s / log.dt_s + 1e-9)) + 1)
+    tau = log.t_s[z:end] - log.t_s[z]
+    x0, y0, yaw0 = log.robot[z, :3]
+    v, w = log.requested[z]
+    k = len(tau)
+    rx, ry = _robot_course(np.full(1, x0), np.full(1, y0), np.full(1, yaw0), np.full(1, v), np.full(1, w), tau)
+    hit = _no_return_check(rx[0], ry[0], yaw0 + w * tau, np.full(k, v), np.full(k, w), log.actor_pos[z:end],
+                           log.actor_vel[z:end], log.robot_radius_m + log.actor_radii_m, decel_mps2,
+                           moving_mps).any(axis=1)
+    idx = np.flatnonzero(hit)
+    return z + int(idx[0]) if len(idx) else None
+
+
+@dataclass(frozen=True)
+class NoReturnReactions:
+    reached_s: tuple[float, ...]      # per episode that reached a point of no return: first zero - onset
+    pre_empted_s: tuple[float, ...]   # per stop that pre-empted one: first zero - counterfactual onset (<= 0)
+    missed: int                       # episodes with no zero output
+
+
+def no_return_reactions(log: RunLog, horizon_s: float = 5.0, decel_mps2: float = DECEL_MPS2,
+                        moving_mps: float = MOVING_MPS) -> NoReturnReactions:
+    """Reaction times against the point of no return, reached or pre-empted (module docstring)."""
+    pnr = no_return(log, decel_mps2, moving_mps)
+    zero = (np.abs(log.gated[:, 0]) <= ZERO_EPS) & (np.abs(log.gated[:, 1]) <= ZERO_EPS)
+    zero_start = np.zeros(log.steps, dtype=int)  # start of the zero-output run each zero step is in
+    for i, j in _runs(zero):
+        zero_start[i:j] = i
+    reached, answered, missed = [], set(), 0
+    for i, j in _runs(pnr):
+        if zero[i]:
+            z = int(zero_start[i])
+        else:
+            hit = np.flatnonzero(zero[i:j])
+            if not len(hit):
+                missed += 1
+                continue
+            z = i + int(hit[0])
+        answered.add(z)
+        reached.append(float(log.t_s[z] - log.t_s[i]))
+    pre = []
+    step_of = {float(t): k for k, t in enumerate(log.t_s)}
+    for st in stops(log, horizon_s):
+        z = step_of[st.t_start_s]
+        end = int(np.searchsorted(log.t_s, st.t_end_s - 1e-9 * log.dt_s))
+        if int(zero_start[z]) in answered or pnr[z:end].any():
+            continue
+        n = _counterfactual_no_return(log, z, horizon_s, decel_mps2, moving_mps)
+        if n is not None:
+            pre.append(float(log.t_s[z] - log.t_s[n]))
+    return NoReturnReactions(tuple(reached), tuple(pre), missed)
+
+
 def overspeed_steps(log: RunLog, eps: float = 1e-9) -> int:
     """Steps whose output exceeded the request in magnitude or flipped its sign (must be 0)."""
     g, r = log.gated, log.requested
@@ -208,16 +337,19 @@ def overspeed_steps(log: RunLog, eps: float = 1e-9) -> int:
     return int(np.any(bad, axis=1).sum())
 
 
-def summarize(log: RunLog, horizon_s: float = 5.0) -> Metrics:
+def summarize(log: RunLog, horizon_s: float = 5.0, decel_mps2: float = DECEL_MPS2) -> Metrics:
     cols = collisions(log)
     clearance, centre = min_separation(log)
     st = stops(log, horizon_s)
     rt, missed = reaction_times(log, horizon_s)
     slow, _ = reaction_times(log, horizon_s, to="restrict")
     seen = reaction_times(log, horizon_s, onset="in_view")[0] if log.actor_in_view is not None else []
+    nr = no_return_reactions(log, horizon_s, decel_mps2)
     return Metrics(
         scenario=log.scenario, seed=log.seed, collisions=len(cols), min_clearance_m=clearance,
         min_centre_distance_m=centre, stop_count=len(st), stopped_time_s=float(sum(s.duration_s for s in st)),
         unnecessary_stops=sum(not s.necessary for s in st), reaction_times_s=tuple(rt), missed_reactions=missed,
-        slowdown_reaction_times_s=tuple(slow), seen_reaction_times_s=tuple(seen), time_to_finish_s=log.finished_t_s,
+        slowdown_reaction_times_s=tuple(slow), seen_reaction_times_s=tuple(seen),
+        no_return_reaction_times_s=nr.reached_s, pre_empted_margins_s=nr.pre_empted_s, no_return_missed=nr.missed,
+        time_to_finish_s=log.finished_t_s,
         overspeed_steps=overspeed_steps(log))

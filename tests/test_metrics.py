@@ -164,3 +164,89 @@ def test_run_log_rejects_inconsistent_shapes():
     with pytest.raises(ValueError, match="requested"):
         RunLog("x", 0, DT, 0.3, log.t_s, log.robot, log.requested[:2], log.gated, log.state, [], [],
                np.zeros(0), log.actor_pos, log.actor_vel)
+
+
+# Point of no return. Head-on along x: the robot at v0 brakes at a, so it is still moving (> 0.05 m/s)
+# for tau_m = (v0 - 0.05) / a and covers v0 tau_m - a tau_m^2 / 2; the person closes at u the whole time.
+# The gap shrinks monotonically over [0, tau_m], so contact is unavoidable iff the gap now is below
+# D* = R + (u + v0) tau_m - a tau_m^2 / 2 (R = robot + actor radius).
+def _no_return_gap(v0, u, a, reach, moving=0.05):
+    tau_m = (v0 - moving) / a
+    return reach + (u + v0) * tau_m - 0.5 * a * tau_m ** 2
+
+
+def _head_on(n, v0, u, d0, gated):
+    t = np.arange(n) * DT
+    person = ("p", 0.25, np.stack([d0 - u * t, np.zeros(n)], axis=1), np.tile((-u, 0.0), (n, 1)))
+    return make_log(v0 * t, v0, gated, [person], requested_v=v0)
+
+
+def test_no_return_onset_head_on_matches_the_closed_form():
+    v0, u, a, d0, n = 1.0, 1.0, 1.5, 5.0, 30
+    d_star = _no_return_gap(v0, u, a, 0.55)                 # 1.516 m
+    t_star = (d0 - d_star) / (u + v0)                        # gap = d0 - (u + v0) t reaches D* at 1.742 s
+    onset = float(np.arange(n)[metrics.no_return(_head_on(n, v0, u, d0, v0), a)][0] * DT)
+    assert onset == pytest.approx(math.ceil(t_star / DT) * DT) and 0 <= onset - t_star < DT   # 1.8 s
+    # Static object: only the robot closes; a harder brake moves the point of no return later.
+    for decel in (1.5, 3.0):
+        d_star = _no_return_gap(v0, 0.0, decel, 0.55)
+        log = make_log(v0 * np.arange(n) * DT, v0, v0, [static_actor("box", (3.0, 0.0), n)], requested_v=v0)
+        onset = float(np.flatnonzero(metrics.no_return(log, decel))[0] * DT)
+        assert onset == pytest.approx(math.ceil((3.0 - d_star) / v0 / DT) * DT)   # 2.2 s, then 2.3 s
+    # Contact at a standstill (or at a crawl) is no collision, so it is never a point of no return.
+    assert not metrics.no_return(make_log(np.zeros(n), 0.04, 0.0, [static_actor("box", (0.3, 0.0), n)])).any()
+    with pytest.raises(ValueError):
+        metrics.no_return(log, 0.0)
+
+
+def test_no_return_brakes_along_the_current_arc():
+    """Turning left at (1 m/s, 1.5 rad/s) the robot brakes along a circle of radius 2/3 m for 0.333 m, ending at
+    heading 0.499 rad, (0.319, 0.081). A small object 0.3 m beyond that end, straight ahead of it, cannot be
+    missed; its mirror image on the right is 0.40 m away at the closest (> 0.35), though braking in a straight
+    line would have touched both (0.336 m)."""
+    n, v0, w0, a = 3, 1.0, 1.5, 1.5
+    tau_m = (v0 - 0.05) / a
+    s = v0 * tau_m - 0.5 * a * tau_m ** 2
+    r, th = v0 / w0, w0 / v0 * s
+    end = np.array([r * math.sin(th), r * (1 - math.cos(th))]) + 0.3 * np.array([math.cos(th), math.sin(th)])
+    for xy, expected in ((end, True), (end * (1, -1), False)):
+        log = make_log(np.zeros(n), v0, v0, [static_actor("o", xy, n, 0.05)])
+        log.robot[:, 4] = w0
+        assert metrics.no_return(log, a).all() == expected
+        log.robot[:, 4] = 0.0
+        assert metrics.no_return(log, a).all()
+
+
+def test_no_return_reaction_is_negative_when_the_stop_came_first():
+    v0, u, a, d0, n = 1.0, 1.0, 1.5, 5.0, 30              # point of no return at 1.8 s (test above)
+    early = _head_on(n, v0, u, d0, np.where(np.arange(n) >= 15, 0.0, v0))   # zero from 1.5 s, still in effect
+    nr = metrics.no_return_reactions(early, decel_mps2=a)
+    assert nr.reached_s == (pytest.approx(-0.3),) and nr.pre_empted_s == () and nr.missed == 0
+    late = _head_on(n, v0, u, d0, np.where(np.arange(n) >= 20, 0.0, v0))
+    assert metrics.no_return_reactions(late, decel_mps2=a).reached_s == (pytest.approx(0.2),)
+    never = metrics.no_return_reactions(_head_on(n, v0, u, d0, v0), decel_mps2=a)
+    assert never.reached_s == () and never.missed == 1
+
+
+def test_a_stop_before_the_point_of_no_return_is_measured_on_its_counterfactual():
+    """The robot drives at 0.5 m/s towards a box at x = 2 m and is stopped at t = 1 s (x = 0.5 m), braking at
+    1.5 m/s^2: the run never reaches a point of no return. Had it gone on at the requested 0.5 m/s, the gap
+    1.5 m - 0.5 tau would have fallen below D* = 0.6325 m at tau = 1.735 s: margin -1.8 s on the 0.1 s grid."""
+    n, a, z = 40, 1.5, 10
+    v = np.concatenate([np.full(z, 0.5), np.maximum(0.5 - a * DT * np.arange(n - z), 0.0)])
+    x = np.concatenate([[0.0], np.cumsum(v[:-1] * DT)])
+    gated = np.where(np.arange(n) >= z, 0.0, 0.5)
+    log = make_log(x, v, gated, [static_actor("box", (2.0, 0.0), n)])
+    assert not metrics.no_return(log, a).any()
+    d_star = _no_return_gap(0.5, 0.0, a, 0.55)
+    nr = metrics.no_return_reactions(log, decel_mps2=a)
+    assert nr.reached_s == () and nr.missed == 0
+    assert nr.pre_empted_s == (pytest.approx(-math.ceil((2.0 - 0.5 - d_star) / 0.5 / DT) * DT),)
+    m = metrics.summarize(log, decel_mps2=a)
+    assert m.median_no_return_reaction_s == pytest.approx(-1.8) and m.as_dict()["pre_empted_margins_s"] == [
+        pytest.approx(-1.8)]
+    # A horizon shorter than the counterfactual's way to the point of no return: no hazard, no value.
+    assert metrics.no_return_reactions(log, horizon_s=1.0, decel_mps2=a).pre_empted_s == ()
+    # A stop for a chair beside the path pre-empts nothing.
+    beside = make_log(x, v, gated, [static_actor("chair", (1.0, 1.0), n)])
+    assert metrics.no_return_reactions(beside, decel_mps2=a) == metrics.NoReturnReactions((), (), 0)
