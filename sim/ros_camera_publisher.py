@@ -12,6 +12,12 @@ until ``--end-range`` m from the camera; ``--loop`` walks back and forth for ``-
 The camera sits ``--camera-height`` m above base_link, looking forward (the node's camera config must
 agree).
 
+A String on ``--mode-topic`` (transient-local) injects faults from now on: ``run`` (normal), ``silent``
+(no images; odometry goes on), ``no_depth`` (colour without depth), ``no_odom`` (images without odometry),
+``teleport`` (odometry x jumps by ``--teleport-m`` and stays shifted) or ``clock_back`` (every stamp
+``--clock-back-s`` earlier, as when a bag restarts); ``run`` undoes the last two. Each switch prints
+``{"event": "mode", "name", "t"}``.
+
 ``--scenario malformed`` first sends frames the node must drop, one kind at a time (no camera info,
 mono8 colour, depth of another size, truncated colour data, 8UC1 depth, stamps older than the
 odometry history), then good frames (bgr8 + 32FC1). Progress is printed as JSON lines:
@@ -183,6 +189,15 @@ def run(args) -> int:
     rclpy.init()
     node = rclpy.create_node("deepspatial_camera_publisher")
     pub = Publisher(node, args)
+    fault = {"mode": "run"}
+
+    def on_mode(m) -> None:
+        fault["mode"] = m.data
+        _say("mode", name=m.data, t=time.time())
+
+    from std_msgs.msg import String
+
+    node.create_subscription(String, args.mode_topic, on_mode, pub.ros_io.STATE_QOS)
     try:
         deadline = time.monotonic() + args.wait_subscribers
         while not pub.matched():
@@ -201,14 +216,18 @@ def run(args) -> int:
         for k in range(n_publish):
             for half in (0, 1):  # odometry at twice the frame rate, the one at the frame's stamp first
                 ts = t0 + (k + 0.5 * half) * period
-                _sleep_until(ts)
+                _spin_until(node, ts)
                 t_rel = ts - t0
-                pub.publish_odom(ts, walk.robot_x(t_rel), walk.robot_speed_mps)
-                sent_odom += 1
-                if half == 1:
+                mode = fault["mode"]
+                back_s = args.clock_back_s if mode == "clock_back" else 0.0
+                if mode != "no_odom":
+                    x_jump = args.teleport_m if mode == "teleport" else 0.0
+                    pub.publish_odom(ts - back_s, walk.robot_x(t_rel) + x_jump, walk.robot_speed_mps)
+                    sent_odom += 1
+                if half == 1 or mode == "silent":
                     continue
                 frame = frames[_frame_index(k, len(frames), args.loop)]
-                stamp = t0 + k * period
+                stamp = t0 + k * period - back_s
                 if args.scenario == "malformed":
                     name = MALFORMED_PHASES[min(k // per_phase, len(MALFORMED_PHASES) - 1)]
                     if name != phase:
@@ -224,7 +243,8 @@ def run(args) -> int:
                 if info:
                     pub.publish_info(frame.intrinsics, stamp)
                 pub.color.publish(color)
-                pub.depth.publish(depth)
+                if mode != "no_depth":
+                    pub.depth.publish(depth)
                 sent_frames += 1
         # one more odometry sample so the last frame is inside the history, then linger for late readers
         pub.publish_odom(t0 + n_publish * period, walk.robot_x(n_publish * period), walk.robot_speed_mps)
@@ -244,10 +264,12 @@ def _frame_index(k: int, n: int, loop: bool) -> int:
     return k % n if loop else min(k, n - 1)
 
 
-def _sleep_until(wall_s: float) -> None:
-    left = wall_s - time.time()
-    if left > 0:
-        time.sleep(left)
+def _spin_until(node, wall_s: float) -> None:
+    """Wait for ``wall_s`` while serving the mode topic."""
+    import rclpy
+
+    while (left := wall_s - time.time()) > 0:
+        rclpy.spin_once(node, timeout_sec=left)
 
 
 def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
@@ -272,6 +294,9 @@ def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--depth-topic", default="/camera/camera/aligned_depth_to_color/image_raw")
     p.add_argument("--info-topic", default="/camera/camera/color/camera_info")
     p.add_argument("--odom-topic", default="/odom")
+    p.add_argument("--mode-topic", default="/standin/camera_mode", help="fault injection (see above)")
+    p.add_argument("--teleport-m", type=float, default=1.0, help="teleport: odometry x jump, m")
+    p.add_argument("--clock-back-s", type=float, default=30.0, help="clock_back: stamps this much earlier, s")
     args = p.parse_args(argv)
     if not (math.isfinite(args.rate) and args.rate > 0) or args.frames < 0 or args.person_speed + args.robot_speed <= 0:
         p.error("need --rate > 0, --frames >= 0 and a positive closing speed")

@@ -186,3 +186,187 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
     topic = [(s["from"], s["state"]) for s in drv.states if s["from"] is not None]
     assert path[-len(topic):] == topic, (path, topic)
     assert path.count(("clear", "fault")) >= 2, path
+
+
+class CameraDriver(Driver):
+    """States (via Driver), plus the perception side's tracks topic and diagnostics, and the camera's mode."""
+
+    def __init__(self, domain: int) -> None:
+        super().__init__(domain, perception=False)
+        self.tracks: list[tuple[float, dict]] = []     # (receive wall time, message)
+        self.perc_diag: list[dict] = []
+        n = self.node
+        self.camera_mode = n.create_publisher(String, "/standin/camera_mode", ros_io.STATE_QOS)
+        n.create_subscription(String, "/deepspatial/tracks",
+                              lambda m: self._add(self.tracks, (time.time(), json.loads(m.data))), ros_io.DATA_QOS)
+
+    def _on_diag(self, msg) -> None:
+        super()._on_diag(msg)
+        for s in msg.status:
+            if s.name == "deepspatial_perception":
+                self._add(self.perc_diag, {kv.key: kv.value for kv in s.values} | {"_t": time.time()})
+
+    def diag(self, key: str, default: str = "0") -> float:
+        with self._lock:
+            return float(self.perc_diag[-1].get(key, default)) if self.perc_diag else 0.0
+
+    def diag_after(self, t: float, key: str, default: str = "0") -> float:
+        """``key`` from the first perception diagnostics published after wall time ``t``."""
+        def first():
+            with self._lock:
+                return next((d for d in self.perc_diag if d["_t"] > t), None)
+        return float(wait_until(first, 5.0, what="perception diagnostics").get(key, default))
+
+    def mode(self, name: str, camera: RosProcess, start: int) -> float:
+        """Switch the camera publisher; returns the wall time it switched."""
+        self.camera_mode.publish(String(data=name))
+        line = camera.wait_for_line(lambda s: '"mode"' in s and f'"{name}"' in s, 5.0, start=start)
+        return json.loads(line)["t"]
+
+
+def _fault_then_clear(drv: CameraDriver, rec: Records, t_fault: float, what: str, undo) -> tuple[float, dict]:
+    """The fault within perception/odometry timeout + slack of ``t_fault``, zeros meanwhile, then ``undo()``
+    and clear again. Returns (reaction s, the fault message)."""
+    i, fault = drv.state("fault", start=len(drv.states) - 1, timeout_s=10.0)
+    react_s = fault["since_s"] - t_fault
+    print(f"{what}: fault after {react_s * 1e3:.0f} ms ({fault['reason']})")
+    assert react_s <= max(SUP.perception_timeout_s, SUP.odom_timeout_s) + 1.0 / 15 + SLACK_S, (what, fault)
+    wait_until(lambda: any(o["v"] == ZERO for o in rec.outputs(fault["since_s"])), 5.0, what=f"zeros ({what})")
+    undo()
+    _, clear = drv.state("clear", start=i, timeout_s=20.0)
+    assert rec.passed_while(fault["since_s"] + 0.1, clear["since_s"]) == [], what
+    _traced_since(rec, clear["since_s"], 3, f"commands pass after {what}")
+    return react_s, fault
+
+
+def _max_speed(drv: CameraDriver, t0: float, t1: float) -> tuple[int, float]:
+    """(tracks seen, the largest track speed) on the tracks topic received in [t0, t1)."""
+    with drv._lock:
+        tracks = [tr for t, m in drv.tracks if t0 <= t < t1 for tr in m["tracks"]]
+    return len(tracks), max((tr["speed_mps"] for tr in tracks), default=0.0)
+
+
+@pytest.mark.model
+@pytest.mark.timeout(240)
+def test_one_process_faults_detector_camera_depth_odometry_jumps_starvation_sigint(tmp_path):
+    """``deepspatial run`` (perception + supervisor, the real detector) on synthetic RGB-D: the detector
+    raises, depth stops, the camera stops, odometry stops -> fault in bounded time, zeros, an event, the API
+    still serving, recovery; odometry teleports or the clock jumps back -> tracks reset, no phantom speed;
+    two spinning processes -> frames dropped and counted, every command answered; SIGINT -> zero last."""
+    if not os.environ.get("DEEPSPATIAL_MODEL"):
+        pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
+    db = tmp_path / "events.sqlite"
+    flag = tmp_path / "detector.fault"
+    port = _free_port()
+    domain = new_domain_id()
+    env = ros_env(domain)
+    procs = {
+        "supervisor": RosProcess([RUN, "--config", str(_config(tmp_path, port))],
+                                 ros_env(domain, DEEPSPATIAL_FAULT_FILE=str(flag)), "run"),
+        "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
+        "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
+        "camera": RosProcess(["-m", "sim.ros_camera_publisher", "--loop", "--duration", "300", "--person-speed",
+                              "0.6", "--start-range", "7.0", "--end-range", "4.5", "--teleport-m", "0.5", "--wait-subscribers", "90"],
+                             env, "camera"),
+    }
+    drv = CameraDriver(domain)
+    rec = Records(procs["nav"], procs["base"])
+    cam = procs["camera"]
+    spin = []
+    reactions = {}
+    try:
+        _, clear = drv.state("clear", timeout_s=90.0)
+        _traced_since(rec, clear["since_s"], 5, "commands pass")
+        wait_until(lambda: _max_speed(drv, 0.0, math.inf)[0] >= 5, 20.0, what="the walking person tracked")
+
+        # the detector raises (a model session failing mid-run): fault, zeros, the API serves, recovery
+        flag.touch()
+        t = time.time()
+        reactions["detector raises"], fault = _fault_then_clear(
+            drv, rec, t, "detector raises", lambda: (_check_api_in_fault(port), flag.unlink()))
+        assert "perception stale" in fault["reason"]
+        assert drv.diag("dropped.detector_failed") > 0
+
+        # depth stops while colour goes on; the camera stops; odometry stops
+        n = len(cam.lines)
+        for mode in ("no_depth", "silent", "no_odom"):
+            t = drv.mode(mode, cam, n)
+            reactions[mode], _ = _fault_then_clear(drv, rec, t, mode, lambda: drv.mode("run", cam, n))
+            n = len(cam.lines)
+        assert drv.diag("dropped.unpaired") > 0
+        kinds = [r["reason"] for r in _rows(db, "fault")]   # no odometry: frames cannot be placed, so
+        assert len(kinds) >= 4 and all("stale" in k for k in kinds), kinds   # perception goes stale first
+
+        # odometry teleports (+1 m), then the clock jumps back 30 s (a bag restart): tracks reset, no phantom
+        resets = drv.diag("odometry_resets")
+        for mode in ("teleport", "clock_back"):
+            t = drv.mode(mode, cam, n)
+            wait_until(lambda: drv.diag("odometry_resets") > resets, 10.0, what=f"an odometry reset ({mode})")
+            resets = drv.diag("odometry_resets")
+            wait_until(lambda: _max_speed(drv, t, math.inf)[0] >= 10, 15.0, what=f"tracks after {mode}")
+            seen, fastest = _max_speed(drv, t, math.inf)
+            print(f"{mode}: {seen} tracks after the jump, fastest {fastest:.2f} m/s")
+            assert fastest < 2.0, (mode, fastest)   # the person walks at 0.6 m/s
+            if mode == "clock_back":   # stamps 30 s old: perception and odometry are stale to the supervisor
+                _fault_then_clear(drv, rec, t, mode, lambda: drv.mode("run", cam, n))
+            else:
+                drv.mode("run", cam, n)
+            n = len(cam.lines)
+        _, clear = drv.state("clear", start=len(drv.states) - 1, timeout_s=20.0)
+
+        # CPU starvation: frames dropped and counted, every command answered (traced while clear, else zero)
+        dropped = drv.diag_after(time.time(), "frames_dropped")
+        t0 = time.time()
+        spin = _spinners(2)
+        wait_until(lambda: time.time() > t0 + 6.0, 8.0, interval_s=0.1, what="6 s of starvation")
+        for p in spin:
+            p.kill()
+            p.wait(5)
+        t1 = time.time()
+        assert drv.diag_after(t1, "frames_dropped") > dropped, "no frame dropped while starved"
+        sent = wait_until(lambda: _all_answered(drv, rec, t0, t1), 5.0, interval_s=0.1,
+                          what=f"every command answered while starved: {_answered_in(rec, t0, t1)}")
+        print(f"starved 6 s: {sent} commands, all answered; frames dropped "
+              f"{dropped:.0f} -> {drv.diag('frames_dropped'):.0f}")
+
+        # SIGINT: zero is the last word
+        n_before = len(rec.outputs())
+        assert procs["supervisor"].stop(signal.SIGINT) == 0, procs["supervisor"].output()
+        wait_until(lambda: len(rec.outputs()) > n_before and rec.outputs()[-1]["v"] == ZERO, 5.0,
+                   what="a zero after SIGINT")
+        assert "event log closed" in procs["supervisor"].output()
+    finally:
+        for p in spin:
+            p.kill()
+        drv.close()
+        for p in procs.values():
+            p.stop()
+    print("reaction times (fault injected -> fault state): "
+          + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in reactions.items()))
+
+
+def _check_api_in_fault(port: int) -> None:
+    st = _status(port)
+    assert st["state"] == "fault", st["state"]
+
+
+def _all_answered(drv: CameraDriver, rec: Records, t0: float, t1: float):
+    """The number of commands sent in [t0, t1) when each was answered: traced while the state was clear
+    around it, else by a zero within 1 s; None while one is not (yet)."""
+    with drv._lock:
+        changes = [(s["since_s"], s["state"]) for s in drv.states]
+
+    def state_at(t: float) -> str:
+        return next((st for since, st in reversed(changes) if since <= t), "starting")
+
+    outs = rec.outputs(t0)
+    traced = {rec.seq(o) for o in outs}
+    zeros = [o["t"] for o in outs if o["v"] == ZERO]
+    sent = sorted((s, t) for s, t in rec.inputs().items() if t0 <= t < t1)
+    for s, t in sent:
+        clear = state_at(t - 0.1) == state_at(t + 0.5) == "clear"
+        if clear and s not in traced:
+            return None
+        if not clear and s not in traced and not any(t <= z <= t + 1.0 for z in zeros):
+            return None
+    return len(sent)
