@@ -188,6 +188,59 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
     assert path.count(("clear", "fault")) >= 2, path
 
 
+def test_event_log_disk_full_through_the_node_gating_goes_on_and_the_api_says_so(tmp_path):
+    """``deepspatial run --only supervisor``; mid-run its event log can no longer grow (RLIMIT_FSIZE in the
+    child): faults still zero the output and clear again, commands pass, /status and /ready report the log
+    unwritable, and SIGTERM still ends with zero and exit 0."""
+    db = tmp_path / "events.sqlite"
+    port = _free_port()
+    domain = new_domain_id()
+    env = ros_env(domain)
+    procs = {
+        "supervisor": RosProcess([RUN, "--only", "supervisor", "--config", str(_config(tmp_path, port))],
+                                 ros_env(domain, DEEPSPATIAL_FAULT_DB=str(db)), "supervisor"),
+        "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
+        "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
+    }
+    drv = Driver(domain)
+    rec = Records(procs["nav"], procs["base"])
+    try:
+        _, clear = drv.state("clear", timeout_s=30.0)
+        _traced_since(rec, clear["since_s"], 5, "commands pass")
+        _wait_rows(db, "transition")
+        assert _status(port)["events"]["writable"] is True
+        os.kill(procs["supervisor"].proc.pid, signal.SIGUSR2)
+        procs["supervisor"].wait_for_line(lambda s: '"disk_full"' in s, 10.0)
+        for _ in range(3):   # each fault and recovery is two transitions and a fault row to write
+            drv.tracks_on = False
+            i, fault = drv.state("fault", start=len(drv.states) - 1)
+            wait_until(lambda: any(o["v"] == ZERO for o in rec.outputs(fault["since_s"])), 5.0, what="zeros")
+            drv.pipeline.reset()
+            drv.tracks_on = True
+            _, clear = drv.state("clear", start=i, timeout_s=10.0)
+            _traced_since(rec, clear["since_s"], 3, "commands pass with the log full")
+            if not _status(port)["events"]["writable"]:
+                break
+        st = _status(port)
+        assert st["events"]["writable"] is False and st["events"]["last_error"], st["events"]
+        ready = httpx.get(f"http://127.0.0.1:{port}/api/v1/ready", timeout=2.0)
+        assert ready.status_code == 503 and ready.json()["checks"]["log_writable"] is False, ready.text
+        print(f"log full: {st['events']['last_error']}; gating went on")
+        n_before = len(rec.outputs())
+        assert procs["supervisor"].stop(signal.SIGTERM) == 0, procs["supervisor"].output()
+        wait_until(lambda: len(rec.outputs()) > n_before and rec.outputs()[-1]["v"] == ZERO, 5.0,
+                   what="a zero after SIGTERM")
+    finally:
+        drv.close()
+        for p in procs.values():
+            p.stop()
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    finally:
+        conn.close()
+
+
 class CameraDriver(Driver):
     """States (via Driver), plus the perception side's tracks topic and diagnostics, and the camera's mode."""
 

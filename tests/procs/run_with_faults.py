@@ -2,14 +2,19 @@
 tests/test_faults.py. Nothing in the product imports this; the hooks wrap the real parts from outside.
 
 - SIGUSR1: the API's uvicorn server exits and its thread ends ("the API thread dies"); the nodes go on.
+- SIGUSR2: "the event-log disk is full" for this process: RLIMIT_FSIZE is set to the size of the largest
+  file of ``DEEPSPATIAL_FAULT_DB`` (the database, its WAL and shm), so the next write that grows one fails
+  with EFBIG (SIGXFSZ ignored), the way tests/procs/full_disk_service.py does it, no mount needed.
 - ``DEEPSPATIAL_FAULT_FILE``: while that file exists the detector raises (a model session failing mid-run);
   remove it and the next frame runs the real model again.
 
 Usage: ``python tests/procs/run_with_faults.py [deepspatial run arguments...]``; prints
-``{"event": "api_stopped"}`` once the API thread has ended after SIGUSR1.
+``{"event": "api_stopped"}`` once the API thread has ended after SIGUSR1, ``{"event": "disk_full"}`` after
+SIGUSR2.
 """
 import json
 import os
+import resource
 import signal
 import sys
 import threading
@@ -66,7 +71,15 @@ def _install() -> None:
             print(json.dumps({"event": "api_stopped", "alive": any(s.running for s in _servers)}), flush=True)
         threading.Thread(target=stop, daemon=True).start()
 
+    def disk_full(signum, frame) -> None:
+        db = os.environ["DEEPSPATIAL_FAULT_DB"]
+        largest = max(os.path.getsize(db + s) for s in ("", "-wal", "-shm") if os.path.exists(db + s))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (largest, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+        print(json.dumps({"event": "disk_full", "limit_bytes": largest}), flush=True)
+
     signal.signal(signal.SIGUSR1, kill_api)
+    signal.signal(signal.SIGUSR2, disk_full)
 
 
 if __name__ == "__main__":
