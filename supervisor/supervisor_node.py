@@ -16,6 +16,8 @@ mutually exclusive callback group (a zero from the timer never overtakes a fresh
 odometry have their own group, so a multi-threaded executor never queues the gate behind them. A
 malformed tracks message is counted and reported in ``/diagnostics``, never a crash: perception then
 goes stale and the watchdog faults. ``stop()`` publishes zero and waits (bounded) for it to be delivered.
+Under ``deepspatial run`` with the API in process, ``/diagnostics`` carries ``api_running``: a dead API
+thread is a WARN and one error line, never a reason to stop gating.
 """
 from __future__ import annotations
 
@@ -137,6 +139,10 @@ class SupervisorNode(Node):
         self._state_lock = threading.Lock()
         self.counts = _Counts()
         self.stopped = False
+        # set by `deepspatial run` when it serves the API in this process: the API thread dying must not
+        # stop the gate, but it must not go unnoticed either (diagnostics WARN + a log line)
+        self.api_running: Optional[Callable[[], bool]] = None
+        self._api_was_running = True
         r = cfg.ros
         gate_group, input_group, report_group = (MutuallyExclusiveCallbackGroup() for _ in range(3))
         self._cmd_pub = self.create_publisher(self._msg_type, r.cmd_out_topic, ros_io.COMMAND_QOS)
@@ -250,6 +256,13 @@ class SupervisorNode(Node):
         message = f"{state.value}: {reason}" if reason else state.value
         if recent:
             message += f"; {recent} bad input messages since the last report ({last_problem})"
+        api = [] if self.api_running is None else [("api_running", str(bool(self.api_running())))]
+        if api and api[0][1] == "False":
+            level = max(level, 1)
+            message += "; the REST API is not running (gating goes on)"
+            if self._api_was_running:
+                self.get_logger().error("the REST API thread has stopped; gating goes on without it")
+        self._api_was_running = not api or api[0][1] == "True"
         inputs = st["inputs"]
 
         def fmt(v) -> str:
@@ -262,7 +275,7 @@ class SupervisorNode(Node):
                   ("malformed_tracks", str(malformed)), ("bad_odometry", str(bad_odom)),
                   ("last_problem", last_problem), ("dropped_frames", str(st["dropped_frames"])),
                   ("invalid_commands", str(st["invalid_commands"])), ("open_episodes", str(st["open_episodes"])),
-                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items())]
+                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()), *api]
         msg = DiagnosticArray(status=[DiagnosticStatus(
             level=bytes([level]), name=NODE_NAME, message=message, hardware_id=self.cfg.ros.cmd_out_topic,
             values=[KeyValue(key=k, value=v) for k, v in values])])

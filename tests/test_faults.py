@@ -131,8 +131,8 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         _, clear = drv.state("clear", start=i, timeout_s=10.0)
         _traced_since(rec, clear["since_s"], 5, "commands pass after odometry returns")
 
-        # CPU starvation: two busy processes for 6 s; every command sent meanwhile is answered, traced
-        n_states = len(drv.states)
+        # CPU starvation: two busy processes for 6 s; every command sent meanwhile is answered (traced while
+        # the state is clear; a zero when this starved test process let perception go stale)
         t0 = time.time()
         spin = _spinners(2)
         wait_until(lambda: time.time() > t0 + 6.0, 8.0, interval_s=0.1, what="6 s of starvation")
@@ -140,12 +140,11 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
             p.kill()
             p.wait(5)
         t1 = time.time()
-        wait_until(lambda: _answered_in(rec, t0, t1)[1] == [], 5.0, interval_s=0.1,
-                   what=f"answers to the commands sent while starved: {_answered_in(rec, t0, t1)}")
-        sent, _ = _answered_in(rec, t0, t1)
-        assert len(sent) >= 0.7 * 6.0 * 20, f"the navigation stand-in sent only {len(sent)}"
-        assert [s["state"] for s in drv.states[n_states:]] == [], "the state left clear under starvation"
-        print(f"starved 6 s: {len(sent)} commands sent, all answered")
+        sent = wait_until(lambda: _all_answered(drv, rec, t0, t1), 5.0, interval_s=0.1,
+                          what=f"every command answered while starved: {_answered_in(rec, t0, t1)}")
+        assert sent >= 0.7 * 6.0 * 20, f"the navigation stand-in sent only {sent}"
+        print(f"starved 6 s: {sent} commands sent, all answered")
+        _, clear = drv.state("clear", start=len(drv.states) - 1, timeout_s=10.0)
 
         # the API thread dies: the API is gone, the gate is not (passes traced; tracks stop -> fault, zeros)
         os.kill(procs["supervisor"].proc.pid, signal.SIGUSR1)
@@ -153,6 +152,9 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         assert json.loads(line)["alive"] is False
         with pytest.raises(httpx.HTTPError):
             _status(port)
+        wait_until(lambda: any(d.get("api_running") == "False" for d in drv.diagnostics), 5.0,
+                   what="api_running False in /diagnostics")
+        assert any(d.get("api_running") == "True" for d in drv.diagnostics)
         t_dead = time.time()
         _traced_since(rec, t_dead, 20, "commands pass after the API died")
         drv.tracks_on = False
