@@ -1,0 +1,441 @@
+"""The supervisor under load over a real DDS graph (issue 7): 50 tracked objects at 15 Hz, commands at 20 Hz
+and 200 API requests/s, every part in its own process.
+
+Children: ``deepspatial run --only supervisor`` (API on a free port, SQLite log in a temporary directory),
+the navigation and base stand-ins (``sim.ros_standins``: every command carries its sequence number, so each
+output is traced to the input it answers), a tracks publisher (``tracks`` below: the real tracker and
+predictor run once at start on ``--objects`` people walking across the view 4-10 m ahead of a parked
+robot, then the frames are replayed at 15 Hz with fresh stamps, so the publisher costs little CPU beside
+the supervisor; odometry at 50 Hz) and an HTTP client (``api`` below: open-loop at ``--api-rate`` over
+/status, /tracks, /events, /events/summary, /health and /metrics). Nothing comes at the robot, so the
+state stays clear and every command must come back with its own sequence number.
+
+Two phases: ``--idle`` s with empty frames and no API traffic (the baseline), then ``--duration`` s of
+full load. Figures: missed commands (inputs with no traced answer, the last second excluded), the
+command's latency nav -> supervisor -> base (p50/p99/max, idle vs load), the supervisor's RSS (VmRSS from
+/proc every second: start, end, growth), its CPU (% of one core, from /proc/PID/stat), the API's replies
+and the event log's row counts.
+
+    python benchmarks/load.py [--duration 60] [--idle 15] [--objects 50] [--api-rate 200] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import socket
+import sqlite3
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Optional
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+FASTDDS_PROFILE = ROOT / "config" / "fastdds.xml"
+API_PATHS = ("/api/v1/status", "/api/v1/tracks", "/api/v1/events?limit=20", "/api/v1/events/summary",
+             "/api/v1/health", "/api/v1/metrics")
+
+
+# --- child: the tracks publisher ----------------------------------------------------------------------------
+
+def _frames(objects: int, n: int, rate_hz: float) -> list[dict]:
+    """``n`` encoded frames of ``objects`` people from the real pipeline (stamps rewritten on replay)."""
+    import numpy as np
+
+    from perception import codec
+    from perception.types import Box, RobotState, Token
+    from supervisor.config import Config
+    from supervisor.perception_factory import build_pipeline
+
+    pipeline = build_pipeline(Config())
+    rng = np.random.default_rng(7)
+    fwd = rng.uniform(4.0, 10.0, objects)
+    lat0 = rng.uniform(-4.0, 4.0, objects)
+    v = rng.uniform(0.3, 1.0, objects) * rng.choice([-1, 1], objects)
+    out = []
+    for k in range(n):
+        t = k / rate_hz
+        lat = (lat0 + v * t + 4.0) % 8.0 - 4.0   # across the view, wrapping round
+        tokens = [Token("person", 0.9, Box(320.0, 240.0, 60.0, 160.0), t, position=(float(fwd[i]), float(lat[i]), 0.9),
+                        hist_peak=100 + i % 50, valid_points=300) for i in range(objects)]
+        frame = pipeline.step(tokens, t, RobotState(0.0, 0.0, 0.0, 0.0, 0.0, t))
+        out.append(codec.encode_frame(frame))
+    return out
+
+
+def _restamp(d: dict, now: float) -> dict:
+    d["stamp_s"] = now
+    d["robot"]["stamp_s"] = now
+    for tr in d["tracks"]:
+        tr["last_stamp_s"] = now
+    return d
+
+
+def tracks_main(args) -> int:
+    """Publish replayed frames at ``--rate`` (empty for ``--idle`` s, then ``--objects``) + odometry at 50 Hz."""
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import ExternalShutdownException
+    from std_msgs.msg import String
+
+    from supervisor import ros_io
+
+    t_build = time.perf_counter()
+    loaded = _frames(args.objects, int(args.loop_s * args.rate), args.rate)
+    empty = _frames(0, 1, args.rate)[0]
+    print(json.dumps({"event": "built", "frames": len(loaded), "s": round(time.perf_counter() - t_build, 2),
+                      "bytes": len(json.dumps(loaded[0]))}), flush=True)
+    rclpy.init()
+    node = rclpy.create_node("load_tracks")
+    tracks = node.create_publisher(String, "/deepspatial/tracks", ros_io.DATA_QOS)
+    odom = node.create_publisher(Odometry, "/odom", ros_io.DATA_QOS)
+    t0 = time.time()
+    switch_s = t0 + args.idle
+    state = {"k": 0, "loaded": False}
+
+    def on_tracks() -> None:
+        now = time.time()
+        if now >= switch_s and not state["loaded"]:
+            state["loaded"] = True
+            print(json.dumps({"event": "load", "t": now}), flush=True)
+        if state["loaded"]:
+            d = loaded[state["k"] % len(loaded)]
+            state["k"] += 1
+        else:
+            d = empty
+        tracks.publish(String(data=json.dumps(_restamp(d, now))))
+
+    def on_odom() -> None:
+        m = Odometry()
+        ros_io.s_to_stamp(time.time(), m.header.stamp)
+        m.header.frame_id, m.child_frame_id = "odom", "base_link"
+        m.pose.pose.orientation.w = 1.0
+        odom.publish(m)
+
+    node.create_timer(1.0 / args.rate, on_tracks)
+    node.create_timer(0.02, on_odom)
+    print(json.dumps({"event": "ready", "t0": t0}), flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+# --- child: the API client ----------------------------------------------------------------------------------
+
+def api_main(args) -> int:
+    """``--rate`` GETs per second for ``--duration`` s over ``--threads`` clients, open loop; one JSON line."""
+    import httpx
+
+    lat, codes, late = [], {}, [0]
+    lock = threading.Lock()
+    start = time.perf_counter() + 0.2
+    period = args.threads / args.rate
+    n = int(args.duration * args.rate / args.threads)
+
+    def worker(k: int) -> None:
+        with httpx.Client(base_url=args.url, timeout=5.0) as c:
+            for i in range(n):
+                wait = start + (i + k / args.threads) * period - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                elif wait < -period:
+                    with lock:
+                        late[0] += 1
+                t = time.perf_counter()
+                try:
+                    code = str(c.get(API_PATHS[(i * args.threads + k) % len(API_PATHS)]).status_code)
+                except httpx.HTTPError as err:
+                    code = type(err).__name__
+                with lock:
+                    lat.append(time.perf_counter() - t)
+                    codes[code] = codes.get(code, 0) + 1
+
+    ws = [threading.Thread(target=worker, args=(k,)) for k in range(args.threads)]
+    for w in ws:
+        w.start()
+    for w in ws:
+        w.join()
+    elapsed = time.perf_counter() - start
+    lat.sort()
+    print(json.dumps({"event": "api", "requests": len(lat), "elapsed_s": elapsed, "codes": codes,
+                      "late": late[0], "p50_ms": _pct(lat, 50) * 1e3, "p99_ms": _pct(lat, 99) * 1e3}), flush=True)
+    return 0
+
+
+# --- the orchestrator -----------------------------------------------------------------------------------------
+
+def _pct(xs: list[float], q: float) -> float:
+    if not xs:
+        return math.nan
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(math.ceil(q / 100.0 * len(s))) - 1)]
+
+
+def _json_lines(lines: list[str]):
+    for line in list(lines):
+        if line.startswith("{"):
+            try:
+                yield json.loads(line)
+            except ValueError:
+                pass
+
+
+class ProcSampler:
+    """VmRSS (kB) and CPU time of one process, sampled every ``period_s`` from /proc."""
+
+    def __init__(self, pid: int, period_s: float = 1.0) -> None:
+        self.pid, self.period_s = pid, period_s
+        self.samples: list[tuple[float, int, float]] = []   # (wall s, rss kB, cpu s)
+        self._stop = threading.Event()
+        self._tick = os.sysconf("SC_CLK_TCK")
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def sample(self) -> Optional[tuple[float, int, float]]:
+        try:
+            status = Path(f"/proc/{self.pid}/status").read_text()
+            stat = Path(f"/proc/{self.pid}/stat").read_text()
+        except OSError:
+            return None
+        rss = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("VmRSS:"))
+        fields = stat[stat.rindex(")") + 2:].split()
+        cpu_s = (int(fields[11]) + int(fields[12])) / self._tick   # utime + stime
+        return time.time(), rss, cpu_s
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            s = self.sample()
+            if s is not None:
+                self.samples.append(s)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(2)
+
+    def between(self, t0: float, t1: float) -> list[tuple[float, int, float]]:
+        return [s for s in self.samples if t0 <= s[0] <= t1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _latency(nav_lines, base_lines, t0: float, t1: float, vx: float, seq_step: float) -> dict:
+    """Commands published in [t0, t1): traced answers, answers by a zero (the gate in fault or stopped:
+    a zero carries no sequence number, so one received within 0.5 s counts), misses, nav -> base latency."""
+    pub = {d["pub"]: d["t"] for d in _json_lines(nav_lines) if "pub" in d and t0 <= d["t"] < t1}
+    got: dict[int, float] = {}
+    zeros: list[float] = []
+    for d in _json_lines(base_lines):
+        if "v" not in d:
+            continue
+        x = d["v"][0]
+        if x == 0.0 or not math.isfinite(x):
+            zeros.append(d["t"])
+            continue
+        s = round((x - vx) / seq_step)
+        if s in pub and s not in got:
+            got[s] = d["t"] - pub[s]
+    lat = sorted(got.values())
+    zeros.sort()
+    untraced = sorted(set(pub) - set(got))
+    by_zero = [s for s in untraced if _any_between(zeros, pub[s], pub[s] + 0.5)]
+    missed = sorted(set(untraced) - set(by_zero))
+    return {"sent": len(pub), "answered": len(got), "answered_zero": len(by_zero), "missed": len(missed),
+            "missed_seqs": missed[:20], "p50_ms": _pct(lat, 50) * 1e3, "p99_ms": _pct(lat, 99) * 1e3,
+            "max_ms": (lat[-1] * 1e3) if lat else math.nan}
+
+
+def _any_between(sorted_xs: list[float], lo: float, hi: float) -> bool:
+    import bisect
+
+    i = bisect.bisect_left(sorted_xs, lo)
+    return i < len(sorted_xs) and sorted_xs[i] <= hi
+
+
+def _status(port: int) -> dict:
+    """The supervisor's own counts (commands received, frames dropped) from GET /status."""
+    import httpx
+
+    try:
+        st = httpx.get(f"http://127.0.0.1:{port}/api/v1/status", timeout=5.0).json()
+    except (httpx.HTTPError, ValueError):
+        return {}
+    return {"commands": st["inputs"]["commands"]["count"], "dropped_frames": st["dropped_frames"]}
+
+
+def _event_counts(db: Path) -> dict:
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return dict(conn.execute("SELECT kind, COUNT(*) FROM events GROUP BY kind").fetchall())
+    finally:
+        conn.close()
+
+
+def _meminfo_total_kb() -> int:
+    for line in Path("/proc/meminfo").read_text().splitlines():
+        if line.startswith("MemTotal:"):
+            return int(line.split()[1])
+    return 0
+
+
+def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, api_rate: float = 200.0,
+             cmd_hz: float = 20.0, workdir: Optional[Path] = None, domain_id: Optional[int] = None,
+             progress=None) -> dict:
+    """One run (see the module docstring); returns the figures as a dict. Children are always stopped."""
+    from sim.ros_standins import SEQ_STEP
+    from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until
+
+    import yaml
+
+    say = progress or (lambda text: None)
+    tmp = tempfile.TemporaryDirectory() if workdir is None else None
+    work = Path(tmp.name if tmp else workdir)
+    db = work / "events.sqlite"
+    port = _free_port()
+    cfg = work / "config.yaml"
+    cfg.write_text(yaml.safe_dump({"events": {"path": str(db)}, "api": {"enabled": True, "port": port}}))
+    env = ros_env(new_domain_id() if domain_id is None else domain_id)
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
+    vx = 0.3
+    script = str(Path(__file__).resolve())
+    procs: dict[str, RosProcess] = {}
+    sampler = None
+    try:
+        procs["supervisor"] = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--config", str(cfg)],
+                                         env, "supervisor")
+        procs["base"] = RosProcess(["-m", "sim.ros_standins", "base"], env, "base")
+        procs["nav"] = RosProcess(["-m", "sim.ros_standins", "nav", "--rate", str(cmd_hz), "--vx", str(vx),
+                                   "--wz", "0.1"], env, "nav")
+        procs["tracks"] = RosProcess([script, "tracks", "--objects", str(objects), "--idle", str(idle_s + 5.0)],
+                                     env, "tracks")
+        sampler = ProcSampler(procs["supervisor"].proc.pid)
+        procs["supervisor"].wait_for_line(lambda s: "ready" in s and "API" in s, 60.0)
+        procs["tracks"].wait_for_line(lambda s: '"ready"' in s, 120.0)
+        # idle: the state clears once tracks and odometry are fresh; wait for traced answers, then measure
+        wait_until(lambda: any("v" in d and d["v"][0] > vx / 2 for d in _json_lines(procs["base"].lines)),
+                   30.0, interval_s=0.1, what="a command passed unchanged")
+        t_idle = time.time()
+        say(f"idle phase {idle_s:g} s")
+        line = procs["tracks"].wait_for_line(lambda s: '"load"' in s, idle_s + 30.0)
+        t_load = json.loads(line)["t"]
+        t_idle_end = t_load
+        procs["api"] = RosProcess([script, "api", "--url", f"http://127.0.0.1:{port}", "--rate", str(api_rate),
+                                   "--duration", str(duration_s)], env, "api")
+        say(f"load phase {duration_s:g} s: {objects} objects at 15 Hz, {cmd_hz:g} Hz commands, {api_rate:g} req/s")
+        api_line = None
+        while api_line is None:
+            try:
+                api_line = procs["api"].wait_for_line(lambda s: '"event": "api"' in s, 60.0)
+            except TimeoutError:
+                if time.time() > t_load + duration_s + 120.0 or procs["api"].proc.poll() is not None:
+                    raise
+                s = sampler.sample()
+                if s is not None:
+                    say(f"{s[0] - t_load:.0f} s: RSS {s[1] / 1024:.1f} MiB, CPU {s[2]:.0f} s")
+        t_end = time.time()
+        api = json.loads(api_line)
+        served = _status(port)
+        served["nav_sent"] = max((d["pub"] for d in _json_lines(procs["nav"].lines) if "pub" in d), default=0)
+        time.sleep(1.0)   # the last answers' lines reach the base's reader (bounded; excluded from misses)
+        idle = _latency(procs["nav"].lines, procs["base"].lines, t_idle, t_idle_end, vx, SEQ_STEP)
+        load = _latency(procs["nav"].lines, procs["base"].lines, t_load + 1.0, t_end - 1.0, vx, SEQ_STEP)
+        samples = sampler.between(t_load, t_end)
+        sampler.stop()
+        rc = procs["supervisor"].stop()
+        stopped_zero = _last_output_zero(procs["base"])
+        events = _event_counts(db)
+    finally:
+        if sampler is not None:
+            sampler.stop()
+        for p in procs.values():
+            p.stop()
+        if tmp is not None:
+            tmp.cleanup()
+    rss = [s[1] for s in samples]
+    n = max(1, len(rss) // 5)
+    cpu_pct = 100.0 * (samples[-1][2] - samples[0][2]) / (samples[-1][0] - samples[0][0]) if len(samples) > 1 else math.nan
+    total_kb = _meminfo_total_kb()
+    return {
+        "duration_s": round(t_end - t_load, 1), "idle_s": round(t_idle_end - t_idle, 1), "objects": objects,
+        "api_rate": api_rate, "cmd_hz": cmd_hz, "idle": idle, "load": load,
+        "p99_ratio": load["p99_ms"] / idle["p99_ms"] if idle["p99_ms"] > 0 else math.inf,
+        "rss_kb": {"start": int(sum(rss[:n]) / n), "end": int(sum(rss[-n:]) / n), "min": min(rss), "max": max(rss),
+                   "samples": len(rss)},
+        "rss_growth_kb": int(sum(rss[-n:]) / n - sum(rss[:n]) / n),
+        "mem_pct_end": 100.0 * (sum(rss[-n:]) / n) / total_kb if total_kb else math.nan,
+        "cpu_pct": cpu_pct, "api": api, "supervisor_commands": served.get("commands"),
+        "nav_sent": served["nav_sent"],
+        "dropped_frames": served.get("dropped_frames"), "events": events, "supervisor_rc": rc, "stopped_with_zero": stopped_zero,
+        "cores": os.cpu_count(),
+    }
+
+
+def _last_output_zero(base) -> bool:
+    outs = [d for d in _json_lines(base.lines) if "v" in d]
+    return bool(outs) and outs[-1]["v"] == [0.0] * 6
+
+
+def _print(r: dict) -> None:
+    i, lo, rss = r["idle"], r["load"], r["rss_kb"]
+    print(f"{r['cores']} cores; idle {r['idle_s']} s, load {r['duration_s']} s: {r['objects']} objects at 15 Hz, "
+          f"{r['cmd_hz']:g} Hz commands, {r['api_rate']:g} API req/s")
+    for name, p in (("idle", i), ("load", lo)):
+        print(f"gate {name}: {p['answered']}/{p['sent']} answered, {p['answered_zero']} answered zero (fault), "
+              f"{p['missed']} missed, "
+              f"p50 {p['p50_ms']:.2f} ms p99 {p['p99_ms']:.2f} ms max {p['max_ms']:.2f} ms (nav -> supervisor -> base)")
+    print(f"p99 load/idle = {r['p99_ratio']:.2f}x (target <= 2x)")
+    a = r["api"]
+    print(f"API: {a['requests']} requests in {a['elapsed_s']:.1f} s = {a['requests'] / a['elapsed_s']:.0f} req/s, "
+          f"codes {a['codes']}, p50 {a['p50_ms']:.1f} ms p99 {a['p99_ms']:.1f} ms, late {a['late']}")
+    print(f"supervisor RSS: start {rss['start'] / 1024:.1f} MiB, end {rss['end'] / 1024:.1f} MiB, "
+          f"growth {r['rss_growth_kb'] / 1024:.1f} MiB ({r['mem_pct_end']:.2f} % of RAM); CPU {r['cpu_pct']:.1f} % of one core")
+    print(f"nav sent {r['nav_sent']}, supervisor: {r['supervisor_commands']} commands received, {r['dropped_frames']} frames dropped; "
+          f"missed seqs idle {r['idle']['missed_seqs']} load {r['load']['missed_seqs']}")
+    print(f"events: {r['events']}; supervisor exit {r['supervisor_rc']}, last output zero: {r['stopped_with_zero']}")
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd")
+    t = sub.add_parser("tracks", help="(child) the tracks + odometry publisher")
+    t.add_argument("--objects", type=int, default=50)
+    t.add_argument("--rate", type=float, default=15.0)
+    t.add_argument("--idle", type=float, default=15.0, help="s of empty frames first")
+    t.add_argument("--loop-s", type=float, default=8.0, help="s of frames computed, then replayed")
+    a = sub.add_parser("api", help="(child) the HTTP client")
+    a.add_argument("--url", required=True)
+    a.add_argument("--rate", type=float, default=200.0)
+    a.add_argument("--duration", type=float, default=60.0)
+    a.add_argument("--threads", type=int, default=8)
+    p.add_argument("--duration", type=float, default=60.0, help="s of full load")
+    p.add_argument("--idle", type=float, default=15.0, help="s of baseline first")
+    p.add_argument("--objects", type=int, default=50)
+    p.add_argument("--api-rate", type=float, default=200.0)
+    p.add_argument("--json", help="write the figures here too")
+    args = p.parse_args(argv)
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
+    if args.cmd == "tracks":
+        return tracks_main(args)
+    if args.cmd == "api":
+        return api_main(args)
+    r = run_load(args.duration, args.idle, args.objects, args.api_rate, progress=lambda s: print(s, flush=True))
+    _print(r)
+    if args.json:
+        Path(args.json).write_text(json.dumps(r, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
