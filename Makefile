@@ -22,7 +22,7 @@ SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 QUIET := { grep -v 'is ignored' || true; }
 
-.PHONY: venv browser test demo bench eval soak clean
+.PHONY: venv browser test demo bench perf eval soak clean
 
 venv: $(STAMP)
 
@@ -50,7 +50,13 @@ eval: $(STAMP)
 	$(PY) benchmarks/eval_ucy.py
 
 bench: $(STAMP)
+	$(VENV)/bin/deepspatial bench --seeds 5 --out artifacts/bench
+
+perf: $(STAMP)
 	$(PY) benchmarks/perception_cost.py
+	$(PY) benchmarks/lexical_cost.py
+	$(PY) benchmarks/decision_cost.py
+	$(PY) benchmarks/detector_latency.py
 
 soak: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider -m soak
