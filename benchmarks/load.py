@@ -334,6 +334,8 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
         procs["api"] = RosProcess([script, "api", "--url", f"http://127.0.0.1:{port}", "--rate", str(api_rate),
                                    "--duration", str(duration_s)], env, "api")
         say(f"load phase {duration_s:g} s: {objects} objects at 15 Hz, {cmd_hz:g} Hz commands, {api_rate:g} req/s")
+        time.sleep(1.0)
+        window = [(time.time(), _status(port).get("commands"))]   # the supervisor's own command count
         api_line = None
         while api_line is None:
             try:
@@ -347,7 +349,12 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
         t_end = time.time()
         api = json.loads(api_line)
         served = _status(port)
+        window.append((time.time(), served.get("commands")))
         served["nav_sent"] = max((d["pub"] for d in _json_lines(procs["nav"].lines) if "pub" in d), default=0)
+        (ta, ca), (tb, cb) = window
+        sent_ab = sum(1 for d in _json_lines(procs["nav"].lines) if "pub" in d and ta <= d["t"] < tb)
+        got_ab = (cb - ca) if ca is not None and cb is not None else None
+        served["window"] = {"nav_sent": sent_ab, "supervisor_received": got_ab}
         time.sleep(1.0)   # the last answers' lines reach the base's reader (bounded; excluded from misses)
         idle = _latency(procs["nav"].lines, procs["base"].lines, t_idle, t_idle_end, vx, SEQ_STEP)
         load = _latency(procs["nav"].lines, procs["base"].lines, t_load + 1.0, t_end - 1.0, vx, SEQ_STEP)
@@ -365,7 +372,9 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
             tmp.cleanup()
     rss = [s[1] for s in samples]
     n = max(1, len(rss) // 5)
-    cpu_pct = 100.0 * (samples[-1][2] - samples[0][2]) / (samples[-1][0] - samples[0][0]) if len(samples) > 1 else math.nan
+    cpu_pct = math.nan
+    if len(samples) > 1:   # process CPU seconds over wall seconds: % of one core
+        cpu_pct = 100.0 * (samples[-1][2] - samples[0][2]) / (samples[-1][0] - samples[0][0])
     total_kb = _meminfo_total_kb()
     return {
         "duration_s": round(t_end - t_load, 1), "idle_s": round(t_idle_end - t_idle, 1), "objects": objects,
@@ -376,8 +385,9 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
         "rss_growth_kb": int(sum(rss[-n:]) / n - sum(rss[:n]) / n),
         "mem_pct_end": 100.0 * (sum(rss[-n:]) / n) / total_kb if total_kb else math.nan,
         "cpu_pct": cpu_pct, "api": api, "supervisor_commands": served.get("commands"),
-        "nav_sent": served["nav_sent"],
-        "dropped_frames": served.get("dropped_frames"), "events": events, "supervisor_rc": rc, "stopped_with_zero": stopped_zero,
+        "nav_sent": served["nav_sent"], "window_counts": served["window"],
+        "dropped_frames": served.get("dropped_frames"), "events": events, "supervisor_rc": rc,
+        "stopped_with_zero": stopped_zero,
         "cores": os.cpu_count(),
     }
 
@@ -400,9 +410,13 @@ def _print(r: dict) -> None:
     print(f"API: {a['requests']} requests in {a['elapsed_s']:.1f} s = {a['requests'] / a['elapsed_s']:.0f} req/s, "
           f"codes {a['codes']}, p50 {a['p50_ms']:.1f} ms p99 {a['p99_ms']:.1f} ms, late {a['late']}")
     print(f"supervisor RSS: start {rss['start'] / 1024:.1f} MiB, end {rss['end'] / 1024:.1f} MiB, "
-          f"growth {r['rss_growth_kb'] / 1024:.1f} MiB ({r['mem_pct_end']:.2f} % of RAM); CPU {r['cpu_pct']:.1f} % of one core")
-    print(f"nav sent {r['nav_sent']}, supervisor: {r['supervisor_commands']} commands received, {r['dropped_frames']} frames dropped; "
-          f"missed seqs idle {r['idle']['missed_seqs']} load {r['load']['missed_seqs']}")
+          f"growth {r['rss_growth_kb'] / 1024:.1f} MiB ({r['mem_pct_end']:.2f} % of RAM); "
+          f"CPU {r['cpu_pct']:.1f} % of one core")
+    print(f"nav sent {r['nav_sent']}, supervisor: {r['supervisor_commands']} commands received, "
+          f"{r['dropped_frames']} frames dropped "
+          f"(during the load: nav sent {r['window_counts']['nav_sent']}, supervisor received "
+          f"{r['window_counts']['supervisor_received']}); missed seqs idle {r['idle']['missed_seqs']} "
+          f"load {r['load']['missed_seqs']}")
     print(f"events: {r['events']}; supervisor exit {r['supervisor_rc']}, last output zero: {r['stopped_with_zero']}")
 
 

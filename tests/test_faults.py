@@ -32,7 +32,6 @@ import yaml
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 rclpy = pytest.importorskip("rclpy")
 
-from nav_msgs.msg import Odometry  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from supervisor import ros_io  # noqa: E402
@@ -321,7 +320,8 @@ def test_one_process_faults_detector_camera_depth_odometry_jumps_starvation_sigi
         "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
         "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
         "camera": RosProcess(["-m", "sim.ros_camera_publisher", "--loop", "--duration", "300", "--person-speed",
-                              "0.6", "--start-range", "7.0", "--end-range", "4.5", "--teleport-m", "0.5", "--wait-subscribers", "90"],
+                              "0.6", "--start-range", "7.0", "--end-range", "4.5", "--teleport-m", "0.5",
+                              "--wait-subscribers", "90"],
                              env, "camera"),
     }
     drv = CameraDriver(domain)

@@ -2,12 +2,12 @@
 
 50 tracked objects at 15 Hz on the tracks topic (the real tracker's output, replayed with fresh stamps),
 commands at 20 Hz from the navigation stand-in and 200 API requests/s into ``deepspatial run --only
-supervisor``. Checked: no command missed (every sequence number sent comes back traced, idle and under
-load), every API request answered 200, the supervisor's RSS flat over the run, a clean exit with zero as
+supervisor``. Checked: no command missed (every sequence number sent comes back traced, or, while the
+gate is in fault, a zero follows within 0.5 s), idle and under load; every API request answered 200, the supervisor's RSS flat over the run, a clean exit with zero as
 the last word. The gate's p99 (nav -> supervisor -> base) must stay within 2x of idle where the HTTP client
 has cores of its own (>= 4); on a smaller machine client and supervisor share the cores, so there the
 bound is the one the robot feels: the p99 answer well before the command timeout (``cmd_timeout_s``),
-and the ratio is printed. ``make test`` runs 20 s (``DEEPSPATIAL_LOAD_S``); ``make soak`` runs
+and the ratio is printed. ``make test`` runs 20 s (``DEEPSPATIAL_LOAD_S``); ``make soak`` runs 60 s and then
 ``DEEPSPATIAL_SOAK_S`` (default 1800 s) and writes its figures to ``DEEPSPATIAL_SOAK_JSON`` when set.
 """
 from __future__ import annotations
@@ -52,6 +52,13 @@ def test_load_50_objects_20hz_commands_200_api_requests(tmp_path):
     duration_s = float(os.environ.get("DEEPSPATIAL_LOAD_S", "20"))
     r = run_load(duration_s=duration_s, idle_s=10.0, workdir=tmp_path)
     _check(r, rss_bound_kb=16 * 1024)
+
+
+@pytest.mark.soak
+@pytest.mark.timeout(400)
+def test_load_60s(tmp_path):
+    """The issue's 60 s figure (make soak; make test runs the 20 s one)."""
+    _check(run_load(duration_s=60.0, idle_s=15.0, workdir=tmp_path), rss_bound_kb=16 * 1024)
 
 
 @pytest.mark.soak
