@@ -99,7 +99,7 @@ def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, 
         finally:
             sup.close()
         events = len(sup.events.query(kind="collision", limit=10000))
-    out = metrics.summarize(log).as_dict()
+    out = metrics.summarize(log, decel_mps2=sc.limits.max_decel_mps2).as_dict()
     out.update(policy=policy, seed=seed, events=events, wall_s=time.perf_counter() - t0,
                radius_m=(cfg.policy.stop_circle_radius_m if cfg is not None and cfg.policy.name == "stop_circle"
                          else None), duration_s=float(log.t_s[-1]))
@@ -117,6 +117,8 @@ def aggregate(runs: Sequence[dict]) -> dict:
         by_sc.setdefault(r["scenario"], []).append(r)
     reaction = [t for r in runs for t in r["reaction_times_s"]]
     seen = [t for r in runs for t in r["seen_reaction_times_s"]]
+    reached = [t for r in runs for t in r["no_return_reaction_times_s"]]
+    pre_empted = [t for r in runs for t in r["pre_empted_margins_s"]]
     unfinished = sum(r["time_to_finish_s"] is None for r in runs)
     # Route time: the mean finishing time per scenario, summed; an unfinished run counts its whole duration.
     route = sum(statistics.fmean(r["time_to_finish_s"] if r["time_to_finish_s"] is not None else r["duration_s"]
@@ -130,6 +132,13 @@ def aggregate(runs: Sequence[dict]) -> dict:
         "unnecessary_stops": sum(r["unnecessary_stops"] for r in runs),
         "median_reaction_s": _median(reaction),
         "median_seen_reaction_s": _median(seen),
+        # Against the point of no return: episodes that reached it (first zero - onset, <= 0 if the stop was
+        # already in effect) pooled with stops that pre-empted it (first zero - counterfactual onset, <= 0).
+        "median_no_return_reaction_s": _median(reached + pre_empted),
+        "no_return_reached": len(reached),
+        "no_return_stopped_first": sum(t <= 0 for t in reached),
+        "no_return_pre_empted": len(pre_empted),
+        "no_return_missed": sum(r["no_return_missed"] for r in runs),
         "reactions": len(reaction),
         "missed_reactions": sum(r["missed_reactions"] for r in runs),
         "route_time_s": route,
@@ -186,7 +195,8 @@ def targets(by_policy: dict, tuned: Optional[dict], budget_s: float, policy: str
                 "value": ratio, "bound": ROUTE_TIME_MARGIN,
                 "met": ratio <= ROUTE_TIME_MARGIN and p["unfinished"] == 0})
     for key, onset in (("median_reaction_s", "SPEC onset: collision course begins"),
-                       ("median_seen_reaction_s", "in-view onset: course holds with the actor in view")):
+                       ("median_seen_reaction_s", "in-view onset: course holds with the actor in view"),
+                       ("median_no_return_reaction_s", "no-return onset: contact unavoidable by braking")):
         v = p[key]
         out.append({"target": f"median reaction <= one frame + detector latency ({onset})", "value": v,
                     "bound": budget_s, "met": v is not None and v <= budget_s})

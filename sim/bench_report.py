@@ -9,7 +9,9 @@ from pathlib import Path
 from typing import Optional
 
 _COLUMNS = ("policy", "collisions", "min clearance (m)", "stops", "unnecessary stops", "stopped (s)",
-            "median reaction, SPEC onset (s)", "median reaction, in-view onset (s)", "missed reactions",
+            "median reaction, SPEC onset (s)", "median reaction, in-view onset (s)",
+            "median reaction, no-return onset (s)", "no-return: pre-empted / stopped first / late / missed",
+            "missed reactions",
             "route time (s)", "vs none", "unfinished runs", "logged episodes")
 
 
@@ -44,9 +46,17 @@ def suite_table(result: dict) -> str:
         events = "-" if label == "no supervisor" else t["events"]
         lines.append(_line([label, t["collisions"], _f(t["min_clearance_m"]), t["stops"], t["unnecessary_stops"],
                             _f(t["stopped_time_s"], ".1f"), _f(t["median_reaction_s"]),
-                            _f(t["median_seen_reaction_s"]), t["missed_reactions"], _f(t["route_time_s"], ".1f"),
+                            _f(t["median_seen_reaction_s"]), _f(t["median_no_return_reaction_s"]),
+                            _no_return_counts(t), t["missed_reactions"], _f(t["route_time_s"], ".1f"),
                             f"{t['route_time_s'] / none_route - 1:+.1%}", t["unfinished"], events]))
     return "\n".join(lines)
+
+
+def _no_return_counts(t: dict) -> str:
+    """Stops that pre-empted a point of no return / episodes that reached one with the stop already in
+    effect / reached it before the stop / never got a zero output."""
+    late = t["no_return_reached"] - t["no_return_stopped_first"]
+    return f"{t['no_return_pre_empted']} / {t['no_return_stopped_first']} / {late} / {t['no_return_missed']}"
 
 
 def scenario_table(result: dict) -> str:
@@ -116,7 +126,7 @@ def report(result: dict) -> str:
 
 def plot(result: dict, path: str | Path, title: Optional[str] = None) -> Path:
     """Four panels over the suite, one bar per policy: collisions, unnecessary stops, route time vs none,
-    median reaction time (both onsets, with the one-frame + latency budget)."""
+    median reaction time (three onsets, with the one-frame + latency budget)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -150,11 +160,15 @@ def plot(result: dict, path: str | Path, title: Optional[str] = None) -> Path:
     axes[1, 0].axhline(100.0 * 0.25, color="k", ls="--", lw=0.8, label="target: +25 %")
     axes[1, 0].legend(fontsize=7, loc="upper left")
     ax = axes[1, 1]
-    w = 0.38
+    w = 0.27
     spec = [t["median_reaction_s"] or 0.0 for _, t in data]
     seen = [t["median_seen_reaction_s"] or 0.0 for _, t in data]
-    ax.bar([i - w / 2 for i in x], spec, w, label="SPEC onset (course begins)", color="#b0b0b0")
-    ax.bar([i + w / 2 for i in x], seen, w, label="in-view onset (coloured)", color=colours)
+    nr = [t.get("median_no_return_reaction_s") or 0.0 for _, t in data]
+    ax.bar([i - w for i in x], spec, w, label="SPEC onset (course begins)", color="#b0b0b0")
+    ax.bar(list(x), seen, w, label="in-view onset (coloured)", color=colours)
+    ax.bar([i + w for i in x], nr, w, label="no-return onset (hatched; < 0: stopped first)", color=colours,
+           hatch="//", edgecolor="k", lw=0.3)
+    ax.axhline(0.0, color="k", lw=0.5)
     ax.axhline(result["reaction_budget_s"], color="k", ls="--", lw=0.8, label="one frame + detector latency")
     ax.set_ylabel("median reaction time (s)")
     ax.set_xticks(list(x), labels, fontsize=7)

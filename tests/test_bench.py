@@ -41,6 +41,7 @@ def test_each_policy_is_a_config_of_the_same_stack(base):
 def _run(scenario, seed, **kw):
     r = {"scenario": scenario, "seed": seed, "collisions": 0, "min_clearance_m": 1.0, "stop_count": 0,
          "stopped_time_s": 0.0, "unnecessary_stops": 0, "reaction_times_s": [], "seen_reaction_times_s": [],
+         "no_return_reaction_times_s": [], "pre_empted_margins_s": [], "no_return_missed": 0,
          "missed_reactions": 0, "time_to_finish_s": 30.0, "duration_s": 30.0, "overspeed_steps": 0, "events": 0}
     r.update(kw)
     return r
@@ -52,17 +53,28 @@ def test_aggregate_pools_reactions_and_counts_an_unfinished_run_at_its_duration(
     assert t["median_reaction_s"] == pytest.approx(0.2) and t["reactions"] == 3
     assert t["route_time_s"] == pytest.approx(30.0 + 60.0) and t["unfinished"] == 1
     assert t["collisions"] == 2 and t["colliding_scenarios"] == ["b"] and t["unnecessary_stops"] == 1
+    assert t["median_no_return_reaction_s"] is None and t["no_return_reached"] == 0
+
+
+def test_aggregate_pools_reached_and_pre_empted_no_return_reactions():
+    t = bench.aggregate([_run("a", 0, no_return_reaction_times_s=[-0.2, 0.4], no_return_missed=1),
+                         _run("a", 1, pre_empted_margins_s=[-1.5, -0.9, -0.7])])
+    assert t["median_no_return_reaction_s"] == pytest.approx(-0.7)   # of -1.5, -0.9, -0.7, -0.2, 0.4
+    assert (t["no_return_pre_empted"], t["no_return_stopped_first"], t["no_return_reached"],
+            t["no_return_missed"]) == (3, 1, 2, 1)
 
 
 def test_targets_say_met_and_not_met():
     none = bench.aggregate([_run("a", 0, time_to_finish_s=40.0)])
-    good = bench.aggregate([_run("a", 0, time_to_finish_s=48.0, reaction_times_s=[0.1], seen_reaction_times_s=[0.1])])
+    good = bench.aggregate([_run("a", 0, time_to_finish_s=48.0, reaction_times_s=[0.1], seen_reaction_times_s=[0.1],
+                                 pre_empted_margins_s=[-1.0])])
     slow = bench.aggregate([_run("a", 0, time_to_finish_s=51.0, collisions=1, unnecessary_stops=3,
-                                 reaction_times_s=[0.5], seen_reaction_times_s=[0.1])])
+                                 reaction_times_s=[0.5], seen_reaction_times_s=[0.1],
+                                 no_return_reaction_times_s=[0.3])])
     tuned = {**bench.aggregate([_run("a", 0, unnecessary_stops=2)]), "radius_m": 1.2}
     by = {"none": none, "default": good, "paper": slow}
-    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "default")] == [True, True, True, True, True]
-    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "paper")] == [False, False, False, False, True]
+    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "default")] == [True] * 6
+    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "paper")] == [False, False, False, False, True, False]
     assert bench.targets(by, None, 0.117, "default")[1]["met"] is None  # no collision-free radius in the grid
 
 
@@ -80,12 +92,17 @@ def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, c
     out = capsys.readouterr().out
     assert rc == 0
     for text in ("Suite totals", "stop circle tuned, r = 1.5 m", "papers' tracker + rules", "Targets",
-                 "zero collisions while moving", "in-view onset"):
+                 "zero collisions while moving", "in-view onset", "no-return onset",
+                 "median reaction, no-return onset (s)"):
         assert text in out
     result = json.loads((tmp_path / "bench.json").read_text())
     assert result["tuned_circle"]["radius_m"] == 1.5
     assert [t["collision"] is not None for t in result["tuned_circle"]["tried"]] == [True, False]  # 0.6 m too late
     assert {r["radius_m"] for r in result["runs"] if r["policy"] == "stop_circle_tuned"} == {1.5}
     assert result["by_policy"]["none"]["collisions"] >= 1 and result["by_policy"]["default"]["collisions"] == 0
+    # Without a supervisor every point of no return goes unanswered; the default stops before reaching one.
+    none, default = result["by_policy"]["none"], result["by_policy"]["default"]
+    assert none["no_return_missed"] >= 1 and none["median_no_return_reaction_s"] is None
+    assert default["no_return_missed"] == 0 and default["median_no_return_reaction_s"] < 0
     assert {r["policy"] for r in result["runs"]} == {"none", "stop_circle", "paper", "default", "stop_circle_tuned"}
     assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
