@@ -86,15 +86,15 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
     node = rclpy.create_node("perception_rate_listener", context=ctx)
     stamps: list[float] = []
     diags: list[dict] = []
-    node.create_subscription(String, "/deepspatial/tracks", lambda m: stamps.append(json.loads(m.data)["stamp_s"]),
-                             ros_io.DATA_QOS)
+    subs = [node.create_subscription(String, "/deepspatial/tracks",
+                                     lambda m: stamps.append(json.loads(m.data)["stamp_s"]), ros_io.DATA_QOS)]
 
     def on_diag(msg):
         for st in msg.status:
             if st.name == "deepspatial_perception":
                 diags.append({kv.key: kv.value for kv in st.values})
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, ros_io.DATA_QOS)
+    subs.append(node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, ros_io.DATA_QOS))
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     spin = threading.Thread(target=ex.spin, daemon=True)
@@ -105,6 +105,11 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
         env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
         perc = subprocess.Popen([sys.executable, "-m", "supervisor.perception_node", "--config", str(cfg)],
                                 cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 60.0   # start the camera once we hear the node: no tracks missed
+        while not all(sub.get_publisher_count() for sub in subs):
+            if time.monotonic() > deadline or perc.poll() is not None:
+                raise SystemExit("the perception node never published")
+            time.sleep(0.05)
         pub = subprocess.Popen([sys.executable, "-m", "sim.ros_camera_publisher", "--loop", "--duration",
                                 str(duration_s), "--rate", str(rate_hz), "--start-range", "6.0", "--end-range", "2.5",
                                 "--linger", "1.0"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
@@ -133,7 +138,8 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
     print(f"cross-process at {rate_hz:g} Hz for {t_end - t0:.1f} s (Fast DDS, {Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).name})")
     print(f"  frames published {sent}, tracks messages received {len(got)} ({len(got) / max(sent, 1):.1%}), "
           f"sustained {(len(got) - 1) / span:.2f} Hz")
-    print(f"  node drops by reason: {drops or 'none'}")
+    print(f"  node: pairs received {last.get('pairs_received', '?')}, frames processed "
+          f"{last.get('frames_processed', '?')}, drops by reason: {drops or 'none'}")
     for key in ("detector_ms", "frame_to_tracks_ms", "receive_to_publish_ms"):
         print(f"  node {key:22s} median {last.get(key + '_median', '?')} ms  p99 {last.get(key + '_p99', '?')} ms "
               "(last 300 frames)")
