@@ -92,6 +92,15 @@ def _answered_in(rec: Records, t0: float, t1: float) -> tuple[list[int], list[in
     return sent, [s for s in sent if s not in got]
 
 
+def _stop_ends_with_zero(proc: RosProcess, rec: Records, sig: int) -> None:
+    """Stop ``proc`` with ``sig``: it exits 0 and zero is the last word on cmd_vel."""
+    n_before = len(rec.outputs())
+    assert proc.stop(sig) == 0, proc.output()
+    name = signal.Signals(sig).name
+    wait_until(lambda: len(rec.outputs()) > n_before and rec.outputs()[-1]["v"] == ZERO, 5.0,
+               what=f"a zero after {name}")
+
+
 def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
     """Supervisor only (the test is perception): odometry stops -> fault, zeros, an event, recovery; two
     spinning processes beside it -> every command still answered; the API thread dies -> gating goes on;
@@ -166,10 +175,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         _traced_since(rec, clear["since_s"], 5, "commands pass again")
 
         # SIGTERM: zero is the last word on cmd_vel, the process exits 0, the log is flushed and closed
-        n_before = len(rec.outputs())
-        assert procs["supervisor"].stop(signal.SIGTERM) == 0, procs["supervisor"].output()
-        wait_until(lambda: len(rec.outputs()) > n_before and rec.outputs()[-1]["v"] == ZERO, 5.0,
-                   what="a zero after SIGTERM")
+        _stop_ends_with_zero(procs["supervisor"], rec, signal.SIGTERM)
         assert "event log closed" in procs["supervisor"].output()
     finally:
         for p in spin:
@@ -227,10 +233,7 @@ def test_event_log_disk_full_through_the_node_gating_goes_on_and_the_api_says_so
         ready = httpx.get(f"http://127.0.0.1:{port}/api/v1/ready", timeout=2.0)
         assert ready.status_code == 503 and ready.json()["checks"]["log_writable"] is False, ready.text
         print(f"log full: {st['events']['last_error']}; gating went on")
-        n_before = len(rec.outputs())
-        assert procs["supervisor"].stop(signal.SIGTERM) == 0, procs["supervisor"].output()
-        wait_until(lambda: len(rec.outputs()) > n_before and rec.outputs()[-1]["v"] == ZERO, 5.0,
-                   what="a zero after SIGTERM")
+        _stop_ends_with_zero(procs["supervisor"], rec, signal.SIGTERM)
     finally:
         drv.close()
         for p in procs.values():
@@ -388,10 +391,7 @@ def test_one_process_faults_detector_camera_depth_odometry_jumps_starvation_sigi
         print(f"starved 6 s: {sent} commands, all answered; frames dropped {dropped:.0f} -> {after:.0f}")
 
         # SIGINT: zero is the last word
-        n_before = len(rec.outputs())
-        assert procs["supervisor"].stop(signal.SIGINT) == 0, procs["supervisor"].output()
-        wait_until(lambda: len(rec.outputs()) > n_before and rec.outputs()[-1]["v"] == ZERO, 5.0,
-                   what="a zero after SIGINT")
+        _stop_ends_with_zero(procs["supervisor"], rec, signal.SIGINT)
         assert "event log closed" in procs["supervisor"].output()
     finally:
         for p in spin:
