@@ -61,6 +61,10 @@ class Pipeline:
     def reset(self) -> None:
         self.tracker.reset()
 
+    def set_forecaster(self, forecaster: Forecaster) -> None:
+        """Swap horizons, predictor or collision thresholds live; the next ``step`` uses the new one."""
+        self.forecaster = forecaster  # one attribute store: a step in flight keeps the one it read
+
     def step(self, tokens: Sequence[Token], stamp_s: float, robot: RobotState) -> Frame:
         t0 = self._clock()
         tracks = self.tracker.update(tokens, stamp_s)

@@ -20,7 +20,7 @@ from sim.world import Cmd
 from supervisor.config import Config
 from supervisor.events import EventLog
 from supervisor.gate import Command
-from supervisor.perception_factory import build_pipeline
+from supervisor.perception_factory import build_pipeline, follow_config
 from supervisor.service import SupervisorService
 
 
@@ -41,6 +41,7 @@ class StackSupervisor:
         self.service = SupervisorService(cfg, clock=clock, events=self.events)
         self.service.start()
         self.pipeline = build_pipeline(cfg)
+        follow_config(self.service, self.pipeline)  # the demo's PATCH /config reaches the forecaster
         self.egomotion = Egomotion(CameraExtrinsic(tuple(cfg.camera.translation_m), tuple(cfg.camera.rpy_rad)),
                                    history_s=cfg.ros.odom_history_s)
         self.dropped_frames = 0

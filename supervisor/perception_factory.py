@@ -39,6 +39,23 @@ def build_pipeline(cfg: Config, ids: Optional[Callable[[], int]] = None) -> Pipe
     return Pipeline.build(pipeline_params(cfg), ids=ids)
 
 
+def follow_config(service, pipeline: Pipeline) -> None:
+    """Make ``pipeline`` follow live config changes of ``service`` (PATCH /api/v1/config).
+
+    Horizons, the predictor and the collision thresholds are rebuilt and swapped atomically with the
+    service's own change; the tracker keeps its tracks (changing ``tracker.*`` takes effect at restart).
+    """
+    def prepare(new: Config):
+        old_params, new_params = pipeline_params(service.config()), pipeline_params(new)
+        keys = ("predictor_kind", "predictor", "horizons_s", "collision")
+        if all(getattr(old_params, k) == getattr(new_params, k) for k in keys):
+            return None
+        forecaster = Pipeline.build(new_params).forecaster
+        return lambda: pipeline.set_forecaster(forecaster)
+
+    service.add_config_listener(prepare)
+
+
 def lexical_params(cfg: Config) -> LexicalParams:
     """Box -> 3D point parameters: ``cfg.lexical`` plus the camera's depth range (RGB in, millimetre depth)."""
     lx, cam = cfg.lexical, cfg.camera

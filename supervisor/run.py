@@ -106,6 +106,10 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
         if want_supervisor:
             service = build_service(cfg)
             service.start()
+            if processor is not None:  # one process: PATCH /config reaches the forecaster too
+                from supervisor.perception_factory import follow_config
+
+                follow_config(service, processor.pipeline)
     except EventLogError as err:
         print(f"deepspatial run: event log: {err}", file=out)
         return 2

@@ -75,6 +75,7 @@ class SupervisorService:
         self._machine = SupervisorMachine(cfg.supervisor, clock=clock, listener=self._on_transition)
         self._recorder = NavigationRecorder(cfg.events.snapshot_s)
         self._episodes = EpisodeTracker(episode_key) if episode_key else EpisodeTracker()
+        self._config_listeners: list[Callable[[Config], Optional[Callable[[], None]]]] = []
         self._inputs = {"camera": _InputStat(), "odom": _InputStat(), "commands": _InputStat()}
         self._failure: Optional[str] = None
         self._tracks: tuple[Track, ...] = ()
@@ -216,6 +217,16 @@ class SupervisorService:
         with self._lock:
             return self._config
 
+    def add_config_listener(self, prepare: Callable[[Config], Optional[Callable[[], None]]]) -> None:
+        """Let a part outside the service (the perception pipeline) follow live config changes, atomically.
+
+        ``prepare(new)`` builds what it needs from the new config and returns a ``commit()`` to swap it in
+        (or None when nothing of its concern changed). Every prepare runs before anything is swapped, so a
+        prepare that raises rejects the whole change and nothing changes anywhere.
+        """
+        with self._lock:
+            self._config_listeners.append(prepare)
+
     def apply_config(self, patch: dict) -> Config:
         """Validate ``patch`` through ``supervisor.config.merge`` and apply it atomically, or raise ConfigError."""
         with self._lock:
@@ -229,8 +240,17 @@ class SupervisorService:
                 policy = self._build_policy(new)
                 if policy.name == self._policy.name and hasattr(policy, "last_decision"):
                     policy.reset(self._policy.last_decision)  # keep the paper policy's held decision
+            commits = []
+            for prepare in self._config_listeners:
+                try:
+                    commits.append(prepare(new))
+                except (ValueError, TypeError) as err:
+                    raise ConfigError(f"config not applied: {err}") from None
             # everything built: swap
             self._config, self._policy = new, policy
+            for commit in commits:
+                if commit is not None:
+                    commit()
             self._machine.config = new.supervisor
             self._recorder.window_s = new.events.snapshot_s
             self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb

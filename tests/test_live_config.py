@@ -1,0 +1,67 @@
+"""A live config change (what PATCH /api/v1/config does) reaches the perception forecaster atomically."""
+import pytest
+
+from perception.types import Box, RobotState, Token
+from supervisor.config import Config, ConfigError, merge
+from supervisor.perception_factory import build_pipeline, follow_config
+from supervisor.service import SupervisorService
+
+
+def _walker_frames(pipeline, t0=0.0, n=12):
+    """A person walking at the static robot at 1 m/s from 4 m, 10 Hz; returns the last frame."""
+    frame = None
+    for k in range(n):
+        t = t0 + 0.1 * k
+        tok = Token("person", 0.9, Box(320, 240, 80, 200), t, (0.0, 0.0, 4.0 - t), (4.0 - t, 0.0, 0.0), 120, 1.0, 50)
+        frame = pipeline.step([tok], t, RobotState(0.0, 0.0, 0.0, stamp_s=t))
+    return frame
+
+
+@pytest.fixture
+def rig(tmp_path):
+    svc = SupervisorService(merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}}))
+    svc.start()
+    pipeline = build_pipeline(svc.config())
+    follow_config(svc, pipeline)
+    yield svc, pipeline
+    svc.close()
+
+
+def test_horizons_and_threshold_follow_a_patch(rig):
+    svc, pipeline = rig
+    before = _walker_frames(pipeline)
+    assert [p.horizon_s for p in before.forecasts[0].predictions] == [1.0, 3.0, 5.0]
+    svc.apply_config({"prediction": {"horizons_s": [2, 4]}, "collision": {"threshold_m": 0.9}})
+    after = _walker_frames(pipeline, t0=1.2, n=3)
+    fc = after.forecasts[0]
+    assert [p.horizon_s for p in fc.predictions] == [2.0, 4.0]
+    assert svc.config().prediction.horizons_s == [2.0, 4.0]
+    assert after.tracks[0].id == before.tracks[0].id  # the tracker kept its track
+
+
+def test_a_rejected_change_changes_neither_side(rig):
+    svc, pipeline = rig
+    forecaster = pipeline.forecaster
+    with pytest.raises(ConfigError, match="prediction.horizons_s"):
+        svc.apply_config({"prediction": {"horizons_s": [-1]}})
+    assert pipeline.forecaster is forecaster and svc.config().prediction.horizons_s == [1.0, 3.0, 5.0]
+
+
+def test_a_failing_prepare_rejects_the_whole_change(rig):
+    svc, pipeline = rig
+
+    def refuse(new):
+        raise ValueError("not today")
+
+    svc.add_config_listener(refuse)
+    forecaster = pipeline.forecaster
+    with pytest.raises(ConfigError, match="not today"):
+        svc.apply_config({"prediction": {"horizons_s": [2]}})
+    assert pipeline.forecaster is forecaster and svc.config().prediction.horizons_s == [1.0, 3.0, 5.0]
+
+
+def test_an_unrelated_change_keeps_the_forecaster(rig):
+    svc, pipeline = rig
+    forecaster = pipeline.forecaster
+    svc.apply_config({"supervisor": {"resume_hold_s": 2.0}})
+    assert pipeline.forecaster is forecaster
