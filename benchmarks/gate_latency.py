@@ -39,7 +39,7 @@ os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "f
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_LOG_DIR", str(ROOT / ".ros_log"))
 
-from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 BASE_X = 0.1
 ID_STEP = 1e-6
@@ -57,20 +57,16 @@ class Bench:
     """This process's node: both command paths, the state and diagnostics, and (topic mode) perception."""
 
     def __init__(self, domain: int, feed_tracks: bool) -> None:
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import String
 
         from supervisor import ros_io
 
-        self.rclpy, self.Twist, self.String, self.Odometry, self.ros_io = rclpy, Twist, String, Odometry, ros_io
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        n = self.node = rclpy.create_node("gate_latency_bench", context=self.ctx)
+        self.Twist, self.String, self.Odometry, self.ros_io = Twist, String, Odometry, ros_io
+        self._bg = BackgroundNode("gate_latency_bench", domain)
+        n = self.node = self._bg.node
         self.sent: dict[tuple[str, int], float] = {}
         self.lat_ms: dict[str, list[float]] = {"supervisor": [], "relay": []}
         self.zeroed = 0
@@ -90,16 +86,6 @@ class Bench:
             self.odom_pub = n.create_publisher(Odometry, "/odom", ros_io.DATA_QOS)
             n.create_timer(1 / 15, self._tracks)
             n.create_timer(0.02, self._odom)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(n)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - context shut down at the end
-            pass
 
     def _got(self, path: str, msg) -> None:
         t = time.perf_counter()
@@ -145,9 +131,7 @@ class Bench:
         self.pub[path].publish(m)
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)
+        self._bg.close()
 
 
 def main(argv=None) -> int:

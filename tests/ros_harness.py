@@ -43,6 +43,40 @@ def wait_until(condition: Callable[[], object], timeout_s: float, interval_s: fl
         time.sleep(interval_s)
 
 
+class BackgroundNode:
+    """This process's own node on the graph: its own rclpy context and domain, spun by a daemon thread.
+
+    Publishers, subscriptions and timers can be created on ``.node`` at any time (the executor wakes for
+    them); ``close()`` stops the spinning and shuts the context down.
+    """
+
+    def __init__(self, name: str, domain_id: int):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - the context is shut down under it by close()
+            pass
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self._thread.join(5)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
 class RosProcess:
     """A child Python process (``python -m module ...``) whose output lines are collected as they come."""
 

@@ -23,7 +23,7 @@ from std_msgs.msg import String  # noqa: E402
 from perception import codec  # noqa: E402
 from perception.types import TrackState  # noqa: E402
 from supervisor import ros_io  # noqa: E402
-from ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
 
@@ -44,18 +44,13 @@ class Listener:
     """This process's side of the graph: collects tracks messages and the node's diagnostics."""
 
     def __init__(self, domain_id: int):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("perception_test_listener", context=self.context)
+        self._bg = BackgroundNode("perception_test_listener", domain_id)
+        self.node = self._bg.node
         self.tracks: list[dict] = []
         self.diagnostics: list[dict] = []
         self._lock = threading.Lock()
         self.subs = [self.node.create_subscription(String, "/deepspatial/tracks", self._on_tracks, ros_io.DATA_QOS),
                      self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, ros_io.DATA_QOS)]
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
 
     def _on_tracks(self, msg):
         with self._lock:
@@ -77,10 +72,7 @@ class Listener:
             return next((m for m in self.tracks if abs(m["stamp_s"] - stamp_s) < 1e-4), None)
 
     def close(self):
-        self.executor.shutdown()
-        self._thread.join(5)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self._bg.close()
 
 
 @pytest.fixture

@@ -28,8 +28,6 @@ rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from perception import codec  # noqa: E402
@@ -38,7 +36,7 @@ from sim.ros_standins import SEQ_STEP  # noqa: E402
 from supervisor import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.perception_factory import build_pipeline  # noqa: E402
-from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 VX, WZ = 0.3, 0.1
 CYCLE_S = 0.05          # the navigation stand-in's period (20 Hz)
@@ -54,9 +52,8 @@ class Driver:
     """The test's own node: perception (tracks + odometry) out; state, alerts, diagnostics in."""
 
     def __init__(self, domain: int, perception: bool = True) -> None:
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("test_driver", context=self.ctx)
+        self._bg = BackgroundNode("test_driver", domain)
+        self.node = self._bg.node
         self.pipeline = build_pipeline(Config())
         self.scene = lambda t: []      # t -> tokens of this frame
         self.tracks_on = True
@@ -77,16 +74,6 @@ class Driver:
         if perception:
             n.create_timer(1 / 15, self._publish_tracks)
             n.create_timer(0.02, self._publish_odom)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(n)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - the context shut down at the end of the test
-            pass
 
     def _add(self, lst: list, item) -> None:
         with self._lock:
@@ -126,9 +113,7 @@ class Driver:
         return wait_until(find, timeout_s, what=f"state {name!r}; seen {[s['state'] for s in self.states]}")
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        self._bg.close()
 
 
 class Records:
