@@ -48,6 +48,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import threading
 import time
@@ -61,6 +62,7 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -261,24 +263,31 @@ def main(argv: Optional[list[str]] = None) -> int:
     except (config_mod.ConfigError, DetectorError) as err:
         print(f"perception node: {err}", file=sys.stderr)
         return 2
-    rclpy.init(args=[sys.argv[0], *ros_args])
+    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     node = PerceptionNode(cfg, build_frame_processor(cfg, detector))
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     node.get_logger().info(f"perception node ready: {detector!r}; colour {cfg.ros.color_topic}, "
                            f"depth {cfg.ros.depth_topic}, odometry {cfg.ros.odom_topic} -> {cfg.ros.tracks_topic}")
+    # Our handler, not rclpy's: it only sets a flag, so the context outlives the spin and cleanup runs on it.
+    # (rclpy's handler shuts the context down under a spinning executor: "context is not valid", exit 1.)
+    stopping = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stopping.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        executor.spin()
+        while not stopping.is_set():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         node.close()
-        # plain print: after SIGINT/SIGTERM the context (and with it /rosout) is already shut down
+        # plain print, flushed: the last word on stdout, whatever state /rosout is in
         print(f"perception node stopped: {node.stats.frames_processed} frames processed, "
               f"drops {dict(node.stats.drops)}", flush=True)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 
