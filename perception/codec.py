@@ -44,15 +44,25 @@ def encode(value: Any) -> Any:
     return out
 
 
+def _real(v: Any, key: str) -> float:
+    """``v`` as a finite float, or ValueError naming ``key``. The common JSON cases (float, int) first:
+    a tracks message holds ~2000 numbers, parsed on the supervisor's side of every frame."""
+    t = type(v)
+    if t is float:
+        if v - v == 0.0:  # finite: inf - inf and nan - nan are nan
+            return v
+    elif t is not bool and isinstance(v, (int, float)):  # int, numpy scalars and other subclasses
+        try:  # an int past float range (JSON allows 1e400 as an integer) overflows: not usable either
+            f = float(v)
+        except OverflowError:
+            f = math.inf
+        if math.isfinite(f):
+            return f
+    raise ValueError(f"{key}: expected a finite number, got {v!r:.80}")
+
+
 def _num(d: dict, key: str) -> float:
-    v = d[key]
-    try:  # an int past float range (JSON allows 1e400 as an integer) overflows: not a usable number either
-        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-    except OverflowError:
-        ok = False
-    if not ok:
-        raise ValueError(f"{key}: expected a finite number, got {v!r:.80}")
-    return float(v)
+    return _real(d[key], key)
 
 
 def _num_or(d: dict, key: str, default: float) -> float:
@@ -62,8 +72,8 @@ def _num_or(d: dict, key: str, default: float) -> float:
 def _vec(d: dict, key: str, n: int) -> tuple:
     v = d[key]
     if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise ValueError(f"{key}: expected {n} numbers, got {v!r}")
-    return tuple(_num({key: x}, key) for x in v)
+        raise ValueError(f"{key}: expected {n} numbers, got {v!r:.200}")
+    return tuple([_real(x, key) for x in v])
 
 
 def _bounded(v, key: str):
