@@ -73,6 +73,7 @@ from perception.types import Intrinsics, OdomSample
 from supervisor import ros_io
 from supervisor.config import Config
 from supervisor.frame_sync import FrameSync, Pair
+from supervisor.latency import freeze_startup_heap
 from supervisor.latest import LatestSlot
 from supervisor.markers import build_markers
 from supervisor.perception_stats import PerceptionStats
@@ -273,6 +274,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     # (rclpy's handler shuts the context down under a spinning executor: "context is not valid", exit 1.)
     stopping = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stopping.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    freeze_startup_heap()  # GC pauses would delay frames: see supervisor/latency.py
     try:
         while not stopping.is_set():
             executor.spin_once(timeout_sec=0.1)

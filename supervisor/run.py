@@ -6,7 +6,7 @@ callbacks, and the detector runs on the perception worker thread; frames go from
 the supervisor (``FrameTap``), with no JSON and no DDS hop. ``DEEPSPATIAL_EXECUTOR=multi`` puts both nodes in
 one MultiThreadedExecutor instead (callback groups keep the gate apart), slower here: see ``_executors``. ``only="perception"`` publishes
 the tracks topic for a supervisor elsewhere; ``only="supervisor"`` consumes it. The REST API serves the
-supervisor when ``api.enabled`` (``api`` overrides it). SIGINT and SIGTERM stop the executor; the
+supervisor when ``api.enabled`` (``api`` overrides it). SIGINT and SIGTERM set a flag that ends the main loop; the
 supervisor then publishes zero, the API stops and the event log is flushed and closed.
 """
 from __future__ import annotations
@@ -18,20 +18,24 @@ import threading
 from pathlib import Path
 from typing import Optional
 
+from supervisor.latency import freeze_startup_heap, shorten_gil_switch
+
 FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds.xml"
 SIDES = ("perception", "supervisor")
 
 
 class _StopRequested:
-    """SIGINT/SIGTERM -> KeyboardInterrupt in the main thread, once (a second signal does not break cleanup)."""
+    """SIGINT/SIGTERM -> a flag the main loop polls. Not an exception: raised inside an rclpy callback it
+    would surface as another error, and rclpy's own handler shuts the context down under the executor."""
 
     def __init__(self) -> None:
         self.signum: Optional[int] = None
+        self.event = threading.Event()
 
     def __call__(self, signum, frame) -> None:
         if self.signum is None:
             self.signum = signum
-            raise KeyboardInterrupt
+        self.event.set()
 
 
 def _executors(sup, perc, kind: str = "split") -> list:
@@ -150,15 +154,16 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
         api_text = f", API {server.url}" if server else ""
         nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
                                    f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
+        freeze_startup_heap()  # after start-up, before the loop: see supervisor/latency.py
+        shorten_gil_switch()
         try:
-            executors[0].spin()
+            while not stop.event.is_set():
+                executors[0].spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             for ex in executors:
                 ex.shutdown(timeout_sec=2.0)
-        return 0
-    except KeyboardInterrupt:
         return 0
     finally:
         try:
