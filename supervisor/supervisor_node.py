@@ -15,9 +15,10 @@ is in fault (perception or odometry older than their timeouts). Commands and the
 mutually exclusive callback group (a zero from the timer never overtakes a fresher answer); tracks and
 odometry have their own group, so a multi-threaded executor never queues the gate behind them. A
 malformed tracks message is counted and reported in ``/diagnostics``, never a crash: perception then
-goes stale and the watchdog faults. ``stop()`` publishes zero and waits (bounded) for it to be delivered.
-Under ``deepspatial run`` with the API in process, ``/diagnostics`` carries ``api_running``: a dead API
-thread is a WARN and one error line, never a reason to stop gating.
+goes stale and the watchdog faults. Tracks messages are parsed on a decoder thread of their own (newest
+wins), so a 50-track message never holds up a command. ``stop()`` publishes zero and waits (bounded) for it to be delivered.
+Under ``deepspatial run`` with the API, ``/diagnostics`` carries ``api_running``: a dead API (its process
+or thread) is a WARN and one error line, never a reason to stop gating.
 """
 from __future__ import annotations
 
@@ -42,6 +43,7 @@ from supervisor import ros_io
 from supervisor.config import Config
 from supervisor.events import EventLog
 from supervisor.gate import ZERO, Command
+from supervisor.latest import LatestSlot
 from supervisor.machine import State
 from supervisor.records import EpisodeOpen
 from supervisor.service import SupervisorService
@@ -139,8 +141,8 @@ class SupervisorNode(Node):
         self._state_lock = threading.Lock()
         self.counts = _Counts()
         self.stopped = False
-        # set by `deepspatial run` when it serves the API in this process: the API thread dying must not
-        # stop the gate, but it must not go unnoticed either (diagnostics WARN + a log line)
+        # set by `deepspatial run` when it serves the API: the API dying must not stop the gate, but it
+        # must not go unnoticed either (diagnostics WARN + a log line)
         self.api_running: Optional[Callable[[], bool]] = None
         self._api_was_running = True
         r = cfg.ros
@@ -155,9 +157,13 @@ class SupervisorNode(Node):
                                  callback_group=gate_group)
         self.create_timer(1.0 / cfg.supervisor.watchdog_hz, self._on_watchdog, callback_group=gate_group)
         self.create_subscription(Odometry, r.odom_topic, self._on_odom, ODOM_QOS, callback_group=input_group)
+        self._tracks_in: LatestSlot[str] = LatestSlot()
+        self._decoder: Optional[threading.Thread] = None
         if subscribe_tracks:
             self.create_subscription(String, r.tracks_topic, self._on_tracks, ros_io.DATA_QOS,
                                      callback_group=input_group)
+            self._decoder = threading.Thread(target=self._decode_tracks, name="tracks-decoder", daemon=True)
+            self._decoder.start()
         self.create_timer(r.diagnostics_period_s, self._publish_diagnostics, callback_group=report_group)
         self._publish_state()
 
@@ -197,8 +203,21 @@ class SupervisorNode(Node):
     # --- inputs -----------------------------------------------------------------------------------------
 
     def _on_tracks(self, msg: String) -> None:
+        # Parsing 50 tracks costs ~4 ms of Python: done on the decoder thread, never in the executor that
+        # answers commands. A message the decoder had no time for is superseded and counted as dropped.
+        if self._tracks_in.put(msg.data) is not None:
+            self.service.note_dropped_frames(1)
+
+    def _decode_tracks(self) -> None:
+        while not self._tracks_in.closed:
+            data = self._tracks_in.take(0.5)
+            if data is not None:
+                self.decode_tracks(data)
+
+    def decode_tracks(self, data: str) -> None:
+        """One tracks message (JSON text): decoded and handed on, or counted as malformed."""
         try:
-            frame = codec.decode_frame(json.loads(msg.data))
+            frame = codec.decode_frame(json.loads(data))
             if frame.robot is None:
                 raise ValueError("no robot state in the tracks message")
         except (ValueError, TypeError, RecursionError) as err:  # json's errors are ValueErrors
@@ -261,7 +280,7 @@ class SupervisorNode(Node):
             level = max(level, 1)
             message += "; the REST API is not running (gating goes on)"
             if self._api_was_running:
-                self.get_logger().error("the REST API thread has stopped; gating goes on without it")
+                self.get_logger().error("the REST API has stopped; gating goes on without it")
         self._api_was_running = not api or api[0][1] == "True"
         inputs = st["inputs"]
 
@@ -284,10 +303,20 @@ class SupervisorNode(Node):
 
     # --- shutdown ---------------------------------------------------------------------------------------
 
+    def destroy_node(self) -> None:
+        self._close_decoder()
+        super().destroy_node()
+
+    def _close_decoder(self) -> None:
+        self._tracks_in.close()
+        if self._decoder is not None and self._decoder is not threading.current_thread():
+            self._decoder.join(2.0)
+
     def stop(self, timeout_s: float = 1.0) -> None:
         """Publish zero and wait up to ``timeout_s`` for subscribers to acknowledge it (call after the
         executor stopped, before destroying the node)."""
         self.stopped = True
+        self._close_decoder()  # no frame decided after the last zero
         self._publish_command(ZERO)
         try:
             self._cmd_pub.wait_for_all_acked(timeout_sec=timeout_s)

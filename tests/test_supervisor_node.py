@@ -215,17 +215,18 @@ def test_supervisor_gates_a_live_graph(tmp_path):
         _, clear = drv.state("clear", timeout_s=30.0)
 
         # (a) no objects: every command passes unchanged (traced to its own input); malformed tracks
-        # messages in between are counted, not fatal
-        drv.tracks_pub.publish(String(data="{not json"))
-        drv.tracks_pub.publish(String(data=json.dumps({"stamp_s": "soon", "tracks": []})))
+        # messages in between are counted, not fatal (one at a time: the decoder keeps only the newest
+        # message, so a burst would count the superseded one as dropped, not as malformed)
+        for n, bad in enumerate(("{not json", json.dumps({"stamp_s": "soon", "tracks": []})), start=1):
+            drv.tracks_pub.publish(String(data=bad))
+            wait_until(lambda: any(int(d["malformed_tracks"]) >= n for d in drv.diagnostics), 5.0,
+                       what=f"malformed_tracks >= {n} in /diagnostics")
         wait_until(lambda: len(rec.since_first_pass(clear["since_s"])) >= 20, 10.0, what="20 outputs in clear")
         inputs = rec.inputs()
         for out in rec.since_first_pass(clear["since_s"])[:20]:
             s = rec.seq(out)
             assert s in inputs, out
             assert out["v"] == [VX + s * SEQ_STEP, 0.0, 0.0, 0.0, 0.0, WZ]
-        wait_until(lambda: any(int(d["malformed_tracks"]) >= 2 for d in drv.diagnostics), 5.0,
-                   what="malformed_tracks >= 2 in /diagnostics")
         assert drv.states[-1]["state"] == "clear"
 
         # (f) a NaN command: zero out, one command event; the next good command passes again
