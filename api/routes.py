@@ -247,7 +247,8 @@ def build_router() -> APIRouter:
 def readiness(status: dict, config: Config) -> schemas.ReadyOut:
     """Ready = inputs fresh (camera and odometry younger than their watchdog timeouts), the model loaded
     (the status' ``model_loaded`` where perception runs in-process, else: perception has delivered a
-    frame) and the event log writable. All read from the status snapshot."""
+    frame), the event log writable and, when served from its own process, the supervisor still pushing
+    snapshots. All read from the status snapshot."""
     inputs = status.get("inputs") or {}
     log = status.get("events") or status.get("event_log") or {}
 
@@ -265,5 +266,10 @@ def readiness(status: dict, config: Config) -> schemas.ReadyOut:
     else:
         model_loaded = bool((inputs.get("camera") or {}).get("count"))
     checks = {"inputs_fresh": inputs_fresh, "model_loaded": model_loaded, "log_writable": bool(log.get("writable"))}
+    if "snapshot_age_s" in status:  # served from its own process (api/process.py): is the supervisor pushing?
+        from api.process import SNAPSHOT_STALE_S
+
+        age = status["snapshot_age_s"]
+        checks["supervisor_answering"] = isinstance(age, (int, float)) and age <= SNAPSHOT_STALE_S
     reasons = [name for name, ok in checks.items() if not ok]
     return schemas.ReadyOut(ready=not reasons, checks=checks, reasons=reasons)

@@ -61,6 +61,7 @@ class StatusOut(_Open):
     last_transition: Optional[dict[str, Any]] = None
     events: Optional[dict[str, Any]] = None
     robot: Optional[dict[str, Any]] = None
+    snapshot_age_s: Optional[float] = Field(None, description="age of the snapshot served (API in its own process)")
 
 
 class PredictionOut(_Open):

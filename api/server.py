@@ -87,8 +87,9 @@ class ApiServer:
         self.stop()
 
 
-def start_api(service, settings, environ=None) -> Optional[ApiServer]:
-    """Serve ``service`` as configured (``settings`` = Config.api): None when the API is disabled.
+def start_api(service, settings, environ=None):
+    """Serve ``service`` as configured (``settings`` = Config.api): None when the API is disabled, an
+    api.process.ApiProcess for ``isolation: process`` (the default), an ApiServer thread for ``thread``.
 
     The token comes from the environment or ``settings.token_file`` (api.security.resolve_token); without
     one the API still serves reads and answers 403 to mutations. Raises ConfigError for an unreadable
@@ -102,4 +103,8 @@ def start_api(service, settings, environ=None) -> Optional[ApiServer]:
     if not settings.enabled:
         return None
     token = resolve_token(settings, os.environ if environ is None else environ)
+    if settings.isolation == "process":
+        from api.process import ApiProcess
+
+        return ApiProcess(service, settings, token).start()
     return ApiServer(create_app(service, settings, token), settings.host, settings.port).start()

@@ -2,10 +2,11 @@
 around each call from a 20 Hz thread) while idle, then while a separate process sends 200 requests/s to
 GET /api/v1/status for the same duration. Target: p99 under load within 2x of the idle p99.
 
-    python benchmarks/api_load.py [--duration 10] [--rate 200] [--cmd-hz 20] [--objects 10]
+    python benchmarks/api_load.py [--duration 10] [--rate 200] [--cmd-hz 20] [--objects 10] [--isolation process]
 
-The service is the real one over a real SQLite event log in a temporary directory, served by uvicorn in
-its own thread (api.server.ApiServer) exactly as in production; perception frames from the real pipeline
+The service is the real one over a real SQLite event log in a temporary directory, served as
+``deepspatial run`` serves it (api.server.start_api): by default from a process of its own fed snapshots
+(api.process.ApiProcess), or with ``--isolation thread`` by uvicorn in a thread of this process. Perception frames from the real pipeline
 (``--objects`` walking people) arrive at 15 Hz in both phases so /status has something to say. The load
 generator runs in its own process, like a real client, paced open-loop (no waiting for slow replies).
 """
@@ -26,8 +27,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from api.app import create_app  # noqa: E402
-from api.server import ApiServer  # noqa: E402
+from api.server import start_api  # noqa: E402
 from perception.types import Box, OdomSample, RobotState, Token  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.events import EventLog  # noqa: E402
@@ -136,13 +136,15 @@ def main(argv=None) -> int:
     ap.add_argument("--cmd-hz", type=float, default=20.0)
     ap.add_argument("--objects", type=int, default=10)
     ap.add_argument("--threads", type=int, default=4, help="client threads in the load process")
+    ap.add_argument("--isolation", choices=("process", "thread"), default="process", help="where the API runs")
     args = ap.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Config()
         service = SupervisorService(cfg, events=EventLog(os.path.join(tmp, "events.sqlite")))
         service.start()
-        server = ApiServer(create_app(service, cfg.api, None), "127.0.0.1", 0).start()
+        api = cfg.api.model_copy(update={"enabled": True, "port": 0, "isolation": args.isolation})
+        server = start_api(service, api, environ={})
         feeder = Feeder(service, args.objects)
         feeder.thread.start()
         try:
@@ -167,7 +169,8 @@ def main(argv=None) -> int:
     i, l = _summary(idle), _summary(loaded)
     ratio = l["p99_us"] / i["p99_us"] if i["p99_us"] > 0 else math.inf
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    print(f"perception: {args.objects} walking people at 15 Hz; gate: on_command at {args.cmd_hz:g} Hz; state {state}")
+    print(f"perception: {args.objects} walking people at 15 Hz; gate: on_command at {args.cmd_hz:g} Hz; state {state}; "
+          f"API isolation: {args.isolation}")
     print(f"API load: {load['requests']} GET /api/v1/status in {load['elapsed_s']:.1f} s "
           f"= {load['requests'] / load['elapsed_s']:.0f} req/s, codes {load['codes']}, "
           f"HTTP p50 {load['p50_ms']:.2f} ms p99 {load['p99_ms']:.2f} ms, late sends {load['late']}")

@@ -196,6 +196,10 @@ class ApiSettings(_Model):
     max_body_bytes: int = Field(65536, ge=256, le=10_000_000)
     stream_hz: float = Field(5.0, gt=0.0, le=50.0)
     cors_origins: list[str] = Field(default_factory=list)
+    # "process": uvicorn in a child process of its own (api/process.py), so HTTP load never holds the gate's
+    # interpreter lock; "thread": in the supervisor's own process (embedding, tests)
+    isolation: Literal["process", "thread"] = "process"
+    nice: int = Field(10, ge=0, le=19)  # the API process's CPU priority below the gate's (isolation=process)
 
     @field_validator("cors_origins")
     @classmethod

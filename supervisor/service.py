@@ -59,6 +59,11 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
+def encode_scene(tracks: Sequence[Track], forecasts: dict[int, Forecast]) -> list[dict]:
+    """Tracks in perception.codec form, each with its ``forecast`` (or None): what GET /tracks serves."""
+    return [{**encode(t), "forecast": encode(forecasts[t.id]) if t.id in forecasts else None} for t in tracks]
+
+
 class SupervisorService:
     """The pure supervisor: inputs in, gated command out, status / tracks / config / events for the API."""
 
@@ -209,9 +214,12 @@ class SupervisorService:
 
     def tracks(self) -> list[dict]:
         """The latest tracks (perception.codec form), each with its ``forecast`` (or None)."""
+        return encode_scene(*self.scene())
+
+    def scene(self) -> tuple[tuple[Track, ...], dict[int, Forecast]]:
+        """The latest tracks and forecasts by track id, as they are (immutable; replaced, never mutated)."""
         with self._lock:
-            tracks, fcs = self._tracks, self._forecasts
-        return [{**encode(t), "forecast": encode(fcs[t.id]) if t.id in fcs else None} for t in tracks]
+            return self._tracks, self._forecasts
 
     def config(self) -> Config:
         with self._lock:

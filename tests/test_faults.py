@@ -2,7 +2,7 @@
 state within a bounded time, and an event in the SQLite log.
 
 ``deepspatial run`` runs in a child (``tests/procs/run_with_faults.py``: the real ``supervisor.run.run`` plus
-two test-only hooks, SIGUSR1 ends the API's uvicorn thread and a flag file makes the detector raise), with
+two test-only hooks, SIGUSR1 kills the API process and a flag file makes the detector raise), with
 the navigation and base stand-ins as children (every command carries its sequence number, so each answer
 is traced to its input). The test process is perception (tracks + odometry, the real tracker) for the
 supervisor-only run, or a camera publisher child (synthetic RGB-D + odometry, switched by a mode topic)
@@ -103,7 +103,7 @@ def _stop_ends_with_zero(proc: RosProcess, rec: Records, sig: int) -> None:
 
 def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
     """Supervisor only (the test is perception): odometry stops -> fault, zeros, an event, recovery; two
-    spinning processes beside it -> every command still answered; the API thread dies -> gating goes on;
+    spinning processes beside it -> every command still answered; the API process is killed -> gating goes on;
     SIGTERM -> zero last, the log flushed (every state change on the topic is a row) and closed."""
     db = tmp_path / "events.sqlite"
     port = _free_port()
@@ -154,7 +154,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         print(f"starved 6 s: {sent} commands sent, all answered")
         _, clear = drv.state("clear", start=len(drv.states) - 1, timeout_s=10.0)
 
-        # the API thread dies: the API is gone, the gate is not (passes traced; tracks stop -> fault, zeros)
+        # the API process dies (SIGKILL): the API is gone, the gate is not (passes traced; tracks stop -> fault, zeros)
         os.kill(procs["supervisor"].proc.pid, signal.SIGUSR1)
         line = procs["supervisor"].wait_for_line(lambda s: '"api_stopped"' in s, 15.0)
         assert json.loads(line)["alive"] is False

@@ -1,7 +1,8 @@
 """Child process: ``deepspatial run`` (the real ``supervisor.run.run``) with two test-only fault hooks, for
 tests/test_faults.py. Nothing in the product imports this; the hooks wrap the real parts from outside.
 
-- SIGUSR1: the API's uvicorn server exits and its thread ends ("the API thread dies"); the nodes go on.
+- SIGUSR1: the API dies: its process is killed (SIGKILL; ``api.isolation: process``, the default), or its
+  uvicorn server exits and its thread ends (``thread``); the nodes go on.
 - SIGUSR2: "the event-log disk is full" for this process: RLIMIT_FSIZE is set to the size of the largest
   file of ``DEEPSPATIAL_FAULT_DB`` (the database, its WAL and shm), so the next write that grows one fails
   with EFBIG (SIGXFSZ ignored), the way tests/procs/full_disk_service.py does it, no mount needed.
@@ -18,11 +19,13 @@ import resource
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import api.server  # noqa: E402
+from api.process import ApiProcess  # noqa: E402
 import supervisor.model_store  # noqa: E402
 from supervisor.cli import main  # noqa: E402
 
@@ -65,7 +68,13 @@ def _install() -> None:
     def kill_api(signum, frame) -> None:
         def stop() -> None:
             for s in _servers:
-                s._server.should_exit = True
+                if isinstance(s, ApiProcess):  # the API's own process dies, without a word to the supervisor
+                    os.kill(s.pid, signal.SIGKILL)
+                    deadline = time.monotonic() + 10.0
+                    while s.running and time.monotonic() < deadline:
+                        time.sleep(0.01)
+                    continue
+                s._server.should_exit = True  # isolation: thread
                 if s._thread is not None:
                     s._thread.join(10.0)
             print(json.dumps({"event": "api_stopped", "alive": any(s.running for s in _servers)}), flush=True)

@@ -1,0 +1,348 @@
+"""`ApiProcess(service, settings, token)`: the REST API in a child process of its own, fed snapshots.
+
+Why a process and not a thread: uvicorn, pydantic and JSON encoding run in Python, so an API thread in
+the gate's process takes the interpreter lock from the gate. Measured on 2 cores (benchmarks/load.py,
+200 req/s): the gate's p99 went from 3.2 ms idle to 64 ms with the API in a thread. In its own process
+the HTTP work has its own interpreter, at a lower CPU priority (``api.nice``), and the gate's process
+only pays a fixed ``SNAPSHOT_HZ`` copy of its status and tracks, whatever the request rate.
+
+The child reads what it serves:
+- status and tracks from the newest snapshot the parent pushed (``snapshot_age_s`` says how old; /ready
+  fails when the parent stops pushing),
+- events straight from the SQLite file (WAL: readers never block the writer thread),
+- the config from the snapshots, and from the answer of its own PATCH.
+Mutations (PATCH /config, reset) are calls into the parent over a pipe, answered by the real service,
+so validation, atomicity and the config event stay where they are. The child exits when the pipe to
+the parent closes (parent stopped or killed), so it never outlives the supervisor.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from multiprocessing.connection import Connection
+from typing import Any, Optional
+
+from supervisor.config import ApiSettings, Config, ConfigError
+from supervisor.latency import freeze_startup_heap
+from supervisor.service import encode_scene
+
+#: Snapshots pushed to the API process per second: the staleness bound of /status and /tracks.
+SNAPSHOT_HZ = 20.0
+#: /ready fails once the newest snapshot is older than this (the supervisor stopped answering).
+SNAPSHOT_STALE_S = 1.0
+#: How long the API process waits for the parent to answer a mutation.
+CALL_TIMEOUT_S = 5.0
+
+
+class ApiProcess:
+    """Serve ``service`` from a spawned child process; the same face as api.server.ApiServer."""
+
+    def __init__(self, service, settings: ApiSettings, token: Optional[str], *,
+                 snapshot_hz: float = SNAPSHOT_HZ) -> None:
+        self.service = service
+        self.settings = settings
+        self.host = settings.host
+        self._token = token
+        self._period_s = 1.0 / float(snapshot_hz)
+        self._proc: Optional[subprocess.Popen] = None
+        self._snap = self._calls = None
+        self._port: Optional[int] = None
+        self._stop = threading.Event()
+        self._send_lock = threading.Lock()  # the publisher and stop() share the snapshot pipe
+        self._threads: list[threading.Thread] = []
+        self._sent_config: Optional[Config] = None
+
+    # ---- the face of ApiServer ---------------------------------------------------------------------------
+
+    @property
+    def port(self) -> int:
+        return self._port if self._port is not None else self.settings.port
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    @property
+    def pid(self) -> Optional[int]:
+        return None if self._proc is None else self._proc.pid
+
+    @property
+    def running(self) -> bool:
+        return self._proc is not None and self._port is not None and self._proc.poll() is None
+
+    def start(self, timeout_s: float = 30.0) -> "ApiProcess":
+        """Start the child and return once it serves (RuntimeError if it cannot bind or start)."""
+        if self._proc is not None:
+            raise RuntimeError("ApiProcess already started")
+        snap_parent, snap_child = socket.socketpair()
+        call_parent, call_child = socket.socketpair()
+        # A fresh interpreter, not fork (DDS threads) nor multiprocessing's spawn (which re-runs the
+        # caller's main script): the child imports only the API. Same sys.path, so it finds what we found.
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        fds = (snap_child.fileno(), call_child.fileno())
+        self._proc = subprocess.Popen([sys.executable, "-m", "api.process", *map(str, fds)], pass_fds=fds, env=env,
+                                      stdin=subprocess.DEVNULL)
+        snap_child.close()
+        call_child.close()
+        self._snap, self._calls = Connection(snap_parent.detach()), Connection(call_parent.detach())
+        try:
+            self._snap.send(("init", {"settings": self.settings, "token": self._token,
+                                      "events_path": str(self.service.events.path)}))
+            self._push()  # the child serves nothing before its first snapshot
+            if not self._snap.poll(timeout_s):
+                raise RuntimeError(f"no answer within {timeout_s} s")
+            kind, value = self._snap.recv()
+        except (EOFError, OSError, RuntimeError) as err:
+            self.stop()
+            raise RuntimeError(f"API process failed to start on {self.host}:{self.settings.port}: {err}") from None
+        if kind != "ready":
+            self.stop()
+            raise RuntimeError(f"API server failed to start on {self.host}:{self.settings.port}: {value}")
+        self._port = int(value)
+        for target, name in ((self._publish, "api-snapshots"), (self._answer, "api-calls")):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Ask the child to finish (live streams end first), then make sure it is gone."""
+        self._stop.set()
+        if self._snap is not None and self._send_lock.acquire(timeout=1.0):  # not while a push is stuck
+            try:
+                self._snap.send(("stop", None))
+            except (OSError, ValueError):
+                pass
+            finally:
+                self._send_lock.release()
+        if self._proc is not None:
+            for end in (None, self._proc.terminate, self._proc.kill):
+                if end is not None:
+                    end()
+                try:
+                    self._proc.wait(timeout_s)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        for t in self._threads:
+            t.join(timeout_s)
+        for conn in (self._snap, self._calls):
+            if conn is not None:
+                conn.close()
+
+    def __enter__(self) -> "ApiProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ---- parent side: snapshots out, calls in ------------------------------------------------------------
+
+    def _push(self) -> None:
+        cfg = self.service.config()
+        # the scene goes as dataclasses (pickled in C, ~0.2 ms for 50 tracks); the child encodes it to JSON
+        # form (~4 ms for 50 tracks), so that cost never lands on the gate's interpreter
+        msg = {"status": self.service.status(), "scene": self.service.scene(), "at": time.monotonic()}
+        if cfg is not self._sent_config:  # configs are replaced, never mutated: identity says "changed"
+            msg["config"] = cfg
+            self._sent_config = cfg
+        with self._send_lock:
+            self._snap.send(("snapshot", msg))
+
+    def _publish(self) -> None:
+        while not self._stop.wait(self._period_s):
+            try:
+                self._push()
+            except (OSError, ValueError, EOFError):  # the child is gone: gating does not care
+                return
+
+    def _answer(self) -> None:
+        while not self._stop.is_set():
+            try:
+                if not self._calls.poll(0.2):
+                    continue
+                name, arg = self._calls.recv()
+            except (OSError, ValueError, EOFError):
+                return
+            try:
+                if name == "apply_config":
+                    reply = ("ok", self.service.apply_config(arg))
+                elif name == "reset":
+                    reply = ("ok", bool(self.service.reset()))
+                else:
+                    reply = ("error", f"unknown call {name!r}")
+            except ConfigError as err:
+                reply = ("config_error", str(err))
+            except Exception as err:  # noqa: BLE001 - reported to the caller as a 500, never kills the thread
+                reply = ("error", f"{type(err).__name__}: {err}")
+            try:
+                self._calls.send((*reply, {"status": self.service.status(), "at": time.monotonic()}))
+            except (OSError, ValueError):
+                return
+
+
+# ---- child side ----------------------------------------------------------------------------------------------
+
+class _RemoteEvents:
+    """The event log as the child reads it: queries on the SQLite file, health from the parent's snapshot."""
+
+    def __init__(self, reader, remote: "RemoteSupervisor") -> None:
+        self._reader, self._remote = reader, remote
+
+    def query(self, **kw) -> list[dict]:
+        return self._reader.query(**kw)
+
+    def get(self, event_id: int) -> Optional[dict]:
+        return self._reader.get(event_id)
+
+    def summary(self, **kw) -> list[dict]:
+        return self._reader.summary(**kw)
+
+    def export(self, fmt: str, **kw):
+        return self._reader.export(fmt, **kw)
+
+    def health(self) -> dict:
+        return dict(self._remote.status().get("events") or {})
+
+
+class RemoteSupervisor:
+    """api.service.SupervisorHandle in the API process: snapshots from the parent, mutations sent to it."""
+
+    def __init__(self, calls, events_path: str) -> None:
+        from supervisor.events import EventLog
+
+        self._calls = calls
+        self._call_lock = threading.Lock()
+        self._lock = threading.Lock()
+        self._status: dict = {"state": "unknown"}
+        self._scene: tuple = ((), {})
+        self._tracks: Optional[list] = []
+        self._config: Config = Config()
+        self._at: Optional[float] = None
+        self.first = threading.Event()
+        self.events = _RemoteEvents(EventLog(events_path), self)  # never started: a reader only
+
+    def take(self, msg: dict) -> None:
+        """A snapshot from the parent (the reader thread)."""
+        with self._lock:
+            if msg.get("at") is not None and self._at is not None and msg["at"] < self._at:
+                return  # an older snapshot than the one a call's answer brought
+            self._status, self._at = msg["status"], msg["at"]
+            if "scene" in msg:
+                self._scene, self._tracks = msg["scene"], None
+            if "config" in msg:
+                self._config = msg["config"]
+        self.first.set()
+
+    def status(self) -> dict:
+        with self._lock:
+            status, at = self._status, self._at
+        age = None if at is None else max(0.0, time.monotonic() - at)
+        return {**status, "snapshot_age_s": age}
+
+    def tracks(self) -> list[dict]:
+        with self._lock:  # encoded once per snapshot, on the first request that wants it
+            if self._tracks is None:
+                self._tracks = encode_scene(*self._scene)
+            return self._tracks
+
+    def config(self) -> Config:
+        with self._lock:
+            return self._config
+
+    def apply_config(self, patch: dict) -> Config:
+        new = self._call("apply_config", patch)
+        with self._lock:
+            self._config = new
+        return new
+
+    def reset(self) -> bool:
+        return self._call("reset", None)
+
+    def _call(self, name: str, arg: Any):
+        with self._call_lock:  # one call in flight: answers come back in order
+            self._calls.send((name, arg))
+            if not self._calls.poll(CALL_TIMEOUT_S):
+                raise RuntimeError(f"supervisor did not answer {name} within {CALL_TIMEOUT_S} s")
+            kind, value, snap = self._calls.recv()
+        self.take(snap)
+        if kind == "config_error":
+            raise ConfigError(value)
+        if kind != "ok":
+            raise RuntimeError(f"supervisor failed {name}: {value}")
+        return value
+
+
+def child_main(argv: list[str]) -> int:
+    """The API process (``python -m api.process SNAP_FD CALL_FD``): serve until the parent says stop or goes."""
+    import asyncio
+
+    import uvicorn
+
+    from api.app import create_app
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
+    snap, calls = Connection(int(argv[0])), Connection(int(argv[1]))
+    kind, init = snap.recv()
+    settings: ApiSettings = init["settings"]
+    token, events_path = init["token"], init["events_path"]
+    try:
+        os.nice(settings.nice)  # before any thread starts: Linux niceness is per thread, inherited
+    except OSError:
+        pass
+    remote = RemoteSupervisor(calls, events_path)
+    app = create_app(remote, settings, token)
+    server = uvicorn.Server(uvicorn.Config(
+        app, host=settings.host, port=settings.port, log_level="warning", access_log=False, lifespan="off",
+        timeout_graceful_shutdown=2, ws="none"))
+    server.install_signal_handlers = lambda: None
+
+    def read_snapshots() -> None:
+        try:
+            while True:
+                kind, msg = snap.recv()
+                if kind == "stop":
+                    break
+                remote.take(msg)
+        except (EOFError, OSError):
+            pass  # the parent is gone
+        app.state.stopping.set()
+        server.should_exit = True
+
+    threading.Thread(target=read_snapshots, name="api-snapshots", daemon=True).start()
+    remote.first.wait(10.0)
+    freeze_startup_heap()  # shorter full collections here too (supervisor/latency.py)
+
+    async def serve() -> None:
+        task = asyncio.create_task(server.serve())
+        while not server.started and not task.done():
+            await asyncio.sleep(0.01)
+        if server.started:
+            port = next(s.getsockname()[1] for srv in server.servers for s in srv.sockets)
+            snap.send(("ready", port))
+        await task
+
+    try:
+        asyncio.run(serve())
+    except BaseException as err:  # noqa: BLE001 - told to the parent, which reports it as a start error
+        try:
+            snap.send(("error", f"{type(err).__name__}: {err}"))
+        except OSError:
+            pass
+        return 1
+    if not server.started:
+        try:
+            snap.send(("error", f"uvicorn could not bind {settings.host}:{settings.port} (port in use?)"))
+        except OSError:
+            pass
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(child_main(sys.argv[1:]))
