@@ -24,23 +24,40 @@ def _finite_number(v) -> bool:
         return False
 
 
+#: Field names per dataclass type, looked up once: ``dataclasses.fields`` per value was most of the cost
+#: of encoding a frame (served by /tracks at up to 20 Hz, published on the tracks topic at 15 Hz).
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
 def _plain(value: Any) -> Any:
-    if dataclasses.is_dataclass(value):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    t = type(value)
+    if t is float:
+        return value if value - value == 0.0 else None  # nan - nan and inf - inf are nan
+    if t is int or t is str or t is bool or value is None:
+        return value
+    if t is list or t is tuple:
+        return [_plain(v) for v in value]
+    names = _FIELDS.get(t)
+    if names is None and dataclasses.is_dataclass(value) and not isinstance(value, type):
+        names = _FIELDS[t] = tuple(f.name for f in dataclasses.fields(value))
+    if names is not None:
+        return {n: _plain(getattr(value, n)) for n in names}
     if isinstance(value, TrackState):
         return value.value
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
+    if isinstance(value, float) and not math.isfinite(value):  # float subclasses (numpy.float64)
         return None
     return value
 
 
 def encode(value: Any) -> Any:
-    """Any value type (or a list of them) -> plain JSON-ready structure. Tracks gain derived fields."""
+    """Any value type (or a list of them) -> plain JSON-ready structure, NaN/inf as None (so strict JSON
+    can carry it). Tracks gain derived fields."""
     out = _plain(value)
     if isinstance(value, Track):
-        out.update(speed_mps=value.speed_mps, heading_rad=value.heading_rad, accel_mps2=value.accel_mps2)
+        out.update(speed_mps=_plain(value.speed_mps), heading_rad=_plain(value.heading_rad),
+                   accel_mps2=_plain(value.accel_mps2))
     return out
 
 
