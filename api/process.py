@@ -328,7 +328,12 @@ def child_main(argv: list[str]) -> int:
         await task
 
     try:
-        asyncio.run(serve())
+        import uvloop  # uvicorn's own choice when it runs the loop; here we run it, so we choose it
+        run = uvloop.run
+    except ImportError:
+        run = asyncio.run
+    try:
+        run(serve())
     except BaseException as err:  # noqa: BLE001 - told to the parent, which reports it as a start error
         try:
             snap.send(("error", f"{type(err).__name__}: {err}"))

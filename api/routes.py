@@ -2,6 +2,7 @@
 none holds a lock or waits on the control path."""
 from __future__ import annotations
 
+import functools
 import json
 import queue
 import threading
@@ -49,7 +50,7 @@ def _config_error(message: str) -> JSONResponse:
     return JSONResponse(status_code=422, content=body.model_dump())
 
 
-def _filters(
+async def _filters(  # async: plain parsing, no reason to hop to the thread pool
     since_s: Optional[float] = Query(None, description="events at or after this time (s, event-log clock)"),
     until_s: Optional[float] = Query(None, description="events at or before this time (s)"),
     class_name: Optional[str] = Query(None, max_length=64),
@@ -58,7 +59,7 @@ def _filters(
     return {"since_s": since_s, "until_s": until_s, "class_name": class_name, "track_id": track_id}
 
 
-def _list_filters(
+async def _list_filters(
     base: dict = Depends(_filters),
     kind: Optional[str] = Query(None, max_length=64, description="collision, transition, fault, config, ..."),
     horizon_s: Optional[float] = Query(None, ge=0.0, le=60.0),
@@ -109,49 +110,54 @@ def _in_one_thread(chunks: Iterator[str], depth: int = 64) -> Iterator[str]:
 
 
 def build_router() -> APIRouter:
+    """The routes. Those that read memory only (status, tracks, config, health, metrics) are ``async``: run
+    on the event loop, with no hop through the thread pool and back (measured: half of /health's cost).
+    Those that query the SQLite file send only the query to the pool, so a slow disk never holds the loop."""
     r = APIRouter(prefix=f"/api/{API_VERSION}")
 
     @r.get("/health", response_model=schemas.HealthOut, tags=["service"])
-    def health() -> schemas.HealthOut:
-        """Liveness: the API thread answers."""
+    async def health() -> schemas.HealthOut:
+        """Liveness: the API answers."""
         from api import __version__
 
         return schemas.HealthOut(version=__version__)
 
     @r.get("/ready", response_model=schemas.ReadyOut, tags=["service"],
            responses={503: {"model": schemas.ReadyOut, "description": "not ready"}})
-    def ready(request: Request):
+    async def ready(request: Request):
         """Readiness: inputs fresh, model loaded, event log writable (503 with the reasons otherwise)."""
         service = _service(request)
         out = readiness(service.status(), service.config())
         return JSONResponse(status_code=200 if out.ready else 503, content=out.model_dump())
 
     @r.get("/status", response_model=schemas.StatusOut, tags=["service"])
-    def status(request: Request):
+    async def status(request: Request):
         """State and time in it, decision and reason, input ages and rates, egomotion, timings, log health."""
         return finite(_service(request).status())
 
     @r.get("/tracks", response_model=list[schemas.TrackOut], tags=["scene"])
-    def tracks(request: Request):
+    async def tracks(request: Request):
         """Current tracks with their predictions at each horizon."""
-        return finite(_service(request).tracks())
+        return _service(request).tracks()  # perception.codec's form: NaN/inf already null, no finite() walk
 
     @r.get("/events", response_model=schemas.EventPage, tags=["events"], responses=_LOG_RESPONSES)
-    def events(
+    async def events(
         request: Request, filters: dict = Depends(_list_filters),
         cursor: Optional[int] = Query(None, ge=0, le=2**62, description="next_cursor of the previous page"),
         limit: int = Query(100, ge=1, le=1000),
     ):
         """Events in ascending id order, filtered, one page at a time."""
-        rows = _service(request).events.query(**filters, after_id=cursor, limit=limit + 1)
+        rows = await run_in_threadpool(functools.partial(
+            _service(request).events.query, **filters, after_id=cursor, limit=limit + 1))
         more = len(rows) > limit
         rows = rows[:limit]
         return finite({"items": rows, "next_cursor": rows[-1]["id"] if more else None})
 
     @r.get("/events/summary", response_model=schemas.SummaryOut, tags=["events"], responses=_LOG_RESPONSES)
-    def summary(request: Request, filters: dict = Depends(_filters)):
+    async def summary(request: Request, filters: dict = Depends(_filters)):
         """DeepSpatial Table II: per horizon, count and mean/min/max of distances and speeds."""
-        return finite({"rows": _service(request).events.summary(**filters)})
+        rows = await run_in_threadpool(functools.partial(_service(request).events.summary, **filters))
+        return finite({"rows": rows})
 
     @r.get("/events/export", tags=["events"], response_class=StreamingResponse,
            responses={200: {"content": {"text/csv": {}, "application/json": {}},
@@ -170,15 +176,15 @@ def build_router() -> APIRouter:
 
     @r.get("/events/{event_id}", response_model=schemas.EventDetailOut, tags=["events"],
            responses={404: {"model": schemas.ErrorOut, "description": "no such event"}, **_LOG_RESPONSES})
-    def event(request: Request, event_id: int = Path(ge=0, le=2**62)):
+    async def event(request: Request, event_id: int = Path(ge=0, le=2**62)):
         """One event with its navigation snapshot."""
-        row = _service(request).events.get(event_id)
+        row = await run_in_threadpool(_service(request).events.get, event_id)
         if row is None:
             raise HTTPException(status_code=404, detail=f"no event with id {event_id}")
         return finite(row)
 
     @r.get("/config", response_model=Config, tags=["config"])
-    def get_config(request: Request):
+    async def get_config(request: Request):
         """The configuration in force."""
         return _service(request).config()
 
@@ -218,7 +224,7 @@ def build_router() -> APIRouter:
 
     @r.get("/metrics", tags=["service"], response_class=Response,
            responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}})
-    def metrics(request: Request):
+    async def metrics(request: Request):
         """Prometheus metrics: state, decisions, latencies, input rates, event log, API requests."""
         return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
 
