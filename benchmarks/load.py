@@ -17,6 +17,7 @@ command's latency nav -> supervisor -> base (p50/p99/max, idle vs load), the sup
 and the event log's row counts.
 
     python benchmarks/load.py [--duration 60] [--idle 15] [--objects 50] [--api-rate 200] [--json out.json]
+                              [--api-nice N] [--api-isolation process|thread]
 """
 from __future__ import annotations
 
@@ -292,7 +293,7 @@ def _meminfo_total_kb() -> int:
 
 def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, api_rate: float = 200.0,
              cmd_hz: float = 20.0, workdir: Optional[Path] = None, domain_id: Optional[int] = None,
-             progress=None) -> dict:
+             progress=None, api_settings: Optional[dict] = None) -> dict:
     """One run (see the module docstring); returns the figures as a dict. Children are always stopped."""
     from sim.ros_standins import SEQ_STEP
     from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until
@@ -305,7 +306,8 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
     db = work / "events.sqlite"
     port = _free_port()
     cfg = work / "config.yaml"
-    cfg.write_text(yaml.safe_dump({"events": {"path": str(db)}, "api": {"enabled": True, "port": port}}))
+    api_cfg = {**(api_settings or {}), "enabled": True, "port": port}
+    cfg.write_text(yaml.safe_dump({"events": {"path": str(db)}, "api": api_cfg}))
     env = ros_env(new_domain_id() if domain_id is None else domain_id)
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
     vx = 0.3
@@ -378,7 +380,7 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
     total_kb = _meminfo_total_kb()
     return {
         "duration_s": round(t_end - t_load, 1), "idle_s": round(t_idle_end - t_idle, 1), "objects": objects,
-        "api_rate": api_rate, "cmd_hz": cmd_hz, "idle": idle, "load": load,
+        "api_rate": api_rate, "api_settings": api_settings or {}, "cmd_hz": cmd_hz, "idle": idle, "load": load,
         "p99_ratio": load["p99_ms"] / idle["p99_ms"] if idle["p99_ms"] > 0 else math.inf,
         "rss_kb": {"start": int(sum(rss[:n]) / n), "end": int(sum(rss[-n:]) / n), "min": min(rss), "max": max(rss),
                    "samples": len(rss)},
@@ -437,6 +439,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--idle", type=float, default=15.0, help="s of baseline first")
     p.add_argument("--objects", type=int, default=50)
     p.add_argument("--api-rate", type=float, default=200.0)
+    p.add_argument("--api-nice", type=int, help="the API process's nice value (config api.nice)")
+    p.add_argument("--api-isolation", choices=("process", "thread"), help="config api.isolation")
     p.add_argument("--json", help="write the figures here too")
     args = p.parse_args(argv)
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
@@ -444,7 +448,9 @@ def main(argv: Optional[list[str]] = None) -> int:
         return tracks_main(args)
     if args.cmd == "api":
         return api_main(args)
-    r = run_load(args.duration, args.idle, args.objects, args.api_rate, progress=lambda s: print(s, flush=True))
+    api = {k: v for k, v in (("nice", args.api_nice), ("isolation", args.api_isolation)) if v is not None}
+    r = run_load(args.duration, args.idle, args.objects, args.api_rate, progress=lambda s: print(s, flush=True),
+                 api_settings=api)
     _print(r)
     if args.json:
         Path(args.json).write_text(json.dumps(r, indent=1))

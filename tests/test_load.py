@@ -7,7 +7,9 @@ gate is in fault, a zero follows within 0.5 s), idle and under load; every API r
 the last word. The gate's p99 (nav -> supervisor -> base) must stay within 2x of idle where the HTTP client
 has cores of its own (>= 4); on a smaller machine client and supervisor share the cores, so there the
 bound is the one the robot feels: the p99 answer well before the command timeout (``cmd_timeout_s``),
-and the ratio is printed. ``make test`` runs 20 s (``DEEPSPATIAL_LOAD_S``); ``make soak`` runs 60 s and then
+and the ratio is printed (on 2 cores it lands between 1.1x and 2.9x from run to run, README). The idle
+baseline is as long as the load phase (60 s at most): a p99 over a few hundred idle commands is itself a
+noisy figure. ``make test`` runs 20 s (``DEEPSPATIAL_LOAD_S``); ``make soak`` runs 60 s and then
 ``DEEPSPATIAL_SOAK_S`` (default 1800 s) and writes its figures to ``DEEPSPATIAL_SOAK_JSON`` when set.
 """
 from __future__ import annotations
@@ -50,7 +52,7 @@ def _check(r: dict, rss_bound_kb: int) -> None:
 @pytest.mark.timeout(300)
 def test_load_50_objects_20hz_commands_200_api_requests(tmp_path):
     duration_s = float(os.environ.get("DEEPSPATIAL_LOAD_S", "20"))
-    r = run_load(duration_s=duration_s, idle_s=10.0, workdir=tmp_path)
+    r = run_load(duration_s=duration_s, idle_s=min(duration_s, 60.0), workdir=tmp_path)
     _check(r, rss_bound_kb=16 * 1024)
 
 
@@ -58,14 +60,14 @@ def test_load_50_objects_20hz_commands_200_api_requests(tmp_path):
 @pytest.mark.timeout(400)
 def test_load_60s(tmp_path):
     """The issue's 60 s figure (make soak; make test runs the 20 s one)."""
-    _check(run_load(duration_s=60.0, idle_s=15.0, workdir=tmp_path), rss_bound_kb=16 * 1024)
+    _check(run_load(duration_s=60.0, idle_s=60.0, workdir=tmp_path), rss_bound_kb=16 * 1024)
 
 
 @pytest.mark.soak
 @pytest.mark.timeout(int(float(os.environ.get("DEEPSPATIAL_SOAK_S", "1800"))) + 900)
 def test_load_soak(tmp_path):
     duration_s = float(os.environ.get("DEEPSPATIAL_SOAK_S", "1800"))
-    r = run_load(duration_s=duration_s, idle_s=30.0, workdir=tmp_path, progress=lambda s: print(s, flush=True))
+    r = run_load(duration_s=duration_s, idle_s=60.0, workdir=tmp_path, progress=lambda s: print(s, flush=True))
     out = os.environ.get("DEEPSPATIAL_SOAK_JSON")
     if out:
         Path(out).write_text(json.dumps(r, indent=1))
