@@ -136,6 +136,8 @@ api:
   max_body_bytes: 65536
   stream_hz: 5.0
   cors_origins: []
+  isolation: process
+  nice: 10
 ros:
   color_topic: /camera/camera/color/image_raw
   depth_topic: /camera/camera/aligned_depth_to_color/image_raw
