@@ -28,6 +28,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from api.server import start_api  # noqa: E402
+from benchmarks.http_client import open_loop_gets  # noqa: E402
 from perception.types import Box, OdomSample, RobotState, Token  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.events import EventLog  # noqa: E402
@@ -40,44 +41,9 @@ def _percentile(xs, q):
     return float(np.percentile(np.asarray(xs), q)) if xs else math.nan
 
 
-def _load(url: str, rate_hz: float, duration_s: float, threads: int, out: "mp.Queue") -> None:
-    """Child process: ``rate_hz`` GETs per second for ``duration_s``, spread over ``threads`` clients."""
-    import httpx
-
-    lat, codes, late = [], {}, [0]
-    lock = threading.Lock()
-    start = time.perf_counter() + 0.2
-
-    def worker(k: int) -> None:
-        period = threads / rate_hz
-        n = int(duration_s * rate_hz / threads)
-        with httpx.Client(timeout=5.0) as c:
-            for i in range(n):
-                due = start + (i + k / threads) * period
-                wait = due - time.perf_counter()
-                if wait > 0:
-                    time.sleep(wait)
-                elif wait < -period:
-                    with lock:
-                        late[0] += 1
-                t0 = time.perf_counter()
-                try:
-                    code = c.get(url).status_code
-                except httpx.HTTPError as err:
-                    code = type(err).__name__
-                dt = time.perf_counter() - t0
-                with lock:
-                    lat.append(dt)
-                    codes[str(code)] = codes.get(str(code), 0) + 1
-
-    ws = [threading.Thread(target=worker, args=(k,)) for k in range(threads)]
-    for w in ws:
-        w.start()
-    for w in ws:
-        w.join()
-    elapsed = time.perf_counter() - start
-    out.put({"requests": len(lat), "elapsed_s": elapsed, "codes": codes, "late": late[0],
-             "p50_ms": _percentile(lat, 50) * 1e3, "p99_ms": _percentile(lat, 99) * 1e3})
+def _load(base_url: str, rate_hz: float, duration_s: float, threads: int, out: "mp.Queue") -> None:
+    """Child process: ``rate_hz`` GETs of /status per second for ``duration_s``, over ``threads`` clients."""
+    out.put(open_loop_gets(base_url, ("/api/v1/status",), rate_hz, duration_s, threads))
 
 
 class Feeder:
@@ -152,7 +118,7 @@ def main(argv=None) -> int:
             idle = gate_phase(service, args.cmd_hz, args.duration)
             ctx = mp.get_context("spawn")
             q = ctx.Queue()
-            loader = ctx.Process(target=_load, args=(f"{server.url}/api/v1/status", args.rate, args.duration,
+            loader = ctx.Process(target=_load, args=(server.url, args.rate, args.duration,
                                                      args.threads, q))
             loader.start()
             time.sleep(0.5)  # the child imports httpx and paces from its own start

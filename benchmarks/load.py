@@ -37,6 +37,9 @@ from typing import Optional
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 FASTDDS_PROFILE = ROOT / "config" / "fastdds.xml"
+
+from benchmarks.http_client import nearest_rank, open_loop_gets  # noqa: E402
+
 API_PATHS = ("/api/v1/status", "/api/v1/tracks", "/api/v1/events?limit=20", "/api/v1/events/summary",
              "/api/v1/health", "/api/v1/metrics")
 
@@ -134,52 +137,12 @@ def tracks_main(args) -> int:
 
 def api_main(args) -> int:
     """``--rate`` GETs per second for ``--duration`` s over ``--threads`` clients, open loop; one JSON line."""
-    import httpx
-
-    lat, codes, late = [], {}, [0]
-    lock = threading.Lock()
-    start = time.perf_counter() + 0.2
-    period = args.threads / args.rate
-    n = int(args.duration * args.rate / args.threads)
-
-    def worker(k: int) -> None:
-        with httpx.Client(base_url=args.url, timeout=5.0) as c:
-            for i in range(n):
-                wait = start + (i + k / args.threads) * period - time.perf_counter()
-                if wait > 0:
-                    time.sleep(wait)
-                elif wait < -period:
-                    with lock:
-                        late[0] += 1
-                t = time.perf_counter()
-                try:
-                    code = str(c.get(API_PATHS[(i * args.threads + k) % len(API_PATHS)]).status_code)
-                except httpx.HTTPError as err:
-                    code = type(err).__name__
-                with lock:
-                    lat.append(time.perf_counter() - t)
-                    codes[code] = codes.get(code, 0) + 1
-
-    ws = [threading.Thread(target=worker, args=(k,)) for k in range(args.threads)]
-    for w in ws:
-        w.start()
-    for w in ws:
-        w.join()
-    elapsed = time.perf_counter() - start
-    lat.sort()
-    print(json.dumps({"event": "api", "requests": len(lat), "elapsed_s": elapsed, "codes": codes,
-                      "late": late[0], "p50_ms": _pct(lat, 50) * 1e3, "p99_ms": _pct(lat, 99) * 1e3}), flush=True)
+    r = open_loop_gets(args.url, API_PATHS, args.rate, args.duration, args.threads)
+    print(json.dumps({"event": "api", **r}), flush=True)
     return 0
 
 
 # --- the orchestrator -----------------------------------------------------------------------------------------
-
-def _pct(xs: list[float], q: float) -> float:
-    if not xs:
-        return math.nan
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(math.ceil(q / 100.0 * len(s))) - 1)]
-
 
 def _json_lines(lines: list[str]):
     for line in list(lines):
@@ -254,7 +217,7 @@ def _latency(nav_lines, base_lines, t0: float, t1: float, vx: float, seq_step: f
     by_zero = [s for s in untraced if _any_between(zeros, pub[s], pub[s] + 0.5)]
     missed = sorted(set(untraced) - set(by_zero))
     return {"sent": len(pub), "answered": len(got), "answered_zero": len(by_zero), "missed": len(missed),
-            "missed_seqs": missed[:20], "p50_ms": _pct(lat, 50) * 1e3, "p99_ms": _pct(lat, 99) * 1e3,
+            "missed_seqs": missed[:20], "p50_ms": nearest_rank(lat, 50) * 1e3, "p99_ms": nearest_rank(lat, 99) * 1e3,
             "max_ms": (lat[-1] * 1e3) if lat else math.nan}
 
 
