@@ -85,6 +85,20 @@ def _spinners(n: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
 
 
+def _kill(spin: list[subprocess.Popen]) -> None:
+    for p in spin:
+        p.kill()
+        p.wait(5)
+
+
+def _teardown(spin: list[subprocess.Popen], drv, procs: dict[str, RosProcess]) -> None:
+    """Whatever a case left running: spinners, the test's driver node, the graph's processes."""
+    _kill(spin)
+    drv.close()
+    for p in procs.values():
+        p.stop()
+
+
 def _answered_in(rec: Records, t0: float, t1: float) -> tuple[list[int], list[int]]:
     """(sent, unanswered): the sequence numbers published in [t0, t1) and those with no traced answer."""
     sent = sorted(s for s, t in rec.inputs().items() if t0 <= t < t1)
@@ -144,9 +158,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         t0 = time.time()
         spin = _spinners(2)
         wait_until(lambda: time.time() > t0 + 6.0, 8.0, interval_s=0.1, what="6 s of starvation")
-        for p in spin:
-            p.kill()
-            p.wait(5)
+        _kill(spin)
         t1 = time.time()
         sent = wait_until(lambda: _all_answered(drv, rec, t0, t1), 5.0, interval_s=0.1,
                           what=f"every command answered while starved: {_answered_in(rec, t0, t1)}")
@@ -178,11 +190,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         _stop_ends_with_zero(procs["supervisor"], rec, signal.SIGTERM)
         assert "event log closed" in procs["supervisor"].output()
     finally:
-        for p in spin:
-            p.kill()
-        drv.close()
-        for p in procs.values():
-            p.stop()
+        _teardown(spin, drv, procs)
     assert not Path(f"{db}-wal").exists() or Path(f"{db}-wal").stat().st_size == 0, "WAL not checkpointed"
     conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     try:
@@ -378,9 +386,7 @@ def test_one_process_faults_detector_camera_depth_odometry_jumps_starvation_sigi
         t0 = time.time()
         spin = _spinners(2 * (os.cpu_count() or 1))
         wait_until(lambda: time.time() > t0 + 6.0, 8.0, interval_s=0.1, what="6 s of starvation")
-        for p in spin:
-            p.kill()
-            p.wait(5)
+        _kill(spin)
         t1 = time.time()
         # whether frames drop depends on the machine (a fast core keeps 15 Hz even so): what must hold is
         # that the node still reports, and every drop it makes is counted under a reason in /diagnostics
@@ -394,11 +400,7 @@ def test_one_process_faults_detector_camera_depth_odometry_jumps_starvation_sigi
         _stop_ends_with_zero(procs["supervisor"], rec, signal.SIGINT)
         assert "event log closed" in procs["supervisor"].output()
     finally:
-        for p in spin:
-            p.kill()
-        drv.close()
-        for p in procs.values():
-            p.stop()
+        _teardown(spin, drv, procs)
     print("reaction times (fault injected -> fault state): "
           + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in reactions.items()))
 
