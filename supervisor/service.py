@@ -25,6 +25,10 @@ from supervisor.machine import State, SupervisorMachine, Transition
 from supervisor.recorder import NavigationRecorder
 from supervisor.records import LogEvent
 
+# How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
+# does not hold the caller longer: the change is applied, and the log's health reports the stall).
+_ON_RECORD_TIMEOUT_S = 2.0
+
 
 class _InputStat:
     """Newest stamp, count and a smoothed rate of one input stream."""
@@ -266,7 +270,8 @@ class SupervisorService:
             changed = {k: {"from": a.get(k), "to": b.get(k)} for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
             self.events.record(LogEvent("config", self._clock(), f"config changed: {', '.join(changed) or 'nothing'}",
                                         {"patch": patch, "changed": changed}, state=self._machine.state.value))
-            return new
+        self.events.flush(_ON_RECORD_TIMEOUT_S)  # on record before the caller hears "applied"
+        return new
 
     def reset(self) -> bool:
         """Clear a (latched) fault if the inputs are fresh again. True when the machine left fault."""
@@ -276,7 +281,8 @@ class SupervisorService:
             ok = self._failure is None and p is not None and o is not None and self._machine.reset(p, o)
             self.events.record(LogEvent("reset", self._clock(), "operator reset " + ("accepted" if ok else "refused"),
                                         {"from": was.value, "accepted": ok}, state=self._machine.state.value))
-            return ok
+        self.events.flush(_ON_RECORD_TIMEOUT_S)
+        return ok
 
     # ---- internals -------------------------------------------------------------------------------------------
 

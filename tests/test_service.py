@@ -200,6 +200,15 @@ def test_apply_config_is_atomic_and_logged(rig):
     assert rig.svc.state is State.STOPPED
 
 
+def test_config_change_and_reset_are_on_record_when_they_return(rig):
+    """An operator who PATCHes and then lists the events sees the change: no flush by the reader."""
+    rig.run(0.3)
+    rig.svc.apply_config({"supervisor": {"resume_hold_s": 0.4}})
+    assert [e["kind"] for e in rig.svc.events.query(kind="config")] == ["config"]
+    rig.svc.reset()
+    assert [e["detail"]["accepted"] for e in rig.svc.events.query(kind="reset")] == [False]
+
+
 def test_ttc_policy_slows_the_command_in_proportion(tmp_path):
     rig = Rig(tmp_path)
     try:
