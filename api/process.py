@@ -14,9 +14,14 @@ The child reads what it serves:
 Mutations (PATCH /config, reset) are calls into the parent over a pipe, answered by the real service,
 so validation, atomicity and the config event stay where they are. The child exits when the pipe to
 the parent closes (parent stopped or killed), so it never outlives the supervisor.
+
+If the child dies on its own (killed, out of memory, a crash), a watcher thread starts a new one on the
+same port after ``RESTART_BACKOFF_S`` (doubling up to ``RESTART_BACKOFF_MAX_S`` while starts keep failing);
+``restarts`` counts them. Gating never waits on any of this.
 """
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import socket
@@ -37,6 +42,13 @@ SNAPSHOT_HZ = 20.0
 SNAPSHOT_STALE_S = 1.0
 #: How long the API process waits for the parent to answer a mutation.
 CALL_TIMEOUT_S = 5.0
+#: Wait before the first restart of a dead API process; doubled after each failed start, up to the max.
+RESTART_BACKOFF_S = 1.0
+RESTART_BACKOFF_MAX_S = 30.0
+#: How long a restarted child has to come up (the first start has ``start``'s timeout).
+RESTART_TIMEOUT_S = 10.0
+
+log = logging.getLogger(__name__)
 
 
 class ApiProcess:
@@ -55,7 +67,9 @@ class ApiProcess:
         self._stop = threading.Event()
         self._send_lock = threading.Lock()  # the publisher and stop() share the snapshot pipe
         self._threads: list[threading.Thread] = []
+        self._watcher: Optional[threading.Thread] = None
         self._sent_config: Optional[Config] = None
+        self.restarts = 0  #: children started again after one died on its own
 
     # ---- the face of ApiServer ---------------------------------------------------------------------------
 
@@ -79,40 +93,85 @@ class ApiProcess:
         """Start the child and return once it serves (RuntimeError if it cannot bind or start)."""
         if self._proc is not None:
             raise RuntimeError("ApiProcess already started")
+        try:
+            self._spawn(self.settings.port, timeout_s)
+        except RuntimeError:
+            self.stop()
+            raise
+        self._watcher = threading.Thread(target=self._watch, name="api-watcher", daemon=True)
+        self._watcher.start()
+        return self
+
+    def _spawn(self, port: int, timeout_s: float) -> None:
+        """One child: pipes, handshake, then its snapshot and call threads. RuntimeError if it does not serve."""
         snap_parent, snap_child = socket.socketpair()
         call_parent, call_child = socket.socketpair()
         # A fresh interpreter, not fork (DDS threads) nor multiprocessing's spawn (which re-runs the
         # caller's main script): the child imports only the API. Same sys.path, so it finds what we found.
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
         fds = (snap_child.fileno(), call_child.fileno())
-        self._proc = subprocess.Popen([sys.executable, "-m", "api.process", *map(str, fds)], pass_fds=fds, env=env,
-                                      stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen([sys.executable, "-m", "api.process", *map(str, fds)], pass_fds=fds, env=env,
+                                stdin=subprocess.DEVNULL)
         snap_child.close()
         call_child.close()
-        self._snap, self._calls = Connection(snap_parent.detach()), Connection(call_parent.detach())
+        snap, calls = Connection(snap_parent.detach()), Connection(call_parent.detach())
+        with self._send_lock:
+            self._proc, self._snap, self._calls, self._sent_config = proc, snap, calls, None
+        settings = self.settings.model_copy(update={"port": port})
         try:
-            self._snap.send(("init", {"settings": self.settings, "token": self._token,
-                                      "events_path": str(self.service.events.path)}))
+            snap.send(("init", {"settings": settings, "token": self._token,
+                                "events_path": str(self.service.events.path)}))
             self._push()  # the child serves nothing before its first snapshot
-            if not self._snap.poll(timeout_s):
+            if not snap.poll(timeout_s):
                 raise RuntimeError(f"no answer within {timeout_s} s")
-            kind, value = self._snap.recv()
+            kind, value = snap.recv()
         except (EOFError, OSError, RuntimeError) as err:
-            self.stop()
-            raise RuntimeError(f"API process failed to start on {self.host}:{self.settings.port}: {err}") from None
+            self._end_child()
+            raise RuntimeError(f"API process failed to start on {self.host}:{port}: {err}") from None
         if kind != "ready":
-            self.stop()
-            raise RuntimeError(f"API server failed to start on {self.host}:{self.settings.port}: {value}")
+            self._end_child()
+            raise RuntimeError(f"API server failed to start on {self.host}:{port}: {value}")
         self._port = int(value)
         for target, name in ((self._publish, "api-snapshots"), (self._answer, "api-calls")):
-            t = threading.Thread(target=target, name=name, daemon=True)
+            t = threading.Thread(target=target, args=(snap, calls), name=name, daemon=True)
             t.start()
             self._threads.append(t)
-        return self
+
+    def _watch(self) -> None:
+        """Restart the child when it exits without being told to, on the port it had."""
+        backoff = RESTART_BACKOFF_S
+        while not self._stop.is_set():
+            proc = self._proc
+            code = proc.wait()
+            if self._stop.is_set():
+                return
+            self._close_pipes()
+            log.error("API process %d exited (code %s); restarting it in %.0f s (gating goes on)",
+                      proc.pid, code, backoff)
+            while not self._stop.wait(backoff):
+                try:
+                    self._spawn(self.port, RESTART_TIMEOUT_S)
+                except RuntimeError as err:
+                    if self._stop.is_set():
+                        return  # stopped while it was starting: that is why it failed
+                    backoff = min(2.0 * backoff, RESTART_BACKOFF_MAX_S)
+                    log.error("%s; next try in %.0f s", err, backoff)
+                    continue
+                self.restarts += 1
+                log.warning("API process restarted (pid %d, %s; restart %d)", self._proc.pid, self.url,
+                            self.restarts)
+                backoff = RESTART_BACKOFF_S
+                break
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Ask the child to finish (live streams end first), then make sure it is gone."""
         self._stop.set()
+        self._end_child(timeout_s)
+        if self._watcher is not None:
+            self._watcher.join(timeout_s + RESTART_TIMEOUT_S)
+            self._end_child(timeout_s)  # one the watcher was starting as we stopped
+
+    def _end_child(self, timeout_s: float = 5.0) -> None:
         if self._snap is not None and self._send_lock.acquire(timeout=1.0):  # not while a push is stuck
             try:
                 self._snap.send(("stop", None))
@@ -129,8 +188,13 @@ class ApiProcess:
                     break
                 except subprocess.TimeoutExpired:
                     continue
+        self._close_pipes()
         for t in self._threads:
-            t.join(timeout_s)
+            if t is not threading.current_thread():
+                t.join(timeout_s)
+        self._threads = [t for t in self._threads if t.is_alive()]
+
+    def _close_pipes(self) -> None:
         for conn in (self._snap, self._calls):
             if conn is not None:
                 conn.close()
@@ -148,25 +212,25 @@ class ApiProcess:
         # the scene goes as dataclasses (pickled in C, ~0.2 ms for 50 tracks); the child encodes it to JSON
         # form (~4 ms for 50 tracks), so that cost never lands on the gate's interpreter
         msg = {"status": self.service.status(), "scene": self.service.scene(), "at": time.monotonic()}
-        if cfg is not self._sent_config:  # configs are replaced, never mutated: identity says "changed"
-            msg["config"] = cfg
-            self._sent_config = cfg
         with self._send_lock:
+            if cfg is not self._sent_config:  # configs are replaced, never mutated: identity says "changed"
+                msg["config"] = cfg
+                self._sent_config = cfg
             self._snap.send(("snapshot", msg))
 
-    def _publish(self) -> None:
-        while not self._stop.wait(self._period_s):
+    def _publish(self, snap: Connection, calls: Connection) -> None:
+        while not self._stop.wait(self._period_s) and snap is self._snap:
             try:
                 self._push()
             except (OSError, ValueError, EOFError):  # the child is gone: gating does not care
                 return
 
-    def _answer(self) -> None:
+    def _answer(self, snap: Connection, calls: Connection) -> None:
         while not self._stop.is_set():
             try:
-                if not self._calls.poll(0.2):
+                if not calls.poll(0.2):
                     continue
-                name, arg = self._calls.recv()
+                name, arg = calls.recv()
             except (OSError, ValueError, EOFError):
                 return
             try:
@@ -181,7 +245,7 @@ class ApiProcess:
             except Exception as err:  # noqa: BLE001 - reported to the caller as a 500, never kills the thread
                 reply = ("error", f"{type(err).__name__}: {err}")
             try:
-                self._calls.send((*reply, {"status": self.service.status(), "at": time.monotonic()}))
+                calls.send((*reply, {"status": self.service.status(), "at": time.monotonic()}))
             except (OSError, ValueError):
                 return
 

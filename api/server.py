@@ -26,6 +26,7 @@ class ApiServer:
         self._server.install_signal_handlers = lambda: None  # the service process owns the signals
         self._thread: Optional[threading.Thread] = None
         self._error: Optional[BaseException] = None
+        self.restarts = 0  # the same face as api.process.ApiProcess; a thread is not restarted
 
     @property
     def port(self) -> int:

@@ -17,8 +17,9 @@ odometry have their own group, so a multi-threaded executor never queues the gat
 malformed tracks message is counted and reported in ``/diagnostics``, never a crash: perception then
 goes stale and the watchdog faults. Tracks messages are parsed on a decoder thread of their own (newest
 wins), so a 50-track message never holds up a command. ``stop()`` publishes zero and waits (bounded) for it to be delivered.
-Under ``deepspatial run`` with the API, ``/diagnostics`` carries ``api_running``: a dead API (its process
-or thread) is a WARN and one error line, never a reason to stop gating.
+Under ``deepspatial run`` with the API, ``/diagnostics`` carries ``api_running`` and ``api_restarts``: a dead
+API (its process or thread) is a WARN and one error line, never a reason to stop gating (a dead API process
+is started again: api/process.py).
 """
 from __future__ import annotations
 
@@ -144,6 +145,7 @@ class SupervisorNode(Node):
         # set by `deepspatial run` when it serves the API: the API dying must not stop the gate, but it
         # must not go unnoticed either (diagnostics WARN + a log line)
         self.api_running: Optional[Callable[[], bool]] = None
+        self.api_restarts: Callable[[], int] = lambda: 0
         self._api_was_running = True
         r = cfg.ros
         gate_group, input_group, report_group = (MutuallyExclusiveCallbackGroup() for _ in range(3))
@@ -275,7 +277,8 @@ class SupervisorNode(Node):
         message = f"{state.value}: {reason}" if reason else state.value
         if recent:
             message += f"; {recent} bad input messages since the last report ({last_problem})"
-        api = [] if self.api_running is None else [("api_running", str(bool(self.api_running())))]
+        api = [] if self.api_running is None else [("api_running", str(bool(self.api_running()))),
+                                                   ("api_restarts", str(self.api_restarts()))]
         if api and api[0][1] == "False":
             level = max(level, 1)
             message += "; the REST API is not running (gating goes on)"

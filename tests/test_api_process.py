@@ -95,6 +95,23 @@ def test_stop_ends_the_process_even_with_a_live_stream_open(served):
         assert time.monotonic() - t0 < 5.0
 
 
+def test_a_killed_api_process_is_started_again_on_its_port(served):
+    """SIGKILL the child (out of memory, a crash): a new one serves the same URL, PATCH still reaches the parent."""
+    service, server, client = served
+    url, first_pid = server.url, server.pid
+    os.kill(first_pid, signal.SIGKILL)
+    wait_for(lambda: not server.running, 10.0, what="the dead API process noticed")
+    wait_for(lambda: server.running and server.restarts == 1, 15.0, what="the API process started again")
+    assert server.url == url and server.pid != first_pid and _alive(server.pid) and not _alive(first_pid)
+    assert client.get("/api/v1/status").json()["state"] == service.state.value
+    r = client.patch("/api/v1/config", json={"collision": {"threshold_m": 0.55}}, headers=AUTH)
+    assert r.status_code == 200 and service.config().collision.threshold_m == 0.55
+    assert client.get("/api/v1/config").json()["collision"]["threshold_m"] == 0.55
+    pid = server.pid
+    server.stop()  # told to stop: no restart
+    assert not _alive(pid) and not server.running and server.restarts == 1
+
+
 def test_the_api_process_exits_when_its_parent_is_killed(tmp_path):
     parent = subprocess.Popen([sys.executable, str(ROOT / "tests" / "procs" / "api_parent.py"),
                                str(tmp_path / "events.sqlite")], stdout=subprocess.PIPE, text=True)

@@ -117,15 +117,16 @@ def _stop_ends_with_zero(proc: RosProcess, rec: Records, sig: int) -> None:
 
 def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
     """Supervisor only (the test is perception): odometry stops -> fault, zeros, an event, recovery; two
-    spinning processes beside it -> every command still answered; the API process is killed -> gating goes on;
+    spinning processes beside it -> every command still answered; the API process is killed -> gating goes on
+    and a new API process serves the same port;
     SIGTERM -> zero last, the log flushed (every state change on the topic is a row) and closed."""
     db = tmp_path / "events.sqlite"
     port = _free_port()
     domain = new_domain_id()
     env = ros_env(domain)
     procs = {
-        "supervisor": RosProcess([RUN, "--only", "supervisor", "--config", str(_config(tmp_path, port))], env,
-                                 "supervisor"),
+        "supervisor": RosProcess([RUN, "--only", "supervisor", "--config",
+                                  str(_config(tmp_path, port, ros={"diagnostics_period_s": 0.2}))], env, "supervisor"),
         "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
         "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
     }
@@ -166,17 +167,20 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         print(f"starved 6 s: {sent} commands sent, all answered")
         _, clear = drv.state("clear", start=len(drv.states) - 1, timeout_s=10.0)
 
-        # the API process dies (SIGKILL): the API is gone, the gate is not (passes traced; tracks stop -> fault, zeros)
+        # the API process dies (SIGKILL): the gate goes on (passes traced), /diagnostics WARNs while the API
+        # is down, and a new API process serves the same port (tracks stop -> fault, zeros)
+        assert any(d.get("api_running") == "True" and d.get("api_restarts") == "0" for d in drv.diagnostics)
+        n_diag = len(drv.diagnostics)
         os.kill(procs["supervisor"].proc.pid, signal.SIGUSR1)
         line = procs["supervisor"].wait_for_line(lambda s: '"api_stopped"' in s, 15.0)
         assert json.loads(line)["alive"] is False
-        with pytest.raises(httpx.HTTPError):
-            _status(port)
-        wait_until(lambda: any(d.get("api_running") == "False" for d in drv.diagnostics), 5.0,
-                   what="api_running False in /diagnostics")
-        assert any(d.get("api_running") == "True" for d in drv.diagnostics)
         t_dead = time.time()
         _traced_since(rec, t_dead, 20, "commands pass after the API died")
+        wait_until(lambda: any(d.get("api_restarts") == "1" and d.get("api_running") == "True"
+                               for d in drv.diagnostics[n_diag:]), 20.0, what="api_restarts 1 in /diagnostics")
+        assert any(d.get("api_running") == "False" for d in drv.diagnostics[n_diag:]), "no WARN while it was down"
+        assert _status(port)["state"] == "clear"
+        assert "restarting it" in procs["supervisor"].output()
         drv.tracks_on = False
         i, fault = drv.state("fault", start=len(drv.states) - 1)
         assert "perception stale" in fault["reason"]
