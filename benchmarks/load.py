@@ -13,8 +13,8 @@ state stays clear and every command must come back with its own sequence number.
 Two phases: ``--idle`` s with empty frames and no API traffic (the baseline), then ``--duration`` s of
 full load. Figures: missed commands (inputs with no traced answer, the last second excluded), the
 command's latency nav -> supervisor -> base (p50/p99/max, idle vs load), the supervisor's RSS (VmRSS from
-/proc every second: start, end, growth), its CPU (% of one core, from /proc/PID/stat), the API's replies
-and the event log's row counts.
+/proc every second: start, end, growth), its CPU (% of one core, from /proc/PID/stat), the same two for
+the API process (``api.isolation: process``), the API's replies and the event log's row counts.
 
     python benchmarks/load.py [--duration 60] [--idle 15] [--objects 50] [--api-rate 200] [--json out.json]
                               [--api-nice N] [--api-isolation process|thread]
@@ -189,6 +189,34 @@ class ProcSampler:
         return [s for s in self.samples if t0 <= s[0] <= t1]
 
 
+def _child_pid(parent: int, needle: str) -> Optional[int]:
+    """The pid of ``parent``'s child whose command line contains ``needle`` (the API process), or None."""
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+            if int(text[text.rindex(")") + 2:].split()[1]) == parent and \
+                    needle in (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"):
+                return int(stat.parent.name)
+        except (OSError, ValueError):
+            continue
+    return None
+
+
+def _usage(samples: list[tuple[float, int, float]], total_kb: int) -> dict:
+    """RSS start / end (means of the first and last fifth), growth, and CPU as % of one core over ``samples``."""
+    rss = [s[1] for s in samples]
+    if not rss:
+        return {"rss_kb": None, "rss_growth_kb": None, "mem_pct_end": math.nan, "cpu_pct": math.nan}
+    n = max(1, len(rss) // 5)
+    start, end = sum(rss[:n]) / n, sum(rss[-n:]) / n
+    cpu_pct = math.nan
+    if len(samples) > 1:   # process CPU seconds over wall seconds: % of one core
+        cpu_pct = 100.0 * (samples[-1][2] - samples[0][2]) / (samples[-1][0] - samples[0][0])
+    return {"rss_kb": {"start": int(start), "end": int(end), "min": min(rss), "max": max(rss), "samples": len(rss)},
+            "rss_growth_kb": int(end - start), "mem_pct_end": 100.0 * end / total_kb if total_kb else math.nan,
+            "cpu_pct": cpu_pct}
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -276,7 +304,7 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
     vx = 0.3
     script = str(Path(__file__).resolve())
     procs: dict[str, RosProcess] = {}
-    sampler = None
+    sampler = api_sampler = None
     try:
         procs["supervisor"] = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--config", str(cfg)],
                                          env, "supervisor")
@@ -287,6 +315,8 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
                                      env, "tracks")
         sampler = ProcSampler(procs["supervisor"].proc.pid)
         procs["supervisor"].wait_for_line(lambda s: "ready" in s and "API" in s, 60.0)
+        api_pid = _child_pid(procs["supervisor"].proc.pid, "api.process")   # None with api.isolation: thread
+        api_sampler = ProcSampler(api_pid) if api_pid is not None else None
         procs["tracks"].wait_for_line(lambda s: '"ready"' in s, 120.0)
         # idle: the state clears once tracks and odometry are fresh; wait for traced answers, then measure
         wait_until(lambda: any("v" in d and d["v"][0] > vx / 2 for d in _json_lines(procs["base"].lines)),
@@ -324,32 +354,30 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
         idle = _latency(procs["nav"].lines, procs["base"].lines, t_idle, t_idle_end, vx, SEQ_STEP)
         load = _latency(procs["nav"].lines, procs["base"].lines, t_load + 1.0, t_end - 1.0, vx, SEQ_STEP)
         samples = sampler.between(t_load, t_end)
-        sampler.stop()
+        api_samples = api_sampler.between(t_load, t_end) if api_sampler is not None else None
+        for smp in (sampler, api_sampler):
+            if smp is not None:
+                smp.stop()
         rc = procs["supervisor"].stop()
         stopped_zero = _last_output_zero(procs["base"])
         events = _event_counts(db)
     finally:
-        if sampler is not None:
-            sampler.stop()
+        for smp in (sampler, api_sampler):
+            if smp is not None:
+                smp.stop()
         for p in procs.values():
             p.stop()
         if tmp is not None:
             tmp.cleanup()
-    rss = [s[1] for s in samples]
-    n = max(1, len(rss) // 5)
-    cpu_pct = math.nan
-    if len(samples) > 1:   # process CPU seconds over wall seconds: % of one core
-        cpu_pct = 100.0 * (samples[-1][2] - samples[0][2]) / (samples[-1][0] - samples[0][0])
     total_kb = _meminfo_total_kb()
+    usage = _usage(samples, total_kb)
     return {
         "duration_s": round(t_end - t_load, 1), "idle_s": round(t_idle_end - t_idle, 1), "objects": objects,
         "api_rate": api_rate, "api_settings": api_settings or {}, "cmd_hz": cmd_hz, "idle": idle, "load": load,
         "p99_ratio": load["p99_ms"] / idle["p99_ms"] if idle["p99_ms"] > 0 else math.inf,
-        "rss_kb": {"start": int(sum(rss[:n]) / n), "end": int(sum(rss[-n:]) / n), "min": min(rss), "max": max(rss),
-                   "samples": len(rss)},
-        "rss_growth_kb": int(sum(rss[-n:]) / n - sum(rss[:n]) / n),
-        "mem_pct_end": 100.0 * (sum(rss[-n:]) / n) / total_kb if total_kb else math.nan,
-        "cpu_pct": cpu_pct, "api": api, "supervisor_commands": served.get("commands"),
+        **usage,
+        "api_process": None if api_samples is None else _usage(api_samples, total_kb),
+        "api": api, "supervisor_commands": served.get("commands"),
         "nav_sent": served["nav_sent"], "window_counts": served["window"],
         "dropped_frames": served.get("dropped_frames"), "events": events, "supervisor_rc": rc,
         "stopped_with_zero": stopped_zero,
@@ -377,6 +405,10 @@ def _print(r: dict) -> None:
     print(f"supervisor RSS: start {rss['start'] / 1024:.1f} MiB, end {rss['end'] / 1024:.1f} MiB, "
           f"growth {r['rss_growth_kb'] / 1024:.1f} MiB ({r['mem_pct_end']:.2f} % of RAM); "
           f"CPU {r['cpu_pct']:.1f} % of one core")
+    ap = r.get("api_process")
+    if ap and ap["rss_kb"]:
+        print(f"API process RSS: start {ap['rss_kb']['start'] / 1024:.1f} MiB, end {ap['rss_kb']['end'] / 1024:.1f} MiB, "
+              f"growth {ap['rss_growth_kb'] / 1024:.1f} MiB; CPU {ap['cpu_pct']:.1f} % of one core")
     print(f"nav sent {r['nav_sent']}, supervisor: {r['supervisor_commands']} commands received, "
           f"{r['dropped_frames']} frames dropped "
           f"(during the load: nav sent {r['window_counts']['nav_sent']}, supervisor received "

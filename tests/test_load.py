@@ -3,7 +3,7 @@
 50 tracked objects at 15 Hz on the tracks topic (the real tracker's output, replayed with fresh stamps),
 commands at 20 Hz from the navigation stand-in and 200 API requests/s into ``deepspatial run --only
 supervisor``. Checked: no command missed (every sequence number sent comes back traced, or, while the
-gate is in fault, a zero follows within 0.5 s), idle and under load; every API request answered 200, the supervisor's RSS flat over the run, a clean exit with zero as
+gate is in fault, a zero follows within 0.5 s), idle and under load; every API request answered 200, the supervisor's and the API process's RSS flat over the run, a clean exit with zero as
 the last word. The gate's p99 (nav -> supervisor -> base) must stay within 2x of idle where the HTTP client
 has cores of its own (>= 4); on a smaller machine client and supervisor share the cores, so there the
 bound is the one the robot feels: the p99 answer well before the command timeout (``cmd_timeout_s``),
@@ -41,6 +41,9 @@ def _check(r: dict, rss_bound_kb: int) -> None:
     assert api["codes"] == {"200": api["requests"]}, api
     assert api["requests"] >= 0.95 * r["api_rate"] * (r["duration_s"] - 5.0), api
     assert r["rss_growth_kb"] <= rss_bound_kb, r["rss_kb"]
+    ap = r["api_process"]   # the default api.isolation: process, sampled like the supervisor
+    assert ap is not None and ap["rss_kb"]["samples"] >= 0.5 * r["duration_s"], ap
+    assert ap["rss_growth_kb"] <= rss_bound_kb, ap["rss_kb"]
     assert r["supervisor_rc"] == 0 and r["stopped_with_zero"], r
     assert r["events"].get("transition", 0) >= 1, r["events"]
     if (r["cores"] or 1) >= 4:
