@@ -153,4 +153,7 @@ ros:
   odom_frame_id: odom
   odom_wait_s: 0.1
   diagnostics_period_s: 1.0
+  # every setting here is also a parameter of the node that holds the config (deepspatial_supervisor, or
+  # deepspatial_perception alone): `--ros-args -p policy.name:=ttc` at start; false refuses live sets
+  live_parameters: true
 

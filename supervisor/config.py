@@ -225,6 +225,9 @@ class RosConfig(_Model):
     # an image stamped after the newest odometry waits this long for odometry to catch up, then drops
     odom_wait_s: float = Field(0.1, ge=0.0, le=5.0)
     diagnostics_period_s: float = Field(1.0, gt=0.0, le=60.0)
+    # the config as parameters of the node (supervisor/ros_params.py): false refuses `ros2 param set` while
+    # running (anyone on the DDS domain can call it); start-up overrides (-p, --params-file) always apply
+    live_parameters: bool = True
 
 
 class Config(_Model):
@@ -273,6 +276,29 @@ def load(path: str | Path | None = None) -> Config:
         return validate(data or {})
     except ConfigError as err:
         raise ConfigError(f"{p}: {err}") from None
+
+
+def flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}``: the dotted keys that name a setting in messages and parameters."""
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        key = f"{prefix}{k}"
+        out.update(flatten(v, key + ".") if isinstance(v, dict) else {key: v})
+    return out
+
+
+def unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    """``{"a.b": 1}`` -> ``{"a": {"b": 1}}``: dotted keys back into a patch for ``merge``."""
+    out: dict[str, Any] = {}
+    for key, v in flat.items():
+        *parents, leaf = key.split(".")
+        node = out
+        for p in parents:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"{key}: {p} is a value, not a section")
+        node[leaf] = v
+    return out
 
 
 def merge(config: Config, patch: dict[str, Any]) -> Config:

@@ -40,7 +40,8 @@ def build_pipeline(cfg: Config, ids: Optional[Callable[[], int]] = None) -> Pipe
 
 
 def follow_config(service, pipeline: Pipeline) -> None:
-    """Make ``pipeline`` follow live config changes of ``service`` (PATCH /api/v1/config).
+    """Make ``pipeline`` follow live config changes of ``service`` (PATCH /api/v1/config, a parameter set);
+    ``service`` is a SupervisorService or a supervisor.live_config.LiveConfig.
 
     Horizons, the predictor and the collision thresholds are rebuilt and swapped atomically with the
     service's own change; the tracker keeps its tracks (changing ``tracker.*`` takes effect at restart).

@@ -255,17 +255,23 @@ def main(argv: Optional[list[str]] = None) -> int:
     args, ros_args = _parse(sys.argv[1:] if argv is None else argv)
     from perception.detector import DetectorError
     from supervisor import config as config_mod
+    from supervisor.live_config import LiveConfig
     from supervisor.model_store import open_detector
-    from supervisor.perception_factory import build_frame_processor
+    from supervisor.perception_factory import build_frame_processor, follow_config
+    from supervisor.ros_params import ConfigParameters, config_with_overrides
 
+    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     try:
-        cfg = config_mod.load(args.config)
+        cfg = config_with_overrides(config_mod.load(args.config), NODE_NAME)
         detector = open_detector(cfg.detector)
     except (config_mod.ConfigError, DetectorError) as err:
         print(f"perception node: {err}", file=sys.stderr)
+        rclpy.try_shutdown()
         return 2
-    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     node = PerceptionNode(cfg, build_frame_processor(cfg, detector))
+    live = LiveConfig(cfg)
+    follow_config(live, node.processor.pipeline)
+    ConfigParameters(node, live)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     node.get_logger().info(f"perception node ready: {detector!r}; colour {cfg.ros.color_topic}, "

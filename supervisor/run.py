@@ -94,9 +94,28 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
 
     from supervisor.events import EventLogError
 
+    from supervisor.config import ConfigError
+    from supervisor.ros_params import ConfigParameters, config_with_overrides
+
     want_perception, want_supervisor = only != "supervisor", only != "perception"
+    stop = _StopRequested()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=["deepspatial", "--ros-args", *(ros_args or [])] if ros_args else None,
+               signal_handler_options=SignalHandlerOptions.NO)
     processor = service = None
+    nodes, sup, perc, server = [], None, None, None
     try:
+        if want_supervisor:
+            from supervisor import supervisor_node
+        if want_perception:
+            from supervisor import perception_node
+        # parameters live on the supervisor node, or on the perception node when it runs alone
+        holder_name = supervisor_node.NODE_NAME if want_supervisor else perception_node.NODE_NAME
+        try:
+            cfg = config_with_overrides(cfg, holder_name)  # before anything is built from it
+        except ConfigError as err:
+            print(f"deepspatial run: config: {err}", file=out)
+            return 2
         if want_perception:
             from perception.detector import DetectorError
             from supervisor.model_store import open_detector
@@ -108,34 +127,28 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
                 print(f"deepspatial run: detector: {err}", file=out)
                 return 2
         if want_supervisor:
-            service = build_service(cfg)
-            service.start()
-            if processor is not None:  # one process: PATCH /config reaches the forecaster too
-                from supervisor.perception_factory import follow_config
+            try:
+                built = build_service(cfg)
+                built.start()
+            except EventLogError as err:
+                print(f"deepspatial run: event log: {err}", file=out)
+                return 2
+            service = built
+        from supervisor.live_config import LiveConfig
+        from supervisor.perception_factory import follow_config
 
-                follow_config(service, processor.pipeline)
-    except EventLogError as err:
-        print(f"deepspatial run: event log: {err}", file=out)
-        return 2
-
-    stop = _StopRequested()
-    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=["deepspatial", "--ros-args", *(ros_args or [])] if ros_args else None,
-               signal_handler_options=SignalHandlerOptions.NO)
-    nodes, sup, perc, server = [], None, None, None
-    try:
+        holder = service if service is not None else LiveConfig(cfg)
+        if processor is not None:  # PATCH /config or a parameter set reaches the forecaster too
+            follow_config(holder, processor.pipeline)
         if want_supervisor:
-            from supervisor.supervisor_node import FrameTap, SupervisorNode
-
-            sup = SupervisorNode(cfg, service, subscribe_tracks=not want_perception)
+            sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception)
             nodes.append(sup)
             if processor is not None:
-                processor = FrameTap(processor, sup.on_frame)
+                processor = supervisor_node.FrameTap(processor, sup.on_frame)
         if want_perception:
-            from supervisor.perception_node import PerceptionNode
-
-            perc = PerceptionNode(cfg, processor)
+            perc = perception_node.PerceptionNode(cfg, processor)
             nodes.append(perc)
+        ConfigParameters(nodes[0], holder)
         use_api = cfg.api.enabled if api is None else api
         if use_api and service is not None:
             from api.server import start_api

@@ -17,10 +17,11 @@ from typing import Any, Callable, Optional, Sequence
 from perception.codec import encode
 from perception.types import Forecast, RobotState, Track
 from policies.base import Action, Decision, Policy, make_policy
-from supervisor.config import Config, ConfigError, merge
+from supervisor.config import Config, ConfigError, flatten, merge
 from supervisor.episodes import EpisodeTracker
 from supervisor.events import EventLog
 from supervisor.gate import ZERO, Command, gate
+from supervisor.live_config import ConfigListeners
 from supervisor.machine import State, SupervisorMachine, Transition
 from supervisor.recorder import NavigationRecorder
 from supervisor.records import LogEvent
@@ -55,14 +56,6 @@ class _InputStat:
                 "count": self.count}
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        out.update(_flatten(v, key + ".") if isinstance(v, dict) else {key: v})
-    return out
-
-
 def encode_scene(tracks: Sequence[Track], forecasts: dict[int, Forecast]) -> list[dict]:
     """Tracks in perception.codec form, each with its ``forecast`` (or None): what GET /tracks serves."""
     return [{**encode(t), "forecast": encode(forecasts[t.id]) if t.id in forecasts else None} for t in tracks]
@@ -84,7 +77,7 @@ class SupervisorService:
         self._machine = SupervisorMachine(cfg.supervisor, clock=clock, listener=self._on_transition)
         self._recorder = NavigationRecorder(cfg.events.snapshot_s)
         self._episodes = EpisodeTracker(episode_key) if episode_key else EpisodeTracker()
-        self._config_listeners: list[Callable[[Config], Optional[Callable[[], None]]]] = []
+        self._config_listeners = ConfigListeners()
         self._inputs = {"camera": _InputStat(), "odom": _InputStat(), "commands": _InputStat()}
         self._failure: Optional[str] = None
         self._tracks: tuple[Track, ...] = ()
@@ -236,8 +229,7 @@ class SupervisorService:
         (or None when nothing of its concern changed). Every prepare runs before anything is swapped, so a
         prepare that raises rejects the whole change and nothing changes anywhere.
         """
-        with self._lock:
-            self._config_listeners.append(prepare)
+        self._config_listeners.add(prepare)
 
     def apply_config(self, patch: dict) -> Config:
         """Validate ``patch`` through ``supervisor.config.merge`` and apply it atomically, or raise ConfigError."""
@@ -252,21 +244,14 @@ class SupervisorService:
                 policy = self._build_policy(new)
                 if policy.name == self._policy.name and hasattr(policy, "last_decision"):
                     policy.reset(self._policy.last_decision)  # keep the paper policy's held decision
-            commits = []
-            for prepare in self._config_listeners:
-                try:
-                    commits.append(prepare(new))
-                except (ValueError, TypeError) as err:
-                    raise ConfigError(f"config not applied: {err}") from None
+            commit = self._config_listeners.prepare(new)
             # everything built: swap
             self._config, self._policy = new, policy
-            for commit in commits:
-                if commit is not None:
-                    commit()
+            commit()
             self._machine.config = new.supervisor
             self._recorder.window_s = new.events.snapshot_s
             self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb
-            a, b = _flatten(old.model_dump()), _flatten(new.model_dump())
+            a, b = flatten(old.model_dump()), flatten(new.model_dump())
             changed = {k: {"from": a.get(k), "to": b.get(k)} for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
             self.events.record(LogEvent("config", self._clock(), f"config changed: {', '.join(changed) or 'nothing'}",
                                         {"patch": patch, "changed": changed}, state=self._machine.state.value))

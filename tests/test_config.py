@@ -49,3 +49,16 @@ def test_merge_is_deep_and_returns_a_new_model():
     assert new.collision.alive_threshold_m == base.collision.alive_threshold_m
     assert new.prediction.horizons_s == [1.0, 5.0]
     assert base.collision.threshold_m == 0.5
+
+
+def test_dotted_keys_round_trip_and_name_a_conflict():
+    """The dotted names of ROS parameters and config events: flatten and unflatten are inverses."""
+    tree = cfg.Config().model_dump()
+    flat = cfg.flatten(tree)
+    assert flat["supervisor.resume_hold_s"] == cfg.Config().supervisor.resume_hold_s and "supervisor" not in flat
+    empty = {f"{k}.{kk}" for k, v in tree.items() for kk, vv in v.items() if vv == {}}   # no leaf to carry
+    assert empty == {"collision.class_thresholds_m"}
+    assert cfg.merge(cfg.Config(), cfg.unflatten(flat)) == cfg.Config()
+    assert cfg.merge(cfg.Config(), cfg.unflatten({"policy.name": "ttc"})).policy.name == "ttc"
+    with pytest.raises(cfg.ConfigError, match="a.b.c: b is a value"):
+        cfg.unflatten({"a.b": 1, "a.b.c": 2})

@@ -8,7 +8,7 @@ ROOT = Path(__file__).resolve().parent.parent
 ROS = {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "visualization_msgs", "diagnostic_msgs",
        "builtin_interfaces"}
 #: The rclpy edge: the only supervisor modules allowed to touch ROS.
-EDGE = {"perception_node.py", "supervisor_node.py", "run.py", "ros_io.py", "markers.py"}
+EDGE = {"perception_node.py", "supervisor_node.py", "run.py", "ros_io.py", "markers.py", "ros_params.py"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -1,8 +1,10 @@
-"""A live config change (what PATCH /api/v1/config does) reaches the perception forecaster atomically."""
+"""A live config change (what PATCH /api/v1/config or a parameter set does) reaches the perception forecaster
+atomically: held by the supervisor service, or by a LiveConfig where perception runs alone."""
 import pytest
 
 from perception.types import Box, RobotState, Token
 from supervisor.config import Config, ConfigError, merge
+from supervisor.live_config import LiveConfig
 from supervisor.perception_factory import build_pipeline, follow_config
 from supervisor.service import SupervisorService
 
@@ -17,14 +19,17 @@ def _walker_frames(pipeline, t0=0.0, n=12):
     return frame
 
 
-@pytest.fixture
-def rig(tmp_path):
-    svc = SupervisorService(merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}}))
-    svc.start()
+@pytest.fixture(params=["service", "perception alone"])
+def rig(tmp_path, request):
+    cfg = merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}})
+    svc = SupervisorService(cfg) if request.param == "service" else LiveConfig(cfg)
+    if request.param == "service":
+        svc.start()
     pipeline = build_pipeline(svc.config())
     follow_config(svc, pipeline)
     yield svc, pipeline
-    svc.close()
+    if request.param == "service":
+        svc.close()
 
 
 def test_horizons_and_threshold_follow_a_patch(rig):

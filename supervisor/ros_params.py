@@ -1,0 +1,121 @@
+"""The config as ROS parameters: ``--ros-args -p key:=value`` / ``--params-file`` at start, set live after.
+
+One parameter per setting, named by its dotted path in the config model (``supervisor.resume_hold_s``,
+``policy.name``...), on the node that holds the config: the supervisor node, or the perception node under
+``--only perception``. Every value goes through the one config model (SPEC 6), like a YAML key or a PATCH:
+
+- ``config_with_overrides(cfg, node_name)`` reads the start-up overrides before anything is built (so
+  ``events.path`` or ``detector.model_path`` can be set that way too); an override that does not validate,
+  or an unknown key inside a config section, is a ConfigError naming the key.
+- ``ConfigParameters(node, holder)`` declares the parameters with the running values and applies a live
+  set through ``holder.apply_config``: refused with the model's reason, nothing changed, when it does not
+  validate, or always when ``ros.live_parameters`` is false. A change made elsewhere (PATCH /config) is
+  copied back to the parameters, so ``ros2 param get`` tells the truth.
+
+Types are dynamic on purpose: ``-p collision.threshold_m:=1`` (an integer) is a valid 1.0 m; the model,
+not rclpy, decides. An unset optional setting (``detector.model_path``) or an empty list is a parameter
+with no value.
+"""
+from __future__ import annotations
+
+import array
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from supervisor.config import Config, ConfigError, flatten, merge, unflatten
+
+SECTIONS = frozenset(Config.model_fields)
+#: How often a change made through the REST API is copied to the parameters.
+SYNC_PERIOD_S = 0.5
+
+
+def _to_ros(value: Any) -> Any:
+    if isinstance(value, tuple):
+        value = list(value)
+    return None if value == [] else value   # rclpy would type an empty list as bytes
+
+
+def _from_ros(value: Any) -> Any:
+    return list(value) if isinstance(value, (array.array, tuple)) else value
+
+
+def _is_setting(name: str) -> bool:
+    return name.split(".", 1)[0] in SECTIONS and "." in name
+
+
+def config_with_overrides(cfg: Config, node_name: str, *, context=None) -> Config:
+    """``cfg`` with the parameter overrides given to ``node_name`` on the command line (rclpy initialised)."""
+    probe = Node(node_name, context=context, allow_undeclared_parameters=True,
+                 automatically_declare_parameters_from_overrides=True, start_parameter_services=False,
+                 enable_rosout=False)
+    try:
+        given = {name: _from_ros(p.value) for name, p in probe.get_parameters_by_prefix("").items()
+                 if name.split(".", 1)[0] in SECTIONS}
+    finally:
+        probe.destroy_node()
+    if not given:
+        return cfg
+    current = flatten(cfg.model_dump())
+    patch = unflatten({k: ([] if v is None and isinstance(current.get(k), list) else v) for k, v in given.items()})
+    try:
+        return merge(cfg, patch)
+    except ConfigError as err:
+        raise ConfigError(f"ROS parameter: {err}") from None
+
+
+class ConfigParameters:
+    """The parameters of ``node``, kept equal to ``holder.config()`` (a SupervisorService or a LiveConfig)."""
+
+    def __init__(self, node: Node, holder) -> None:
+        self.node, self.holder = node, holder
+        self._copying = False
+        self._shown = holder.config()
+        values = flatten(self._shown.model_dump())
+        for name, value in values.items():
+            declared = node.declare_parameter(
+                name, _to_ros(value), ParameterDescriptor(dynamic_typing=True, description="see config/default.yaml"))
+            if repr(_from_ros(declared.value)) != repr(_to_ros(value)):  # an override as given (1) shown as validated (1.0)
+                node.set_parameters([Parameter(name, value=_to_ros(value))])
+        node.add_on_set_parameters_callback(self._on_set)
+        node.create_timer(SYNC_PERIOD_S, self._copy_back)
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        if self._copying:
+            return SetParametersResult(successful=True)
+        settings = {p.name: _from_ros(p.value) for p in params if _is_setting(p.name)}
+        if not settings:
+            return SetParametersResult(successful=True)   # use_sim_time and the like: not ours
+        cfg = self.holder.config()
+        if not cfg.ros.live_parameters:
+            return SetParametersResult(successful=False, reason="ros.live_parameters is false: settings are "
+                                                                "read-only while running (PATCH /api/v1/config)")
+        current = flatten(cfg.model_dump())
+        try:
+            patch = unflatten({k: ([] if v is None and isinstance(current.get(k), list) else v)
+                               for k, v in settings.items()})
+            self.holder.apply_config(patch)
+        except ConfigError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        self._shown = None   # stored as given: _copy_back shows it as the model holds it
+        return SetParametersResult(successful=True)
+
+    def _copy_back(self) -> None:
+        """Show the running config on the parameters: a change that came another way (REST), or a value set
+        as given (``1``) that the model holds as ``1.0``. The holder is not called again."""
+        cfg = self.holder.config()
+        if cfg is self._shown:
+            return
+        self._shown = cfg
+        changed = []
+        for k, v in flatten(cfg.model_dump()).items():
+            if self.node.has_parameter(k) and repr(_from_ros(self.node.get_parameter(k).value)) != repr(_to_ros(v)):
+                changed.append(Parameter(k, value=_to_ros(v)))
+        if changed:
+            self._copying = True
+            try:
+                self.node.set_parameters(changed)
+            finally:
+                self._copying = False

@@ -1,0 +1,172 @@
+"""The config as ROS parameters (supervisor/ros_params.py, SPEC 6) on a real ``deepspatial run`` over DDS.
+
+The run is a child process; this test is another node on the graph, calling the supervisor node's own
+parameter services (what ``ros2 param get/set`` call). Start-up overrides (``--ros-args -p``) are
+validated by the config model and reach the running service; a live set is validated the same way (a bad
+value is refused with the model's reason and changes nothing); a PATCH over REST shows on the parameters.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+import yaml
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+rclpy = pytest.importorskip("rclpy")
+
+from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
+
+from supervisor.config import Config  # noqa: E402
+from supervisor.supervisor_node import NODE_NAME  # noqa: E402
+from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.test_faults import _free_port  # noqa: E402
+
+TOKEN = "p" * 32
+DEFAULT = Config()
+
+
+class ParamClient:
+    """``ros2 param get/set`` against one node, from this process's own node."""
+
+    def __init__(self, domain: int, node_name: str) -> None:
+        self.bg = BackgroundNode("param_test_client", domain)
+        self._get = self.bg.node.create_client(GetParameters, f"/{node_name}/get_parameters")
+        self._set = self.bg.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+        for c in (self._get, self._set):
+            wait_until(lambda c=c: c.service_is_ready(), 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
+
+    def _call(self, client, request):
+        future = client.call_async(request)
+        wait_until(future.done, 10.0, what=f"{client.srv_name} answered")
+        return future.result()
+
+    def get(self, *names: str) -> list:
+        res = self._call(self._get, GetParameters.Request(names=list(names)))
+        return [parameter_value_to_python(v) for v in res.values]
+
+    def set(self, **values) -> list:
+        """``set(**{"a.b": 1})``: one SetParameters call; the result of each, in order."""
+        params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        return list(self._call(self._set, SetParameters.Request(parameters=params)).results)
+
+    def close(self) -> None:
+        self.bg.close()
+
+
+def _config(tmp_path: Path, port: int) -> Path:
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump({"events": {"path": str(tmp_path / "events.sqlite")},
+                                    "api": {"enabled": True, "port": port}}))
+    return path
+
+
+def test_parameters_at_start_live_and_after_a_patch(tmp_path):
+    port, domain = _free_port(), new_domain_id()
+    sup = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--config", str(_config(tmp_path, port)),
+                      "--ros-args", "-p", "policy.name:=ttc", "-p", "supervisor.resume_hold_s:=2"],
+                     ros_env(domain, DEEPSPATIAL_API_TOKEN=TOKEN), "supervisor")
+    client = None
+    try:
+        sup.wait_for_line(lambda s: "ready" in s, 60.0)
+        client = ParamClient(domain, NODE_NAME)
+        http = httpx.Client(base_url=f"http://127.0.0.1:{port}/api/v1", timeout=5.0,
+                            headers={"Authorization": f"Bearer {TOKEN}"})
+        # start-up overrides: validated (an integer 2 is 2.0 s) and in force in the service
+        name, hold, threshold = client.get("policy.name", "supervisor.resume_hold_s", "collision.threshold_m")
+        assert (name, hold, threshold) == ("ttc", 2.0, DEFAULT.collision.threshold_m) and isinstance(hold, float)
+        cfg = http.get("/config").json()
+        assert (cfg["policy"]["name"], cfg["supervisor"]["resume_hold_s"]) == ("ttc", 2.0)
+        assert client.get("detector.model_path") == [None]   # unset optional: a parameter with no value
+
+        # a bad live set: refused with the model's reason, nothing changed
+        [bad] = client.set(**{"collision.threshold_m": -1.0})
+        assert not bad.successful and "collision.threshold_m" in bad.reason, bad
+        [moved] = client.set(**{"events.path": str(tmp_path / "elsewhere.sqlite")})
+        assert not moved.successful and "cannot change while running" in moved.reason, moved
+        assert client.get("collision.threshold_m") == [DEFAULT.collision.threshold_m]
+        assert http.get("/config").json()["collision"]["threshold_m"] == DEFAULT.collision.threshold_m
+
+        # a good live set reaches the service (and its event log), atomically with its neighbour
+        assert [r.successful for r in client.set(**{"policy.name": "stop_circle",
+                                                    "collision.threshold_m": 1})] == [True, True]
+        wait_until(lambda: http.get("/config").json()["policy"]["name"] == "stop_circle", 5.0,
+                   what="the new policy over REST")
+        assert http.get("/status").json()["policy"] == "stop_circle"
+        wait_until(lambda: isinstance(client.get("collision.threshold_m")[0], float), 5.0,
+                   what="the integer 1 shown as the model holds it, 1.0")
+        reasons = [e["reason"] for e in http.get("/events", params={"kind": "config"}).json()["items"]]
+        assert any("policy.name" in r for r in reasons), reasons
+
+        # a PATCH over REST shows on the parameters
+        r = http.patch("/config", json={"collision": {"threshold_m": 0.9}})
+        assert r.status_code == 200, r.text
+        wait_until(lambda: client.get("collision.threshold_m") == [0.9], 5.0, what="the PATCH on the parameter")
+        assert client.get("policy.name") == ["stop_circle"]
+        http.close()
+        assert sup.stop() == 0, sup.output()
+    finally:
+        if client is not None:
+            client.close()
+        sup.stop()
+
+
+@pytest.mark.parametrize("override, key", [("supervisor.resume_hold_s:=-1", "supervisor.resume_hold_s"),
+                                           ("supervisor.no_such_key:=1", "supervisor.no_such_key"),
+                                           ("policy.name:=fastest", "policy.name")])
+def test_a_bad_start_up_override_is_a_start_error_naming_the_key(tmp_path, override, key):
+    r = subprocess.run([sys.executable, "-m", "supervisor.cli", "run", "--only", "supervisor", "--no-api",
+                        "--config", str(_config(tmp_path, 0)), "--ros-args", "-p", override],
+                       env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert f"ROS parameter: {key}" in r.stderr, r.stderr
+    assert not (tmp_path / "events.sqlite").exists()   # refused before anything was built
+
+
+def test_live_parameters_false_keeps_them_read_only(tmp_path):
+    domain = new_domain_id()
+    sup = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--no-api",
+                      "--config", str(_config(tmp_path, 0)), "--ros-args", "-p", "ros.live_parameters:=false"],
+                     ros_env(domain), "supervisor")
+    client = None
+    try:
+        sup.wait_for_line(lambda s: "ready" in s, 60.0)
+        client = ParamClient(domain, NODE_NAME)
+        [r] = client.set(**{"collision.threshold_m": 0.8})
+        assert not r.successful and "live_parameters" in r.reason, r
+        assert client.get("collision.threshold_m", "ros.live_parameters") == [DEFAULT.collision.threshold_m, False]
+    finally:
+        if client is not None:
+            client.close()
+        sup.stop()
+
+
+def test_perception_alone_holds_the_parameters(tmp_path):
+    """``--only perception`` has no supervisor service: the perception node holds the parameters (LiveConfig)."""
+    if not os.environ.get("DEEPSPATIAL_MODEL"):
+        pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
+    from supervisor.perception_node import NODE_NAME as PERCEPTION
+
+    domain = new_domain_id()
+    perc = RosProcess(["-m", "supervisor.cli", "run", "--only", "perception", "--config", str(_config(tmp_path, 0)),
+                       "--ros-args", "-p", "prediction.horizons_s:=[2, 4]"], ros_env(domain), "perception")
+    client = None
+    try:
+        perc.wait_for_line(lambda s: "ready" in s, 60.0)
+        client = ParamClient(domain, PERCEPTION)
+        assert client.get("prediction.horizons_s") == [[2.0, 4.0]]
+        [bad] = client.set(**{"prediction.horizons_s": [-1.0]})
+        assert not bad.successful and "prediction.horizons_s" in bad.reason, bad
+        [good] = client.set(**{"prediction.horizons_s": [1.0, 5.0]})
+        assert good.successful, good
+        assert client.get("prediction.horizons_s") == [[1.0, 5.0]]
+        assert perc.stop() == 0, perc.output()
+    finally:
+        if client is not None:
+            client.close()
+        perc.stop()
