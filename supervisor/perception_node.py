@@ -99,7 +99,8 @@ class PerceptionNode(Node):
         self._odom_wait_s = cfg.ros.odom_wait_s
         self.stats = PerceptionStats(odom_timeout_s=cfg.supervisor.odom_timeout_s)
         self._sync = FrameSync(cfg.camera.sync_slop_s)
-        self._slot: LatestSlot[tuple[Pair, float]] = LatestSlot()
+        # (pair, received at, the camera's intrinsics when it arrived, or why there were none)
+        self._slot: LatestSlot[tuple[Pair, float, Optional[Intrinsics], str]] = LatestSlot()
         self._odom_cond = threading.Condition()
         self._intrinsics: Optional[Intrinsics] = None
         self._info_problem = f"no CameraInfo received on {cfg.ros.camera_info_topic}"
@@ -135,7 +136,9 @@ class PerceptionNode(Node):
         if pair is None:
             return
         self.stats.pair_received(now)
-        old = self._slot.put((pair, now))
+        # the intrinsics known on arrival go with the frame: a CameraInfo that comes while it waits for the
+        # worker must not decide whether it had one
+        old = self._slot.put((pair, now, self._intrinsics, self._info_problem))
         if old is not None:
             self._log(self.stats.dropped(now, Drop(
                 DropReason.SUPERSEDED, "a newer frame arrived before this one was processed", old[0].stamp_s)))
@@ -171,9 +174,9 @@ class PerceptionNode(Node):
             item = self._slot.take(timeout_s=0.2)
             if item is None or self._stopping.is_set():
                 continue
-            pair, received_s = item
+            pair, received_s, intrinsics, info_problem = item
             try:
-                self._handle(pair, received_s)
+                self._handle(pair, received_s, intrinsics, info_problem)
             except Exception as err:  # a bug must not stop perception: report it and take the next frame
                 if self._stopping.is_set() or not rclpy.ok(context=self.context):
                     return
@@ -181,7 +184,7 @@ class PerceptionNode(Node):
                     DropReason.INTERNAL_ERROR, f"{type(err).__name__}: {err}", pair.stamp_s)))
                 self.get_logger().debug(traceback.format_exc())
 
-    def _handle(self, pair: Pair, received_s: float) -> None:
+    def _handle(self, pair: Pair, received_s: float, intrinsics: Optional[Intrinsics], info_problem: str) -> None:
         stamp = pair.stamp_s
         try:
             rgb = ros_io.color_to_numpy(pair.color)
@@ -191,9 +194,8 @@ class PerceptionNode(Node):
             depth = ros_io.depth_to_numpy(pair.depth)
         except ros_io.MessageError as err:
             return self._drop(Drop(DropReason.BAD_DEPTH, str(err), stamp))
-        intrinsics = self._intrinsics
         if intrinsics is None:
-            return self._drop(Drop(DropReason.NO_CAMERA_INFO, self._info_problem, stamp))
+            return self._drop(Drop(DropReason.NO_CAMERA_INFO, info_problem, stamp))
         self._wait_for_odometry(stamp)
         frame = self.processor.process(rgb, depth, intrinsics, stamp)
         if frame is None:
