@@ -39,11 +39,22 @@ def _to_ros(value: Any) -> Any:
 
 
 def _from_ros(value: Any) -> Any:
-    return list(value) if isinstance(value, (array.array, tuple)) else value
+    return list(value) if isinstance(value, array.array) else value
+
+
+def _shows(param_value: Any, value: Any) -> bool:
+    """True when a parameter holds ``value`` as the model does: ``1`` does not show ``1.0``."""
+    return repr(_from_ros(param_value)) == repr(_to_ros(value))
 
 
 def _is_setting(name: str) -> bool:
-    return name.split(".", 1)[0] in SECTIONS and "." in name
+    return "." in name and name.split(".", 1)[0] in SECTIONS
+
+
+def _patch(cfg: Config, settings: dict[str, Any]) -> dict:
+    """Dotted parameter values -> a patch for ``merge``; no value on a list setting is the empty list."""
+    current = flatten(cfg.model_dump())
+    return unflatten({k: ([] if v is None and isinstance(current.get(k), list) else v) for k, v in settings.items()})
 
 
 def config_with_overrides(cfg: Config, node_name: str, *, context=None) -> Config:
@@ -53,15 +64,13 @@ def config_with_overrides(cfg: Config, node_name: str, *, context=None) -> Confi
                  enable_rosout=False)
     try:
         given = {name: _from_ros(p.value) for name, p in probe.get_parameters_by_prefix("").items()
-                 if name.split(".", 1)[0] in SECTIONS}
+                 if _is_setting(name)}
     finally:
         probe.destroy_node()
     if not given:
         return cfg
-    current = flatten(cfg.model_dump())
-    patch = unflatten({k: ([] if v is None and isinstance(current.get(k), list) else v) for k, v in given.items()})
     try:
-        return merge(cfg, patch)
+        return merge(cfg, _patch(cfg, given))
     except ConfigError as err:
         raise ConfigError(f"ROS parameter: {err}") from None
 
@@ -77,7 +86,7 @@ class ConfigParameters:
         for name, value in values.items():
             declared = node.declare_parameter(
                 name, _to_ros(value), ParameterDescriptor(dynamic_typing=True, description="see config/default.yaml"))
-            if repr(_from_ros(declared.value)) != repr(_to_ros(value)):  # an override as given (1) shown as validated (1.0)
+            if not _shows(declared.value, value):  # an override as given (1), shown as validated (1.0)
                 node.set_parameters([Parameter(name, value=_to_ros(value))])
         node.add_on_set_parameters_callback(self._on_set)
         node.create_timer(SYNC_PERIOD_S, self._copy_back)
@@ -92,11 +101,8 @@ class ConfigParameters:
         if not cfg.ros.live_parameters:
             return SetParametersResult(successful=False, reason="ros.live_parameters is false: settings are "
                                                                 "read-only while running (PATCH /api/v1/config)")
-        current = flatten(cfg.model_dump())
         try:
-            patch = unflatten({k: ([] if v is None and isinstance(current.get(k), list) else v)
-                               for k, v in settings.items()})
-            self.holder.apply_config(patch)
+            self.holder.apply_config(_patch(cfg, settings))
         except ConfigError as err:
             return SetParametersResult(successful=False, reason=str(err))
         self._shown = None   # stored as given: _copy_back shows it as the model holds it
@@ -111,7 +117,7 @@ class ConfigParameters:
         self._shown = cfg
         changed = []
         for k, v in flatten(cfg.model_dump()).items():
-            if self.node.has_parameter(k) and repr(_from_ros(self.node.get_parameter(k).value)) != repr(_to_ros(v)):
+            if self.node.has_parameter(k) and not _shows(self.node.get_parameter(k).value, v):
                 changed.append(Parameter(k, value=_to_ros(v)))
         if changed:
             self._copying = True

@@ -92,9 +92,9 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from supervisor.events import EventLogError
-
     from supervisor.config import ConfigError
+    from supervisor.events import EventLogError
+    from supervisor.live_config import LiveConfig
     from supervisor.ros_params import ConfigParameters, config_with_overrides
 
     want_perception, want_supervisor = only != "supervisor", only != "perception"
@@ -134,11 +134,10 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
                 print(f"deepspatial run: event log: {err}", file=out)
                 return 2
             service = built
-        from supervisor.live_config import LiveConfig
-        from supervisor.perception_factory import follow_config
-
         holder = service if service is not None else LiveConfig(cfg)
         if processor is not None:  # PATCH /config or a parameter set reaches the forecaster too
+            from supervisor.perception_factory import follow_config
+
             follow_config(holder, processor.pipeline)
         if want_supervisor:
             sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception)
