@@ -158,7 +158,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
                 print(f"deepspatial run: api: {err}", file=out)
                 return 2
             if sup is not None:
-                sup.api_running, sup.api_restarts = (lambda: server.running), (lambda: server.restarts)
+                sup.api = server
         executors = _executors(sup, perc, os.environ.get("DEEPSPATIAL_EXECUTOR", "split"))
         for side in executors[1:]:
             threading.Thread(target=_spin_quietly, args=(side,), name="perception-executor", daemon=True).start()

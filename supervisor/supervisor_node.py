@@ -142,10 +142,10 @@ class SupervisorNode(Node):
         self._state_lock = threading.Lock()
         self.counts = _Counts()
         self.stopped = False
-        # set by `deepspatial run` when it serves the API: the API dying must not stop the gate, but it
-        # must not go unnoticed either (diagnostics WARN + a log line)
-        self.api_running: Optional[Callable[[], bool]] = None
-        self.api_restarts: Callable[[], int] = lambda: 0
+        # set by `deepspatial run` when it serves the API (an ApiProcess or ApiServer: ``running``,
+        # ``restarts``): the API dying must not stop the gate, but it must not go unnoticed either
+        # (diagnostics WARN + a log line)
+        self.api = None
         self._api_was_running = True
         r = cfg.ros
         gate_group, input_group, report_group = (MutuallyExclusiveCallbackGroup() for _ in range(3))
@@ -277,14 +277,14 @@ class SupervisorNode(Node):
         message = f"{state.value}: {reason}" if reason else state.value
         if recent:
             message += f"; {recent} bad input messages since the last report ({last_problem})"
-        api = [] if self.api_running is None else [("api_running", str(bool(self.api_running()))),
-                                                   ("api_restarts", str(self.api_restarts()))]
-        if api and api[0][1] == "False":
+        api_up = None if self.api is None else bool(self.api.running)
+        api = [] if api_up is None else [("api_running", str(api_up)), ("api_restarts", str(self.api.restarts))]
+        if api_up is False:
             level = max(level, 1)
             message += "; the REST API is not running (gating goes on)"
             if self._api_was_running:
                 self.get_logger().error("the REST API has stopped; gating goes on without it")
-        self._api_was_running = not api or api[0][1] == "True"
+        self._api_was_running = api_up is not False
         inputs = st["inputs"]
 
         def fmt(v) -> str:
