@@ -25,7 +25,6 @@ import argparse
 import json
 import math
 import os
-import socket
 import sqlite3
 import sys
 import tempfile
@@ -217,12 +216,6 @@ def _usage(samples: list[tuple[float, int, float]], total_kb: int) -> dict:
             "cpu_pct": cpu_pct}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _latency(nav_lines, base_lines, t0: float, t1: float, vx: float, seq_step: float) -> dict:
     """Commands published in [t0, t1): traced answers, answers by a zero (the gate in fault or stopped:
     a zero carries no sequence number, so one received within 0.5 s counts), misses, nav -> base latency."""
@@ -287,7 +280,7 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
              progress=None, api_settings: Optional[dict] = None) -> dict:
     """One run (see the module docstring); returns the figures as a dict. Children are always stopped."""
     from sim.ros_standins import SEQ_STEP
-    from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until
+    from tests.ros_harness import RosProcess, free_port, new_domain_id, ros_env, wait_until
 
     import yaml
 
@@ -295,7 +288,7 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
     tmp = tempfile.TemporaryDirectory() if workdir is None else None
     work = Path(tmp.name if tmp else workdir)
     db = work / "events.sqlite"
-    port = _free_port()
+    port = free_port()
     cfg = work / "config.yaml"
     api_cfg = {**(api_settings or {}), "enabled": True, "port": port}
     cfg.write_text(yaml.safe_dump({"events": {"path": str(db)}, "api": api_cfg}))

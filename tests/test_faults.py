@@ -18,7 +18,6 @@ import json
 import math
 import os
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -36,7 +35,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from supervisor import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
-from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.ros_harness import RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
 from tests.test_supervisor_node import Driver, Records, _rows, _wait_rows  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,12 +43,6 @@ RUN = str(ROOT / "tests" / "procs" / "run_with_faults.py")
 SUP = Config().supervisor
 SLACK_S = 0.35          # scheduling allowance on a shared, loaded 2-core machine
 ZERO = [0.0] * 6
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _config(tmp_path: Path, port: int, **extra) -> Path:
@@ -121,7 +114,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
     and a new API process serves the same port;
     SIGTERM -> zero last, the log flushed (every state change on the topic is a row) and closed."""
     db = tmp_path / "events.sqlite"
-    port = _free_port()
+    port = free_port()
     domain = new_domain_id()
     env = ros_env(domain)
     procs = {
@@ -212,7 +205,7 @@ def test_event_log_disk_full_through_the_node_gating_goes_on_and_the_api_says_so
     child): faults still zero the output and clear again, commands pass, /status and /ready report the log
     unwritable, and SIGTERM still ends with zero and exit 0."""
     db = tmp_path / "events.sqlite"
-    port = _free_port()
+    port = free_port()
     domain = new_domain_id()
     env = ros_env(domain)
     procs = {
@@ -326,7 +319,7 @@ def test_one_process_faults_detector_camera_depth_odometry_jumps_starvation_sigi
         pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
     db = tmp_path / "events.sqlite"
     flag = tmp_path / "detector.fault"
-    port = _free_port()
+    port = free_port()
     domain = new_domain_id()
     env = ros_env(domain)
     procs = {

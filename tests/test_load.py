@@ -7,7 +7,7 @@ gate is in fault, a zero follows within 0.5 s), idle and under load; every API r
 the last word. The gate's p99 (nav -> supervisor -> base) must stay within 2x of idle where the HTTP client
 has cores of its own (>= 4); on a smaller machine client and supervisor share the cores, so there the
 bound is the one the robot feels: the p99 answer well before the command timeout (``cmd_timeout_s``),
-and the ratio is printed (on 2 cores it lands between 1.1x and 2.9x from run to run, README). The idle
+and the ratio is printed (on 2 cores it lands between 1.3x and 3.5x from run to run, README). The idle
 baseline is as long as the load phase (60 s at most): a p99 over a few hundred idle commands is itself a
 noisy figure. ``make test`` runs 20 s (``DEEPSPATIAL_LOAD_S``); ``make soak`` runs 60 s and then
 ``DEEPSPATIAL_SOAK_S`` (default 1800 s) and writes its figures to ``DEEPSPATIAL_SOAK_JSON`` when set.

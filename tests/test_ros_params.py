@@ -24,8 +24,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 
 from supervisor.config import Config  # noqa: E402
 from supervisor.supervisor_node import NODE_NAME  # noqa: E402
-from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
-from tests.test_faults import _free_port  # noqa: E402
+from tests.ros_harness import BackgroundNode, RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
 
 TOKEN = "p" * 32
 DEFAULT = Config()
@@ -67,7 +66,7 @@ def _config(tmp_path: Path, port: int) -> Path:
 
 
 def test_parameters_at_start_live_and_after_a_patch(tmp_path):
-    port, domain = _free_port(), new_domain_id()
+    port, domain = free_port(), new_domain_id()
     sup = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--config", str(_config(tmp_path, port)),
                       "--ros-args", "-p", "policy.name:=ttc", "-p", "supervisor.resume_hold_s:=2"],
                      ros_env(domain, DEEPSPATIAL_API_TOKEN=TOKEN), "supervisor")
