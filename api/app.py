@@ -18,9 +18,9 @@ from api import __version__
 from api.metrics import HttpMetricsMiddleware, build_registry
 from api.routes import build_router
 from api.security import BodyLimitMiddleware
-from api.service import SupervisorHandle
+from api.handle import SupervisorHandle
 from supervisor.config import ApiSettings
-from supervisor.events import EventLogError
+from supervisor.events.schema import EventLogError
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: Live streams served at once (a dashboard holds one; each costs a snapshot per 1/stream_hz).

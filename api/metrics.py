@@ -23,7 +23,7 @@ def _number(value: Any) -> float | None:
 
 
 class SupervisorCollector(Collector):
-    """Turns ``service.status()`` and ``service.events.health()`` into metric families on every scrape."""
+    """Turns ``service.status()`` (its ``events`` health) and ``service.history``'s Table II into metric families on every scrape."""
 
     def __init__(self, service) -> None:
         self.service = service
@@ -96,7 +96,7 @@ class SupervisorCollector(Collector):
             yield GaugeMetricFamily("deepspatial_open_episodes", "predicted-collision episodes open now", value=episodes)
 
         try:
-            table = self.service.events.summary()
+            table = self.service.history.summary()
         except Exception:  # an unreadable log must not break the scrape; events_writable says why
             table = []
         episodes_h = CounterMetricFamily("deepspatial_collision_episodes", "predicted-collision episodes logged",
@@ -106,7 +106,7 @@ class SupervisorCollector(Collector):
                 episodes_h.add_metric([f"{row['horizon_s']:g}"], float(row["count"]))
         yield episodes_h
 
-        health = self.service.events.health() or {}
+        health = status.get("events") or {}
         for key, kind, doc in (
             ("written", CounterMetricFamily, "events written to the log"),
             ("dropped", CounterMetricFamily, "events dropped because the log queue was full"),

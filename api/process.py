@@ -1,5 +1,7 @@
 """`ApiProcess(service, settings, token)`: the REST API in a child process of its own, fed snapshots.
 
+This is the parent's side; the child's (what it serves, how it calls back) is ``api/child.py``.
+
 Why a process and not a thread: uvicorn, pydantic and JSON encoding run in Python, so an API thread in
 the gate's process takes the interpreter lock from the gate. Measured on 2 cores (benchmarks/load.py,
 200 req/s): the gate's p99 went from 3.2 ms idle to 64 ms with the API in a thread. In its own process
@@ -23,25 +25,18 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
 from multiprocessing.connection import Connection
-from typing import Any, Optional
+from typing import Optional
 
 from supervisor.config import ApiSettings, Config, ConfigError
-from supervisor.latency import freeze_startup_heap
-from supervisor.service import encode_scene
 
 #: Snapshots pushed to the API process per second: the staleness bound of /status and /tracks.
 SNAPSHOT_HZ = 20.0
-#: /ready fails once the newest snapshot is older than this (the supervisor stopped answering).
-SNAPSHOT_STALE_S = 1.0
-#: How long the API process waits for the parent to answer a mutation.
-CALL_TIMEOUT_S = 5.0
 #: Wait before the first restart of a dead API process; doubled after each failed start, up to the max.
 RESTART_BACKOFF_S = 1.0
 RESTART_BACKOFF_MAX_S = 30.0
@@ -110,7 +105,7 @@ class ApiProcess:
         # caller's main script): the child imports only the API. Same sys.path, so it finds what we found.
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
         fds = (snap_child.fileno(), call_child.fileno())
-        proc = subprocess.Popen([sys.executable, "-m", "api.process", *map(str, fds)], pass_fds=fds, env=env,
+        proc = subprocess.Popen([sys.executable, "-m", "api.child", *map(str, fds)], pass_fds=fds, env=env,
                                 stdin=subprocess.DEVNULL)
         snap_child.close()
         call_child.close()
@@ -120,7 +115,7 @@ class ApiProcess:
         settings = self.settings.model_copy(update={"port": port})
         try:
             snap.send(("init", {"settings": settings, "token": self._token,
-                                "events_path": str(self.service.events.path)}))
+                                "events_path": str(self.service.history.path)}))
             self._push()  # the child serves nothing before its first snapshot
             if not snap.poll(timeout_s):
                 raise RuntimeError(f"no answer within {timeout_s} s")
@@ -248,170 +243,3 @@ class ApiProcess:
                 calls.send((*reply, {"status": self.service.status(), "at": time.monotonic()}))
             except (OSError, ValueError):
                 return
-
-
-# ---- child side ----------------------------------------------------------------------------------------------
-
-class _RemoteEvents:
-    """The event log as the child reads it: queries on the SQLite file, health from the parent's snapshot."""
-
-    def __init__(self, reader, remote: "RemoteSupervisor") -> None:
-        self._reader, self._remote = reader, remote
-
-    def query(self, **kw) -> list[dict]:
-        return self._reader.query(**kw)
-
-    def get(self, event_id: int) -> Optional[dict]:
-        return self._reader.get(event_id)
-
-    def summary(self, **kw) -> list[dict]:
-        return self._reader.summary(**kw)
-
-    def export(self, fmt: str, **kw):
-        return self._reader.export(fmt, **kw)
-
-    def health(self) -> dict:
-        return dict(self._remote.status().get("events") or {})
-
-
-class RemoteSupervisor:
-    """api.service.SupervisorHandle in the API process: snapshots from the parent, mutations sent to it."""
-
-    def __init__(self, calls, events_path: str) -> None:
-        from supervisor.events import EventLog
-
-        self._calls = calls
-        self._call_lock = threading.Lock()
-        self._lock = threading.Lock()
-        self._status: dict = {"state": "unknown"}
-        self._scene: tuple = ((), {})
-        self._tracks: Optional[list] = []
-        self._config: Config = Config()
-        self._at: Optional[float] = None
-        self.first = threading.Event()
-        self.events = _RemoteEvents(EventLog(events_path), self)  # never started: a reader only
-
-    def take(self, msg: dict) -> None:
-        """A snapshot from the parent (the reader thread)."""
-        with self._lock:
-            if msg.get("at") is not None and self._at is not None and msg["at"] < self._at:
-                return  # an older snapshot than the one a call's answer brought
-            self._status, self._at = msg["status"], msg["at"]
-            if "scene" in msg:
-                self._scene, self._tracks = msg["scene"], None
-            if "config" in msg:
-                self._config = msg["config"]
-        self.first.set()
-
-    def status(self) -> dict:
-        with self._lock:
-            status, at = self._status, self._at
-        age = None if at is None else max(0.0, time.monotonic() - at)
-        return {**status, "snapshot_age_s": age}
-
-    def tracks(self) -> list[dict]:
-        with self._lock:  # encoded once per snapshot, on the first request that wants it
-            if self._tracks is None:
-                self._tracks = encode_scene(*self._scene)
-            return self._tracks
-
-    def config(self) -> Config:
-        with self._lock:
-            return self._config
-
-    def apply_config(self, patch: dict) -> Config:
-        new = self._call("apply_config", patch)
-        with self._lock:
-            self._config = new
-        return new
-
-    def reset(self) -> bool:
-        return self._call("reset", None)
-
-    def _call(self, name: str, arg: Any):
-        with self._call_lock:  # one call in flight: answers come back in order
-            self._calls.send((name, arg))
-            if not self._calls.poll(CALL_TIMEOUT_S):
-                raise RuntimeError(f"supervisor did not answer {name} within {CALL_TIMEOUT_S} s")
-            kind, value, snap = self._calls.recv()
-        self.take(snap)
-        if kind == "config_error":
-            raise ConfigError(value)
-        if kind != "ok":
-            raise RuntimeError(f"supervisor failed {name}: {value}")
-        return value
-
-
-def child_main(argv: list[str]) -> int:
-    """The API process (``python -m api.process SNAP_FD CALL_FD``): serve until the parent says stop or goes."""
-    import asyncio
-
-    import uvicorn
-
-    from api.app import create_app
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
-    snap, calls = Connection(int(argv[0])), Connection(int(argv[1]))
-    kind, init = snap.recv()
-    settings: ApiSettings = init["settings"]
-    token, events_path = init["token"], init["events_path"]
-    try:
-        os.nice(settings.nice)  # before any thread starts: Linux niceness is per thread, inherited
-    except OSError:
-        pass
-    remote = RemoteSupervisor(calls, events_path)
-    app = create_app(remote, settings, token)
-    server = uvicorn.Server(uvicorn.Config(
-        app, host=settings.host, port=settings.port, log_level="warning", access_log=False, lifespan="off",
-        timeout_graceful_shutdown=2, ws="none"))
-    server.install_signal_handlers = lambda: None
-
-    def read_snapshots() -> None:
-        try:
-            while True:
-                kind, msg = snap.recv()
-                if kind == "stop":
-                    break
-                remote.take(msg)
-        except (EOFError, OSError):
-            pass  # the parent is gone
-        app.state.stopping.set()
-        server.should_exit = True
-
-    threading.Thread(target=read_snapshots, name="api-snapshots", daemon=True).start()
-    remote.first.wait(10.0)
-    freeze_startup_heap()  # shorter full collections here too (supervisor/latency.py)
-
-    async def serve() -> None:
-        task = asyncio.create_task(server.serve())
-        while not server.started and not task.done():
-            await asyncio.sleep(0.01)
-        if server.started:
-            port = next(s.getsockname()[1] for srv in server.servers for s in srv.sockets)
-            snap.send(("ready", port))
-        await task
-
-    try:
-        import uvloop  # uvicorn's own choice when it runs the loop; here we run it, so we choose it
-        run = uvloop.run
-    except ImportError:
-        run = asyncio.run
-    try:
-        run(serve())
-    except BaseException as err:  # noqa: BLE001 - told to the parent, which reports it as a start error
-        try:
-            snap.send(("error", f"{type(err).__name__}: {err}"))
-        except OSError:
-            pass
-        return 1
-    if not server.started:
-        try:
-            snap.send(("error", f"uvicorn could not bind {settings.host}:{settings.port} (port in use?)"))
-        except OSError:
-            pass
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(child_main(sys.argv[1:]))

@@ -14,6 +14,7 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.concurrency import run_in_threadpool
 
 from api import schemas
+from api.handle import SNAPSHOT_STALE_S
 from api.sanitize import finite
 from api.security import require_token
 from api.stream import snapshot_stream
@@ -37,7 +38,7 @@ def _service(request: Request):
 
 
 def _split_errors(message: str) -> list[schemas.FieldError]:
-    """ConfigError text is "key: reason; key: reason" (supervisor.config._explain): one entry per key."""
+    """ConfigError text is "key: reason; key: reason" (perception.params.explain): one entry per key."""
     out = []
     for part in message.split("; "):
         key, sep, reason = part.partition(": ")
@@ -148,7 +149,7 @@ def build_router() -> APIRouter:
     ):
         """Events in ascending id order, filtered, one page at a time."""
         rows = await run_in_threadpool(functools.partial(
-            _service(request).events.query, **filters, after_id=cursor, limit=limit + 1))
+            _service(request).history.query, **filters, after_id=cursor, limit=limit + 1))
         more = len(rows) > limit
         rows = rows[:limit]
         return finite({"items": rows, "next_cursor": rows[-1]["id"] if more else None})
@@ -156,7 +157,7 @@ def build_router() -> APIRouter:
     @r.get("/events/summary", response_model=schemas.SummaryOut, tags=["events"], responses=_LOG_RESPONSES)
     async def summary(request: Request, filters: dict = Depends(_filters)):
         """DeepSpatial Table II: per horizon, count and mean/min/max of distances and speeds."""
-        rows = await run_in_threadpool(functools.partial(_service(request).events.summary, **filters))
+        rows = await run_in_threadpool(functools.partial(_service(request).history.summary, **filters))
         return finite({"rows": rows})
 
     @r.get("/events/export", tags=["events"], response_class=StreamingResponse,
@@ -167,7 +168,7 @@ def build_router() -> APIRouter:
         format: Literal["csv", "json"] = Query("csv"),
     ):
         """The filtered events as a CSV or JSON download, streamed."""
-        chunks = _service(request).events.export(format, **filters)
+        chunks = _service(request).history.export(format, **filters)
         media = "text/csv; charset=utf-8" if format == "csv" else "application/json"
         return StreamingResponse(
             _in_one_thread(chunks), media_type=media,
@@ -178,7 +179,7 @@ def build_router() -> APIRouter:
            responses={404: {"model": schemas.ErrorOut, "description": "no such event"}, **_LOG_RESPONSES})
     async def event(request: Request, event_id: int = Path(ge=0, le=2**62)):
         """One event with its navigation snapshot."""
-        row = await run_in_threadpool(_service(request).events.get, event_id)
+        row = await run_in_threadpool(_service(request).history.get, event_id)
         if row is None:
             raise HTTPException(status_code=404, detail=f"no event with id {event_id}")
         return finite(row)
@@ -272,9 +273,7 @@ def readiness(status: dict, config: Config) -> schemas.ReadyOut:
     else:
         model_loaded = bool((inputs.get("camera") or {}).get("count"))
     checks = {"inputs_fresh": inputs_fresh, "model_loaded": model_loaded, "log_writable": bool(log.get("writable"))}
-    if "snapshot_age_s" in status:  # served from its own process (api/process.py): is the supervisor pushing?
-        from api.process import SNAPSHOT_STALE_S
-
+    if "snapshot_age_s" in status:  # served from its own process (api/child.py): is the supervisor pushing?
         age = status["snapshot_age_s"]
         checks["supervisor_answering"] = isinstance(age, (int, float)) and age <= SNAPSHOT_STALE_S
     reasons = [name for name, ok in checks.items() if not ok]

@@ -31,10 +31,10 @@ from api.server import start_api  # noqa: E402
 from benchmarks.http_client import open_loop_gets  # noqa: E402
 from perception.types import Box, OdomSample, RobotState, Token  # noqa: E402
 from supervisor.config import Config  # noqa: E402
-from supervisor.events import EventLog  # noqa: E402
+from supervisor.events.writer import EventLog  # noqa: E402
 from supervisor.gate import Command  # noqa: E402
 from supervisor.perception_factory import build_pipeline  # noqa: E402
-from supervisor.service import SupervisorService  # noqa: E402
+from supervisor.core import SupervisorService  # noqa: E402
 
 
 def _percentile(xs, q):

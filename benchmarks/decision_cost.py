@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from perception.types import OdomSample  # noqa: E402
 from supervisor.config import Config, merge  # noqa: E402
 from supervisor.gate import Command  # noqa: E402
-from supervisor.service import SupervisorService  # noqa: E402
+from supervisor.core import SupervisorService  # noqa: E402
 from tests.decision_fakes import forecast, robot, track  # noqa: E402
 
 

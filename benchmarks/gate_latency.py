@@ -62,7 +62,7 @@ class Bench:
         from nav_msgs.msg import Odometry
         from std_msgs.msg import String
 
-        from supervisor import ros_io
+        from supervisor.ros import ros_io
 
         self.Twist, self.String, self.Odometry, self.ros_io = Twist, String, Odometry, ros_io
         self._bg = BackgroundNode("gate_latency_bench", domain)
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     env = ros_env(domain)
     procs = {"relay": RosProcess(["-m", "sim.ros_standins", "relay", "--cmd-in", "bench/relay_in",
                                   "--cmd-out", "bench/relay_out"], env, "relay")}
-    run_args = ["-m", "supervisor.cli", "run", "--no-api", "--config", str(cfg)]
+    run_args = ["-m", "deepspatial.cli", "run", "--no-api", "--config", str(cfg)]
     if mode == "topic":
         run_args += ["--only", "supervisor"]
     procs["supervisor"] = RosProcess(run_args, {**env, "DEEPSPATIAL_EXECUTOR": args.executor}, "supervisor")

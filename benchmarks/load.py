@@ -85,7 +85,7 @@ def tracks_main(args) -> int:
     from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import String
 
-    from supervisor import ros_io
+    from supervisor.ros import ros_io
 
     t_build = time.perf_counter()
     loaded = _frames(args.objects, int(args.loop_s * args.rate), args.rate)
@@ -299,7 +299,7 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
     procs: dict[str, RosProcess] = {}
     sampler = api_sampler = None
     try:
-        procs["supervisor"] = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--config", str(cfg)],
+        procs["supervisor"] = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--config", str(cfg)],
                                          env, "supervisor")
         procs["base"] = RosProcess(["-m", "sim.ros_standins", "base"], env, "base")
         procs["nav"] = RosProcess(["-m", "sim.ros_standins", "nav", "--rate", str(cmd_hz), "--vx", str(vx),
@@ -308,7 +308,7 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
                                      env, "tracks")
         sampler = ProcSampler(procs["supervisor"].proc.pid)
         procs["supervisor"].wait_for_line(lambda s: "ready" in s and "API" in s, 60.0)
-        api_pid = _child_pid(procs["supervisor"].proc.pid, "api.process")   # None with api.isolation: thread
+        api_pid = _child_pid(procs["supervisor"].proc.pid, "api.child")   # None with api.isolation: thread
         api_sampler = ProcSampler(api_pid) if api_pid is not None else None
         procs["tracks"].wait_for_line(lambda s: '"ready"' in s, 120.0)
         # idle: the state clears once tracks and odometry are fresh; wait for traced answers, then measure

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from perception.types import Box, RobotState, Token
-from policies.base import make_policy
+from policies.registry import make_policy
 from supervisor.config import load
 from supervisor.perception_factory import build_pipeline
 
@@ -59,7 +59,7 @@ def scenario(n: int, frames: int, seed: int = 1):
 
 def measure(n: int, frames: int, warmup: int, cfg) -> dict:
     pipe = build_pipeline(cfg)
-    policy = make_policy(cfg.policy.name, cfg.policy.model_dump())
+    policy = make_policy(cfg.policy, cfg.collision.threshold_m)
     stages = {"tracking": [], "prediction": [], "decision": [], "total": []}
     n_tracks = []
     clock = time.perf_counter

@@ -3,7 +3,7 @@
 1. In-process: ``FrameProcessor`` (real detector from DEEPSPATIAL_MODEL, lexical, Kalman tracker,
    damped predictor) on rendered frames of the astronaut walking at the camera (``sim.camera``):
    detector latency and whole frame -> tracks latency, median and p99.
-2. Cross-process, real DDS: ``sim.ros_camera_publisher`` at 15 Hz -> ``supervisor.perception_node`` ->
+2. Cross-process, real DDS: ``sim.ros_camera_publisher`` at 15 Hz -> ``deepspatial.perception_main`` ->
    this process listening on the tracks topic: frames published vs tracks messages received, the
    node's drops by reason and its receive -> publish latency (from its /diagnostics).
 
@@ -45,7 +45,7 @@ def in_process(n_frames: int, threads: int) -> None:
     from perception.types import OdomSample
     from sim.ros_camera_publisher import Walk, render_frames
     from supervisor import config, perception_factory
-    from supervisor.model_store import open_detector
+    from deepspatial.model_store import open_detector
 
     cfg = config.merge(config.Config(), {"detector": {"intra_op_threads": threads}})
     detector = open_detector(cfg.detector)
@@ -77,7 +77,7 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import String
 
-    from supervisor import ros_io
+    from supervisor.ros import ros_io
 
     domain = 1 + os.getpid() % 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
@@ -103,7 +103,7 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
         cfg = Path(tmp) / "cfg.yaml"
         cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n")
         env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
-        perc = subprocess.Popen([sys.executable, "-m", "supervisor.perception_node", "--config", str(cfg)],
+        perc = subprocess.Popen([sys.executable, "-m", "deepspatial.perception_main", "--config", str(cfg)],
                                 cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         deadline = time.monotonic() + 60.0   # start the camera once we hear the node: no tracks missed
         while not all(sub.get_publisher_count() for sub in subs):

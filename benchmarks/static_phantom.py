@@ -51,7 +51,7 @@ def run_one(name: str, seed: int, cfg, tmp: Path) -> dict:
     finally:
         sup.close()
     m = metrics.summarize(log)
-    episodes = Counter(e["class_name"] for e in sup.events.query(kind="collision", limit=10000))
+    episodes = Counter(e["class_name"] for e in sup.history.query(kind="collision", limit=10000))
     return {"scenario": name, "seed": seed, "speeds": speeds, "raw": raw, "collisions": m.collisions,
             "stops": m.stop_count, "unnecessary": m.unnecessary_stops, "reaction_s": list(m.reaction_times_s),
             "seen_reaction_s": list(m.seen_reaction_times_s), "missed": m.missed_reactions,

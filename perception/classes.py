@@ -11,6 +11,10 @@ from __future__ import annotations
 import re
 from typing import Iterable, Mapping, Optional
 
+from pydantic import Field
+
+from perception.params import Params
+
 # The papers' Table I, spelled as printed.
 TABLE_I_DYNAMIC: tuple[str, ...] = (
     "person", "bicycle", "car", "motorbike", "aeroplane", "bus", "train", "truck", "boat", "bird", "cat",
@@ -83,3 +87,13 @@ class ClassTable:
 
     def __repr__(self) -> str:
         return f"ClassTable(dynamic={sorted(self._dynamic)}, alive={sorted(self._alive)})"
+
+
+class ClassesParams(Params):
+    """The ``classes`` section: which detector classes are dynamic and which alive (default: Table I)."""
+
+    dynamic: list[str] = Field(default_factory=lambda: list(TABLE_I_DYNAMIC))
+    alive: list[str] = Field(default_factory=lambda: list(TABLE_I_ALIVE))
+
+    def table(self) -> ClassTable:
+        return ClassTable(self.dynamic, self.alive)

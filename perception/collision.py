@@ -10,36 +10,39 @@ approach is searched over [0, max horizon] on a fine grid with an exact minimum 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
+from pydantic import Field, PrivateAttr, field_validator
 
 from perception.classes import class_key
+from perception.params import Params
 from perception.types import Forecast, Prediction, RobotState, Track, TrackState
 
 
-@dataclass(frozen=True)
-class CollisionParams:
-    """Mirrors ``supervisor.config.CollisionConfig`` plus the CPA grid step."""
+class CollisionParams(Params):
+    """The ``collision`` section: a predicted centre distance below the threshold is a collision (the
+    thresholds include the robot radius); alive classes get ``alive_threshold_m``, listed classes their
+    own."""
 
-    threshold_m: float = 0.5
-    alive_threshold_m: float = 0.7
-    class_thresholds_m: Mapping[str, float] = field(default_factory=dict)
-    cpa_step_s: float = 0.1
+    threshold_m: float = Field(0.5, gt=0.0, le=20.0)
+    class_thresholds_m: dict[str, float] = Field(default_factory=dict)
+    alive_threshold_m: float = Field(0.7, gt=0.0, le=20.0)
+    _by_key: dict[str, float] = PrivateAttr(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        for name in ("threshold_m", "alive_threshold_m", "cpa_step_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
-        for k, v in self.class_thresholds_m.items():
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"class_thresholds_m[{k!r}]: expected > 0, got {v!r}")
-        object.__setattr__(self, "_by_key", {class_key(k): float(v) for k, v in self.class_thresholds_m.items()})
+    @field_validator("class_thresholds_m")
+    @classmethod
+    def _thresholds_positive(cls, v: dict[str, float]) -> dict[str, float]:
+        for name, t in v.items():
+            if not (math.isfinite(t) and 0 < t <= 20):
+                raise ValueError(f"threshold for {name!r} must be in (0, 20] m")
+        return v
+
+    def model_post_init(self, context) -> None:
+        self._by_key = {class_key(k): float(v) for k, v in self.class_thresholds_m.items()}
 
     def threshold_for(self, class_name: str, alive: bool) -> float:
-        by_key = self._by_key  # type: ignore[attr-defined]
+        by_key = self._by_key
         t = by_key.get(class_key(class_name)) if by_key else None
         if t is not None:
             return t
@@ -84,9 +87,9 @@ def closest_approach(rel: np.ndarray, times_s: np.ndarray) -> tuple[np.ndarray, 
 class Forecaster:
     """Tracks + robot state -> one ``Forecast`` per dynamic, non-tentative track."""
 
-    def __init__(self, predictor, horizons_s: Sequence[float] = (1.0, 3.0, 5.0),
-                 params: CollisionParams = CollisionParams(), include_tentative: bool = False,
-                 max_robot_lag_s: float = 1.0) -> None:
+    def __init__(self, predictor, horizons_s: Sequence[float], params: CollisionParams, cpa_step_s: float,
+                 include_tentative: bool = False, max_robot_lag_s: float = 1.0) -> None:
+        """``cpa_step_s``: the grid on which the closest point of approach is searched between horizons."""
         hs = sorted(set(float(h) for h in horizons_s))
         if not hs or any((not math.isfinite(h)) or h < 0 for h in hs):
             raise ValueError(f"horizons must be finite and >= 0 s, got {list(horizons_s)!r}")
@@ -96,7 +99,7 @@ class Forecaster:
         self.include_tentative = include_tentative
         self.max_robot_lag_s = max_robot_lag_s
         t_max = hs[-1]
-        n_steps = max(1, int(math.ceil(t_max / params.cpa_step_s - 1e-9)))
+        n_steps = max(1, int(math.ceil(t_max / cpa_step_s - 1e-9)))
         grid = np.linspace(0.0, t_max, n_steps + 1)
         self._times = np.unique(np.concatenate([grid, hs]))              # CPA grid with the horizons in it
         self._h_idx = np.searchsorted(self._times, hs)

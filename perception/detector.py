@@ -3,8 +3,8 @@
 Everything that can go wrong with a model file (missing, corrupt, an output layout we cannot decode, class
 names that do not match the output) fails here, at load, as a ``DetectorError`` naming the path: the frame
 callback that later calls ``detect`` never meets a surprise. Letterbox, decode and NMS are numpy; the output
-layouts live in ``perception.decoders``. Parameters are plain values: perception does not import the
-supervisor's config model (``supervisor.model_store.open_detector`` maps ``DetectorConfig`` onto them).
+layouts live in ``perception.decoders``. Its settings are ``DetectorParams``, the config's ``detector``
+section (``deepspatial.model_store.open_detector`` finds the model file and opens it with them).
 """
 from __future__ import annotations
 
@@ -14,11 +14,13 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping, Optional, Sequence
+from typing import Iterable, Literal, Mapping, Optional, Sequence
 
 import numpy as np
+from pydantic import Field, ValidationError
 
 from perception.decoders import DECODERS, Decoder, Preprocess, infer_layout
+from perception.params import Params, explain
 from perception.types import Box, Detection
 
 log = logging.getLogger(__name__)
@@ -262,6 +264,20 @@ def select_providers(requested: Sequence[str]) -> list[str]:
     return chosen
 
 
+class DetectorParams(Params):
+    """The ``detector`` section: which model, how it is read and run. ``model_path`` None: the environment
+    variable, then the user cache (``deepspatial.model_store``)."""
+
+    model_path: Optional[str] = None
+    layout: Literal[("auto", *DECODERS)] = "auto"  # type: ignore[valid-type]  # auto or a decoder's name
+    input_size: int = Field(416, ge=32, le=4096, multiple_of=32)
+    score_threshold: float = Field(0.3, gt=0.0, le=1.0)
+    iou_threshold: float = Field(0.45, gt=0.0, le=1.0)
+    classes: Optional[list[str]] = None
+    intra_op_threads: int = Field(2, ge=1, le=64)
+    providers: list[str] = Field(default_factory=lambda: ["CPUExecutionProvider"])
+
+
 class Detector:
     """One loaded model: ``detect(rgb_image) -> list[Detection]`` in pixels of the image given.
 
@@ -273,30 +289,29 @@ class Detector:
     buffer is reused across frames); give each worker thread its own Detector.
     """
 
-    def __init__(self, model_path: str | Path, *, layout: str = "auto", input_size: int = 416,
-                 score_threshold: float = 0.3, iou_threshold: float = 0.45,
-                 classes: Optional[Iterable[str]] = None, intra_op_threads: int = 2,
-                 providers: Sequence[str] = ("CPUExecutionProvider",),
-                 provider_options: Optional[Mapping[str, Mapping[str, str]]] = None) -> None:
+    def __init__(self, model_path: str | Path, params: Optional[DetectorParams] = None, *,
+                 provider_options: Optional[Mapping[str, Mapping[str, str]]] = None, **overrides) -> None:
+        """``params`` (default: ``DetectorParams()``) with any of its fields overridden by keyword."""
         self.path = Path(model_path)
-        if layout != "auto" and layout not in DECODERS:
-            raise DetectorError(f"{self.path}: unknown layout {layout!r}; choose auto or one of {sorted(DECODERS)}")
-        if not 0.0 < score_threshold <= 1.0 or not 0.0 < iou_threshold <= 1.0:
-            raise DetectorError(f"thresholds must be in (0, 1], got score {score_threshold}, iou {iou_threshold}")
-        self.score_threshold = float(score_threshold)
-        self.iou_threshold = float(iou_threshold)
-        self.providers = select_providers(providers)
+        try:
+            p = DetectorParams(**{**(params.model_dump() if params is not None else {}), **overrides})
+        except ValidationError as err:
+            raise DetectorError(f"{self.path}: detector {explain(err)}") from None
+        self.params = p
+        self.score_threshold = p.score_threshold
+        self.iou_threshold = p.iou_threshold
+        self.providers = select_providers(p.providers)
         self._provider_options = {k: dict(v) for k, v in (provider_options or {}).items()}
-        self._session = self._open_session(int(intra_op_threads))
+        self._session = self._open_session(p.intra_op_threads)
         inp = self._session.get_inputs()[0]
         self._input_name = inp.name
         self._input_dtype = np.float16 if inp.type == "tensor(float16)" else np.float32
-        self.input_hw = self._input_hw(inp.shape, int(input_size))
+        self.input_hw = self._input_hw(inp.shape, p.input_size)
         metadata = dict(self._session.get_modelmeta().custom_metadata_map)
         self.names, self.names_source = load_class_names(self.path, metadata)
-        self.decoder: Decoder = self._choose_decoder(layout)
+        self.decoder: Decoder = self._choose_decoder(p.layout)
         self.layout = self.decoder.name
-        self._class_mask = self._make_class_mask(classes)
+        self._class_mask = self._make_class_mask(p.classes)
         self._blob = np.empty((1, 3, *self.input_hw), dtype=np.float32)  # reused: one detect at a time
         self._work = _Workspace()
 

@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import bisect
 import enum
+import functools
 import math
 import threading
-from dataclasses import dataclass
-from functools import cached_property
 from typing import Optional
 
 import numpy as np
 
+from perception.params import Params
 from perception.types import OdomSample, RobotState, Vec3
 
 # The camera optical frame (z forward, x right, y down) expressed in the camera body frame
@@ -53,27 +53,29 @@ def _points(points) -> np.ndarray:
     return p
 
 
-@dataclass(frozen=True)
-class CameraExtrinsic:
-    """Pose of the camera *body* (x forward, y left, z up) in base_link: ``CameraConfig`` values.
+#: Seconds of odometry kept by default: the stamps an image may have and still find its pose.
+ODOM_HISTORY_S = 2.0
+
+
+class CameraExtrinsic(Params):
+    """Pose of the camera *body* (x forward, y left, z up) in base_link (the ``camera`` section's mounting).
 
     The fixed optical -> body rotation is applied on top, so points are given in the optical frame
-    (z forward, x right, y down), as a depth image deprojects them.
+    (z forward, x right, y down), as a depth image deprojects them. ``CameraExtrinsic(t, rpy)`` works too.
     """
 
     translation_m: Vec3 = (0.0, 0.0, 0.5)
     rpy_rad: Vec3 = (0.0, 0.0, 0.0)
 
-    def __post_init__(self) -> None:
-        for name in ("translation_m", "rpy_rad"):
-            v = getattr(self, name)
-            if len(v) != 3 or not all(math.isfinite(float(c)) for c in v):
-                raise ValueError(f"CameraExtrinsic.{name}: expected 3 finite numbers, got {v!r}")
+    def __init__(self, *args, **kwargs) -> None:
+        if len(args) > 2:
+            raise TypeError(f"CameraExtrinsic takes translation_m and rpy_rad, got {len(args)} positional values")
+        super().__init__(**dict(zip(("translation_m", "rpy_rad"), args)), **kwargs)
 
-    @cached_property
+    @property
     def rotation(self) -> np.ndarray:
         """R_base_optical (3x3): base coordinates of a direction given in the optical frame."""
-        return rotation_rpy(*(float(c) for c in self.rpy_rad)) @ R_BODY_OPTICAL
+        return _rotation_base_optical(tuple(float(c) for c in self.rpy_rad))
 
     def optical_to_base(self, points) -> np.ndarray:
         """(N, 3) optical-frame points (m) -> (N, 3) base_link points (m)."""
@@ -83,6 +85,13 @@ class CameraExtrinsic:
     def optical_to_odom(self, points, pose: RobotState) -> np.ndarray:
         """(N, 3) optical-frame points -> (N, 3) odom points, through the planar base ``pose``."""
         return base_to_odom(self.optical_to_base(points), pose)
+
+
+@functools.lru_cache(maxsize=64)
+def _rotation_base_optical(rpy_rad: tuple[float, float, float]) -> np.ndarray:
+    r = rotation_rpy(*rpy_rad) @ R_BODY_OPTICAL
+    r.flags.writeable = False  # shared by every caller with this mounting
+    return r
 
 
 def base_to_odom(points, pose: RobotState) -> np.ndarray:
@@ -125,7 +134,7 @@ class Egomotion:
     Safe to feed from an odometry callback while an image callback reads it (one internal lock).
     """
 
-    def __init__(self, extrinsic: Optional[CameraExtrinsic] = None, history_s: float = 2.0,
+    def __init__(self, extrinsic: Optional[CameraExtrinsic] = None, history_s: float = ODOM_HISTORY_S,
                  newest_tolerance_s: float = 0.001, max_jump_m: float = 0.3, max_speed_mps: float = 3.0,
                  max_jump_rad: float = 0.5, max_yaw_rate_radps: float = 4.0) -> None:
         for name, v in (("history_s", history_s), ("newest_tolerance_s", newest_tolerance_s),

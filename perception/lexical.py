@@ -15,52 +15,64 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Iterable, Optional
+from typing import Iterable, Literal, Optional
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from perception.egomotion import CameraExtrinsic
+from perception.params import Params
 from perception.types import Box, Detection, Intrinsics, RobotState, Token
 
 # ITU-R BT.601 luma, as OpenCV's RGB2GRAY
 _LUMA_RGB = np.array([0.299, 0.587, 0.114])
 
 
-@dataclass(frozen=True)
-class LexicalParams:
-    """``LexicalConfig`` + the depth range of ``CameraConfig``, as plain values (same field names).
+class DepthRange(Params):
+    """The depth a camera measures well (metres): readings outside it are invalid (the ``camera`` section)."""
+
+    min_range_m: float = Field(0.3, ge=0.0, le=100.0)
+    max_range_m: float = Field(6.0, gt=0.0, le=100.0)
+
+    @model_validator(mode="after")
+    def _range_ordered(self):
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError("min_range_m must be below max_range_m")
+        return self
+
+
+class LexicalConfig(Params):
+    """Box -> 3D point (SPEC 3.2), the ``lexical`` section. crop_fraction 0.2 is DeepSpatial's +-10 %, 0.6 is
+    I3P's +-30 %.
 
     ``crop_fraction``: side of the central crop as a fraction of the (clipped) box side.
     ``estimator``: "median" (default, per axis) or "mean" (the papers', over valid points).
     ``min_valid_points``: fewer valid depth points than this -> no position.
     ``hist_bins``: grey-level histogram bins over [0, 256).
+    """
+
+    crop_fraction: float = Field(0.2, gt=0.0, le=1.0)
+    estimator: Literal["median", "mean"] = "median"
+    min_valid_points: int = Field(1, ge=1)
+    hist_bins: int = Field(256, ge=2, le=256)
+
+
+class LexicalParams(LexicalConfig, DepthRange):
+    """Everything one frame's lexical analysis needs: the ``lexical`` section, the camera's depth range,
+    and how the images are encoded.
+
     ``depth_unit_m``: metres per count of an integer (uint16) depth image; float images are metres.
     ``bgr``: the colour image is BGR (OpenCV order) rather than RGB.
     """
 
-    crop_fraction: float = 0.2
-    estimator: str = "median"
-    min_valid_points: int = 1
-    hist_bins: int = 256
-    min_range_m: float = 0.3
-    max_range_m: float = 6.0
-    depth_unit_m: float = 0.001
+    depth_unit_m: float = Field(0.001, gt=0.0, le=1.0)
     bgr: bool = False
 
-    def __post_init__(self) -> None:
-        if not (0.0 < self.crop_fraction <= 1.0):
-            raise ValueError(f"crop_fraction must be in (0, 1], got {self.crop_fraction!r}")
-        if self.estimator not in ("median", "mean"):
-            raise ValueError(f"estimator must be 'median' or 'mean', got {self.estimator!r}")
-        if int(self.min_valid_points) != self.min_valid_points or self.min_valid_points < 1:
-            raise ValueError(f"min_valid_points must be an integer >= 1, got {self.min_valid_points!r}")
-        if int(self.hist_bins) != self.hist_bins or not 2 <= self.hist_bins <= 256:
-            raise ValueError(f"hist_bins must be an integer in [2, 256], got {self.hist_bins!r}")
-        if not (math.isfinite(self.min_range_m) and math.isfinite(self.max_range_m)
-                and 0.0 <= self.min_range_m < self.max_range_m):
-            raise ValueError(f"need 0 <= min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}")
-        if not (math.isfinite(self.depth_unit_m) and self.depth_unit_m > 0):
-            raise ValueError(f"depth_unit_m must be > 0, got {self.depth_unit_m!r}")
+    @classmethod
+    def of(cls, lexical: LexicalConfig, depth_range: DepthRange, **encoding) -> "LexicalParams":
+        """The lexical section and a camera's range (any ``DepthRange``: the camera section is one)."""
+        return cls(**lexical.model_dump(), min_range_m=depth_range.min_range_m,
+                   max_range_m=depth_range.max_range_m, **encoding)
 
 
 @dataclass(frozen=True)

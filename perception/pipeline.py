@@ -2,46 +2,44 @@
 
 The detector + lexical front end sits in front of ``Pipeline.step`` (it produces the odom-frame tokens)
 and can be swapped without touching this; the tracker and predictor are chosen by name from their
-registries. Built from plain parameters (``PipelineParams``); ``supervisor.perception_factory`` turns
-the validated config into them, so perception never imports the supervisor.
+registries. Built from ``PipelineParams``: the config's ``tracker``, ``prediction``, ``collision`` and
+``classes`` sections are these same models, so perception never imports the supervisor.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
-from perception.classes import TABLE_I_ALIVE, TABLE_I_DYNAMIC, ClassTable
+from pydantic import Field
+
+from perception.classes import ClassesParams, ClassTable
 from perception.collision import CollisionParams, Forecaster
-from perception.prediction import PredictorParams, make_predictor
-from perception.tracking import KalmanParams, make_tracker
-from perception.tracking_paper import PaperParams
+from perception.params import Params
+from perception.prediction import PredictionParams, make_predictor
+from perception.tracking import TrackerParams, make_tracker
 from perception.types import Frame, RobotState, Token
 
 
-@dataclass(frozen=True)
-class PipelineParams:
-    """Everything the perception chain needs, as plain values."""
+class PipelineParams(Params):
+    """Everything the tokens -> tracks -> forecasts chain needs: the config's sections of the same names."""
 
-    tracker_kind: str = "kalman"
-    kalman: KalmanParams = field(default_factory=KalmanParams)
-    paper: PaperParams = field(default_factory=PaperParams)
-    predictor_kind: str = "damped"
-    predictor: PredictorParams = field(default_factory=PredictorParams)
-    horizons_s: tuple[float, ...] = (1.0, 3.0, 5.0)
-    collision: CollisionParams = field(default_factory=CollisionParams)
-    dynamic_classes: tuple[str, ...] = TABLE_I_DYNAMIC
-    alive_classes: tuple[str, ...] = TABLE_I_ALIVE
+    tracker: TrackerParams = Field(default_factory=TrackerParams)
+    prediction: PredictionParams = Field(default_factory=PredictionParams)
+    collision: CollisionParams = Field(default_factory=CollisionParams)
+    classes: ClassesParams = Field(default_factory=ClassesParams)
 
     def class_table(self) -> ClassTable:
-        return ClassTable(self.dynamic_classes, self.alive_classes)
+        return self.classes.table()
 
     def make_tracker(self, ids: Optional[Callable[[], int]] = None, kind: Optional[str] = None):
-        kind = kind or self.tracker_kind
-        return make_tracker(kind, self.kalman if kind == "kalman" else self.paper, self.class_table(), ids)
+        return make_tracker(kind, self.tracker, self.class_table(), ids)
 
     def make_predictor(self, kind: Optional[str] = None):
-        return make_predictor(kind or self.predictor_kind, self.predictor)
+        return make_predictor(kind, self.prediction)
+
+    def make_forecaster(self) -> Forecaster:
+        p = self.prediction
+        return Forecaster(self.make_predictor(), p.horizons_s, self.collision, p.cpa_step_s)
 
 
 class Pipeline:
@@ -55,8 +53,7 @@ class Pipeline:
     @classmethod
     def build(cls, params: PipelineParams = PipelineParams(), ids: Optional[Callable[[], int]] = None,
               clock: Callable[[], float] = time.perf_counter) -> "Pipeline":
-        forecaster = Forecaster(params.make_predictor(), params.horizons_s, params.collision)
-        return cls(params.make_tracker(ids), forecaster, clock)
+        return cls(params.make_tracker(ids), params.make_forecaster(), clock)
 
     def reset(self) -> None:
         self.tracker.reset()

@@ -18,33 +18,23 @@ uses; ``predict`` is the protocol's one-point form.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Sequence
+from typing import Literal, Optional, Sequence
 
 import numpy as np
+from pydantic import Field, field_validator
 
+from perception.params import Params
 from perception.types import Track, Vec2
 
 
-@dataclass(frozen=True)
-class PredictorParams:
-    """Mirrors ``supervisor.config.PredictionConfig`` (horizons live with the forecaster)."""
+class PredictorParams(Params):
+    """The damped predictor's numbers (``prediction.*`` in the config, beside ``kind`` and the horizons)."""
 
-    accel_time_constant_s: float = 0.5
-    velocity_time_constant_s: float = 30.0
-    max_accel_mps2: float = 1.5
-    max_speed_mps: float = 3.0
-    speed_sigma_mps: float = 0.25
-
-    def __post_init__(self) -> None:
-        for name in ("accel_time_constant_s", "velocity_time_constant_s", "max_speed_mps"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0 and not math.isnan(v)):
-                raise ValueError(f"{name}: expected a number > 0, got {v!r}")
-        for name in ("max_accel_mps2", "speed_sigma_mps"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: expected a finite number >= 0, got {v!r}")
+    accel_time_constant_s: float = Field(0.5, gt=0.0, le=100.0)
+    velocity_time_constant_s: float = Field(30.0, gt=0.0, le=1.0e6)
+    max_accel_mps2: float = Field(1.5, ge=0.0, le=100.0)
+    max_speed_mps: float = Field(3.0, gt=0.0, le=100.0)
+    speed_sigma_mps: float = Field(0.25, ge=0.0, le=10.0)
 
 
 def track_arrays(tracks: Sequence[Track]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -134,11 +124,32 @@ class DampedPredictor(_Base):
         return disp * scale[..., None]
 
 
+#: name -> predictor class (constructed with the ``PredictionParams``): the predictor registry
 PREDICTORS = {"cv": CvPredictor, "paper": PaperPredictor, "damped": DampedPredictor}
 
 
-def make_predictor(kind: str, params: PredictorParams = PredictorParams()):
-    """The predictor registry: ``cv``, ``paper`` or ``damped`` (default)."""
+class PredictionParams(PredictorParams):
+    """The ``prediction`` section: which predictor, the horizons (s; 0 = now), the closest-approach grid step, and
+    the damped model's numbers."""
+
+    kind: Literal[tuple(PREDICTORS)] = "damped"  # type: ignore[valid-type]  # the registry's names
+    horizons_s: list[float] = Field(default_factory=lambda: [1.0, 3.0, 5.0])
+    cpa_step_s: float = Field(0.1, gt=0.0, le=1.0)  # the grid of the closest-approach search between horizons
+
+    @field_validator("horizons_s")
+    @classmethod
+    def _horizons_valid(cls, v: list[float]) -> list[float]:
+        if not v:
+            raise ValueError("at least one horizon is needed")
+        if any((not math.isfinite(h)) or h < 0 or h > 60 for h in v):
+            raise ValueError("horizons must be finite, between 0 and 60 s")
+        return sorted(set(float(h) for h in v))
+
+
+def make_predictor(kind: Optional[str] = None, params: Optional[PredictionParams] = None):
+    """The predictor ``kind`` (default: ``params.kind``) with ``params``' numbers (default: the defaults)."""
+    params = params if params is not None else PredictionParams()
+    kind = kind or params.kind
     try:
         return PREDICTORS[kind](params)
     except KeyError:

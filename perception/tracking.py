@@ -40,15 +40,17 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
 from typing import Callable, Literal, Optional, Sequence
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
+from pydantic import Field
 from scipy.optimize import linear_sum_assignment
 
 from perception.classes import ClassTable
+from perception.params import Params
+from perception.tracking_paper import PaperParams, PaperTracker
 from perception.types import Token, Track, TrackState
 
 IdGenerator = Callable[[], int]
@@ -56,65 +58,43 @@ IdGenerator = Callable[[], int]
 _INFEASIBLE = 1e9
 
 
-@dataclass(frozen=True)
-class KalmanParams:
-    """Parameters of the default tracker (mirrors ``supervisor.config.KalmanTrackerConfig``).
+class KalmanParams(Params):
+    """Parameters of the default tracker (the config's ``tracker.kalman``).
 
-    ``motion_model``: ``cv`` = constant velocity, white acceleration noise (``accel_noise_mps2``);
-    ``singer`` = constant acceleration decaying with ``accel_damping_s`` (Singer), white jerk noise
-    (``jerk_noise_mps3``). ``gate_chi2`` bounds the squared Mahalanobis distance d^2 (2 dof; 13.8 = 99.9 %).
-    ``measurement_model`` and the ``depth_sigma_*`` / ``bearing_sigma_rad`` terms give R per token, and
-    ``motion_chi2`` / ``motion_min_speed_mps`` the still-or-moving test (module docstring; 0 turns a
-    test off).
+    ``motion_model``: ``cv`` = constant velocity, white acceleration noise (``accel_noise_mps2``; measured
+    best on UCY); ``singer`` = constant acceleration decaying with ``accel_damping_s`` (Singer), white jerk
+    noise (``jerk_noise_mps3``). ``gate_chi2`` bounds the squared Mahalanobis distance d^2 (2 dof; 13.8 =
+    99.9 %). ``measurement_model`` stereo: R from each token's camera depth z, sigma = depth_sigma_base_m +
+    max(depth_sigma_k_per_m z^2, bearing_sigma_rad z) (a D435-like stereo camera); fixed, and tokens without
+    a camera point: ``measurement_sigma_m``. A track is reported moving only when its velocity is significant
+    against what noise makes a still object read (d^2 > ``motion_chi2``, 2 dof; it stays moving while d^2 >
+    ``motion_hold_chi2``) and its speed is >= ``motion_min_speed_mps``; else velocity 0 (0 turns a test
+    off). ``motion_test`` camera: only tracks fed by camera tokens (with a depth point) are tested; all:
+    replayed annotations too.
     """
 
     motion_model: Literal["cv", "singer"] = "cv"
-    accel_noise_mps2: float = 2.0
-    jerk_noise_mps3: float = 1.0
-    accel_damping_s: float = 1.0
-    measurement_sigma_m: float = 0.05
+    accel_noise_mps2: float = Field(2.0, gt=0.0, le=100.0)
+    jerk_noise_mps3: float = Field(1.0, gt=0.0, le=1000.0)
+    accel_damping_s: float = Field(1.0, gt=0.0, le=100.0)
+    measurement_sigma_m: float = Field(0.05, gt=0.0, le=5.0)
     measurement_model: Literal["fixed", "stereo"] = "fixed"
-    depth_sigma_base_m: float = 0.01
-    depth_sigma_k_per_m: float = 0.0025
-    bearing_sigma_rad: float = 0.006
-    motion_chi2: float = 5.99
-    motion_hold_chi2: float = 2.0
-    motion_min_speed_mps: float = 0.1
+    depth_sigma_base_m: float = Field(0.01, gt=0.0, le=5.0)
+    depth_sigma_k_per_m: float = Field(0.0025, ge=0.0, le=1.0)
+    bearing_sigma_rad: float = Field(0.006, ge=0.0, le=1.0)
+    motion_chi2: float = Field(5.99, ge=0.0, le=1000.0)
+    motion_hold_chi2: float = Field(2.0, ge=0.0, le=1000.0)
+    motion_min_speed_mps: float = Field(0.1, ge=0.0, le=10.0)
     motion_test: Literal["camera", "all"] = "camera"
-    gate_chi2: float = 13.8
-    max_gate_m: float = 1.5
-    max_hist_diff: int = 60
-    hist_cost_weight: float = 1.0
-    confirm_hits: int = 3
-    max_misses: int = 5
-    max_coast_s: float = 1.5
-    initial_speed_sigma_mps: float = 1.5
-    initial_accel_sigma_mps2: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.motion_model not in ("cv", "singer"):
-            raise ValueError(f"motion_model: expected 'cv' or 'singer', got {self.motion_model!r}")
-        if self.measurement_model not in ("fixed", "stereo"):
-            raise ValueError(f"measurement_model: expected 'fixed' or 'stereo', got {self.measurement_model!r}")
-        if self.motion_test not in ("camera", "all"):
-            raise ValueError(f"motion_test: expected 'camera' or 'all', got {self.motion_test!r}")
-        for name in ("accel_noise_mps2", "jerk_noise_mps3", "accel_damping_s", "measurement_sigma_m",
-                     "gate_chi2", "max_gate_m", "max_coast_s", "initial_speed_sigma_mps",
-                     "initial_accel_sigma_mps2", "depth_sigma_base_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
-        for name in ("depth_sigma_k_per_m", "bearing_sigma_rad", "motion_chi2", "motion_hold_chi2",
-                     "motion_min_speed_mps"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: expected a finite number >= 0, got {v!r}")
-        if self.hist_cost_weight < 0:
-            raise ValueError(f"hist_cost_weight: expected >= 0, got {self.hist_cost_weight!r}")
-        for name in ("max_hist_diff", "confirm_hits", "max_misses"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < (0 if name == "max_hist_diff" else 1):
-                raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+    gate_chi2: float = Field(13.8, gt=0.0, le=1000.0)
+    max_gate_m: float = Field(1.5, gt=0.0, le=20.0)
+    max_hist_diff: int = Field(60, ge=0, le=255)
+    hist_cost_weight: float = Field(1.0, ge=0.0, le=100.0)
+    confirm_hits: int = Field(3, ge=1, le=100)
+    max_misses: int = Field(5, ge=1, le=1000)
+    max_coast_s: float = Field(1.5, gt=0.0, le=60.0)
+    initial_speed_sigma_mps: float = Field(1.5, gt=0.0, le=50.0)
+    initial_accel_sigma_mps2: float = Field(1.0, gt=0.0, le=50.0)
 
     @property
     def dim_x(self) -> int:
@@ -383,16 +363,33 @@ class KalmanTracker:
         return rows[keep].tolist(), cols[keep].tolist()
 
 
-def make_tracker(kind: str, params=None, classes: Optional[ClassTable] = None,
-                 ids: Optional[IdGenerator] = None):
-    """The tracker registry: ``kalman`` (default, ``KalmanParams``) or ``paper`` (``PaperParams``)."""
-    from perception.tracking_paper import PaperParams, PaperTracker
-
-    if kind == "kalman":
-        return KalmanTracker(params if params is not None else KalmanParams(), classes, ids)
-    if kind == "paper":
-        return PaperTracker(params if params is not None else PaperParams(), classes, ids)
-    raise ValueError(f"unknown tracker kind {kind!r}; expected one of {TRACKER_KINDS}")
+def _kalman(params: "TrackerParams", classes, ids) -> "KalmanTracker":
+    return KalmanTracker(params.kalman, classes, ids)
 
 
-TRACKER_KINDS = ("kalman", "paper")
+def _paper(params: "TrackerParams", classes, ids) -> PaperTracker:
+    return PaperTracker(params.paper, classes, ids)
+
+
+#: name -> factory(tracker params, class table, id generator): the tracker registry
+TRACKERS: dict[str, Callable] = {"kalman": _kalman, "paper": _paper}
+
+
+class TrackerParams(Params):
+    """The ``tracker`` section: which tracker, and each tracker's own parameters."""
+
+    kind: Literal[tuple(TRACKERS)] = "kalman"  # type: ignore[valid-type]  # the registry's names
+    paper: PaperParams = Field(default_factory=PaperParams)
+    kalman: KalmanParams = Field(default_factory=KalmanParams)
+
+
+def make_tracker(kind: Optional[str] = None, params: Optional[TrackerParams] = None,
+                 classes: Optional[ClassTable] = None, ids: Optional[IdGenerator] = None):
+    """The tracker ``kind`` (default: ``params.kind``) with ``params``' settings (default: the defaults)."""
+    params = params if params is not None else TrackerParams()
+    kind = kind or params.kind
+    try:
+        factory = TRACKERS[kind]
+    except KeyError:
+        raise ValueError(f"unknown tracker kind {kind!r}; expected one of {sorted(TRACKERS)}") from None
+    return factory(params, classes, ids)

@@ -20,33 +20,31 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
+from pydantic import Field, model_validator
+
 from perception.classes import ClassTable
+from perception.params import Params
 from perception.types import Token, Track, TrackState
 
 IdGenerator = Callable[[], int]
 
 
-@dataclass(frozen=True)
-class PaperParams:
-    """Gates of the papers' association (mirrors ``supervisor.config.PaperTrackerConfig``).
+class PaperParams(Params):
+    """Gates of the papers' association (the config's ``tracker.paper``).
 
     ``max_gap_s``: a previous frame older than this is not compared (the papers' 0.1-0.5 s frame gap).
     """
 
-    max_distance_m: float = 0.7
-    min_distance_m: float = 0.035
-    max_hist_diff: int = 30
-    max_gap_s: float = 0.6
+    max_distance_m: float = Field(0.7, gt=0.0, le=10.0)
+    min_distance_m: float = Field(0.035, ge=0.0, le=1.0)
+    max_hist_diff: int = Field(30, ge=0, le=255)
+    max_gap_s: float = Field(0.6, gt=0.0, le=10.0)
 
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_distance_m) and self.max_distance_m > 0):
-            raise ValueError(f"max_distance_m: expected > 0, got {self.max_distance_m!r}")
-        if not (math.isfinite(self.min_distance_m) and 0 <= self.min_distance_m < self.max_distance_m):
-            raise ValueError(f"min_distance_m: expected in [0, max_distance_m), got {self.min_distance_m!r}")
-        if not (isinstance(self.max_hist_diff, int) and self.max_hist_diff >= 0):
-            raise ValueError(f"max_hist_diff: expected an integer >= 0, got {self.max_hist_diff!r}")
-        if not (math.isfinite(self.max_gap_s) and self.max_gap_s > 0):
-            raise ValueError(f"max_gap_s: expected > 0, got {self.max_gap_s!r}")
+    @model_validator(mode="after")
+    def _gates_ordered(self) -> "PaperParams":
+        if self.min_distance_m >= self.max_distance_m:
+            raise ValueError("min_distance_m must be below max_distance_m")
+        return self
 
 
 @dataclass(frozen=True)

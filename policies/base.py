@@ -2,15 +2,16 @@
 
 A policy turns one perception cycle (tracks, their forecasts, the robot) into one Decision. It is a pure
 function of its inputs and, where documented, of a little state of its own (``reset()`` forgets it).
-Policies take plain parameters (a mapping, e.g. ``PolicyConfig.model_dump()``): they import perception's
-value types only, never the supervisor.
+Each policy takes its own typed parameters (a ``perception.params.Params`` model defined beside it) and the
+collision threshold; ``policies.registry`` builds one by name. Policies import perception's value types only,
+never the supervisor.
 """
 from __future__ import annotations
 
 import enum
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Optional, Protocol, Sequence
+from typing import Optional, Protocol, Sequence
 
 from perception.types import Forecast, RobotState, Track
 
@@ -102,49 +103,6 @@ def closing_speed_mps(track: Track, robot: RobotState) -> float:
     rvx, rvy = robot_velocity(robot)
     # v_rel = v_obj - v_robot; closing = v_rel . u, u = (robot - obj) / |robot - obj|
     return ((track.velocity[0] - rvx) * dx + (track.velocity[1] - rvy) * dy) / d
-
-
-def param(params: Mapping[str, Any], key: str, default: float, lo: float, hi: float) -> float:
-    """A finite number from plain params, within [lo, hi]; a clear ValueError names the key otherwise."""
-    v = params.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-        raise ValueError(f"policy parameter {key!r} must be a number in [{lo}, {hi}], got {v!r}")
-    return float(v)
-
-
-# ---- registry -----------------------------------------------------------------------------------------
-
-_FACTORIES: dict[str, Callable[[Mapping[str, Any]], Policy]] = {}
-
-
-def register(name: str) -> Callable:
-    """Class decorator: make a policy constructible by name through ``make_policy``."""
-
-    def deco(factory):
-        _FACTORIES[name] = factory
-        return factory
-
-    return deco
-
-
-def policy_names() -> list[str]:
-    _load_builtin()
-    return sorted(_FACTORIES)
-
-
-def make_policy(name: str, params: Optional[Mapping[str, Any]] = None) -> Policy:
-    """Build the policy called ``name`` from plain params (``PolicyConfig.model_dump()`` fits)."""
-    _load_builtin()
-    try:
-        factory = _FACTORIES[name]
-    except KeyError:
-        raise ValueError(f"unknown policy {name!r}; known: {', '.join(sorted(_FACTORIES))}") from None
-    return factory(dict(params or {}))
-
-
-def _load_builtin() -> None:
-    # Imported here, not at module top, so base.py has no import cycle with its implementations.
-    from policies import paper, stop_circle, ttc  # noqa: F401
 
 
 def earliest_collision(track: Optional[Track], forecast: Optional[Forecast], robot: RobotState,

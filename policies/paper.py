@@ -18,25 +18,32 @@ Otherwise a chair in view, or a person who left the view, would keep the robot s
 """
 from __future__ import annotations
 
-from typing import Any, Mapping, Optional, Sequence
+from typing import Optional, Sequence
 
+from pydantic import Field
+
+from perception.params import Params
 from perception.types import Forecast, RobotState, Track
-from policies.base import (Decision, closing_speed_mps, distance_now_m, earliest_collision, pair_up, param,
-                           register)
+from policies.base import Decision, closing_speed_mps, distance_now_m, earliest_collision, pair_up
 
 
-@register("paper")
+class PaperRuleParams(Params):
+    """Rule 2's two numbers: what counts as moving, and the distance beyond which an object may clear."""
+
+    moving_speed_mps: float = Field(0.1, ge=0.0, le=10.0)
+    clear_distance_m: float = Field(0.5, ge=0.0, le=20.0)
+
+
 class PaperPolicy:
     """DeepSpatial's stop / continue rules with a one-decision memory (see the module docstring)."""
 
     name = "paper"
 
-    def __init__(self, params: Optional[Mapping[str, Any]] = None) -> None:
-        p = dict(params or {})
-        self.moving_speed_mps = param(p, "moving_speed_mps", 0.1, 0.0, 10.0)
-        self.clear_distance_m = param(p, "clear_distance_m", 0.5, 0.0, 20.0)
+    def __init__(self, params: PaperRuleParams, threshold_m: float) -> None:
+        self.moving_speed_mps = params.moving_speed_mps
+        self.clear_distance_m = params.clear_distance_m
         #: Threshold for an object that comes without a forecast (a forecast carries its own threshold).
-        self.threshold_m = param(p, "threshold_m", 0.5, 0.0, 20.0)
+        self.threshold_m = threshold_m
         self._last = Decision.go("start: no decision yet")
 
     @property

@@ -7,18 +7,24 @@ Both are stateless.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping, Optional, Sequence
+from typing import Sequence
 
+from pydantic import Field
+
+from perception.params import Params
 from perception.types import Forecast, RobotState, Track
-from policies.base import Decision, distance_now_m, param, register
+from policies.base import Decision, distance_now_m
 
 
-@register("stop_circle")
+class StopCircleParams(Params):
+    stop_circle_radius_m: float = Field(1.0, gt=0.0, le=20.0)
+
+
 class StopCirclePolicy:
     name = "stop_circle"
 
-    def __init__(self, params: Optional[Mapping[str, Any]] = None) -> None:
-        self.radius_m = param(dict(params or {}), "stop_circle_radius_m", 1.0, 0.0, 20.0)
+    def __init__(self, params: StopCircleParams) -> None:
+        self.radius_m = params.stop_circle_radius_m
 
     def reset(self) -> None:
         pass
@@ -33,12 +39,8 @@ class StopCirclePolicy:
         return Decision.go("stop circle empty")
 
 
-@register("none")
 class NoPolicy:
     name = "none"
-
-    def __init__(self, params: Optional[Mapping[str, Any]] = None) -> None:
-        pass
 
     def reset(self) -> None:
         pass

@@ -12,26 +12,35 @@ collision never slow the robot (that is the paper policy's point too: no unneces
 """
 from __future__ import annotations
 
-from typing import Any, Mapping, Optional, Sequence
+from typing import Sequence
 
+from pydantic import Field
+
+from perception.params import Params
 from perception.types import Forecast, RobotState, Track
-from policies.base import Decision, distance_now_m, earliest_collision, pair_up, param, register
+from policies.base import Decision, distance_now_m, earliest_collision, pair_up
 
 
-@register("ttc")
+class TtcParams(Params):
+    """The braking model and the two time bands (module docstring)."""
+
+    max_decel_mps2: float = Field(0.8, gt=0.0, le=20.0)
+    stop_ttc_s: float = Field(1.0, ge=0.0, le=60.0)
+    slow_ttc_s: float = Field(4.0, gt=0.0, le=120.0)
+    min_scale: float = Field(0.2, ge=0.0, le=1.0)
+
+
 class TtcPolicy:
-    """Time-to-collision slow-down with a stopping-distance floor (params: ``PolicyConfig`` or its ``ttc``)."""
+    """Time-to-collision slow-down with a stopping-distance floor."""
 
     name = "ttc"
 
-    def __init__(self, params: Optional[Mapping[str, Any]] = None) -> None:
-        p = dict(params or {})
-        t = {**p, **p.get("ttc", {})}
-        self.max_decel_mps2 = param(t, "max_decel_mps2", 0.8, 1e-6, 20.0)
-        self.stop_ttc_s = param(t, "stop_ttc_s", 1.0, 0.0, 60.0)
-        self.slow_ttc_s = param(t, "slow_ttc_s", 4.0, 0.0, 120.0)
-        self.min_scale = param(t, "min_scale", 0.2, 0.0, 1.0)
-        self.threshold_m = param(p, "threshold_m", 0.5, 0.0, 20.0)
+    def __init__(self, params: TtcParams, threshold_m: float) -> None:
+        self.max_decel_mps2 = params.max_decel_mps2
+        self.stop_ttc_s = params.stop_ttc_s
+        self.slow_ttc_s = params.slow_ttc_s
+        self.min_scale = params.min_scale
+        self.threshold_m = threshold_m
 
     def reset(self) -> None:
         pass

@@ -77,7 +77,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         out = metrics.summarize(log, args.horizon).as_dict()
         out["supervisor"] = label
         if stack is not None:
-            out["events"] = len(stack.events.query(kind="collision", limit=1000))
+            out["events"] = len(stack.history.query(kind="collision", limit=1000))
     if args.log:
         log.save(args.log)
     print(json.dumps(out, indent=2))

@@ -98,7 +98,7 @@ def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, 
             log = run(sc, sup, dataclasses.replace(run_config, seed=seed, mount=sup.mount()))
         finally:
             sup.close()
-        events = len(sup.events.query(kind="collision", limit=10000))
+        events = len(sup.history.query(kind="collision", limit=10000))
     out = metrics.summarize(log, decel_mps2=sc.limits.max_decel_mps2).as_dict()
     out.update(policy=policy, seed=seed, events=events, wall_s=time.perf_counter() - t0,
                radius_m=(cfg.policy.stop_circle_radius_m if cfg is not None and cfg.policy.name == "stop_circle"

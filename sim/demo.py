@@ -154,7 +154,7 @@ class PacedStack:
         det = f"{self.detector.ms:.0f} ms" if self.detector.ms is not None else "-"
         return (f"t {self.t_s:5.1f} s  state {st['state']:<8} tracks {len(tracks):2d} ({moving} moving)  "
                 f"{fps if fps is not None else 0.0:4.1f} frames/s  detector {det}  "
-                f"episodes {len(self.stack.events.query(kind='collision', limit=10000)):3d} logged, "
+                f"episodes {len(self.stack.history.query(kind='collision', limit=10000)):3d} logged, "
                 f"{st['open_episodes']} open  x{(self.t_s / wall) if wall > 0 else 0.0:.2f} "
                 f"real time")
 
@@ -174,10 +174,11 @@ def episodes_by_actor(events: Sequence[dict], attribution: TrackAttribution) -> 
     return out
 
 
-def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.0, port: Optional[int] = None,
+def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.0, port: Optional[int] = None,
              fast: bool = False, runs_dir: str | Path = "runs", camera_hz: float = 10.0, seed: int = 0,
              out: TextIO = sys.stdout) -> int:
-    """Run the demo (see the module docstring); returns the exit status. ``cfg`` is a ``supervisor.config.Config``."""
+    """Run the demo (see the module docstring); returns the exit status. ``cfg`` is a ``supervisor.config.Config``,
+    ``detector`` the opened ONNX detector (``deepspatial.model_store.open_detector``: the caller finds the model)."""
     from api.server import start_api
     from sim import metrics, scenarios
     from sim.camera import SyntheticCamera
@@ -189,14 +190,13 @@ def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.
     from sim.showcase import showcase
     from sim.stack import StackSupervisor
     from supervisor.config import merge
-    from supervisor.event_report import format_summary
-    from supervisor.model_store import open_detector
+    from supervisor.events.report import format_summary
     from supervisor.perception_factory import lexical_params
 
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"--duration must be a positive number of seconds, got {duration_s}")
     scenario = showcase() if scenario_name == "showcase" else scenarios.get(scenario_name)
-    detector = TimedDetector(open_detector(cfg.detector))  # a missing model fails here, before anything starts
+    detector = TimedDetector(detector)
     run_dir = _run_dir(Path(runs_dir))
     db = run_dir / "events.sqlite"
     cfg = merge(cfg, {"api": {"enabled": True, **({} if port is None else {"port": int(port)})},
@@ -241,7 +241,7 @@ def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.
         stack.close()
         if server is not None:
             server.stop()
-    events = stack.events.query(kind="collision", limit=10000)
+    events = stack.history.query(kind="collision", limit=10000)
     by_actor = episodes_by_actor(events, attribution)
     print(f"\n{'interrupted' if interrupted else 'done'}: {paced.t_s:.1f} s simulated in {wall_s:.1f} s wall, "
           f"{stack.frames} frames through the detector ({detector.ms or 0.0:.0f} ms each on average), "
@@ -253,7 +253,7 @@ def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.
               f"{m.stop_count} stop(s) ({m.stopped_time_s:.1f} s stopped, {m.unnecessary_stops} unnecessary)"
               + ("" if m.time_to_finish_s is None else f", route finished at {m.time_to_finish_s:.1f} s"), file=out)
     print("\nEvent log, DeepSpatial Table II (collision episodes per horizon):", file=out)
-    print(format_summary(stack.events.summary()), file=out)
+    print(format_summary(stack.history.summary()), file=out)
     print("\nEpisodes by simulated actor (each episode's track, matched to the actor it followed):", file=out)
     names = [a.name for a in scenario.actors]
     classes = {a.name: a.class_name for a in scenario.actors}
@@ -270,7 +270,7 @@ def run_demo(cfg, scenario_name: str = DEFAULT_SCENARIO, duration_s: float = 60.
         "episodes_by_actor": {k: len(v) for k, v in by_actor.items()},
         "track_frames_by_actor": {k or "-": v for k, v in tracked.items()},
         "actor_classes": classes, "metrics": None if m is None else m.as_dict(),
-        "table_ii": stack.events.summary(),
+        "table_ii": stack.history.summary(),
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print(f"\nevent log: {db}\nrun summary: {run_dir / 'summary.json'}\nreview it:\n"

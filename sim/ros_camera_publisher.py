@@ -99,7 +99,7 @@ class Publisher:
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import CameraInfo, Image
 
-        from supervisor import ros_io
+        from supervisor.ros import ros_io
 
         self.node = node
         self.ros_io = ros_io

@@ -40,7 +40,7 @@ def build(kind: str, args):
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    from supervisor import ros_io
+    from supervisor.ros import ros_io
 
     msg_type = TwistStamped if args.stamped else Twist
     node = Node(f"standin_{kind}")

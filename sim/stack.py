@@ -13,15 +13,15 @@ import dataclasses
 from pathlib import Path
 from typing import Optional
 
-from perception.egomotion import CameraExtrinsic, Egomotion
+
 from perception.types import OdomSample
 from sim.token_sensor import CameraMount, TokenFrame
 from sim.world import Cmd
 from supervisor.config import Config
-from supervisor.events import EventLog
+from supervisor.events.writer import EventWriter
 from supervisor.gate import Command
-from supervisor.perception_factory import build_pipeline, follow_config
-from supervisor.service import SupervisorService
+from supervisor.perception_factory import build_egomotion, build_pipeline, follow_config
+from supervisor.core import SupervisorService
 
 
 class StackSupervisor:
@@ -35,15 +35,15 @@ class StackSupervisor:
         self.config = cfg = config or Config()
         self.now_s = 0.0
         clock = self._clock
-        self.events = EventLog(events_path if events_path is not None else cfg.events.path,
-                               queue_size=cfg.events.queue_size, retention_days=cfg.events.retention_days,
-                               max_size_mb=cfg.events.max_size_mb, clock=clock)
+        if events_path is not None:
+            cfg = self.config = cfg.model_copy(update={"events": cfg.events.model_copy(update={"path": str(events_path)})})
+        self.events = EventWriter.from_config(cfg.events, clock=clock)
         self.service = SupervisorService(cfg, clock=clock, events=self.events)
+        self.history = self.service.history
         self.service.start()
         self.pipeline = build_pipeline(cfg)
         follow_config(self.service, self.pipeline)  # the demo's PATCH /config reaches the forecaster
-        self.egomotion = Egomotion(CameraExtrinsic(tuple(cfg.camera.translation_m), tuple(cfg.camera.rpy_rad)),
-                                   history_s=cfg.ros.odom_history_s)
+        self.egomotion = build_egomotion(cfg)
         self.dropped_frames = 0
         self.frames = 0
         self.last_frame = None

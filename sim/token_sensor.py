@@ -32,6 +32,10 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from pydantic import Field
+
+from perception.egomotion import CameraExtrinsic
+from perception.lexical import DepthRange
 from perception.types import Box, Intrinsics, OdomSample, Token
 from sim.actors import CLASS_SHAPES, ActorState
 from sim.world import RobotTruth
@@ -56,30 +60,18 @@ class TokenFrame:
     tokens: tuple[Token, ...] = ()
 
 
-@dataclass(frozen=True)
-class CameraMount:
-    """Where the camera sits on the robot and what it sees (defaults: D435 depth on a P3-AT)."""
+class CameraMount(CameraExtrinsic, DepthRange):
+    """Where the camera sits on the robot and what it sees (defaults: D435 depth on a P3-AT): the config's
+    camera mounting and depth range, plus the simulated optics."""
 
-    translation_m: tuple[float, float, float] = (0.0, 0.0, 0.5)
-    rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    hfov_deg: float = 87.0
-    vfov_deg: float = 58.0
-    width_px: int = 640
-    height_px: int = 480
-    min_range_m: float = 0.3
-    max_range_m: float = 6.0
-
-    def __post_init__(self) -> None:
-        if not (0 < self.hfov_deg < 180 and 0 < self.vfov_deg < 180):
-            raise ValueError("fields of view must be in (0, 180) degrees")
-        if self.width_px <= 0 or self.height_px <= 0:
-            raise ValueError("image size must be positive")
-        if not 0 <= self.min_range_m < self.max_range_m:
-            raise ValueError("need 0 <= min_range_m < max_range_m")
+    hfov_deg: float = Field(87.0, gt=0.0, lt=180.0)
+    vfov_deg: float = Field(58.0, gt=0.0, lt=180.0)
+    width_px: int = Field(640, gt=0)
+    height_px: int = Field(480, gt=0)
 
     @classmethod
-    def from_config(cls, camera, **overrides) -> "CameraMount":
-        """From ``supervisor.config.CameraConfig`` (mounting and range), other fields as given."""
+    def from_config(cls, camera: "CameraExtrinsic | DepthRange", **overrides) -> "CameraMount":
+        """From the config's camera section (mounting and range), the optics as given."""
         return cls(translation_m=tuple(camera.translation_m), rpy_rad=tuple(camera.rpy_rad),
                    min_range_m=camera.min_range_m, max_range_m=camera.max_range_m, **overrides)
 

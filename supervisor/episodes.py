@@ -15,15 +15,16 @@ from typing import Callable, Optional, Sequence, Union
 
 from perception.types import Forecast, RobotState, Track
 from policies.base import Action, Decision, distance_now_m, pair_up
-from supervisor.records import EpisodeClose, EpisodeOpen, EpisodeUpdate
+from supervisor.events.records import EpisodeClose, EpisodeOpen, EpisodeUpdate
 
 Op = Union[EpisodeOpen, EpisodeUpdate, EpisodeClose]
 _RANK = {Action.CONTINUE: 0, Action.SLOW: 1, Action.STOP: 2}
 
 
 def firing(track: Optional[Track], fc: Optional[Forecast], robot: RobotState,
-           default_threshold_m: float = 0.5) -> dict[float, float]:
-    """{horizon_s: predicted distance} for every horizon at which this object is predicted to collide."""
+           default_threshold_m: float) -> dict[float, float]:
+    """{horizon_s: predicted distance} for every horizon at which this object is predicted to collide;
+    ``default_threshold_m`` (the config's ``collision.threshold_m``) for an object without a forecast."""
     out: dict[float, float] = {}
 
     def hit(h: float, d: float) -> None:
@@ -70,13 +71,14 @@ class EpisodeTracker:
         return sorted(self._open)
 
     def update(self, stamp_s: float, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
-               decision: Decision, state: str, snapshot: Callable[[], dict]) -> list[Op]:
-        """The operations for one frame. ``snapshot()`` is called only when a stop episode needs one."""
+               decision: Decision, state: str, snapshot: Callable[[], dict], threshold_m: float) -> list[Op]:
+        """The operations for one frame. ``snapshot()`` is called only when a stop episode needs one;
+        ``threshold_m`` is the collision threshold for an object that comes without a forecast."""
         ops: list[Op] = []
         rank = _RANK[decision.action]
         seen: set[tuple[int, float]] = set()
         for tid, track, fc in pair_up(tracks, forecasts):
-            for h, d in sorted(firing(track, fc, robot).items()):
+            for h, d in sorted(firing(track, fc, robot, threshold_m).items()):
                 k = (tid, h)
                 seen.add(k)
                 ep = self._open.get(k)

@@ -2,7 +2,7 @@
 
 ``ConfigListeners`` is that protocol, shared by ``SupervisorService.apply_config`` and by ``LiveConfig``:
 the config holder of a process with no supervisor service (``deepspatial run --only perception``), whose
-node parameters can still change (supervisor/ros_params.py).
+node parameters can still change (supervisor/ros/ros_params.py).
 """
 from __future__ import annotations
 

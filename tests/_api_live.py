@@ -40,13 +40,13 @@ def wait_for(predicate, timeout_s=5.0, interval_s=0.02, what="condition"):
 
 @contextlib.contextmanager
 def real_service(tmp_path, config=None, clock=time.time):
-    """The real supervisor service (supervisor.service) over a real SQLite event log in ``tmp_path``."""
+    """The real supervisor service (supervisor.core) over a real SQLite event log in ``tmp_path``."""
     from supervisor.config import Config
-    from supervisor.events import EventLog
-    from supervisor.service import SupervisorService
+    from supervisor.events.writer import EventWriter
+    from supervisor.core import SupervisorService
 
     cfg = config or Config()
-    log = EventLog(tmp_path / "events.sqlite", clock=clock)
+    log = EventWriter(tmp_path / "events.sqlite", clock=clock)
     service = SupervisorService(cfg, clock=clock, events=log)
     service.start()
     try:
@@ -119,7 +119,7 @@ def scene_player(service, **kw):
 def seed_events(service, events):
     """Record collision episodes (plain dicts: start_s, horizon_s, track_id, class_name and the Table II
     fields) in the service's real event log through its public ``record``, and wait until written."""
-    from supervisor.records import EpisodeClose, EpisodeOpen
+    from supervisor.events.records import EpisodeClose, EpisodeOpen
 
     for i, e in enumerate(events):
         key = f"seed-{i}"

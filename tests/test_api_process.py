@@ -16,7 +16,8 @@ import httpx
 import pytest
 
 from _api_live import real_service, scene_player, wait_for
-from api.process import SNAPSHOT_STALE_S, ApiProcess
+from api.handle import SNAPSHOT_STALE_S
+from api.process import ApiProcess
 from api.routes import readiness
 from api.server import start_api
 from supervisor.config import ApiSettings, Config

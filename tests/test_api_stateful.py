@@ -47,7 +47,7 @@ def service(tmp_path):
 def test_schemathesis_stateful_workflow(tmp_path):
     with real_service(tmp_path) as svc, serve(svc, token=TOKEN) as client, scene_player(svc) as scene:
         scene.approach()  # tracks, forecasts and collision episodes, so the inferred links have data to follow
-        wait_for(lambda: svc.tracks() and svc.events.query(kind="collision"), 15.0, what="a live scene")
+        wait_for(lambda: svc.tracks() and svc.history.query(kind="collision"), 15.0, what="a live scene")
         base = str(client.base_url)
         schema = schemathesis.openapi.from_url(f"{base}/openapi.json").exclude(path="/api/v1/stream")
         workflow = schema.as_state_machine()

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from sim import bench, scenarios
-from supervisor import cli
+from deepspatial import cli
 from supervisor.config import Config
 
 

@@ -28,9 +28,9 @@ def test_default_table(name, dynamic, alive):
     assert t.is_alive(name) is alive
 
 
-def test_perception_table_matches_config_defaults():
-    # The config's defaults are the papers' Table I as defined here.
-    cfg = config.ClassesConfig()
+def test_the_configured_classes_default_to_table_i():
+    # Table I of both papers: 26 dynamic classes, 11 of them alive
+    cfg = config.Config().classes
     assert cfg.dynamic == list(TABLE_I_DYNAMIC) and len(TABLE_I_DYNAMIC) == 26
     assert cfg.alive == list(TABLE_I_ALIVE) and len(TABLE_I_ALIVE) == 11
     t = ClassTable(cfg.dynamic, cfg.alive)

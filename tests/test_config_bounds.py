@@ -75,7 +75,9 @@ BOUNDS = _bounds()
 # A boundary that another field's own rule makes unreachable, with the rule that then speaks.
 CROSS = {("camera.min_range_m", 100.0): "min_range_m must be below max_range_m"}
 # Companions that keep cross-field rules satisfied while one field sits at its boundary.
-COMPANIONS = {"camera.min_range_m": {"max_range_m": 100.0}, "camera.max_range_m": {"min_range_m": 0.0}}
+COMPANIONS = {"camera.min_range_m": {"max_range_m": 100.0}, "camera.max_range_m": {"min_range_m": 0.0},
+              "tracker.paper.min_distance_m": {"max_distance_m": 10.0},
+              "tracker.paper.max_distance_m": {"min_distance_m": 0.0}}
 
 
 def _patch(key: str, value) -> dict:
@@ -150,7 +152,7 @@ def test_every_default_sits_inside_its_bounds():
 
 def _cli(*args) -> subprocess.CompletedProcess:
     exe = Path(sys.executable).with_name("deepspatial")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "supervisor.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "deepspatial.cli"]
     return subprocess.run(cmd + list(args), capture_output=True, text=True, timeout=60, cwd=ROOT)
 
 

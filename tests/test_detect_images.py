@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from perception.types import Box, Detection
-from supervisor.detect_images import PALETTE, draw_detections, read_rgb
+from deepspatial.detect_images import PALETTE, draw_detections, read_rgb
 
 
 @pytest.mark.parametrize("pixels, first", [

@@ -174,7 +174,7 @@ def test_dynamic_input_takes_its_size_from_config(tmp_path):
 
 def test_bad_layout_name_and_bad_image(tmp_path):
     path = constant_output_model(tmp_path / "m.onnx", np.zeros((1, 84, 85)))
-    with pytest.raises(DetectorError, match="unknown layout"):
+    with pytest.raises(DetectorError, match="layout: Input should be 'auto', 'yolox', 'yolov5' or 'yolov8'"):
         Detector(path, input_size=64, layout="yolov9")
     det = Detector(path, input_size=64)
     for bad in (np.zeros((10, 10), np.uint8), np.zeros((10, 10, 3), np.float32), np.zeros((10, 10, 4), np.uint8)):

@@ -1,7 +1,7 @@
 """Durability of the event log (issue 7), with real processes, real signals and real SQLite files.
 
 - SIGKILL at random moments while a child logs ~20k rows/s: after every kill the file opens, passes
-  ``PRAGMA integrity_check`` and holds every row the log acknowledged (``EventLog(on_commit=...)``).
+  ``PRAGMA integrity_check`` and holds every row the log acknowledged (``EventWriter(on_commit=...)``).
 - SIGTERM / SIGINT on a process running SupervisorService: ``close()`` flushes every accepted row, closes
   the episodes and checkpoints the WAL.
 - Disk full / read-only (a tiny tmpfs, mounted when this process may): gating goes on, ``health()`` says
@@ -24,8 +24,8 @@ import httpx
 import pytest
 
 from _api_live import serve, wait_for
-from supervisor.events import EventLog, EventLogError
-from supervisor.records import LogEvent
+from supervisor.events.writer import EventWriter, EventLogError
+from supervisor.events.records import LogEvent
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "procs"))
 from gating_check import SimClock, clear_service, feed, gating_still_works  # noqa: E402
@@ -38,7 +38,7 @@ ROOT = PROCS.parent.parent
 
 def test_on_commit_acknowledges_exactly_the_committed_rows(tmp_path):
     acked: list[int] = []
-    log = EventLog(tmp_path / "e.sqlite", on_commit=acked.extend)
+    log = EventWriter(tmp_path / "e.sqlite", on_commit=acked.extend)
     log.start()
     seqs = [log.record(LogEvent("command", 1.0 + i, f"row {i}")) for i in range(600)]
     assert seqs == list(range(1, 601))
@@ -50,7 +50,7 @@ def test_on_commit_acknowledges_exactly_the_committed_rows(tmp_path):
 
 def test_rows_evicted_by_a_full_queue_are_never_acknowledged(tmp_path):
     acked: list[int] = []
-    log = EventLog(tmp_path / "e.sqlite", queue_size=10, on_commit=acked.extend)
+    log = EventWriter(tmp_path / "e.sqlite", queue_size=10, on_commit=acked.extend)
     seqs = [log.record(LogEvent("command", float(i), f"row {i}")) for i in range(50)]  # writer not started yet
     log.start()
     assert log.flush(10.0)
@@ -62,7 +62,7 @@ def test_a_failing_on_commit_callback_does_not_stop_the_writer(tmp_path):
     def boom(_seqs):
         raise RuntimeError("observer bug")
 
-    log = EventLog(tmp_path / "e.sqlite", on_commit=boom)
+    log = EventWriter(tmp_path / "e.sqlite", on_commit=boom)
     log.start()
     for i in range(3):
         log.record(LogEvent("command", float(i), f"row {i}"))
@@ -130,7 +130,7 @@ def _kill_loop(tmp_path: Path, kills: int, seed: int) -> dict:
         assert not missing, f"run {run}: {len(missing)} acknowledged rows lost, e.g. {sorted(missing)[:5]}"
         acked_total += len(acked)
         stored_total += len(stored)
-    log = EventLog(db)  # and the next start is clean
+    log = EventWriter(db)  # and the next start is clean
     log.start()
     log.close()
     _check_file(db)
@@ -240,7 +240,7 @@ def test_disk_full_gating_continues_and_the_api_reports_the_log_unhealthy(tmp_pa
             svc.events.record(LogEvent("command", clock.t, "after the disk was freed"))
             assert svc.events.flush(10.0)
             assert svc.events.health()["writable"] and svc.events.health()["last_error"] is None
-            assert svc.events.query(kind="command", limit=10000)[-1]["reason"] == "after the disk was freed"
+            assert svc.history.query(kind="command", limit=10000)[-1]["reason"] == "after the disk was freed"
         finally:
             svc.close()
 
@@ -249,7 +249,7 @@ def test_read_only_file_at_start_is_a_start_error(tmp_path):
     clock = SimClock()
     with tiny_tmpfs(tmp_path / "fs", 4096) as remount:
         db = tmp_path / "fs" / "events.sqlite"
-        log = EventLog(db, clock=clock)
+        log = EventWriter(db, clock=clock)
         log.start()
         log.close()
         remount("ro")
@@ -285,7 +285,7 @@ def test_file_size_limit_gating_continues_and_the_api_reports_it(tmp_path):
 @pytest.mark.skipif(os.geteuid() == 0, reason="root ignores permission bits (the tmpfs variant covers root)")
 def test_read_only_file_at_start_is_a_start_error_without_root(tmp_path):
     db = tmp_path / "ro" / "events.sqlite"
-    log = EventLog(db)
+    log = EventWriter(db)
     log.start()
     log.close()
     db.chmod(0o444)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from perception.evaluation import evaluate, evaluate_file, load_trajectories
-from supervisor.cli import main
+from deepspatial.cli import main
 
 UCY = os.environ.get("DEEPSPATIAL_UCY_DIR")
 

@@ -11,9 +11,11 @@ import pytest
 
 from policies.base import Decision
 from supervisor.episodes import EpisodeTracker, firing
-from supervisor.events import SCHEMA_VERSION, EventLog, EventLogError
-from supervisor.recorder import NavigationRecorder
-from supervisor.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
+from supervisor.events.reader import EventReader
+from supervisor.events.schema import SCHEMA_VERSION, EventLogError
+from supervisor.events.writer import EventWriter
+from supervisor.events.navigation import NavigationRecorder
+from supervisor.events.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
 from decision_fakes import forecast, robot, track
 
 STOP, GO = Decision.stop("collision predicted", 1, 1.0), Decision.go()
@@ -26,7 +28,7 @@ def keys():
 
 @pytest.fixture
 def elog(tmp_path):
-    log = EventLog(tmp_path / "events.sqlite", clock=lambda: 1000.0)
+    log = EventWriter(tmp_path / "events.sqlite", clock=lambda: 1000.0)
     log.start()
     yield log
     log.close()
@@ -50,7 +52,7 @@ def test_episode_tracker_opens_updates_min_and_closes():
         return {"odom": [], "commands": []}
 
     t = track(pos=(2.0, 0.0), vel=(-1.0, 0.0))                        # 1 s: 1.0 m, 3 s: 1.0 m, CPA 0 m at 2 s
-    ops = et.update(1.0, [t], [forecast(t, r, threshold=1.2)], r, STOP, "stopped", snap)
+    ops = et.update(1.0, [t], [forecast(t, r, threshold=1.2)], r, STOP, "stopped", snap, 0.5)
     opens = [o for o in ops if isinstance(o, EpisodeOpen)]
     assert {(o.track_id, o.horizon_s) for o in opens} == {(1, 1.0), (1, 3.0)}
     three = next(o for o in opens if o.horizon_s == 3.0)
@@ -58,12 +60,12 @@ def test_episode_tracker_opens_updates_min_and_closes():
     assert three.actual_distance_m == 2.0 and three.snapshot is not None and len(snaps) == 2
     # next frame, closer: 1 s horizon now 0.2 m (a new minimum) -> update; 3 s still 0 -> nothing
     t2 = track(pos=(1.2, 0.0), vel=(-1.0, 0.0))
-    ops = et.update(1.8, [t2], [forecast(t2, r, threshold=1.2)], r, STOP, "stopped", snap)
+    ops = et.update(1.8, [t2], [forecast(t2, r, threshold=1.2)], r, STOP, "stopped", snap, 0.5)
     assert [type(o) for o in ops if o.key == "ep1"] == [EpisodeUpdate]
     assert ops[0].predicted_distance_m == pytest.approx(0.2)
     # the prediction stops firing -> both close at that stamp
     t3 = track(pos=(5.0, 3.0), vel=(1.0, 0.0))
-    ops = et.update(2.0, [t3], [forecast(t3, r)], r, GO, "holding", snap)
+    ops = et.update(2.0, [t3], [forecast(t3, r)], r, GO, "holding", snap, 0.5)
     assert sorted((type(o).__name__, o.key, o.end_s) for o in ops) == [("EpisodeClose", "ep1", 2.0),
                                                                       ("EpisodeClose", "ep2", 2.0)]
     assert et.open_keys == []
@@ -74,19 +76,19 @@ def test_episode_snapshot_attached_when_the_decision_escalates_to_stop():
     r = robot()
     t = track(pos=(2.0, 0.0), vel=(-1.0, 0.0))
     fc = forecast(t, r, threshold=1.2)
-    ops = et.update(1.0, [t], [fc], r, Decision.slow("ttc", 0.5), "slowing", lambda: {"x": 1})
+    ops = et.update(1.0, [t], [fc], r, Decision.slow("ttc", 0.5), "slowing", lambda: {"x": 1}, 0.5)
     assert all(o.snapshot is None for o in ops)
-    ops = et.update(1.1, [t], [fc], r, STOP, "stopped", lambda: {"x": 2})
+    ops = et.update(1.1, [t], [fc], r, STOP, "stopped", lambda: {"x": 2}, 0.5)
     assert len(ops) == 2 and all(isinstance(o, EpisodeUpdate) and o.decision == "stop" and o.snapshot == {"x": 2}
                                  for o in ops)
-    assert et.update(1.2, [t], [fc], r, STOP, "stopped", lambda: {"x": 3}) == []   # nothing new: no write
+    assert et.update(1.2, [t], [fc], r, STOP, "stopped", lambda: {"x": 3}, 0.5) == []   # nothing new: no write
 
 
 def test_firing_now_and_forecast_without_track():
     r = robot()
-    assert firing(track(pos=(0.3, 0.0)), None, r) == {0.0: pytest.approx(0.3)}
+    assert firing(track(pos=(0.3, 0.0)), None, r, 0.5) == {0.0: pytest.approx(0.3)}
     t = track(pos=(1.0, 0.0), vel=(-1.0, 0.0))
-    fired = firing(None, forecast(t, r), r)
+    fired = firing(None, forecast(t, r), r, 0.5)
     assert 1.0 in fired and 0.0 not in fired
 
 
@@ -122,15 +124,15 @@ def test_episode_row_keeps_min_distance_and_snapshot(elog):
     elog.record(EpisodeUpdate("k1", 10.2, predicted_distance_m=0.25))
     elog.record(EpisodeUpdate("k1", 10.3, predicted_distance_m=0.3))   # not a new min: the row keeps 0.25
     assert elog.flush()
-    row = elog.query(kind="collision")[0]
+    row = EventReader(elog.path).query(kind="collision")[0]
     assert row["open"] is True and row["predicted_distance_m"] == 0.25 and "snapshot" not in row
     elog.record(EpisodeClose("k1", 11.0))
     assert elog.flush()
-    full = elog.get(row["id"])
+    full = EventReader(elog.path).get(row["id"])
     assert full["open"] is False and full["start_s"] == 10.0 and full["end_s"] == 11.0
     assert full["snapshot"] == snap and full["has_snapshot"] is True
     assert (full["track_id"], full["class_name"], full["alive"], full["horizon_s"]) == (1, "person", True, 1.0)
-    assert elog.get(9999) is None
+    assert EventReader(elog.path).get(9999) is None
 
 
 def test_log_events_and_filters(elog):
@@ -139,19 +141,19 @@ def test_log_events_and_filters(elog):
     elog.record(opened("b", start=7.0, horizon=3.0, tid=2, cls="dog"))
     elog.record(LogEvent("fault", 8.0, "perception stale", {"perception_age_s": float("nan")}))
     assert elog.flush()
-    assert [r["kind"] for r in elog.query()] == ["transition", "collision", "collision", "fault"]
-    assert [r["track_id"] for r in elog.query(kind="collision", horizon_s=3.0)] == [2]
-    assert [r["class_name"] for r in elog.query(class_name="dog")] == ["dog"]
-    assert [r["start_s"] for r in elog.query(since_s=6.5, until_s=8.0)] == [7.0, 8.0]
-    first = elog.query(limit=2)
-    assert [r["id"] for r in elog.query(after_id=first[-1]["id"])] == [3, 4]
-    assert elog.query(kind="fault")[0]["detail"] == {"perception_age_s": None}
+    assert [r["kind"] for r in EventReader(elog.path).query()] == ["transition", "collision", "collision", "fault"]
+    assert [r["track_id"] for r in EventReader(elog.path).query(kind="collision", horizon_s=3.0)] == [2]
+    assert [r["class_name"] for r in EventReader(elog.path).query(class_name="dog")] == ["dog"]
+    assert [r["start_s"] for r in EventReader(elog.path).query(since_s=6.5, until_s=8.0)] == [7.0, 8.0]
+    first = EventReader(elog.path).query(limit=2)
+    assert [r["id"] for r in EventReader(elog.path).query(after_id=first[-1]["id"])] == [3, 4]
+    assert EventReader(elog.path).query(kind="fault")[0]["detail"] == {"perception_age_s": None}
     with pytest.raises(ValueError, match="limit"):
-        elog.query(limit=0)
+        EventReader(elog.path).query(limit=0)
 
 
 def test_full_queue_drops_oldest_non_collision_first(tmp_path):
-    log = EventLog(tmp_path / "q.sqlite", queue_size=5)   # not started: the queue only fills
+    log = EventWriter(tmp_path / "q.sqlite", queue_size=5)   # not started: the queue only fills
     log.record(LogEvent("transition", 1.0, "t1"))
     log.record(opened("a", start=2.0))
     log.record(LogEvent("transition", 3.0, "t2"))
@@ -163,7 +165,7 @@ def test_full_queue_drops_oldest_non_collision_first(tmp_path):
     assert log.health()["dropped"] == 2
     log.start()
     assert log.flush()
-    rows = log.query()
+    rows = EventReader(log.path).query()
     assert [r["reason"] if r["kind"] != "collision" else r["start_s"] for r in rows] == [2.0, 4.0, "c1", 6.0, "t3"]
     h = log.health()
     assert h == {"writable": True, "queue_depth": 0, "queue_size": 5, "dropped": 2, "written": 5, "last_error": None}
@@ -171,19 +173,19 @@ def test_full_queue_drops_oldest_non_collision_first(tmp_path):
 
 
 def test_queue_full_of_collisions_drops_the_incoming_non_collision(tmp_path):
-    log = EventLog(tmp_path / "q.sqlite", queue_size=2)
+    log = EventWriter(tmp_path / "q.sqlite", queue_size=2)
     log.record(opened("a", start=1.0))
     log.record(opened("b", start=2.0))
     log.record(LogEvent("transition", 3.0, "t"))
     log.record(opened("c", start=4.0))   # only collisions queued: the oldest collision goes
     log.start()
     assert log.flush()
-    assert [r["start_s"] for r in log.query()] == [2.0, 4.0] and log.health()["dropped"] == 2
+    assert [r["start_s"] for r in EventReader(log.path).query()] == [2.0, 4.0] and log.health()["dropped"] == 2
     log.close()
 
 
 def test_record_never_blocks_and_concurrent_writers_all_land(tmp_path):
-    log = EventLog(tmp_path / "c.sqlite", queue_size=100000)
+    log = EventWriter(tmp_path / "c.sqlite", queue_size=100000)
     log.start()
 
     def burst(k):
@@ -196,7 +198,7 @@ def test_record_never_blocks_and_concurrent_writers_all_land(tmp_path):
     for t in threads:
         t.join()
     assert log.flush(10.0)
-    assert log.health()["written"] == 2000 and len(log.query(limit=10000)) == 2000
+    assert log.health()["written"] == 2000 and len(EventReader(log.path).query(limit=10000)) == 2000
     log.close()
     log.record(LogEvent("transition", 1.0, "late"))
     assert log.health()["dropped"] == 1 and log.health()["writable"] is False
@@ -220,8 +222,8 @@ def test_a_newer_build_opens_an_older_file(tmp_path):
     path = tmp_path / "old.sqlite"
     with sqlite3.connect(path) as c:           # a v1 file, as the first release wrote it
         c.executescript(V1_DDL)
-    log = EventLog(path, clock=lambda: 1000.0, retention_days=1e6)
-    old = log.query()                          # readable even before the upgrade
+    log = EventWriter(path, clock=lambda: 1000.0, retention_days=1e6)
+    old = EventReader(log.path).query()                          # readable even before the upgrade
     assert old[0]["track_id"] == 9 and old[0]["object_heading_rad"] is None
     log.start()
     with sqlite3.connect(path) as c:
@@ -229,9 +231,9 @@ def test_a_newer_build_opens_an_older_file(tmp_path):
         assert [r[0] for r in c.execute("SELECT version FROM schema_version")] == [1, 2]
     log.record(opened("new", start=60.0, horizon=5.0, pred=0.1))
     assert log.flush()
-    rows = log.query()
-    assert [r["track_id"] for r in rows] == [9, 1] and log.get(rows[0]["id"])["snapshot"] == {"odom": []}
-    assert log.summary()[0]["count"] == 2
+    rows = EventReader(log.path).query()
+    assert [r["track_id"] for r in rows] == [9, 1] and EventReader(log.path).get(rows[0]["id"])["snapshot"] == {"odom": []}
+    assert EventReader(log.path).summary()[0]["count"] == 2
     log.close()
 
 
@@ -240,37 +242,37 @@ def test_a_file_from_a_newer_build_is_refused(tmp_path):
     with sqlite3.connect(path) as c:
         c.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
     with pytest.raises(EventLogError, match="newer than this build"):
-        EventLog(path).start()
+        EventWriter(path).start()
 
 
 def test_readers_on_a_missing_file_say_so(tmp_path):
     with pytest.raises(EventLogError, match="no event log"):
-        EventLog(tmp_path / "absent.sqlite").query()
+        EventReader(tmp_path / "absent.sqlite").query()
     assert not (tmp_path / "absent.sqlite").exists()
 
 
 def test_retention_by_age(tmp_path):
     now = [100 * 86400.0]
-    log = EventLog(tmp_path / "r.sqlite", retention_days=30.0, clock=lambda: now[0])
+    log = EventWriter(tmp_path / "r.sqlite", retention_days=30.0, clock=lambda: now[0])
     log.start()
     log.record(LogEvent("transition", now[0] - 40 * 86400, "old"))
     log.record(LogEvent("transition", now[0] - 10 * 86400, "recent"))
     log.record(opened("open-old", start=now[0] - 50 * 86400))   # still open: kept
-    assert log.flush() and len(log.query()) == 3
+    assert log.flush() and len(EventReader(log.path).query()) == 3
     assert log.retain()
-    assert sorted(r["reason"] for r in log.query()) == ["collision predicted", "recent"]
+    assert sorted(r["reason"] for r in EventReader(log.path).query()) == ["collision predicted", "recent"]
     log.close()
 
 
 def test_retention_by_size_removes_oldest_first(tmp_path):
-    log = EventLog(tmp_path / "s.sqlite", max_size_mb=0.25, clock=lambda: 1000.0)
+    log = EventWriter(tmp_path / "s.sqlite", max_size_mb=0.25, clock=lambda: 1000.0)
     log.start()
     blob = "x" * 2000
     for i in range(400):                        # ~0.8 MB of rows
         log.record(LogEvent("transition", float(i), "r", {"pad": blob}))
     assert log.flush()
     assert log.retain()
-    rows = log.query(limit=10000)
+    rows = EventReader(log.path).query(limit=10000)
     assert 0 < len(rows) < 400
     assert rows[-1]["start_s"] == 399.0 and rows[0]["start_s"] > 0.0   # the newest survive
     with sqlite3.connect(log.path) as c:
@@ -294,7 +296,7 @@ def _table_ii_rows(elog):
 
 def test_summary_reproduces_table_ii_by_hand(elog):
     _table_ii_rows(elog)
-    s = elog.summary()
+    s = EventReader(elog.path).summary()
     assert [r["horizon_s"] for r in s] == [1.0, 3.0] and [r["count"] for r in s] == [3, 1]
     one = s[0]
     assert one["predicted_distance_m"]["mean"] == pytest.approx((0.2 + 0.4 + 0.03) / 3)
@@ -303,29 +305,29 @@ def test_summary_reproduces_table_ii_by_hand(elog):
     assert one["robot_speed_mps"] == {"mean": pytest.approx(0.2), "min": 0.1, "max": 0.3}
     assert one["object_speed_mps"] == {"mean": pytest.approx(0.8), "min": 0.3, "max": 1.2}
     assert s[1]["predicted_distance_m"] == {"mean": 0.35, "min": 0.35, "max": 0.35}
-    dogs = elog.summary(class_name="dog")
+    dogs = EventReader(elog.path).summary(class_name="dog")
     assert [(r["horizon_s"], r["count"]) for r in dogs] == [(1.0, 1)]
-    assert elog.summary(since_s=12.5) == [dict(s[1])]
+    assert EventReader(elog.path).summary(since_s=12.5) == [dict(s[1])]
 
 
 def test_export_csv_and_json(elog):
     _table_ii_rows(elog)
-    text = "".join(elog.export("csv", kind="collision"))
+    text = "".join(EventReader(elog.path).export("csv", kind="collision"))
     rows = list(csv.DictReader(io.StringIO(text)))
     assert [r["start_s"] for r in rows] == ["10.0", "11.0", "12.0", "13.0"] and rows[0]["class_name"] == "person"
-    data = json.loads("".join(elog.export("json", horizon_s=1.0)))
+    data = json.loads("".join(EventReader(elog.path).export("json", horizon_s=1.0)))
     assert [d["predicted_distance_m"] for d in data] == [0.2, 0.4, 0.03]
-    assert json.loads("".join(elog.export("json", class_name="nobody"))) == []
-    chunks = list(elog.export("json", limit=3))
+    assert json.loads("".join(EventReader(elog.path).export("json", class_name="nobody"))) == []
+    chunks = list(EventReader(elog.path).export("json", limit=3))
     assert len(json.loads("".join(chunks))) == 3
     with pytest.raises(ValueError, match="csv"):
-        elog.export("xml")
+        EventReader(elog.path).export("xml")
 
 
 # ---- the CLI ------------------------------------------------------------------------------------------
 
 def test_cli_summary_list_export(elog, capsys, tmp_path):
-    from supervisor.cli import main
+    from deepspatial.cli import main
 
     _table_ii_rows(elog)
     assert main(["events", "summary", "--db", elog.path]) == 0

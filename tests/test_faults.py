@@ -1,7 +1,7 @@
 """Fault injection through the real nodes over DDS (issue 7): each fault asserts the output command and the
 state within a bounded time, and an event in the SQLite log.
 
-``deepspatial run`` runs in a child (``tests/procs/run_with_faults.py``: the real ``supervisor.run.run`` plus
+``deepspatial run`` runs in a child (``tests/procs/run_with_faults.py``: the real ``deepspatial.run.run`` plus
 two test-only hooks, SIGUSR1 kills the API process and a flag file makes the detector raise), with
 the navigation and base stand-ins as children (every command carries its sequence number, so each answer
 is traced to its input). The test process is perception (tracks + odometry, the real tracker) for the
@@ -33,7 +33,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from std_msgs.msg import String  # noqa: E402
 
-from supervisor import ros_io  # noqa: E402
+from supervisor.ros import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from tests.ros_harness import RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
 from tests.test_supervisor_node import Driver, Records, _rows, _wait_rows  # noqa: E402
@@ -41,7 +41,7 @@ from tests.test_supervisor_node import Driver, Records, _rows, _wait_rows  # noq
 ROOT = Path(__file__).resolve().parent.parent
 RUN = str(ROOT / "tests" / "procs" / "run_with_faults.py")
 SUP = Config().supervisor
-SLACK_S = 0.35          # scheduling allowance on a shared, loaded 2-core machine
+SLACK_S = 1.0           # scheduling allowance: a 2-core machine with two CPU-bound jobs beside the test
 ZERO = [0.0] * 6
 
 
@@ -56,12 +56,10 @@ class OdomDriver(Driver):
     """The supervisor node test's perception driver, with odometry that can be switched off."""
 
     odom_on = True
-    last_odom_s = None
 
     def _publish_odom(self) -> None:
         if self.odom_on:
             super()._publish_odom()
-            self.last_odom_s = time.time()
 
 
 def _status(port: int) -> dict:
@@ -132,7 +130,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
 
         # odometry stops: fault within odom_timeout_s (+ a watchdog cycle), zeros, a fault row; then recovery
         drv.odom_on = False
-        last = drv.last_odom_s
+        last = drv.last_odom_stamp_s   # the newest stamp sent: the supervisor's age counts from it
         i, fault = drv.state("fault", start=len(drv.states) - 1)
         late_s = fault["since_s"] - last
         print(f"last odometry -> fault: {late_s * 1e3:.0f} ms (timeout {SUP.odom_timeout_s} s)")

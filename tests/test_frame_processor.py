@@ -219,7 +219,7 @@ def test_real_detector_finds_the_astronaut_and_places_it():
         pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it from ../shared/models)")
     from skimage import data, transform
 
-    from supervisor.model_store import open_detector
+    from deepspatial.model_store import open_detector
 
     cfg = config.Config()
     fp = perception_factory.build_frame_processor(cfg, open_detector(cfg.detector))

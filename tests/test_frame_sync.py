@@ -1,5 +1,5 @@
 """Colour/depth pairing: matches within the slop, drops and counts the rest, never pairs across the slop."""
-from supervisor.frame_sync import FrameSync
+from supervisor.ros.frame_sync import FrameSync
 
 
 def test_pairs_within_slop_in_either_order():

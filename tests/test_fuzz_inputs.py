@@ -22,14 +22,14 @@ from perception.egomotion import CameraExtrinsic
 from perception.lexical import LexicalParams, token_from_detection, tokens_for_frame
 from perception.types import (Box, Detection, Forecast, Frame, Intrinsics, Prediction, RobotState, Token, Track,
                               TrackState)
-from supervisor.frame_sync import FrameSync
+from supervisor.ros.frame_sync import FrameSync
 
 pytest.importorskip("rclpy")
 from geometry_msgs.msg import Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 
-from supervisor import ros_io  # noqa: E402
+from supervisor.ros import ros_io  # noqa: E402
 
 FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 NASTY = [0.0, -0.0, 1.0, -1.0, 5e-324, -5e-324, 1e-300, 1e300, -1e300, 1.7976931348623157e308,
@@ -178,12 +178,12 @@ class _Clock:
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
     from supervisor.config import Config
-    from supervisor.events import EventLog
-    from supervisor.service import SupervisorService
+    from supervisor.events.writer import EventWriter
+    from supervisor.core import SupervisorService
 
     clock = _Clock()
     svc = SupervisorService(Config(), clock=clock,
-                            events=EventLog(tmp_path_factory.mktemp("fuzz") / "events.sqlite", clock=clock))
+                            events=EventWriter(tmp_path_factory.mktemp("fuzz") / "events.sqlite", clock=clock))
     svc.start()
     svc.fuzz_clock = clock
     yield svc

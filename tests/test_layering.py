@@ -1,44 +1,89 @@
-"""The one-way data flow, enforced: the core imports no ROS, and imports point one way (SPEC 2)."""
+"""The house's import rule, checked over the source (SPEC 2, issue 12).
+
+Floors, bottom up: ``perception`` -> ``policies`` -> ``supervisor`` -> ``api`` -> ``sim`` -> ``deepspatial``
+(the composition root: the CLI and the wiring of ``run``). An import may only point down a floor. ROS is
+imported only by the edge, ``supervisor/ros/`` (and ``sim``'s stand-ins for a robot's ROS graph). Every import
+counts, including those inside functions, and no module imports itself round a circle.
+"""
+from __future__ import annotations
+
 import ast
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+FLOORS = ("perception", "policies", "supervisor", "api", "sim", "deepspatial")
 ROS = {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "visualization_msgs", "diagnostic_msgs",
-       "builtin_interfaces"}
-#: The rclpy edge: the only supervisor modules allowed to touch ROS.
-EDGE = {"perception_node.py", "supervisor_node.py", "run.py", "ros_io.py", "markers.py", "ros_params.py"}
+       "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "lifecycle_msgs"}
+#: The only places that may import ROS.
+ROS_EDGE = ("supervisor.ros", "deepspatial", "sim")
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for floor in FLOORS for p in sorted((ROOT / floor).rglob("*.py"))}
 
 
 def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(), str(path))
+    """Every absolute module name ``path`` imports, at any depth of the file (function bodies included)."""
     out = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
-            out |= {a.name.split(".")[0] for a in node.names}
+            out |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            out.add(node.module.split(".")[0])
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names}  # ``from pkg import module``
     return out
 
 
-def _modules(package: str):
-    return sorted((ROOT / package).glob("*.py"))
+def _floor(module: str) -> int:
+    return FLOORS.index(module.split(".")[0])
 
 
-@pytest.mark.parametrize("package, forbidden", [
-    ("perception", {"supervisor", "policies", "api", "sim"} | ROS),
-    ("policies", {"supervisor", "api", "sim"} | ROS),
-    ("api", {"sim"} | ROS),
-])
-def test_package_imports_point_one_way(package, forbidden):
-    bad = {p.name: sorted(_imports(p) & forbidden) for p in _modules(package) if _imports(p) & forbidden}
-    assert not bad, f"{package} imports what it must not: {bad}"
+MODULES = _modules()
 
 
-def test_supervisor_logic_is_ros_free_and_only_the_cli_reaches_sim():
-    bad_ros = {p.name: sorted(_imports(p) & ROS) for p in _modules("supervisor")
-               if p.name not in EDGE and _imports(p) & ROS}
-    assert not bad_ros, f"supervisor logic imports ROS: {bad_ros}"
-    reach_sim = sorted(p.name for p in _modules("supervisor") if "sim" in _imports(p))
-    assert reach_sim in ([], ["cli.py"]), f"only the CLI edge may import sim: {reach_sim}"
+def test_the_rule_sees_the_whole_house():
+    assert len(MODULES) > 60 and {"deepspatial.cli", "supervisor.ros.supervisor_node", "api.child"} <= set(MODULES)
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_imports_point_down_the_floors(module):
+    up = sorted(m for m in _imports(MODULES[module])
+                if m.split(".")[0] in FLOORS and _floor(m) > _floor(module))
+    assert not up, f"{module} imports a floor above it: {up}"
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_ros_only_at_the_edge(module):
+    ros = sorted(m for m in _imports(MODULES[module]) if m.split(".")[0] in ROS)
+    assert not ros or module.startswith(ROS_EDGE), f"{module} is not at the ROS edge but imports {ros}"
+
+
+def test_no_import_circles():
+    graph = {m: {i for i in _imports(p) if i in MODULES and i != m} for m, p in MODULES.items()}
+    # a package's __init__ is imported with each of its modules: an import of ``a.b`` reaches ``a`` too
+    circles, state = [], {}
+
+    def visit(m: str, stack: list[str]) -> None:
+        state[m] = "open"
+        stack.append(m)
+        for n in sorted(graph[m]):
+            if state.get(n) == "open":
+                circles.append(stack[stack.index(n):] + [n])
+            elif n not in state:
+                visit(n, stack)
+        stack.pop()
+        state[m] = "done"
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+    assert not circles, "import circles: " + "; ".join(" -> ".join(c) for c in circles)

@@ -55,7 +55,7 @@ def _slanted_scene(rng):
 def test_position_matches_the_reference(fraction, estimator, box):
     depth = _slanted_scene(np.random.default_rng(3))
     depth[np.random.default_rng(4).random((H, W)) < 0.2] = np.nan
-    tok = token_from_detection(_det(*box), depth, K, 1.0, params=LexicalParams(fraction, estimator))
+    tok = token_from_detection(_det(*box), depth, K, 1.0, params=LexicalParams(crop_fraction=fraction, estimator=estimator))
     want, n = _reference(depth, *box, fraction, estimator)
     assert tok.valid_points == n > 0
     assert tok.position_cam == pytest.approx(want, abs=1e-9)
@@ -70,7 +70,7 @@ def test_invalid_depth_is_skipped_and_normalised_by_valid_count(hole):
     crop = central_crop(_det(*box).box, 0.6, W, H)
     n_valid = int(np.count_nonzero(depth[crop.v0:crop.v1, crop.u0:crop.u1] == 2.0))
     for est in ("median", "mean"):
-        tok = token_from_detection(_det(*box), depth, K, 0.0, params=LexicalParams(0.6, est))
+        tok = token_from_detection(_det(*box), depth, K, 0.0, params=LexicalParams(crop_fraction=0.6, estimator=est))
         assert tok.valid_points == n_valid < crop.area
         assert tok.position_cam[2] == pytest.approx(2.0)   # the papers' printed normalisation gives ~1.0
 
@@ -113,7 +113,7 @@ def test_uint16_millimetres_and_float32_metres_agree(estimator):
     mm[rng.random((H, W)) < 0.3] = 0
     metres = mm.astype(np.float32) / 1000.0
     metres[mm == 0] = np.nan
-    p = LexicalParams(0.6, estimator)
+    p = LexicalParams(crop_fraction=0.6, estimator=estimator)
     a = token_from_detection(_det(10, 5, 50, 45), mm, K, 0.0, params=p)
     b = token_from_detection(_det(10, 5, 50, 45), metres, K, 0.0, params=p)
     assert a.valid_points == b.valid_points > 0
@@ -128,7 +128,7 @@ def test_background_bleeding(fraction, estimator, robust):
     """A person (2 m) fills the middle 40 % of the box width; the wall behind is at 5 m."""
     depth = np.full((H, W), 5.0, np.float32)
     depth[:, 24:40] = 2.0                                  # box 12..52 is 40 px wide: 16 px of person
-    t = token_from_detection(_det(12, 4, 52, 44), depth, K, 0.0, params=LexicalParams(fraction, estimator))
+    t = token_from_detection(_det(12, 4, 52, 44), depth, K, 0.0, params=LexicalParams(crop_fraction=fraction, estimator=estimator))
     assert (abs(t.position_cam[2] - 2.0) < 0.05) is robust
     if not robust:
         assert t.position_cam[2] > 2.5
@@ -264,7 +264,7 @@ def test_organised_point_cloud_gives_the_depth_image_answer(estimator):
     cloud = np.stack(((u - K.cx) * depth / K.fx, (v - K.cy) * depth / K.fy, depth), axis=2).astype(np.float32)
     cloud[5, :, 0] = np.nan                                 # a broken x alone invalidates the point
     depth[5, :] = np.nan
-    p = LexicalParams(0.6, estimator)
+    p = LexicalParams(crop_fraction=0.6, estimator=estimator)
     a = token_from_detection(_det(20, 2, 44, 42), depth, K, 0.0, params=p)
     b = token_from_detection(_det(20, 2, 44, 42), cloud, K, 0.0, params=p)
     assert a.valid_points == b.valid_points > 0

@@ -6,7 +6,7 @@ from perception.types import Box, RobotState, Token
 from supervisor.config import Config, ConfigError, merge
 from supervisor.live_config import LiveConfig
 from supervisor.perception_factory import build_pipeline, follow_config
-from supervisor.service import SupervisorService
+from supervisor.core import SupervisorService
 
 
 def _walker_frames(pipeline, t0=0.0, n=12):

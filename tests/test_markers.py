@@ -5,7 +5,7 @@ pytest.importorskip("rclpy")
 from visualization_msgs.msg import Marker  # noqa: E402
 
 from perception.types import Forecast, Prediction, Track, TrackState  # noqa: E402
-from supervisor.markers import build_markers  # noqa: E402
+from supervisor.ros.markers import build_markers  # noqa: E402
 
 
 def _track(tid, dynamic, v):

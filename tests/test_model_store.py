@@ -12,9 +12,9 @@ import pytest
 
 from onnx_fixtures import constant_output_model, yolox_cells, yolox_row
 from perception.detector import DetectorError
-from supervisor import cli
-from supervisor import model_store as ms
-from supervisor.config import DetectorConfig
+from deepspatial import cli
+from deepspatial import model_store as ms
+from perception.detector import DetectorParams
 
 
 @pytest.fixture
@@ -63,7 +63,7 @@ def test_corrupt_cached_model_fails_at_open_naming_paths_and_fetch(env):
     cached.parent.mkdir(parents=True)
     cached.write_bytes(b"\x00garbage" * 100)
     with pytest.raises(DetectorError) as err:
-        ms.open_detector(DetectorConfig(), env)
+        ms.open_detector(DetectorParams(), env)
     msg = str(err.value)
     assert str(cached) in msg and "deepspatial model fetch" in msg and "DEEPSPATIAL_MODEL" in msg
 

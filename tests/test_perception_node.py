@@ -22,7 +22,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from perception import codec  # noqa: E402
 from perception.types import TrackState  # noqa: E402
-from supervisor import ros_io  # noqa: E402
+from supervisor.ros import ros_io  # noqa: E402
 from ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
@@ -86,7 +86,7 @@ def graph(tmp_path):
     procs = []
 
     def start(*publisher_args):
-        node = RosProcess(["-m", "supervisor.perception_node", "--config", str(cfg)], env, name="perception node")
+        node = RosProcess(["-m", "deepspatial.perception_main", "--config", str(cfg)], env, name="perception node")
         procs.append(node)
         # the publisher starts once this process hears the node, so no diagnostics are missed
         try:
@@ -226,7 +226,7 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
     import numpy as np
 
     from supervisor import config, perception_factory
-    from supervisor.perception_node import PerceptionNode
+    from supervisor.ros.perception_node import PerceptionNode
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=new_domain_id(), signal_handler_options=SignalHandlerOptions.NO)

@@ -5,8 +5,8 @@ import pytest
 
 from perception.frame_processor import Drop, DropReason
 from perception.types import Frame, Track, TrackState
-from supervisor.latest import LatestSlot
-from supervisor.perception_stats import ERROR, OK, WARN, PerceptionStats
+from supervisor.ros.latest import LatestSlot
+from supervisor.ros.perception_stats import ERROR, OK, WARN, PerceptionStats
 
 
 def _frame(detector_ms=8.0, total_ms=12.0, states=(TrackState.CONFIRMED, TrackState.TENTATIVE)):
@@ -16,7 +16,7 @@ def _frame(detector_ms=8.0, total_ms=12.0, states=(TrackState.CONFIRMED, TrackSt
 
 
 def test_drops_are_counted_by_reason_and_logged_once_per_kind_per_period():
-    st = PerceptionStats(log_period_s=5.0)
+    st = PerceptionStats(odom_timeout_s=0.5, log_period_s=5.0)
     mono = Drop(DropReason.BAD_COLOUR, "unsupported colour encoding 'mono8' (rgb8, bgr8)", 1.0)
     trunc = Drop(DropReason.BAD_COLOUR, "image data truncated: 100 bytes, expected 921600", 1.1)
     trunc2 = Drop(DropReason.BAD_COLOUR, "image data truncated: 200 bytes, expected 921600", 1.2)
@@ -53,7 +53,7 @@ def test_report_levels_follow_odometry_drops_and_progress():
 
 
 def test_frames_arriving_but_none_processed_is_an_error_naming_the_last_drop():
-    st = PerceptionStats(rate_window_s=1.0)
+    st = PerceptionStats(odom_timeout_s=0.5, rate_window_s=1.0)
     for k in range(5):
         st.odom_received(10.0 + 0.1 * k)
         st.pair_received(10.0 + 0.1 * k)

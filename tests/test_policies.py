@@ -1,11 +1,19 @@
 """Policies case by case, including the paper's own examples (DeepSpatial section IV, Fig. 14)."""
 import pytest
 
-from policies.base import Action, Decision, make_policy, policy_names
+from policies.base import Action, Decision
+from policies.registry import POLICIES, PolicyParams
+from policies.registry import make_policy as _make
 from supervisor.config import Config
 from decision_fakes import forecast, robot, scene, track
 
 PARAMS = Config().policy.model_dump()
+THRESHOLD_M = Config().collision.threshold_m
+
+
+def make_policy(name, params):
+    """The registry's policy ``name`` from a plain dict of the ``policy`` section (as a YAML file gives)."""
+    return _make(PolicyParams(**{**params, "name": name}), THRESHOLD_M)
 
 
 def paper():
@@ -26,10 +34,10 @@ def test_malformed_decision_is_rejected(kwargs):
 
 
 def test_registry_builds_every_policy_and_rejects_unknown():
-    assert policy_names() == ["none", "paper", "stop_circle", "ttc"]
-    for name in policy_names():
+    assert sorted(POLICIES) == ["none", "paper", "stop_circle", "ttc"]
+    for name in POLICIES:
         assert make_policy(name, PARAMS).name == name
-    with pytest.raises(ValueError, match="unknown policy 'magic'"):
+    with pytest.raises(ValueError, match="'paper', 'ttc', 'stop_circle' or 'none'"):
         make_policy("magic", PARAMS)
     with pytest.raises(ValueError, match="clear_distance_m"):
         make_policy("paper", {"clear_distance_m": -1})

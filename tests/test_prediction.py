@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from perception.collision import CollisionParams, Forecaster, closest_approach, robot_path
-from perception.prediction import PredictorParams, make_predictor
+from perception.prediction import PredictionParams, PredictorParams, make_predictor
 from perception.types import RobotState, Track, TrackState
 
 STILL_ROBOT = RobotState(0.0, 0.0, 0.0)
@@ -25,7 +25,7 @@ def by_horizon(forecast):
 @pytest.mark.parametrize("kind", ["cv", "paper", "damped"])
 def test_head_on_collision_at_3s_not_1s_and_the_5s_point_alone_misses_it(kind):
     # static robot, object 3.2 m ahead coming at 1 m/s, threshold 0.5 m
-    f = Forecaster(make_predictor(kind), (1.0, 3.0, 5.0), HALF_METRE)
+    f = Forecaster(make_predictor(kind), (1.0, 3.0, 5.0), HALF_METRE, 0.1)
     (fc,) = f.forecast([track(pos=(3.2, 0.0), vel=(-1.0, 0.0))], STILL_ROBOT, 0.0)
     h = by_horizon(fc)
     assert h[3.0].collision and not h[1.0].collision
@@ -37,7 +37,7 @@ def test_head_on_collision_at_3s_not_1s_and_the_5s_point_alone_misses_it(kind):
 
 
 def test_pure_cv_math_of_the_head_on_case():
-    (fc,) = Forecaster(make_predictor("cv"), (0.0, 1.0, 3.0, 5.0), HALF_METRE).forecast(
+    (fc,) = Forecaster(make_predictor("cv"), (0.0, 1.0, 3.0, 5.0), HALF_METRE, 0.1).forecast(
         [track(pos=(3.2, 0.0), vel=(-1.0, 0.0))], STILL_ROBOT, 0.0)
     h = by_horizon(fc)
     assert [h[t].distance_m for t in (0.0, 1.0, 3.0, 5.0)] == pytest.approx([3.2, 2.2, 0.2, 1.8])
@@ -47,7 +47,7 @@ def test_pure_cv_math_of_the_head_on_case():
 
 def test_a_crossing_between_horizons_is_caught_by_the_closest_approach():
     # passes 0.1 m from the robot at t = 2 s; at 1 s and 3 s it is ~1 m away
-    f = Forecaster(make_predictor("cv"), (1.0, 3.0, 5.0), HALF_METRE)
+    f = Forecaster(make_predictor("cv"), (1.0, 3.0, 5.0), HALF_METRE, 0.1)
     (fc,) = f.forecast([track(pos=(-2.0, 0.1), vel=(1.0, 0.0))], STILL_ROBOT, 0.0)
     assert not any(p.collision for p in fc.predictions)
     assert fc.cpa_collision and fc.cpa_time_s == pytest.approx(2.0, abs=1e-9)
@@ -77,7 +77,7 @@ def test_robot_path_straight_and_exact_arc():
 def test_turning_robot_meets_the_object_on_its_arc():
     # robot turning left on a 1 m radius circle; an object sits still where the robot will be at 90 deg
     robot = RobotState(0.0, 0.0, 0.0, v_mps=1.0, w_radps=1.0)
-    f = Forecaster(make_predictor("cv"), (1.0, 3.0, 5.0), HALF_METRE)
+    f = Forecaster(make_predictor("cv"), (1.0, 3.0, 5.0), HALF_METRE, 0.1)
     (fc,) = f.forecast([track(pos=(1.0, 1.0))], robot, 0.0)
     assert fc.cpa_collision and fc.cpa_time_s == pytest.approx(math.pi / 2, abs=0.05)
     # the papers' straight-line sensor motion would put the robot at (1.57, 0): 1.15 m away, no collision
@@ -85,7 +85,7 @@ def test_turning_robot_meets_the_object_on_its_arc():
 
 def test_robot_is_propagated_from_its_own_stamp_to_the_frame_stamp():
     robot = RobotState(0.0, 0.0, 0.0, v_mps=1.0, stamp_s=9.5)
-    f = Forecaster(make_predictor("cv"), (1.0,), HALF_METRE)
+    f = Forecaster(make_predictor("cv"), (1.0,), HALF_METRE, 0.1)
     (fc,) = f.forecast([track(pos=(5.0, 0.0))], robot, 10.0)
     assert fc.predictions[0].robot_position == pytest.approx((1.5, 0.0))
 
@@ -95,7 +95,7 @@ def test_thresholds_per_class_and_alive_margin():
     assert p.threshold_for("chair", alive=False) == 0.5
     assert p.threshold_for("person", alive=True) == 0.8
     assert p.threshold_for("sports ball", alive=False) == 0.3
-    f = Forecaster(make_predictor("cv"), (1.0,), p)
+    f = Forecaster(make_predictor("cv"), (1.0,), p, 0.1)
     near = [track(pos=(0.7, 0.0), tid=1, cls="person"), track(pos=(0.7, 0.0), tid=2, cls="chair", alive=False)]
     person, chair = f.forecast(near, STILL_ROBOT, 0.0)
     assert person.collision and not chair.collision
@@ -105,7 +105,7 @@ def test_thresholds_per_class_and_alive_margin():
 def test_only_dynamic_non_tentative_tracks_are_forecast():
     tracks = [track(tid=1), track(tid=2, dynamic=False, cls="cup", alive=False),
               track(tid=3, state=TrackState.TENTATIVE), track(tid=4, state=TrackState.LOST)]
-    ids = [fc.track_id for fc in Forecaster(make_predictor("cv")).forecast(tracks, STILL_ROBOT, 0.0)]
+    ids = [fc.track_id for fc in Forecaster(make_predictor("cv"), (1.0, 3.0, 5.0), CollisionParams(), 0.1).forecast(tracks, STILL_ROBOT, 0.0)]
     assert ids == [1, 4]
 
 
@@ -119,16 +119,16 @@ def test_paper_predictor_is_eq9_along_the_heading_with_the_eq10_fix():
 
 
 def test_damped_predictor_caps_acceleration_and_speed():
-    params = PredictorParams(accel_time_constant_s=0.5, velocity_time_constant_s=math.inf, max_accel_mps2=1.0,
-                             max_speed_mps=2.0)
+    params = PredictionParams(accel_time_constant_s=0.5, velocity_time_constant_s=1e6, max_accel_mps2=1.0,
+                              max_speed_mps=2.0)  # 1e6 s: no velocity damping to speak of
     pred = make_predictor("damped", params)
     wild = track(vel=(1.0, 0.0), accel=(50.0, 0.0))
     pos, _ = pred.predict(wild, 5.0)
     tau = 0.5
     expected = 1.0 * 5.0 + 1.0 * tau * (5.0 - tau * (1 - math.exp(-5.0 / tau)))
-    assert pos[0] == pytest.approx(expected)
+    assert pos[0] == pytest.approx(expected, rel=1e-5)
     fast, _ = pred.predict(track(vel=(10.0, 0.0)), 3.0)
-    assert fast[0] == pytest.approx(6.0)                  # 2 m/s cap
+    assert fast[0] == pytest.approx(6.0, rel=1e-5)        # 2 m/s cap
 
 
 def test_uncertainty_grows_with_the_horizon():
@@ -144,9 +144,9 @@ def test_bad_inputs_are_rejected_clearly():
     with pytest.raises(ValueError, match="times"):
         make_predictor("cv").predict(track(), -1.0)
     with pytest.raises(ValueError, match="horizons"):
-        Forecaster(make_predictor("cv"), [])
+        Forecaster(make_predictor("cv"), [], CollisionParams(), 0.1)
     with pytest.raises(ValueError, match="away from the frame"):
-        Forecaster(make_predictor("cv")).forecast([track()], RobotState(0.0, 0.0, 0.0, stamp_s=0.0), 1.0e9)
+        Forecaster(make_predictor("cv"), (1.0, 3.0, 5.0), CollisionParams(), 0.1).forecast([track()], RobotState(0.0, 0.0, 0.0, stamp_s=0.0), 1.0e9)
     with pytest.raises(ValueError, match="threshold_m"):
         CollisionParams(threshold_m=0.0)
     with pytest.raises(ValueError, match="max_speed_mps"):

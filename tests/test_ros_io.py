@@ -9,7 +9,7 @@ from geometry_msgs.msg import Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 
-from supervisor import ros_io  # noqa: E402
+from supervisor.ros import ros_io  # noqa: E402
 
 
 def test_colour_round_trip_and_bgr_swap():

@@ -1,4 +1,4 @@
-"""The config as ROS parameters (supervisor/ros_params.py, SPEC 6) on a real ``deepspatial run`` over DDS.
+"""The config as ROS parameters (supervisor/ros/ros_params.py, SPEC 6) on a real ``deepspatial run`` over DDS.
 
 The run is a child process; this test is another node on the graph, calling the supervisor node's own
 parameter services (what ``ros2 param get/set`` call). Start-up overrides (``--ros-args -p``) are
@@ -23,7 +23,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 
 from supervisor.config import Config  # noqa: E402
-from supervisor.supervisor_node import NODE_NAME  # noqa: E402
+from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
 from tests.ros_harness import BackgroundNode, RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
 
 TOKEN = "p" * 32
@@ -67,7 +67,7 @@ def _config(tmp_path: Path, port: int) -> Path:
 
 def test_parameters_at_start_live_and_after_a_patch(tmp_path):
     port, domain = free_port(), new_domain_id()
-    sup = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--config", str(_config(tmp_path, port)),
+    sup = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--config", str(_config(tmp_path, port)),
                       "--ros-args", "-p", "policy.name:=ttc", "-p", "supervisor.resume_hold_s:=2"],
                      ros_env(domain, DEEPSPATIAL_API_TOKEN=TOKEN), "supervisor")
     client = None
@@ -119,7 +119,7 @@ def test_parameters_at_start_live_and_after_a_patch(tmp_path):
                                            ("supervisor.no_such_key:=1", "supervisor.no_such_key"),
                                            ("policy.name:=fastest", "policy.name")])
 def test_a_bad_start_up_override_is_a_start_error_naming_the_key(tmp_path, override, key):
-    r = subprocess.run([sys.executable, "-m", "supervisor.cli", "run", "--only", "supervisor", "--no-api",
+    r = subprocess.run([sys.executable, "-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api",
                         "--config", str(_config(tmp_path, 0)), "--ros-args", "-p", override],
                        env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, (r.stdout, r.stderr)
@@ -129,7 +129,7 @@ def test_a_bad_start_up_override_is_a_start_error_naming_the_key(tmp_path, overr
 
 def test_live_parameters_false_keeps_them_read_only(tmp_path):
     domain = new_domain_id()
-    sup = RosProcess(["-m", "supervisor.cli", "run", "--only", "supervisor", "--no-api",
+    sup = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api",
                       "--config", str(_config(tmp_path, 0)), "--ros-args", "-p", "ros.live_parameters:=false"],
                      ros_env(domain), "supervisor")
     client = None
@@ -149,10 +149,10 @@ def test_perception_alone_holds_the_parameters(tmp_path):
     """``--only perception`` has no supervisor service: the perception node holds the parameters (LiveConfig)."""
     if not os.environ.get("DEEPSPATIAL_MODEL"):
         pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
-    from supervisor.perception_node import NODE_NAME as PERCEPTION
+    from supervisor.ros.perception_node import NODE_NAME as PERCEPTION
 
     domain = new_domain_id()
-    perc = RosProcess(["-m", "supervisor.cli", "run", "--only", "perception", "--config", str(_config(tmp_path, 0)),
+    perc = RosProcess(["-m", "deepspatial.cli", "run", "--only", "perception", "--config", str(_config(tmp_path, 0)),
                        "--ros-args", "-p", "prediction.horizons_s:=[2, 4]"], ros_env(domain), "perception")
     client = None
     try:

@@ -7,7 +7,7 @@ from perception.types import OdomSample
 from supervisor.config import Config, ConfigError, merge
 from supervisor.gate import ZERO, Command
 from supervisor.machine import State
-from supervisor.service import SupervisorService
+from supervisor.core import SupervisorService
 from decision_fakes import forecast, robot, track
 
 CMD = Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1)
@@ -48,7 +48,7 @@ class Rig:
 
     def events(self, **kw):
         assert self.svc.events.flush()
-        return self.svc.events.query(limit=1000, **kw)
+        return self.svc.history.query(limit=1000, **kw)
 
 
 @pytest.fixture
@@ -89,14 +89,14 @@ def test_scripted_scenario_stop_log_hold_resume(rig):
     eps = rig.events(kind="collision")
     assert eps and {e["track_id"] for e in eps} == {7} and all(not e["open"] for e in eps)
     assert {e["decision"] for e in eps} == {"stop"}
-    first = rig.svc.events.get(eps[0]["id"])
+    first = rig.svc.history.get(eps[0]["id"])
     snap = first["snapshot"]
     assert snap["window_s"] == 5.0 and len(snap["odom"]) > 10 and len(snap["commands"]) > 10
     assert snap["commands"][-1]["in"] == [0.3, 0.0, 0.0, 0.0, 0.0, 0.1]
     assert first["actual_distance_m"] == pytest.approx(2.95, abs=0.06)
     kinds = [(e["detail"].get("from"), e["detail"].get("to")) for e in rig.events(kind="transition")]
     assert kinds == [("starting", "clear"), ("clear", "stopped"), ("stopped", "holding"), ("holding", "clear")]
-    s = rig.svc.events.summary()
+    s = rig.svc.history.summary()
     assert sum(r["count"] for r in s) == len(eps)
 
 
@@ -204,9 +204,9 @@ def test_config_change_and_reset_are_on_record_when_they_return(rig):
     """An operator who PATCHes and then lists the events sees the change: no flush by the reader."""
     rig.run(0.3)
     rig.svc.apply_config({"supervisor": {"resume_hold_s": 0.4}})
-    assert [e["kind"] for e in rig.svc.events.query(kind="config")] == ["config"]
+    assert [e["kind"] for e in rig.svc.history.query(kind="config")] == ["config"]
     rig.svc.reset()
-    assert [e["detail"]["accepted"] for e in rig.svc.events.query(kind="reset")] == [False]
+    assert [e["detail"]["accepted"] for e in rig.svc.history.query(kind="reset")] == [False]
 
 
 def test_ttc_policy_slows_the_command_in_proportion(tmp_path):

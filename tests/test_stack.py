@@ -29,7 +29,7 @@ def test_the_default_stack_stops_before_the_person_and_logs_the_episode(tmp_path
     assert m.time_to_finish_s is not None  # it resumed once the person had stepped aside
     assert {"starting", "clear", "stopped"} <= set(log.state)
     assert sup.frames > 0 and sup.dropped_frames == 0
-    episodes = sup.events.query(kind="collision")
+    episodes = sup.history.query(kind="collision")
     assert episodes and all(e["class_name"] == "person" for e in episodes)
 
 
@@ -54,7 +54,7 @@ def test_with_an_ideal_sensor_a_static_chair_reads_still_while_the_robot_drives(
     m = metrics.summarize(log)
     assert m.collisions == 0 and m.stop_count == 0 and m.time_to_finish_s is not None
     assert len(speeds) > 20 and max(speeds) < 0.05
-    assert not sup.events.query(kind="collision")
+    assert not sup.history.query(kind="collision")
 
 
 @pytest.mark.model
@@ -77,4 +77,4 @@ def test_the_whole_chain_on_rendered_frames_stops_for_the_head_on_person(tmp_pat
     m = metrics.summarize(log)
     assert log.frame_tokens.sum() > 20  # the detector really saw the person, frame after frame
     assert m.collisions == 0 and m.stop_count >= 1 and m.reaction_times_s
-    assert [e for e in sup.events.query(kind="collision") if e["class_name"] == "person"]
+    assert [e for e in sup.history.query(kind="collision") if e["class_name"] == "person"]

@@ -15,7 +15,7 @@ import pytest
 from perception.egomotion import CameraExtrinsic
 from perception.pipeline import Pipeline, PipelineParams
 from perception.prediction import make_predictor
-from perception.tracking import KalmanParams, KalmanTracker
+from perception.tracking import KalmanParams, KalmanTracker, TrackerParams
 from perception.types import Box, OdomSample, RobotState, Token, Track, TrackState
 from sim.actors import StaticObject
 from sim.token_sensor import CameraMount, SensorNoise, TokenSensor
@@ -86,7 +86,7 @@ def test_a_static_chair_reads_still_under_sensor_noise_from_a_moving_robot(case,
 
 
 def test_without_the_still_test_the_same_frames_give_phantom_speeds():
-    off = PipelineParams(kalman=KalmanParams(motion_chi2=0.0, motion_min_speed_mps=0.0))
+    off = PipelineParams(tracker=TrackerParams(kalman=KalmanParams(motion_chi2=0.0, motion_min_speed_mps=0.0)))
     speeds = np.concatenate([_drive("straight", seed, off)[0] for seed in (0, 1, 2)])
     assert speeds.max() > 0.15 and np.percentile(speeds, 90) > 0.08
 
@@ -201,7 +201,7 @@ def test_the_default_stack_drives_past_a_static_chair_under_sensor_noise(tmp_pat
     chair = [s for c, s in speeds if c == "chair"]
     assert len(chair) > 50 and max(chair) < 0.1
     assert m.collisions == 0 and m.stop_count == 0 and m.time_to_finish_s is not None
-    assert not sup.events.query(kind="collision")
+    assert not sup.history.query(kind="collision")
 
 
 def test_the_default_stack_does_not_stop_for_a_person_standing_beside_the_path(tmp_path):
@@ -210,7 +210,7 @@ def test_the_default_stack_does_not_stop_for_a_person_standing_beside_the_path(t
     person = np.array([s for c, s in speeds if c == "person"])
     assert len(person) > 50 and np.median(person) < 0.05
     assert m.collisions == 0 and m.stop_count == 0
-    assert not sup.events.query(kind="collision")
+    assert not sup.history.query(kind="collision")
 
 
 def test_the_verdict_and_the_raw_velocity_round_trip_through_json():

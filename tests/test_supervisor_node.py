@@ -33,7 +33,7 @@ from std_msgs.msg import String  # noqa: E402
 from perception import codec  # noqa: E402
 from perception.types import RobotState, Token, Box  # noqa: E402
 from sim.ros_standins import SEQ_STEP  # noqa: E402
-from supervisor import ros_io  # noqa: E402
+from supervisor.ros import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.perception_factory import build_pipeline  # noqa: E402
 from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
@@ -58,6 +58,7 @@ class Driver:
         self.scene = lambda t: []      # t -> tokens of this frame
         self.tracks_on = True
         self.last_tracks_s = None
+        self.last_odom_stamp_s = None
         self.states: list[dict] = []
         self.alerts: list[dict] = []
         self.diagnostics: list[dict] = []
@@ -94,7 +95,8 @@ class Driver:
 
     def _publish_odom(self) -> None:
         m = Odometry()
-        ros_io.s_to_stamp(time.time(), m.header.stamp)
+        self.last_odom_stamp_s = time.time()   # what the supervisor's odometry age is measured from
+        ros_io.s_to_stamp(self.last_odom_stamp_s, m.header.stamp)
         m.header.frame_id, m.child_frame_id = "odom", "base_link"
         m.pose.pose.orientation.w = 1.0
         self.odom_pub.publish(m)
@@ -172,7 +174,7 @@ def _start(tmp_path: Path, stamped: bool = False, only: tuple[str, ...] = ("--on
     env = ros_env(domain)
     flag = ["--stamped"] if stamped else []
     procs = {
-        "supervisor": RosProcess(["-m", "supervisor.cli", "run", *only, "--no-api",
+        "supervisor": RosProcess(["-m", "deepspatial.cli", "run", *only, "--no-api",
                                   "--config", str(_config(tmp_path, stamped))], env, "supervisor"),
         "nav": RosProcess(["-m", "sim.ros_standins", "nav", *flag], env, "nav"),
         "base": RosProcess(["-m", "sim.ros_standins", "base", *flag], env, "base"),
@@ -217,10 +219,18 @@ def test_supervisor_gates_a_live_graph(tmp_path):
         # (a) no objects: every command passes unchanged (traced to its own input); malformed tracks
         # messages in between are counted, not fatal (one at a time: the decoder keeps only the newest
         # message, so a burst would count the superseded one as dropped, not as malformed)
-        for n, bad in enumerate(("{not json", json.dumps({"stamp_s": "soon", "tracks": []})), start=1):
-            drv.tracks_pub.publish(String(data=bad))
-            wait_until(lambda: any(int(d["malformed_tracks"]) >= n for d in drv.diagnostics), 5.0,
-                       what=f"malformed_tracks >= {n} in /diagnostics")
+        # A bad message the decoder had no time for before the next good one (15 Hz) is superseded, not
+        # malformed: on a busy machine that happens, so each kind is sent again until one is decoded.
+        for bad, error in (("{not json", "JSONDecodeError"), (json.dumps({"stamp_s": "soon", "tracks": []}), "")):
+            before = max([int(d["malformed_tracks"]) for d in drv.diagnostics] or [0])
+
+            def counted(bad=bad, error=error, before=before):
+                seen = [d for d in drv.diagnostics if int(d["malformed_tracks"]) > before]
+                if seen and error in seen[-1]["last_problem"]:
+                    return True
+                drv.tracks_pub.publish(String(data=bad))
+                return False
+            wait_until(counted, 15.0, interval_s=0.5, what=f"{bad!r} counted as malformed_tracks in /diagnostics")
         wait_until(lambda: len(rec.since_first_pass(clear["since_s"])) >= 20, 10.0, what="20 outputs in clear")
         inputs = rec.inputs()
         for out in rec.since_first_pass(clear["since_s"])[:20]:
@@ -356,7 +366,7 @@ def test_perception_stops_the_robot_for_a_person_walking_at_it(tmp_path, split):
     db = tmp_path / "events.sqlite"
     domain, procs = _start(tmp_path, only=("--only", "supervisor") if split else ())
     if split:
-        procs["perception"] = RosProcess(["-m", "supervisor.cli", "run", "--only", "perception", "--no-api",
+        procs["perception"] = RosProcess(["-m", "deepspatial.cli", "run", "--only", "perception", "--no-api",
                                           "--config", str(tmp_path / "config.yaml")], ros_env(domain), "perception")
     procs["camera"] = RosProcess(["-m", "sim.ros_camera_publisher", "--person-speed", "1.0", "--end-range",
                                   "2.0", "--wait-subscribers", "60"], ros_env(domain), "camera")

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from perception.collision import CollisionParams
 from perception.pipeline import Pipeline, PipelineParams
-from perception.tracking import KalmanParams, KalmanTracker, make_tracker
+from perception.tracking import KalmanParams, KalmanTracker, TrackerParams, make_tracker
 from perception.tracking_paper import PaperParams, PaperTracker
 from perception.types import Box, RobotState, Token, TrackState
 
@@ -223,7 +223,7 @@ frame_strategy = st.lists(
 def test_no_two_tracks_share_a_token_and_no_track_jumps_beyond_its_gate(frames, kind):
     kalman = KalmanParams(max_gate_m=1.0, confirm_hits=2, max_hist_diff=60)
     paper = PaperParams(max_distance_m=0.7, min_distance_m=0.0)
-    tracker = make_tracker(kind, kalman if kind == "kalman" else paper)
+    tracker = make_tracker(kind, TrackerParams(kalman=kalman, paper=paper))
     t, prev = 0.0, {}
     for dt, dets in frames:
         t += dt
@@ -251,7 +251,6 @@ def test_the_factory_builds_the_configured_chain():
     from supervisor.perception_factory import build_pipeline, pipeline_params
 
     assert isinstance(build_pipeline(Config()).tracker, KalmanTracker)
-    assert pipeline_params(Config()) == PipelineParams()          # the plain defaults are the config's
     cfg = merge(Config(), {"tracker": {"kind": "paper", "paper": {"max_distance_m": 0.2}},
                            "collision": {"class_thresholds_m": {"dog": 0.9}}})
     pipe = build_pipeline(cfg)

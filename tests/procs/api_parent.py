@@ -12,12 +12,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from api.server import start_api  # noqa: E402
 from supervisor.config import ApiSettings, Config  # noqa: E402
-from supervisor.events import EventLog  # noqa: E402
-from supervisor.service import SupervisorService  # noqa: E402
+from supervisor.events.writer import EventWriter  # noqa: E402
+from supervisor.core import SupervisorService  # noqa: E402
 
 
 def main(db: str) -> int:
-    svc = SupervisorService(Config(), events=EventLog(db))
+    svc = SupervisorService(Config(), events=EventWriter(db))
     svc.start()
     server = start_api(svc, ApiSettings(port=0, isolation="process"), environ={})
     print(json.dumps({"port": server.port, "api_pid": server.pid}), flush=True)

@@ -1,4 +1,4 @@
-"""Child process for the durability test: log events fast through the real EventLog and print, line by
+"""Child process for the durability test: log events fast through the real EventWriter and print, line by
 line, the rows whose commit the log acknowledged (``on_commit``), until killed.
 
 Usage: ``python tests/procs/event_writer.py DB RUN ACK_FILE [RATE_HZ]``. Row i of run RUN has reason
@@ -10,8 +10,8 @@ import sys
 import threading
 import time
 
-from supervisor.events import EventLog
-from supervisor.records import LogEvent
+from supervisor.events.writer import EventWriter
+from supervisor.events.records import LogEvent
 
 
 def main(db: str, run: int, ack_path: str, rate_hz: float = 20000.0) -> None:
@@ -28,7 +28,7 @@ def main(db: str, run: int, ack_path: str, rate_hz: float = 20000.0) -> None:
             ack.write("".join(lines))
             ack.flush()
 
-    log = EventLog(db, queue_size=20000, on_commit=on_commit)
+    log = EventWriter(db, queue_size=20000, on_commit=on_commit)
     log.start()
     print("started", os.getpid(), flush=True)
     burst = 50

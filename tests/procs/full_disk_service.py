@@ -17,7 +17,7 @@ from gating_check import SimClock, clear_service, feed, gating_still_works  # no
 
 from api.server import start_api  # noqa: E402
 from supervisor.config import ApiSettings  # noqa: E402
-from supervisor.records import LogEvent  # noqa: E402
+from supervisor.events.records import LogEvent  # noqa: E402
 
 
 def main(db: str) -> int:

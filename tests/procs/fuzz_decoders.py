@@ -1,4 +1,4 @@
-"""atheris (libFuzzer) harness over the message decoders: perception.codec and supervisor.ros_io.
+"""atheris (libFuzzer) harness over the message decoders: perception.codec and supervisor.ros.ros_io.
 
 Run: ``python tests/procs/fuzz_decoders.py -runs=3000`` (libFuzzer flags). Any exception other than the
 documented ValueError / MessageError is a crash: atheris prints it and exits non-zero.
@@ -15,7 +15,7 @@ import perception.types  # noqa: F401
 
 with atheris.instrument_imports():
     from perception import codec
-    from supervisor import ros_io
+    from supervisor.ros import ros_io
 
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402

@@ -5,9 +5,9 @@ import time
 
 from perception.types import OdomSample, RobotState
 from supervisor.config import Config
-from supervisor.events import EventLog
+from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command
-from supervisor.service import SupervisorService
+from supervisor.core import SupervisorService
 
 
 class SimClock:
@@ -19,7 +19,7 @@ class SimClock:
 
 
 def clear_service(db, clock: SimClock) -> SupervisorService:
-    svc = SupervisorService(Config(), clock=clock, events=EventLog(db, clock=clock))
+    svc = SupervisorService(Config(), clock=clock, events=EventWriter(db, clock=clock))
     svc.start()
     return svc
 

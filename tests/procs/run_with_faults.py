@@ -1,4 +1,4 @@
-"""Child process: ``deepspatial run`` (the real ``supervisor.run.run``) with two test-only fault hooks, for
+"""Child process: ``deepspatial run`` (the real ``deepspatial.run.run``) with two test-only fault hooks, for
 tests/test_faults.py. Nothing in the product imports this; the hooks wrap the real parts from outside.
 
 - SIGUSR1: the API dies: its process is killed (SIGKILL; ``api.isolation: process``, the default), or its
@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import api.server  # noqa: E402
 from api.process import ApiProcess  # noqa: E402
-import supervisor.model_store  # noqa: E402
-from supervisor.cli import main  # noqa: E402
+import deepspatial.model_store  # noqa: E402
+from deepspatial.cli import main  # noqa: E402
 
 _servers = []
 
@@ -51,7 +51,7 @@ class FaultyDetector:
 
 
 def _install() -> None:
-    real_start_api, real_open = api.server.start_api, supervisor.model_store.open_detector
+    real_start_api, real_open = api.server.start_api, deepspatial.model_store.open_detector
 
     def start_api(*args, **kwargs):
         server = real_start_api(*args, **kwargs)
@@ -63,7 +63,7 @@ def _install() -> None:
 
     api.server.start_api = start_api
     if os.environ.get("DEEPSPATIAL_FAULT_FILE"):
-        supervisor.model_store.open_detector = open_detector
+        deepspatial.model_store.open_detector = open_detector
 
     def kill_api(signum, frame) -> None:
         def stop() -> None:

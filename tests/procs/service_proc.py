@@ -13,13 +13,13 @@ import time
 
 from perception.types import Forecast, OdomSample, Prediction, RobotState, Track, TrackState
 from supervisor.config import Config
-from supervisor.events import EventLog
+from supervisor.events.writer import EventWriter
 from supervisor.gate import Command
-from supervisor.records import EpisodeOpen, LogEvent
-from supervisor.service import SupervisorService
+from supervisor.events.records import EpisodeOpen, LogEvent
+from supervisor.core import SupervisorService
 
 
-class CountingLog(EventLog):
+class CountingLog(EventWriter):
     """The real log, counting the rows it accepted (what must be in the file after close)."""
 
     rows = 0

@@ -99,21 +99,15 @@ def resolve_model_path(config_path: Optional[str] = None, env: Mapping[str, str]
 
 
 def open_detector(detector_config, env: Mapping[str, str] = os.environ) -> Detector:
-    """A Detector built from a ``supervisor.config.DetectorConfig``; every failure names the paths tried."""
+    """A Detector built from ``DetectorParams`` (the config's ``detector``); every failure names the paths tried."""
     path = resolve_model_path(detector_config.model_path, env)
     # TensorRT builds its engine for minutes on first use: keep it in the user cache across starts
     trt_cache = cache_dir(env) / "tensorrt"
     if {"TensorrtExecutionProvider", "auto"} & set(detector_config.providers):
         trt_cache.mkdir(parents=True, exist_ok=True)
     try:
-        return Detector(
-            path, layout=detector_config.layout, input_size=detector_config.input_size,
-            score_threshold=detector_config.score_threshold, iou_threshold=detector_config.iou_threshold,
-            classes=detector_config.classes, intra_op_threads=detector_config.intra_op_threads,
-            providers=detector_config.providers,
-            provider_options={"TensorrtExecutionProvider": {"trt_engine_cache_enable": "True",
-                                                            "trt_engine_cache_path": str(trt_cache)}},
-        )
+        return Detector(path, detector_config, provider_options={
+            "TensorrtExecutionProvider": {"trt_engine_cache_enable": "True", "trt_engine_cache_path": str(trt_cache)}})
     except DetectorError as err:
         tried = _tried(candidates(detector_config.model_path, env))
         raise DetectorError(f"{err}; tried {tried}; if the cached model is damaged, "

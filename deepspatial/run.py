@@ -15,12 +15,11 @@ import os
 import signal
 import sys
 import threading
-from pathlib import Path
 from typing import Optional
 
-from supervisor.latency import freeze_startup_heap, shorten_gil_switch
+from supervisor.config import FASTDDS_PROFILE
+from supervisor.process_tuning import freeze_startup_heap, shorten_gil_switch
 
-FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds.xml"
 SIDES = ("perception", "supervisor")
 
 
@@ -71,17 +70,6 @@ def _spin_quietly(executor) -> None:
         pass
 
 
-def build_service(cfg):
-    """The supervisor core with an event log that also feeds the collision-alert topic."""
-    from supervisor.service import SupervisorService
-    from supervisor.supervisor_node import AlertingEventLog
-
-    e = cfg.events
-    events = AlertingEventLog(e.path, queue_size=e.queue_size, retention_days=e.retention_days,
-                              max_size_mb=e.max_size_mb)
-    return SupervisorService(cfg, events=events)
-
-
 def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
         out=sys.stderr) -> int:
     """Run until SIGINT/SIGTERM. Start-up errors (model, event log, API port) print one line, return 2."""
@@ -93,9 +81,10 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     from rclpy.signals import SignalHandlerOptions
 
     from supervisor.config import ConfigError
-    from supervisor.events import EventLogError
+    from supervisor.core import SupervisorService
+    from supervisor.events.schema import EventLogError
     from supervisor.live_config import LiveConfig
-    from supervisor.ros_params import ConfigParameters, config_with_overrides
+    from supervisor.ros.ros_params import ConfigParameters, config_with_overrides
 
     want_perception, want_supervisor = only != "supervisor", only != "perception"
     stop = _StopRequested()
@@ -106,9 +95,9 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     nodes, sup, perc, server = [], None, None, None
     try:
         if want_supervisor:
-            from supervisor import supervisor_node
+            from supervisor.ros import supervisor_node
         if want_perception:
-            from supervisor import perception_node
+            from supervisor.ros import perception_node
         # parameters live on the supervisor node, or on the perception node when it runs alone
         holder_name = supervisor_node.NODE_NAME if want_supervisor else perception_node.NODE_NAME
         try:
@@ -118,7 +107,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
             return 2
         if want_perception:
             from perception.detector import DetectorError
-            from supervisor.model_store import open_detector
+            from deepspatial.model_store import open_detector
             from supervisor.perception_factory import build_frame_processor
 
             try:
@@ -128,7 +117,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
                 return 2
         if want_supervisor:
             try:
-                built = build_service(cfg)
+                built = SupervisorService(cfg)
                 built.start()
             except EventLogError as err:
                 print(f"deepspatial run: event log: {err}", file=out)
@@ -166,7 +155,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
         api_text = f", API {server.url}" if server else ""
         nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
                                    f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
-        freeze_startup_heap()  # after start-up, before the loop: see supervisor/latency.py
+        freeze_startup_heap()  # after start-up, before the loop: see supervisor/process_tuning.py
         shorten_gil_switch()
         try:
             while not stop.event.is_set():

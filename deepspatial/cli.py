@@ -67,8 +67,8 @@ def _cmd_detect(sub) -> None:
     def run(args) -> int:
         from perception.detector import DetectorError
         from supervisor.config import load, merge
-        from supervisor.detect_images import detect_files
-        from supervisor.model_store import open_detector
+        from deepspatial.detect_images import detect_files
+        from deepspatial.model_store import open_detector
 
         config = load(args.config)
         if args.model:
@@ -96,7 +96,7 @@ def _cmd_model(sub) -> None:
 
     def run(args) -> int:
         from perception.detector import DetectorError
-        from supervisor import model_store as ms
+        from deepspatial import model_store as ms
 
         if args.action == "path":
             from supervisor.config import load
@@ -138,10 +138,11 @@ def _cmd_events(sub) -> None:
 
     def run(args) -> int:
         from supervisor.config import load
-        from supervisor.events import EventLog, EventLogError
-        from supervisor.event_report import format_list, format_summary
+        from supervisor.events.reader import EventReader
+        from supervisor.events.schema import EventLogError
+        from supervisor.events.report import format_list, format_summary
 
-        log = EventLog(args.db or load(args.config).events.path)
+        log = EventReader(args.db or load(args.config).events.path)
         window = dict(since_s=args.since, until_s=args.until, class_name=args.class_name, track_id=args.track)
         filters = dict(window, kind=args.kind, horizon_s=args.horizon, after_id=args.after_id)
         fmt = args.format or ("json" if args.action in ("export", "show") else "text")
@@ -190,7 +191,7 @@ def _cmd_run(sub) -> None:
 
     def run(args) -> int:
         from supervisor.config import load
-        from supervisor.run import run as run_nodes
+        from deepspatial.run import run as run_nodes
 
         return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args)
 
@@ -213,7 +214,7 @@ def _cmd_bench(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no per-run progress on stderr")
 
     def run(args) -> int:
-        from sim import bench, bench_report  # sim only at the CLI edge: nothing below imports it
+        from sim import bench, bench_report
 
         names = [n.strip() for n in args.scenarios.split(",") if n.strip()] if args.scenarios else None
         progress = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
@@ -248,11 +249,14 @@ def _cmd_demo(sub) -> None:
 
     def run(args) -> int:
         from perception.detector import DetectorError
-        from sim.demo import run_demo  # sim only at the CLI edge: nothing below imports it
+        from deepspatial.model_store import open_detector
+        from sim.demo import run_demo
         from supervisor.config import load
 
         try:
-            return run_demo(load(args.config), args.scenario, args.duration, args.port, args.fast, args.runs_dir,
+            cfg = load(args.config)
+            # a missing model fails here, before anything starts
+            return run_demo(cfg, open_detector(cfg.detector), args.scenario, args.duration, args.port, args.fast, args.runs_dir,
                             args.camera_hz, args.seed)
         except DetectorError as err:
             print(f"deepspatial: demo: {err}", file=sys.stderr)

@@ -4,75 +4,42 @@
 transaction per batch. A full queue drops the oldest NON-collision row first (transitions, faults, config
 and command rows), then, only if the queue holds nothing else, the oldest collision operation; every drop
 is counted (``health()["dropped"]``). Collision episodes are one row each, opened, updated and closed by
-``supervisor.records`` operations; the rest are one row per ``LogEvent``.
+``supervisor.events.records`` operations; the rest are one row per ``LogEvent``.
 
 The schema is versioned (``PRAGMA user_version`` and a ``schema_version`` table, one row per migration
 applied): a newer build migrates an older file in place at ``start()``; a file newer than the build is
-refused with a clear error (the format and its migrations: supervisor/event_schema.py). Retention by age
+refused with a clear error (the format and its migrations: supervisor/events/schema.py). Retention by age
 (``retention_days``) and by size (``max_size_mb``, oldest rows first) runs at start, then every
-``retention_interval_s`` from the writer thread, or on ``retain()``. Readers (``query``, ``get``,
-``summary``, ``export``) open their own short connections, so the API and the CLI read while the
-supervisor writes. Times are seconds on the ``clock`` the log is given (epoch for real).
+``retention_interval_s`` from the writer thread, or on ``retain()``. Reading is
+``supervisor.events.reader.EventReader``'s job: its own short connections, so the API and the CLI read
+while the supervisor writes. Times are seconds on the ``clock`` the log is given (epoch for real).
 """
 from __future__ import annotations
 
-import csv
-import io
-import json
 import logging
-import math
 import sqlite3
 import threading
 import time
 from collections import deque
-from contextlib import closing
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional
+from typing import Callable, Optional
 
-from supervisor.event_schema import (COLUMNS, SCHEMA_VERSION, SUMMARY_FIELDS, EventLogError,  # noqa: F401 (re-exported)
-                                     migrate, row_dict, where_clause)
-from supervisor.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
+from supervisor.config import EventLogConfig
+from supervisor.events.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
+from supervisor.events.schema import EventLogError, connect, finite, migrate, to_json
 
 log = logging.getLogger(__name__)
 
-MAX_LIMIT = 10000
+_DEFAULTS = EventLogConfig()  # the writer's defaults are the config's (written once, there)
+
 _BATCH = 256
 
 
-def _clean(value: Any) -> Any:
-    """JSON has no NaN or inf: such numbers become null, so one bad number never loses a batch."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    return value
+class EventWriter:
+    """SQLite event log's writer thread; see the module docstring. ``EventReader`` reads the same file."""
 
-
-def _json(value: Any) -> Optional[str]:
-    if value is None:
-        return None
-    return json.dumps(_clean(value), allow_nan=False, default=str, separators=(",", ":"))
-
-
-def _finite(v: Optional[float]) -> Optional[float]:
-    return v if v is None or math.isfinite(v) else None
-
-
-def _connect(path: str, *, create: bool) -> sqlite3.Connection:
-    if not create and not Path(path).exists():
-        raise EventLogError(f"{path}: no event log there")
-    uri = f"file:{Path(path).resolve()}?mode={'rwc' if create else 'rw'}"
-    conn = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False, timeout=5.0)
-    conn.row_factory = sqlite3.Row
-    return conn
-
-
-class EventLog:
-    """SQLite event log with a writer thread; see the module docstring. The API and CLI read through it."""
-
-    def __init__(self, path, *, queue_size: int = 10000, retention_days: float = 30.0, max_size_mb: float = 512.0,
+    def __init__(self, path, *, queue_size: int = _DEFAULTS.queue_size,
+                 retention_days: float = _DEFAULTS.retention_days, max_size_mb: float = _DEFAULTS.max_size_mb,
                  clock: Callable[[], float] = time.time, retention_interval_s: float = 600.0,
                  on_commit: Optional[Callable[[list[int]], None]] = None) -> None:
         """``on_commit(seqs)`` is called from the writer thread after each committed batch with the
@@ -103,6 +70,12 @@ class EventLog:
         self._conn: Optional[sqlite3.Connection] = None
         self._rowid: dict[str, int] = {}  # episode key -> row id (writer thread only)
 
+    @classmethod
+    def from_config(cls, cfg: EventLogConfig, clock: Callable[[], float] = time.time, **kwargs) -> "EventWriter":
+        """The writer for ``Config.events`` (path, queue size, retention); ``kwargs`` as for the constructor."""
+        return cls(cfg.path, queue_size=cfg.queue_size, retention_days=cfg.retention_days,
+                   max_size_mb=cfg.max_size_mb, clock=clock, **kwargs)
+
     # ---- lifecycle ----------------------------------------------------------------------------------------
 
     def start(self) -> None:
@@ -111,7 +84,7 @@ class EventLog:
             return
         Path(self.path).parent.mkdir(parents=True, exist_ok=True)
         try:
-            conn = _connect(self.path, create=True)
+            conn = connect(self.path, create=True)
             # auto_vacuum only takes effect on a new file, before WAL and the first table; a no-op otherwise
             conn.execute("PRAGMA auto_vacuum = INCREMENTAL")
             conn.execute("PRAGMA journal_mode = WAL")
@@ -153,7 +126,7 @@ class EventLog:
         first, by a full queue: only ``on_commit`` says it reached the file.
         """
         if not isinstance(event, (LogEvent, EpisodeOpen, EpisodeUpdate, EpisodeClose)):
-            raise TypeError(f"EventLog.record: not an event: {type(event).__name__}")
+            raise TypeError(f"EventWriter.record: not an event: {type(event).__name__}")
         with self._cond:
             if self._closed:
                 self._dropped += 1
@@ -286,7 +259,7 @@ class EventLog:
             conn.execute(
                 "INSERT INTO events (kind, start_s, end_s, track_id, decision, state, reason, detail) "
                 "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (ev.kind, ev.stamp_s, ev.stamp_s, ev.track_id, ev.decision, ev.state, ev.reason, _json(ev.detail)))
+                (ev.kind, ev.stamp_s, ev.stamp_s, ev.track_id, ev.decision, ev.state, ev.reason, to_json(ev.detail)))
         elif isinstance(ev, EpisodeOpen):
             cur = conn.execute(
                 "INSERT INTO events (kind, start_s, end_s, open, episode, horizon_s, track_id, class_name, alive, "
@@ -294,9 +267,9 @@ class EventLog:
                 "decision, state, reason, snapshot) VALUES ('collision', ?, ?, 1, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
                 "?, ?)",
                 (ev.start_s, ev.start_s, ev.key, ev.horizon_s, ev.track_id, ev.class_name,
-                 None if ev.alive is None else int(ev.alive), _finite(ev.predicted_distance_m),
-                 _finite(ev.actual_distance_m), _finite(ev.robot_speed_mps), _finite(ev.object_speed_mps),
-                 _finite(ev.object_heading_rad), ev.decision, ev.state, ev.reason, _json(ev.snapshot)))
+                 None if ev.alive is None else int(ev.alive), finite(ev.predicted_distance_m),
+                 finite(ev.actual_distance_m), finite(ev.robot_speed_mps), finite(ev.object_speed_mps),
+                 finite(ev.object_heading_rad), ev.decision, ev.state, ev.reason, to_json(ev.snapshot)))
             self._rowid[ev.key] = cur.lastrowid
         elif isinstance(ev, EpisodeUpdate):
             rid = self._rowid.get(ev.key)
@@ -308,8 +281,8 @@ class EventLog:
                 "ELSE min(coalesce(predicted_distance_m, ?), ?) END, "
                 "decision = coalesce(?, decision), state = coalesce(?, state), "
                 "snapshot = coalesce(snapshot, ?) WHERE id = ?",
-                (ev.stamp_s, ev.stamp_s, _finite(ev.predicted_distance_m), _finite(ev.predicted_distance_m),
-                 _finite(ev.predicted_distance_m), ev.decision, ev.state, _json(ev.snapshot), rid))
+                (ev.stamp_s, ev.stamp_s, finite(ev.predicted_distance_m), finite(ev.predicted_distance_m),
+                 finite(ev.predicted_distance_m), ev.decision, ev.state, to_json(ev.snapshot), rid))
         elif isinstance(ev, EpisodeClose):
             rid = self._rowid.pop(ev.key, None)
             if rid is not None:
@@ -339,75 +312,3 @@ class EventLog:
         count = conn.execute("PRAGMA page_count").fetchone()[0]
         free = conn.execute("PRAGMA freelist_count").fetchone()[0]
         return page * (count - free)
-
-    # ---- readers ---------------------------------------------------------------------------------------------
-
-    def _read(self) -> sqlite3.Connection:
-        try:
-            return _connect(self.path, create=False)
-        except sqlite3.Error as err:
-            raise EventLogError(f"{self.path}: {err}") from None
-
-    def query(self, *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None, track_id=None,
-              after_id=None, limit=100) -> list[dict]:
-        """Rows in ascending id, filtered; page with ``after_id`` = the last id seen. No snapshots."""
-        if isinstance(limit, bool) or not isinstance(limit, int) or not 1 <= limit <= MAX_LIMIT:
-            raise ValueError(f"limit must be an integer in [1, {MAX_LIMIT}], got {limit!r}")
-        where, args = where_clause(since_s, until_s, kind, horizon_s, class_name, track_id, after_id)
-        with closing(self._read()) as conn:
-            rows = conn.execute(f"SELECT * FROM events{where} ORDER BY id LIMIT ?", args + [limit]).fetchall()
-        return [row_dict(r, with_snapshot=False) for r in rows]
-
-    def get(self, event_id: int) -> Optional[dict]:
-        """One row with its parsed ``snapshot`` and ``detail``, or None."""
-        with closing(self._read()) as conn:
-            r = conn.execute("SELECT * FROM events WHERE id = ?", (int(event_id),)).fetchone()
-        return None if r is None else row_dict(r, with_snapshot=True)
-
-    def summary(self, *, since_s=None, until_s=None, class_name=None, track_id=None) -> list[dict]:
-        """DeepSpatial Table II: per horizon, the episode count and mean/min/max of the four quantities."""
-        where, args = where_clause(since_s, until_s, "collision", None, class_name, track_id, None)
-        cols = ", ".join(f"avg({f}), min({f}), max({f})" for f in SUMMARY_FIELDS)
-        with closing(self._read()) as conn:
-            rows = conn.execute(f"SELECT horizon_s, count(*), {cols} FROM events{where} AND horizon_s IS NOT NULL "
-                                "GROUP BY horizon_s ORDER BY horizon_s", args).fetchall()
-        out = []
-        for r in rows:
-            d = {"horizon_s": r[0], "count": r[1]}
-            for i, f in enumerate(SUMMARY_FIELDS):
-                d[f] = {"mean": r[2 + 3 * i], "min": r[3 + 3 * i], "max": r[4 + 3 * i]}
-            out.append(d)
-        return out
-
-    def export(self, fmt: str = "json", *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None,
-               track_id=None, after_id=None, limit=None) -> Iterator[str]:
-        """The filtered rows as streamed text chunks: ``csv`` (header first) or ``json`` (one array)."""
-        if fmt not in ("csv", "json"):
-            raise ValueError(f"export format must be 'csv' or 'json', got {fmt!r}")
-        self._read().close()  # fail now, not half way through a stream, if the file is not there
-        filters = dict(since_s=since_s, until_s=until_s, kind=kind, horizon_s=horizon_s, class_name=class_name,
-                       track_id=track_id)
-        return self._export(fmt, filters, after_id, limit)
-
-    def _export(self, fmt: str, filters: dict, after_id, limit) -> Iterator[str]:
-        left = math.inf if limit is None else int(limit)
-        first = True
-        yield ",".join(COLUMNS) + "\r\n" if fmt == "csv" else "["
-        while left > 0:
-            page = self.query(**filters, after_id=after_id, limit=int(min(500, left)))
-            if not page:
-                break
-            left -= len(page)
-            after_id = page[-1]["id"]
-            if fmt == "csv":
-                buf = io.StringIO()
-                w = csv.writer(buf)
-                for r in page:
-                    w.writerow([_json(r[c]) if c == "detail" else ("" if r[c] is None else r[c]) for c in COLUMNS])
-                yield buf.getvalue()
-            else:
-                text = ",\n".join(json.dumps(r, allow_nan=False) for r in page)
-                yield ("\n" if first else ",\n") + text
-                first = False
-        if fmt == "json":
-            yield "\n]\n" if not first else "]\n"

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Optional, Sequence
 
-from supervisor.events import SUMMARY_FIELDS
+from supervisor.events.schema import SUMMARY_FIELDS
 
 _HEAD = ("predicted (m)", "actual (m)", "robot (m/s)", "object (m/s)")
 

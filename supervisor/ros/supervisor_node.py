@@ -40,14 +40,13 @@ from std_msgs.msg import String
 
 from perception import codec
 from perception.types import Frame, OdomSample
-from supervisor import ros_io
+from supervisor.ros import ros_io
 from supervisor.config import Config
-from supervisor.events import EventLog
 from supervisor.gate import ZERO, Command
-from supervisor.latest import LatestSlot
+from supervisor.ros.latest import LatestSlot
 from supervisor.machine import State
-from supervisor.records import EpisodeOpen
-from supervisor.service import SupervisorService
+from supervisor.events.records import EpisodeOpen
+from supervisor.core import SupervisorService
 
 NODE_NAME = "deepspatial_supervisor"
 STATE_TOPIC = "/deepspatial/state"
@@ -56,21 +55,6 @@ ALERT_TOPIC = "/deepspatial/collision_alert"
 ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 _LEVEL = {State.FAULT: 2, State.STARTING: 1}   # diagnostic_msgs levels: 0 OK, 1 WARN, 2 ERROR
 _LOG_PERIOD_S = 5.0
-
-
-class AlertingEventLog(EventLog):
-    """The event log, plus a hook called with every episode-open operation (the collision alert)."""
-
-    on_episode_open: Optional[Callable[[EpisodeOpen], None]] = None
-
-    def record(self, event) -> None:
-        hook = self.on_episode_open
-        if hook is not None and isinstance(event, EpisodeOpen):
-            try:
-                hook(event)
-            except Exception:  # an alert must never break the control path or the log
-                pass
-        super().record(event)
 
 
 def alert_dict(op: EpisodeOpen) -> dict:
@@ -153,8 +137,7 @@ class SupervisorNode(Node):
         self._state_pub = self.create_publisher(String, STATE_TOPIC, ros_io.STATE_QOS)
         self._alert_pub = self.create_publisher(String, ALERT_TOPIC, ros_io.DATA_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.DATA_QOS)
-        if isinstance(service.events, AlertingEventLog):
-            service.events.on_episode_open = self._publish_alert
+        service.add_episode_listener(self._publish_alert)
         self.create_subscription(self._msg_type, r.cmd_in_topic, self._on_command, ros_io.COMMAND_QOS,
                                  callback_group=gate_group)
         self.create_timer(1.0 / cfg.supervisor.watchdog_hz, self._on_watchdog, callback_group=gate_group)

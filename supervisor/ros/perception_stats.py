@@ -45,8 +45,9 @@ def _quantiles(samples) -> tuple[float, float]:
 class PerceptionStats:
     """Counters and recent samples of one perception node; ``report(now_s)`` -> DiagnosticReport."""
 
-    def __init__(self, odom_timeout_s: float = 0.5, log_period_s: float = 5.0, rate_window_s: float = 2.0,
+    def __init__(self, odom_timeout_s: float, log_period_s: float = 5.0, rate_window_s: float = 2.0,
                  latency_samples: int = 300) -> None:
+        """``odom_timeout_s``: odometry older than this is reported stale (the supervisor's own timeout)."""
         self.odom_timeout_s = float(odom_timeout_s)
         self.log_period_s = float(log_period_s)
         self.rate_window_s = float(rate_window_s)

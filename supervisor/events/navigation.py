@@ -19,7 +19,7 @@ def _num(v: float) -> Optional[float]:
 class NavigationRecorder:
     """The last ``window_s`` seconds of odometry and of (input, output) command pairs."""
 
-    def __init__(self, window_s: float = 5.0, max_samples: int = 2000) -> None:
+    def __init__(self, window_s: float, max_samples: int = 2000) -> None:
         if not (math.isfinite(window_s) and window_s > 0):
             raise ValueError(f"window_s must be a positive number, got {window_s!r}")
         self.window_s = float(window_s)

@@ -9,10 +9,14 @@ from typing import Any, Iterator, Optional, Protocol, runtime_checkable
 
 from supervisor.config import Config
 
+#: /ready fails once the newest snapshot is older than this (a status with ``snapshot_age_s``: the API
+#: serves from its own process, and the supervisor stopped pushing).
+SNAPSHOT_STALE_S = 1.0
+
 
 @runtime_checkable
 class EventStore(Protocol):
-    """The durable event log (supervisor.events.EventLog) as the API reads it."""
+    """The durable event log as the API reads it (supervisor.events.reader.EventReader)."""
 
     def query(
         self, *, since_s: Optional[float] = None, until_s: Optional[float] = None, kind: Optional[str] = None,
@@ -33,15 +37,12 @@ class EventStore(Protocol):
     def export(self, fmt: str, **filters: Any) -> Iterator[str]:
         """The filtered events as CSV or JSON text, chunk by chunk."""
 
-    def health(self) -> dict:
-        """{"writable", "queue_depth", "queue_size", "dropped", "written", "last_error"}."""
-
 
 @runtime_checkable
 class SupervisorHandle(Protocol):
-    """The running supervisor service (supervisor.service) as the API sees it."""
+    """The running supervisor service (supervisor.core) as the API sees it."""
 
-    events: EventStore
+    history: EventStore
 
     def status(self) -> dict:
         """State, decision, input ages and rates, egomotion, timings: a JSON-ready snapshot."""

@@ -1,6 +1,6 @@
 """The event log's file format: schema versions and their migrations, and the row <-> dict mapping.
 
-Kept apart from the writer (supervisor/events.py) so the format can be read and reviewed on its own. A
+Kept apart from the writer (supervisor/events/writer.py) so the format can be read and reviewed on its own. A
 newer build migrates an older file in place; a file newer than the build is refused. ``PRAGMA user_version``
 and the ``schema_version`` table (one row per migration applied) always agree.
 """
@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import sqlite3
 import time
-from typing import Callable
+from pathlib import Path
+from typing import Any, Callable, Optional
 
 log = logging.getLogger(__name__)
 
@@ -104,3 +106,33 @@ def where_clause(since_s=None, until_s=None, kind=None, horizon_s=None, class_na
             sql.append(cond)
             args.append(value)
     return (" WHERE " + " AND ".join(sql)) if sql else "", args
+
+
+def clean(value: Any) -> Any:
+    """JSON has no NaN or inf: such numbers become null, so one bad number never loses a batch."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    return value
+
+
+def to_json(value: Any) -> Optional[str]:
+    if value is None:
+        return None
+    return json.dumps(clean(value), allow_nan=False, default=str, separators=(",", ":"))
+
+
+def finite(v: Optional[float]) -> Optional[float]:
+    return v if v is None or math.isfinite(v) else None
+
+
+def connect(path: str, *, create: bool) -> sqlite3.Connection:
+    if not create and not Path(path).exists():
+        raise EventLogError(f"{path}: no event log there")
+    uri = f"file:{Path(path).resolve()}?mode={'rwc' if create else 'rw'}"
+    conn = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False, timeout=5.0)
+    conn.row_factory = sqlite3.Row
+    return conn

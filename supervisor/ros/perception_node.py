@@ -1,6 +1,6 @@
 """The perception ROS 2 node (SPEC 5): RGB-D + odometry in; tokens, tracks, markers and diagnostics out.
 
-A thin adapter (STYLE #2): messages are decoded by ``supervisor.ros_io``, paired by ``FrameSync``, run
+A thin adapter (STYLE #2): messages are decoded by ``supervisor.ros.ros_io``, paired by ``FrameSync``, run
 through ``perception.frame_processor.FrameProcessor`` and the results encoded by ``perception.codec``;
 every decision lives in those pure modules. Colour, depth and camera info use sensor-data QoS; a
 colour/depth pair matches when the stamps agree within ``camera.sync_slop_s``.
@@ -40,29 +40,21 @@ velocities relative to the ground, angles in radians, stamps in seconds of the c
 "position_cam": [x, y, z] | null, "position": [x, y, z] | null, "hist_peak", "hist_sum",
 "valid_points"}]}`` (``position_cam`` in the camera optical frame, null without valid depth).
 
-Run: ``python -m supervisor.perception_node [--config FILE] [--ros-args ...]``. The Fast DDS profile
-``config/fastdds.xml`` (16 MB shared memory, SPEC 8) is used unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
+Run alone: ``python -m deepspatial.perception_main [--config FILE] [--ros-args ...]``.
 """
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import signal
-import sys
 import threading
 import time
 import traceback
-from pathlib import Path
 from typing import Callable, Optional
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -70,15 +62,13 @@ from visualization_msgs.msg import MarkerArray
 from perception import codec
 from perception.frame_processor import Drop, DropReason, FrameProcessor
 from perception.types import Intrinsics, OdomSample
-from supervisor import ros_io
+from supervisor.ros import ros_io
 from supervisor.config import Config
-from supervisor.frame_sync import FrameSync, Pair
-from supervisor.latency import freeze_startup_heap
-from supervisor.latest import LatestSlot
-from supervisor.markers import build_markers
-from supervisor.perception_stats import PerceptionStats
+from supervisor.ros.frame_sync import FrameSync, Pair
+from supervisor.ros.latest import LatestSlot
+from supervisor.ros.markers import build_markers
+from supervisor.ros.perception_stats import PerceptionStats
 
-FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds.xml"
 NODE_NAME = "deepspatial_perception"
 # Odometry comes at 50-200 Hz: a deeper best-effort queue than the sensor profile's 5 so a busy moment
 # does not lose samples (best effort matches both reliable and best-effort publishers).
@@ -242,64 +232,3 @@ class PerceptionNode(Node):
         with self._odom_cond:
             self._odom_cond.notify_all()
         self._worker.join(timeout=10.0)
-
-
-def _parse(argv: Optional[list[str]]) -> tuple[argparse.Namespace, list[str]]:
-    parser = argparse.ArgumentParser(prog="python -m supervisor.perception_node", description=__doc__.split("\n")[0])
-    parser.add_argument("--config", help="YAML config file (default: config/default.yaml)")
-    return parser.parse_known_args(argv)
-
-
-def main(argv: Optional[list[str]] = None) -> int:
-    """Load config and model (clear error, exit 2, if either is bad), then spin until SIGINT/SIGTERM."""
-    # before rclpy.init creates the DDS participant
-    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
-    args, ros_args = _parse(sys.argv[1:] if argv is None else argv)
-    from perception.detector import DetectorError
-    from supervisor import config as config_mod
-    from supervisor.live_config import LiveConfig
-    from supervisor.model_store import open_detector
-    from supervisor.perception_factory import build_frame_processor, follow_config
-    from supervisor.ros_params import ConfigParameters, config_with_overrides
-
-    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        cfg = config_with_overrides(config_mod.load(args.config), NODE_NAME)
-        detector = open_detector(cfg.detector)
-    except (config_mod.ConfigError, DetectorError) as err:
-        print(f"perception node: {err}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    node = PerceptionNode(cfg, build_frame_processor(cfg, detector))
-    live = LiveConfig(cfg)
-    follow_config(live, node.processor.pipeline)
-    ConfigParameters(node, live)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    node.get_logger().info(f"perception node ready: {detector!r}; colour {cfg.ros.color_topic}, "
-                           f"depth {cfg.ros.depth_topic}, odometry {cfg.ros.odom_topic} -> {cfg.ros.tracks_topic}")
-    # Our handler, not rclpy's: it only sets a flag, so the context outlives the spin and cleanup runs on it.
-    # (rclpy's handler shuts the context down under a spinning executor: "context is not valid", exit 1.)
-    stopping = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stopping.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    freeze_startup_heap()  # GC pauses would delay frames: see supervisor/latency.py
-    try:
-        while not stopping.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close()
-        # plain print, flushed: the last word on stdout, whatever state /rosout is in
-        print(f"perception node stopped: {node.stats.frames_processed} frames processed, "
-              f"drops {dict(node.stats.drops)}", flush=True)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

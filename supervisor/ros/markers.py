@@ -12,7 +12,7 @@ from typing import Iterable
 from visualization_msgs.msg import Marker, MarkerArray
 
 from perception.types import Forecast, Track
-from supervisor import ros_io
+from supervisor.ros import ros_io
 
 HORIZON_COLOURS = [(0.0, 0.3, 1.0), (0.0, 0.8, 0.0), (1.0, 0.0, 0.0)]
 STATIC_COLOUR = (0.6, 0.6, 0.6)

@@ -12,19 +12,21 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import Any, Callable, Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from perception.codec import encode
 from perception.types import Forecast, RobotState, Track
-from policies.base import Action, Decision, Policy, make_policy
+from policies.base import Action, Decision, Policy
+from policies.registry import make_policy
 from supervisor.config import Config, ConfigError, flatten, merge
 from supervisor.episodes import EpisodeTracker
-from supervisor.events import EventLog
+from supervisor.events.navigation import NavigationRecorder
+from supervisor.events.reader import EventReader
+from supervisor.events.records import EpisodeOpen, LogEvent
+from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command, gate
 from supervisor.live_config import ConfigListeners
 from supervisor.machine import State, SupervisorMachine, Transition
-from supervisor.recorder import NavigationRecorder
-from supervisor.records import LogEvent
 
 # How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
 # does not hold the caller longer: the change is applied, and the log's health reports the stall).
@@ -65,14 +67,14 @@ class SupervisorService:
     """The pure supervisor: inputs in, gated command out, status / tracks / config / events for the API."""
 
     def __init__(self, config: Optional[Config] = None, *, clock: Callable[[], float] = time.time,
-                 events: Optional[EventLog] = None, episode_key: Optional[Callable[[], str]] = None) -> None:
+                 events: Optional[EventWriter] = None, episode_key: Optional[Callable[[], str]] = None) -> None:
         cfg = config or Config()
         self._lock = threading.RLock()
         self._clock = clock
         self._config = cfg
-        self.events = events if events is not None else EventLog(
-            cfg.events.path, queue_size=cfg.events.queue_size, retention_days=cfg.events.retention_days,
-            max_size_mb=cfg.events.max_size_mb, clock=clock)
+        self.events = events if events is not None else EventWriter.from_config(cfg.events, clock=clock)
+        self.history = EventReader(self.events.path)
+        self._episode_listeners: list[Callable[[EpisodeOpen], None]] = []
         self._policy: Policy = self._build_policy(cfg)
         self._machine = SupervisorMachine(cfg.supervisor, clock=clock, listener=self._on_transition)
         self._recorder = NavigationRecorder(cfg.events.snapshot_s)
@@ -124,12 +126,29 @@ class SupervisorService:
             self._machine.step(decision, *self._ages(), failure=self._failure)
             state = self._machine.state.value
             for op in self._episodes.update(stamp_s, tracks, forecasts, robot, decision, state,
-                                            lambda: self._recorder.snapshot()):
+                                            self._recorder.snapshot, self._config.collision.threshold_m):
                 self.events.record(op)
+                if isinstance(op, EpisodeOpen):
+                    self._tell_episode_listeners(op)
             self._tracks = tuple(tracks)
             self._forecasts = {f.track_id: f for f in forecasts}
             self._timings_ms = {**(timings_ms or {}), "decision_ms": (time.perf_counter() - t0) * 1e3}
             return decision
+
+    def add_episode_listener(self, on_open: Callable[[EpisodeOpen], None]) -> None:
+        """Call ``on_open(op)`` for every collision episode as it opens (the ROS node's collision alert).
+
+        Called on the caller's thread of ``on_frame``, under the service lock: keep it short. A listener that
+        raises is ignored: an alert must never break the control path or the log.
+        """
+        self._episode_listeners.append(on_open)
+
+    def _tell_episode_listeners(self, op: EpisodeOpen) -> None:
+        for on_open in self._episode_listeners:
+            try:
+                on_open(op)
+            except Exception:  # noqa: BLE001 - see add_episode_listener
+                pass
 
     def note_dropped_frames(self, n: int = 1) -> None:
         """Perception dropped ``n`` frames (queue full, sync failure): counted in status."""
@@ -273,11 +292,7 @@ class SupervisorService:
 
     @staticmethod
     def _build_policy(cfg: Config) -> Policy:
-        params: dict[str, Any] = {**cfg.policy.model_dump(), "threshold_m": cfg.collision.threshold_m}
-        try:
-            return make_policy(cfg.policy.name, params)
-        except ValueError as err:
-            raise ConfigError(f"policy: {err}") from None
+        return make_policy(cfg.policy, cfg.collision.threshold_m)
 
     def _on_transition(self, rec: Transition) -> None:
         decision = self._machine.decision.action.value

@@ -1,0 +1,165 @@
+"""The API process's side of ``api.process.ApiProcess``: serve the REST API from pushed snapshots.
+
+``python -m api.child SNAP_FD CALL_FD`` is started by the parent with two socket pairs: snapshots (status,
+scene, config) come down one, mutations (PATCH /config, reset) go up the other and are answered by the
+real supervisor. Events are read straight from the SQLite file. The process ends when the parent says stop
+or its pipe closes, so it never outlives the supervisor.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+from multiprocessing.connection import Connection
+from typing import Any, Optional
+
+from supervisor.config import ApiSettings, Config, ConfigError
+from supervisor.core import encode_scene
+from supervisor.events.reader import EventReader
+from supervisor.process_tuning import freeze_startup_heap
+
+#: How long the API process waits for the parent to answer a mutation.
+CALL_TIMEOUT_S = 5.0
+
+
+class RemoteSupervisor:
+    """api.handle.SupervisorHandle in the API process: snapshots from the parent, mutations sent to it."""
+
+    def __init__(self, calls, events_path: str) -> None:
+        self._calls = calls
+        self._call_lock = threading.Lock()
+        self._lock = threading.Lock()
+        self._status: dict = {"state": "unknown"}
+        self._scene: tuple = ((), {})
+        self._tracks: Optional[list] = []
+        self._config: Config = Config()
+        self._at: Optional[float] = None
+        self.first = threading.Event()
+        self.history = EventReader(events_path)
+
+    def take(self, msg: dict) -> None:
+        """A snapshot from the parent (the reader thread)."""
+        with self._lock:
+            if msg.get("at") is not None and self._at is not None and msg["at"] < self._at:
+                return  # an older snapshot than the one a call's answer brought
+            self._status, self._at = msg["status"], msg["at"]
+            if "scene" in msg:
+                self._scene, self._tracks = msg["scene"], None
+            if "config" in msg:
+                self._config = msg["config"]
+        self.first.set()
+
+    def status(self) -> dict:
+        with self._lock:
+            status, at = self._status, self._at
+        age = None if at is None else max(0.0, time.monotonic() - at)
+        return {**status, "snapshot_age_s": age}
+
+    def tracks(self) -> list[dict]:
+        with self._lock:  # encoded once per snapshot, on the first request that wants it
+            if self._tracks is None:
+                self._tracks = encode_scene(*self._scene)
+            return self._tracks
+
+    def config(self) -> Config:
+        with self._lock:
+            return self._config
+
+    def apply_config(self, patch: dict) -> Config:
+        new = self._call("apply_config", patch)
+        with self._lock:
+            self._config = new
+        return new
+
+    def reset(self) -> bool:
+        return self._call("reset", None)
+
+    def _call(self, name: str, arg: Any):
+        with self._call_lock:  # one call in flight: answers come back in order
+            self._calls.send((name, arg))
+            if not self._calls.poll(CALL_TIMEOUT_S):
+                raise RuntimeError(f"supervisor did not answer {name} within {CALL_TIMEOUT_S} s")
+            kind, value, snap = self._calls.recv()
+        self.take(snap)
+        if kind == "config_error":
+            raise ConfigError(value)
+        if kind != "ok":
+            raise RuntimeError(f"supervisor failed {name}: {value}")
+        return value
+
+
+def child_main(argv: list[str]) -> int:
+    """The API process (``python -m api.child SNAP_FD CALL_FD``): serve until the parent says stop or goes."""
+    import asyncio
+
+    import uvicorn
+
+    from api.app import create_app
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
+    snap, calls = Connection(int(argv[0])), Connection(int(argv[1]))
+    kind, init = snap.recv()
+    settings: ApiSettings = init["settings"]
+    token, events_path = init["token"], init["events_path"]
+    try:
+        os.nice(settings.nice)  # before any thread starts: Linux niceness is per thread, inherited
+    except OSError:
+        pass
+    remote = RemoteSupervisor(calls, events_path)
+    app = create_app(remote, settings, token)
+    server = uvicorn.Server(uvicorn.Config(
+        app, host=settings.host, port=settings.port, log_level="warning", access_log=False, lifespan="off",
+        timeout_graceful_shutdown=2, ws="none"))
+    server.install_signal_handlers = lambda: None
+
+    def read_snapshots() -> None:
+        try:
+            while True:
+                kind, msg = snap.recv()
+                if kind == "stop":
+                    break
+                remote.take(msg)
+        except (EOFError, OSError):
+            pass  # the parent is gone
+        app.state.stopping.set()
+        server.should_exit = True
+
+    threading.Thread(target=read_snapshots, name="api-snapshots", daemon=True).start()
+    remote.first.wait(10.0)
+    freeze_startup_heap()  # shorter full collections here too (supervisor/process_tuning.py)
+
+    async def serve() -> None:
+        task = asyncio.create_task(server.serve())
+        while not server.started and not task.done():
+            await asyncio.sleep(0.01)
+        if server.started:
+            port = next(s.getsockname()[1] for srv in server.servers for s in srv.sockets)
+            snap.send(("ready", port))
+        await task
+
+    try:
+        import uvloop  # uvicorn's own choice when it runs the loop; here we run it, so we choose it
+        run = uvloop.run
+    except ImportError:
+        run = asyncio.run
+    try:
+        run(serve())
+    except BaseException as err:  # noqa: BLE001 - told to the parent, which reports it as a start error
+        try:
+            snap.send(("error", f"{type(err).__name__}: {err}"))
+        except OSError:
+            pass
+        return 1
+    if not server.started:
+        try:
+            snap.send(("error", f"uvicorn could not bind {settings.host}:{settings.port} (port in use?)"))
+        except OSError:
+            pass
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(child_main(sys.argv[1:]))

@@ -1,0 +1,1 @@
+"""The durable event log: records, schema, writer, reader, report."""
