@@ -43,10 +43,7 @@ import math
 from typing import Callable, Literal, Optional, Sequence
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 from pydantic import Field
-from scipy.optimize import linear_sum_assignment
 
 from perception.classes import ClassTable
 from perception.params import Params
@@ -56,6 +53,11 @@ from perception.types import Token, Track, TrackState
 IdGenerator = Callable[[], int]
 
 _INFEASIBLE = 1e9
+
+# A note on imports: filterpy and scipy.optimize are imported where a tracker first uses them, not here. The
+# config model (and so the API process, the CLI and every node at start) imports this module for
+# ``KalmanParams``; filterpy brings scipy.stats and matplotlib with it, which tripled the API process's
+# start-up on a busy 2-core machine (7.6 -> 26 s) and its memory (36 -> 117 MB).
 
 
 class KalmanParams(Params):
@@ -129,6 +131,8 @@ class MotionModel:
         return hit
 
     def _build(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        from filterpy.common import Q_discrete_white_noise  # lazily: see the note on imports above
+
         p = self._p
         eye = np.eye(2)
         if p.motion_model == "cv":
@@ -156,6 +160,8 @@ class _TrackFilter:
 
     def __init__(self, track_id: int, token: Token, key: str, dynamic: bool, alive: bool,
                  params: KalmanParams, stamp_s: float, r_var: float) -> None:
+        from filterpy.kalman import KalmanFilter  # lazily: see the note on imports above
+
         n = params.dim_x
         kf = KalmanFilter(dim_x=n, dim_z=2)
         kf.x = np.zeros(n)
@@ -358,6 +364,8 @@ class KalmanTracker:
             return [], []
         cost = d2 + p.hist_cost_weight * (hist_diff / max(p.max_hist_diff, 1)) ** 2
         cost = np.where(feasible, cost, _INFEASIBLE)
+        from scipy.optimize import linear_sum_assignment  # lazily: see the note on imports above
+
         rows, cols = linear_sum_assignment(cost)
         keep = feasible[rows, cols]
         return rows[keep].tolist(), cols[keep].tolist()
