@@ -3,8 +3,7 @@
 The detector speaks COCO ("motorcycle", "airplane", "sports_ball"), the papers' table speaks VOC-ish
 ("motorbike", "aeroplane", "sports ball"); both must hit the same entry, or a motorbike would never be
 tracked. Names are compared through ``class_key``: lower case, separators (space, ``_``, ``-``) dropped,
-known aliases folded. The lists come from ``ClassesConfig`` as plain strings: perception does not
-import the supervisor.
+known aliases folded. ``ClassesParams`` (the config's ``classes`` section) holds the lists.
 """
 from __future__ import annotations
 
