@@ -139,17 +139,18 @@ api:
   isolation: process
   nice: 10
 ros:
-  color_topic: /camera/camera/color/image_raw
-  depth_topic: /camera/camera/aligned_depth_to_color/image_raw
-  camera_info_topic: /camera/camera/color/camera_info
-  odom_topic: /odom
+  # relative names resolve under the node's namespace (-r __ns:=/robot1); none: /camera/..., /odom, /deepspatial/...
+  color_topic: camera/camera/color/image_raw
+  depth_topic: camera/camera/aligned_depth_to_color/image_raw
+  camera_info_topic: camera/camera/color/camera_info
+  odom_topic: odom
   cmd_in_topic: cmd_vel_smoothed
   cmd_out_topic: cmd_vel
   stamped: false
   odom_history_s: 2.0
-  tokens_topic: /deepspatial/tokens
-  tracks_topic: /deepspatial/tracks
-  markers_topic: /deepspatial/markers
+  tokens_topic: deepspatial/tokens
+  tracks_topic: deepspatial/tracks
+  markers_topic: deepspatial/markers
   odom_frame_id: odom
   odom_wait_s: 0.1
   diagnostics_period_s: 1.0

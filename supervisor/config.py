@@ -85,17 +85,19 @@ class ApiSettings(_Model):
 
 
 class RosConfig(_Model):
-    color_topic: str = "/camera/camera/color/image_raw"
-    depth_topic: str = "/camera/camera/aligned_depth_to_color/image_raw"
-    camera_info_topic: str = "/camera/camera/color/camera_info"
-    odom_topic: str = "/odom"
+    # relative names: `--ros-args -r __ns:=/robot1` moves every topic the nodes own (`/diagnostics` stays
+    # absolute, as the ROS convention wants); without a namespace they resolve to /odom, /deepspatial/... as before
+    color_topic: str = "camera/camera/color/image_raw"
+    depth_topic: str = "camera/camera/aligned_depth_to_color/image_raw"
+    camera_info_topic: str = "camera/camera/color/camera_info"
+    odom_topic: str = "odom"
     cmd_in_topic: str = "cmd_vel_smoothed"
     cmd_out_topic: str = "cmd_vel"
     stamped: bool = False
     odom_history_s: float = Field(ODOM_HISTORY_S, gt=0.0, le=60.0)
-    tokens_topic: str = "/deepspatial/tokens"
-    tracks_topic: str = "/deepspatial/tracks"
-    markers_topic: str = "/deepspatial/markers"
+    tokens_topic: str = "deepspatial/tokens"
+    tracks_topic: str = "deepspatial/tracks"
+    markers_topic: str = "deepspatial/markers"
     odom_frame_id: str = "odom"
     # an image stamped after the newest odometry waits this long for odometry to catch up, then drops
     odom_wait_s: float = Field(0.1, ge=0.0, le=5.0)

@@ -49,8 +49,8 @@ from supervisor.events.records import EpisodeOpen
 from supervisor.core import SupervisorService
 
 NODE_NAME = "deepspatial_supervisor"
-STATE_TOPIC = "/deepspatial/state"
-ALERT_TOPIC = "/deepspatial/collision_alert"
+STATE_TOPIC = "deepspatial/state"   # relative: under the node's namespace
+ALERT_TOPIC = "deepspatial/collision_alert"
 # Best effort matches reliable and best-effort odometry publishers alike (sensor-data compatible).
 ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 _LEVEL = {State.FAULT: 2, State.STARTING: 1}   # diagnostic_msgs levels: 0 OK, 1 WARN, 2 ERROR
