@@ -84,7 +84,8 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     from supervisor.core import SupervisorService
     from supervisor.events.schema import EventLogError
     from supervisor.live_config import LiveConfig
-    from supervisor.ros.ros_params import ConfigParameters, config_with_overrides
+    from supervisor.ros.ros_clock import NodeTime
+    from supervisor.ros.ros_params import ConfigParameters, config_with_overrides, use_sim_time_given
 
     want_perception, want_supervisor = only != "supervisor", only != "perception"
     stop = _StopRequested()
@@ -117,7 +118,9 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
                 return 2
         if want_supervisor:
             try:
-                built = SupervisorService(cfg)
+                # the service's clock is the supervisor node's (ROS time: /clock under use_sim_time)
+                node_time = NodeTime(use_sim_time_given(supervisor_node.NODE_NAME))
+                built = SupervisorService(cfg, clock=node_time)
                 built.start()
             except EventLogError as err:
                 print(f"deepspatial run: event log: {err}", file=out)
@@ -129,7 +132,8 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
 
             follow_config(holder, processor.pipeline)
         if want_supervisor:
-            sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception)
+            sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception,
+                                                 node_time=node_time)
             nodes.append(sup)
             if processor is not None:
                 processor = supervisor_node.FrameTap(processor, sup.on_frame)

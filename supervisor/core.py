@@ -50,6 +50,10 @@ class _InputStat:
             self.last_s = stamp_s
         self.count += 1
 
+    def restart(self) -> None:
+        """Forget what was seen (the clock went back: those stamps lie in the future now)."""
+        self.last_s, self._dt_s = None, None
+
     def age_s(self, now_s: float) -> Optional[float]:
         return None if self.last_s is None else max(0.0, now_s - self.last_s)
 
@@ -91,6 +95,7 @@ class SupervisorService:
         self._decision_counts = {a.value: 0 for a in Action}
         self._invalid_commands = 0
         self._cmd_was_invalid = False
+        self._old_timeline_from_s: Optional[float] = None   # set when the clock goes back
 
     # ---- lifecycle -------------------------------------------------------------------------------------------
 
@@ -112,7 +117,8 @@ class SupervisorService:
         t0 = time.perf_counter()
         with self._lock:
             cam = self._inputs["camera"]
-            if not math.isfinite(stamp_s) or (cam.last_s is not None and stamp_s <= cam.last_s):
+            if not math.isfinite(stamp_s) or (cam.last_s is not None and stamp_s <= cam.last_s) \
+                    or self._from_old_timeline(stamp_s):
                 self._dropped_frames += 1  # out of order or repeated: the newer frame already decided
                 return self._machine.decision
             cam.seen(stamp_s)
@@ -159,7 +165,7 @@ class SupervisorService:
         """One odometry sample (perception.types.OdomSample or RobotState: stamp_s, x, y, yaw, v_mps, w_radps)."""
         values = (odom.stamp_s, odom.x, odom.y, odom.yaw, odom.v_mps, odom.w_radps)
         with self._lock:
-            if not all(math.isfinite(v) for v in values):
+            if not all(math.isfinite(v) for v in values) or self._from_old_timeline(odom.stamp_s):
                 return  # a broken sample is not a fresh one: the watchdog will fault if nothing good follows
             self._inputs["odom"].seen(odom.stamp_s)
             self._recorder.add_odom(*values)
@@ -195,6 +201,30 @@ class SupervisorService:
     def _ages(self) -> tuple[Optional[float], Optional[float]]:
         now = self._clock()
         return self._inputs["camera"].age_s(now), self._inputs["odom"].age_s(now)
+
+    def clock_went_back(self, reason: str) -> None:
+        """The clock stepped back (a bag looped, the simulator restarted): every stamp seen so far is from
+        the future. Forget them and fault until perception and odometry are fresh on the new timeline (the
+        next decided frame clears the failure; commands are zero until a new one comes)."""
+        with self._lock:
+            now = self._clock()
+            newest = max((st.last_s for st in self._inputs.values() if st.last_s is not None), default=now)
+            # messages of the old timeline still in flight are not fresh inputs: halfway between the two
+            # timelines is the line, until the new clock reaches it
+            self._old_timeline_from_s = now + max(0.0, newest - now) / 2
+            for stat in self._inputs.values():
+                stat.restart()
+            self._failure = f"{reason}: waiting for fresh inputs"
+            self._machine.tick(*self._ages(), failure=self._failure)
+            self.events.record(LogEvent("clock", self._clock(), reason, {}, state=self._machine.state.value))
+
+    def _from_old_timeline(self, stamp_s: float) -> bool:
+        """A stamp from before the clock went back, still in flight (see ``clock_went_back``)."""
+        line = self._old_timeline_from_s
+        if line is None or self._clock() >= line:
+            self._old_timeline_from_s = None
+            return False
+        return stamp_s >= line
 
     # ---- what the API needs -------------------------------------------------------------------------------
 

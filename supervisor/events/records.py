@@ -55,7 +55,7 @@ class EpisodeClose:
 
 
 #: Kinds of ``LogEvent`` (the event log's ``kind`` column; ``collision`` is the episodes').
-KINDS = ("collision", "transition", "fault", "config", "command", "reset")
+KINDS = ("collision", "transition", "fault", "config", "command", "reset", "clock", "lifecycle")
 
 
 @dataclass(frozen=True)

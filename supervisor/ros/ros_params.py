@@ -57,16 +57,25 @@ def _patch(cfg: Config, settings: dict[str, Any]) -> dict:
     return unflatten({k: ([] if v is None and isinstance(current.get(k), list) else v) for k, v in settings.items()})
 
 
-def config_with_overrides(cfg: Config, node_name: str, *, context=None) -> Config:
-    """``cfg`` with the parameter overrides given to ``node_name`` on the command line (rclpy initialised)."""
+def _overrides(node_name: str, context=None) -> dict[str, Any]:
+    """Every parameter given to ``node_name`` on the command line or in a params file (rclpy initialised)."""
     probe = Node(node_name, context=context, allow_undeclared_parameters=True,
                  automatically_declare_parameters_from_overrides=True, start_parameter_services=False,
                  enable_rosout=False)
     try:
-        given = {name: _from_ros(p.value) for name, p in probe.get_parameters_by_prefix("").items()
-                 if _is_setting(name)}
+        return {name: _from_ros(p.value) for name, p in probe.get_parameters_by_prefix("").items()}
     finally:
         probe.destroy_node()
+
+
+def use_sim_time_given(node_name: str, *, context=None) -> bool:
+    """True when ``use_sim_time`` is set for ``node_name`` at start (the node's clock then follows /clock)."""
+    return _overrides(node_name, context).get("use_sim_time") is True
+
+
+def config_with_overrides(cfg: Config, node_name: str, *, context=None) -> Config:
+    """``cfg`` with the parameter overrides given to ``node_name`` on the command line (rclpy initialised)."""
+    given = {name: v for name, v in _overrides(node_name, context).items() if _is_setting(name)}
     if not given:
         return cfg
     try:

@@ -8,6 +8,10 @@ Out: the gated ``cmd_vel`` (the input's type; a TwistStamped keeps the input's h
 ``/deepspatial/state`` (String JSON, transient-local, on each state change), ``/deepspatial/collision_alert``
 (String JSON, when a predicted-collision episode opens) and ``/diagnostics``.
 
+Time is the node's clock (ROS time): every stamp comparison, timeout and the watchdog timer run on it, so
+under ``use_sim_time`` they follow ``/clock`` (rosgraph_msgs/Clock); a clock that steps back faults until the
+inputs are fresh on the new timeline (``SupervisorService.clock_went_back``).
+
 Gating is event-driven: each command is answered in its own callback with the current decision, so the
 gate adds one lock and one comparison per component to the DDS hop. The watchdog timer
 (``supervisor.watchdog_hz``) publishes zero while commands are older than ``cmd_timeout_s`` or the machine
@@ -40,7 +44,8 @@ from std_msgs.msg import String
 
 from perception import codec
 from perception.types import Frame, OdomSample
-from supervisor.ros import ros_io
+from supervisor.ros import ros_clock, ros_io
+from supervisor.ros.ros_clock import NodeTime
 from supervisor.config import Config
 from supervisor.gate import ZERO, Command
 from supervisor.ros.latest import LatestSlot
@@ -114,11 +119,17 @@ class SupervisorNode(Node):
     """Subscriptions and publishers around one ``SupervisorService`` (see the module docstring)."""
 
     def __init__(self, cfg: Config, service: SupervisorService, *, subscribe_tracks: bool = True,
-                 clock: Callable[[], float] = time.time, **node_kwargs) -> None:
+                 node_time: Optional[NodeTime] = None, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self.cfg = cfg
         self.service = service
-        self._now = clock   # the service's timebase (epoch seconds, as message stamps)
+        # the node's clock (ROS time: /clock under use_sim_time), the service's timebase too when it was
+        # built with ``node_time``: message stamps, ages and the watchdog all compare on it
+        clock = self.get_clock()
+        self._now = lambda: ros_clock.seconds(clock)
+        if node_time is not None:
+            node_time.bind(clock)
+        self._jump_handle = ros_clock.on_jump_back(self, self._on_clock_back)
         self._stamped = cfg.ros.stamped
         self._msg_type = TwistStamped if self._stamped else Twist
         self._frame_id = ""
@@ -224,6 +235,12 @@ class SupervisorNode(Node):
             self.service.on_odom(OdomSample(*ros_io.odometry_to_tuple(msg)))
         except ros_io.MessageError as err:
             self._problem("bad_odometry", str(err))
+
+    def _on_clock_back(self, reason: str) -> None:
+        self.get_logger().warning(f"{reason}: inputs forgotten, fault until they are fresh again")
+        self.service.clock_went_back(reason)
+        self._publish_command(ZERO)
+        self._publish_state()
 
     def _problem(self, kind: str, text: str) -> None:
         if self.counts.problem(kind, text[:300], time.monotonic()):

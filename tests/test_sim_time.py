@@ -1,0 +1,78 @@
+"""Simulated time: the supervisor (``deepspatial run --only supervisor``, its own process) under
+``use_sim_time`` follows the ``/clock`` this test publishes at 0.5x and at 2x real time. It leaves ``starting``,
+gates commands, and faults when odometry stops, its timeouts measured in simulated seconds: the state's
+``since_s`` is on the simulated timeline (it starts at 1000 s, far from the epoch), the fault comes
+``odom_timeout_s`` of *simulated* time after the last odometry stamp, which is twice that in wall time at
+0.5x. A jump back of the clock (a bag restarting) faults until inputs are fresh on the new timeline.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
+rclpy = pytest.importorskip("rclpy")
+
+from supervisor.config import Config  # noqa: E402
+from tests.fake_robot import VX, FakeRobot  # noqa: E402
+from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+
+SLACK_SIM_S = 1.0   # scheduling allowance on a shared 2-core machine, in simulated seconds
+
+
+def _supervisor(tmp_path: Path, domain: int) -> RosProcess:
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text(yaml.safe_dump({"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False}}))
+    return RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api", "--config", str(cfg),
+                       "--ros-args", "-p", "use_sim_time:=true"], ros_env(domain), "supervisor")
+
+
+@pytest.mark.parametrize("rate", [0.5, 2.0])
+def test_supervisor_runs_on_simulated_time(tmp_path, rate):
+    timeout_s = Config().supervisor.odom_timeout_s
+    domain = new_domain_id()
+    robot = FakeRobot(domain, sim_rate=rate)
+    sup = _supervisor(tmp_path, domain)
+    try:
+        _, clear = robot.state("clear", timeout_s=40.0)
+        assert 1000.0 <= clear["since_s"] <= robot.now(), clear   # on the simulated timeline, not the epoch
+        t = time.monotonic()
+        wait_until(lambda: robot.outputs_since(t).count(VX) >= 10, 10.0, what="commands passed in clear")
+
+        robot.odom_on = False
+        wall_stop = time.monotonic()
+        i, fault = robot.state("fault", timeout_s=15.0)
+        wall_s = time.monotonic() - wall_stop
+        waited_sim_s = fault["since_s"] - robot.last_odom_s
+        assert "odometry stale" in fault["reason"], fault
+        assert timeout_s <= waited_sim_s <= timeout_s + SLACK_SIM_S, (waited_sim_s, fault)
+        if rate < 1.0:   # on the wall clock it would have faulted after 0.5 s
+            assert wall_s >= 0.9 * (timeout_s / rate) - 0.02 * 2, wall_s
+        t = time.monotonic()
+        wait_until(lambda: len(robot.outputs_since(t)) >= 5, 10.0, what="outputs in fault")
+        assert set(robot.outputs_since(t)) == {0.0}
+
+        robot.odom_on = True   # fresh again: back through holding to clear
+        robot.state("clear", start=i, timeout_s=20.0)
+    finally:
+        robot.close()
+        assert sup.stop() == 0, sup.output()
+
+
+def test_clock_jumping_back_faults_until_inputs_are_fresh(tmp_path):
+    domain = new_domain_id()
+    robot = FakeRobot(domain, sim_rate=1.0)
+    sup = _supervisor(tmp_path, domain)
+    try:
+        i, _ = robot.state("clear", timeout_s=40.0)
+        robot.clock._start_s -= 30.0          # a bag restarting 30 s earlier: every stamp follows the clock
+        j, fault = robot.state("fault", start=i, timeout_s=10.0)
+        assert "clock went back" in fault["reason"], fault
+        _, clear = robot.state("clear", start=j, timeout_s=20.0)   # inputs on the new timeline are not dropped
+        assert clear["since_s"] < fault["since_s"] + 5.0
+    finally:
+        robot.close()
+        assert sup.stop() == 0, sup.output()
