@@ -29,7 +29,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 2>&1 | $(QUIET)
-	$(PY) -m pip install -q -e ".[ros,test]" 2>&1 | $(QUIET)
+	$(PY) -m pip install -q -e ".[ros,test,cpu,sim]" 2>&1 | $(QUIET)
 	$(PY) -c "import numpy, scipy, filterpy, onnxruntime, transitions, fastapi, rclpy"
 	touch $(STAMP)
 

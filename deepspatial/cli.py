@@ -18,11 +18,20 @@ def _floats(text: str) -> list[float]:
 def _cmd_config(sub) -> None:
     p = sub.add_parser("config", help="validate a config file and print the effective configuration")
     p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    p.add_argument("--ros-params", action="store_true",
+                   help="print a ROS 2 params file (ros__parameters) for --ros-args --params-file instead of JSON")
+    p.add_argument("--use-sim-time", action="store_true", help="with --ros-params: use_sim_time: true (Gazebo, bags)")
 
     def run(args) -> int:
         from supervisor.config import load
 
-        print(json.dumps(load(args.config).model_dump(), indent=2))
+        cfg = load(args.config)
+        if args.ros_params:
+            from supervisor.params_file import dump
+
+            sys.stdout.write(dump(cfg, use_sim_time=args.use_sim_time))
+        else:
+            print(json.dumps(cfg.model_dump(), indent=2))
         return 0
 
     p.set_defaults(run=run)
@@ -191,8 +200,12 @@ def _cmd_run(sub) -> None:
 
     def run(args) -> int:
         from supervisor.config import load
-        from deepspatial.run import run as run_nodes
+        from deepspatial.run import ros_missing, run as run_nodes
 
+        missing = ros_missing()
+        if missing:
+            print(f"deepspatial run: {missing}", file=sys.stderr)
+            return 2
         return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args)
 
     p.set_defaults(run=run)
@@ -271,10 +284,20 @@ def _cmd_demo(sub) -> None:
 COMMANDS.append(_cmd_demo)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("deepspatial")
+    except PackageNotFoundError:   # a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="deepspatial",
         description="DeepSpatial: a collision-predicting cmd_vel supervisor. Run it, review its events, evaluate it.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for register in COMMANDS:
         register(sub)

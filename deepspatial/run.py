@@ -70,6 +70,18 @@ def _spin_quietly(executor) -> None:
         pass
 
 
+def ros_missing() -> Optional[str]:
+    """None when rclpy imports; else the one line that says what to source or install."""
+    try:
+        import rclpy  # noqa: F401
+        import lifecycle_msgs.msg  # noqa: F401
+        import rosgraph_msgs.msg  # noqa: F401
+    except ImportError as err:
+        return (f"ROS 2 is not importable ({err}): source /opt/ros/jazzy/setup.bash first (in a venv made with "
+                "--system-site-packages), or pip install 'deepspatial[ros]'")
+    return None
+
+
 def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
         out=sys.stderr) -> int:
     """Run until SIGINT/SIGTERM. Start-up errors (model, event log, API port) print one line, return 2."""

@@ -241,9 +241,19 @@ def load_class_names(model_path: Path, metadata: dict[str, str]) -> tuple[list[s
     return list(COCO80), "built-in COCO-80"
 
 
+def onnxruntime():
+    """The ONNX runtime module (onnxruntime or onnxruntime-gpu: both are ``onnxruntime``), or a DetectorError."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise DetectorError("no ONNX runtime installed: pip install 'deepspatial[cpu]' "
+                            "(or 'deepspatial[gpu]' for onnxruntime-gpu on CUDA / Jetson)") from None
+    return ort
+
+
 def select_providers(requested: Sequence[str]) -> list[str]:
     """The requested execution providers that this onnxruntime has, in order; CPU always last as fallback."""
-    import onnxruntime as ort
+    ort = onnxruntime()
 
     available = ort.get_available_providers()
     known = set(ort.get_all_providers())
@@ -317,7 +327,7 @@ class Detector:
 
     # -- load-time checks -------------------------------------------------------------------------
     def _open_session(self, threads: int):
-        import onnxruntime as ort
+        ort = onnxruntime()
 
         if not self.path.is_file():
             raise DetectorError(f"{self.path}: no such model file")
