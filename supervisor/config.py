@@ -23,7 +23,9 @@ from perception.prediction import PredictionParams
 from perception.tracking import TrackerParams
 from policies.registry import PolicyParams
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+# the repository's config/ through the link supervisor/share, so the wheel carries it (default.yaml, fastdds.xml,
+# the params file, the launch file and the service unit) and an installed copy finds it beside this module
+CONFIG_DIR = Path(__file__).resolve().parent / "share"
 DEFAULT_CONFIG_PATH = CONFIG_DIR / "default.yaml"
 #: Fast DDS profile with a 16 MB shared-memory segment (SPEC 8), used unless FASTRTPS_DEFAULT_PROFILES_FILE is set
 FASTDDS_PROFILE = CONFIG_DIR / "fastdds.xml"

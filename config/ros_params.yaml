@@ -1,0 +1,164 @@
+# DeepSpatial as ROS 2 parameters: deepspatial run --ros-args --params-file THIS_FILE
+# (written by `deepspatial config --ros-params`; every setting is also a live parameter)
+/**:
+  ros__parameters:
+    use_sim_time: false
+    camera:
+      min_range_m: 0.3
+      max_range_m: 6.0
+      translation_m:
+      - 0.0
+      - 0.0
+      - 0.5
+      rpy_rad:
+      - 0.0
+      - 0.0
+      - 0.0
+      sync_slop_s: 0.02
+    detector:
+      layout: auto
+      input_size: 416
+      score_threshold: 0.3
+      iou_threshold: 0.45
+      intra_op_threads: 2
+      providers:
+      - CPUExecutionProvider
+    lexical:
+      crop_fraction: 0.2
+      estimator: median
+      min_valid_points: 1
+      hist_bins: 256
+    classes:
+      dynamic:
+      - person
+      - bicycle
+      - car
+      - motorbike
+      - aeroplane
+      - bus
+      - train
+      - truck
+      - boat
+      - bird
+      - cat
+      - dog
+      - horse
+      - sheep
+      - cow
+      - elephant
+      - bear
+      - zebra
+      - giraffe
+      - frisbee
+      - snowboard
+      - sports ball
+      - skateboard
+      - surfboard
+      - tennis racket
+      - chair
+      alive:
+      - person
+      - bird
+      - cat
+      - dog
+      - horse
+      - sheep
+      - cow
+      - elephant
+      - bear
+      - zebra
+      - giraffe
+    tracker:
+      kind: kalman
+      paper:
+        max_distance_m: 0.7
+        min_distance_m: 0.035
+        max_hist_diff: 30
+        max_gap_s: 0.6
+      kalman:
+        motion_model: cv
+        accel_noise_mps2: 2.0
+        jerk_noise_mps3: 1.0
+        accel_damping_s: 1.0
+        measurement_sigma_m: 0.05
+        measurement_model: fixed
+        depth_sigma_base_m: 0.01
+        depth_sigma_k_per_m: 0.0025
+        bearing_sigma_rad: 0.006
+        motion_chi2: 5.99
+        motion_hold_chi2: 2.0
+        motion_min_speed_mps: 0.1
+        motion_test: camera
+        gate_chi2: 13.8
+        max_gate_m: 1.5
+        max_hist_diff: 60
+        hist_cost_weight: 1.0
+        confirm_hits: 3
+        max_misses: 5
+        max_coast_s: 1.5
+        initial_speed_sigma_mps: 1.5
+        initial_accel_sigma_mps2: 1.0
+    prediction:
+      accel_time_constant_s: 0.5
+      velocity_time_constant_s: 30.0
+      max_accel_mps2: 1.5
+      max_speed_mps: 3.0
+      speed_sigma_mps: 0.25
+      kind: damped
+      horizons_s:
+      - 1.0
+      - 3.0
+      - 5.0
+      cpa_step_s: 0.1
+    collision:
+      threshold_m: 0.5
+      alive_threshold_m: 0.7
+    policy:
+      stop_circle_radius_m: 1.0
+      moving_speed_mps: 0.1
+      clear_distance_m: 0.5
+      name: paper
+      ttc:
+        max_decel_mps2: 0.8
+        stop_ttc_s: 1.0
+        slow_ttc_s: 4.0
+        min_scale: 0.2
+    supervisor:
+      perception_timeout_s: 0.5
+      odom_timeout_s: 0.5
+      cmd_timeout_s: 0.5
+      trigger_cycles: 1
+      release_cycles: 3
+      resume_hold_s: 1.0
+      latch_faults: false
+      watchdog_hz: 20.0
+    events:
+      path: deepspatial_events.sqlite
+      queue_size: 10000
+      snapshot_s: 5.0
+      retention_days: 30.0
+      max_size_mb: 512.0
+    api:
+      enabled: true
+      host: 127.0.0.1
+      port: 8080
+      max_body_bytes: 65536
+      stream_hz: 5.0
+      isolation: process
+      nice: 10
+    ros:
+      color_topic: camera/camera/color/image_raw
+      depth_topic: camera/camera/aligned_depth_to_color/image_raw
+      camera_info_topic: camera/camera/color/camera_info
+      odom_topic: odom
+      cmd_in_topic: cmd_vel_smoothed
+      cmd_out_topic: cmd_vel
+      stamped: false
+      odom_history_s: 2.0
+      tokens_topic: deepspatial/tokens
+      tracks_topic: deepspatial/tracks
+      markers_topic: deepspatial/markers
+      odom_frame_id: odom
+      odom_wait_s: 0.1
+      diagnostics_period_s: 1.0
+      live_parameters: true
