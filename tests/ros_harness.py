@@ -88,13 +88,13 @@ class BackgroundNode:
 class RosProcess:
     """A child Python process (``python -m module ...``) whose output lines are collected as they come."""
 
-    def __init__(self, args: Sequence[str], env: dict[str, str], name: str = ""):
+    def __init__(self, args: Sequence[str], env: dict[str, str], name: str = "", cwd: Optional[str] = None):
         self.name = name or " ".join(args[:2])
         self.lines: list[str] = []
         self._cond = threading.Condition()
         self.proc = subprocess.Popen(
             [sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-            start_new_session=True,
+            start_new_session=True, cwd=cwd,
         )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
