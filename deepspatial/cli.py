@@ -195,6 +195,8 @@ def _cmd_run(sub) -> None:
                    help="run one side (perception on the camera computer, supervisor beside the base)")
     p.add_argument("--api", action=argparse.BooleanOptionalAction, default=None,
                    help="serve the REST API (default: api.enabled of the config)")
+    p.add_argument("--managed", action="store_true",
+                   help="the supervisor as a lifecycle node (nav2_lifecycle_manager: configure, then activate)")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                    help="the rest goes to ROS (e.g. --ros-args -r cmd_vel:=/base/cmd_vel)")
 
@@ -206,7 +208,11 @@ def _cmd_run(sub) -> None:
         if missing:
             print(f"deepspatial run: {missing}", file=sys.stderr)
             return 2
-        return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args)
+        if args.managed and args.only == "perception":
+            print("deepspatial run: --managed applies to the supervisor; --only perception has none", file=sys.stderr)
+            return 2
+        return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args,
+                         managed=args.managed)
 
     p.set_defaults(run=run)
 

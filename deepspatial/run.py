@@ -83,8 +83,9 @@ def ros_missing() -> Optional[str]:
 
 
 def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
-        out=sys.stderr) -> int:
-    """Run until SIGINT/SIGTERM. Start-up errors (model, event log, API port) print one line, return 2."""
+        out=sys.stderr, managed: bool = False) -> int:
+    """Run until SIGINT/SIGTERM (or, ``managed``, the lifecycle shutdown). Start-up errors (model, event log,
+    API port) print one line, return 2. ``managed``: the supervisor is a lifecycle node (supervisor_node)."""
     if only not in (None, *SIDES):
         raise ValueError(f"only must be one of {SIDES}, got {only!r}")
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # before rclpy.init
@@ -144,8 +145,12 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
 
             follow_config(holder, processor.pipeline)
         if want_supervisor:
-            sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception,
-                                                 node_time=node_time)
+            if managed:
+                sup = supervisor_node.ManagedSupervisorNode(cfg, service, subscribe_tracks=not want_perception,
+                                                            node_time=node_time, on_finalized=stop.event.set)
+            else:
+                sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception,
+                                                     node_time=node_time)
             nodes.append(sup)
             if processor is not None:
                 processor = supervisor_node.FrameTap(processor, sup.on_frame)

@@ -204,19 +204,42 @@ class SupervisorService:
 
     def clock_went_back(self, reason: str) -> None:
         """The clock stepped back (a bag looped, the simulator restarted): every stamp seen so far is from
-        the future. Forget them and fault until perception and odometry are fresh on the new timeline (the
-        next decided frame clears the failure; commands are zero until a new one comes)."""
+        the future. Forget them and fault until perception and odometry are fresh on the new timeline."""
         with self._lock:
             now = self._clock()
             newest = max((st.last_s for st in self._inputs.values() if st.last_s is not None), default=now)
             # messages of the old timeline still in flight are not fresh inputs: halfway between the two
             # timelines is the line, until the new clock reaches it
             self._old_timeline_from_s = now + max(0.0, newest - now) / 2
-            for stat in self._inputs.values():
-                stat.restart()
-            self._failure = f"{reason}: waiting for fresh inputs"
-            self._machine.tick(*self._ages(), failure=self._failure)
-            self.events.record(LogEvent("clock", self._clock(), reason, {}, state=self._machine.state.value))
+            self._forget_inputs("clock", reason)
+
+    def resume(self, reason: str) -> None:
+        """The gate comes back (a managed node activated): inputs from before the pause are not evidence now,
+        so fault until perception and odometry are fresh again, then release through holding as usual."""
+        with self._lock:
+            self._forget_inputs("lifecycle", reason)
+
+    def pause(self, reason: str) -> None:
+        """The gate goes off (a managed node deactivated, cleaned up, shut down, or in error): every open
+        collision episode is closed now and the transition is on record before the caller goes on."""
+        with self._lock:
+            now = self._clock()
+            for op in self._episodes.close_all(now):
+                self.events.record(op)
+            self.events.record(LogEvent("lifecycle", now, reason, {}, state=self._machine.state.value))
+        self.events.flush(_ON_RECORD_TIMEOUT_S)
+
+    def _forget_inputs(self, kind: str, reason: str) -> None:
+        """(Under the lock.) Forget every input's stamps and fault until both are fresh (the next decided
+        frame clears the failure; commands are zero until a new one comes)."""
+        was_latched = self._machine.latched
+        for stat in self._inputs.values():
+            stat.restart()
+        self._failure = f"{reason}: waiting for fresh inputs"
+        self._machine.tick(*self._ages(), failure=self._failure)
+        if kind == "lifecycle":
+            self._machine.latched = was_latched   # an activation is not a fault to latch (latch_faults)
+        self.events.record(LogEvent(kind, self._clock(), reason, {}, state=self._machine.state.value))
 
     def _from_old_timeline(self, stamp_s: float) -> bool:
         """A stamp from before the clock went back, still in flight (see ``clock_went_back``)."""

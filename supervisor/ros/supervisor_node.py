@@ -38,6 +38,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -118,11 +119,15 @@ class _Counts:
 class SupervisorNode(Node):
     """Subscriptions and publishers around one ``SupervisorService`` (see the module docstring)."""
 
+    #: A plain node gates from the start; a managed one only while active.
+    STARTS_GATING = True
+
     def __init__(self, cfg: Config, service: SupervisorService, *, subscribe_tracks: bool = True,
                  node_time: Optional[NodeTime] = None, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self.cfg = cfg
         self.service = service
+        self.gating = self.STARTS_GATING   # off: no command is answered, no input is fed to the service
         # the node's clock (ROS time: /clock under use_sim_time), the service's timebase too when it was
         # built with ``node_time``: message stamps, ages and the watchdog all compare on it
         clock = self.get_clock()
@@ -166,6 +171,8 @@ class SupervisorNode(Node):
     # --- the gate ---------------------------------------------------------------------------------------
 
     def _on_command(self, msg) -> None:
+        if not self.gating:
+            return
         now = self._now()
         twist = msg.twist if self._stamped else msg
         out = self.service.on_command(Command.from_tuple(ros_io.twist_to_tuple(twist)), now)
@@ -174,7 +181,7 @@ class SupervisorNode(Node):
             self._publish_state()
 
     def _on_watchdog(self) -> None:
-        if self.stopped:
+        if self.stopped or not self.gating:
             return
         out = self.service.tick(self._now())
         if out is not None:
@@ -201,6 +208,8 @@ class SupervisorNode(Node):
     def _on_tracks(self, msg: String) -> None:
         # Parsing 50 tracks costs ~4 ms of Python: done on the decoder thread, never in the executor that
         # answers commands. A message the decoder had no time for is superseded and counted as dropped.
+        if not self.gating:
+            return
         if self._tracks_in.put(msg.data) is not None:
             self.service.note_dropped_frames(1)
 
@@ -223,6 +232,8 @@ class SupervisorNode(Node):
 
     def on_frame(self, frame: Frame) -> None:
         """One perception cycle (from the tracks topic, or from the perception worker via FrameTap)."""
+        if not self.gating:
+            return
         if frame.robot is None:
             self._problem("malformed_tracks", "a frame without a robot state")
             return
@@ -231,6 +242,8 @@ class SupervisorNode(Node):
             self._publish_state()
 
     def _on_odom(self, msg: Odometry) -> None:
+        if not self.gating:
+            return
         try:
             self.service.on_odom(OdomSample(*ros_io.odometry_to_tuple(msg)))
         except ros_io.MessageError as err:
@@ -297,12 +310,15 @@ class SupervisorNode(Node):
                   ("malformed_tracks", str(malformed)), ("bad_odometry", str(bad_odom)),
                   ("last_problem", last_problem), ("dropped_frames", str(st["dropped_frames"])),
                   ("invalid_commands", str(st["invalid_commands"])), ("open_episodes", str(st["open_episodes"])),
-                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()), *api]
+                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()), *api, *self._extra_values()]
         msg = DiagnosticArray(status=[DiagnosticStatus(
             level=bytes([level]), name=NODE_NAME, message=message, hardware_id=self.cfg.ros.cmd_out_topic,
             values=[KeyValue(key=k, value=v) for k, v in values])])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
+
+    def _extra_values(self) -> list[tuple[str, str]]:
+        return []
 
     # --- shutdown ---------------------------------------------------------------------------------------
 
@@ -325,3 +341,65 @@ class SupervisorNode(Node):
             self._cmd_pub.wait_for_all_acked(timeout_sec=timeout_s)
         except Exception:  # noqa: BLE001 - best effort: the zero was published
             pass
+
+
+class ManagedSupervisorNode(LifecycleNodeMixin, SupervisorNode):
+    """The supervisor as a managed node (``rclpy.lifecycle``), brought up by ``nav2_lifecycle_manager`` through
+    the standard ``lifecycle_msgs`` services (``deepspatial run --managed``).
+
+    Unconfigured and inactive publish one zero on ``cmd_vel`` and then nothing (commands are not answered,
+    inputs are not fed); active gates as the plain node does, from a fault that clears once perception and
+    odometry are fresh (stamps from before the pause are no evidence). Deactivate, cleanup and shutdown close
+    the open collision episodes and put the transition on record (``lifecycle`` rows); an error in a
+    transition goes through ErrorProcessing, which publishes zero and returns to unconfigured. The event log
+    and the parameters live as long as the process (set at start, ``--params-file``).
+    """
+
+    STARTS_GATING = False
+
+    def __init__(self, cfg: Config, service: SupervisorService, *, on_finalized: Callable[[], None] = lambda: None,
+                 **kwargs) -> None:
+        SupervisorNode.__init__(self, cfg, service, **kwargs)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+        self._on_finalized = on_finalized
+        self._publish_command(ZERO)   # unconfigured: one zero, then nothing
+
+    def _gate_off(self, reason: str) -> TransitionCallbackReturn:
+        self.gating = False
+        self._publish_command(ZERO)
+        self.service.pause(reason)
+        self.get_logger().info(f"lifecycle: {reason}; cmd_vel held at zero")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._gate_off("configured (inactive)")
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.service.resume("activated")
+        self.gating = True
+        self._publish_state()
+        self.get_logger().info("lifecycle: activated; gating cmd_vel once inputs are fresh")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._gate_off("deactivated")
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._gate_off("cleaned up (unconfigured)")
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = self._gate_off(f"shut down from {state.label}")
+        self._on_finalized()
+        return result
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.gating = False
+        self._publish_command(ZERO)
+        try:
+            self.service.pause(f"error in a transition from {state.label}: back to unconfigured")
+        finally:
+            self.get_logger().error(f"lifecycle: error in a transition from {state.label}; cmd_vel held at zero")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _extra_values(self) -> list[tuple[str, str]]:
+        return [("lifecycle", self._state_machine.current_state[1])]

@@ -1,0 +1,104 @@
+"""The managed mode (``deepspatial run --only supervisor --managed``) driven from another process through
+``lifecycle_msgs/srv/ChangeState`` and ``GetState``, as ``nav2_lifecycle_manager`` does: configure, activate,
+deactivate, activate, deactivate + cleanup (a manager's reset), shutdown. ``cmd_vel`` is checked in each state
+(unconfigured and inactive: at most one zero, then nothing, with commands coming; active: commands pass), and
+the event log afterwards (every transition on record, in order, no collision episode left open).
+"""
+from __future__ import annotations
+
+import sqlite3
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+rclpy = pytest.importorskip("rclpy")
+
+from lifecycle_msgs.msg import Transition  # noqa: E402
+from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
+
+from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
+from tests.fake_robot import VX, FakeRobot  # noqa: E402
+from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+
+QUIET_S = 1.5   # how long "then nothing" is watched (30 commands at 20 Hz)
+
+
+class Manager:
+    """What nav2_lifecycle_manager calls, from the test's own node."""
+
+    def __init__(self, node, name: str = NODE_NAME) -> None:
+        self._change = node.create_client(ChangeState, f"/{name}/change_state")
+        self._get = node.create_client(GetState, f"/{name}/get_state")
+        for c in (self._change, self._get):
+            wait_until(c.service_is_ready, 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
+
+    def _call(self, client, request):
+        future = client.call_async(request)
+        wait_until(future.done, 10.0, what=f"{client.srv_name} answered")
+        return future.result()
+
+    def change(self, transition: int) -> bool:
+        return self._call(self._change, ChangeState.Request(transition=Transition(id=transition))).success
+
+    def state(self) -> str:
+        return self._call(self._get, GetState.Request()).current_state.label
+
+
+def _quiet(robot: FakeRobot, since: float) -> list[float]:
+    """Outputs from ``since`` to ``QUIET_S`` later (commands keep coming)."""
+    time.sleep(QUIET_S)   # a window watched on purpose: nothing may come in it
+    return robot.outputs_since(since)
+
+
+def test_nav2_style_lifecycle(tmp_path: Path):
+    db = tmp_path / "events.sqlite"
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text(yaml.safe_dump({"events": {"path": str(db)}, "api": {"enabled": False}}))
+    domain = new_domain_id()
+    robot = FakeRobot(domain)
+    sup = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api", "--managed",
+                      "--config", str(cfg)], ros_env(domain), "supervisor")
+    try:
+        sup.wait_for_line(lambda s: "ready" in s, 60.0)
+        mgr = Manager(robot.node)
+        assert mgr.state() == "unconfigured"
+        assert set(_quiet(robot, time.monotonic())) <= {0.0}          # commands flow, nothing passes
+
+        t = time.monotonic()
+        assert mgr.change(Transition.TRANSITION_CONFIGURE) and mgr.state() == "inactive"
+        outs = _quiet(robot, t)
+        assert outs in ([], [0.0]), outs                               # one zero, then nothing
+
+        for _ in range(2):                                            # activate, deactivate, twice
+            n = len(robot.states)
+            t = time.monotonic()
+            assert mgr.change(Transition.TRANSITION_ACTIVATE) and mgr.state() == "active"
+            robot.state("clear", start=n, timeout_s=20.0)
+            wait_until(lambda: robot.outputs_since(t).count(VX) >= 10, 10.0, what="commands passing while active")
+            t = time.monotonic()
+            assert mgr.change(Transition.TRANSITION_DEACTIVATE) and mgr.state() == "inactive"
+            t_off = time.monotonic()
+            outs = _quiet(robot, t)
+            after = robot.outputs_since(t_off + 0.2)                  # answers already in flight may land first
+            assert outs and outs[-1] == 0.0 and set(after) <= {0.0} and len(after) <= 1, outs
+
+        t = time.monotonic()
+        assert mgr.change(Transition.TRANSITION_CLEANUP) and mgr.state() == "unconfigured"
+        assert _quiet(robot, t) in ([], [0.0])
+        assert mgr.change(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
+        assert sup.proc.wait(15) == 0, sup.output()                  # finalized: the process ends by itself
+    finally:
+        robot.close()
+        sup.stop()
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        lifecycle = [r[0] for r in conn.execute("SELECT reason FROM events WHERE kind = 'lifecycle' ORDER BY id")]
+        still_open = conn.execute("SELECT COUNT(*) FROM events WHERE open = 1").fetchone()[0]
+    finally:
+        conn.close()
+    assert lifecycle == ["configured (inactive)", "activated", "deactivated", "activated", "deactivated",
+                         "cleaned up (unconfigured)", "shut down from unconfigured"], lifecycle
+    assert still_open == 0
