@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 import traceback
 from typing import Callable, Optional
 
@@ -62,7 +61,7 @@ from visualization_msgs.msg import MarkerArray
 from perception import codec
 from perception.frame_processor import Drop, DropReason, FrameProcessor
 from perception.types import Intrinsics, OdomSample
-from supervisor.ros import ros_io
+from supervisor.ros import ros_clock, ros_io
 from supervisor.config import Config
 from supervisor.ros.frame_sync import FrameSync, Pair
 from supervisor.ros.latest import LatestSlot
@@ -79,12 +78,14 @@ _WAIT_FOR = (DropReason.NO_ODOMETRY, DropReason.AFTER_ODOMETRY)   # odometry may
 class PerceptionNode(Node):
     """Subscriptions, publishers and the worker thread around one ``FrameProcessor``."""
 
-    def __init__(self, cfg: Config, processor: FrameProcessor, clock: Callable[[], float] = time.monotonic,
+    def __init__(self, cfg: Config, processor: FrameProcessor, clock: Optional[Callable[[], float]] = None,
                  **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self.cfg = cfg
         self.processor = processor
-        self._now = clock
+        # rates, the odometry wait and staleness on the node's clock (ROS time: /clock under use_sim_time)
+        node_clock = self.get_clock()
+        self._now = clock or (lambda: ros_clock.seconds(node_clock))
         self._frame_id = cfg.ros.odom_frame_id
         self._odom_wait_s = cfg.ros.odom_wait_s
         self.stats = PerceptionStats(odom_timeout_s=cfg.supervisor.odom_timeout_s)
