@@ -290,6 +290,10 @@ def _cmd_demo(sub) -> None:
 COMMANDS.append(_cmd_demo)
 
 
+#: What the [sim] extra brings (the simulator's sprites, bench figures, detect --save).
+SIM_MODULES = ("skimage", "matplotlib")
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -321,6 +325,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     except BrokenPipeError:
         return 0
+    except ModuleNotFoundError as err:
+        if err.name and err.name.split(".")[0] in SIM_MODULES:   # an install without [sim]
+            print(f"deepspatial {args.command}: needs {err.name}: pip install 'deepspatial[sim]'", file=sys.stderr)
+            return 2
+        raise
 
 
 if __name__ == "__main__":
