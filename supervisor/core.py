@@ -219,15 +219,16 @@ class SupervisorService:
         with self._lock:
             self._forget_inputs("lifecycle", reason)
 
-    def pause(self, reason: str) -> None:
+    def pause(self, reason: str) -> bool:
         """The gate goes off (a managed node deactivated, cleaned up, shut down, or in error): every open
-        collision episode is closed now and the transition is on record before the caller goes on."""
+        collision episode is closed now and the transition is on record before the caller goes on. False
+        when the log could not commit it (closed, stalled, failing): the caller's transition is then an error."""
         with self._lock:
             now = self._clock()
             for op in self._episodes.close_all(now):
                 self.events.record(op)
-            self.events.record(LogEvent("lifecycle", now, reason, {}, state=self._machine.state.value))
-        self.events.flush(_ON_RECORD_TIMEOUT_S)
+            queued = self.events.record(LogEvent("lifecycle", now, reason, {}, state=self._machine.state.value))
+        return queued is not None and self.events.flush(_ON_RECORD_TIMEOUT_S)
 
     def _forget_inputs(self, kind: str, reason: str) -> None:
         """(Under the lock.) Forget every input's stamps and fault until both are fresh (the next decided

@@ -7,6 +7,7 @@ the event log afterwards (every transition on record, in order, no collision epi
 from __future__ import annotations
 
 import sqlite3
+import threading
 import time
 from pathlib import Path
 
@@ -102,3 +103,63 @@ def test_nav2_style_lifecycle(tmp_path: Path):
     assert lifecycle == ["configured (inactive)", "activated", "deactivated", "activated", "deactivated",
                          "cleaned up (unconfigured)", "shut down from unconfigured"], lifecycle
     assert still_open == 0
+
+
+def test_a_transition_the_log_cannot_commit_goes_through_errorprocessing_to_zero(tmp_path: Path):
+    """In one process (the error must be real, not injected): the event log dies (closed under the node) while
+    active; deactivate cannot put itself on record, so it is an error: ErrorProcessing publishes zero and the
+    node is unconfigured, answering nothing."""
+    from geometry_msgs.msg import Twist
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.signals import SignalHandlerOptions
+
+    from supervisor.config import Config, merge
+    from supervisor.core import SupervisorService
+    from supervisor.ros import ros_io
+    from supervisor.ros.supervisor_node import ManagedSupervisorNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=new_domain_id(), signal_handler_options=SignalHandlerOptions.NO)
+    cfg = merge(Config(), {"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False}})
+    service = SupervisorService(cfg)
+    service.start()
+    node = ManagedSupervisorNode(cfg, service, context=ctx)
+    io = rclpy.create_node("lifecycle_probe", context=ctx)
+    outs: list[float] = []
+    io.create_subscription(Twist, "/cmd_vel", lambda m: outs.append(m.linear.x), ros_io.COMMAND_QOS)
+    cmd = io.create_publisher(Twist, "/cmd_vel_smoothed", ros_io.COMMAND_QOS)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(io)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+
+    def label() -> str:
+        return node._state_machine.current_state[1]   # what GetState answers
+    try:
+        wait_until(lambda: cmd.get_subscription_count() and node.count_subscribers("/cmd_vel"), 10.0,
+                   what="probe matched")
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS and label() == "inactive"
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS and label() == "active"
+        n = len(outs)
+        cmd.publish(Twist())
+        wait_until(lambda: len(outs) > n, 5.0, what="an answer while active (zero: no inputs yet)")
+        service.events.close()                                     # the log is gone
+        n = len(outs)
+        assert node.trigger_deactivate() == TransitionCallbackReturn.ERROR
+        assert label() == "unconfigured"
+        wait_until(lambda: len(outs) > n, 5.0, what="a zero from ErrorProcessing")
+        assert set(outs[n:]) == {0.0}
+        m = len(outs)
+        for _ in range(10):
+            cmd.publish(Twist())
+        time.sleep(QUIET_S)   # a window watched on purpose: nothing may come in it
+        assert not node.gating and len(outs) == m                 # unconfigured: nothing answered
+    finally:
+        ex.shutdown()
+        spinner.join(5.0)
+        node.destroy_node()
+        io.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        service.close()

@@ -365,9 +365,13 @@ class ManagedSupervisorNode(LifecycleNodeMixin, SupervisorNode):
         self._publish_command(ZERO)   # unconfigured: one zero, then nothing
 
     def _gate_off(self, reason: str) -> TransitionCallbackReturn:
+        """Zero out, close the episodes, log the transition; an ERROR (-> ErrorProcessing) when the event log
+        could not commit it: a transition the log does not show is not a consistent one."""
         self.gating = False
         self._publish_command(ZERO)
-        self.service.pause(reason)
+        if not self.service.pause(reason):
+            self.get_logger().error(f"lifecycle: {reason}, but the event log did not commit it")
+            return TransitionCallbackReturn.ERROR
         self.get_logger().info(f"lifecycle: {reason}; cmd_vel held at zero")
         return TransitionCallbackReturn.SUCCESS
 
@@ -388,17 +392,15 @@ class ManagedSupervisorNode(LifecycleNodeMixin, SupervisorNode):
         return self._gate_off("cleaned up (unconfigured)")
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = self._gate_off(f"shut down from {state.label}")
+        self._gate_off(f"shut down from {state.label}")   # finalized even when the log is gone
         self._on_finalized()
-        return result
+        return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.gating = False
         self._publish_command(ZERO)
-        try:
-            self.service.pause(f"error in a transition from {state.label}: back to unconfigured")
-        finally:
-            self.get_logger().error(f"lifecycle: error in a transition from {state.label}; cmd_vel held at zero")
+        self.get_logger().error(f"lifecycle: error in a transition from {state.label}; cmd_vel held at zero")
+        self.service.pause(f"error in a transition from {state.label}: back to unconfigured")
         return TransitionCallbackReturn.SUCCESS
 
     def _extra_values(self) -> list[tuple[str, str]]:
