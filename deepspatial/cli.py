@@ -18,11 +18,20 @@ def _floats(text: str) -> list[float]:
 def _cmd_config(sub) -> None:
     p = sub.add_parser("config", help="validate a config file and print the effective configuration")
     p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    p.add_argument("--ros-params", action="store_true",
+                   help="print a ROS 2 params file (ros__parameters) for --ros-args --params-file instead of JSON")
+    p.add_argument("--use-sim-time", action="store_true", help="with --ros-params: use_sim_time: true (Gazebo, bags)")
 
     def run(args) -> int:
         from supervisor.config import load
 
-        print(json.dumps(load(args.config).model_dump(), indent=2))
+        cfg = load(args.config)
+        if args.ros_params:
+            from supervisor.params_file import dump
+
+            sys.stdout.write(dump(cfg, use_sim_time=args.use_sim_time))
+        else:
+            print(json.dumps(cfg.model_dump(), indent=2))
         return 0
 
     p.set_defaults(run=run)
@@ -128,7 +137,7 @@ def _cmd_events(sub) -> None:
     p.add_argument("--format", default=None, help="list/summary: text | json; export: csv | json (default json)")
     p.add_argument("--since", type=float, default=None, help="start stamp >= SECONDS")
     p.add_argument("--until", type=float, default=None, help="start stamp <= SECONDS")
-    p.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset")
+    p.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset | clock | lifecycle")
     p.add_argument("--horizon", type=float, default=None, help="horizon in seconds (0 = now)")
     p.add_argument("--class", dest="class_name", default=None)
     p.add_argument("--track", type=int, default=None)
@@ -186,14 +195,24 @@ def _cmd_run(sub) -> None:
                    help="run one side (perception on the camera computer, supervisor beside the base)")
     p.add_argument("--api", action=argparse.BooleanOptionalAction, default=None,
                    help="serve the REST API (default: api.enabled of the config)")
+    p.add_argument("--managed", action="store_true",
+                   help="the supervisor as a lifecycle node (nav2_lifecycle_manager: configure, then activate)")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                    help="the rest goes to ROS (e.g. --ros-args -r cmd_vel:=/base/cmd_vel)")
 
     def run(args) -> int:
         from supervisor.config import load
-        from deepspatial.run import run as run_nodes
+        from deepspatial.run import ros_missing, run as run_nodes
 
-        return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args)
+        missing = ros_missing()
+        if missing:
+            print(f"deepspatial run: {missing}", file=sys.stderr)
+            return 2
+        if args.managed and args.only == "perception":
+            print("deepspatial run: --managed applies to the supervisor; --only perception has none", file=sys.stderr)
+            return 2
+        return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args,
+                         managed=args.managed)
 
     p.set_defaults(run=run)
 
@@ -271,10 +290,24 @@ def _cmd_demo(sub) -> None:
 COMMANDS.append(_cmd_demo)
 
 
+#: What the [sim] extra brings (the simulator's sprites, bench figures, detect --save).
+SIM_MODULES = ("skimage", "matplotlib")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("deepspatial")
+    except PackageNotFoundError:   # a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="deepspatial",
         description="DeepSpatial: a collision-predicting cmd_vel supervisor. Run it, review its events, evaluate it.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for register in COMMANDS:
         register(sub)
@@ -292,6 +325,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     except BrokenPipeError:
         return 0
+    except ModuleNotFoundError as err:
+        if err.name and err.name.split(".")[0] in SIM_MODULES:   # an install without [sim]
+            print(f"deepspatial {args.command}: needs {err.name}: pip install 'deepspatial[sim]'", file=sys.stderr)
+            return 2
+        raise
 
 
 if __name__ == "__main__":

@@ -8,6 +8,10 @@ Out: the gated ``cmd_vel`` (the input's type; a TwistStamped keeps the input's h
 ``/deepspatial/state`` (String JSON, transient-local, on each state change), ``/deepspatial/collision_alert``
 (String JSON, when a predicted-collision episode opens) and ``/diagnostics``.
 
+Time is the node's clock (ROS time): every stamp comparison, timeout and the watchdog timer run on it, so
+under ``use_sim_time`` they follow ``/clock`` (rosgraph_msgs/Clock); a clock that steps back faults until the
+inputs are fresh on the new timeline (``SupervisorService.clock_went_back``).
+
 Gating is event-driven: each command is answered in its own callback with the current decision, so the
 gate adds one lock and one comparison per component to the DDS hop. The watchdog timer
 (``supervisor.watchdog_hz``) publishes zero while commands are older than ``cmd_timeout_s`` or the machine
@@ -34,13 +38,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from perception import codec
 from perception.types import Frame, OdomSample
-from supervisor.ros import ros_io
+from supervisor.ros import ros_clock, ros_io
+from supervisor.ros.ros_clock import NodeTime
 from supervisor.config import Config
 from supervisor.gate import ZERO, Command
 from supervisor.ros.latest import LatestSlot
@@ -49,8 +55,8 @@ from supervisor.events.records import EpisodeOpen
 from supervisor.core import SupervisorService
 
 NODE_NAME = "deepspatial_supervisor"
-STATE_TOPIC = "/deepspatial/state"
-ALERT_TOPIC = "/deepspatial/collision_alert"
+STATE_TOPIC = "deepspatial/state"   # relative: under the node's namespace
+ALERT_TOPIC = "deepspatial/collision_alert"
 # Best effort matches reliable and best-effort odometry publishers alike (sensor-data compatible).
 ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 _LEVEL = {State.FAULT: 2, State.STARTING: 1}   # diagnostic_msgs levels: 0 OK, 1 WARN, 2 ERROR
@@ -113,12 +119,22 @@ class _Counts:
 class SupervisorNode(Node):
     """Subscriptions and publishers around one ``SupervisorService`` (see the module docstring)."""
 
+    #: A plain node gates from the start; a managed one only while active.
+    STARTS_GATING = True
+
     def __init__(self, cfg: Config, service: SupervisorService, *, subscribe_tracks: bool = True,
-                 clock: Callable[[], float] = time.time, **node_kwargs) -> None:
+                 node_time: Optional[NodeTime] = None, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self.cfg = cfg
         self.service = service
-        self._now = clock   # the service's timebase (epoch seconds, as message stamps)
+        self.gating = self.STARTS_GATING   # off: no command is answered, no input is fed to the service
+        # the node's clock (ROS time: /clock under use_sim_time), the service's timebase too when it was
+        # built with ``node_time``: message stamps, ages and the watchdog all compare on it
+        clock = self.get_clock()
+        self._now = lambda: ros_clock.seconds(clock)
+        if node_time is not None:
+            node_time.bind(clock)
+        self._jump_handle = ros_clock.on_jump_back(self, self._on_clock_back)
         self._stamped = cfg.ros.stamped
         self._msg_type = TwistStamped if self._stamped else Twist
         self._frame_id = ""
@@ -155,6 +171,8 @@ class SupervisorNode(Node):
     # --- the gate ---------------------------------------------------------------------------------------
 
     def _on_command(self, msg) -> None:
+        if not self.gating:
+            return
         now = self._now()
         twist = msg.twist if self._stamped else msg
         out = self.service.on_command(Command.from_tuple(ros_io.twist_to_tuple(twist)), now)
@@ -163,7 +181,7 @@ class SupervisorNode(Node):
             self._publish_state()
 
     def _on_watchdog(self) -> None:
-        if self.stopped:
+        if self.stopped or not self.gating:
             return
         out = self.service.tick(self._now())
         if out is not None:
@@ -190,6 +208,8 @@ class SupervisorNode(Node):
     def _on_tracks(self, msg: String) -> None:
         # Parsing 50 tracks costs ~4 ms of Python: done on the decoder thread, never in the executor that
         # answers commands. A message the decoder had no time for is superseded and counted as dropped.
+        if not self.gating:
+            return
         if self._tracks_in.put(msg.data) is not None:
             self.service.note_dropped_frames(1)
 
@@ -212,6 +232,8 @@ class SupervisorNode(Node):
 
     def on_frame(self, frame: Frame) -> None:
         """One perception cycle (from the tracks topic, or from the perception worker via FrameTap)."""
+        if not self.gating:
+            return
         if frame.robot is None:
             self._problem("malformed_tracks", "a frame without a robot state")
             return
@@ -220,10 +242,18 @@ class SupervisorNode(Node):
             self._publish_state()
 
     def _on_odom(self, msg: Odometry) -> None:
+        if not self.gating:
+            return
         try:
             self.service.on_odom(OdomSample(*ros_io.odometry_to_tuple(msg)))
         except ros_io.MessageError as err:
             self._problem("bad_odometry", str(err))
+
+    def _on_clock_back(self, reason: str) -> None:
+        self.get_logger().warning(f"{reason}: inputs forgotten, fault until they are fresh again")
+        self.service.clock_went_back(reason)
+        self._publish_command(ZERO)
+        self._publish_state()
 
     def _problem(self, kind: str, text: str) -> None:
         if self.counts.problem(kind, text[:300], time.monotonic()):
@@ -280,12 +310,15 @@ class SupervisorNode(Node):
                   ("malformed_tracks", str(malformed)), ("bad_odometry", str(bad_odom)),
                   ("last_problem", last_problem), ("dropped_frames", str(st["dropped_frames"])),
                   ("invalid_commands", str(st["invalid_commands"])), ("open_episodes", str(st["open_episodes"])),
-                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()), *api]
+                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()), *api, *self._extra_values()]
         msg = DiagnosticArray(status=[DiagnosticStatus(
             level=bytes([level]), name=NODE_NAME, message=message, hardware_id=self.cfg.ros.cmd_out_topic,
             values=[KeyValue(key=k, value=v) for k, v in values])])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
+
+    def _extra_values(self) -> list[tuple[str, str]]:
+        return []
 
     # --- shutdown ---------------------------------------------------------------------------------------
 
@@ -308,3 +341,67 @@ class SupervisorNode(Node):
             self._cmd_pub.wait_for_all_acked(timeout_sec=timeout_s)
         except Exception:  # noqa: BLE001 - best effort: the zero was published
             pass
+
+
+class ManagedSupervisorNode(LifecycleNodeMixin, SupervisorNode):
+    """The supervisor as a managed node (``rclpy.lifecycle``), brought up by ``nav2_lifecycle_manager`` through
+    the standard ``lifecycle_msgs`` services (``deepspatial run --managed``).
+
+    Unconfigured and inactive publish one zero on ``cmd_vel`` and then nothing (commands are not answered,
+    inputs are not fed); active gates as the plain node does, from a fault that clears once perception and
+    odometry are fresh (stamps from before the pause are no evidence). Deactivate, cleanup and shutdown close
+    the open collision episodes and put the transition on record (``lifecycle`` rows); an error in a
+    transition goes through ErrorProcessing, which publishes zero and returns to unconfigured. The event log
+    and the parameters live as long as the process (set at start, ``--params-file``).
+    """
+
+    STARTS_GATING = False
+
+    def __init__(self, cfg: Config, service: SupervisorService, *, on_finalized: Callable[[], None] = lambda: None,
+                 **kwargs) -> None:
+        SupervisorNode.__init__(self, cfg, service, **kwargs)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+        self._on_finalized = on_finalized
+        self._publish_command(ZERO)   # unconfigured: one zero, then nothing
+
+    def _gate_off(self, reason: str) -> TransitionCallbackReturn:
+        """Zero out, close the episodes, log the transition; an ERROR (-> ErrorProcessing) when the event log
+        could not commit it: a transition the log does not show is not a consistent one."""
+        self.gating = False
+        self._publish_command(ZERO)
+        if not self.service.pause(reason):
+            self.get_logger().error(f"lifecycle: {reason}, but the event log did not commit it")
+            return TransitionCallbackReturn.ERROR
+        self.get_logger().info(f"lifecycle: {reason}; cmd_vel held at zero")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._gate_off("configured (inactive)")
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.service.resume("activated")
+        self.gating = True
+        self._publish_state()
+        self.get_logger().info("lifecycle: activated; gating cmd_vel once inputs are fresh")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._gate_off("deactivated")
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._gate_off("cleaned up (unconfigured)")
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._gate_off(f"shut down from {state.label}")   # finalized even when the log is gone
+        self._on_finalized()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.gating = False
+        self._publish_command(ZERO)
+        self.get_logger().error(f"lifecycle: error in a transition from {state.label}; cmd_vel held at zero")
+        self.service.pause(f"error in a transition from {state.label}: back to unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _extra_values(self) -> list[tuple[str, str]]:
+        return [("lifecycle", self._state_machine.current_state[1])]
