@@ -128,6 +128,17 @@ events:
   snapshot_s: 5.0
   retention_days: 30.0
   max_size_mb: 512.0
+recording:  # episode recordings (MCAP): N s before each episode, M s after, a few frames a second, a disk quota
+  enabled: true
+  dir: null  # null: "<event log stem>_recordings" beside the event log
+  before_s: 10.0
+  after_s: 5.0
+  frame_hz: 2.0
+  frame_width_px: 320
+  jpeg_quality: 75
+  quota_mb: 1024.0
+  queue_size: 4
+  buffer_mb: 64.0
 api:
   enabled: true
   host: 127.0.0.1

@@ -10,7 +10,9 @@ token sensor is for long benchmark runs. Actors whose class has no sprite are no
 from __future__ import annotations
 
 import math
-from typing import Optional, Protocol, Sequence
+from typing import Callable, Optional, Protocol, Sequence
+
+import numpy as np
 
 from perception.egomotion import CameraExtrinsic
 from perception.lexical import LexicalParams, tokens_for_frame
@@ -31,10 +33,13 @@ class CameraSensor:
     """Render -> detect -> lexical, one frame per ``observe`` call."""
 
     def __init__(self, camera: SyntheticCamera, detector: FrameDetector, mount: CameraMount = CameraMount(),
-                 lexical: LexicalParams = LexicalParams()) -> None:
+                 lexical: LexicalParams = LexicalParams(),
+                 on_image: Optional[Callable[[float, np.ndarray], None]] = None) -> None:
+        """``on_image(stamp_s, rgb)`` sees every rendered colour frame (the demo's episode recorder)."""
         if mount.rpy_rad[0] != 0.0:
             raise ValueError("the synthetic camera has no roll: mount.rpy_rad[0] must be 0")
         self.camera, self.detector, self.mount, self.lexical = camera, detector, mount, lexical
+        self.on_image = on_image
         self.extrinsic = CameraExtrinsic(tuple(mount.translation_m), tuple(mount.rpy_rad))
         self.unrendered: set[str] = set()
         self.last_frame: Optional[RgbdFrame] = None
@@ -56,6 +61,8 @@ class CameraSensor:
                 continue
             objects.append(SceneObject(a.class_name, (a.position[0], a.position[1], a.height_m / 2.0), a.height_m))
         frame = self.camera.render(objects, self.camera_pose(truth), stamp_s)
+        if self.on_image is not None:
+            self.on_image(stamp_s, frame.color)
         detections = self.detector.detect(frame.color)
         self.last_frame, self.last_detections = frame, detections
         pose = RobotState(odom.x, odom.y, odom.yaw, odom.v_mps, odom.w_radps, odom.stamp_s)

@@ -218,7 +218,7 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
         mount = stack.mount(hfov_deg=math.degrees(2 * math.atan(k.width / 2 / k.fx)),
                             vfov_deg=math.degrees(2 * math.atan(k.height / 2 / k.fy)),
                             width_px=k.width, height_px=k.height)
-        sensor = MixedSensor(CameraSensor(camera, detector, mount, lexical_params(cfg)),
+        sensor = MixedSensor(CameraSensor(camera, detector, mount, lexical_params(cfg), on_image=stack.service.on_image),
                              TokenSensor(mount, SensorNoise(false_positive_rate=0.0), np.random.default_rng(seed + 2)))
         modelled = sorted({a.class_name for a in scenario.actors if a.class_name not in SPRITES})
         if modelled:

@@ -63,6 +63,22 @@ class EventLogConfig(_Model):
     max_size_mb: float = Field(512.0, gt=0.0)
 
 
+class RecordingConfig(_Model):
+    """The episode recorder (supervisor/recording/): what it keeps, how much, and where it writes."""
+
+    enabled: bool = True
+    # recordings' folder; None = "<event log stem>_recordings" beside the event log
+    dir: Optional[str] = None
+    before_s: float = Field(10.0, ge=0.0, le=120.0)  # N: the ring buffer's depth before an episode opens
+    after_s: float = Field(5.0, ge=0.0, le=120.0)    # M: how long after it opens the recording goes on
+    frame_hz: float = Field(2.0, gt=0.0, le=30.0)    # colour frames kept per second
+    frame_width_px: int = Field(320, ge=16, le=1920)  # frames are downscaled to this width (never up)
+    jpeg_quality: int = Field(75, ge=10, le=95)
+    quota_mb: float = Field(1024.0, gt=0.0)          # all recordings together; the oldest go first
+    queue_size: int = Field(4, ge=1, le=100)         # recordings waiting for the writer; more are dropped
+    buffer_mb: float = Field(64.0, gt=0.0, le=4096.0)  # raw frames held in the ring buffer; more are dropped
+
+
 class ApiSettings(_Model):
     enabled: bool = True
     host: str = "127.0.0.1"
@@ -116,6 +132,7 @@ class Config(_Model):
     policy: PolicyParams = Field(default_factory=PolicyParams)
     supervisor: SupervisorConfig = Field(default_factory=SupervisorConfig)
     events: EventLogConfig = Field(default_factory=EventLogConfig)
+    recording: RecordingConfig = Field(default_factory=RecordingConfig)
     api: ApiSettings = Field(default_factory=ApiSettings)
     ros: RosConfig = Field(default_factory=RosConfig)
 

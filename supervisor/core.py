@@ -9,6 +9,7 @@ input's age is ``clock() - its newest stamp``, so a late frame counts as stale.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -27,6 +28,7 @@ from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command, gate
 from supervisor.live_config import ConfigListeners
 from supervisor.machine import State, SupervisorMachine, Transition
+from supervisor.recording.recorder import EpisodeRecorder, recordings_dir
 
 # How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
 # does not hold the caller longer: the change is applied, and the log's health reports the stall).
@@ -67,13 +69,19 @@ class SupervisorService:
     """The pure supervisor: inputs in, gated command out, status / tracks / config / events for the API."""
 
     def __init__(self, config: Optional[Config] = None, *, clock: Callable[[], float] = time.time,
-                 events: Optional[EventWriter] = None, episode_key: Optional[Callable[[], str]] = None) -> None:
+                 events: Optional[EventWriter] = None, episode_key: Optional[Callable[[], str]] = None,
+                 recorder: Optional[EpisodeRecorder] = None) -> None:
+        """``recorder`` defaults to one built from ``config.recording`` (None when it is disabled)."""
         cfg = config or Config()
         self._lock = threading.RLock()
         self._clock = clock
         self._config = cfg
         self.events = events if events is not None else EventWriter.from_config(cfg.events, clock=clock)
         self.history = EventReader(self.events.path)
+        if recorder is None and cfg.recording.enabled:
+            recorder = EpisodeRecorder(cfg.recording, recordings_dir(cfg.recording, self.events.path), ros=cfg.ros,
+                                       clock=clock)
+        self.recorder = recorder
         self._episode_listeners: list[Callable[[EpisodeOpen], None]] = []
         self._policy: Policy = self._build_policy(cfg)
         self._machine = SupervisorMachine(cfg.supervisor, clock=clock, listener=self._on_transition)
@@ -95,14 +103,18 @@ class SupervisorService:
     # ---- lifecycle -------------------------------------------------------------------------------------------
 
     def start(self) -> None:
-        """Open the event log (raises EventLogError when the file is unusable: fail at start)."""
+        """Open the event log (raises EventLogError when the file is unusable: fail at start) and the recorder."""
         self.events.start()
+        if self.recorder is not None:
+            self.recorder.start()
 
     def close(self, timeout_s: float = 5.0) -> None:
         with self._lock:
             for op in self._episodes.close_all(self._clock()):
                 self.events.record(op)
         self.events.close(timeout_s)
+        if self.recorder is not None:
+            self.recorder.close(timeout_s)
 
     # ---- inputs ----------------------------------------------------------------------------------------------
 
@@ -125,8 +137,12 @@ class SupervisorService:
             self._decision_counts[decision.action.value] += 1
             self._machine.step(decision, *self._ages(), failure=self._failure)
             state = self._machine.state.value
+            if self.recorder is not None:
+                self.recorder.add_scene(stamp_s, tracks, forecasts, robot)
             for op in self._episodes.update(stamp_s, tracks, forecasts, robot, decision, state,
                                             self._recorder.snapshot, self._config.collision.threshold_m):
+                if isinstance(op, EpisodeOpen) and self.recorder is not None:
+                    op = dataclasses.replace(op, recording=self.recorder.episode_opened(op.start_s, op.key))
                 self.events.record(op)
                 if isinstance(op, EpisodeOpen):
                     self._tell_episode_listeners(op)
@@ -150,6 +166,11 @@ class SupervisorService:
             except Exception:  # noqa: BLE001 - see add_episode_listener
                 pass
 
+    def on_image(self, stamp_s: float, rgb) -> None:
+        """A colour frame (H, W, 3 uint8) for the episode recorder: a few a second are kept, never encoded here."""
+        if self.recorder is not None:
+            self.recorder.add_frame(stamp_s, rgb)
+
     def note_dropped_frames(self, n: int = 1) -> None:
         """Perception dropped ``n`` frames (queue full, sync failure): counted in status."""
         with self._lock:
@@ -163,6 +184,8 @@ class SupervisorService:
                 return  # a broken sample is not a fresh one: the watchdog will fault if nothing good follows
             self._inputs["odom"].seen(odom.stamp_s)
             self._recorder.add_odom(*values)
+            if self.recorder is not None:
+                self.recorder.add_odom(values)
             self._egomotion = {"lvs_mps": float(odom.v_mps), "avs_radps": float(odom.w_radps)}
             self._robot = dict(zip(("stamp_s", "x", "y", "yaw", "v_mps", "w_radps"), map(float, values)))
 
@@ -181,12 +204,16 @@ class SupervisorService:
             else:
                 self._cmd_was_invalid = False
             self._recorder.add_command(stamp_s, cmd.as_tuple(), out.as_tuple())
+            if self.recorder is not None:
+                self.recorder.add_command(stamp_s, cmd.as_tuple(), out.as_tuple())
             return out
 
     def tick(self, stamp_s: Optional[float] = None) -> Optional[Command]:
         """The watchdog: re-check input ages; ZERO to publish when inputs are stale or commands stopped."""
         with self._lock:
             state = self._machine.tick(*self._ages(), failure=self._failure)
+            if self.recorder is not None:
+                self.recorder.poll()
             cmd_age = self._inputs["commands"].age_s(self._clock())
             if state is State.FAULT or cmd_age is None or cmd_age > self._config.supervisor.cmd_timeout_s:
                 return ZERO
@@ -226,6 +253,7 @@ class SupervisorService:
                 "open_episodes": len(self._episodes.open_keys),
                 "last_transition": last,
                 "events": self.events.health(),
+                "recordings": self.recorder.health() if self.recorder is not None else {"enabled": False},
             }
 
     def tracks(self) -> list[dict]:
@@ -255,9 +283,10 @@ class SupervisorService:
         with self._lock:
             old = self._config
             new = merge(old, patch)  # raises ConfigError naming the key; nothing changed yet
-            for key in ("path", "queue_size"):
-                if getattr(new.events, key) != getattr(old.events, key):
-                    raise ConfigError(f"events.{key}: cannot change while running (restart with the new value)")
+            for section, key in (("events", "path"), ("events", "queue_size"), ("recording", "enabled"),
+                                 ("recording", "dir")):
+                if getattr(getattr(new, section), key) != getattr(getattr(old, section), key):
+                    raise ConfigError(f"{section}.{key}: cannot change while running (restart with the new value)")
             policy = self._policy
             if new.policy != old.policy or new.collision.threshold_m != old.collision.threshold_m:
                 policy = self._build_policy(new)
@@ -269,6 +298,8 @@ class SupervisorService:
             commit()
             self._machine.config = new.supervisor
             self._recorder.window_s = new.events.snapshot_s
+            if self.recorder is not None:
+                self.recorder.configure(new.recording)
             self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb
             a, b = flatten(old.model_dump()), flatten(new.model_dump())
             changed = {k: {"from": a.get(k), "to": b.get(k)} for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
@@ -298,6 +329,8 @@ class SupervisorService:
         decision = self._machine.decision.action.value
         self.events.record(LogEvent("transition", rec.stamp_s, rec.reason, rec.as_dict(), state=rec.dest.value,
                                     decision=decision))
+        if self.recorder is not None:
+            self.recorder.add_state(rec.stamp_s, {**rec.as_dict(), "decision": decision})
         if rec.dest is State.FAULT:
             p, o = self._ages()
             self.events.record(LogEvent("fault", rec.stamp_s, rec.reason,

@@ -29,6 +29,7 @@ class EpisodeOpen:
     state: str
     reason: str
     snapshot: Optional[dict] = None
+    recording: Optional[str] = None  # the MCAP file the recorder will write around it (None: not recorded)
     collision = True
 
 

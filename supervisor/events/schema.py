@@ -21,7 +21,7 @@ class EventLogError(RuntimeError):
     """The event log file cannot be used (missing, unreadable, or written by a newer build)."""
 
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 #: Migrations: version -> statements that bring a file from version-1 to version.
 MIGRATIONS: dict[int, tuple[str, ...]] = {
@@ -54,12 +54,16 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
         "CREATE INDEX IF NOT EXISTS events_kind_start ON events(kind, start_s)",
         "CREATE INDEX IF NOT EXISTS events_horizon ON events(horizon_s)",
     ),
+    3: (
+        # the episode's MCAP recording (supervisor/recording/): a path, which may since have left by the quota
+        "ALTER TABLE events ADD COLUMN recording TEXT",
+    ),
 }
 
 #: The columns ``query`` returns, in order (CSV header); ``get`` adds ``snapshot``.
 COLUMNS = ("id", "kind", "start_s", "end_s", "open", "horizon_s", "track_id", "class_name", "alive",
            "predicted_distance_m", "actual_distance_m", "robot_speed_mps", "object_speed_mps",
-           "object_heading_rad", "decision", "state", "reason", "detail", "has_snapshot")
+           "object_heading_rad", "decision", "state", "reason", "recording", "detail", "has_snapshot")
 SUMMARY_FIELDS = ("predicted_distance_m", "actual_distance_m", "robot_speed_mps", "object_speed_mps")
 
 

@@ -264,12 +264,13 @@ class EventWriter:
             cur = conn.execute(
                 "INSERT INTO events (kind, start_s, end_s, open, episode, horizon_s, track_id, class_name, alive, "
                 "predicted_distance_m, actual_distance_m, robot_speed_mps, object_speed_mps, object_heading_rad, "
-                "decision, state, reason, snapshot) VALUES ('collision', ?, ?, 1, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
-                "?, ?)",
+                "decision, state, reason, snapshot, recording) VALUES ('collision', ?, ?, 1, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
+                "?, ?, ?, ?, ?, ?)",
                 (ev.start_s, ev.start_s, ev.key, ev.horizon_s, ev.track_id, ev.class_name,
                  None if ev.alive is None else int(ev.alive), finite(ev.predicted_distance_m),
                  finite(ev.actual_distance_m), finite(ev.robot_speed_mps), finite(ev.object_speed_mps),
-                 finite(ev.object_heading_rad), ev.decision, ev.state, ev.reason, to_json(ev.snapshot)))
+                 finite(ev.object_heading_rad), ev.decision, ev.state, ev.reason, to_json(ev.snapshot),
+                 ev.recording))
             self._rowid[ev.key] = cur.lastrowid
         elif isinstance(ev, EpisodeUpdate):
             rid = self._rowid.get(ev.key)

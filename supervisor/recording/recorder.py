@@ -1,0 +1,274 @@
+"""The episode recorder: a ring buffer of what the supervisor saw and did, written as MCAP around each episode.
+
+The control path only appends references to the buffer (a frame is downscaled by striding, one copy) under
+the recorder's own lock: no encoding, no disk. When an episode opens, a recording is planned over
+``[open - before_s, open + after_s]``; an episode that opens within that after-window joins it (and stretches
+it, at most to one more ``after_s``), so one moment makes one file, referenced by each of its episodes. When
+the service's clock passes the end, the window's samples go to a bounded queue; one writer thread encodes
+(JPEG, CDR) and writes the file, then enforces the disk quota, oldest recording first. A full queue drops the
+recording, a full buffer drops the frame: both counted in ``health()`` (/status, /diagnostics), never a wait.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from supervisor.config import RecordingConfig, RosConfig
+from supervisor.recording import messages as m
+from supervisor.recording.bagfile import write_mcap
+from supervisor.recording.buffer import RingBuffer, Sample
+
+log = logging.getLogger(__name__)
+
+SUFFIX = ".mcap"
+
+
+def recordings_dir(cfg: RecordingConfig, events_path: str | Path) -> Path:
+    """Where recordings go: ``cfg.dir``, else ``<event log stem>_recordings`` beside the event log."""
+    if cfg.dir:
+        return Path(cfg.dir)
+    p = Path(events_path)
+    return p.with_name(p.stem + "_recordings")
+
+
+@dataclass
+class _Plan:
+    path: Path
+    opened_s: float
+    start_s: float
+    end_s: float
+    episodes: list = field(default_factory=list)
+
+
+def _topic(name: str) -> str:
+    return name if name.startswith("/") else "/" + name
+
+
+class EpisodeRecorder:
+    """See the module docstring. ``clock`` is the service's (simulated time in sim and replay)."""
+
+    def __init__(self, cfg: RecordingConfig, directory: str | Path, *, ros: Optional[RosConfig] = None,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.cfg = cfg
+        self.dir = Path(directory)
+        ros = ros or RosConfig()
+        self.topics = {"frame": _topic(ros.color_topic) + "/compressed", "odom": _topic(ros.odom_topic),
+                       "cmd_in": _topic(ros.cmd_in_topic), "cmd_out": _topic(ros.cmd_out_topic),
+                       "markers": _topic(ros.markers_topic), "tracks": _topic(ros.tracks_topic),
+                       "state": "/deepspatial/state"}
+        self.stamped = ros.stamped
+        self.frame_id = ros.odom_frame_id
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._buffer = RingBuffer(cfg.before_s, int(cfg.buffer_mb * 1024 * 1024))
+        self._plans: list[_Plan] = []  # planned recordings whose end the clock has not passed, oldest first
+        self._queue: deque = deque()
+        self._last_frame_s = -math.inf
+        self._counts = {"recordings_written": 0, "recordings_dropped": 0, "recordings_evicted": 0,
+                        "frames_dropped": 0, "write_errors": 0}
+        self._bytes = 0
+        self._files = 0
+        self._last_error: Optional[str] = None
+        self._last_path: Optional[str] = None
+        self._busy = False
+        self._closed = False
+        self._thread: Optional[threading.Thread] = None
+
+    # ---- lifecycle ----------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self.dir.mkdir(parents=True, exist_ok=True)
+        for stale in self.dir.glob("*" + SUFFIX + ".part"):  # a crash mid-write leaves a part file
+            stale.unlink(missing_ok=True)
+        self._enforce_quota()
+        self._thread = threading.Thread(target=self._run, name="deepspatial-recorder", daemon=True)
+        self._thread.start()
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Write the recording in progress with what it has, drain the queue, stop the thread."""
+        with self._cond:
+            if self._closed:
+                return
+            self._queue_plans_locked(force=True)
+            self._closed = True
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def configure(self, cfg: RecordingConfig) -> None:
+        """A live config change: window, rate, size and quota apply from the next sample on."""
+        with self._lock:
+            self.cfg = cfg
+            self._buffer.depth_s = cfg.before_s
+            self._buffer.max_frame_bytes = int(cfg.buffer_mb * 1024 * 1024)
+
+    def flush(self, timeout_s: float = 10.0) -> bool:
+        """Wait until every queued recording is written (tests, shutdown); True if so."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._queue or self._busy:
+                left = deadline - time.monotonic()
+                if left <= 0 or self._thread is None or not self._thread.is_alive():
+                    return False
+                self._cond.wait(left)
+            return True
+
+    # ---- the control path's side (cheap, never blocks on the writer) --------------------------------------
+
+    def add_frame(self, stamp_s: float, rgb: np.ndarray) -> None:
+        """A colour frame (H, W, 3) uint8; kept at most ``frame_hz``, downscaled to ``frame_width_px``."""
+        with self._lock:
+            if stamp_s - self._last_frame_s < 1.0 / self.cfg.frame_hz - 1e-9:
+                return
+            rgb = np.asarray(rgb)
+            if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+                return
+            k = max(1, math.ceil(rgb.shape[1] / self.cfg.frame_width_px))
+            small = np.ascontiguousarray(rgb[::k, ::k])
+            if self._add(Sample(stamp_s, "frame", small, small.nbytes)):
+                self._last_frame_s = stamp_s
+            else:
+                self._counts["frames_dropped"] += 1
+
+    def add_odom(self, values: tuple) -> None:
+        self._add_small(values[0], "odom", tuple(float(v) for v in values))
+
+    def add_command(self, stamp_s: float, cmd_in: tuple, cmd_out: tuple) -> None:
+        self._add_small(stamp_s, "command", (cmd_in, cmd_out))
+
+    def add_scene(self, stamp_s: float, tracks, forecasts, robot) -> None:
+        self._add_small(stamp_s, "scene", (tuple(tracks), tuple(forecasts), robot))
+
+    def add_state(self, stamp_s: float, body: dict) -> None:
+        self._add_small(stamp_s, "state", dict(body))
+
+    def episode_opened(self, stamp_s: float, key: str) -> Optional[str]:
+        """Plan (or join) the recording around an episode opening at ``stamp_s``; returns its file path."""
+        with self._lock:
+            if self._closed:
+                return None
+            p = self._plans[-1] if self._plans else None
+            if p is not None and stamp_s <= p.opened_s + self.cfg.after_s:
+                p.end_s = max(p.end_s, stamp_s + self.cfg.after_s)
+            else:
+                name = f"episode-{stamp_s:012.3f}-{key[:12]}{SUFFIX}"
+                p = _Plan(self.dir / name, stamp_s, stamp_s - self.cfg.before_s, stamp_s + self.cfg.after_s)
+                self._plans.append(p)
+            p.episodes.append(key)
+            return str(p.path.resolve())
+
+    def poll(self) -> None:
+        """Hand the planned recording to the writer once the clock has passed its end (also on every add)."""
+        with self._lock:
+            self._queue_plans_locked()
+
+    def health(self) -> dict:
+        with self._lock:
+            alive = self._thread is not None and self._thread.is_alive()
+            return {"enabled": True, "writing": alive and not self._closed, **self._counts,
+                    "queue_depth": len(self._queue), "queue_size": self.cfg.queue_size,
+                    "buffer_samples": len(self._buffer), "buffer_mb": round(self._buffer.frame_bytes / 2**20, 3),
+                    "files": self._files, "disk_mb": round(self._bytes / 2**20, 3), "quota_mb": self.cfg.quota_mb,
+                    "pending": len(self._plans), "last_recording": self._last_path,
+                    "last_error": self._last_error}
+
+    # ---- internals (lock held) ---------------------------------------------------------------------------
+
+    def _add_small(self, stamp_s: float, kind: str, value) -> None:
+        with self._lock:
+            self._add(Sample(float(stamp_s), kind, value))
+
+    def _add(self, sample: Sample) -> bool:
+        self._queue_plans_locked()
+        return self._buffer.add(sample, self._plans[0].start_s if self._plans else None)
+
+    def _queue_plans_locked(self, force: bool = False) -> None:
+        now = self._clock()
+        while self._plans and (force or now > self._plans[0].end_s):
+            p = self._plans.pop(0)
+            if len(self._queue) >= self.cfg.queue_size or self._closed:
+                self._counts["recordings_dropped"] += 1
+                log.warning("recorder: queue full, dropped the recording of %d episode(s)", len(p.episodes))
+                continue
+            self._queue.append((p, self._buffer.window(p.start_s, p.end_s)))
+            self._cond.notify_all()
+
+    # ---- writer thread -----------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._queue and not self._closed:
+                    self._cond.wait(0.5)
+                if not self._queue:
+                    return
+                plan, samples = self._queue.popleft()
+                self._busy = True
+            try:
+                size = write_mcap(plan.path, self._messages(samples))
+                with self._lock:
+                    self._counts["recordings_written"] += 1
+                    self._last_path, self._last_error = str(plan.path), None
+                log.info("recorder: wrote %s (%d samples, %.1f kB)", plan.path.name, len(samples), size / 1e3)
+            except Exception as err:  # noqa: BLE001 - a failed write is counted, the supervisor goes on
+                with self._lock:
+                    self._counts["write_errors"] += 1
+                    self._last_error = f"{type(err).__name__}: {err}"
+                log.error("recorder: writing %s failed: %s", plan.path, err)
+            self._enforce_quota()
+            with self._cond:
+                self._busy = False
+                self._cond.notify_all()
+
+    def _messages(self, samples: list[Sample]):
+        tw = m.twist_type(self.stamped)
+        for s in samples:
+            if s.kind == "frame":
+                yield self.topics["frame"], "sensor_msgs/msg/CompressedImage", s.stamp_s, \
+                    m.compressed_image(s.stamp_s, s.value, self.cfg.jpeg_quality)
+            elif s.kind == "odom":
+                yield self.topics["odom"], "nav_msgs/msg/Odometry", s.stamp_s, m.odometry(s.value, self.frame_id)
+            elif s.kind == "command":
+                cin, cout = s.value
+                yield self.topics["cmd_in"], tw, s.stamp_s, m.twist(s.stamp_s, cin, self.stamped)
+                yield self.topics["cmd_out"], tw, s.stamp_s, m.twist(s.stamp_s, cout, self.stamped)
+            elif s.kind == "scene":
+                tracks, forecasts, robot = s.value
+                yield self.topics["markers"], "visualization_msgs/msg/MarkerArray", s.stamp_s, \
+                    m.markers(s.stamp_s, tracks, forecasts, self.frame_id)
+                yield self.topics["tracks"], "std_msgs/msg/String", s.stamp_s, \
+                    m.text(m.scene_json(s.stamp_s, tracks, forecasts, robot, self.frame_id))
+            elif s.kind == "state":
+                yield self.topics["state"], "std_msgs/msg/String", s.stamp_s, m.text(s.value)
+
+    def _enforce_quota(self) -> None:
+        """Delete the oldest recordings (by name: the open stamp) until all fit in ``quota_mb``."""
+        files = []
+        for f in self.dir.glob("*" + SUFFIX):
+            try:
+                files.append((f.stat().st_mtime, f.name, f, f.stat().st_size))
+            except FileNotFoundError:
+                continue
+        files.sort()
+        total = sum(size for *_, size in files)
+        limit = self.cfg.quota_mb * 1024 * 1024
+        evicted = 0
+        while files and total > limit:
+            *_, f, size = files.pop(0)
+            f.unlink(missing_ok=True)
+            total -= size
+            evicted += 1
+        with self._lock:
+            self._counts["recordings_evicted"] += evicted
+            self._bytes, self._files = total, len(files)
