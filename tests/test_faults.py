@@ -161,6 +161,9 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         # the API process dies (SIGKILL): the gate goes on (passes traced), /diagnostics WARNs while the API
         # is down, and a new API process serves the same port (tracks stop -> fault, zeros)
         assert any(d.get("api_running") == "True" and d.get("api_restarts") == "0" for d in drv.diagnostics)
+        # the episode recorder's health rides along (its drops are counted there, tests/test_recording.py floods it)
+        assert all(d.get("recording_recordings_dropped") == "0" and "recording_frames_dropped" in d
+                   for d in drv.diagnostics)
         n_diag = len(drv.diagnostics)
         os.kill(procs["supervisor"].proc.pid, signal.SIGUSR1)
         line = procs["supervisor"].wait_for_line(lambda s: '"api_stopped"' in s, 15.0)

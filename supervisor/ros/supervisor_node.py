@@ -280,7 +280,8 @@ class SupervisorNode(Node):
                   ("malformed_tracks", str(malformed)), ("bad_odometry", str(bad_odom)),
                   ("last_problem", last_problem), ("dropped_frames", str(st["dropped_frames"])),
                   ("invalid_commands", str(st["invalid_commands"])), ("open_episodes", str(st["open_episodes"])),
-                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()), *api]
+                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()),
+                  *((f"recording_{k}", fmt(v)) for k, v in st["recordings"].items()), *api]
         msg = DiagnosticArray(status=[DiagnosticStatus(
             level=bytes([level]), name=NODE_NAME, message=message, hardware_id=self.cfg.ros.cmd_out_topic,
             values=[KeyValue(key=k, value=v) for k, v in values])])
