@@ -120,12 +120,14 @@ def _cmd_model(sub) -> None:
 
 
 def _cmd_events(sub) -> None:
-    p = sub.add_parser("events", help="review the event log: Table II summary, list, export (SPEC 7)")
-    p.add_argument("action", choices=["summary", "list", "export", "show"])
-    p.add_argument("event_id", nargs="?", type=int, help="for 'show': the event id")
+    p = sub.add_parser("events", help="review the event log: Table II summary, list, export, show, plot (SPEC 7)")
+    p.add_argument("action", choices=["summary", "list", "export", "show", "plot"])
+    p.add_argument("event_id", nargs="?", type=int, help="for 'show' and 'plot': the event id")
+    p.add_argument("--id", dest="only_id", type=int, default=None, help="export --format mcap: this event's only")
     p.add_argument("--db", default=None, help="SQLite event log (default: events.path of the config)")
     p.add_argument("--config", default=None)
-    p.add_argument("--format", default=None, help="list/summary: text | json; export: csv | json (default json)")
+    p.add_argument("--format", default=None,
+                   help="list/summary: text | json; export: csv | json (default) | mcap (the recordings, into -o DIR)")
     p.add_argument("--since", type=float, default=None, help="start stamp >= SECONDS")
     p.add_argument("--until", type=float, default=None, help="start stamp <= SECONDS")
     p.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset")
@@ -134,7 +136,9 @@ def _cmd_events(sub) -> None:
     p.add_argument("--track", type=int, default=None)
     p.add_argument("--after-id", type=int, default=None)
     p.add_argument("--limit", type=int, default=None)
-    p.add_argument("--output", "-o", default=None, help="export: write to FILE instead of stdout")
+    p.add_argument("--output", "-o", default=None,
+                   help="export: write to FILE instead of stdout (mcap: a DIR, default recordings/); "
+                        "plot: the PNG (default event-ID.png)")
 
     def run(args) -> int:
         from supervisor.config import load
@@ -153,15 +157,19 @@ def _cmd_events(sub) -> None:
             elif args.action == "list":
                 rows = log.query(**filters, limit=args.limit or 100)
                 print(json.dumps(rows, indent=2) if fmt == "json" else format_list(rows))
-            elif args.action == "show":
+            elif args.action in ("show", "plot"):
                 if args.event_id is None:
-                    print("deepspatial: events show needs an event id", file=sys.stderr)
+                    print(f"deepspatial: events {args.action} needs an event id", file=sys.stderr)
                     return 2
                 row = log.get(args.event_id)
                 if row is None:
                     print(f"deepspatial: no event {args.event_id}", file=sys.stderr)
                     return 1
+                if args.action == "plot":
+                    return _plot(row, args.output or f"event-{args.event_id}.png")
                 print(json.dumps(row, indent=2))
+            elif fmt == "mcap":
+                return _export_recordings(log, filters, args.only_id, args.output or "recordings", args.limit)
             else:
                 chunks = log.export(fmt, **filters, limit=args.limit)
                 out = open(args.output, "w", newline="") if args.output else sys.stdout
@@ -177,6 +185,53 @@ def _cmd_events(sub) -> None:
         return 0
 
     p.set_defaults(run=run)
+
+
+def _plot(row: dict, out: str) -> int:
+    from supervisor.recording.plot import plot_episode
+    from supervisor.recording.reading import RecordingError, read_recording
+
+    rec = None
+    if row.get("recording"):
+        try:
+            rec = read_recording(row["recording"], frames=False)
+        except RecordingError as err:
+            print(f"deepspatial: {err}; drawing from the navigation snapshot", file=sys.stderr)
+    drawn = plot_episode(row, rec, out)
+    print(f"wrote {drawn['path']} ({drawn['source']}: {len(drawn['tracks'])} track(s), "
+          f"{drawn['forecasts']} forecast point(s))")
+    return 0
+
+
+def _export_recordings(log, filters: dict, only_id, out_dir: str, limit) -> int:
+    """Copy the episodes' MCAP recordings into ``out_dir`` (one file per recording, named by its first event)."""
+    import shutil
+    from pathlib import Path
+
+    rows = [log.get(only_id)] if only_id is not None else log.query(**{**filters, "kind": "collision"},
+                                                                      limit=limit or 10000)
+    rows = [r for r in rows if r is not None]
+    if only_id is not None and not rows:
+        print(f"deepspatial: no event {only_id}", file=sys.stderr)
+        return 1
+    dest = Path(out_dir)
+    dest.mkdir(parents=True, exist_ok=True)
+    copied, missing = {}, 0
+    for r in rows:
+        src = r.get("recording")
+        if not src or src in copied:
+            continue
+        if not Path(src).is_file():
+            missing += 1
+            continue
+        target = dest / f"event-{r['id']}-{Path(src).name}"
+        shutil.copyfile(src, target)
+        copied[src] = target
+    for target in copied.values():
+        print(target)
+    print(f"{len(copied)} recording(s) exported to {dest}" + (f"; {missing} no longer on disk" if missing else ""),
+          file=sys.stderr)
+    return 0 if copied or not rows else 1
 
 
 def _cmd_run(sub) -> None:

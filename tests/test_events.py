@@ -115,7 +115,7 @@ def test_wal_mode_and_schema_version(elog):
         assert c.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         assert c.execute("PRAGMA auto_vacuum").fetchone()[0] == 2   # incremental: retention gives space back
         assert c.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
-        assert [r[0] for r in c.execute("SELECT version FROM schema_version ORDER BY version")] == [1, 2]
+        assert [r[0] for r in c.execute("SELECT version FROM schema_version ORDER BY version")] == list(range(1, SCHEMA_VERSION + 1))
 
 
 def test_episode_row_keeps_min_distance_and_snapshot(elog):
@@ -228,7 +228,7 @@ def test_a_newer_build_opens_an_older_file(tmp_path):
     log.start()
     with sqlite3.connect(path) as c:
         assert c.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
-        assert [r[0] for r in c.execute("SELECT version FROM schema_version")] == [1, 2]
+        assert [r[0] for r in c.execute("SELECT version FROM schema_version")] == list(range(1, SCHEMA_VERSION + 1))
     log.record(opened("new", start=60.0, horizon=5.0, pred=0.1))
     assert log.flush()
     rows = EventReader(log.path).query()

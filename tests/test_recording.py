@@ -51,7 +51,7 @@ def _drive(svc, clock, seconds, *, collide_at=(), frame=lambda t: np.full((48, 6
             svc.on_image(now, frame(now))
         if i % 2 == 0:
             r = robot(x=0.1 * (now - T0), v=0.1, stamp=now)
-            tracks = [track(tid=(k + 1) if new_track_per_episode else 1, pos=(r.x + 1.0, 0.0), stamp=now)
+            tracks = [track(tid=(k + 1) if new_track_per_episode else 1, pos=(r.x + 0.7, 0.0), stamp=now)
                       for k, t in enumerate(collide_at) if t <= now - T0 < t + 1.0]
             svc.on_frame(tracks, [forecast(t, r) for t in tracks], r, now)
         t0 = time.perf_counter()
@@ -135,3 +135,55 @@ def test_recording_can_be_switched_off(tmp_path):
     svc.close()
     assert svc.recorder is None and svc.status()["recordings"] == {"enabled": False}
     assert all(e["recording"] is None for e in svc.history.query(kind="collision", limit=100))
+
+
+def _cli(*args):
+    from deepspatial.cli import main
+
+    return main(list(args))
+
+
+def test_events_plot_draws_the_episode_and_export_copies_its_recording(tmp_path, capsys):
+    svc, clock = _service(tmp_path, before_s=4.0, after_s=3.0)
+    _drive(svc, clock, 12.0, collide_at=(6.0,))
+    svc.close()
+    row = svc.history.query(kind="collision", limit=100)[0]
+    db = str(tmp_path / "ev.sqlite")
+    png = tmp_path / "event.png"
+    assert _cli("events", "plot", str(row["id"]), "--db", db, "-o", str(png)) == 0
+    out = capsys.readouterr().out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert "recording: 1 track(s)" in out and "forecast point(s)" in out, out  # the one object, from the file
+    from supervisor.recording.plot import plot_episode
+    from supervisor.recording.reading import read_recording
+
+    drawn = plot_episode(svc.history.get(row["id"]), read_recording(row["recording"]), tmp_path / "again.png")
+    assert drawn["tracks"] == [1] and drawn["forecasts"] == 3 and drawn["source"] == "recording"  # 1, 3, 5 s
+    # without its recording (the quota took it) the snapshot still draws the path and the speeds
+    Path(row["recording"]).unlink()
+    assert _cli("events", "plot", str(row["id"]), "--db", db, "-o", str(png)) == 0
+    assert "snapshot: 0 track(s)" in capsys.readouterr().out and png.stat().st_size > 10_000
+    # export: mcap (none left now), and CSV carries the snapshot, list shows ISO 8601 times
+    assert _cli("events", "export", "--format", "mcap", "--id", str(row["id"]), "--db", db,
+                "-o", str(tmp_path / "out")) == 1
+    assert _cli("events", "export", "--format", "csv", "--kind", "collision", "--db", db) == 0
+    import csv
+    import io
+    import json
+
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert rows and all(json.loads(r["snapshot"])["odom"] for r in rows if r["decision"] == "stop")
+    assert _cli("events", "list", "--kind", "collision", "--db", db) == 0
+    assert "1970-01-01T00:16:46" in capsys.readouterr().out  # T0 + 6 s, as UTC
+
+
+def test_events_export_mcap_copies_each_recording_once(tmp_path, capsys):
+    svc, clock = _service(tmp_path, before_s=2.0, after_s=1.0)
+    _drive(svc, clock, 12.0, collide_at=(3.0, 8.0))
+    svc.close()
+    recordings = {e["recording"] for e in svc.history.query(kind="collision", limit=100)}
+    assert len(recordings) == 2
+    assert _cli("events", "export", "--format", "mcap", "--db", str(tmp_path / "ev.sqlite"),
+                "-o", str(tmp_path / "out")) == 0
+    copied = sorted((tmp_path / "out").glob("*.mcap"))
+    assert len(copied) == 2 and {c.name.split("-", 2)[2] for c in copied} == {Path(r).name for r in recordings}

@@ -32,14 +32,14 @@ class EventReader:
             raise EventLogError(f"{self.path}: {err}") from None
 
     def query(self, *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None, track_id=None,
-              after_id=None, limit=100) -> list[dict]:
-        """Rows in ascending id, filtered; page with ``after_id`` = the last id seen. No snapshots."""
+              after_id=None, limit=100, with_snapshot: bool = False) -> list[dict]:
+        """Rows in ascending id, filtered; page with ``after_id`` = the last id seen. Snapshots on request."""
         if isinstance(limit, bool) or not isinstance(limit, int) or not 1 <= limit <= MAX_LIMIT:
             raise ValueError(f"limit must be an integer in [1, {MAX_LIMIT}], got {limit!r}")
         where, args = where_clause(since_s, until_s, kind, horizon_s, class_name, track_id, after_id)
         with closing(self._read()) as conn:
             rows = conn.execute(f"SELECT * FROM events{where} ORDER BY id LIMIT ?", args + [limit]).fetchall()
-        return [row_dict(r, with_snapshot=False) for r in rows]
+        return [row_dict(r, with_snapshot=with_snapshot) for r in rows]
 
     def get(self, event_id: int) -> Optional[dict]:
         """One row with its parsed ``snapshot`` and ``detail``, or None."""
@@ -64,7 +64,8 @@ class EventReader:
 
     def export(self, fmt: str = "json", *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None,
                track_id=None, after_id=None, limit=None) -> Iterator[str]:
-        """The filtered rows as streamed text chunks: ``csv`` (header first) or ``json`` (one array)."""
+        """The filtered rows as streamed text chunks: ``csv`` (header first) or ``json`` (one array), each row
+        with its navigation snapshot (CSV: a JSON column)."""
         if fmt not in ("csv", "json"):
             raise ValueError(f"export format must be 'csv' or 'json', got {fmt!r}")
         self._read().close()  # fail now, not half way through a stream, if the file is not there
@@ -75,9 +76,9 @@ class EventReader:
     def _export(self, fmt: str, filters: dict, after_id, limit) -> Iterator[str]:
         left = math.inf if limit is None else int(limit)
         first = True
-        yield ",".join(COLUMNS) + "\r\n" if fmt == "csv" else "["
+        yield ",".join(COLUMNS + ("snapshot",)) + "\r\n" if fmt == "csv" else "["
         while left > 0:
-            page = self.query(**filters, after_id=after_id, limit=int(min(500, left)))
+            page = self.query(**filters, after_id=after_id, limit=int(min(500, left)), with_snapshot=True)
             if not page:
                 break
             left -= len(page)
@@ -86,7 +87,8 @@ class EventReader:
                 buf = io.StringIO()
                 w = csv.writer(buf)
                 for r in page:
-                    w.writerow([to_json(r[c]) if c == "detail" else ("" if r[c] is None else r[c]) for c in COLUMNS])
+                    w.writerow([to_json(r[c]) if c in ("detail", "snapshot") else ("" if r[c] is None else r[c])
+                                for c in COLUMNS + ("snapshot",)])
                 yield buf.getvalue()
             else:
                 text = ",\n".join(json.dumps(r, allow_nan=False) for r in page)

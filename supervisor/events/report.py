@@ -1,6 +1,7 @@
 """Plain-text views of the event log for the terminal: DeepSpatial's Table II and a one-line-per-event list."""
 from __future__ import annotations
 
+import datetime
 from typing import Optional, Sequence
 
 from supervisor.events.schema import SUMMARY_FIELDS
@@ -10,6 +11,13 @@ _HEAD = ("predicted (m)", "actual (m)", "robot (m/s)", "object (m/s)")
 
 def _f(v: Optional[float]) -> str:
     return "-" if v is None else f"{v:.3f}"
+
+
+def iso(stamp_s: Optional[float]) -> str:
+    """Epoch seconds as ISO 8601 UTC with milliseconds (human output; JSON keeps the epoch number)."""
+    if stamp_s is None:
+        return "-"
+    return datetime.datetime.fromtimestamp(stamp_s, datetime.timezone.utc).isoformat(timespec="milliseconds")
 
 
 def format_summary(rows: Sequence[dict]) -> str:
@@ -34,8 +42,9 @@ def format_list(rows: Sequence[dict]) -> str:
         if r["kind"] == "collision":
             what = (f"track {r['track_id']} ({r['class_name']}) at {r['horizon_s']:g} s: predicted "
                     f"{_f(r['predicted_distance_m'])} m, actual {_f(r['actual_distance_m'])} m, "
-                    f"{r['decision']}{' [snapshot]' if r['has_snapshot'] else ''}{' [open]' if r['open'] else ''}")
+                    f"{r['decision']}{' [snapshot]' if r['has_snapshot'] else ''}"
+                    f"{' [recording]' if r.get('recording') else ''}{' [open]' if r['open'] else ''}")
         else:
             what = r["reason"] or ""
-        lines.append(f"{r['id']:>6} {r['start_s']:>16.3f} {r['kind']:<10} {what}")
+        lines.append(f"{r['id']:>6} {iso(r['start_s'])} {r['kind']:<10} {what}")
     return "\n".join(lines)

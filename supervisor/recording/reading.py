@@ -1,0 +1,81 @@
+"""An episode recording read back (rosbags' reader): the robot's path, the commands, the scenes, the frames.
+
+What ``deepspatial events plot`` and the dashboard's event page need, as plain values: no ROS types leak out.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from rosbags.highlevel import AnyReader
+
+from perception.codec import decode_frame
+from perception.types import Frame
+from supervisor.recording.messages import TYPESTORE
+
+
+class RecordingError(ValueError):
+    """The recording is missing or cannot be read."""
+
+
+def _s(header) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+@dataclass
+class Recording:
+    path: Path
+    odom: list[tuple[float, float, float, float, float]] = field(default_factory=list)  # t, x, y, yaw, v
+    cmd_in: list[tuple[float, float, float]] = field(default_factory=list)   # t, linear x, angular z
+    cmd_out: list[tuple[float, float, float]] = field(default_factory=list)
+    scenes: list[Frame] = field(default_factory=list)
+    states: list[dict] = field(default_factory=list)
+    frames: list[tuple[float, bytes]] = field(default_factory=list)  # t, JPEG
+
+
+def read_recording(path: str | Path, *, frames: bool = True) -> Recording:
+    """Read one recording written by ``supervisor.recording.bagfile`` (or any MCAP with the same topics)."""
+    p = Path(path)
+    if not p.is_file():
+        raise RecordingError(f"{p}: no recording there (removed by the quota, or never written)")
+    rec = Recording(p)
+    try:
+        with AnyReader([p], default_typestore=TYPESTORE) as reader:
+            for conn, t_ns, raw in reader.messages():
+                t = t_ns * 1e-9
+                topic, kind = conn.topic, conn.msgtype
+                if kind == "sensor_msgs/msg/CompressedImage":
+                    if frames:
+                        rec.frames.append((t, bytes(reader.deserialize(raw, kind).data)))
+                    continue
+                msg = reader.deserialize(raw, kind)
+                if kind == "nav_msgs/msg/Odometry":
+                    q = msg.pose.pose.orientation
+                    yaw = 2.0 * math.atan2(q.z, q.w)
+                    rec.odom.append((t, msg.pose.pose.position.x, msg.pose.pose.position.y, yaw,
+                                     msg.twist.twist.linear.x))
+                elif kind in ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"):
+                    tw = msg.twist if kind.endswith("Stamped") else msg
+                    (rec.cmd_out if topic.endswith("/cmd_vel") else rec.cmd_in).append(
+                        (t, tw.linear.x, tw.angular.z))
+                elif topic.endswith("/tracks"):
+                    rec.scenes.append(decode_frame(json.loads(msg.data)))
+                elif topic.endswith("/state"):
+                    rec.states.append(json.loads(msg.data))
+    except (OSError, ValueError, KeyError) as err:
+        raise RecordingError(f"{p}: cannot read it: {err}") from None
+    except Exception as err:  # rosbags' own reader errors
+        raise RecordingError(f"{p}: cannot read it: {type(err).__name__}: {err}") from None
+    return rec
+
+
+def scene_at(rec: Recording, t_s: float) -> Optional[Frame]:
+    """The last scene at or before ``t_s`` (the one the supervisor decided on)."""
+    best = None
+    for f in rec.scenes:
+        if f.stamp_s <= t_s + 1e-9:
+            best = f
+    return best
