@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 
@@ -253,8 +255,64 @@ def _cmd_run(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _cmd_replay(sub) -> None:
+    p = sub.add_parser("replay", help="run the pipeline and the supervisor on a recorded bag (rosbag2 or MCAP)")
+    p.add_argument("bag", help="a rosbag2 folder (sqlite3 or mcap storage) or an .mcap file")
+    p.add_argument("--db", default=None, help="event log to write (default: <bag name>_replay.sqlite here)")
+    p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--rate", type=float, default=1.0, help="times the bag's pace (default 1.0)")
+    pace.add_argument("--fast", action="store_true", help="as fast as the machine goes")
+    p.add_argument("--topic", action="append", default=[], metavar="KIND=NAME",
+                   help="remap: color, depth, camera_info, odom or cmd_in (e.g. --topic odom=/t265/odom)")
+    p.add_argument("--constant-cmd", type=float, default=0.3,
+                   help="m/s forward when the bag has no navigation command (default 0.3)")
+    p.add_argument("--cmd-hz", type=float, default=20.0, help="rate of that constant command (default 20)")
+
+    def run(args) -> int:
+        from perception.detector import DetectorError
+        from deepspatial.model_store import open_detector
+        from deepspatial.replay import ReplayError, replay
+        from supervisor.config import load, merge
+        from supervisor.events.report import format_summary
+
+        names = {"color": "color_topic", "depth": "depth_topic", "camera_info": "camera_info_topic",
+                 "odom": "odom_topic", "cmd_in": "cmd_in_topic"}
+        remap = {}
+        for item in args.topic:
+            kind, _, name = item.partition("=")
+            if kind not in names or not name:
+                print(f"deepspatial: replay: --topic {item!r}: expected KIND=NAME, KIND one of "
+                      f"{', '.join(names)}", file=sys.stderr)
+                return 2
+            remap[names[kind]] = name
+        if not (args.fast or (math.isfinite(args.rate) and args.rate > 0)):
+            print(f"deepspatial: replay: --rate must be a positive number, got {args.rate}", file=sys.stderr)
+            return 2
+        bag = Path(args.bag)
+        db = Path(args.db) if args.db else Path(f"{bag.stem}_replay.sqlite")
+        try:
+            cfg = merge(load(args.config), {"ros": remap})
+            result = replay(bag, cfg, open_detector(cfg.detector), db, rate=None if args.fast else args.rate,
+                            cmd_hz=args.cmd_hz, constant_cmd_mps=args.constant_cmd)
+        except (ReplayError, DetectorError) as err:
+            print(f"deepspatial: replay: {err}", file=sys.stderr)
+            return 2
+        from supervisor.events.reader import EventReader
+
+        print(f"replayed {bag}: {result.duration_s:.1f} s of bag, {result.frames} frames "
+              f"({result.dropped_frames} dropped), {result.commands} commands"
+              + (" (constant: the bag has no navigation command)" if result.constant_command else ""))
+        print(format_summary(EventReader(db).summary()))
+        print(f"{result.stops} stop(s)\nevent log: {db}\nsummary: {result.summary_path}")
+        return 0
+
+    p.set_defaults(run=run)
+
+
 #: Every subcommand, in the order `--help` lists them.
-COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model, _cmd_events, _cmd_run]
+COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _cmd_model, _cmd_events, _cmd_run,
+                            _cmd_replay]
 
 
 def _cmd_bench(sub) -> None:

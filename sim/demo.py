@@ -271,12 +271,15 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
         "track_frames_by_actor": {k or "-": v for k, v in tracked.items()},
         "actor_classes": classes, "metrics": None if m is None else m.as_dict(),
         "table_ii": stack.history.summary(),
+        "recordings": sorted({e["recording"] for e in events if e.get("recording")}),
+        "recording_health": stack.service.status()["recordings"],
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print(f"\nevent log: {db}\nrun summary: {run_dir / 'summary.json'}\nreview it:\n"
           f"  deepspatial events summary --db {db}\n"
           f"  deepspatial events list --db {db} --kind collision\n"
           f"  deepspatial events export --db {db} --format csv -o events.csv\n"
+          f"  deepspatial events plot ID --db {db}   (a picture of one episode; its MCAP recording opens in Foxglove)\n"
           f"  the API served during the run (and serves under `deepspatial run`): {url}/api/v1/events?kind=collision, "
           f"{url}/api/v1/events/summary", file=out)
     return 130 if interrupted else 0

@@ -109,3 +109,45 @@ def test_the_status_line_is_rewritten_on_a_terminal_and_rate_limited_otherwise()
     b.finish()
     assert plain.getvalue() == "t 0.0\nt 2.5\n"
     assert tty.getvalue() == "\rt 0.0\rt 0.5\rt 1.0\rt 2.5\rt 3.0\n"
+
+
+@pytest.mark.model
+def test_a_thirty_second_demo_leaves_one_recording_per_episode_covering_its_window(tmp_path):
+    """`make demo DURATION=30` (unpaced here): every episode references an MCAP file that mcap-ros2-support's
+    decoder (not rosbags, which wrote the CDR) reads, with frames, odometry, commands and markers around it."""
+    from collections import defaultdict
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from supervisor.config import RecordingConfig
+    from supervisor.events.reader import EventReader
+
+    if not os.environ.get("DEEPSPATIAL_MODEL"):
+        pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it when ../shared/models exists)")
+    r = subprocess.run(CLI + ["demo", "--duration", "30", "--fast", "--port", "0", "--runs-dir", str(tmp_path)],
+                       cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    summary = json.loads(Path(re.search(r"run summary: (\S+)", r.stdout).group(1)).read_text())
+    episodes = EventReader(summary["events_db"]).query(kind="collision", limit=1000)
+    assert len(episodes) >= 2 and summary["recording_health"]["recordings_dropped"] == 0
+    window = RecordingConfig()
+    for e in episodes:
+        path = Path(e["recording"])
+        assert path.is_file(), e
+        stamps = defaultdict(list)
+        with open(path, "rb") as f:
+            for schema, channel, message, msg in make_reader(f, decoder_factories=[DecoderFactory()]) \
+                    .iter_decoded_messages():
+                stamps[schema.name, channel.topic].append(message.log_time / 1e9)
+        kinds = {k[0] for k in stamps}
+        assert {"sensor_msgs/msg/CompressedImage", "nav_msgs/msg/Odometry", "geometry_msgs/msg/Twist",
+                "visualization_msgs/msg/MarkerArray"} <= kinds, (e["id"], sorted(stamps))
+        assert {t for _, t in stamps if _ == "geometry_msgs/msg/Twist"} == {"/cmd_vel_smoothed", "/cmd_vel"}
+        lo = max(0.3, e["start_s"] - window.before_s)            # the run starts at 0 s
+        hi = min(summary["simulated_s"] - 0.3, e["start_s"] + window.after_s)
+        for key, ts in stamps.items():
+            if key[1] == "/deepspatial/state":
+                continue
+            slack = 1.0 / window.frame_hz + 0.15 if key[0].endswith("CompressedImage") else 0.25
+            assert min(ts) <= lo + slack and max(ts) >= hi - slack, (e["id"], key, min(ts), max(ts), lo, hi)

@@ -1,0 +1,181 @@
+"""`deepspatial replay BAG`: what the supervisor would have done on a recorded bag, without a live graph.
+
+Reads a rosbag2 folder (sqlite3 or mcap storage) or a bare MCAP file with rosbags' reader: the camera topics,
+camera info and odometry of the config's ``ros`` section (remappable with ``--topic``), and the navigation
+command if the bag has it (otherwise a constant forward command at ``--cmd-hz``). Messages go in log-time
+order through the real front end (``FrameProcessor``: detector, lexical, egomotion, tracker, prediction) and
+the real ``SupervisorService``, whose clock is the bag's time, so timeouts, holds and stamps are the bag's.
+Writes the event log, the episode recordings and ``<db>.summary.json`` (Table II and the stops). Same bag,
+same events. A colour or depth encoding it cannot read is one clear ``ReplayError`` (exit 2), not a skip.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+from rosbags.highlevel import AnyReader
+
+from perception.types import Intrinsics, OdomSample
+from supervisor.config import Config, merge
+from supervisor.core import SupervisorService
+from supervisor.gate import Command
+from supervisor.perception_factory import build_frame_processor
+from supervisor.recording.messages import TYPESTORE
+from supervisor.ros import ros_io
+
+
+class ReplayError(RuntimeError):
+    """The bag cannot be replayed (missing topics, unreadable encodings); the text says which and why."""
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    db: Path
+    messages: int
+    frames: int
+    dropped_frames: int
+    commands: int
+    constant_command: bool
+    duration_s: float
+    episodes: int
+    stops: int
+    summary_path: Path
+
+
+def _open(bag: Path) -> AnyReader:
+    if not bag.exists():
+        raise ReplayError(f"{bag}: no such bag")
+    try:
+        reader = AnyReader([bag], default_typestore=TYPESTORE)
+        reader.open()
+    except Exception as err:  # rosbags' reader errors: not a bag, unknown storage
+        raise ReplayError(f"{bag}: cannot read it as a rosbag2 or MCAP file: {err}") from None
+    return reader
+
+
+def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Optional[float] = None,
+           cmd_hz: float = 20.0, constant_cmd_mps: float = 0.3, sleep: Callable[[float], None] = time.sleep,
+           out=None) -> ReplayResult:
+    """Replay ``bag`` (see the module docstring). ``rate`` None = as fast as it goes, 1.0 = the bag's pace."""
+    bag, db = Path(bag), Path(db)
+    cfg = merge(cfg, {"events": {"path": str(db)}, "api": {"enabled": False}})
+    r = cfg.ros
+    topics = {"color": r.color_topic, "depth": r.depth_topic, "info": r.camera_info_topic, "odom": r.odom_topic,
+              "cmd": r.cmd_in_topic}
+    reader = _open(bag)
+    try:
+        have = {c.topic for c in reader.connections}
+        norm = {t: t for t in have} | {t.lstrip("/"): t for t in have}
+        missing = [f"{k} ({t})" for k, t in topics.items() if k != "cmd" and t.lstrip("/") not in norm]
+        if missing:
+            raise ReplayError(f"{bag}: the bag has no {', '.join(missing)}; it has {', '.join(sorted(have))} "
+                              "(remap with --topic KIND=NAME)")
+        by_kind = {k: norm.get(t.lstrip("/")) for k, t in topics.items()}
+        constant = by_kind["cmd"] is None
+        now = [reader.start_time * 1e-9]  # the bag's clock from its first message on
+        service = SupervisorService(cfg, clock=lambda: now[0])
+        processor = build_frame_processor(cfg, detector)
+        service.start()
+        stats = {"messages": 0, "frames": 0, "dropped": 0, "commands": 0}
+        t_first, wall0 = None, time.monotonic()
+        next_cmd = None
+        intrinsics: Optional[Intrinsics] = None
+        colour: dict[float, object] = {}
+        depth: dict[float, object] = {}
+        pending: list[tuple[float, object, object]] = []
+        kind_of = {t: k for k, t in by_kind.items() if t is not None}
+        conns = [c for c in reader.connections if c.topic in kind_of]
+        try:
+            for conn, t_ns, raw in reader.messages(connections=conns):
+                t = t_ns * 1e-9
+                if t_first is None:
+                    t_first = t
+                    next_cmd = t
+                if rate is not None:
+                    ahead = (t - t_first) / rate - (time.monotonic() - wall0)
+                    if ahead > 0:
+                        sleep(ahead)
+                if constant:  # the constant command, on the bag's time, up to this message
+                    while next_cmd <= t:
+                        now[0] = next_cmd
+                        service.tick(next_cmd)
+                        service.on_command(Command(linear_x=constant_cmd_mps), next_cmd)
+                        stats["commands"] += 1
+                        next_cmd += 1.0 / cmd_hz
+                now[0] = t
+                stats["messages"] += 1
+                kind = kind_of[conn.topic]
+                msg = reader.deserialize(raw, conn.msgtype)
+                if kind == "odom":
+                    sample = OdomSample(*ros_io.odometry_to_tuple(msg))
+                    processor.on_odom(sample)
+                    service.on_odom(sample)
+                elif kind == "info":
+                    fx, fy, cx, cy, w, h = ros_io.camera_info_to_k(msg)
+                    intrinsics = Intrinsics(fx, fy, cx, cy, w, h)
+                elif kind == "cmd":
+                    tw = msg.twist if conn.msgtype.endswith("TwistStamped") else msg
+                    service.tick(t)
+                    service.on_command(Command.from_tuple(ros_io.twist_to_tuple(tw)), t)
+                    stats["commands"] += 1
+                elif kind in ("color", "depth"):
+                    try:
+                        image = ros_io.color_to_numpy(msg) if kind == "color" else ros_io.depth_to_numpy(msg)
+                    except ros_io.MessageError as err:
+                        raise ReplayError(f"{bag}: {conn.topic} at {t:.3f} s: {err}") from None
+                    stamp = ros_io.stamp_to_s(msg.header.stamp)
+                    (colour if kind == "color" else depth)[stamp] = image
+                    _pair(colour, depth, cfg.camera.sync_slop_s, pending)
+                # a frame waits for the odometry at its stamp, as the live node waits (ros.odom_wait_s)
+                span = processor.egomotion.span_s
+                while pending and intrinsics is not None and span is not None and pending[0][0] <= span[1] + 1e-9:
+                    stamp, rgb, dep = pending.pop(0)
+                    _frame(processor, service, rgb, dep, intrinsics, stamp, stats)
+            for stamp, rgb, dep in pending:  # the last frames, after the last odometry
+                if intrinsics is not None:
+                    _frame(processor, service, rgb, dep, intrinsics, stamp, stats)
+            status = service.status()
+        finally:
+            service.close()
+    finally:
+        reader.close()
+    episodes = service.history.query(kind="collision", limit=10000)
+    stops = [e for e in service.history.query(kind="transition", limit=10000) if e["state"] == "stopped"]
+    summary = {"bag": str(bag), "events_db": str(db), "duration_s": (now[0] - t_first) if t_first else 0.0,
+               "constant_command": constant, "messages": stats["messages"], "frames": stats["frames"],
+               "dropped_frames": stats["dropped"], "commands": stats["commands"],
+               "table_ii": service.history.summary(), "episodes": len(episodes),
+               "stops": [{"stamp_s": s["start_s"], "reason": s["reason"]} for s in stops],
+               "recordings": status["recordings"]}
+    summary_path = db.with_name(db.name + ".summary.json")
+    summary_path.write_text(json.dumps(summary, indent=1, default=str))
+    return ReplayResult(db, stats["messages"], stats["frames"], stats["dropped"], stats["commands"], constant,
+                        summary["duration_s"], len(episodes), len(stops), summary_path)
+
+
+def _pair(colour: dict, depth: dict, slop_s: float, pending: list) -> None:
+    """Move colour/depth pairs whose stamps agree within ``slop_s`` to ``pending``, oldest first."""
+    for cs in sorted(colour):
+        match = min(depth, key=lambda ds: abs(ds - cs), default=None)
+        if match is not None and abs(match - cs) <= slop_s:
+            pending.append((cs, colour.pop(cs), depth.pop(match)))
+            for old in [s for s in colour if s < cs]:
+                colour.pop(old)
+            for old in [s for s in depth if s < match]:
+                depth.pop(old)
+    pending.sort(key=lambda p: p[0])
+
+
+def _frame(processor, service: SupervisorService, rgb, dep, intrinsics: Intrinsics, stamp: float, stats: dict) -> None:
+    frame = processor.process(rgb, dep, intrinsics, stamp)
+    service.on_image(stamp, rgb)
+    if frame is None or frame.robot is None:
+        stats["dropped"] += 1
+        service.note_dropped_frames(1)
+        return
+    service.on_frame(frame.tracks, frame.forecasts, frame.robot, frame.stamp_s, frame.timings_ms)
+    stats["frames"] += 1
