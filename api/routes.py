@@ -184,6 +184,40 @@ def build_router() -> APIRouter:
             raise HTTPException(status_code=404, detail=f"no event with id {event_id}")
         return finite(row)
 
+    _media_404 = {404: {"model": schemas.ErrorOut, "description": "no such episode, or no recording"},
+                  **_LOG_RESPONSES}
+
+    async def _media(fn, *args):
+        from api.event_media import NoMedia
+
+        try:
+            return await run_in_threadpool(fn, *args)
+        except NoMedia as err:
+            raise HTTPException(status_code=404, detail=str(err)) from None
+
+    @r.get("/events/{event_id}/plot.png", tags=["events"], response_class=Response,
+           responses={200: {"content": {"image/png": {}}, "description": "the episode's picture"}, **_media_404})
+    async def event_plot(request: Request, event_id: int = Path(ge=0, le=2**62)):
+        """The episode from above (path, tracks, 1/3/5 s forecasts, stop point) and its speeds in and out."""
+        from api.event_media import plot_png
+
+        return Response(await _media(plot_png, _service(request).history, event_id), media_type="image/png")
+
+    @r.get("/events/{event_id}/frames", response_model=schemas.FrameListOut, tags=["events"], responses=_media_404)
+    async def event_frames(request: Request, event_id: int = Path(ge=0, le=2**62)):
+        """The camera frames recorded around the episode (index, stamp, offset from its start)."""
+        from api.event_media import frame_list
+
+        return finite(await _media(frame_list, _service(request).history, event_id))
+
+    @r.get("/events/{event_id}/frames/{index}", tags=["events"], response_class=Response,
+           responses={200: {"content": {"image/jpeg": {}}, "description": "one recorded frame"}, **_media_404})
+    async def event_frame(request: Request, event_id: int = Path(ge=0, le=2**62), index: int = Path(ge=0, le=100_000)):
+        """One recorded camera frame (JPEG, downscaled as recorded)."""
+        from api.event_media import frame_jpeg
+
+        return Response(await _media(frame_jpeg, _service(request).history, event_id, index), media_type="image/jpeg")
+
     @r.get("/config", response_model=Config, tags=["config"])
     async def get_config(request: Request):
         """The configuration in force."""

@@ -113,6 +113,20 @@ class EventDetailOut(EventOut):
     detail: Optional[Any] = None
 
 
+class FrameOut(_Closed):
+    index: int
+    stamp_s: float
+    offset_s: float
+
+
+class FrameListOut(_Closed):
+    """The frames of an episode's recording (``available`` false: none, or the quota removed it)."""
+
+    recording: Optional[str] = None
+    available: bool
+    items: list[FrameOut]
+
+
 class EventPage(_Closed):
     """A page of events in ascending id; pass ``next_cursor`` back as ``cursor`` for the next page."""
 

@@ -80,3 +80,60 @@ def test_openapi_docs_render_offline(tmp_path):
             assert not external, external
         finally:
             browser.close()
+
+
+def test_an_event_row_opens_the_event_page_with_its_picture_and_frames(tmp_path):
+    """The events table links each episode to its page: the `events plot` picture and the recorded frames.
+    A screenshot is saved as docs/event_page.png."""
+    import threading
+    import time
+
+    import numpy as np
+    from skimage import data
+
+    from supervisor.config import Config, merge
+
+    sync_api = pytest.importorskip("playwright.sync_api")
+    photo = np.ascontiguousarray(data.astronaut()[::1, ::1])  # 512x512 RGB: a person, as a camera would see one
+    cfg = merge(Config(), {"recording": {"before_s": 4.0, "after_s": 1.0, "frame_hz": 4.0}})
+    with real_service(tmp_path, config=cfg) as service, serve(service) as client, scene_player(service) as scene, \
+            sync_api.sync_playwright() as pw:
+        stop = threading.Event()
+
+        def camera():
+            while not stop.is_set():
+                service.on_image(time.time(), photo)
+                stop.wait(0.1)
+
+        feeder = threading.Thread(target=camera, daemon=True)
+        feeder.start()
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            time.sleep(0.1)
+            scene.approach()
+            deadline = time.monotonic() + 30
+            while service.recorder.health()["recordings_written"] < 1 and time.monotonic() < deadline:
+                time.sleep(0.1)  # the stop's recording: written 1 s after the episode opens
+            assert service.recorder.health()["recordings_written"] >= 1, service.recorder.health()
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            errors = []
+            page.on("pageerror", lambda err: errors.append(str(err)))
+            page.goto(f"{client.base_url}/")
+            page.wait_for_selector("#events-table tbody tr.kind-collision a", timeout=15_000)
+            page.click("#events-table tbody tr.kind-collision a")
+            page.wait_for_function("document.getElementById('event-status').dataset.loaded === 'true'",
+                                   timeout=15_000)
+            page.wait_for_function("document.getElementById('event-plot').dataset.loaded === 'true'",
+                                   timeout=15_000)
+            assert page.eval_on_selector("#event-plot", "e => e.naturalWidth") >= 600
+            n = int(_dataset(page, "#event-frames")["frameCount"])
+            assert n >= 4, n  # 4 Hz over the seconds before and after the stop
+            page.wait_for_function("[...document.querySelectorAll('#event-frames img')].every(i => i.complete "
+                                   "&& i.naturalWidth > 0)", timeout=15_000)
+            assert "person" in page.inner_text("#event-title")
+            docs = Path(__file__).resolve().parent.parent / "docs"
+            page.screenshot(path=str(docs / "event_page.png"), full_page=True)
+            assert not errors, errors
+        finally:
+            stop.set()
+            browser.close()

@@ -212,7 +212,14 @@ function showEvents() {
     const tr = document.createElement("tr");
     tr.dataset.eventId = e.id; tr.dataset.kind = e.kind; tr.className = `kind-${e.kind}`;
     const detail = e.reason || e.decision || e.to_state || e.state || "";
-    tr.append(cell(String(e.id)), cell(eventStamp(e)), cell(String(e.kind)),
+    const idCell = cell("");
+    if (e.kind === "collision") { // an episode opens on its own page: picture, fields, recorded frames
+      const a = document.createElement("a");
+      a.href = `/static/event.html?id=${e.id}`; a.textContent = String(e.id); idCell.append(a);
+    } else {
+      idCell.textContent = String(e.id);
+    }
+    tr.append(idCell, cell(eventStamp(e)), cell(String(e.kind)),
       cell(e.horizon_s == null ? "" : num(e.horizon_s, 1)), cell(e.track_id == null ? "" : String(e.track_id)),
       cell(e.class_name || ""), cell(typeof detail === "string" ? detail : JSON.stringify(detail)));
     return tr;

@@ -34,8 +34,9 @@ def _from_snapshot(row: dict) -> Recording:
     return rec
 
 
-def plot_episode(row: dict, rec: Optional[Recording], out: str | Path) -> dict:
-    """Draw episode ``row`` (an ``EventReader.get`` row) from ``rec`` (or its snapshot) into ``out``.
+def plot_episode(row: dict, rec: Optional[Recording], out) -> dict:
+    """Draw episode ``row`` (an ``EventReader.get`` row) from ``rec`` (or its snapshot) into ``out`` (a path or a
+    binary file).
 
     Returns what was drawn: ``{"path", "tracks": [ids], "forecasts": n, "source": "recording" | "snapshot"}``.
     """
@@ -97,8 +98,9 @@ def plot_episode(row: dict, rec: Optional[Recording], out: str | Path) -> dict:
     bottom.grid(True, alpha=0.3)
     bottom.legend(fontsize=8, loc="best")
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
+    if isinstance(out, (str, Path)):
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100, format="png")
     plt.close(fig)
-    return {"path": str(out), "source": source, **drawn}
+    return {"path": str(out) if isinstance(out, Path) else None, "source": source, **drawn}
