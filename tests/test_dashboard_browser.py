@@ -84,7 +84,7 @@ def test_openapi_docs_render_offline(tmp_path):
 
 def test_an_event_row_opens_the_event_page_with_its_picture_and_frames(tmp_path):
     """The events table links each episode to its page: the `events plot` picture and the recorded frames.
-    A screenshot is saved as docs/event_page.png."""
+    A screenshot is saved as artifacts/event_page.png (docs/event_page.png is one of them)."""
     import threading
     import time
 
@@ -131,8 +131,8 @@ def test_an_event_row_opens_the_event_page_with_its_picture_and_frames(tmp_path)
             page.wait_for_function("[...document.querySelectorAll('#event-frames img')].every(i => i.complete "
                                    "&& i.naturalWidth > 0)", timeout=15_000)
             assert "person" in page.inner_text("#event-title")
-            docs = Path(__file__).resolve().parent.parent / "docs"
-            page.screenshot(path=str(docs / "event_page.png"), full_page=True)
+            ARTIFACTS.mkdir(exist_ok=True)
+            page.screenshot(path=str(ARTIFACTS / "event_page.png"), full_page=True)
             assert not errors, errors
         finally:
             stop.set()
