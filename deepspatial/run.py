@@ -132,7 +132,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
             sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception)
             nodes.append(sup)
             if processor is not None:
-                processor = supervisor_node.FrameTap(processor, sup.on_frame)
+                processor = supervisor_node.FrameTap(processor, sup.on_frame, service.on_image)
         if want_perception:
             perc = perception_node.PerceptionNode(cfg, processor)
             nodes.append(perc)

@@ -22,7 +22,7 @@ def test_every_operation_conforms_to_the_schema(tmp_path):
         base = str(client.base_url)
         schema = schemathesis.openapi.from_url(f"{base}/openapi.json").exclude(path="/api/v1/stream")
         operations = [result.ok() for result in schema.get_all_operations()]
-        assert len(operations) == 12, [op.label for op in operations]
+        assert len(operations) == 15, [op.label for op in operations]  # 12 + the event page's picture and frames
         failures = []
         for op in operations:
             @settings(max_examples=40, deadline=None, database=None,

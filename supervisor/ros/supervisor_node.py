@@ -65,17 +65,22 @@ def alert_dict(op: EpisodeOpen) -> dict:
 
 
 class FrameTap:
-    """Wraps a FrameProcessor so every frame it produces also goes to ``sink`` (perception in-process).
+    """Wraps a FrameProcessor so every frame it produces also goes to ``sink`` (perception in-process), and
+    every colour image it is given to ``on_image(stamp_s, rgb)`` (the episode recorder's frames).
 
     Everything else (``on_odom``, ``check_stamp``, ``last_drop`` ...) is the processor's own.
     """
 
-    def __init__(self, processor, sink: Callable[[Frame], None]) -> None:
+    def __init__(self, processor, sink: Callable[[Frame], None],
+                 on_image: Optional[Callable[[float, object], None]] = None) -> None:
         self._processor = processor
         self._sink = sink
+        self._on_image = on_image
 
-    def process(self, *args, **kwargs) -> Optional[Frame]:
-        frame = self._processor.process(*args, **kwargs)
+    def process(self, rgb, depth, intrinsics, stamp_s, *args, **kwargs) -> Optional[Frame]:
+        frame = self._processor.process(rgb, depth, intrinsics, stamp_s, *args, **kwargs)
+        if self._on_image is not None:
+            self._on_image(stamp_s, rgb)
         if frame is not None:
             self._sink(frame)
         return frame
