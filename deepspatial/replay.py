@@ -11,7 +11,6 @@ same events. A colour or depth encoding it cannot read is one clear ``ReplayErro
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path

@@ -1,6 +1,7 @@
 """`deepspatial replay BAG`: a rosbag2 written by rosbags' writer from the simulator's rendered frames (colour,
 depth, camera info, odometry, commands) replays to the same episodes as the live run it was recorded from; a
 bag without commands replays with the constant command; an unreadable encoding is one clear error, exit 2."""
+import math
 import os
 from pathlib import Path
 
@@ -8,12 +9,13 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from perception.types import Intrinsics, OdomSample
+from perception.types import Intrinsics
 from sim import scenarios
 from sim.camera import SceneObject, SyntheticCamera
 from sim.camera_sensor import CameraSensor
 from sim.runner import RunConfig, run
 from sim.sprites import SPRITES
+from sim.token_sensor import CameraMount
 from sim.world import Cmd
 from supervisor.config import Config, merge
 from supervisor.core import SupervisorService
@@ -115,15 +117,9 @@ def _record(tmp_path, name, detector, duration_s=12.0, commands=True, colour_enc
     scenario = scenarios.get("crossing_collide")
     camera = SyntheticCamera(seed=1)
     k = camera.intrinsics
-    import math
-
-    probe = SupervisorService(cfg)  # only for the mount's config
-    from sim.token_sensor import CameraMount
-
     mount = CameraMount.from_config(cfg.camera, hfov_deg=math.degrees(2 * math.atan(k.width / 2 / k.fx)),
                                     vfov_deg=math.degrees(2 * math.atan(k.height / 2 / k.fy)),
                                     width_px=k.width, height_px=k.height)
-    del probe
     sensor = RenderOnly(camera, mount)
     bag = tmp_path / name
     with Writer(bag, version=9, storage_plugin=StoragePlugin.SQLITE3) as w:

@@ -253,7 +253,7 @@ class EpisodeRecorder:
                 yield self.topics["state"], "std_msgs/msg/String", s.stamp_s, m.text(s.value)
 
     def _enforce_quota(self) -> None:
-        """Delete the oldest recordings (by name: the open stamp) until all fit in ``quota_mb``."""
+        """Delete the oldest recordings (by modification time) until all fit in ``quota_mb``."""
         files = []
         for f in self.dir.glob("*" + SUFFIX):
             try:
