@@ -13,7 +13,7 @@ import dataclasses
 import math
 import threading
 import time
-from typing import Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
 from perception.codec import encode
 from perception.types import Forecast, RobotState, Track
@@ -28,7 +28,9 @@ from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command, gate
 from supervisor.live_config import ConfigListeners
 from supervisor.machine import State, SupervisorMachine, Transition
-from supervisor.recording.recorder import EpisodeRecorder, recordings_dir
+
+if TYPE_CHECKING:
+    from supervisor.recording.recorder import EpisodeRecorder
 
 # How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
 # does not hold the caller longer: the change is applied, and the log's health reports the stall).
@@ -70,7 +72,7 @@ class SupervisorService:
 
     def __init__(self, config: Optional[Config] = None, *, clock: Callable[[], float] = time.time,
                  events: Optional[EventWriter] = None, episode_key: Optional[Callable[[], str]] = None,
-                 recorder: Optional[EpisodeRecorder] = None) -> None:
+                 recorder: Optional["EpisodeRecorder"] = None) -> None:
         """``recorder`` defaults to one built from ``config.recording`` (None when it is disabled)."""
         cfg = config or Config()
         self._lock = threading.RLock()
@@ -79,6 +81,9 @@ class SupervisorService:
         self.events = events if events is not None else EventWriter.from_config(cfg.events, clock=clock)
         self.history = EventReader(self.events.path)
         if recorder is None and cfg.recording.enabled:
+            # imported here: rosbags and Pillow load only where a service records (not in the API's process)
+            from supervisor.recording.recorder import EpisodeRecorder, recordings_dir
+
             recorder = EpisodeRecorder(cfg.recording, recordings_dir(cfg.recording, self.events.path), ros=cfg.ros,
                                        clock=clock)
         self.recorder = recorder

@@ -112,7 +112,8 @@ class LiveRecorded:
         return Cmd(out.linear_x, out.angular_z)
 
 
-def _record(tmp_path, name, detector, duration_s=12.0, commands=True, colour_encoding="rgb8"):
+def _record(tmp_path, name, detector, duration_s=12.0, commands=True, colour_encoding="rgb8",
+            storage=StoragePlugin.SQLITE3):
     cfg = merge(Config(), {"events": {"path": str(tmp_path / f"{name}_live.sqlite")}})
     scenario = scenarios.get("crossing_collide")
     camera = SyntheticCamera(seed=1)
@@ -122,7 +123,7 @@ def _record(tmp_path, name, detector, duration_s=12.0, commands=True, colour_enc
                                     width_px=k.width, height_px=k.height)
     sensor = RenderOnly(camera, mount)
     bag = tmp_path / name
-    with Writer(bag, version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+    with Writer(bag, version=9, storage_plugin=storage) as w:
         conns = {kind: w.add_connection(TOPICS[kind], TYPES[kind], typestore=TYPESTORE)
                  for kind in TOPICS if commands or kind != "cmd"}
         live = LiveRecorded(cfg, detector, w, conns, sensor, commands, colour_encoding)
@@ -157,12 +158,19 @@ def test_a_recorded_bag_replays_to_the_live_runs_episodes(tmp_path, detector):
     assert result.summary_path.is_file()
 
 
-def test_a_bag_without_commands_replays_with_the_constant_command(tmp_path, detector):
+@pytest.mark.parametrize("storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP])
+def test_a_bag_without_commands_replays_with_the_constant_command(tmp_path, detector, storage):
     from deepspatial.replay import replay
+    from supervisor.events.reader import EventReader
 
-    bag, _ = _record(tmp_path, "nocmd", detector, duration_s=6.0, commands=False)
+    bag, live = _record(tmp_path, "nocmd", detector, duration_s=6.0, commands=False, storage=storage)
     result = replay(bag, Config(), detector, tmp_path / "replay.sqlite", cmd_hz=20.0, constant_cmd_mps=0.25)
     assert result.constant_command and result.commands >= 0.9 * 20 * 6.0 and result.frames >= 50
+    if storage is StoragePlugin.MCAP:  # the bag's own .mcap file, opened bare, replays the same
+        (bare,) = bag.glob("*.mcap")
+        again = replay(bare, Config(), detector, tmp_path / "bare.sqlite", cmd_hz=20.0, constant_cmd_mps=0.25)
+        assert _episodes(EventReader(again.db)) == _episodes(EventReader(result.db))
+        assert again.frames == result.frames
 
 
 def test_an_unreadable_encoding_is_one_clear_error_and_exit_2(tmp_path, detector, capsys):
