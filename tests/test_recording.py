@@ -125,7 +125,9 @@ def test_a_flood_of_frames_never_holds_a_command_and_drops_are_counted_within_th
     p99 = waits[int(0.99 * len(waits))]
     print(f"on_command under the flood: median {statistics.median(waits) * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms, "
           f"max {waits[-1] * 1e3:.2f} ms; recorder {after}")
-    assert p99 < 0.02 and waits[-1] < 0.25, (statistics.median(waits), p99, waits[-1])
+    # generous for a shared 2-core machine (measured quiet: p99 4-7 ms, max 9-13 ms; see the README); a gate
+    # that waited for an encode or a write would take a whole recording's time (seconds) for one command
+    assert p99 < 0.05 and waits[-1] < 1.0, (statistics.median(waits), p99, waits[-1])
 
 
 def test_recording_can_be_switched_off(tmp_path):
