@@ -54,7 +54,7 @@ IdGenerator = Callable[[], int]
 
 _INFEASIBLE = 1e9
 
-# A note on imports: filterpy and scipy.optimize are imported where a tracker first uses them, not here. The
+# A note on imports: filterpy and scipy.optimize are imported when a tracker is built, not here. The
 # config model (and so the API process, the CLI and every node at start) imports this module for
 # ``KalmanParams``; filterpy brings scipy.stats and matplotlib with it, which tripled the API process's
 # start-up on a busy 2-core machine (7.6 -> 26 s) and its memory (36 -> 117 MB).
@@ -264,6 +264,10 @@ class KalmanTracker:
 
     def __init__(self, params: KalmanParams = KalmanParams(), classes: Optional[ClassTable] = None,
                  ids: Optional[IdGenerator] = None) -> None:
+        # the filter's libraries load now, while the tracker is built at start-up, never in a frame's time
+        import filterpy.kalman  # noqa: F401
+        import scipy.optimize  # noqa: F401
+
         self.params = params
         self.classes = classes if classes is not None else ClassTable()
         self._new_id: IdGenerator = ids if ids is not None else itertools.count(1).__next__
