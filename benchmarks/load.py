@@ -365,7 +365,7 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
     total_kb = _meminfo_total_kb()
     usage = _usage(samples, total_kb)
     return {
-        "duration_s": round(t_end - t_load, 1), "idle_s": round(t_idle_end - t_idle, 1), "objects": objects,
+        "duration_s": round(t_end - t_load, 1), "planned_s": duration_s, "idle_s": round(t_idle_end - t_idle, 1), "objects": objects,
         "api_rate": api_rate, "api_settings": api_settings or {}, "cmd_hz": cmd_hz, "idle": idle, "load": load,
         "p99_ratio": load["p99_ms"] / idle["p99_ms"] if idle["p99_ms"] > 0 else math.inf,
         **usage,

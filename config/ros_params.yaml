@@ -138,6 +138,16 @@
       snapshot_s: 5.0
       retention_days: 30.0
       max_size_mb: 512.0
+    recording:
+      enabled: true
+      before_s: 10.0
+      after_s: 5.0
+      frame_hz: 2.0
+      frame_width_px: 320
+      jpeg_quality: 75
+      quota_mb: 1024.0
+      queue_size: 4
+      buffer_mb: 64.0
     api:
       enabled: true
       host: 127.0.0.1

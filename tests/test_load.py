@@ -39,7 +39,9 @@ def _check(r: dict, rss_bound_kb: int) -> None:
     assert r["load"]["sent"] >= 0.8 * (expected - 2 * r["cmd_hz"]), r["load"]   # nav kept its rate
     api = r["api"]
     assert api["codes"] == {"200": api["requests"]}, api
-    assert api["requests"] >= 0.95 * r["api_rate"] * (r["duration_s"] - 5.0), api
+    # the client's requests are planned for the load phase it was given; on a starved machine the phase runs
+    # longer than planned, so the floor is the plan, not the stretched phase
+    assert api["requests"] >= 0.95 * r["api_rate"] * (r["planned_s"] - 5.0), api
     assert r["rss_growth_kb"] <= rss_bound_kb, r["rss_kb"]
     ap = r["api_process"]   # the default api.isolation: process, sampled like the supervisor
     assert ap is not None and ap["rss_kb"]["samples"] >= 0.5 * r["duration_s"], ap

@@ -261,8 +261,14 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
             pubs["odom"].publish(m)
 
         def frame(t):
+            # the camera info first, and known to the node before the images: a frame carries the intrinsics
+            # known when it arrived, and callbacks of different topics come in no promised order
             info = CameraInfo(width=64, height=48, k=[50.0, 0, 32, 0, 50.0, 24, 0, 0, 1])
-            pubs["info"].publish(info)
+
+            def known():
+                pubs["info"].publish(info)
+                return node._intrinsics is not None
+            wait_until(known, 10.0, interval_s=0.05, what="the node to hold the camera info")
             for key, arr, enc in (("color", rgb, "rgb8"), ("depth", depth, "16UC1")):
                 m = Image()
                 ros_io.numpy_to_image(arr, enc, m)
