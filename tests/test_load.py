@@ -58,7 +58,10 @@ def _check(r: dict, rss_bound_kb: int) -> None:
 def test_load_50_objects_20hz_commands_200_api_requests(tmp_path):
     duration_s = float(os.environ.get("DEEPSPATIAL_LOAD_S", "20"))
     r = run_load(duration_s=duration_s, idle_s=min(duration_s, 60.0), workdir=tmp_path)
-    _check(r, rss_bound_kb=16 * 1024)
+    # the episode recorder's ring buffer fills with recording.before_s (10 s) of 50-track scenes during this
+    # short run (measured: 17.6 MB growth under two CPU hogs): 8 MB over the old 16 MB bound for that warm-up;
+    # the soak's bound checks that memory then stays flat
+    _check(r, rss_bound_kb=24 * 1024)
 
 
 @pytest.mark.soak
