@@ -41,25 +41,36 @@ def _load() -> str:
     return "load average %.2f %.2f %.2f" % os.getloadavg()
 
 
-def in_process(n_frames: int, threads: int) -> None:
+def proc_cpu_s(pid: int) -> float:
+    """CPU seconds (user + system, all threads) the process has used so far, from /proc/PID/stat."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def in_process(n_frames: int, threads: int, input_size: int) -> None:
     from perception.types import OdomSample
     from sim.ros_camera_publisher import Walk, render_frames
     from supervisor import config, perception_factory
     from deepspatial.model_store import open_detector
 
-    cfg = config.merge(config.Config(), {"detector": {"intra_op_threads": threads}})
+    cfg = config.merge(config.Config(), {"detector": {"intra_op_threads": threads, "input_size": input_size}})
     detector = open_detector(cfg.detector)
     fp = perception_factory.build_frame_processor(cfg, detector)
     walk = Walk(person_speed_mps=1.0, start_range_m=6.0, end_range_m=2.5)
     rate = 15.0
     frames = render_frames(walk, int(2 * walk.walk_s * rate), rate, 0.5, loop=True)
-    stages = {k: [] for k in ("detector", "lexical", "tracking", "prediction", "total")}
+    stages = {k: [] for k in ("letterbox", "inference", "postprocess", "detector", "lexical", "tracking",
+                              "prediction", "total")}
+    cpu = []
     warmup = 10
     for k in range(n_frames + warmup):
         t = 1000.0 + k / rate
         fp.on_odom(OdomSample(t, 0.0, 0.0, 0.0))
         f = frames[k % len(frames)]
+        c0 = time.process_time()
         frame = fp.process(f.color, f.depth_mm, f.intrinsics, t)
+        if k >= warmup:
+            cpu.append((time.process_time() - c0) * 1e3)
         if frame is None:
             raise SystemExit(f"frame dropped: {fp.last_drop}")
         if k >= warmup:
@@ -67,10 +78,11 @@ def in_process(n_frames: int, threads: int) -> None:
                 stages[name].append(frame.timings_ms[name])
     print(f"in-process, 640x480, {detector!r}, intra_op_threads={threads}")
     for name, values in stages.items():
-        print(f"  {name:10s} {_q(values)}")
+        print(f"  {name:11s} {_q(values)}")
+    print(f"  {'CPU time':11s} {_q(cpu)}  (process CPU per frame, all threads)")
 
 
-def cross_process(duration_s: float, rate_hz: float) -> None:
+def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int) -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -101,7 +113,8 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
     spin.start()
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "cfg.yaml"
-        cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n")
+        cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n"
+                       f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n")
         env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
         perc = subprocess.Popen([sys.executable, "-m", "deepspatial.perception_main", "--config", str(cfg)],
                                 cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -115,10 +128,12 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
                                 "--linger", "1.0"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         events = {}
+        cpu_at = {}
         for line in pub.stdout:
             if line.startswith("{"):
                 ev = json.loads(line)
                 events[ev["event"]] = ev
+                cpu_at[ev["event"]] = (time.monotonic(), proc_cpu_s(perc.pid))
         pub.wait(30)
         time.sleep(1.5)  # let the last tracks and one more diagnostics report arrive (benchmark, not a test)
         perc.terminate()
@@ -143,6 +158,15 @@ def cross_process(duration_s: float, rate_hz: float) -> None:
     for key in ("detector_ms", "frame_to_tracks_ms", "receive_to_publish_ms"):
         print(f"  node {key:22s} median {last.get(key + '_median', '?')} ms  p99 {last.get(key + '_p99', '?')} ms "
               "(last 300 frames)")
+    stages = sorted(k[len("stage."):-len("_ms_median")] for k in last if k.startswith("stage.") and
+                    k.endswith("_ms_median"))
+    for name in stages:
+        print(f"    stage {name:24s} median {last[f'stage.{name}_ms_median']:>6s} ms  "
+              f"p99 {last[f'stage.{name}_ms_p99']:>6s} ms")
+    if "start" in cpu_at and "done" in cpu_at:
+        (w0, c0), (w1, c1) = cpu_at["start"], cpu_at["done"]
+        print(f"  perception process CPU {c1 - c0:.2f} s over {w1 - w0:.2f} s of camera stream: "
+              f"{(c1 - c0) / (w1 - w0):.1%} of one core ({(c1 - c0) / max(sent, 1) * 1e3:.1f} ms per frame sent)")
 
 
 def main() -> None:
@@ -150,17 +174,27 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300, help="in-process frames")
     ap.add_argument("--duration", type=float, default=20.0, help="cross-process seconds")
     ap.add_argument("--rate", type=float, default=15.0)
-    ap.add_argument("--threads", default="2,1", help="detector intra-op thread counts to try in-process")
+    ap.add_argument("--threads", default=None, help="detector intra-op thread counts to try in-process "
+                                                    "(default: the configured one, then 1)")
+    ap.add_argument("--node-threads", type=int, default=None, help="the node's detector threads (default: config)")
+    ap.add_argument("--input-size", type=int, default=None, help="detector input size (default: config)")
     ap.add_argument("--skip-ros", action="store_true")
     args = ap.parse_args()
     if not os.environ.get("DEEPSPATIAL_MODEL"):
         raise SystemExit("set DEEPSPATIAL_MODEL to the detector model (make sets it from ../shared/models)")
+    from supervisor.config import Config
+
+    default = Config().detector
+    size = args.input_size or default.input_size
+    node_threads = args.node_threads or default.intra_op_threads
+    tried = [int(t) for t in args.threads.split(",")] if args.threads else sorted({default.intra_op_threads, 1},
+                                                                                  reverse=True)
     print(f"{os.cpu_count()} CPUs, {_load()}")
-    for threads in (int(t) for t in args.threads.split(",")):
-        in_process(args.frames, threads)
+    for threads in tried:
+        in_process(args.frames, threads, size)
         print(_load())
     if not args.skip_ros:
-        cross_process(args.duration, args.rate)
+        cross_process(args.duration, args.rate, node_threads, size)
         print(_load())
 
 

@@ -12,6 +12,7 @@ import ast
 import functools
 import json
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Literal, Mapping, Optional, Sequence
@@ -126,6 +127,21 @@ def resize_bilinear_chw(src: np.ndarray, out: np.ndarray, work: Optional[_Worksp
     np.add(left, right, out=out)  # out = left + (right - left) * wx
 
 
+def halve_into(image: np.ndarray, out: np.ndarray, flip_channels: bool, work: _Workspace) -> None:
+    """Exactly half size (640x480 -> 320x240): the half-pixel bilinear grid then samples each 2x2 block's
+    centre, i.e. its mean. Summed in uint16 on planar rows it is the same float32 result as
+    ``resize_bilinear_chw`` at a fifth of its cost (measured: 0.8 vs 4 ms)."""
+    c, h, w = 3, image.shape[0] // 2, image.shape[1] // 2
+    planar = image.transpose(2, 0, 1)
+    src = work.get("planar", planar.shape, image.dtype)
+    np.copyto(src, planar[::-1] if flip_channels else planar)
+    rows = work.get("row_pairs", (c, h, 2 * w), np.uint16)
+    np.add(src[:, 0::2], src[:, 1::2], out=rows, dtype=np.uint16)
+    acc = work.get("blocks", (c, h, w), np.uint16)
+    np.add(rows[:, :, 0::2], rows[:, :, 1::2], out=acc)
+    np.multiply(acc, np.float32(0.25), out=out)
+
+
 def letterbox_into(image: np.ndarray, blob: np.ndarray, pre: Preprocess, *,
                    flip_channels: bool = False, work: Optional[_Workspace] = None) -> "Letterbox":
     """Scale ``image`` (HxWx3 uint8) to fit the network input ``blob`` (1x3xHxW float32, written in place)
@@ -144,12 +160,15 @@ def letterbox_into(image: np.ndarray, blob: np.ndarray, pre: Preprocess, *,
     else:
         new_w, new_h = max(1, min(in_w, int(w * r))), max(1, min(in_h, int(h * r)))
         pad_x = pad_y = 0
-    planar = image.transpose(2, 0, 1)
-    src = work.get("planar", planar.shape, image.dtype)
-    np.copyto(src, planar[::-1] if flip_channels else planar)
     blob.fill(pre.pad_value)
     view = blob[0, :, pad_y:pad_y + new_h, pad_x:pad_x + new_w]
-    resize_bilinear_chw(src, view, work)
+    if (2 * new_w, 2 * new_h) == (w, h):
+        halve_into(image, view, flip_channels, work)
+    else:
+        planar = image.transpose(2, 0, 1)
+        src = work.get("planar", planar.shape, image.dtype)
+        np.copyto(src, planar[::-1] if flip_channels else planar)
+        resize_bilinear_chw(src, view, work)
     if pre.scale != 1.0:
         blob *= np.float32(pre.scale)
     return Letterbox(r, float(pad_x), float(pad_y), w, h)
@@ -274,13 +293,40 @@ def select_providers(requested: Sequence[str]) -> list[str]:
     return chosen
 
 
+def redeclare_input(path: Path, input_hw: tuple[int, int]) -> bytes:
+    """The model at ``path`` with its image input declared ``input_hw`` (serialized, for onnxruntime).
+
+    A YOLO export fixes its input size, but the network is convolutional (the grid comes from the input),
+    so it can run smaller for speed or larger for small objects; a graph that hard-codes the size fails
+    the load-time run at the new size instead. Stored shapes of inner tensors are dropped: they held the
+    exported size.
+    """
+    try:
+        import onnx
+    except ImportError:
+        raise DetectorError(f"{path}: running a fixed-input model at another input_size needs the onnx "
+                            "package (pip install onnx), or set detector.input_size to its exported size") from None
+    try:
+        model = onnx.load(str(path))
+    except Exception as err:
+        raise DetectorError(f"{path}: not a loadable ONNX model ({type(err).__name__}: {err})") from None
+    dims = model.graph.input[0].type.tensor_type.shape.dim
+    dims[2].dim_value, dims[3].dim_value = input_hw
+    del model.graph.value_info[:]
+    for out in model.graph.output:
+        for i, d in enumerate(out.type.tensor_type.shape.dim):
+            if d.HasField("dim_value") and d.dim_value > 1:
+                d.dim_param = f"{out.name}_{i}"
+    return model.SerializeToString()
+
+
 class DetectorParams(Params):
     """The ``detector`` section: which model, how it is read and run. ``model_path`` None: the environment
     variable, then the user cache (``deepspatial.model_store``)."""
 
     model_path: Optional[str] = None
     layout: Literal[("auto", *DECODERS)] = "auto"  # type: ignore[valid-type]  # auto or a decoder's name
-    input_size: int = Field(416, ge=32, le=4096, multiple_of=32)
+    input_size: int = Field(320, ge=32, le=4096, multiple_of=32)  # 640x480 halves exactly: see README
     score_threshold: float = Field(0.3, gt=0.0, le=1.0)
     iou_threshold: float = Field(0.45, gt=0.0, le=1.0)
     classes: Optional[list[str]] = None
@@ -312,11 +358,15 @@ class Detector:
         self.iou_threshold = p.iou_threshold
         self.providers = select_providers(p.providers)
         self._provider_options = {k: dict(v) for k, v in (provider_options or {}).items()}
+        self.exported_hw: Optional[tuple[int, int]] = None  # a fixed input re-declared at input_size
         self._session = self._open_session(p.intra_op_threads)
         inp = self._session.get_inputs()[0]
-        self._input_name = inp.name
-        self._input_dtype = np.float16 if inp.type == "tensor(float16)" else np.float32
         self.input_hw = self._input_hw(inp.shape, p.input_size)
+        if self.exported_hw is not None:
+            self._session = self._open_session(p.intra_op_threads, redeclared_hw=self.input_hw)
+            inp = self._session.get_inputs()[0]
+        self.input_name = inp.name
+        self._input_dtype = np.float16 if inp.type == "tensor(float16)" else np.float32
         metadata = dict(self._session.get_modelmeta().custom_metadata_map)
         self.names, self.names_source = load_class_names(self.path, metadata)
         self.decoder: Decoder = self._choose_decoder(p.layout)
@@ -324,9 +374,12 @@ class Detector:
         self._class_mask = self._make_class_mask(p.classes)
         self._blob = np.empty((1, 3, *self.input_hw), dtype=np.float32)  # reused: one detect at a time
         self._work = _Workspace()
+        #: the last ``detect``'s stages: letterbox (resize + layout), inference, postprocess (decode + NMS)
+        self.last_timings_ms: dict[str, float] = {}
 
     # -- load-time checks -------------------------------------------------------------------------
-    def _open_session(self, threads: int):
+    def _open_session(self, threads: int, redeclared_hw: Optional[tuple[int, int]] = None):
+        """An onnxruntime session; ``redeclared_hw``: the model's fixed input re-declared at that size."""
         ort = onnxruntime()
 
         if not self.path.is_file():
@@ -343,7 +396,10 @@ class Detector:
         try:
             chosen = [(p, self._provider_options[p]) if p in self._provider_options else p
                       for p in self.providers]
-            return ort.InferenceSession(str(self.path), sess_options=opts, providers=chosen)
+            model = str(self.path) if redeclared_hw is None else redeclare_input(self.path, redeclared_hw)
+            return ort.InferenceSession(model, sess_options=opts, providers=chosen)
+        except DetectorError:
+            raise
         except Exception as err:  # onnxruntime raises its own pybind types (InvalidProtobuf, Fail, ...)
             raise DetectorError(f"{self.path}: not a loadable ONNX model ({type(err).__name__}: {err})") from None
 
@@ -352,11 +408,13 @@ class Detector:
             raise DetectorError(f"{self.path}: expected an image input [1, 3, H, W], got {list(shape)}")
         h, w = shape[2], shape[3]
         if isinstance(h, int) and isinstance(w, int) and h > 0 and w > 0:
-            if input_size != max(h, w):
+            if input_size == max(h, w):
+                return h, w
+            if h != w:
                 raise DetectorError(
                     f"{self.path}: the model's input is fixed at {h}x{w} but input_size is {input_size}; "
                     f"set detector.input_size: {max(h, w)}")
-            return h, w
+            self.exported_hw = (h, w)  # a square export of a convolutional net: tried at input_size
         return input_size, input_size
 
     def _choose_decoder(self, layout: str) -> Decoder:
@@ -365,14 +423,20 @@ class Detector:
         try:
             out = self._run(blank)
         except Exception as err:
+            hint = "" if self.exported_hw is None else \
+                f"; it was exported for {self.exported_hw[0]}x{self.exported_hw[1]}: set detector.input_size: " \
+                f"{self.exported_hw[0]}"
             raise DetectorError(f"{self.path}: the model fails to run on a {self.input_hw} input "
-                                f"({type(err).__name__}: {err})") from None
+                                f"({type(err).__name__}: {err}){hint}") from None
         shape = tuple(out.shape)
         try:
             name = layout if layout != "auto" else infer_layout(shape, self.input_hw, len(self.names))
             decoder = DECODERS[name](self.input_hw)
             num_classes = decoder.num_classes(shape)
         except ValueError as err:
+            if self.exported_hw is not None:
+                err = (f"exported for {self.exported_hw[0]}x{self.exported_hw[1]}, it does not run at "
+                       f"input_size {self.input_hw[0]} ({err}); set detector.input_size: {self.exported_hw[0]}")
             raise DetectorError(f"{self.path}: {err}") from None
         if num_classes != len(self.names):
             raise DetectorError(
@@ -391,7 +455,7 @@ class Detector:
         return np.isin(np.asarray(self.names), wanted)
 
     def _run(self, blob: np.ndarray) -> np.ndarray:
-        out = np.asarray(self._session.run(None, {self._input_name: blob})[0], dtype=np.float32)
+        out = np.asarray(self._session.run(None, {self.input_name: blob})[0], dtype=np.float32)
         return out[None] if out.ndim == 2 else out
 
     # -- per frame --------------------------------------------------------------------------------
@@ -405,11 +469,17 @@ class Detector:
             raise ValueError(f"detect: expected an HxWx3 uint8 image, got {got}")
         if image.shape[0] < 1 or image.shape[1] < 1:
             raise ValueError(f"detect: empty image {image.shape}")
+        t0 = time.perf_counter()
         lb = letterbox_into(image, self._blob, self.decoder.preprocess,
                             flip_channels=self.decoder.preprocess.bgr != bgr, work=self._work)
         blob = self._blob if self._input_dtype == np.float32 else self._blob.astype(self._input_dtype)
+        t1 = time.perf_counter()
         out = self._run(blob)
-        return self.postprocess(out, lb)
+        t2 = time.perf_counter()
+        detections = self.postprocess(out, lb)
+        self.last_timings_ms = {"letterbox": (t1 - t0) * 1e3, "inference": (t2 - t1) * 1e3,
+                                "postprocess": (time.perf_counter() - t2) * 1e3}
+        return detections
 
     def postprocess(self, output: np.ndarray, lb: Letterbox) -> list[Detection]:
         """Raw output -> thresholded, class-filtered, per-class-NMS'd detections in image pixels."""

@@ -91,7 +91,8 @@ class FrameProcessor:
     """``process(rgb, depth, intrinsics, stamp_s) -> Frame | None``; ``on_odom(sample) -> OdomStatus``.
 
     ``Frame.timings_ms`` holds ``detector``, ``lexical``, ``tracking``, ``prediction`` and ``total``
-    (frame in -> tracks and forecasts out). ``process`` is called from one thread at a time;
+    (frame in -> tracks and forecasts out), and the detector's own stages when it reports them
+    (``Detector.last_timings_ms``: ``letterbox``, ``inference``, ``postprocess``). ``process`` is called from one thread at a time;
     ``on_odom`` may be called concurrently from another.
     """
 
@@ -181,7 +182,8 @@ class FrameProcessor:
         frame = self.pipeline.step(tokens, stamp_s, pose)
         t3 = self._clock()
         self._last_stamp_s = stamp_s
-        timings = {"detector": (t1 - td) * 1e3, "lexical": (t2 - t1) * 1e3,
+        timings = {**getattr(self.detector, "last_timings_ms", {}),
+                   "detector": (t1 - td) * 1e3, "lexical": (t2 - t1) * 1e3,
                    "tracking": frame.timings_ms.get("tracking", 0.0),
                    "prediction": frame.timings_ms.get("prediction", 0.0), "total": (t3 - t0) * 1e3}
         return replace(frame, timings_ms=timings)

@@ -145,10 +145,16 @@ def test_walking_person_is_one_confirmed_track_at_its_true_speed_with_prediction
     assert xs[0] < track.position[0] and xs[0] > xs[1] > xs[2]     # further along -x the further ahead
     assert xs[0] == pytest.approx(track.position[0] - track.speed_mps, abs=0.3)
     assert preds[1.0].sigma_m < preds[3.0].sigma_m < preds[5.0].sigma_m
-    assert set(msg["timings_ms"]) == {"detector", "lexical", "tracking", "prediction", "total"}
-    # the node reports itself, and stops cleanly on SIGTERM
+    assert set(msg["timings_ms"]) == {"letterbox", "inference", "postprocess", "detector", "lexical", "tracking",
+                                      "prediction", "total"}
+    # the node reports itself (every stage timed, its own conversion and publishing too), and stops on SIGTERM
     wait_until(lambda: any(int(d["frames_processed"]) >= 10 for d in listener.diagnostics), 5.0,
                what="diagnostics counting the processed frames")
+    diag = next(d for d in reversed(listener.diagnostics) if int(d["frames_processed"]) >= 10)
+    for stage in ("convert", "letterbox", "inference", "postprocess", "lexical", "tracking", "prediction",
+                  "publish_tracks", "publish_tokens_markers"):
+        assert float(diag[f"stage.{stage}_ms_median"]) >= 0.0 and f"stage.{stage}_ms_p99" in diag, stage
+    assert float(diag["stage.inference_ms_median"]) > 0.0
     assert node.stop(signal.SIGTERM) == 0, node.output()
     assert any("perception node stopped" in line for line in node.lines), node.output()
 

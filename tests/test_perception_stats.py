@@ -78,3 +78,13 @@ def test_latest_slot_hands_over_the_newest_and_returns_the_superseded():
     slot.close()
     t.join(5.0)
     assert not t.is_alive() and got == [3, None] and slot.closed
+
+
+def test_every_timed_stage_is_reported_with_median_and_p99():
+    stats = PerceptionStats(odom_timeout_s=0.5)
+    for k in range(100):
+        stats.frame_processed(float(k), _frame(detector_ms=float(k)), 20.0, {"convert": 1.0, "publish_tracks": 0.5})
+    report = stats.report(100.0)
+    assert report.value("stage.detector_ms_median") == "49.50" and report.value("stage.detector_ms_p99") == "98.01"
+    assert report.value("stage.convert_ms_median") == "1.00" and report.value("stage.publish_tracks_ms_p99") == "0.50"
+    assert report.value("stage.total_ms_median") == "12.00"

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 import traceback
 from typing import Callable, Optional
 
@@ -177,6 +178,7 @@ class PerceptionNode(Node):
 
     def _handle(self, pair: Pair, received_s: float, intrinsics: Optional[Intrinsics], info_problem: str) -> None:
         stamp = pair.stamp_s
+        t0 = time.perf_counter()
         try:
             rgb = ros_io.color_to_numpy(pair.color)
         except ros_io.MessageError as err:
@@ -187,15 +189,20 @@ class PerceptionNode(Node):
             return self._drop(Drop(DropReason.BAD_DEPTH, str(err), stamp))
         if intrinsics is None:
             return self._drop(Drop(DropReason.NO_CAMERA_INFO, info_problem, stamp))
+        convert_ms = (time.perf_counter() - t0) * 1e3
         self._wait_for_odometry(stamp)
         frame = self.processor.process(rgb, depth, intrinsics, stamp)
         if frame is None:
             return self._drop(self.processor.last_drop)
-        self._tokens_pub.publish(String(data=json.dumps(codec.encode_tokens(frame, self._frame_id))))
+        t1 = time.perf_counter()
         self._tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame, self._frame_id))))
+        t2 = time.perf_counter()
+        self._tokens_pub.publish(String(data=json.dumps(codec.encode_tokens(frame, self._frame_id))))
         self._markers_pub.publish(build_markers(frame.tracks, frame.forecasts, frame.stamp_s, self._frame_id))
         now = self._now()
-        self.stats.frame_processed(now, frame, (now - received_s) * 1e3)
+        self.stats.frame_processed(now, frame, (now - received_s) * 1e3, {
+            "convert": convert_ms, "publish_tracks": (t2 - t1) * 1e3,
+            "publish_tokens_markers": (time.perf_counter() - t2) * 1e3})
 
     def _wait_for_odometry(self, stamp_s: float) -> None:
         """Images usually beat odometry by a few ms: give it ``odom_wait_s`` to cover the stamp."""

@@ -67,6 +67,9 @@ class PerceptionStats:
         self._detector_ms: deque[float] = deque(maxlen=latency_samples)
         self._total_ms: deque[float] = deque(maxlen=latency_samples)
         self._latency_ms: deque[float] = deque(maxlen=latency_samples)
+        self._latency_samples = latency_samples
+        #: every stage the frame and the node timed (``Frame.timings_ms`` + the node's convert / publish)
+        self._stage_ms: dict[str, deque[float]] = {}
         self._last_odom_s: Optional[float] = None
         self._tracks = 0
         self._confirmed = 0
@@ -87,9 +90,16 @@ class PerceptionStats:
         with self._lock:
             self.odometry_resets += 1
 
-    def frame_processed(self, now_s: float, frame: Frame, latency_ms: Optional[float] = None) -> None:
-        """A frame published; ``latency_ms`` is pair received -> tracks published (queueing included)."""
+    def frame_processed(self, now_s: float, frame: Frame, latency_ms: Optional[float] = None,
+                        node_stages_ms: Optional[dict[str, float]] = None) -> None:
+        """A frame published; ``latency_ms`` is pair received -> tracks published (queueing included);
+        ``node_stages_ms`` the node's own stages around the processor (message conversion, publishing)."""
         with self._lock:
+            for name, ms in {**frame.timings_ms, **(node_stages_ms or {})}.items():
+                samples = self._stage_ms.get(name)
+                if samples is None:
+                    samples = self._stage_ms[name] = deque(maxlen=self._latency_samples)
+                samples.append(float(ms))
             self.frames_processed += 1
             self._frame_times.append(now_s)
             self._trim(self._frame_times, now_s)
@@ -163,6 +173,9 @@ class PerceptionStats:
                 ("detector_ms_median", f"{det_med:.2f}"), ("detector_ms_p99", f"{det_p99:.2f}"),
                 ("frame_to_tracks_ms_median", f"{tot_med:.2f}"), ("frame_to_tracks_ms_p99", f"{tot_p99:.2f}"),
                 ("receive_to_publish_ms_median", f"{lat_med:.2f}"), ("receive_to_publish_ms_p99", f"{lat_p99:.2f}"),
+                *(item for name, samples in sorted(self._stage_ms.items())
+                  for item in zip((f"stage.{name}_ms_median", f"stage.{name}_ms_p99"),
+                                  (f"{q:.2f}" for q in _quantiles(samples)))),
                 ("odometry_age_s", "none received" if odom_age is None else f"{odom_age:.3f}"),
                 ("odometry_resets", str(self.odometry_resets)), ("bad_odometry", str(self.bad_odometry)),
                 ("tracks", str(self._tracks)), ("confirmed_tracks", str(self._confirmed)),
