@@ -159,10 +159,26 @@ def test_class_count_mismatch_fails_at_load(tmp_path):
         Detector(path, input_size=64)
 
 
-def test_fixed_input_size_must_match_config(tmp_path):
-    path = constant_output_model(tmp_path / "m.onnx", np.zeros((1, 84, 85)))
-    with pytest.raises(DetectorError, match="input_size: 64"):
+def test_a_fixed_input_that_does_not_run_at_another_size_names_its_exported_size(tmp_path):
+    path = constant_output_model(tmp_path / "m.onnx", np.zeros((1, 84, 85)))  # its output ignores the input
+    with pytest.raises(DetectorError, match="exported for 64x64, it does not run at input_size 416.*input_size: 64"):
         Detector(path, input_size=416)
+
+
+def test_halving_640x480_gives_the_bilinear_result_exactly():
+    """The 2x2-mean fast path of the letterbox (640x480 -> 320) equals the general bilinear resize."""
+    from perception.detector import _Workspace, letterbox_into, resize_bilinear_chw
+
+    rgb = np.random.default_rng(3).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    for flip in (False, True):
+        fast = np.empty((1, 3, 320, 320), np.float32)
+        lb = letterbox_into(rgb, fast, YOLOX_PRE, flip_channels=flip, work=_Workspace())
+        general = np.full((1, 3, 320, 320), YOLOX_PRE.pad_value, np.float32)
+        planar = np.ascontiguousarray(rgb.transpose(2, 0, 1)[::-1] if flip else rgb.transpose(2, 0, 1))
+        resize_bilinear_chw(planar, general[0, :, :240, :320])
+        assert lb.scale == 0.5 and np.array_equal(fast, general)
+    odd = letterbox(np.zeros((481, 641, 3), np.uint8), (320, 320), YOLOX_PRE)[0]  # not exactly half: general path
+    assert odd.shape == (1, 3, 320, 320)
 
 
 def test_dynamic_input_takes_its_size_from_config(tmp_path):
