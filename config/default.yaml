@@ -9,7 +9,7 @@ camera:
 detector:
   model_path: null
   layout: auto
-  input_size: 416
+  input_size: 320
   score_threshold: 0.3
   iou_threshold: 0.45
   classes: null
@@ -137,7 +137,7 @@ recording:  # episode recordings (MCAP): N s before each episode, M s after, a f
   frame_width_px: 320
   jpeg_quality: 75
   quota_mb: 1024.0
-  queue_size: 4
+  queue_size: 16
   buffer_mb: 64.0
 api:
   enabled: true

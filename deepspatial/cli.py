@@ -104,6 +104,11 @@ def _cmd_model(sub) -> None:
     fetch.add_argument("--sha256", default=None, help="expected digest (default: the default model's)")
     fetch.add_argument("--dest", default=None, help="target file (default: the user cache path)")
     fetch.add_argument("--force", action="store_true", help="download even if a matching file is there")
+    quant = actions.add_parser("quantize", help="write an int8 copy of the model, calibrated on real photos "
+                                                "(needs the sim extra: scikit-image)")
+    quant.add_argument("--config", default=None, help="YAML file: the model and input size to start from")
+    quant.add_argument("--input-size", type=int, default=None, help="network input (default: the config's)")
+    quant.add_argument("--out", required=True, help="the int8 model file to write")
 
     def run(args) -> int:
         from perception.detector import DetectorError
@@ -117,6 +122,18 @@ def _cmd_model(sub) -> None:
             except DetectorError as err:
                 print(f"deepspatial: {err}", file=sys.stderr)
                 return 1
+            return 0
+        if args.action == "quantize":
+            from deepspatial.quantize import quantize
+            from supervisor.config import load
+
+            try:
+                det = load(args.config).detector
+                out = quantize(ms.resolve_model_path(det.model_path), args.out, args.input_size or det.input_size)
+            except (DetectorError, ValueError) as err:
+                print(f"deepspatial: model quantize: {err}", file=sys.stderr)
+                return 1
+            print(out)
             return 0
         try:
             dest = ms.fetch_model(dest=args.dest, url=args.url or ms.DEFAULT_MODEL_URL,
@@ -344,6 +361,7 @@ def _cmd_bench(sub) -> None:
     p.add_argument("--out", default=None, metavar="DIR", help="write bench.json and bench.png here")
     p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
     p.add_argument("--quiet", action="store_true", help="no per-run progress on stderr")
+    p.add_argument("--camera-hz", type=float, default=None, help="camera frame rate (default 15)")
 
     def run(args) -> int:
         from sim import bench, bench_report
@@ -352,7 +370,7 @@ def _cmd_bench(sub) -> None:
         progress = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
         try:
             result, written = bench.main(names, args.seeds, args.quick, args.out, args.config, args.radii,
-                                         args.sweep, progress)
+                                         args.sweep, progress, args.camera_hz)
         except ValueError as err:
             print(f"deepspatial: bench: {err}", file=sys.stderr)
             return 2

@@ -48,3 +48,56 @@ def test_bgr_order_and_grey_frames_are_handled(detector):
     rgb = data.astronaut()
     assert detector.detect(np.ascontiguousarray(rgb[..., ::-1]), bgr=True) == detector.detect(rgb)
     assert detector.detect(np.full((480, 640, 3), 128, np.uint8)) == []
+
+
+@pytest.fixture(scope="module")
+def quality_reference(detector):
+    from sim import photo_set
+
+    images = photo_set.quality_set()
+    reference = Detector(detector.path, input_size=416, intra_op_threads=1)
+    return images, [photo_set.reference_boxes(reference.detect(img.rgb)) for img in images]
+
+
+def test_the_default_input_size_finds_what_the_416_model_finds(quality_reference):
+    """Issue 16's rule for a faster default: >= 95 % of the FP32 416 boxes (score >= 0.5) found again."""
+    from sim import photo_set
+    from supervisor.config import Config
+
+    images, reference = quality_reference
+    assert sum(map(len, reference)) >= 50  # the set is worth the name: photos and the walking person
+    assert all(reference[k] for k, img in enumerate(images) if img.name.startswith("walk@") and img.name != "walk@8m")
+    default = Config().detector
+    found = photo_set.recall(images, reference, Detector(os.environ["DEEPSPATIAL_MODEL"], default).detect)
+    assert found.share >= 0.95, f"{found}; missed: {found.missed}"
+
+
+def test_a_much_smaller_input_loses_boxes_and_the_rule_says_so(quality_reference):
+    """The comparison can fail: at 256 the small cups and cats go (measured 51/57)."""
+    from sim import photo_set
+
+    images, reference = quality_reference
+    found = photo_set.recall(images, reference, Detector(os.environ["DEEPSPATIAL_MODEL"], input_size=256).detect)
+    assert found.share < 0.95 and found.missed
+
+
+def test_the_fixed_416_export_runs_at_320(detector):
+    small = Detector(detector.path, input_size=320)
+    assert small.exported_hw == (416, 416) and small.input_hw == (320, 320)
+    people = [d for d in small.detect(data.astronaut()) if d.class_name == "person"]
+    assert people and iou(max(people, key=lambda d: d.score).box.corners, ASTRONAUT_BOX) >= 0.5
+
+
+def test_model_quantize_writes_an_int8_model_that_loads(detector, tmp_path):
+    """``deepspatial model quantize``: an int8 file with QDQ nodes, its names beside it, and it runs."""
+    import onnx
+
+    from deepspatial.quantize import quantize
+
+    out = quantize(detector.path, tmp_path / "int8.onnx", input_size=320)
+    ops = {n.op_type for n in onnx.load(str(out)).graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+    assert (tmp_path / "int8.names").read_text().splitlines()[0] == "person"
+    int8 = Detector(out, input_size=320)
+    assert int8.names == detector.names and int8.exported_hw is None
+    assert isinstance(int8.detect(data.astronaut()), list)

@@ -162,11 +162,11 @@ def test_cli_model_fetch_then_path(served, env, monkeypatch, capsys):
 
 
 def test_cli_detect_prints_json_lines_and_saves_annotated_copies(tmp_path, monkeypatch, capsys):
-    cells = yolox_cells((416, 416))
+    cells = yolox_cells((320, 320))  # the default input size
     out = np.zeros((1, len(cells), 85))
     idx, row = yolox_row(cells, 16, (100.0, 60.0, 64.0, 96.0), 0.9, {0: 0.9}, 80)
     out[0, idx] = row
-    model = constant_output_model(tmp_path / "one_person.onnx", out, input_hw=(416, 416))
+    model = constant_output_model(tmp_path / "one_person.onnx", out, input_hw=(320, 320))
     img = tmp_path / "frame.png"
     iio.imwrite(img, np.full((480, 640, 3), 80, np.uint8))
     (tmp_path / "not_an_image.png").write_bytes(b"nope")
@@ -175,7 +175,7 @@ def test_cli_detect_prints_json_lines_and_saves_annotated_copies(tmp_path, monke
                    "--save", str(tmp_path / "out")])
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert rc == 1 and len(lines) == 2
-    r = 416 / 640
+    r = 320 / 640
     assert lines[0]["classes"] == ["person"] and lines[0]["scores"] == [0.81]
     np.testing.assert_allclose(lines[0]["boxes"][0], [68 / r, 12 / r, 132 / r, 108 / r], atol=0.01)
     saved = iio.imread(lines[0]["saved"])
