@@ -17,7 +17,7 @@
       sync_slop_s: 0.02
     detector:
       layout: auto
-      input_size: 416
+      input_size: 320
       score_threshold: 0.3
       iou_threshold: 0.45
       intra_op_threads: 2
@@ -146,7 +146,7 @@
       frame_width_px: 320
       jpeg_quality: 75
       quota_mb: 1024.0
-      queue_size: 4
+      queue_size: 16
       buffer_mb: 64.0
     api:
       enabled: true

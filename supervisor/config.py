@@ -77,7 +77,7 @@ class RecordingConfig(_Model):
     frame_width_px: int = Field(320, ge=16, le=1920)  # frames are downscaled to this width (never up)
     jpeg_quality: int = Field(75, ge=10, le=95)
     quota_mb: float = Field(1024.0, gt=0.0)          # all recordings together; the oldest go first
-    queue_size: int = Field(4, ge=1, le=100)         # recordings waiting for the writer; more are dropped
+    queue_size: int = Field(16, ge=1, le=100)        # recordings waiting for the writer; more are dropped
     buffer_mb: float = Field(64.0, gt=0.0, le=4096.0)  # raw frames held in the ring buffer; more are dropped
 
 

@@ -68,8 +68,8 @@ def test_an_episode_is_recorded_from_before_it_to_after_it_and_reads_back_with_o
     episodes = svc.history.query(kind="collision", limit=100)
     assert episodes and all(e["recording"] for e in episodes)
     paths = {e["recording"] for e in episodes}
-    assert len(paths) == 1  # the horizons of one moment share one file
-    path = Path(paths.pop())
+    assert len(episodes) >= 2 and len(paths) == len(episodes)  # one file per episode, even at one moment
+    path = Path(sorted(paths)[0])
     assert path.is_file() and path.parent == tmp_path / "ev_recordings"
     opened = min(e["start_s"] for e in episodes)
 
@@ -182,9 +182,10 @@ def test_events_export_mcap_copies_each_recording_once(tmp_path, capsys):
     svc, clock = _service(tmp_path, before_s=2.0, after_s=1.0)
     _drive(svc, clock, 12.0, collide_at=(3.0, 8.0))
     svc.close()
-    recordings = {e["recording"] for e in svc.history.query(kind="collision", limit=100)}
-    assert len(recordings) == 2
+    episodes = svc.history.query(kind="collision", limit=100)
+    recordings = {e["recording"] for e in episodes}
+    assert len(recordings) == len(episodes) >= 2  # one file per episode
     assert _cli("events", "export", "--format", "mcap", "--db", str(tmp_path / "ev.sqlite"),
                 "-o", str(tmp_path / "out")) == 0
     copied = sorted((tmp_path / "out").glob("*.mcap"))
-    assert len(copied) == 2 and {c.name.split("-", 2)[2] for c in copied} == {Path(r).name for r in recordings}
+    assert len(copied) == len(recordings) and {c.name.split("-", 2)[2] for c in copied} == {Path(r).name for r in recordings}

@@ -2,10 +2,11 @@
 
 The control path only appends references to the buffer (a frame is downscaled by striding, one copy) under
 the recorder's own lock: no encoding, no disk. When an episode opens, a recording is planned over
-``[open - before_s, open + after_s]``; an episode that opens within that after-window joins it (and stretches
-it, at most to one more ``after_s``), so one moment makes one file, referenced by each of its episodes. When
-the service's clock passes the end, the window's samples go to a bounded queue; one writer thread encodes
-(JPEG, CDR) and writes the file, then enforces the disk quota, oldest recording first. A full queue drops the
+``[open - before_s, open + after_s]``, one file per episode (its path is the episode's ``recording``), so an
+engineer opens one file for one stop. When the service's clock passes the end, the window's samples go to a
+bounded queue; one writer thread encodes (JPEG, CDR) and writes the file, then enforces the disk quota,
+oldest recording first. Episodes of one moment (the 1, 3 and 5 s horizons of one object) share the samples,
+and their frames are JPEG-encoded once (a small cache in the writer). A full queue drops the
 recording, a full buffer drops the frame: both counted in ``health()`` (/status, /diagnostics), never a wait.
 """
 from __future__ import annotations
@@ -14,7 +15,7 @@ import logging
 import math
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
@@ -29,6 +30,7 @@ from supervisor.recording.buffer import RingBuffer, Sample
 log = logging.getLogger(__name__)
 
 SUFFIX = ".mcap"
+JPEG_CACHE = 512  # encoded frames kept by the writer: more than one window holds at the highest frame rate
 
 
 def recordings_dir(cfg: RecordingConfig, events_path: str | Path) -> Path:
@@ -82,6 +84,7 @@ class EpisodeRecorder:
         self._busy = False
         self._closed = False
         self._thread: Optional[threading.Thread] = None
+        self._jpeg_cache: OrderedDict = OrderedDict()  # (id, stamp) of a frame sample -> its CompressedImage
 
     # ---- lifecycle ----------------------------------------------------------------------------------------
 
@@ -158,14 +161,10 @@ class EpisodeRecorder:
         with self._lock:
             if self._closed:
                 return None
-            p = self._plans[-1] if self._plans else None
-            if p is not None and stamp_s <= p.opened_s + self.cfg.after_s:
-                p.end_s = max(p.end_s, stamp_s + self.cfg.after_s)
-            else:
-                name = f"episode-{stamp_s:012.3f}-{key[:12]}{SUFFIX}"
-                p = _Plan(self.dir / name, stamp_s, stamp_s - self.cfg.before_s, stamp_s + self.cfg.after_s)
-                self._plans.append(p)
-            p.episodes.append(key)
+            name = f"episode-{stamp_s:012.3f}-{key[:12]}{SUFFIX}"
+            p = _Plan(self.dir / name, stamp_s, stamp_s - self.cfg.before_s, stamp_s + self.cfg.after_s, [key])
+            self._plans.append(p)
+            self._plans.sort(key=lambda plan: plan.end_s)  # (live config may change after_s between episodes)
             return str(p.path.resolve())
 
     def poll(self) -> None:
@@ -191,7 +190,7 @@ class EpisodeRecorder:
 
     def _add(self, sample: Sample) -> bool:
         self._queue_plans_locked()
-        return self._buffer.add(sample, self._plans[0].start_s if self._plans else None)
+        return self._buffer.add(sample, min(p.start_s for p in self._plans) if self._plans else None)
 
     def _queue_plans_locked(self, force: bool = False) -> None:
         now = self._clock()
@@ -235,8 +234,7 @@ class EpisodeRecorder:
         tw = m.twist_type(self.stamped)
         for s in samples:
             if s.kind == "frame":
-                yield self.topics["frame"], "sensor_msgs/msg/CompressedImage", s.stamp_s, \
-                    m.compressed_image(s.stamp_s, s.value, self.cfg.jpeg_quality)
+                yield self.topics["frame"], "sensor_msgs/msg/CompressedImage", s.stamp_s, self._compressed(s)
             elif s.kind == "odom":
                 yield self.topics["odom"], "nav_msgs/msg/Odometry", s.stamp_s, m.odometry(s.value, self.frame_id)
             elif s.kind == "command":
@@ -251,6 +249,16 @@ class EpisodeRecorder:
                     m.text(m.scene_json(s.stamp_s, tracks, forecasts, robot, self.frame_id))
             elif s.kind == "state":
                 yield self.topics["state"], "std_msgs/msg/String", s.stamp_s, m.text(s.value)
+
+    def _compressed(self, s: Sample):
+        """The frame's CompressedImage, encoded once for all the recordings that hold it (writer thread)."""
+        key = (id(s), s.stamp_s)
+        msg = self._jpeg_cache.get(key)
+        if msg is None:
+            msg = self._jpeg_cache[key] = m.compressed_image(s.stamp_s, s.value, self.cfg.jpeg_quality)
+            while len(self._jpeg_cache) > JPEG_CACHE:
+                self._jpeg_cache.popitem(last=False)
+        return msg
 
     def _enforce_quota(self) -> None:
         """Delete the oldest recordings (by modification time) until all fit in ``quota_mb``."""
