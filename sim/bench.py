@@ -243,13 +243,14 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
 
 def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_dir: Optional[str],
          config_path: Optional[str], radii_m: Optional[Sequence[float]] = None, sweep: bool = True,
-         progress: Progress = lambda s: None) -> tuple[dict, list[Path]]:
-    """``deepspatial bench``: run, then write bench.json and bench.png into ``out_dir`` (if given)."""
+         progress: Progress = lambda s: None, camera_hz: Optional[float] = None) -> tuple[dict, list[Path]]:
+    """``deepspatial bench``: run, then write bench.json and bench.png into ``out_dir`` (if given);
+    ``camera_hz`` None: ``RunConfig``'s default (15 Hz)."""
     from sim import bench_report  # matplotlib only when a figure is drawn
 
     names = tuple(scenario_names) if scenario_names else (QUICK_SCENARIOS if quick else tuple(scenarios.SCENARIOS))
     bc = BenchConfig(scenarios=names, seeds=1 if quick else seeds, radii_m=tuple(radii_m or DEFAULT_RADII_M),
-                     sweep=sweep)
+                     sweep=sweep, run=RunConfig() if camera_hz is None else RunConfig(camera_hz=camera_hz))
     result = run_bench(bc, load(config_path), progress)
     written = []
     if out_dir is not None:
