@@ -434,3 +434,63 @@ def _all_answered(drv: CameraDriver, rec: Records, t0: float, t1: float):
         if not clear and s not in traced and not any(t <= z <= t + 1.0 for z in zeros):
             return None
     return len(sent)
+
+
+@pytest.mark.model
+@pytest.mark.timeout(180)
+def test_a_frame_flood_over_dds_fills_the_recorder_drops_are_reported_and_commands_still_pass(tmp_path):
+    """``deepspatial run`` (perception + supervisor) with a 30 Hz camera and the recorder told to keep every
+    frame in a buffer of two: frames are refused and counted in ``/diagnostics`` and ``/status``, the buffer's
+    bound holds, and every command the navigation stand-in sends meanwhile is answered. (The person walks
+    8.5 -> 7 m, beyond ``camera.max_range_m``: the state stays clear, so each answer is traced to its input.
+    The write queue and the disk quota under a flood are tests/test_recording.py's, in-process.)"""
+    if not os.environ.get("DEEPSPATIAL_MODEL"):
+        pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
+    port = free_port()
+    domain = new_domain_id()
+    env = ros_env(domain)
+    frame_mb = 320 * 240 * 3 / 2**20   # one frame as the recorder keeps it (downscaled to 320 px wide)
+    recording = {"frame_hz": 30.0, "buffer_mb": round(2.5 * frame_mb, 3), "before_s": 10.0}
+    procs = {
+        "supervisor": RosProcess(["-m", "deepspatial.cli", "run", "--config",
+                                  str(_config(tmp_path, port, recording=recording,
+                                              ros={"diagnostics_period_s": 0.5}))], env, "run"),
+        "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
+        "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
+        "camera": RosProcess(["-m", "sim.ros_camera_publisher", "--rate", "30", "--loop", "--duration", "300",
+                              "--person-speed", "0.5", "--start-range", "8.5", "--end-range", "7.0",
+                              "--wait-subscribers", "90"], env, "camera"),
+    }
+    drv = Driver(domain, perception=False)
+    rec = Records(procs["nav"], procs["base"])
+    try:
+        _, clear = drv.state("clear", timeout_s=90.0)
+        _traced_since(rec, clear["since_s"], 5, "commands pass")
+        t0 = time.time()
+        dropped = wait_until(lambda: time.time() > t0 + 6.0 and next(
+            (int(d["recording_frames_dropped"]) for d in reversed(drv.diagnostics)
+             if int(d.get("recording_frames_dropped", 0)) >= 30), None), 40.0,
+            what="6 s of flood and 30 frames dropped by the recorder in /diagnostics")
+        status = _status(port)["recordings"]
+        assert status["frames_dropped"] >= dropped and status["buffer_mb"] <= recording["buffer_mb"], status
+        assert all(float(d["recording_buffer_mb"]) <= recording["buffer_mb"] for d in drv.diagnostics
+                   if "recording_buffer_mb" in d)
+        t1 = time.time()
+
+        def answered():
+            """Every input is answered: traced to its own output, or (should a busy machine let perception go
+            stale for a moment) by one of the zeros published meanwhile, which carry no sequence."""
+            sent, untraced = _answered_in(rec, t0, t1)
+            zeros = [o for o in rec.outputs(t0) if rec.seq(o) is None and o["t"] <= t1 + 0.5]
+            return len(sent) if sent and len(untraced) <= len(zeros) else None
+
+        sent = wait_until(answered, 5.0, interval_s=0.1,
+                          what=f"every command answered during the flood: {_answered_in(rec, t0, t1)[1]}; states "
+                               f"{[(st['state'], round(st['since_s'] - t0, 2)) for st in drv.states]}")
+        assert sent >= 0.5 * (t1 - t0) * 20, f"the navigation stand-in sent only {sent} in {t1 - t0:.1f} s"
+        print(f"recorder flood over DDS: {status['frames_dropped']} frames refused, buffer {status['buffer_mb']} MB "
+              f"(bound {recording['buffer_mb']}), {sent} commands sent in {t1 - t0:.1f} s, all answered")
+    finally:
+        drv.close()
+        for p in procs.values():
+            p.stop()
