@@ -107,6 +107,7 @@ policy:
   name: paper
   moving_speed_mps: 0.1
   clear_distance_m: 0.5
+  closest_approach: true
   stop_circle_radius_m: 1.0
   ttc:
     max_decel_mps2: 0.8

@@ -3,8 +3,11 @@
 - ``cv``: constant velocity, P(T) = P + v T.
 - ``paper``: DeepSpatial eq. 9, d(T) = s T + a T^2 / 2 (speed s and acceleration a along the heading D),
   with the eq. 10 fix P(T) = P + d(T) [cos D, sin D] (the printed form puts d where the angle belongs).
-  Kept literal: a negative acceleration can make d(T) negative (the object "walks back"); that is a finding.
-- ``damped`` (default): the filter's velocity and acceleration, the acceleration capped at ``max_accel_mps2``
+  A decelerating object "is deemed to stop in the future" (DeepSpatial section III, Fig. 10): with a < 0,
+  d(T) follows eq. 9 until the speed reaches zero at T* = s / |a| and stays at s^2 / (2 |a|) after it, so
+  eq. 9 never makes an object walk backwards.
+- ``damped`` (default): the filter's velocity and acceleration (zero under the default ``cv`` motion model,
+  which has no acceleration state), the acceleration capped at ``max_accel_mps2``
   and decaying with ``accel_time_constant_s``, the velocity itself relaxing with
   ``velocity_time_constant_s`` (people slow, stop and turn: on real pedestrians the straight-line
   extrapolation overshoots at 3-5 s), the speed capped at ``max_speed_mps``.
@@ -88,15 +91,19 @@ class CvPredictor(_Base):
 
 
 class PaperPredictor(_Base):
-    """DeepSpatial eq. 9 along the heading, with the eq. 10 fix; literal (no cap, no damping)."""
+    """DeepSpatial eq. 9 along the heading, with the eq. 10 fix; no cap, no damping; a decelerating object stops."""
 
     def _displacement(self, V, A, T):
         s = np.hypot(V[:, 0], V[:, 1])                                  # LV_t
         D = np.arctan2(V[:, 1], V[:, 0])                                # D_t
         safe = np.where(s > 1e-12, s, 1.0)
         a = np.where(s > 1e-12, (A * V).sum(axis=1) / safe, 0.0)        # ACC_t along the heading
-        # eq. 9: Ob_d = LV_t T + ACC_t T^2 / 2
-        d = s[:, None] * T[None, :] + a[:, None] * T[None, :] ** 2 / 2.0
+        # eq. 9: Ob_d = LV_t T + ACC_t T^2 / 2, until a deceleration has brought the speed to zero at
+        # T* = LV_t / |ACC_t| ("deemed to stop"): after T* the object stays where it stopped
+        decel = a < 0.0
+        t_stop = np.where(decel, s / np.where(decel, -a, 1.0), np.inf)
+        Tc = np.minimum(T[None, :], t_stop[:, None])
+        d = s[:, None] * Tc + a[:, None] * Tc ** 2 / 2.0
         # eq. 10 (fixed): P_p = P_t + Ob_d [cos D, sin D]
         u = np.stack([np.cos(D), np.sin(D)], axis=1)
         return d[:, :, None] * u[:, None, :]

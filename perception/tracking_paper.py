@@ -2,11 +2,13 @@
 
 I3P Algorithm 2: every token at t against every token at t-1; a pair matches when both are dynamic, of
 the same class, |histogram peak difference| <= ``max_hist_diff`` and ``min_distance_m`` < distance <
-``max_distance_m`` (DeepSpatial's jitter floor and gate). The loop is greedy and keeps every pair, so a
+``max_distance_m`` (DeepSpatial's jitter floor and gate), the distance being the 3-D Euclidean distance
+between the tokens' points (both papers: "the Euclidean distance between P_t[x, y, z]"). The loop is greedy and keeps every pair, so a
 token at t-1 can be matched by two tokens at t, and a token at t matched by several at t-1; as in the
 papers' loops over ``same_token``, a later pair overwrites an earlier one for the same token at t.
 Algorithms 3-5 then difference the matched pair (the printed t-1 index ``id_(t)`` is a typo: we use the
-t-1 token of the pair): speed = distance / dt, heading = atan2(dy, dx) (I3P's +pi is a display convention,
+t-1 token of the pair): speed = the same 3-D distance / dt (DeepSpatial eq. 6, before the egomotion
+term, which the odom frame already removes), heading = atan2(dy, dx) on the ground (I3P's +pi is a display convention,
 not used), acceleration = (speed_t - speed_t-1) / dt only when both speeds exist (are non-zero).
 
 The papers have no track identities; to return ``Track`` values we let a matched token inherit the id of
@@ -56,6 +58,7 @@ class _Past:
     dynamic: bool
     x: float
     y: float
+    z: float
     hist_peak: int
     speed_mps: float
     first_stamp_s: float
@@ -107,7 +110,7 @@ class PaperTracker:
                     continue
                 if abs(int(tok.hist_peak) - old.hist_peak) > p.max_hist_diff:
                     continue
-                d = math.hypot(tok.position[0] - old.x, tok.position[1] - old.y)
+                d = math.dist(tok.position[:3], (old.x, old.y, old.z))       # 3-D, as both papers
                 if p.min_distance_m < d < p.max_distance_m:
                     same_token.append((i, j))
 
@@ -120,13 +123,13 @@ class PaperTracker:
         claimed: set[int] = set()
         assigned: list[Optional[int]] = [None] * len(tokens)
         for i, tok in enumerate(cur):
-            x, y = float(tok.position[0]), float(tok.position[1])
+            x, y, z = float(tok.position[0]), float(tok.position[1]), float(tok.position[2])
             speed = accel = heading = 0.0
             j = match.get(i)
             if j is not None:
                 old = past[j]
                 dx, dy = x - old.x, y - old.y
-                speed = math.hypot(dx, dy) / dt                     # Algorithm 4
+                speed = math.dist((x, y, z), (old.x, old.y, old.z)) / dt   # Algorithm 4, eq. 6: 3-D
                 heading = math.atan2(dy, dx)                        # Algorithm 3 (without I3P's +pi)
                 if speed != 0.0 and old.speed_mps != 0.0:           # Algorithm 5
                     accel = (speed - old.speed_mps) / dt
@@ -144,7 +147,7 @@ class PaperTracker:
                 covariance=(0.0, 0.0, 0.0, 0.0), hits=hits, misses=0, age_s=stamp_s - first,
                 last_stamp_s=stamp_s, hist_peak=int(tok.hist_peak), z_m=float(tok.position[2]),
             ))
-            new_past.append(_Past(tid, keys[i], dyn[i], x, y, int(tok.hist_peak), speed, first, hits))
+            new_past.append(_Past(tid, keys[i], dyn[i], x, y, z, int(tok.hist_peak), speed, first, hits))
         self._past = new_past
         self._past_stamp_s = stamp_s
         self.assignment = tuple(assigned)

@@ -106,11 +106,14 @@ def closing_speed_mps(track: Track, robot: RobotState) -> float:
 
 
 def earliest_collision(track: Optional[Track], forecast: Optional[Forecast], robot: RobotState,
-                       default_threshold_m: float) -> Optional[tuple[float, float]]:
+                       default_threshold_m: float, now: bool = True,
+                       closest_approach: bool = True) -> Optional[tuple[float, float]]:
     """The earliest predicted collision of one object as (horizon_s, distance_m), or None.
 
     Candidates: now (0 s, the current distance below the threshold), every colliding prediction, and the
-    closest point of approach when it collides (so a crossing between two horizons is not missed).
+    closest point of approach when it collides (``closest_approach``: so a crossing between two horizons is
+    not missed). ``now=False`` drops every candidate at 0 s: the current distance, a 0 s horizon, and a
+    closest approach at 0 s (an object moving off is closest now: the same check seen through the forecast).
     """
     threshold = forecast.threshold_m if forecast is not None else default_threshold_m
     hits: list[tuple[float, float]] = []
@@ -120,8 +123,10 @@ def earliest_collision(track: Optional[Track], forecast: Optional[Forecast], rob
             hits.append((0.0, d))
     if forecast is not None:
         hits.extend((p.horizon_s, p.distance_m) for p in forecast.predictions if p.collision)
-        if forecast.cpa_collision:
+        if closest_approach and forecast.cpa_collision:
             hits.append((forecast.cpa_time_s, forecast.cpa_distance_m))
+    if not now:
+        hits = [h for h in hits if h[0] > 0.0]
     return min(hits) if hits else None
 
 

@@ -2,10 +2,19 @@
 
 1. A collision predicted now (0 s), at any horizon (1, 3, 5 s) or at the closest point of approach
    -> STOP, naming the track and the earliest colliding horizon. (The paper's "save the navigation data"
-   is the supervisor's job: it logs the episode with a navigation snapshot.)
+   is the supervisor's job: it logs the episode with a navigation snapshot.) The closest-approach check
+   is ours (``closest_approach``; off = the paper's horizons only).
 2. Every object in motion (ground speed >= ``moving_speed_mps``) is not moving towards the robot (its
    velocity relative to the robot has no positive component along object -> robot) and is farther than
    ``clear_distance_m`` -> CONTINUE (no unnecessary stop).
+
+Precedence of rule 2 over rule 1 *now*: the paper's rule 2 says such an object lets the robot continue
+"to avoid an unnecessary stop". Our alive margin (``collision.alive_threshold_m``, 0.7 m) is wider than
+the rule's 0.5 m, so a person 0.6 m away walking off at 1 m/s would be a collision "now" under rule 1
+and a continue under rule 2; the paper cannot have both, because its threshold and its rule-2 distance
+are the same 0.5 m. We read it as the paper does: for an object that rule 2 clears, the 0 s distance
+check does not apply. Its *predicted* collisions still stop (a robot turning into it, say): rule 2 speaks
+of where the object is going now, rule 1 of where both will be.
 3. Anything else keeps the current decision: an object approaching without a predicted collision, or any
    object within ``clear_distance_m``, neither starts nor releases a stop.
 
@@ -28,10 +37,12 @@ from policies.base import Decision, closing_speed_mps, distance_now_m, earliest_
 
 
 class PaperRuleParams(Params):
-    """Rule 2's two numbers: what counts as moving, and the distance beyond which an object may clear."""
+    """Rule 2's two numbers (what counts as moving, the distance beyond which an object may clear) and
+    whether rule 1 also checks the closest point of approach."""
 
     moving_speed_mps: float = Field(0.1, ge=0.0, le=10.0)
     clear_distance_m: float = Field(0.5, ge=0.0, le=20.0)
+    closest_approach: bool = True  # rule 1 also at the closest point of approach (ours; False = the paper's)
 
 
 class PaperPolicy:
@@ -42,6 +53,7 @@ class PaperPolicy:
     def __init__(self, params: PaperRuleParams, threshold_m: float) -> None:
         self.moving_speed_mps = params.moving_speed_mps
         self.clear_distance_m = params.clear_distance_m
+        self.closest_approach = params.closest_approach
         #: Threshold for an object that comes without a forecast (a forecast carries its own threshold).
         self.threshold_m = threshold_m
         self._last = Decision.go("start: no decision yet")
@@ -54,11 +66,18 @@ class PaperPolicy:
         """Forget the held decision (back to CONTINUE), or carry ``to`` over (e.g. across a config change)."""
         self._last = to if to is not None else Decision.go("reset")
 
+    def _rule2_clears(self, track: Track, robot: RobotState) -> bool:
+        """Rule 2's object: in motion, not moving towards the robot, farther than ``clear_distance_m``."""
+        return (track.speed_mps >= self.moving_speed_mps and closing_speed_mps(track, robot) <= 0.0
+                and distance_now_m(track, robot) > self.clear_distance_m)
+
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
         # Rule 1: the earliest predicted collision over all objects wins.
         first: Optional[tuple[float, float, int, str]] = None
         for tid, track, fc in pair_up(tracks, forecasts):
-            hit = earliest_collision(track, fc, robot, self.threshold_m)
+            now = track is None or not self._rule2_clears(track, robot)  # rule 2 before the 0 s check
+            hit = earliest_collision(track, fc, robot, self.threshold_m, now=now,
+                                     closest_approach=self.closest_approach)
             if hit is not None:
                 cand = (hit[0], hit[1], tid, track.class_name if track else "unknown")
                 first = cand if first is None or cand < first else first
@@ -70,8 +89,7 @@ class PaperPolicy:
 
         # Rule 2 / 3: every object either clears (rule 2) or keeps the current decision (rule 3).
         for track in tracks:
-            d = distance_now_m(track, robot)
-            if d <= self.clear_distance_m:
+            if distance_now_m(track, robot) <= self.clear_distance_m:
                 return self._last  # too close to call: keep
             if track.speed_mps >= self.moving_speed_mps and closing_speed_mps(track, robot) > 0.0:
                 return self._last  # approaching without a predicted collision: keep

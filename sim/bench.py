@@ -1,8 +1,10 @@
 """The SPEC 9.3 safety benchmark: the scenario suite x seeds x policies, at simulated time.
 
 Policies (``POLICIES``): ``none`` (no supervisor: the base gets the navigator's command), ``stop_circle``
-(Nav2 Collision Monitor's stop zone, radius ``policy.stop_circle_radius_m``), ``paper`` (the papers'
-tracker, eq. 9 predictor and rules) and ``default`` (the configuration as loaded: Kalman tracker, damped
+(Nav2 Collision Monitor's stop zone, radius ``policy.stop_circle_radius_m``), ``paper`` (the papers' method
+only: their tracker, eq. 9 predictor and rules at 1/3/5 s with one 0.5 m threshold for every class),
+``paper_hybrid`` (the same plus two of ours: the closest-approach check and the 0.7 m alive margin) and
+``default`` (the configuration as loaded: Kalman tracker, damped
 predictor, paper rules). Every supervised policy runs through the same real stack (``sim.stack``: egomotion,
 tracker, predictor, policy, state machine, gate, SQLite event log) on the token sensor; only the config differs.
 
@@ -32,8 +34,11 @@ from supervisor.config import Config, load, merge
 POLICIES: dict[str, tuple[str, Optional[dict]]] = {
     "none": ("no supervisor", None),
     "stop_circle": ("distance-only stop circle", {"policy": {"name": "stop_circle"}}),
-    "paper": ("papers' tracker + rules", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
-                                          "policy": {"name": "paper"}}),
+    "paper": ("papers' method only", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
+                                      "policy": {"name": "paper", "closest_approach": False},
+                                      "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}}}),
+    "paper_hybrid": ("hybrid: papers' tracker + rules + our closest approach and 0.7 m alive margin",
+                     {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"name": "paper"}}),
     "default": ("default (kalman + damped + paper rules)", {}),
 }
 

@@ -24,14 +24,17 @@ def _f(v, fmt: str = ".2f") -> str:
 
 
 def rows(result: dict) -> list[tuple[str, dict]]:
-    """(label, totals) in report order: none, circle at the config radius, the tuned circle, paper, default."""
+    """(label, totals) in report order: none, circle at the config radius, the tuned circle, paper, the hybrid, default."""
     bp = result["by_policy"]
     out = [("no supervisor", bp["none"]),
            (f"stop circle r = {result['stop_circle_radius_m']:g} m", bp["stop_circle"])]
     tuned = result.get("tuned_circle")
     if tuned and tuned["totals"] is not None:
         out.append((f"stop circle tuned, r = {tuned['radius_m']:g} m", tuned["totals"]))
-    out += [("papers' tracker + rules", bp["paper"]), ("default (kalman + damped)", bp["default"])]
+    out += [("papers' method only", bp["paper"])]
+    if "paper_hybrid" in bp:
+        out.append(("hybrid: papers' method + our closest approach and alive margin", bp["paper_hybrid"]))
+    out.append(("default (kalman + damped)", bp["default"]))
     return out
 
 

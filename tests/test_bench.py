@@ -36,6 +36,15 @@ def test_each_policy_is_a_config_of_the_same_stack(base):
     assert circle.tracker == base.tracker and circle.prediction == base.prediction
     paper = bench.policy_config(base, "paper")
     assert (paper.tracker.kind, paper.prediction.kind, paper.policy.name) == ("paper", "paper", "paper")
+    # the papers' method only: their horizons (no closest approach of ours), one 0.5 m threshold for all
+    assert paper.policy.closest_approach is False
+    assert paper.collision.alive_threshold_m == paper.collision.threshold_m == 0.5
+    assert not paper.collision.class_thresholds_m
+    # the hybrid is named as one and carries our two additions
+    hybrid = bench.policy_config(base, "paper_hybrid")
+    assert (hybrid.tracker.kind, hybrid.prediction.kind, hybrid.policy.name) == ("paper", "paper", "paper")
+    assert hybrid.policy.closest_approach is True and hybrid.collision.alive_threshold_m == 0.7
+    assert "hybrid" in bench.POLICIES["paper_hybrid"][0] and "only" in bench.POLICIES["paper"][0]
 
 
 def _run(scenario, seed, **kw):
@@ -91,7 +100,7 @@ def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, c
                    "--quiet"])
     out = capsys.readouterr().out
     assert rc == 0
-    for text in ("Suite totals", "stop circle tuned, r = 1.5 m", "papers' tracker + rules", "Targets",
+    for text in ("Suite totals", "stop circle tuned, r = 1.5 m", "papers' method only", "hybrid: papers' method", "Targets",
                  "zero collisions while moving", "in-view onset", "no-return onset",
                  "median reaction, no-return onset (s)"):
         assert text in out
@@ -104,5 +113,6 @@ def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, c
     none, default = result["by_policy"]["none"], result["by_policy"]["default"]
     assert none["no_return_missed"] >= 1 and none["median_no_return_reaction_s"] is None
     assert default["no_return_missed"] == 0 and default["median_no_return_reaction_s"] < 0
-    assert {r["policy"] for r in result["runs"]} == {"none", "stop_circle", "paper", "default", "stop_circle_tuned"}
+    assert {r["policy"] for r in result["runs"]} == {"none", "stop_circle", "paper", "paper_hybrid", "default",
+                                                      "stop_circle_tuned"}
     assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -146,6 +146,67 @@ def test_paper_picks_the_earliest_of_several_collisions():
     assert d.track_id == 2 and d.horizon_s == 1.0 and "0.20 m" in d.reason
 
 
+def test_paper_rule2_clears_a_person_walking_away_inside_the_alive_margin():
+    # DeepSpatial section IV, rule 2: in motion, not towards the robot, farther than 0.5 m -> continue.
+    # 0.6 m away walking off at 1 m/s: inside the 0.7 m alive margin "now", yet rule 2 says continue.
+    alive = Config().collision.alive_threshold_m
+    assert Config().policy.clear_distance_m < 0.6 < alive
+    tr, fc, r = scene([track(pos=(0.6, 0.0), vel=(1.0, 0.0))], robot(), threshold=alive)
+    # no collision at 1/3/5 s; the closest approach is now (0 s), the 0 s check seen through the forecast
+    assert not any(p.collision for p in fc[0].predictions) and fc[0].cpa_time_s == 0.0
+    p = paper()
+    p.reset(Decision.stop("earlier"))
+    d = p.decide(tr, fc, r)
+    assert d.action is Action.CONTINUE, d.reason
+    # the same person standing still, or stepping towards the robot, is a collision now: stop
+    for vel in ((0.0, 0.0), (-0.3, 0.0)):
+        tr, fc, r = scene([track(pos=(0.6, 0.0), vel=vel)], robot(), threshold=alive)
+        d = paper().decide(tr, fc, r)
+        assert d.action is Action.STOP and d.horizon_s == 0.0, vel
+    # walking away but within the rule's 0.5 m: rule 2 does not apply, the 0 s check stops
+    tr, fc, r = scene([track(pos=(0.45, 0.0), vel=(1.0, 0.0))], robot(), threshold=alive)
+    assert paper().decide(tr, fc, r).action is Action.STOP
+
+
+def test_paper_rule2_precedence_through_the_real_forecaster():
+    # the same case with the project's own forecaster and default collision section (alive margin 0.7 m)
+    from perception.collision import CollisionParams, Forecaster
+    from perception.prediction import make_predictor
+    cfg = Config()
+    f = Forecaster(make_predictor("damped", cfg.prediction), cfg.prediction.horizons_s, CollisionParams(), 0.1)
+    r = robot()
+    away = track(pos=(0.6, 0.0), vel=(1.0, 0.0))
+    (fc,) = f.forecast([away], r, 0.0)
+    assert fc.threshold_m == 0.7
+    p = paper()
+    p.reset(Decision.stop("earlier"))
+    assert p.decide([away], [fc], r).action is Action.CONTINUE
+    still = track(pos=(0.6, 0.0))
+    (fc,) = f.forecast([still], r, 0.0)
+    assert paper().decide([still], [fc], r).action is Action.STOP
+
+
+def test_paper_rule2_does_not_hide_a_predicted_collision():
+    # rule 2 only overrides the 0 s check: a walking-away object whose forecast collides later still stops
+    # (here a hand-made forecast, as a turning robot would give)
+    t = track(pos=(0.6, 0.0), vel=(1.0, 0.0))
+    tr, fc, r = scene([t], robot(), threshold=0.7)
+    p0 = fc[0].predictions[0]
+    hit = type(p0)(p0.track_id, 3.0, p0.position, p0.sigma_m, p0.robot_position, 0.2, True)
+    fc = [type(fc[0])(t.id, (fc[0].predictions[0], hit, fc[0].predictions[2]), 5.0, 5.0, False, 0.7)]
+    d = paper().decide(tr, fc, r)
+    assert d.action is Action.STOP and d.horizon_s == 3.0
+
+
+def test_paper_closest_approach_is_ours_and_can_be_switched_off():
+    # head-on from 2 m, closing at 1.5 m/s: 0.5 m at 1 s (not < 0.5), far past at 3 and 5 s; only the
+    # closest approach (0 m at 1.3 s) sees the collision. The papers' rules alone check the horizons only.
+    tr, fc, r = scene([track(pos=(2.0, 0.0), vel=(-1.0, 0.0))], robot(v=0.5))
+    assert paper().decide(tr, fc, r).action is Action.STOP
+    papers_only = make_policy("paper", {**PARAMS, "closest_approach": False})
+    assert papers_only.decide(tr, fc, r).action is Action.CONTINUE      # rule 3: approaching, keep
+
+
 # ---- ttc ----------------------------------------------------------------------------------------------
 
 def ttc(**kw):

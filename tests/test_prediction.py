@@ -113,9 +113,19 @@ def test_paper_predictor_is_eq9_along_the_heading_with_the_eq10_fix():
     # speed 1 m/s heading +y, acceleration 0.5 m/s^2 along it: d(2) = 1*2 + 0.5*4/2 = 3
     pos, _ = make_predictor("paper").predict(track(pos=(1.0, 1.0), vel=(0.0, 1.0), accel=(0.0, 0.5)), 2.0)
     assert pos == pytest.approx((1.0, 4.0))
-    # literal: a strong deceleration makes d(T) negative, the object "walks back" (a finding, not a fix)
-    back, _ = make_predictor("paper").predict(track(vel=(1.0, 0.0), accel=(-1.0, 0.0)), 5.0)
-    assert back[0] == pytest.approx(5.0 - 12.5)
+
+def test_paper_predictor_stops_a_decelerating_object_instead_of_walking_it_back():
+    # DeepSpatial: "with a negative acceleration value, the object is deemed to stop in the future".
+    # 1 m/s, -1 m/s^2: eq. 9 holds until the speed is zero at T* = 1 s (d = 0.5 m), then the object stays
+    pred = make_predictor("paper")
+    slowing = track(vel=(1.0, 0.0), accel=(-1.0, 0.0))
+    before, _ = pred.predict(slowing, 0.5)
+    assert before[0] == pytest.approx(0.5 - 0.125)
+    for T in (1.0, 3.0, 5.0):
+        pos, _ = pred.predict(slowing, T)
+        assert pos == pytest.approx((0.5, 0.0))                # literal eq. 9 at 5 s would be -7.5 m
+    pos_many, _ = pred.predict_many([slowing], [0.0, 1.0, 2.0, 5.0])
+    assert np.all(np.diff(pos_many[0, :, 0]) >= 0.0)           # never backwards along the heading
 
 
 def test_damped_predictor_caps_acceleration_and_speed():

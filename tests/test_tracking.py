@@ -162,6 +162,17 @@ def test_tokens_without_position_are_not_tracked_and_clock_backwards_is_an_error
         KalmanParams(gate_chi2=0.0)
 
 
+def test_default_cv_motion_model_reports_zero_acceleration():
+    # What README says: the default `cv` motion model has no acceleration state, so acceleration is reported
+    # as zero even for an accelerating walker; only `singer` (below) estimates it.
+    assert KalmanParams().motion_model == "cv"
+    tr = KalmanTracker(KalmanParams(measurement_sigma_m=0.01))
+    for k in range(40):
+        t = 0.1 * k
+        (track,) = tr.update([tok(0.0, 1.0 * t + 0.25 * t * t, t)], t)
+    assert track.speed_mps > 1.5 and track.accel == (0.0, 0.0) and track.accel_mps2 == 0.0
+
+
 def test_kalman_velocity_heading_and_singer_acceleration_come_from_the_filter():
     tr = KalmanTracker(KalmanParams(motion_model="singer", accel_damping_s=5.0, measurement_sigma_m=0.01))
     for k in range(40):       # accelerating along +y at 0.5 m/s^2 from 1 m/s
@@ -197,6 +208,23 @@ def test_paper_tracker_gates_jitter_static_classes_and_gaps():
     assert cup.state is TrackState.TENTATIVE and not cup.dynamic     # static classes never match
     (late,) = pt.update([tok(0.3, 0.0, 1.0)], 1.0)                   # 0.9 s gap > max_gap_s
     assert late.state is TrackState.TENTATIVE
+
+
+def test_paper_tracker_gates_and_differences_in_3d_as_the_papers_write():
+    # both papers: "the Euclidean distance between P_t[x, y, z]". 0.6 m apart on the ground but 0.45 m
+    # apart in height is 0.75 m in 3-D: beyond I3P's 0.7 m gate, so not the same token
+    pt = PaperTracker(PaperParams(max_distance_m=0.7, min_distance_m=0.035))
+    pt.update([Token(class_name="person", score=0.9, box=BOX, stamp_s=0.0, position=(0.0, 0.0, 0.0))], 0.0)
+    (far,) = pt.update([Token(class_name="person", score=0.9, box=BOX, stamp_s=0.5, position=(0.6, 0.0, 0.45))], 0.5)
+    assert far.state is TrackState.TENTATIVE
+    # within the gate in 3-D: speed is the 3-D distance / dt (eq. 6), heading stays on the ground
+    pt.reset()
+    pt.update([Token(class_name="person", score=0.9, box=BOX, stamp_s=0.0, position=(0.0, 0.0, 0.0))], 0.0)
+    (near,) = pt.update([Token(class_name="person", score=0.9, box=BOX, stamp_s=0.5, position=(0.3, 0.0, 0.4))], 0.5)
+    assert near.state is TrackState.CONFIRMED
+    assert near.speed_mps == pytest.approx(1.0) and near.heading_rad == pytest.approx(0.0)
+    # a 2-D gate would have missed the first case: the ground distance alone is inside 0.7 m
+    assert math.hypot(0.6, 0.0) < 0.7 < math.dist((0.6, 0.0, 0.45), (0.0, 0.0, 0.0))
 
 
 def test_paper_tracker_greedy_double_match_keeps_ids_unique():
