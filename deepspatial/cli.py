@@ -48,6 +48,8 @@ def _cmd_eval_trajectories(sub) -> None:
     p.add_argument("--history", type=int, default=8)
     p.add_argument("--horizons", type=_floats, default=[1.0, 3.0, 5.0])
     p.add_argument("--config", default=None)
+    p.add_argument("--odometry", default=None, metavar="FILE",
+                   help="'frame x y yaw' rows: the observer's base_link pose in odom (then FILE's x y are in base_link)")
 
     def run(args) -> int:
         from perception.evaluation import evaluate_file
@@ -58,6 +60,7 @@ def _cmd_eval_trajectories(sub) -> None:
             result = evaluate_file(
                 args.file, frame_rate=args.frame_rate, method=args.method, association=args.association,
                 history=args.history, horizons=args.horizons, config=pipeline_params(load(args.config)),
+                odometry=args.odometry,
             )
         except (ValueError, OSError) as err:
             print(f"deepspatial: eval-trajectories: {err}", file=sys.stderr)

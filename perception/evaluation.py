@@ -11,6 +11,12 @@ damped predictor) and ``kalman_cv`` (Kalman tracker, constant-velocity predictio
 ``oracle``: one tracker per pedestrian (prediction alone); ``tracker``: all tokens of a frame into one
 tracker, each sample scored with the track its latest token was assigned to, no confirmed track = missed,
 identity switches counted (a pedestrian's confirmed track id changing).
+
+Moving observer (``odometry``): the file's ``x y`` are in the robot's base_link at that frame and the
+odometry rows ``frame x y yaw`` give base_link's pose in odom. Every frame's points go through the
+project's egomotion (``perception.egomotion.Egomotion``: the pose interpolated at the frame's stamp,
+``base_to_odom``) into odom before anything else, as the pipeline moves camera points; ground truth and
+errors are in odom, so the figures equal those of the same people given in odom.
 """
 from __future__ import annotations
 
@@ -20,8 +26,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from perception.egomotion import Egomotion, base_to_odom
 from perception.pipeline import PipelineParams
-from perception.types import Box, Token, Track, TrackState
+from perception.types import Box, OdomSample, Token, Track, TrackState
 
 #: method -> (tracker kind, predictor kind); None = straight from the annotations.
 METHODS: dict[str, Optional[tuple[str, str]]] = {
@@ -58,6 +65,50 @@ def load_trajectories(path: str | Path) -> np.ndarray:
     if not np.all(np.isfinite(data)):
         raise ValueError(f"{p}: non-finite values")
     return data
+
+
+def load_odometry(path: str | Path) -> np.ndarray:
+    """Rows (frame, x, y, yaw) of base_link's pose in odom as an (N, 4) array, frames strictly increasing."""
+    try:
+        data = load_trajectories(path)
+    except ValueError as err:
+        raise ValueError(str(err).replace("'frame ped_id x y'", "'frame x y yaw'").replace(
+            "annotations", "odometry rows")) from None
+    data = data[np.argsort(data[:, 0], kind="stable")]
+    if np.any(np.diff(data[:, 0]) <= 0):
+        raise ValueError(f"{path}: two odometry rows for the same frame")
+    return data
+
+
+def observed_to_odom(data: np.ndarray, odometry: np.ndarray, frame_rate: float) -> np.ndarray:
+    """Annotation rows with ``x y`` in base_link -> the same rows in odom, through ``Egomotion``.
+
+    Odometry is fed in time order up to each annotated frame and the pose is read at that frame's stamp;
+    a frame outside the odometry (no pose at its stamp) is a clear error naming it.
+    """
+    ego = Egomotion(history_s=max(2.0, 2.0 * float(np.max(np.diff(odometry[:, 0]), initial=0.0)) / frame_rate),
+                    max_jump_m=1e9, max_jump_rad=1e9)  # replayed files: jumps are the file's, not a fault
+    out = data.copy()
+    frames = np.unique(data[:, 0])
+    j = 0
+    for f in frames:
+        t = float(f / frame_rate)
+        while j < len(odometry) and odometry[j, 0] <= f:
+            fo, x, y, yaw = odometry[j]
+            ego.add(OdomSample(stamp_s=float(fo / frame_rate), x=float(x), y=float(y), yaw=float(yaw)))
+            j += 1
+        if j < len(odometry):  # the next odometry row too, so a frame between two rows interpolates
+            fo, x, y, yaw = odometry[j]
+            if fo > f:
+                ego.add(OdomSample(stamp_s=float(fo / frame_rate), x=float(x), y=float(y), yaw=float(yaw)))
+                j += 1
+        pose = ego.pose_at(t)
+        if pose is None:
+            raise ValueError(f"frame {f:g}: no odometry pose at t = {t:.3f} s (a row for every frame is needed)")
+        rows = data[:, 0] == f
+        pts = np.column_stack([data[rows, 2], data[rows, 3], np.zeros(int(rows.sum()))])
+        out[rows, 2:4] = base_to_odom(pts, pose)[:, :2]
+    return out
 
 
 class _Ped:
@@ -179,8 +230,10 @@ def _stats(err: np.ndarray, H: np.ndarray) -> dict:
 
 def evaluate(data: np.ndarray, frame_rate: float, method: str = "default", association: str = "oracle",
              history: int = 8, horizons: Sequence[float] = (1.0, 3.0, 5.0),
-             params: Optional[PipelineParams] = None) -> dict:
-    """Score one method on annotation rows (N, 4); see the module docstring for the protocol."""
+             params: Optional[PipelineParams] = None, odometry: Optional[np.ndarray] = None) -> dict:
+    """Score one method on annotation rows (N, 4); see the module docstring for the protocol.
+
+    ``odometry``: rows (frame, x, y, yaw); then ``data``'s x, y are in base_link (a moving observer)."""
     if not (isinstance(frame_rate, (int, float)) and math.isfinite(frame_rate) and frame_rate > 0):
         raise ValueError(f"frame_rate must be a positive number, got {frame_rate!r}")
     if method not in METHODS:
@@ -199,6 +252,8 @@ def evaluate(data: np.ndarray, frame_rate: float, method: str = "default", assoc
         raise TypeError("params must be a perception.pipeline.PipelineParams "
                         "(supervisor.perception_factory.pipeline_params(config) makes one)")
 
+    if odometry is not None:
+        data = observed_to_odom(data, odometry, frame_rate)
     peds = _pedestrians(data, frame_rate)
     samples = _samples(peds, history, float(H[-1]))
     result = {"method": method, "association": association, "frame_rate": frame_rate, "history": history,
@@ -233,7 +288,12 @@ def evaluate(data: np.ndarray, frame_rate: float, method: str = "default", assoc
 
 def evaluate_file(path: str | Path, frame_rate: float, method: str = "default", association: str = "oracle",
                   history: int = 8, horizons: Sequence[float] = (1.0, 3.0, 5.0),
-                  config: Optional[PipelineParams] = None) -> dict:
-    """``evaluate`` on a file; ``config`` is the perception parameters (None: the defaults)."""
-    result = evaluate(load_trajectories(path), frame_rate, method, association, history, horizons, config)
-    return {"file": Path(path).name, **result}
+                  config: Optional[PipelineParams] = None, odometry: Optional[str | Path] = None) -> dict:
+    """``evaluate`` on a file; ``config`` is the perception parameters (None: the defaults); ``odometry``
+    a ``frame x y yaw`` file of the observer's pose (then the file's points are in base_link)."""
+    odom = load_odometry(odometry) if odometry is not None else None
+    result = evaluate(load_trajectories(path), frame_rate, method, association, history, horizons, config, odom)
+    out = {"file": Path(path).name, **result}
+    if odometry is not None:
+        out["odometry"] = Path(odometry).name
+    return out

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from perception.evaluation import evaluate, evaluate_file, load_trajectories
+from perception.types import Box, Token
 from deepspatial.cli import main
 
 UCY = os.environ.get("DEEPSPATIAL_UCY_DIR")
@@ -122,3 +123,121 @@ def test_acceptance_on_real_pedestrians():
     tracked = evaluate_file(zara01, 25.0, method="default", association="tracker")
     assert tracked["horizons"]["3"]["mean_m"] <= 1.15 * oracle
     assert tracked["missed"] < 0.05 * tracked["samples"]
+
+
+# ---- moving observer (SPEC 9.1 --odometry) ---------------------------------------------------------------
+
+def drive_and_turn(frames, frame_rate):
+    """base_link pose in odom at each frame: 0.6 m/s forward, turning at w(t) = sin(0.7 t) rad/s (|w| <= 1)."""
+    f = np.arange(frames.min(), frames.max() + 1)
+    t = f / frame_rate
+    w = np.sin(0.7 * t)
+    yaw = np.concatenate([[0.3], 0.3 + np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
+    x = np.concatenate([[-2.0], -2.0 + np.cumsum(0.6 * np.cos(yaw[:-1]) * np.diff(t))])
+    y = np.concatenate([[1.0], 1.0 + np.cumsum(0.6 * np.sin(yaw[:-1]) * np.diff(t))])
+    assert np.max(np.abs(w)) <= 1.0
+    return np.column_stack([f, x, y, yaw])
+
+
+def seen_from(data, odom):
+    """The odom rows ``data`` as the robot at ``odom`` sees them: x, y in its base_link."""
+    pose = {row[0]: row[1:] for row in odom}
+    out = data.copy()
+    for n, (f, _, x, y) in enumerate(data):
+        px, py, yaw = pose[f]
+        c, s = np.cos(yaw), np.sin(yaw)
+        dx, dy = x - px, y - py
+        out[n, 2], out[n, 3] = c * dx + s * dy, -s * dx + c * dy          # R(yaw)^T (p - t)
+    return out
+
+
+def write_odom(path, odom):
+    path.write_text("".join(f"{f:g}\t{x:.17g}\t{y:.17g}\t{yaw:.17g}\n" for f, x, y, yaw in odom))
+    return path
+
+
+def write_exact(path, rows):
+    path.write_text("".join(f"{f:g}\t{p:g}\t{x:.17g}\t{y:.17g}\n" for f, p, x, y in rows))
+    return path
+
+
+def _same_figures(a, b):
+    assert a["samples"] == b["samples"] and a.get("missed") == b.get("missed")
+    assert a.get("id_switches") == b.get("id_switches")
+    for h in a["horizons"]:
+        for k in ("mean_m", "median_m"):
+            assert b["horizons"][h][k] == pytest.approx(a["horizons"][h][k], rel=1e-7, abs=1e-9), (h, k)
+
+
+def _moving_observer_case(data, tmp_path, frame_rate, methods):
+    odom = drive_and_turn(data[:, 0], frame_rate)
+    in_odom = write_exact(tmp_path / "odom_frame.txt", data)
+    seen = write_exact(tmp_path / "base_link.txt", seen_from(data, odom))
+    odom_file = write_odom(tmp_path / "robot.txt", odom)
+    for method, association in methods:
+        direct = evaluate_file(in_odom, frame_rate, method=method, association=association)
+        moving = evaluate_file(seen, frame_rate, method=method, association=association, odometry=odom_file)
+        _same_figures(direct, moving)
+        assert moving["odometry"] == "robot.txt"
+    # the test can fail: the same base_link file read as if it were odom gives other figures
+    naive = evaluate_file(seen, frame_rate, method="default")
+    direct = evaluate_file(in_odom, frame_rate, method="default")
+    assert naive["horizons"]["3"]["mean_m"] > 1.5 * direct["horizons"]["3"]["mean_m"]
+
+
+def test_moving_observer_equals_the_same_people_in_odom(lines, tmp_path):
+    _moving_observer_case(load_trajectories(lines), tmp_path, 25.0,
+                          [("default", "oracle"), ("cv", "oracle"), ("paper", "oracle"), ("default", "tracker")])
+
+
+@pytest.mark.skipif(not UCY, reason="DEEPSPATIAL_UCY_DIR not set (the UCY development data)")
+@pytest.mark.parametrize("fname", ["crowds_zara01.txt", "uni_examples.txt"])
+def test_moving_observer_on_ucy_scenes_equals_odom(fname, tmp_path):
+    data = load_trajectories(Path(UCY) / fname)
+    _moving_observer_case(data, tmp_path, 25.0, [("default", "oracle"), ("cv", "oracle"), ("default", "tracker")])
+
+
+def test_still_object_seen_from_a_robot_turning_in_place_reads_still(tmp_path):
+    # 50 Hz odometry, 10 Hz observations of a person standing at (3, 1) in odom; the robot spins at 1 rad/s
+    # about its own centre. In base_link the person circles at 3.2 m/s; in odom it must read < 0.05 m/s.
+    from perception.evaluation import observed_to_odom
+    from perception.pipeline import PipelineParams
+    from perception.tracking import KalmanParams, KalmanTracker
+    frame_rate = 50.0
+    f = np.arange(0, 500)
+    odom = np.column_stack([f, np.zeros(f.size), np.zeros(f.size), f / frame_rate * 1.0])
+    data = np.array([[k, 1.0, 3.0, 1.0] for k in range(0, 500, 5)])
+    seen = seen_from(data, odom)
+    back = observed_to_odom(seen, odom, frame_rate)
+    assert np.allclose(back[:, 2:4], data[:, 2:4], atol=1e-9)
+    params = PipelineParams()
+    for label, rows in (("through egomotion", back), ("base_link as if odom", seen)):
+        tracker = params.make_tracker()
+        speeds = []
+        for fr, _, x, y in rows:
+            t = fr / frame_rate
+            (tr,) = tracker.update([Token(class_name="person", score=1.0, box=Box(0, 0, 0, 0), stamp_s=t,
+                                          position=(x, y, 0.0))], t)
+            speeds.append(np.hypot(*tr.filter_velocity) if tr.filter_velocity is not None else tr.speed_mps)
+        if label == "through egomotion":
+            assert max(speeds[10:]) < 0.05, label
+        else:
+            assert np.median(speeds[10:]) > 1.0, label                   # the test can fail
+
+
+def test_odometry_bad_inputs_are_clear_errors(lines, tmp_path, capsys):
+    data = load_trajectories(lines)
+    odom = drive_and_turn(data[:, 0], 25.0)
+    late = write_odom(tmp_path / "late.txt", odom[odom[:, 0] >= 40])          # starts after the first frame
+    with pytest.raises(ValueError, match="frame 0: no odometry pose"):
+        evaluate_file(lines, 25.0, odometry=late)
+    dup = write_odom(tmp_path / "dup.txt", np.vstack([odom, odom[:1]]))
+    with pytest.raises(ValueError, match="two odometry rows for the same frame"):
+        evaluate_file(lines, 25.0, odometry=dup)
+    (tmp_path / "short.txt").write_text("0 1 2\n")
+    with pytest.raises(ValueError, match="'frame x y yaw'"):
+        evaluate_file(lines, 25.0, odometry=tmp_path / "short.txt")
+    good = write_odom(tmp_path / "good.txt", odom)
+    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--odometry", str(good)]) == 0
+    assert json.loads(capsys.readouterr().out)["odometry"] == "good.txt"
+    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--odometry", str(late)]) == 2
