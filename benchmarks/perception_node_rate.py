@@ -1,16 +1,20 @@
-"""The lexical front end on 640x480 RGB-D frames: detector and frame -> tracks latency, and the node's rate.
+"""The lexical front end on 640x480 RGB-D frames: every stage's latency, the process's CPU share, the node's rate.
 
 1. In-process: ``FrameProcessor`` (real detector from DEEPSPATIAL_MODEL, lexical, Kalman tracker,
    damped predictor) on rendered frames of the astronaut walking at the camera (``sim.camera``):
-   detector latency and whole frame -> tracks latency, median and p99.
-2. Cross-process, real DDS: ``sim.ros_camera_publisher`` at 15 Hz -> ``deepspatial.perception_main`` ->
-   this process listening on the tracks topic: frames published vs tracks messages received, the
-   node's drops by reason and its receive -> publish latency (from its /diagnostics).
+   letterbox, inference, postprocess (decode + NMS), lexical (depth crops), tracking, prediction and the
+   whole frame -> tracks, median and p99, and the process CPU time per frame.
+2. Cross-process, real DDS: ``sim.ros_camera_publisher`` at ``--rate`` Hz -> ``deepspatial.perception_main``
+   -> this process listening on the tracks topic: frames published vs tracks messages received, the
+   node's drops by reason, every stage it times (its /diagnostics: message conversion, the processor's
+   stages, publishing) and the perception process's CPU time over the stream (utime + stime from
+   /proc/PID/stat, all its threads: DDS, executor, worker), as a share of one core.
 
-The machine is shared: the load average is printed before and after. Targets (issue 3): frame ->
-tracks median <= 25 ms with YOLOX-Nano; the node keeps up with a 15 Hz camera without dropping frames.
-The node itself runs with the configured ``detector.intra_op_threads`` (default 2).
-Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/perception_node_rate.py [--frames 300] [--duration 20]
+The machine is shared: the load average is printed before and after. Targets (issue 16, 30 Hz camera):
+at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30 ms, the perception
+process at most 60 % of one core. The node runs with the configured detector (``--input-size``,
+``--node-threads`` override it).
+Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/perception_node_rate.py [--rate 30] [--duration 20]
 """
 from __future__ import annotations
 
