@@ -149,7 +149,9 @@ def test_a_transition_the_log_cannot_commit_goes_through_errorprocessing_to_zero
         n = len(outs)
         assert node.trigger_deactivate() == TransitionCallbackReturn.ERROR
         assert label() == "unconfigured"
-        wait_until(lambda: len(outs) > n, 5.0, what="a zero from ErrorProcessing")
+        # two zeros: deactivate's own, then ErrorProcessing's (the second may still be in flight when the
+        # first arrives on a busy machine: wait for both before watching for silence)
+        wait_until(lambda: len(outs) >= n + 2, 5.0, what="a zero from deactivate and one from ErrorProcessing")
         assert set(outs[n:]) == {0.0}
         m = len(outs)
         for _ in range(10):
