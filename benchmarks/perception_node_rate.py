@@ -183,6 +183,7 @@ def main() -> None:
     ap.add_argument("--node-threads", type=int, default=None, help="the node's detector threads (default: config)")
     ap.add_argument("--input-size", type=int, default=None, help="detector input size (default: config)")
     ap.add_argument("--skip-ros", action="store_true")
+    ap.add_argument("--skip-in-process", action="store_true")
     args = ap.parse_args()
     if not os.environ.get("DEEPSPATIAL_MODEL"):
         raise SystemExit("set DEEPSPATIAL_MODEL to the detector model (make sets it from ../shared/models)")
@@ -194,7 +195,7 @@ def main() -> None:
     tried = [int(t) for t in args.threads.split(",")] if args.threads else sorted({default.intra_op_threads, 1},
                                                                                   reverse=True)
     print(f"{os.cpu_count()} CPUs, {_load()}")
-    for threads in tried:
+    for threads in ([] if args.skip_in_process else tried):
         in_process(args.frames, threads, size)
         print(_load())
     if not args.skip_ros:

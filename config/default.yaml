@@ -13,7 +13,7 @@ detector:
   score_threshold: 0.3
   iou_threshold: 0.45
   classes: null
-  intra_op_threads: 2
+  intra_op_threads: 1
   providers: [CPUExecutionProvider]
 lexical:
   crop_fraction: 0.2

@@ -20,7 +20,7 @@
       input_size: 320
       score_threshold: 0.3
       iou_threshold: 0.45
-      intra_op_threads: 2
+      intra_op_threads: 1
       providers:
       - CPUExecutionProvider
     lexical:
@@ -117,6 +117,7 @@
       stop_circle_radius_m: 1.0
       moving_speed_mps: 0.1
       clear_distance_m: 0.5
+      closest_approach: true
       name: paper
       ttc:
         max_decel_mps2: 0.8

@@ -330,7 +330,7 @@ class DetectorParams(Params):
     score_threshold: float = Field(0.3, gt=0.0, le=1.0)
     iou_threshold: float = Field(0.45, gt=0.0, le=1.0)
     classes: Optional[list[str]] = None
-    intra_op_threads: int = Field(2, ge=1, le=64)
+    intra_op_threads: int = Field(1, ge=1, le=64)  # at 30 Hz 2 threads cost 25 % more CPU for no speed: README
     providers: list[str] = Field(default_factory=lambda: ["CPUExecutionProvider"])
 
 
