@@ -131,6 +131,7 @@ def test_a_thirty_second_demo_leaves_one_recording_per_episode_covering_its_wind
     summary = json.loads(Path(re.search(r"run summary: (\S+)", r.stdout).group(1)).read_text())
     episodes = EventReader(summary["events_db"]).query(kind="collision", limit=1000)
     assert len(episodes) >= 2 and summary["recording_health"]["recordings_dropped"] == 0
+    assert len({e["recording"] for e in episodes}) == len(episodes)  # one recording per episode
     window = RecordingConfig()
     for e in episodes:
         path = Path(e["recording"])
