@@ -81,7 +81,8 @@ def policy_config(base: Config, policy: str, radius_m: Optional[float] = None) -
     _, patch = POLICIES[policy]
     if patch is None:
         return None
-    cfg = merge(base, patch)
+    # no episode recordings: the bench scores decisions, and a writer racing simulated time only drops them
+    cfg = merge(base, {**patch, "recording": {"enabled": False}})
     if radius_m is not None:
         cfg = merge(cfg, {"policy": {"stop_circle_radius_m": float(radius_m)}})
     return cfg
