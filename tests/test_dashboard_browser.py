@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from _api_live import real_service, scene_player, serve
+from ros_harness import wait_until
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -111,10 +112,12 @@ def test_an_event_row_opens_the_event_page_with_its_picture_and_frames(tmp_path)
         try:
             time.sleep(0.1)
             scene.approach()
-            deadline = time.monotonic() + 30
-            while service.recorder.health()["recordings_written"] < 1 and time.monotonic() < deadline:
-                time.sleep(0.1)  # the stop's recording: written 1 s after the episode opens
-            assert service.recorder.health()["recordings_written"] >= 1, service.recorder.health()
+            def recorded():
+                """Every episode's own recording is on disk (written 1 s after it opens; the table may link any)."""
+                episodes = service.history.query(kind="collision", limit=100)
+                return episodes and all(e["recording"] and Path(e["recording"]).is_file() for e in episodes)
+
+            wait_until(recorded, 30.0, what=f"each episode's recording written: {service.recorder.health()}")
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             errors = []
             page.on("pageerror", lambda err: errors.append(str(err)))
