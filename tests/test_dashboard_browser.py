@@ -113,17 +113,20 @@ def test_an_event_row_opens_the_event_page_with_its_picture_and_frames(tmp_path)
             time.sleep(0.1)
             scene.approach()
             def recorded():
-                """Every episode's own recording is on disk (written 1 s after it opens; the table may link any)."""
-                episodes = service.history.query(kind="collision", limit=100)
-                return episodes and all(e["recording"] and Path(e["recording"]).is_file() for e in episodes)
+                """An episode whose own recording is on disk (written 1 s after it opens): its id. (The scene
+                goes on, so a newer episode, still being recorded, may head the table: open this one's row.)"""
+                done = [e for e in service.history.query(kind="collision", limit=100)
+                        if e["recording"] and Path(e["recording"]).is_file()]
+                return done[-1]["id"] if done else None
 
-            wait_until(recorded, 30.0, what=f"each episode's recording written: {service.recorder.health()}")
+            event_id = wait_until(recorded, 30.0, what=f"an episode's recording written: {service.recorder.health()}")
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             errors = []
             page.on("pageerror", lambda err: errors.append(str(err)))
             page.goto(f"{client.base_url}/")
-            page.wait_for_selector("#events-table tbody tr.kind-collision a", timeout=15_000)
-            page.click("#events-table tbody tr.kind-collision a")
+            row = f'#events-table tbody tr.kind-collision[data-event-id="{event_id}"] a'
+            page.wait_for_selector(row, timeout=15_000)
+            page.click(row)
             page.wait_for_function("document.getElementById('event-status').dataset.loaded === 'true'",
                                    timeout=15_000)
             page.wait_for_function("document.getElementById('event-plot').dataset.loaded === 'true'",
