@@ -127,14 +127,11 @@ def resize_bilinear_chw(src: np.ndarray, out: np.ndarray, work: Optional[_Worksp
     np.add(left, right, out=out)  # out = left + (right - left) * wx
 
 
-def halve_into(image: np.ndarray, out: np.ndarray, flip_channels: bool, work: _Workspace) -> None:
-    """Exactly half size (640x480 -> 320x240): the half-pixel bilinear grid then samples each 2x2 block's
-    centre, i.e. its mean. Summed in uint16 on planar rows it is the same float32 result as
-    ``resize_bilinear_chw`` at a fifth of its cost (measured: 0.8 vs 4 ms)."""
-    c, h, w = 3, image.shape[0] // 2, image.shape[1] // 2
-    planar = image.transpose(2, 0, 1)
-    src = work.get("planar", planar.shape, image.dtype)
-    np.copyto(src, planar[::-1] if flip_channels else planar)
+def halve_chw(src: np.ndarray, out: np.ndarray, work: _Workspace) -> None:
+    """Exactly half size (640x480 -> 320x240) of a planar C x H x W uint8 image: the half-pixel bilinear grid
+    then samples each 2x2 block's centre, i.e. its mean. Summed in uint16 on planar rows it is the same float32
+    result as ``resize_bilinear_chw`` at a fifth of its cost (measured: 0.8 vs 4 ms)."""
+    c, h, w = src.shape[0], src.shape[1] // 2, src.shape[2] // 2
     rows = work.get("row_pairs", (c, h, 2 * w), np.uint16)
     np.add(src[:, 0::2], src[:, 1::2], out=rows, dtype=np.uint16)
     acc = work.get("blocks", (c, h, w), np.uint16)
@@ -162,12 +159,12 @@ def letterbox_into(image: np.ndarray, blob: np.ndarray, pre: Preprocess, *,
         pad_x = pad_y = 0
     blob.fill(pre.pad_value)
     view = blob[0, :, pad_y:pad_y + new_h, pad_x:pad_x + new_w]
+    planar = image.transpose(2, 0, 1)
+    src = work.get("planar", planar.shape, image.dtype)
+    np.copyto(src, planar[::-1] if flip_channels else planar)
     if (2 * new_w, 2 * new_h) == (w, h):
-        halve_into(image, view, flip_channels, work)
+        halve_chw(src, view, work)
     else:
-        planar = image.transpose(2, 0, 1)
-        src = work.get("planar", planar.shape, image.dtype)
-        np.copyto(src, planar[::-1] if flip_channels else planar)
         resize_bilinear_chw(src, view, work)
     if pre.scale != 1.0:
         blob *= np.float32(pre.scale)
