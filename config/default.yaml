@@ -14,6 +14,7 @@ detector:
   iou_threshold: 0.45
   classes: null
   intra_op_threads: 1
+  max_rate_hz: 0.0   # 0: detect every frame; 15 with a 30 Hz camera: every other frame coasted (README)
   providers: [CPUExecutionProvider]
 lexical:
   crop_fraction: 0.2

@@ -21,6 +21,7 @@
       score_threshold: 0.3
       iou_threshold: 0.45
       intra_op_threads: 1
+      max_rate_hz: 0.0
       providers:
       - CPUExecutionProvider
     lexical:

@@ -162,13 +162,14 @@ def decode_robot(d: dict) -> RobotState:
 def encode_frame(frame: Frame, frame_id: str = "odom", tokens: bool = False) -> dict:
     """The tracks message of one frame: robot state, tracks (with derived fields) and their forecasts.
 
-    ``{"stamp_s", "frame_id", "robot", "tracks": [...], "forecasts": [...], "timings_ms"}``, plus
+    ``{"stamp_s", "frame_id", "robot", "tracks": [...], "forecasts": [...], "timings_ms", "detected"}``, plus
     ``"tokens": [...]`` when ``tokens`` (the tokens topic sends ``{"stamp_s", "frame_id", "tokens"}``).
     """
     out = {"stamp_s": frame.stamp_s, "frame_id": frame_id,
            "robot": None if frame.robot is None else encode(frame.robot),
            "tracks": [encode(t) for t in frame.tracks], "forecasts": [encode(f) for f in frame.forecasts],
-           "timings_ms": {k: _plain(float(v)) for k, v in frame.timings_ms.items()}}
+           "timings_ms": {k: _plain(float(v)) for k, v in frame.timings_ms.items()},
+           "detected": frame.detected}
     if tokens:
         out["tokens"] = [encode(t) for t in frame.tokens]
     return out
@@ -199,6 +200,7 @@ def decode_frame(d: dict) -> Frame:
                      robot=None if d.get("robot") is None else decode_robot(d["robot"]),
                      timings_ms={str(k): _num(timings, k) for k, v in timings.items()
                                  if isinstance(v, (int, float)) and not isinstance(v, bool)
-                                 and _finite_number(v)})
+                                 and _finite_number(v)},
+                     detected=bool(d.get("detected", True)))
     except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed frame: {err!r}") from None

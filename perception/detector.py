@@ -328,6 +328,8 @@ class DetectorParams(Params):
     iou_threshold: float = Field(0.45, gt=0.0, le=1.0)
     classes: Optional[list[str]] = None
     intra_op_threads: int = Field(1, ge=1, le=64)  # at 30 Hz 2 threads cost 25 % more CPU for no speed: README
+    # frames beyond this rate are coasted, not detected (perception.detection_rate); 0: detect every frame
+    max_rate_hz: float = Field(0.0, ge=0.0, le=1000.0)
     providers: list[str] = Field(default_factory=lambda: ["CPUExecutionProvider"])
 
 

@@ -7,6 +7,7 @@ registries. Built from ``PipelineParams``: the config's ``tracker``, ``predictio
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable, Optional, Sequence
 
@@ -17,7 +18,7 @@ from perception.collision import CollisionParams, Forecaster
 from perception.params import Params
 from perception.prediction import PredictionParams, make_predictor
 from perception.tracking import TrackerParams, make_tracker
-from perception.types import Frame, RobotState, Token
+from perception.types import Frame, RobotState, Token, Track
 
 
 class PipelineParams(Params):
@@ -42,13 +43,22 @@ class PipelineParams(Params):
         return Forecaster(self.make_predictor(), p.horizons_s, self.collision, p.cpa_step_s)
 
 
+def coasted(track: Track, dt_s: float) -> Track:
+    """``track`` moved ``dt_s`` on at its velocity; its measurement stamp and counters stay as they were."""
+    x, y = track.position
+    vx, vy = track.velocity
+    return dataclasses.replace(track, position=(x + vx * dt_s, y + vy * dt_s), age_s=track.age_s + dt_s)
+
+
 class Pipeline:
-    """``step(tokens, stamp_s, robot) -> Frame``; ``reset()`` on an odometry jump or a clock going back."""
+    """``step(tokens, stamp_s, robot) -> Frame``; ``coast(stamp_s, robot)`` for a frame the detector skipped;
+    ``reset()`` on an odometry jump or a clock going back."""
 
     def __init__(self, tracker, forecaster: Forecaster, clock: Callable[[], float] = time.perf_counter) -> None:
         self.tracker = tracker
         self.forecaster = forecaster
         self._clock = clock
+        self._last: Optional[tuple[float, tuple[Track, ...]]] = None  # the last step's stamp and tracks
 
     @classmethod
     def build(cls, params: PipelineParams = PipelineParams(), ids: Optional[Callable[[], int]] = None,
@@ -57,6 +67,12 @@ class Pipeline:
 
     def reset(self) -> None:
         self.tracker.reset()
+        self._last = None
+
+    @property
+    def last_step_s(self) -> Optional[float]:
+        """The stamp of the last ``step`` (None: none since the start or the last reset): what ``coast`` needs."""
+        return None if self._last is None else self._last[0]
 
     def set_forecaster(self, forecaster: Forecaster) -> None:
         """Swap horizons, predictor or collision thresholds live; the next ``step`` uses the new one."""
@@ -68,6 +84,24 @@ class Pipeline:
         t1 = self._clock()
         forecasts = self.forecaster.forecast(tracks, robot, stamp_s)
         t2 = self._clock()
+        self._last = (stamp_s, tuple(tracks))
         return Frame(stamp_s=stamp_s, tokens=tuple(tokens), tracks=tuple(tracks), forecasts=tuple(forecasts),
                      robot=robot, timings_ms={"tracking": (t1 - t0) * 1e3, "prediction": (t2 - t1) * 1e3,
                                               "total": (t2 - t0) * 1e3})
+
+    def coast(self, stamp_s: float, robot: RobotState) -> Frame:
+        """A frame without detections: the last step's tracks moved to ``stamp_s``, forecast from the robot's
+        pose now. The tracker is not touched (no miss is counted: nothing was looked for), so its next
+        ``step`` goes on from its last measurement. Raises ValueError before any ``step`` or at a stamp
+        before the last one."""
+        if self._last is None:
+            raise ValueError("coast needs a step first (none since the start or the last reset)")
+        last_s, tracks = self._last
+        if not stamp_s >= last_s:
+            raise ValueError(f"coast to {stamp_s} s, before the last step at {last_s} s")
+        t0 = self._clock()
+        moved = tuple(coasted(t, stamp_s - last_s) for t in tracks)
+        forecasts = self.forecaster.forecast(moved, robot, stamp_s)
+        t1 = self._clock()
+        return Frame(stamp_s=stamp_s, tokens=(), tracks=moved, forecasts=tuple(forecasts), robot=robot,
+                     timings_ms={"prediction": (t1 - t0) * 1e3, "coast": (t1 - t0) * 1e3}, detected=False)

@@ -182,7 +182,12 @@ class Predictor(Protocol):
 
 @dataclass(frozen=True)
 class Frame:
-    """What the perception pipeline produced for one camera frame."""
+    """What the perception pipeline produced for one camera frame.
+
+    ``detected`` False: a coasted frame (``detector.max_rate_hz``): the detector did not run on it, so it
+    has no tokens, and its tracks are the last detected frame's, moved to this stamp at their velocity
+    (each track's ``last_stamp_s`` still says when it was last measured).
+    """
 
     stamp_s: float
     tokens: tuple[Token, ...]
@@ -190,6 +195,7 @@ class Frame:
     forecasts: tuple[Forecast, ...]
     robot: Optional[RobotState] = None
     timings_ms: dict = field(default_factory=dict)
+    detected: bool = True
 
 
 @dataclass(frozen=True)

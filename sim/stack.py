@@ -3,7 +3,8 @@
 A thin adapter, the same wiring the ROS nodes do, minus ROS: odometry goes to the real ``Egomotion``
 and to ``SupervisorService.on_odom``; a frame's tokens are put into the odom frame through the pose
 interpolated at the image stamp (their camera-frame point is what the lexical step measured), run
-through ``Pipeline.step`` and handed to ``on_frame``; the navigator's command goes through
+through ``Pipeline.step`` (or coasted, ``Pipeline.coast``, on a frame the detector is not due on:
+``detector.max_rate_hz``, as the perception node does) and handed to ``on_frame``; the navigator's command goes through
 ``on_command`` and the watchdog ``tick``. The service's clock is the simulated time, so timeouts,
 holds and event stamps all run at simulated time.
 """
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Optional
 
 
+from perception.detection_rate import DetectionRate
 from perception.types import OdomSample
 from sim.token_sensor import CameraMount, TokenFrame
 from sim.world import Cmd
@@ -44,6 +46,7 @@ class StackSupervisor:
         self.pipeline = build_pipeline(cfg)
         follow_config(self.service, self.pipeline)  # the demo's PATCH /config reaches the forecaster
         self.egomotion = build_egomotion(cfg)
+        self.detection_rate = DetectionRate(cfg.detector.max_rate_hz)
         self.dropped_frames = 0
         self.frames = 0
         self.last_frame = None
@@ -64,6 +67,7 @@ class StackSupervisor:
         if odom is not None:
             if self.egomotion.add(odom).reset_needed:
                 self.pipeline.reset()
+                self.detection_rate.reset()
             self.service.on_odom(odom)
         if frame is not None:
             self._frame(frame)
@@ -77,14 +81,20 @@ class StackSupervisor:
             self.dropped_frames += 1
             self.service.note_dropped_frames(1)
             return
+        if not self.detection_rate.due(frame.stamp_s) and self.pipeline.last_step_s is not None:
+            self._publish(self.pipeline.coast(frame.stamp_s, robot), robot, frame.stamp_s)
+            return
         tokens = []
         for tok in frame.tokens:
             if tok.position_cam is not None:
                 (p,) = self.egomotion.extrinsic.optical_to_odom([tok.position_cam], robot)
                 tok = dataclasses.replace(tok, position=(float(p[0]), float(p[1]), float(p[2])))
             tokens.append(tok)
-        result = self.pipeline.step(tokens, frame.stamp_s, robot)
-        self.service.on_frame(result.tracks, result.forecasts, robot, frame.stamp_s, result.timings_ms)
+        self.detection_rate.detected(frame.stamp_s)
+        self._publish(self.pipeline.step(tokens, frame.stamp_s, robot), robot, frame.stamp_s)
+
+    def _publish(self, result, robot, stamp_s: float) -> None:
+        self.service.on_frame(result.tracks, result.forecasts, robot, stamp_s, result.timings_ms)
         self.frames += 1
         self.last_frame = result
 

@@ -55,4 +55,5 @@ def build_egomotion(cfg: Config) -> Egomotion:
 def build_frame_processor(cfg: Config, detector: FrameDetector,
                           ids: Optional[Callable[[], int]] = None) -> FrameProcessor:
     """Detector + lexical + egomotion + pipeline for one synchronised frame, as configured."""
-    return FrameProcessor(detector, build_egomotion(cfg), build_pipeline(cfg, ids), lexical_params(cfg))
+    return FrameProcessor(detector, build_egomotion(cfg), build_pipeline(cfg, ids), lexical_params(cfg),
+                          max_detect_hz=cfg.detector.max_rate_hz)

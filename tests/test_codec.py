@@ -1,4 +1,5 @@
 """The JSON form round-trips every value type and rejects malformed input with ValueError."""
+import dataclasses
 import json
 import math
 
@@ -59,6 +60,8 @@ def test_frame_message_round_trips_and_tokens_are_optional():
     assert codec.decode_frame(json.loads(json.dumps(codec.encode_frame(frame, tokens=True)))) == frame
     tokens_only = codec.decode_frame(json.loads(json.dumps(codec.encode_tokens(frame))))
     assert tokens_only.tokens == frame.tokens and tokens_only.tracks == () and tokens_only.robot is None
+    coasted = dataclasses.replace(frame, tokens=(), detected=False)
+    assert msg["detected"] is True and codec.decode_frame(json.loads(json.dumps(codec.encode_frame(coasted)))) == coasted
 
 
 @pytest.mark.parametrize("mutate", [

@@ -85,7 +85,8 @@ def graph(tmp_path):
     listener = Listener(domain)
     procs = []
 
-    def start(*publisher_args):
+    def start(*publisher_args, rate_hz=RATE_HZ, config_extra=""):
+        cfg.write_text(cfg.read_text() + config_extra)
         node = RosProcess(["-m", "deepspatial.perception_main", "--config", str(cfg)], env, name="perception node")
         procs.append(node)
         # the publisher starts once this process hears the node, so no diagnostics are missed
@@ -93,7 +94,7 @@ def graph(tmp_path):
             wait_until(listener.matched, 30.0, what="the node's tracks and diagnostics publishers")
         except TimeoutError:
             raise AssertionError("the node never published; its output:\n" + node.output()) from None
-        pub = RosProcess(["-m", "sim.ros_camera_publisher", "--rate", str(RATE_HZ), "--camera-height", "0.5",
+        pub = RosProcess(["-m", "sim.ros_camera_publisher", "--rate", str(rate_hz), "--camera-height", "0.5",
                           *publisher_args], env, name="camera publisher")
         procs.insert(0, pub)
         return node, pub
@@ -157,6 +158,33 @@ def test_walking_person_is_one_confirmed_track_at_its_true_speed_with_prediction
     assert float(diag["stage.inference_ms_median"]) > 0.0
     assert node.stop(signal.SIGTERM) == 0, node.output()
     assert any("perception node stopped" in line for line in node.lines), node.output()
+
+
+@pytest.mark.model
+def test_a_30hz_camera_with_the_detector_capped_at_15hz_coasts_every_other_frame_on_the_person(model, graph):
+    """Coasted frames carry the person on at its speed between detections; they are counted apart."""
+    listener, start_graph = graph
+    node, pub = start_graph("--person-speed", str(PERSON_SPEED_MPS), "--start-range", "6.0", "--end-range", "3.5",
+                            rate_hz=30.0, config_extra="detector:\n  max_rate_hz: 15.0\n")
+    start = _event(pub, "start", 45)
+    done = _event(pub, "done", 20)
+    _last_frame(listener, start, done, node)
+    with listener._lock:
+        frames = [codec.decode_frame(m) for m in listener.tracks if m["stamp_s"] >= start["t0"]]
+    coasted = [f for f in frames if not f.detected]
+    detected = [f for f in frames if f.detected]
+    # under load a frame may be superseded; most pairs still alternate
+    assert len(coasted) >= 0.3 * len(frames) and len(detected) >= 0.3 * len(frames), (len(coasted), len(frames))
+    assert all(set(f.timings_ms) == {"coast", "prediction"} and f.tokens == () for f in coasted)
+    late = [f for f in coasted if f.stamp_s - start["t0"] > 1.5]    # the track confirmed and at speed
+    assert late
+    for f in late:
+        (track,) = [t for t in f.tracks if t.state is TrackState.CONFIRMED]
+        person_x = start["start_range_m"] - PERSON_SPEED_MPS * (f.stamp_s - start["t0"])
+        assert track.position[0] == pytest.approx(person_x, abs=0.25), (f.stamp_s, track)
+        assert track.last_stamp_s < f.stamp_s                     # measured on an earlier frame
+    wait_until(lambda: any(int(d.get("frames_coasted", 0)) >= len(coasted) for d in listener.diagnostics), 5.0,
+               what="diagnostics counting the coasted frames")
 
 
 @pytest.mark.model

@@ -88,3 +88,14 @@ def test_every_timed_stage_is_reported_with_median_and_p99():
     assert report.value("stage.detector_ms_median") == "49.50" and report.value("stage.detector_ms_p99") == "98.01"
     assert report.value("stage.convert_ms_median") == "1.00" and report.value("stage.publish_tracks_ms_p99") == "0.50"
     assert report.value("stage.total_ms_median") == "12.00"
+
+
+def test_coasted_frames_are_counted_and_kept_out_of_the_frame_to_tracks_figures():
+    stats = PerceptionStats(odom_timeout_s=0.5)
+    for k in range(10):
+        stats.frame_processed(float(k), _frame(total_ms=20.0))
+        stats.frame_processed(k + 0.5, Frame(k + 0.5, (), (), (), None, {"coast": 1.0, "prediction": 1.0},
+                                             detected=False))
+    report = stats.report(10.0)
+    assert report.value("frames_processed") == "20" and report.value("frames_coasted") == "10"
+    assert report.value("frame_to_tracks_ms_median") == "20.00" and report.value("stage.coast_ms_median") == "1.00"

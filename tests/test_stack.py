@@ -8,6 +8,7 @@ from sim import metrics, scenarios
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
 from sim.token_sensor import SensorNoise
+from supervisor import config
 from supervisor.config import Config
 
 
@@ -31,6 +32,26 @@ def test_the_default_stack_stops_before_the_person_and_logs_the_episode(tmp_path
     assert sup.frames > 0 and sup.dropped_frames == 0
     episodes = sup.history.query(kind="collision")
     assert episodes and all(e["class_name"] == "person" for e in episodes)
+
+
+@pytest.mark.parametrize("camera_hz, detected_share", [(30.0, 0.5), (15.0, 1.0)])
+def test_with_the_detector_capped_at_15hz_a_30hz_camera_coasts_half_its_frames_a_15hz_one_none(
+        tmp_path, camera_hz, detected_share):
+    """The simulated camera's 10 ms clock puts 15 Hz frames 60-70 ms apart: still every one detected."""
+    cfg = config.merge(Config(), {"detector": {"max_rate_hz": 15.0}})
+    sup = StackSupervisor(cfg, tmp_path / "capped.sqlite")
+    steps = []
+    original = sup.pipeline.step
+    sup.pipeline.step = lambda *a: steps.append(a[1]) or original(*a)
+    try:
+        log = run(scenarios.get("head_on"), sup, RunConfig(seed=3, camera_hz=camera_hz, mount=sup.mount()))
+    finally:
+        sup.close()
+    m = metrics.summarize(log)
+    assert m.collisions == 0 and m.stop_count >= 1 and m.time_to_finish_s is not None, m
+    assert sup.frames == len(log.frame_t_s) and sup.dropped_frames == 0
+    assert abs(len(steps) - sup.frames * detected_share) <= 2    # the frames the detector ran on
+    assert sup.history.query(kind="collision")
 
 
 def test_with_an_ideal_sensor_a_static_chair_reads_still_while_the_robot_drives(tmp_path):

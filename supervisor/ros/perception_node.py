@@ -33,7 +33,9 @@ velocities relative to the ground, angles in radians, stamps in seconds of the c
      "forecasts": [{"track_id", "cpa_time_s", "cpa_distance_m", "cpa_collision", "threshold_m",
                     "predictions": [{"track_id", "horizon_s", "position": [x, y], "sigma_m",
                                      "robot_position": [x, y], "distance_m", "collision"}]}],
-     "timings_ms": {"detector", "lexical", "tracking", "prediction", "total"}}
+     "timings_ms": {"detector", "lexical", "tracking", "prediction", "total"},
+     "detected": true}      # false: coasted, the detector skipped it (detector.max_rate_hz): no tokens message,
+                            # timings {"coast", "prediction"}, tracks moved on from the last detected frame
 
 ``perception.codec.decode_frame`` reads it back. The tokens message is
 ``{"stamp_s", "frame_id", "tokens": [{"class_name", "score", "box": {"cx", "cy", "w", "h"}, "stamp_s",
@@ -197,7 +199,8 @@ class PerceptionNode(Node):
         t1 = time.perf_counter()
         self._tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame, self._frame_id))))
         t2 = time.perf_counter()
-        self._tokens_pub.publish(String(data=json.dumps(codec.encode_tokens(frame, self._frame_id))))
+        if frame.detected:  # a coasted frame measured nothing: no tokens message rather than an empty one
+            self._tokens_pub.publish(String(data=json.dumps(codec.encode_tokens(frame, self._frame_id))))
         self._markers_pub.publish(build_markers(frame.tracks, frame.forecasts, frame.stamp_s, self._frame_id))
         now = self._now()
         self.stats.frame_processed(now, frame, (now - received_s) * 1e3, {

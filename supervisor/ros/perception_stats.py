@@ -54,6 +54,7 @@ class PerceptionStats:
         self._lock = threading.Lock()
         self.pairs_received = 0
         self.frames_processed = 0
+        self.frames_coasted = 0       # processed without the detector (detector.max_rate_hz)
         self.drops: Counter[str] = Counter()
         self.last_drop: Optional[Drop] = None
         self._last_detail: dict[str, str] = {}
@@ -101,6 +102,7 @@ class PerceptionStats:
                     samples = self._stage_ms[name] = deque(maxlen=self._latency_samples)
                 samples.append(float(ms))
             self.frames_processed += 1
+            self.frames_coasted += not frame.detected
             self._frame_times.append(now_s)
             self._trim(self._frame_times, now_s)
             if "detector" in frame.timings_ms:
@@ -166,6 +168,7 @@ class PerceptionStats:
             values = [
                 ("frame_rate_hz", f"{rate_hz:.2f}"), ("input_rate_hz", f"{in_hz:.2f}"),
                 ("pairs_received", str(self.pairs_received)), ("frames_processed", str(self.frames_processed)),
+                ("frames_coasted", str(self.frames_coasted)),
                 ("frames_dropped", str(sum(self.drops.values()))),
                 *((f"dropped.{k}", str(v)) for k, v in sorted(self.drops.items())),
                 *((f"last.{k}", v) for k, v in sorted(self._last_detail.items())),
