@@ -13,7 +13,8 @@
 The machine is shared: the load average is printed before and after. Targets (issue 16, 30 Hz camera):
 at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30 ms, the perception
 process at most 60 % of one core. The node runs with the configured detector (``--input-size``,
-``--node-threads`` override it).
+``--node-threads``, ``--max-detect-hz`` override it); frames beyond ``detector.max_rate_hz`` are coasted
+(no detector), counted apart, and the frame -> tracks figures are those of the detected frames.
 Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/perception_node_rate.py [--rate 30] [--duration 20]
 """
 from __future__ import annotations
@@ -86,7 +87,7 @@ def in_process(n_frames: int, threads: int, input_size: int) -> None:
     print(f"  {'CPU time':11s} {_q(cpu)}  (process CPU per frame, all threads)")
 
 
-def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int) -> None:
+def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int, max_detect_hz: float) -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -118,7 +119,8 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "cfg.yaml"
         cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n"
-                       f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n")
+                       f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n"
+                       f"  max_rate_hz: {max_detect_hz}\n")
         env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
         perc = subprocess.Popen([sys.executable, "-m", "deepspatial.perception_main", "--config", str(cfg)],
                                 cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -158,7 +160,8 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
     print(f"  frames published {sent}, tracks messages received {len(got)} ({len(got) / max(sent, 1):.1%}), "
           f"sustained {(len(got) - 1) / span:.2f} Hz")
     print(f"  node: pairs received {last.get('pairs_received', '?')}, frames processed "
-          f"{last.get('frames_processed', '?')}, drops by reason: {drops or 'none'}")
+          f"{last.get('frames_processed', '?')} ({last.get('frames_coasted', '?')} coasted: detector capped at "
+          f"{max_detect_hz:g} Hz, 0 = none), drops by reason: {drops or 'none'}")
     for key in ("detector_ms", "frame_to_tracks_ms", "receive_to_publish_ms"):
         print(f"  node {key:22s} median {last.get(key + '_median', '?')} ms  p99 {last.get(key + '_p99', '?')} ms "
               "(last 300 frames)")
@@ -182,6 +185,8 @@ def main() -> None:
                                                     "(default: the configured one, then 1)")
     ap.add_argument("--node-threads", type=int, default=None, help="the node's detector threads (default: config)")
     ap.add_argument("--input-size", type=int, default=None, help="detector input size (default: config)")
+    ap.add_argument("--max-detect-hz", type=float, default=None,
+                    help="the node's detector.max_rate_hz, 0: detect every frame (default: config)")
     ap.add_argument("--skip-ros", action="store_true")
     ap.add_argument("--skip-in-process", action="store_true")
     args = ap.parse_args()
@@ -199,7 +204,8 @@ def main() -> None:
         in_process(args.frames, threads, size)
         print(_load())
     if not args.skip_ros:
-        cross_process(args.duration, args.rate, node_threads, size)
+        cross_process(args.duration, args.rate, node_threads, size,
+                      default.max_rate_hz if args.max_detect_hz is None else args.max_detect_hz)
         print(_load())
 
 
