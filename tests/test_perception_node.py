@@ -200,9 +200,11 @@ def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_process
                             "stale_stamp", "good"]
     msg = _last_frame(listener, start, done, node)
     assert node.proc.poll() is None, node.output()                 # survived every bad frame
-    # only good frames made tracks, and they made a confirmed person
+    # only good frames made tracks, and they made a confirmed person. The no_camera_info phase sends good images:
+    # under load its last pair can be paired after the next phase's CameraInfo arrived (rclpy's executor takes
+    # ready topics in its own order), and is then rightly processed; its drops are checked in the diagnostics.
     early = [(m["stamp_s"] - start["t0"], [t.get("class_name") for t in m.get("tracks", [])]) for m in listener.tracks
-             if m["stamp_s"] < phases["good"] - 1e-6]
+             if phases["mono8_colour"] - 1e-6 <= m["stamp_s"] < phases["good"] - 1e-6]
     assert not early, (early, {k: v - start["t0"] for k, v in phases.items()}, node.output())
     frame = codec.decode_frame(msg)
     assert any(t.class_name == "person" and t.state is TrackState.CONFIRMED for t in frame.tracks), frame.tracks
