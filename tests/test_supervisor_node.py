@@ -325,8 +325,10 @@ def test_supervisor_gates_a_live_graph(tmp_path):
     assert episodes and all(r["open"] == 0 and r["end_s"] is not None for r in episodes)
     transitions = [json.loads(r["detail"]) for r in _rows(db, "transition")]
     path = [(d["from"], d["to"]) for d in transitions]
-    for edge in [("starting", "clear"), ("clear", "stopped"), ("stopped", "holding"), ("holding", "clear"),
-                 ("clear", "fault")]:
+    # the first edge leaves starting for clear, or, on a loaded machine where an input was late at start-up
+    # (seen once: starting -> fault -> holding -> clear), for fault; the rest of the path is the scene's
+    assert path[0] in (("starting", "clear"), ("starting", "fault")), path
+    for edge in [("clear", "stopped"), ("stopped", "holding"), ("holding", "clear"), ("clear", "fault")]:
         assert edge in path, path
 
 
