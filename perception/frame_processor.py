@@ -22,7 +22,6 @@ from typing import Callable, Optional, Protocol
 
 import numpy as np
 
-from perception.detection_rate import DetectionRate
 from perception.egomotion import Egomotion, OdomStatus
 from perception.lexical import LexicalParams, tokens_for_frame
 from perception.pipeline import Pipeline
@@ -94,14 +93,14 @@ class FrameProcessor:
     ``Frame.timings_ms`` holds ``detector``, ``lexical``, ``tracking``, ``prediction`` and ``total``
     (frame in -> tracks and forecasts out), and the detector's own stages when it reports them
     (``Detector.last_timings_ms``: ``letterbox``, ``inference``, ``postprocess``). A frame the detector is
-    not due on (``max_detect_hz``, ``perception.detection_rate``) is coasted: ``Frame.detected`` False,
+    not due on (``Pipeline.detect_due``, the pipeline's ``max_detect_hz``) is coasted: ``Frame.detected`` False,
     timings ``coast`` and ``prediction`` only, so ``total`` is always a detected frame's.
     ``process`` is called from one thread at a time; ``on_odom`` may be called concurrently from another.
     """
 
     def __init__(self, detector: FrameDetector, egomotion: Egomotion, pipeline: Pipeline,
                  lexical: LexicalParams = LexicalParams(),
-                 clock: Callable[[], float] = time.perf_counter, max_detect_hz: float = 0.0) -> None:
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         if lexical.bgr:
             raise ValueError("FrameProcessor takes RGB images; convert BGR before (LexicalParams.bgr=False)")
         self.detector = detector
@@ -112,7 +111,6 @@ class FrameProcessor:
         self._lock = threading.Lock()
         self._reset_pending = False
         self._last_stamp_s: Optional[float] = None
-        self.detection_rate = DetectionRate(max_detect_hz)
         self.last_drop: Optional[Drop] = None
         self.resets = 0
 
@@ -171,7 +169,7 @@ class FrameProcessor:
         if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
             return self._drop(DropReason.OUT_OF_ORDER, f"image at {stamp_s:.3f} s is not after the previous "
                                                        f"frame at {self._last_stamp_s:.3f} s", stamp_s)
-        if not self.detection_rate.due(stamp_s) and self.pipeline.last_step_s is not None:
+        if not self.pipeline.detect_due(stamp_s):
             frame = self.pipeline.coast(stamp_s, pose)
             self._last_stamp_s = stamp_s
             return frame
@@ -190,7 +188,6 @@ class FrameProcessor:
         frame = self.pipeline.step(tokens, stamp_s, pose)
         t3 = self._clock()
         self._last_stamp_s = stamp_s
-        self.detection_rate.detected(stamp_s)
         timings = {**getattr(self.detector, "last_timings_ms", {}),
                    "detector": (t1 - td) * 1e3, "lexical": (t2 - t1) * 1e3,
                    "tracking": frame.timings_ms.get("tracking", 0.0),
@@ -202,7 +199,6 @@ class FrameProcessor:
             pending, self._reset_pending = self._reset_pending, False
         if pending:
             self.pipeline.reset()
-            self.detection_rate.reset()
             self._last_stamp_s = None
 
     def _drop(self, reason: DropReason, detail: str, stamp_s: float) -> None:

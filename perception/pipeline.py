@@ -15,6 +15,7 @@ from pydantic import Field
 
 from perception.classes import ClassesParams, ClassTable
 from perception.collision import CollisionParams, Forecaster
+from perception.detection_rate import DetectionRate
 from perception.params import Params
 from perception.prediction import PredictionParams, make_predictor
 from perception.tracking import TrackerParams, make_tracker
@@ -51,28 +52,31 @@ def coasted(track: Track, dt_s: float) -> Track:
 
 
 class Pipeline:
-    """``step(tokens, stamp_s, robot) -> Frame``; ``coast(stamp_s, robot)`` for a frame the detector skipped;
-    ``reset()`` on an odometry jump or a clock going back."""
+    """``step(tokens, stamp_s, robot) -> Frame``; ``coast(stamp_s, robot)`` for a frame the detector skips
+    (``detect_due`` says which, for ``max_detect_hz``); ``reset()`` on an odometry jump or a clock going back."""
 
-    def __init__(self, tracker, forecaster: Forecaster, clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(self, tracker, forecaster: Forecaster, clock: Callable[[], float] = time.perf_counter,
+                 max_detect_hz: float = 0.0) -> None:
         self.tracker = tracker
         self.forecaster = forecaster
         self._clock = clock
+        self._rate = DetectionRate(max_detect_hz)
         self._last: Optional[tuple[float, tuple[Track, ...]]] = None  # the last step's stamp and tracks
 
     @classmethod
     def build(cls, params: PipelineParams = PipelineParams(), ids: Optional[Callable[[], int]] = None,
-              clock: Callable[[], float] = time.perf_counter) -> "Pipeline":
-        return cls(params.make_tracker(ids), params.make_forecaster(), clock)
+              clock: Callable[[], float] = time.perf_counter, max_detect_hz: float = 0.0) -> "Pipeline":
+        return cls(params.make_tracker(ids), params.make_forecaster(), clock, max_detect_hz)
 
     def reset(self) -> None:
         self.tracker.reset()
+        self._rate.reset()
         self._last = None
 
-    @property
-    def last_step_s(self) -> Optional[float]:
-        """The stamp of the last ``step`` (None: none since the start or the last reset): what ``coast`` needs."""
-        return None if self._last is None else self._last[0]
+    def detect_due(self, stamp_s: float) -> bool:
+        """Should the frame at ``stamp_s`` get the detector and ``step``? False: ``coast`` it. Always True
+        before a first ``step`` (nothing to coast) and with no cap."""
+        return self._last is None or self._rate.due(stamp_s)
 
     def set_forecaster(self, forecaster: Forecaster) -> None:
         """Swap horizons, predictor or collision thresholds live; the next ``step`` uses the new one."""
@@ -85,6 +89,7 @@ class Pipeline:
         forecasts = self.forecaster.forecast(tracks, robot, stamp_s)
         t2 = self._clock()
         self._last = (stamp_s, tuple(tracks))
+        self._rate.detected(stamp_s)
         return Frame(stamp_s=stamp_s, tokens=tuple(tokens), tracks=tuple(tracks), forecasts=tuple(forecasts),
                      robot=robot, timings_ms={"tracking": (t1 - t0) * 1e3, "prediction": (t2 - t1) * 1e3,
                                               "total": (t2 - t0) * 1e3})

@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Optional
 
 
-from perception.detection_rate import DetectionRate
 from perception.types import OdomSample
 from sim.token_sensor import CameraMount, TokenFrame
 from sim.world import Cmd
@@ -46,7 +45,6 @@ class StackSupervisor:
         self.pipeline = build_pipeline(cfg)
         follow_config(self.service, self.pipeline)  # the demo's PATCH /config reaches the forecaster
         self.egomotion = build_egomotion(cfg)
-        self.detection_rate = DetectionRate(cfg.detector.max_rate_hz)
         self.dropped_frames = 0
         self.frames = 0
         self.last_frame = None
@@ -67,7 +65,6 @@ class StackSupervisor:
         if odom is not None:
             if self.egomotion.add(odom).reset_needed:
                 self.pipeline.reset()
-                self.detection_rate.reset()
             self.service.on_odom(odom)
         if frame is not None:
             self._frame(frame)
@@ -81,7 +78,7 @@ class StackSupervisor:
             self.dropped_frames += 1
             self.service.note_dropped_frames(1)
             return
-        if not self.detection_rate.due(frame.stamp_s) and self.pipeline.last_step_s is not None:
+        if not self.pipeline.detect_due(frame.stamp_s):
             self._publish(self.pipeline.coast(frame.stamp_s, robot), robot, frame.stamp_s)
             return
         tokens = []
@@ -90,7 +87,6 @@ class StackSupervisor:
                 (p,) = self.egomotion.extrinsic.optical_to_odom([tok.position_cam], robot)
                 tok = dataclasses.replace(tok, position=(float(p[0]), float(p[1]), float(p[2])))
             tokens.append(tok)
-        self.detection_rate.detected(frame.stamp_s)
         self._publish(self.pipeline.step(tokens, frame.stamp_s, robot), robot, frame.stamp_s)
 
     def _publish(self, result, robot, stamp_s: float) -> None:

@@ -21,8 +21,8 @@ def pipeline_params(cfg: Config) -> PipelineParams:
 
 
 def build_pipeline(cfg: Config, ids: Optional[Callable[[], int]] = None) -> Pipeline:
-    """The tokens -> tracks -> forecasts chain as configured."""
-    return Pipeline.build(pipeline_params(cfg), ids=ids)
+    """The tokens -> tracks -> forecasts chain as configured (``detector.max_rate_hz``: which frames coast)."""
+    return Pipeline.build(pipeline_params(cfg), ids=ids, max_detect_hz=cfg.detector.max_rate_hz)
 
 
 def follow_config(service, pipeline: Pipeline) -> None:
@@ -55,5 +55,4 @@ def build_egomotion(cfg: Config) -> Egomotion:
 def build_frame_processor(cfg: Config, detector: FrameDetector,
                           ids: Optional[Callable[[], int]] = None) -> FrameProcessor:
     """Detector + lexical + egomotion + pipeline for one synchronised frame, as configured."""
-    return FrameProcessor(detector, build_egomotion(cfg), build_pipeline(cfg, ids), lexical_params(cfg),
-                          max_detect_hz=cfg.detector.max_rate_hz)
+    return FrameProcessor(detector, build_egomotion(cfg), build_pipeline(cfg, ids), lexical_params(cfg))

@@ -97,8 +97,10 @@ def test_coasting_moves_the_tracks_on_at_their_velocity_and_leaves_the_tracker_a
     assert after.id == tr.id and after.hits == tr.hits + 1 and after.misses == 0
     with pytest.raises(ValueError, match="before the last step"):
         pipe.coast(t - 0.01, robot(t - 0.01))
-    pipe.reset()
-    assert pipe.last_step_s is None
+    pipe.reset()                               # forgets the last step: nothing to coast, the next frame is due
+    assert pipe.detect_due(t + 1e-3)
+    with pytest.raises(ValueError, match="step first"):
+        pipe.coast(t + 1e-3, robot(t + 1e-3))
 
 
 def run_30hz(fp, frames=30, detector_fails_at=()):
