@@ -92,8 +92,18 @@ tracker:
     motion_min_speed_mps: 0.1
     motion_test: camera   # camera: tracks fed by camera tokens; all: replayed annotations too
 prediction:
-  kind: damped
+  kind: adaptive
   horizons_s: [1.0, 3.0, 5.0]
+  adaptive:                 # learned online from the scene's matured predictions (README: prediction)
+    windows_s: [0.4, 0.0, 0.8, 1.2, 1.6, 2.4]   # velocity fits; the first is the prior
+    shrinks: [1.0, 0.98, 0.96, 0.94, 0.92, 0.9, 0.87, 0.84, 0.8]
+    confidence_z: 4.0       # a candidate replaces the prior only this many standard errors better
+    min_gain: 0.02          # and by at least this share of the prior's mean error
+    min_matured: 30
+    min_measurements: 8      # a prediction is scored if its track had this many measurements (SPEC 9.1's history)
+    quantile_window: 1000
+    prior_quantile: 0.3
+    sigma_floor_mps: 0.2
   accel_time_constant_s: 0.5
   velocity_time_constant_s: 30.0
   max_accel_mps2: 1.5

@@ -105,12 +105,37 @@
       max_accel_mps2: 1.5
       max_speed_mps: 3.0
       speed_sigma_mps: 0.25
-      kind: damped
+      kind: adaptive
       horizons_s:
       - 1.0
       - 3.0
       - 5.0
       cpa_step_s: 0.1
+      adaptive:
+        windows_s:
+        - 0.4
+        - 0.0
+        - 0.8
+        - 1.2
+        - 1.6
+        - 2.4
+        shrinks:
+        - 1.0
+        - 0.98
+        - 0.96
+        - 0.94
+        - 0.92
+        - 0.9
+        - 0.87
+        - 0.84
+        - 0.8
+        confidence_z: 4.0
+        min_gain: 0.02
+        min_matured: 30
+        min_measurements: 8
+        quantile_window: 1000
+        prior_quantile: 0.3
+        sigma_floor_mps: 0.2
     collision:
       threshold_m: 0.5
       alive_threshold_m: 0.7

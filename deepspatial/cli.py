@@ -43,7 +43,7 @@ def _cmd_eval_trajectories(sub) -> None:
     p = sub.add_parser("eval-trajectories", help="score a predictor on a real pedestrian file (SPEC 9.1)")
     p.add_argument("file", help="whitespace-separated 'frame ped_id x y' file (UCY/ETH form)")
     p.add_argument("--frame-rate", type=float, required=True, help="frames per second (time = frame / HZ)")
-    p.add_argument("--method", default="default", help="default | cv | ca | paper | kalman_cv")
+    p.add_argument("--method", default="default", help="default | cv | ca | paper | damped | kalman_cv")
     p.add_argument("--association", choices=["oracle", "tracker"], default="oracle")
     p.add_argument("--history", type=int, default=8)
     p.add_argument("--horizons", type=_floats, default=[1.0, 3.0, 5.0])

@@ -104,6 +104,10 @@ class Forecaster:
         self._times = np.unique(np.concatenate([grid, hs]))              # CPA grid with the horizons in it
         self._h_idx = np.searchsorted(self._times, hs)
 
+    def reset(self) -> None:
+        """Forget what the predictor learned (odometry jump, clock going back)."""
+        self.predictor.reset()
+
     def forecast(self, tracks: Sequence[Track], robot: RobotState, stamp_s: float) -> list[Forecast]:
         """Forecasts at ``stamp_s`` (the tracks' frame stamp); the robot is propagated to it from its stamp.
 
@@ -113,11 +117,12 @@ class Forecaster:
         if not abs(lag_s) <= self.max_robot_lag_s:
             raise ValueError(f"robot state at {robot.stamp_s} s is {lag_s:.3f} s away from the frame at {stamp_s} s "
                              f"(more than {self.max_robot_lag_s} s)")
+        self.predictor.observe(tracks, stamp_s)
         chosen = [t for t in tracks if t.dynamic and (self.include_tentative or t.state is not TrackState.TENTATIVE)]
         if not chosen:
             return []
         T = self._times
-        obj, sigma = self.predictor.predict_many(chosen, T)                 # (n, k, 2), (n, k)
+        obj, sigma = self.predictor.predict_many(chosen, T, stamp_s)                 # (n, k, 2), (n, k)
         rob = robot_path(robot, T + lag_s)                               # (k, 2)
         rel = obj - rob[None, :, :]
         dist = np.hypot(rel[..., 0], rel[..., 1])                          # (n, k)

@@ -6,11 +6,14 @@ the odom frame (the robot does not matter here). A sample is (pedestrian p, anno
 method is scored on the same samples. Ground truth at t_k + h is linear interpolation of p's annotations.
 
 Methods: ``cv`` (velocity of the last two annotations), ``ca`` (constant acceleration through the last
-three), ``paper`` (the papers' tracker + eq. 9 with the eq. 10 fix), ``default`` (Kalman tracker +
-damped predictor) and ``kalman_cv`` (Kalman tracker, constant-velocity prediction). Association
+three), ``paper`` (the papers' tracker + eq. 9 with the eq. 10 fix), ``default`` (the configured tracker
+and predictor: Kalman + adaptive), ``damped`` (Kalman + the damped predictor) and ``kalman_cv`` (Kalman,
+constant-velocity prediction). The annotations run in time order, each sample predicted at its own instant
+from what was seen until then (the adaptive predictor learns from the scene as it goes). Association
 ``oracle``: one tracker per pedestrian (prediction alone); ``tracker``: all tokens of a frame into one
 tracker, each sample scored with the track its latest token was assigned to, no confirmed track = missed,
-identity switches counted (a pedestrian's confirmed track id changing).
+identity switches counted (a pedestrian's confirmed track id changing). Where a method gives a sigma, the
+result also has ``uncertainty``: per horizon the share inside 1 and 2 sigma and the mean NLL (SPEC 9.1).
 
 Moving observer (``odometry``): the file's ``x y`` are in the robot's base_link at that frame and the
 odometry rows ``frame x y yaw`` give base_link's pose in odom. Every frame's points go through the
@@ -20,6 +23,7 @@ errors are in odom, so the figures equal those of the same people given in odom.
 """
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Optional, Sequence
@@ -30,12 +34,13 @@ from perception.egomotion import Egomotion, base_to_odom
 from perception.pipeline import PipelineParams
 from perception.types import Box, OdomSample, Token, Track, TrackState
 
-#: method -> (tracker kind, predictor kind); None = straight from the annotations.
-METHODS: dict[str, Optional[tuple[str, str]]] = {
+#: method -> (tracker kind, predictor kind), a None kind = the configured one; None = straight from the annotations.
+METHODS: dict[str, Optional[tuple[Optional[str], Optional[str]]]] = {
     "cv": None,
     "ca": None,
     "paper": ("paper", "paper"),
-    "default": ("kalman", "damped"),
+    "default": (None, None),
+    "damped": ("kalman", "damped"),
     "kalman_cv": ("kalman", "cv"),
 }
 ASSOCIATIONS = ("oracle", "tracker")
@@ -170,53 +175,68 @@ def _token(x: float, y: float, t: float) -> Token:
     return Token(class_name="person", score=1.0, box=_BOX, stamp_s=t, position=(float(x), float(y), 0.0))
 
 
-def _oracle_tracks(peds: list[_Ped], samples, params: PipelineParams, kind: str) -> list[Track]:
-    """One tracker per pedestrian; the track its token k went to, whatever its state."""
-    wanted: dict[int, set[int]] = {}
-    for i, k in samples:
-        wanted.setdefault(i, set()).add(k)
-    found: dict[tuple[int, int], Track] = {}
-    for i, ks in wanted.items():
-        p = peds[i]
-        tracker = params.make_tracker(kind=kind)
-        last = max(ks)
-        for k in range(last + 1):
-            tracks = tracker.update([_token(p.xy[k, 0], p.xy[k, 1], p.t[k])], float(p.t[k]))
-            if k in ks:
-                tid = tracker.assignment[0]
-                found[(i, k)] = next(tr for tr in tracks if tr.id == tid)
-    return [found[s] for s in samples]
+def _frames(peds: list[_Ped]):
+    """(t, [(pedestrian index, annotation index), ...]) for every annotated instant, in time order."""
+    events: dict[float, list[tuple[int, int]]] = {}
+    for i, p in enumerate(peds):
+        for k, t in enumerate(p.t):
+            events.setdefault(round(float(t), 9), []).append((i, k))
+    return sorted(events.items())
 
 
-def _tracker_tracks(data: np.ndarray, frame_rate: float, peds: list[_Ped], samples, params: PipelineParams,
-                    kind: str) -> tuple[list[Optional[Track]], int]:
-    """All tokens of a frame into one tracker: the confirmed track per sample (None = missed), id switches."""
-    wanted = {(peds[i].id, round(float(peds[i].t[k]), 9)): n for n, (i, k) in enumerate(samples)}
-    out: list[Optional[Track]] = [None] * len(samples)
-    last_id: dict[float, int] = {}
+def _predict_in_time(peds: list[_Ped], samples, params: PipelineParams, kind: str, predictor_kind: str,
+                     H: np.ndarray, oracle: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, Optional[int]]:
+    """Every annotation in time order through the tracker(s) and the predictor, which observes each frame's
+    tracks as in the pipeline; each sample is predicted at its own instant, from what was seen until then.
+
+    ``oracle``: one tracker per pedestrian (its token always goes to its own track, whatever its state), one
+    predictor for the scene. Else all tokens of a frame go into one tracker; a sample is scored with the
+    confirmed track its token was assigned to (None: missed), and identity switches are counted.
+    Returns predictions (n, h, 2), sigmas (n, h), the kept mask (n,) and the switches (None for oracle)."""
+    wanted = {(i, k): n for n, (i, k) in enumerate(samples)}
+    pred, sigma = np.zeros((len(samples), H.size, 2)), np.ones((len(samples), H.size))
+    keep = np.zeros(len(samples), dtype=bool)
+    predictor = params.make_predictor(predictor_kind)
+    ids = itertools.count(1).__next__
+    shared = None if oracle else params.make_tracker(ids, kind=kind)
+    own: dict[int, object] = {}              # oracle: pedestrian -> its tracker
+    live: dict[int, list[Track]] = {}        # oracle: pedestrian -> its tracker's last tracks
+    last_id: dict[int, int] = {}
     switches = 0
-    tracker = params.make_tracker(kind=kind)
-    order = np.argsort(data[:, 0], kind="stable")
-    rows = data[order]
-    starts = np.flatnonzero(np.r_[True, np.diff(rows[:, 0]) != 0])
-    ends = np.r_[starts[1:], len(rows)]
-    for a, b in zip(starts, ends):
-        t = float(rows[a, 0] / frame_rate)
-        frame = rows[a:b]
-        tracks = tracker.update([_token(r[2], r[3], t) for r in frame], t)
-        by_id = {tr.id: tr for tr in tracks}
-        for r, tid in zip(frame, tracker.assignment):
-            tr = by_id.get(tid)
-            confirmed = tr is not None and tr.state is TrackState.CONFIRMED
-            pid = r[1]
-            if confirmed:
-                if pid in last_id and last_id[pid] != tid:
+    for t, anns in _frames(peds):
+        found: list[tuple[int, Track]] = []
+        ended = []
+        if oracle:
+            for i, k in anns:
+                tracker = own.get(i) or own.setdefault(i, params.make_tracker(ids, kind=kind))
+                tracks = tracker.update([_token(*peds[i].xy[k], t)], t)
+                live[i] = tracks
+                if (i, k) in wanted:
+                    tid = tracker.assignment[0]
+                    found.append((wanted[(i, k)], next(tr for tr in tracks if tr.id == tid)))
+                if k == peds[i].t.size - 1:
+                    ended.append(i)
+            seen = [tr for trs in live.values() for tr in trs]
+        else:
+            seen = shared.update([_token(*peds[i].xy[k], t) for i, k in anns], t)
+            by_id = {tr.id: tr for tr in seen}
+            for (i, k), tid in zip(anns, shared.assignment):
+                tr = by_id.get(tid)
+                if tr is None or tr.state is not TrackState.CONFIRMED:
+                    continue
+                if i in last_id and last_id[i] != tid:
                     switches += 1
-                last_id[pid] = tid
-            n = wanted.get((pid, round(t, 9)))
-            if n is not None and confirmed:
-                out[n] = tr
-    return out, switches
+                last_id[i] = tid
+                if (i, k) in wanted:
+                    found.append((wanted[(i, k)], tr))
+        predictor.observe(seen, t)
+        for i in ended:
+            own.pop(i), live.pop(i)
+        if found:
+            rows = [n for n, _ in found]
+            pred[rows], sigma[rows] = predictor.predict_many([tr for _, tr in found], H, t)
+            keep[rows] = True
+    return pred, sigma, keep, (None if oracle else switches)
 
 
 def _stats(err: np.ndarray, H: np.ndarray) -> dict:
@@ -266,24 +286,34 @@ def evaluate(data: np.ndarray, frame_rate: float, method: str = "default", assoc
     gt = _ground_truth(peds, samples, H)
     if METHODS[method] is None:
         pred = _raw_predictions(method, peds, samples, H)
+        sigma = None
         keep = np.ones(len(samples), dtype=bool)
     else:
         kind, predictor_kind = METHODS[method]
-        predictor = params.make_predictor(predictor_kind)
-        if association == "oracle":
-            tracks: list[Optional[Track]] = list(_oracle_tracks(peds, samples, params, kind))
-            switches = None
-        else:
-            tracks, switches = _tracker_tracks(data, frame_rate, peds, samples, params, kind)
-        keep = np.array([t is not None for t in tracks])
-        pred = np.zeros_like(gt)
-        if keep.any():
-            pred[keep], _ = predictor.predict_many([t for t in tracks if t is not None], H)
+        pred, sigma, keep, switches = _predict_in_time(peds, samples, params, kind or params.tracker.kind,
+                                                       predictor_kind or params.prediction.kind, H,
+                                                       association == "oracle")
         if switches is not None:
             result.update(missed=int((~keep).sum()), id_switches=int(switches))
     err = np.hypot(*(pred[keep] - gt[keep]).transpose(2, 0, 1))
     result.update(scored=int(keep.sum()), horizons=_stats(err, H))
+    if sigma is not None and keep.any():
+        result["uncertainty"] = _calibration(err, sigma[keep], H)
     return result
+
+
+def _calibration(err: np.ndarray, sigma: np.ndarray, H: np.ndarray) -> dict:
+    """Per horizon: the share of ground truth inside the predicted 1- and 2-sigma circles and the mean NLL.
+
+    The predictors' uncertainty is isotropic, sigma per axis: N(0, sigma^2 I) puts 39.3 % inside 1 sigma
+    and 86.5 % inside 2 sigma (1 - exp(-k^2 / 2)); NLL = log(2 pi sigma^2) + |e|^2 / (2 sigma^2), in nats.
+    """
+    s = np.maximum(sigma, 1e-9)
+    z = err / s
+    nll = np.log(2.0 * np.pi * s * s) + 0.5 * z * z
+    return {f"{h:g}": {"within_1sigma": float(np.mean(z[:, j] <= 1.0)),
+                       "within_2sigma": float(np.mean(z[:, j] <= 2.0)),
+                       "nll": float(np.mean(nll[:, j]))} for j, h in enumerate(H)}
 
 
 def evaluate_file(path: str | Path, frame_rate: float, method: str = "default", association: str = "oracle",

@@ -70,6 +70,7 @@ class Pipeline:
 
     def reset(self) -> None:
         self.tracker.reset()
+        self.forecaster.reset()
         self._rate.reset()
         self._last = None
 

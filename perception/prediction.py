@@ -6,17 +6,20 @@
   A decelerating object "is deemed to stop in the future" (DeepSpatial section III, Fig. 10): with a < 0,
   d(T) follows eq. 9 until the speed reaches zero at T* = s / |a| and stays at s^2 / (2 |a|) after it, so
   eq. 9 never makes an object walk backwards.
-- ``damped`` (default): the filter's velocity and acceleration (zero under the default ``cv`` motion model,
+- ``adaptive`` (default, ``perception.adaptive_prediction``): constant velocity whose velocity window, damping
+  and uncertainty are learned online from the scene's own matured predictions.
+- ``damped``: the filter's velocity and acceleration (zero under the default ``cv`` motion model,
   which has no acceleration state), the acceleration capped at ``max_accel_mps2``
   and decaying with ``accel_time_constant_s``, the velocity itself relaxing with
   ``velocity_time_constant_s`` (people slow, stop and turn: on real pedestrians the straight-line
   extrapolation overshoots at 3-5 s), the speed capped at ``max_speed_mps``.
 
-Every predictor gives a 1-sigma uncertainty growing with the horizon:
+Every other predictor gives a 1-sigma uncertainty growing with the horizon:
 sigma(T) = sqrt(tr(P_pos) / 2 + (speed_sigma_mps T)^2). A track the tracker judged still
 (``Track.moving`` False: velocity and acceleration reported zero) stays where it is, with the position
 part of that uncertainty only. ``predict_many`` is the vectorised form (tracks x times) the forecaster
-uses; ``predict`` is the protocol's one-point form.
+uses; ``predict`` is the protocol's one-point form. ``observe`` (each frame's tracks, before predicting)
+and ``reset`` are for a predictor that learns; the others ignore them.
 """
 from __future__ import annotations
 
@@ -26,7 +29,9 @@ from typing import Literal, Optional, Sequence
 import numpy as np
 from pydantic import Field, field_validator
 
+from perception.adaptive_prediction import AdaptiveParams, AdaptivePredictor
 from perception.params import Params
+from perception.track_arrays import as_times, track_arrays
 from perception.types import Track, Vec2
 
 
@@ -40,24 +45,6 @@ class PredictorParams(Params):
     speed_sigma_mps: float = Field(0.25, ge=0.0, le=10.0)
 
 
-def track_arrays(tracks: Sequence[Track]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Positions, velocities, acceleration vectors (n, 2) and position variances tr(P)/2 (n,)."""
-    n = len(tracks)
-    a = np.empty((n, 6))
-    var = np.empty(n)
-    for i, t in enumerate(tracks):
-        a[i] = (*t.position, *t.velocity, *t.accel)
-        var[i] = 0.5 * (t.covariance[0] + t.covariance[3])
-    return a[:, 0:2], a[:, 2:4], a[:, 4:6], np.maximum(var, 0.0)
-
-
-def _as_times(times_s) -> np.ndarray:
-    T = np.atleast_1d(np.asarray(times_s, dtype=float))
-    if T.ndim != 1 or not np.all(np.isfinite(T)) or np.any(T < 0):
-        raise ValueError(f"times must be finite and >= 0 s, got {times_s!r}")
-    return T
-
-
 class _Base:
     """Shared protocol glue: ``predict`` is ``predict_many`` for one track and one time."""
 
@@ -68,9 +55,16 @@ class _Base:
         pos, sigma = self.predict_many([track], [horizon_s])
         return (float(pos[0, 0, 0]), float(pos[0, 0, 1])), float(sigma[0, 0])
 
-    def predict_many(self, tracks: Sequence[Track], times_s) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (n, k, 2) and 1-sigma uncertainties (n, k) of n tracks at k times from now."""
-        T = _as_times(times_s)
+    def observe(self, tracks: Sequence[Track], stamp_s: float) -> None:
+        """This frame's tracks: nothing to learn for a fixed model."""
+
+    def reset(self) -> None:
+        """Nothing to forget for a fixed model."""
+
+    def predict_many(self, tracks: Sequence[Track], times_s,
+                     stamp_s: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, k, 2) and 1-sigma uncertainties (n, k) of n tracks at k times from their positions."""
+        T = as_times(times_s)
         if not tracks:
             return np.zeros((0, T.size, 2)), np.zeros((0, T.size))
         P, V, A, var = track_arrays(tracks)
@@ -131,17 +125,22 @@ class DampedPredictor(_Base):
         return disp * scale[..., None]
 
 
-#: name -> predictor class (constructed with the ``PredictionParams``): the predictor registry
-PREDICTORS = {"cv": CvPredictor, "paper": PaperPredictor, "damped": DampedPredictor}
+def _adaptive(params: "PredictionParams") -> AdaptivePredictor:
+    return AdaptivePredictor(params.adaptive, params.horizons_s)
+
+
+#: name -> factory(the ``PredictionParams``): the predictor registry
+PREDICTORS = {"cv": CvPredictor, "paper": PaperPredictor, "damped": DampedPredictor, "adaptive": _adaptive}
 
 
 class PredictionParams(PredictorParams):
-    """The ``prediction`` section: which predictor, the horizons (s; 0 = now), the closest-approach grid step, and
-    the damped model's numbers."""
+    """The ``prediction`` section: which predictor, the horizons (s; 0 = now), the closest-approach grid step, the
+    damped model's numbers and the adaptive one's."""
 
-    kind: Literal[tuple(PREDICTORS)] = "damped"  # type: ignore[valid-type]  # the registry's names
+    kind: Literal[tuple(PREDICTORS)] = "adaptive"  # type: ignore[valid-type]  # the registry's names
     horizons_s: list[float] = Field(default_factory=lambda: [1.0, 3.0, 5.0])
     cpa_step_s: float = Field(0.1, gt=0.0, le=1.0)  # the grid of the closest-approach search between horizons
+    adaptive: AdaptiveParams = Field(default_factory=AdaptiveParams)
 
     @field_validator("horizons_s")
     @classmethod

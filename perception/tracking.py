@@ -156,7 +156,7 @@ class _TrackFilter:
     """One track's filter and life-cycle counters (mutable, private to the tracker)."""
 
     __slots__ = ("id", "class_name", "key", "dynamic", "alive", "kf", "hits", "misses", "state",
-                 "first_stamp_s", "last_stamp_s", "hist_peak", "z_m", "still_cov", "moving", "sensed")
+                 "first_stamp_s", "last_stamp_s", "hist_peak", "z_m", "still_cov", "moving", "sensed", "measured")
 
     def __init__(self, track_id: int, token: Token, key: str, dynamic: bool, alive: bool,
                  params: KalmanParams, stamp_s: float, r_var: float) -> None:
@@ -176,6 +176,7 @@ class _TrackFilter:
         self.still_cov = np.diag([r_var, r_var] + [0.0] * (n - 2))
         self.moving = False
         self.sensed = token.position_cam is not None
+        self.measured = (float(token.position[0]), float(token.position[1]))
         self.id = track_id
         self.class_name = token.class_name
         self.key = key
@@ -240,7 +241,7 @@ class _TrackFilter:
             covariance=(float(P[0, 0]), float(P[0, 1]), float(P[1, 0]), float(P[1, 1])),
             hits=self.hits, misses=self.misses, age_s=stamp_s - self.first_stamp_s,
             last_stamp_s=self.last_stamp_s, hist_peak=self.hist_peak, z_m=self.z_m,
-            moving=self.moving, filter_velocity=raw_v,
+            moving=self.moving, filter_velocity=raw_v, measured=self.measured,
         )
 
 
@@ -307,6 +308,7 @@ class KalmanTracker:
             t, tok = self._tracks[r], tokens[idx[c]]
             t.update(np.asarray(tok.position[:2], dtype=float), r_var[c])
             t.sensed = tok.position_cam is not None
+            t.measured = (float(tok.position[0]), float(tok.position[1]))
             t.hits += 1
             t.misses = 0
             t.last_stamp_s = stamp_s

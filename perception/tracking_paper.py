@@ -145,7 +145,7 @@ class PaperTracker:
                 state=TrackState.CONFIRMED if j is not None else TrackState.TENTATIVE,
                 position=(x, y), velocity=(speed * c, speed * s), accel=(accel * c, accel * s),
                 covariance=(0.0, 0.0, 0.0, 0.0), hits=hits, misses=0, age_s=stamp_s - first,
-                last_stamp_s=stamp_s, hist_peak=int(tok.hist_peak), z_m=float(tok.position[2]),
+                last_stamp_s=stamp_s, hist_peak=int(tok.hist_peak), z_m=float(tok.position[2]), measured=(x, y),
             ))
             new_past.append(_Past(tid, keys[i], dyn[i], x, y, z, int(tok.hist_peak), speed, first, hits))
         self._past = new_past

@@ -85,6 +85,8 @@ class Track:
     larger than what sensor noise alone makes a still object read; ``velocity`` and ``accel`` are then
     reported as zero and predictors keep the object where it is. ``filter_velocity`` is the filter's raw
     velocity estimate whatever the verdict (None: the tracker has no separate one, e.g. ``paper``).
+    ``measured`` is the position of the token its last measurement came from (None: not known), what the
+    adaptive predictor learns from.
     """
 
     id: int
@@ -104,6 +106,7 @@ class Track:
     z_m: float = 0.0
     moving: bool = True
     filter_velocity: Optional[Vec2] = None
+    measured: Optional[Vec2] = None
 
     @property
     def speed_mps(self) -> float:

@@ -4,7 +4,7 @@ Policies (``POLICIES``): ``none`` (no supervisor: the base gets the navigator's 
 (Nav2 Collision Monitor's stop zone, radius ``policy.stop_circle_radius_m``), ``paper`` (the papers' method
 only: their tracker, eq. 9 predictor and rules at 1/3/5 s with one 0.5 m threshold for every class),
 ``paper_hybrid`` (the same plus two of ours: the closest-approach check and the 0.7 m alive margin) and
-``default`` (the configuration as loaded: Kalman tracker, damped
+``default`` (the configuration as loaded: Kalman tracker, adaptive
 predictor, paper rules). Every supervised policy runs through the same real stack (``sim.stack``: egomotion,
 tracker, predictor, policy, state machine, gate, SQLite event log) on the token sensor; only the config differs.
 
@@ -39,7 +39,7 @@ POLICIES: dict[str, tuple[str, Optional[dict]]] = {
                                       "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}}}),
     "paper_hybrid": ("hybrid: papers' tracker + rules + our closest approach and 0.7 m alive margin",
                      {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"name": "paper"}}),
-    "default": ("default (kalman + damped + paper rules)", {}),
+    "default": ("default (kalman + adaptive + paper rules)", {}),
 }
 
 #: The scenarios of ``--quick``: the two built to collide, one crossing ahead, the static objects.

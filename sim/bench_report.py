@@ -34,7 +34,7 @@ def rows(result: dict) -> list[tuple[str, dict]]:
     out += [("papers' method only", bp["paper"])]
     if "paper_hybrid" in bp:
         out.append(("hybrid: papers' method + our closest approach and alive margin", bp["paper_hybrid"]))
-    out.append(("default (kalman + damped)", bp["default"]))
+    out.append(("default (kalman + adaptive)", bp["default"]))
     return out
 
 

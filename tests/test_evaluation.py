@@ -104,24 +104,26 @@ def test_cli_prints_one_json_object(lines, capsys):
     assert out["method"] == "cv" and out["association"] == "oracle" and out["samples"] == 11
 
 
-FILES = ["crowds_zara01.txt", "crowds_zara02.txt", "students001.txt", "students003.txt"]
+FILES = ["crowds_zara01.txt", "crowds_zara02.txt", "crowds_zara03.txt", "students001.txt", "students003.txt",
+         "uni_examples.txt"]
 
 
 @pytest.mark.skipif(not UCY, reason="DEEPSPATIAL_UCY_DIR not set (the UCY development data)")
 def test_acceptance_on_real_pedestrians():
-    """The issue's targets: default <= cv at 3 s and 5 s averaged over four files, <= 1.1x cv at 1 s;
-    tracker association on zara01 within 15 % of its oracle at 3 s."""
-    mean = {}
-    for m in ("cv", "default"):
-        per_file = [evaluate_file(Path(UCY) / f, 25.0, method=m)["horizons"] for f in FILES]
-        mean[m] = {h: np.mean([r[h]["mean_m"] for r in per_file]) for h in ("1", "3", "5")}
-    print(f"mean over four files: {mean}")
-    assert mean["default"]["3"] <= mean["cv"]["3"] and mean["default"]["5"] <= mean["cv"]["5"]
-    assert mean["default"]["1"] <= 1.1 * mean["cv"]["1"]
+    """The issue's targets on the six UCY files (Edinburgh and the left-out figures: make eval): the default never
+    worse than cv at any horizon (where it is cv, equal up to float rounding), its 2-sigma circle holding 80-92 % of the truth; tracker association on zara01
+    within 5 % of its oracle."""
+    for f in FILES:
+        cv = evaluate_file(Path(UCY) / f, 25.0, method="cv")["horizons"]
+        r = evaluate_file(Path(UCY) / f, 25.0, method="default")
+        for h in ("1", "3", "5"):
+            assert r["horizons"][h]["mean_m"] <= cv[h]["mean_m"] * (1 + 1e-9), (f, h)   # equal up to rounding
+            assert 0.80 <= r["uncertainty"][h]["within_2sigma"] <= 0.92, (f, h, r["uncertainty"])
     zara01 = Path(UCY) / "crowds_zara01.txt"
-    oracle = evaluate_file(zara01, 25.0, method="default")["horizons"]["3"]["mean_m"]
+    oracle = evaluate_file(zara01, 25.0, method="default")["horizons"]
     tracked = evaluate_file(zara01, 25.0, method="default", association="tracker")
-    assert tracked["horizons"]["3"]["mean_m"] <= 1.15 * oracle
+    for h in ("1", "3", "5"):
+        assert tracked["horizons"][h]["mean_m"] <= 1.05 * oracle[h]["mean_m"], h
     assert tracked["missed"] < 0.05 * tracked["samples"]
 
 

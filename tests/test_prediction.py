@@ -22,7 +22,7 @@ def by_horizon(forecast):
     return {p.horizon_s: p for p in forecast.predictions}
 
 
-@pytest.mark.parametrize("kind", ["cv", "paper", "damped"])
+@pytest.mark.parametrize("kind", ["cv", "paper", "damped", "adaptive"])
 def test_head_on_collision_at_3s_not_1s_and_the_5s_point_alone_misses_it(kind):
     # static robot, object 3.2 m ahead coming at 1 m/s, threshold 0.5 m
     f = Forecaster(make_predictor(kind), (1.0, 3.0, 5.0), HALF_METRE, 0.1)
@@ -32,7 +32,7 @@ def test_head_on_collision_at_3s_not_1s_and_the_5s_point_alone_misses_it(kind):
     assert not h[5.0].collision            # the object is past the robot by then
     assert fc.cpa_collision and fc.collision
     assert fc.cpa_distance_m < 0.05
-    # cv / paper: exactly 3.2 s; damped relaxes the velocity (tau_v = 30 s), so it arrives a little later
+    # cv / paper / adaptive (a first sight: the tracker's velocity): exactly 3.2 s; damped relaxes the velocity (tau_v = 30 s), so it arrives a little later
     assert fc.cpa_time_s == pytest.approx(3.2, abs=0.01 if kind != "damped" else 0.25)
 
 

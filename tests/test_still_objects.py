@@ -109,7 +109,7 @@ def test_a_walker_is_moving_within_a_few_frames_and_a_still_track_predicts_in_pl
     assert track.velocity == track.filter_velocity
     still = Track(1, "chair", True, False, TrackState.CONFIRMED, (2.0, 0.0), (0.0, 0.0), (0.0, 0.0),
                   (0.01, 0.0, 0.0, 0.01), 9, 0, 1.0, 0.0, moving=False, filter_velocity=(0.2, 0.1))
-    for kind in ("cv", "paper", "damped"):
+    for kind in ("cv", "paper", "damped", "adaptive"):
         pos, sigma = make_predictor(kind).predict_many([still], [0.0, 1.0, 5.0])
         assert pos[0] == pytest.approx(np.array([[2.0, 0.0]] * 3))
         assert sigma[0] == pytest.approx([0.1, 0.1, 0.1])      # position uncertainty only
