@@ -47,6 +47,7 @@ demo: $(STAMP)
 	$(VENV)/bin/deepspatial demo --duration $(DURATION)
 
 eval: $(STAMP)
+	$(PY) benchmarks/eval_loso.py
 	$(PY) benchmarks/eval_ucy.py
 
 bench: $(STAMP)

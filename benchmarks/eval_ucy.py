@@ -3,7 +3,7 @@
     python benchmarks/eval_ucy.py [--data DIR] [--config FILE] [--json OUT]
 
 DIR defaults to $DEEPSPATIAL_UCY_DIR. Prints the per-file tables, the four-file means and the issue's
-acceptance checks (default vs cv; tracker vs oracle), and exits 1 when a check fails.
+acceptance checks (default vs cv; tracker within 5 % of oracle); the left-out figures are eval_loso.py's, and exits 1 when a check fails.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from supervisor.perception_factory import pipeline_params
 
 FILES = {"zara01": "crowds_zara01.txt", "zara02": "crowds_zara02.txt",
          "students001": "students001.txt", "students003": "students003.txt"}
-ORACLE_METHODS = ["cv", "ca", "paper", "kalman_cv", "default"]
+ORACLE_METHODS = ["cv", "ca", "paper", "kalman_cv", "damped", "default"]
 TRACKER_FILES = ["zara01", "zara02"]
 TRACKER_METHODS = ["paper", "default"]
 H = ("1", "3", "5")
@@ -75,13 +75,15 @@ def main(argv=None) -> int:
         for m in TRACKER_METHODS:
             r = evaluate_file(Path(args.data) / FILES[scene], 25.0, method=m, association="tracker", config=params)
             results["tracker"].setdefault(m, {})[scene] = r
-            oracle3 = results["oracle"][m][scene]["horizons"]["3"]["mean_m"]
-            ratio = r["horizons"]["3"]["mean_m"] / oracle3
+            oracle = results["oracle"][m][scene]["horizons"]
+            ratio = r["horizons"]["3"]["mean_m"] / oracle["3"]["mean_m"]
+            worst = max(r["horizons"][h]["mean_m"] / oracle[h]["mean_m"] for h in H)
             errs = " | ".join(f"{r['horizons'][h]['mean_m']:.3f}" for h in H)
             print(f"| {scene} | {m} | {r['samples']} | {r['scored']} | {r['missed']} | {r['id_switches']} | {errs} "
                   f"| {ratio:.3f}x |")
             if m == "default":
-                checks.append((f"{scene}: tracker 3 s error within 15 % of oracle ({ratio:.3f}x)", ratio <= 1.15))
+                checks.append((f"{scene}: tracker error within 5 % of oracle at every horizon (worst {worst:.3f}x)",
+                               worst <= 1.05))
 
     d, c = means["default"], means["cv"]
     checks = [
