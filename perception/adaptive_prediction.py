@@ -33,7 +33,6 @@ call). State is per track id and scene-wide; ``reset`` forgets it (odometry jump
 from __future__ import annotations
 
 import bisect
-import math
 from typing import Optional, Sequence
 
 import numpy as np
@@ -51,14 +50,13 @@ _BATCH = 16        # matured predictions scored together
 class _History:
     """One track's measurements (time order) and the candidate fits at each of them."""
 
-    __slots__ = ("t", "x", "y", "pv", "first_s", "next_origin", "count")
+    __slots__ = ("t", "x", "y", "pv", "next_origin", "count")
 
-    def __init__(self, first_s: float) -> None:
+    def __init__(self) -> None:
         self.t: list[float] = []
         self.x: list[float] = []
         self.y: list[float] = []
         self.pv: list[np.ndarray] = []  # (windows, 4) fitted position and velocity at each measurement
-        self.first_s = first_s
         self.next_origin = 0            # the oldest measurement not yet matured
         self.count = 0                  # measurements ever taken (the lists keep the recent ones)
 
@@ -115,7 +113,7 @@ class AdaptivePredictor:
         self._h_list = [float(h) for h in self.horizons]            # plain floats for the per-track loops
         self._h_max = self._h_list[-1]
         self._w_max = float(self.windows.max())
-        self.keep_s = self._w_max + 0.5   # for the fits; unmatured measurements stay too
+        self._keep_s = self._w_max + 0.5   # for the fits; unmatured measurements stay too
         self.reset()
 
     def reset(self) -> None:
@@ -146,7 +144,7 @@ class AdaptivePredictor:
         for tr in tracks:
             h = self._tracks.get(tr.id)
             if h is None:
-                h = self._tracks[tr.id] = _History(tr.last_stamp_s)
+                h = self._tracks[tr.id] = _History()
             elif tr.last_stamp_s <= h.t[-1] + _EPS_S:
                 continue
             xy = tr.measured if tr.measured is not None else tr.position
@@ -167,7 +165,7 @@ class AdaptivePredictor:
                     if h.count - (len(h.t) - j) + 1 >= a.min_measurements:   # the track's measurements up to j
                         self._mature(h, j)
             for h in fresh:
-                h.drop_before(h.t[-1] - self.keep_s)
+                h.drop_before(h.t[-1] - self._keep_s)
         gone = [i for i, h in self._tracks.items() if stamp_s - h.t[-1] > self._h_max]
         for i in gone:
             del self._tracks[i]
