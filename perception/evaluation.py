@@ -208,7 +208,9 @@ def _predict_in_time(peds: list[_Ped], samples, params: PipelineParams, kind: st
         ended = []
         if oracle:
             for i, k in anns:
-                tracker = own.get(i) or own.setdefault(i, params.make_tracker(ids, kind=kind))
+                tracker = own.get(i)
+                if tracker is None:
+                    tracker = own[i] = params.make_tracker(ids, kind=kind)
                 tracks = tracker.update([_token(*peds[i].xy[k], t)], t)
                 live[i] = tracks
                 if (i, k) in wanted:
@@ -230,8 +232,8 @@ def _predict_in_time(peds: list[_Ped], samples, params: PipelineParams, kind: st
                 if (i, k) in wanted:
                     found.append((wanted[(i, k)], tr))
         predictor.observe(seen, t)
-        for i in ended:
-            own.pop(i), live.pop(i)
+        for i in ended:                      # its last annotation: its tracker is done
+            del own[i], live[i]
         if found:
             rows = [n for n, _ in found]
             pred[rows], sigma[rows] = predictor.predict_many([tr for _, tr in found], H, t)
