@@ -53,6 +53,7 @@ from perception.types import Token, Track, TrackState
 IdGenerator = Callable[[], int]
 
 _INFEASIBLE = 1e9
+_EYE = {n: np.eye(n) for n in (2, 4, 6)}   # read-only identities for the per-track update (no allocation each)
 
 # A note on imports: filterpy and scipy.optimize are imported when a tracker is built, not here. The
 # config model (and so the API process, the CLI and every node at start) imports this module for
@@ -196,11 +197,11 @@ class _TrackFilter:
         self.still_cov = F @ self.still_cov @ F.T
 
     def update(self, z: np.ndarray, r_var: float) -> None:
-        R = np.eye(2) * r_var
+        R = _EYE[2] * r_var
         self.kf.update(z, R=R)
         self.kf.R = R
         K = self.kf.K
-        A = np.eye(self.still_cov.shape[0]) - K @ self.kf.H
+        A = _EYE[self.still_cov.shape[0]] - K @ self.kf.H
         self.still_cov = A @ self.still_cov @ A.T + r_var * (K @ K.T)
 
     def judge_motion(self, params: KalmanParams) -> None:
