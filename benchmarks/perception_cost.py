@@ -5,7 +5,9 @@
 Objects walk realistically (0.5-1.5 m/s, heading random walk, bouncing in a square whose size grows with
 their number so density stays that of a busy corridor), seen at 10 Hz with 3 cm noise and 5 % missed
 detections; the robot drives at 0.5 m/s turning at 0.2 rad/s. The detector and lexical stages are
-excluded (tokens are built before the clock starts). Prints median and p99 per stage, in ms.
+excluded (tokens are built before the clock starts). The start-up heap is frozen first, as the perception node
+does (``supervisor.process_tuning``: full GC passes then skip the imports' objects). Prints median and p99 per
+stage, in ms.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from perception.types import Box, RobotState, Token
 from policies.registry import make_policy
 from supervisor.config import load
 from supervisor.perception_factory import build_pipeline
+from supervisor.process_tuning import freeze_startup_heap
 
 BOX = Box(320.0, 240.0, 60.0, 160.0)
 RATE_HZ = 10.0
@@ -63,7 +66,9 @@ def measure(n: int, frames: int, warmup: int, cfg) -> dict:
     stages = {"tracking": [], "prediction": [], "decision": [], "total": []}
     n_tracks = []
     clock = time.perf_counter
-    for k, (t, tokens, robot) in enumerate(scenario(n, frames + warmup)):
+    frames_in = scenario(n, frames + warmup)
+    freeze_startup_heap()  # as the perception node does after start-up (supervisor/process_tuning.py)
+    for k, (t, tokens, robot) in enumerate(frames_in):
         t0 = clock()
         tracks = pipe.tracker.update(tokens, t)
         t1 = clock()

@@ -186,20 +186,20 @@ class AdaptivePredictor:
             rows_y.append([0.0] * pad + h.y[lo:])
         tt = np.array(rows_t)
         tt -= tt[:, -1:]                                                # time before the newest measurement
-        X = np.stack([np.array(rows_x), np.array(rows_y)], axis=-1)    # (f, m, 2)
+        x, y = np.array(rows_x), np.array(rows_y)
         valid = np.arange(m)[None, :] >= np.array(pads)[:, None]
         W = valid[:, None, :] & (tt[:, None, :] >= -self.windows[None, :, None] - _EPS_S)   # (f, nw, m)
         W[:, :, -2:] = valid[:, None, -2:]
-        W = W.astype(float)
-        s0, s1, s2 = W.sum(axis=2), W @ tt[:, :, None], W @ (tt * tt)[:, :, None]       # (f, nw), (f, nw, 1)
-        s1, s2 = s1[..., 0], s2[..., 0]
-        sx, stx = W @ X, W @ (tt[:, :, None] * X)                                          # (f, nw, 2)
+        # every window's sums in one product: 1, t, t^2, x, y, t x, t y
+        terms = np.stack([valid.astype(float), tt, tt * tt, x, y, tt * x, tt * y], axis=-1)   # (f, m, 7)
+        s0, s1, s2, sx, sy, stx, sty = np.moveaxis(W.astype(float) @ terms, -1, 0)           # each (f, nw)
         den = s0 * s2 - s1 * s1
         line = den > 1e-12                                                                 # two distinct stamps
-        v = np.where(line[..., None], (s0[..., None] * stx - s1[..., None] * sx) / np.where(line, den, 1.0)[..., None],
-                     0.0)
-        p = (sx - v * s1[..., None]) / np.maximum(s0, 1.0)[..., None]
-        return np.concatenate([p, v], axis=-1)
+        safe = np.where(line, den, 1.0)
+        vx = np.where(line, (s0 * stx - s1 * sx) / safe, 0.0)
+        vy = np.where(line, (s0 * sty - s1 * sy) / safe, 0.0)
+        n = np.maximum(s0, 1.0)
+        return np.stack([(sx - vx * s1) / n, (sy - vy * s1) / n, vx, vy], axis=-1)       # (f, nw, 4)
 
     def _mature(self, h: _History, j: int) -> None:
         """Queue measurement ``j``'s fits with the track's positions at t_j + h (interpolated between the
