@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import os
 import sys
 import time
@@ -24,8 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.evaluation import evaluate, load_trajectories
-from perception.pipeline import PipelineParams
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from benchmarks.acceptance import report  # noqa: E402
+from perception.evaluation import evaluate, load_trajectories  # noqa: E402
+from perception.pipeline import PipelineParams  # noqa: E402
 
 SCENES = {"zara01": ("ucy", "crowds_zara01.txt", 25.0), "zara02": ("ucy", "crowds_zara02.txt", 25.0),
           "zara03": ("ucy", "crowds_zara03.txt", 25.0), "students001": ("ucy", "students001.txt", 25.0),
@@ -130,12 +132,7 @@ def main(argv=None) -> int:
     checks += [(f"{s}: 2-sigma coverage in [80 %, 92 %] at every horizon "
                 f"({'/'.join(format(r['uncertainty'][h]['within_2sigma'], '.1%') for h in H)})", _covered(r))
                for s, _, r, _ in rows]
-    print("\n## Acceptance\n")
-    for text, ok in checks:
-        print(f"- {'PASS' if ok else 'FAIL'}: {text}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
-    return 0 if all(ok for _, ok in checks) else 1
+    return report(checks, args.json, out)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ acceptance checks (default vs cv; tracker within 5 % of oracle); the left-out fi
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -16,9 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.evaluation import evaluate_file
-from supervisor.config import load
-from supervisor.perception_factory import pipeline_params
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from benchmarks.acceptance import report  # noqa: E402
+from perception.evaluation import evaluate_file  # noqa: E402
+from supervisor.config import load  # noqa: E402
+from supervisor.perception_factory import pipeline_params  # noqa: E402
 
 FILES = {"zara01": "crowds_zara01.txt", "zara02": "crowds_zara02.txt",
          "students001": "students001.txt", "students003": "students003.txt"}
@@ -91,12 +93,7 @@ def main(argv=None) -> int:
         (f"default <= cv at 5 s, four-file mean ({d['5']:.3f} vs {c['5']:.3f})", d["5"] <= c["5"]),
         (f"default <= 1.1x cv at 1 s, four-file mean ({d['1']:.3f} vs {c['1']:.3f})", d["1"] <= 1.1 * c["1"]),
     ] + checks
-    print("\n## Acceptance\n")
-    for text, ok in checks:
-        print(f"- {'PASS' if ok else 'FAIL'}: {text}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1))
-    return 0 if all(ok for _, ok in checks) else 1
+    return report(checks, args.json, results)
 
 
 if __name__ == "__main__":
