@@ -33,6 +33,7 @@ ALIASES: dict[str, str] = {
 }
 
 _SEPARATORS = re.compile(r"[\s_\-]+")
+_MEMO_SIZE = 1024   # distinct names a table remembers (a detector has ~80)
 
 
 def class_key(name: str, aliases: Mapping[str, str] = ALIASES) -> str:
@@ -54,6 +55,7 @@ class ClassTable:
     def __init__(self, dynamic: Iterable[str] = TABLE_I_DYNAMIC, alive: Iterable[str] = TABLE_I_ALIVE,
                  extra_aliases: Optional[Mapping[str, str]] = None) -> None:
         self._aliases = dict(ALIASES)
+        self._memo: dict[str, str] = {}
         for variant, canonical in (extra_aliases or {}).items():
             self._aliases[class_key(variant, {})] = class_key(canonical, {})
         self._dynamic = frozenset(self._keys(dynamic, "dynamic"))
@@ -71,8 +73,14 @@ class ClassTable:
         return keys
 
     def key(self, name: str) -> str:
-        """The comparison key of ``name`` under this table's aliases."""
-        return class_key(name, self._aliases)
+        """The comparison key of ``name`` under this table's aliases (remembered: a tracker asks per token)."""
+        k = self._memo.get(name) if isinstance(name, str) else None
+        if k is None:
+            k = class_key(name, self._aliases)
+            if len(self._memo) >= _MEMO_SIZE:
+                self._memo.clear()
+            self._memo[name] = k
+        return k
 
     def is_dynamic(self, name: str) -> bool:
         return self.key(name) in self._dynamic

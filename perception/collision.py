@@ -103,6 +103,14 @@ class Forecaster:
         grid = np.linspace(0.0, t_max, n_steps + 1)
         self._times = np.unique(np.concatenate([grid, hs]))              # CPA grid with the horizons in it
         self._h_idx = np.searchsorted(self._times, hs)
+        self._thresholds: dict[tuple[str, bool], float] = {}   # (class, alive) -> threshold; params are fixed
+
+    def _threshold(self, track: Track) -> float:
+        key = (track.class_name, track.alive)
+        thr = self._thresholds.get(key)
+        if thr is None:
+            thr = self._thresholds[key] = self.params.threshold_for(*key)
+        return thr
 
     def reset(self) -> None:
         """Forget what the predictor learned (odometry jump, clock going back)."""
@@ -127,18 +135,17 @@ class Forecaster:
         rel = obj - rob[None, :, :]
         dist = np.hypot(rel[..., 0], rel[..., 1])                          # (n, k)
         cpa_t, cpa_d = closest_approach(rel, T)
+        j = self._h_idx                                                   # plain floats from here on
+        at_h, dist_h = obj[:, j, :].tolist(), dist[:, j].tolist()         # (n, na, 2), (n, na)
+        sigma_h, rob_h = sigma[:, j].tolist(), [tuple(r) for r in rob[j].tolist()]
         out = []
-        for i, tr in enumerate(chosen):
-            thr = self.params.threshold_for(tr.class_name, tr.alive)
+        for tr, p_i, d_i, s_i, t_i, c_i in zip(chosen, at_h, dist_h, sigma_h, cpa_t.tolist(), cpa_d.tolist()):
+            thr = self._threshold(tr)
             preds = tuple(
-                Prediction(
-                    track_id=tr.id, horizon_s=h, position=(float(obj[i, j, 0]), float(obj[i, j, 1])),
-                    sigma_m=float(sigma[i, j]), robot_position=(float(rob[j, 0]), float(rob[j, 1])),
-                    distance_m=float(dist[i, j]), collision=bool(dist[i, j] < thr),
-                )
-                for h, j in zip(self.horizons_s, self._h_idx)
+                Prediction(track_id=tr.id, horizon_s=h, position=tuple(p), sigma_m=s, robot_position=r,
+                           distance_m=d, collision=d < thr)
+                for h, p, d, s, r in zip(self.horizons_s, p_i, d_i, s_i, rob_h)
             )
-            out.append(Forecast(track_id=tr.id, predictions=preds, cpa_time_s=float(cpa_t[i]),
-                                cpa_distance_m=float(cpa_d[i]), cpa_collision=bool(cpa_d[i] < thr),
-                                threshold_m=thr))
+            out.append(Forecast(track_id=tr.id, predictions=preds, cpa_time_s=t_i, cpa_distance_m=c_i,
+                                cpa_collision=c_i < thr, threshold_m=thr))
         return out

@@ -153,28 +153,15 @@ class MotionModel:
         return F, Q
 
 
-class _TrackFilter:
-    """One track's filter and life-cycle counters (mutable, private to the tracker)."""
+class _TrackRecord:
+    """One track's identity and life-cycle counters (mutable, private to the tracker). Its filter state is
+    row ``i`` of the tracker's stacked arrays, where ``i`` is its place in the tracker's list."""
 
-    __slots__ = ("id", "class_name", "key", "dynamic", "alive", "kf", "hits", "misses", "state",
-                 "first_stamp_s", "last_stamp_s", "hist_peak", "z_m", "still_cov", "moving", "sensed", "measured")
+    __slots__ = ("id", "class_name", "key", "dynamic", "alive", "hits", "misses", "state",
+                 "first_stamp_s", "last_stamp_s", "hist_peak", "z_m", "moving", "sensed", "measured")
 
     def __init__(self, track_id: int, token: Token, key: str, dynamic: bool, alive: bool,
-                 params: KalmanParams, stamp_s: float, r_var: float) -> None:
-        from filterpy.kalman import KalmanFilter  # lazily: see the note on imports above
-
-        n = params.dim_x
-        kf = KalmanFilter(dim_x=n, dim_z=2)
-        kf.x = np.zeros(n)
-        kf.x[:2] = token.position[:2]
-        var = [r_var] * 2 + [params.initial_speed_sigma_mps ** 2] * 2
-        if n == 6:
-            var += [params.initial_accel_sigma_mps2 ** 2] * 2
-        kf.P = np.diag(var)
-        kf.H = np.eye(2, n)
-        kf.R = np.eye(2) * r_var
-        # C: the estimate error covariance if the object is still (exact zero initial velocity)
-        self.still_cov = np.diag([r_var, r_var] + [0.0] * (n - 2))
+                 params: KalmanParams, stamp_s: float) -> None:
         self.moving = False
         self.sensed = token.position_cam is not None
         self.measured = (float(token.position[0]), float(token.position[1]))
@@ -183,7 +170,6 @@ class _TrackFilter:
         self.key = key
         self.dynamic = dynamic
         self.alive = alive
-        self.kf = kf
         self.hits = 1
         self.misses = 0
         self.state = TrackState.CONFIRMED if params.confirm_hits <= 1 else TrackState.TENTATIVE
@@ -192,54 +178,31 @@ class _TrackFilter:
         self.hist_peak = int(token.hist_peak)
         self.z_m = _height(token)
 
-    def predict(self, F: np.ndarray, Q: np.ndarray) -> None:
-        self.kf.predict(F=F, Q=Q)
-        self.still_cov = F @ self.still_cov @ F.T
-
-    def update(self, z: np.ndarray, r_var: float) -> None:
-        R = _EYE[2] * r_var
-        self.kf.update(z, R=R)
-        self.kf.R = R
-        K = self.kf.K
-        A = _EYE[self.still_cov.shape[0]] - K @ self.kf.H
-        self.still_cov = A @ self.still_cov @ A.T + r_var * (K @ K.T)
-
-    def judge_motion(self, params: KalmanParams) -> None:
+    def judge_motion(self, params: KalmanParams, speed: float, det: float, d2: float) -> None:
         """Moving iff v^T C_v^-1 v > motion_chi2 and |v| >= motion_min_speed_mps (module docstring)."""
         if not self.sensed and params.motion_test == "camera":
             self.moving = True
-            return
-        v = self.kf.x[2:4]
-        speed = math.hypot(v[0], v[1])
-        if speed < params.motion_min_speed_mps:
+        elif speed < params.motion_min_speed_mps:
             self.moving = False
-            return
-        if params.motion_chi2 <= 0.0:
+        elif params.motion_chi2 <= 0.0:
             self.moving = True
-            return
-        # d^2 = v^T C_v^-1 v, closed-form 2x2 inverse; a C_v of ~0 (no update yet) makes any v significant
-        a, b, c = self.still_cov[2, 2], self.still_cov[2, 3], self.still_cov[3, 3]
-        det = a * c - b * b
-        if det <= 1e-18:
+        elif det <= 1e-18:                  # a C_v of ~0 (no update yet) makes any v significant
             self.moving = speed > 0.0
-            return
-        d2 = (c * v[0] * v[0] - 2.0 * b * v[0] * v[1] + a * v[1] * v[1]) / det
-        # hysteresis: a moving track stays moving while d^2 is above the lower hold level
-        self.moving = bool(d2 > (min(params.motion_hold_chi2, params.motion_chi2) if self.moving
-                                 else params.motion_chi2))
+        else:                               # hysteresis: a moving track stays moving above the hold level
+            self.moving = bool(d2 > (min(params.motion_hold_chi2, params.motion_chi2) if self.moving
+                                     else params.motion_chi2))
 
-    def as_track(self, stamp_s: float) -> Track:
-        x, P = self.kf.x, self.kf.P
-        raw_v = (float(x[2]), float(x[3]))
+    def as_track(self, stamp_s: float, x: list, P: list) -> Track:
+        raw_v = (x[2], x[3])
         if self.moving:
             velocity = raw_v
-            accel = (float(x[4]), float(x[5])) if x.shape[0] == 6 else (0.0, 0.0)
+            accel = (x[4], x[5]) if len(x) == 6 else (0.0, 0.0)
         else:
             velocity = accel = (0.0, 0.0)
         return Track(
             id=self.id, class_name=self.class_name, dynamic=self.dynamic, alive=self.alive, state=self.state,
-            position=(float(x[0]), float(x[1])), velocity=velocity, accel=accel,
-            covariance=(float(P[0, 0]), float(P[0, 1]), float(P[1, 0]), float(P[1, 1])),
+            position=(x[0], x[1]), velocity=velocity, accel=accel,
+            covariance=(P[0][0], P[0][1], P[1][0], P[1][1]),
             hits=self.hits, misses=self.misses, age_s=stamp_s - self.first_stamp_s,
             last_stamp_s=self.last_stamp_s, hist_peak=self.hist_peak, z_m=self.z_m,
             moving=self.moving, filter_velocity=raw_v, measured=self.measured,
@@ -259,6 +222,12 @@ def _usable(token: Token) -> bool:
 class KalmanTracker:
     """The default ``Tracker``.
 
+    The filters of all tracks run as one: state x (n, d), covariance P (n, d, d) and the still-object
+    covariance C (n, d, d) are stacked, so a frame's predict and update are a few array products whatever
+    the number of tracks. The equations are filterpy's ``KalmanFilter`` (Joseph form; F and Q from
+    ``filterpy.common``), which the tests hold this to; one filterpy object per track cost half of the
+    tokens -> decision budget at 10 tracks in Python call overhead.
+
     After each update, ``assignment[i]`` is the id of the track that took token i (a new tentative track
     when no live track could), or None when token i had no usable position. The evaluation and the
     property tests read it; the pipeline does not need it.
@@ -267,22 +236,25 @@ class KalmanTracker:
     def __init__(self, params: KalmanParams = KalmanParams(), classes: Optional[ClassTable] = None,
                  ids: Optional[IdGenerator] = None) -> None:
         # the filter's libraries load now, while the tracker is built at start-up, never in a frame's time
-        import filterpy.kalman  # noqa: F401
+        import filterpy.common  # noqa: F401
         import scipy.optimize  # noqa: F401
 
         self.params = params
         self.classes = classes if classes is not None else ClassTable()
         self._new_id: IdGenerator = ids if ids is not None else itertools.count(1).__next__
         self._model = MotionModel(params)
-        self._tracks: list[_TrackFilter] = []
-        self._stamp_s: Optional[float] = None
-        self.assignment: tuple[Optional[int], ...] = ()
+        self._eye = np.eye(params.dim_x)
+        self.reset()
 
     def reset(self) -> None:
         """Forget every track; ids keep counting so an old id is never reused."""
-        self._tracks = []
-        self._stamp_s = None
-        self.assignment = ()
+        d = self.params.dim_x
+        self._tracks: list[_TrackRecord] = []
+        self._x = np.zeros((0, d))
+        self._P = np.zeros((0, d, d))
+        self._C = np.zeros((0, d, d))
+        self._stamp_s: Optional[float] = None
+        self.assignment: tuple[Optional[int], ...] = ()
 
     def update(self, tokens: Sequence[Token], stamp_s: float) -> list[Track]:
         if not math.isfinite(stamp_s):
@@ -292,22 +264,23 @@ class KalmanTracker:
         p = self.params
         dt = 0.0 if self._stamp_s is None else stamp_s - self._stamp_s
         self._stamp_s = stamp_s
-        if dt > 0.0:
-            F, Q = self._model.matrices(dt)
-            for t in self._tracks:
-                t.predict(F, Q)
-        self._tracks = [t for t in self._tracks if stamp_s - t.last_stamp_s <= p.max_coast_s]
+        if dt > 0.0 and self._tracks:
+            self._predict(*self._model.matrices(dt))
+        live = [r for r, t in enumerate(self._tracks) if stamp_s - t.last_stamp_s <= p.max_coast_s]
+        if len(live) < len(self._tracks):
+            self._keep(live)
 
         idx = [i for i, tok in enumerate(tokens) if _usable(tok)]
         keys = [self.classes.key(tokens[i].class_name) for i in idx]
-        r_var = [p.measurement_var(tokens[i]) for i in idx]
-        rows, cols = self._associate([tokens[i] for i in idx], keys, np.array(r_var))
+        r_var = np.array([p.measurement_var(tokens[i]) for i in idx])
+        z = np.array([tokens[i].position[:2] for i in idx], dtype=float).reshape(-1, 2)
+        rows, cols = self._associate([tokens[i] for i in idx], keys, z, r_var)
+        if rows:
+            self._correct(rows, z[cols], r_var[cols])
 
         assigned: list[Optional[int]] = [None] * len(tokens)
-        matched_tracks = set()
         for r, c in zip(rows, cols):
             t, tok = self._tracks[r], tokens[idx[c]]
-            t.update(np.asarray(tok.position[:2], dtype=float), r_var[c])
             t.sensed = tok.position_cam is not None
             t.measured = (float(tok.position[0]), float(tok.position[1]))
             t.hits += 1
@@ -318,40 +291,96 @@ class KalmanTracker:
             if t.hits >= p.confirm_hits:
                 t.state = TrackState.CONFIRMED
             assigned[idx[c]] = t.id
-            matched_tracks.add(r)
 
+        matched = set(rows)
         survivors = []
         for r, t in enumerate(self._tracks):
-            if r not in matched_tracks:
+            if r not in matched:
                 t.misses += 1
                 if t.state is TrackState.TENTATIVE or t.misses > p.max_misses:
                     continue
                 t.state = TrackState.LOST
-            survivors.append(t)
+            survivors.append(r)
+        if len(survivors) < len(self._tracks):
+            self._keep(survivors)
 
         used_cols = set(cols)
-        for c, i in enumerate(idx):
-            if c in used_cols:
-                continue
-            tok = tokens[i]
-            t = _TrackFilter(self._new_id(), tok, keys[c], self.classes.is_dynamic(tok.class_name),
-                             self.classes.is_alive(tok.class_name), p, stamp_s, r_var[c])
-            survivors.append(t)
-            assigned[i] = t.id
-        self._tracks = survivors
+        born = [c for c in range(len(idx)) if c not in used_cols]
+        for c in born:
+            tok = tokens[idx[c]]
+            t = _TrackRecord(self._new_id(), tok, keys[c], self.classes.is_dynamic(tok.class_name),
+                             self.classes.is_alive(tok.class_name), p, stamp_s)
+            self._tracks.append(t)
+            assigned[idx[c]] = t.id
+        if born:
+            self._birth(z[born], r_var[born])
         self.assignment = tuple(assigned)
-        for t in self._tracks:
-            t.judge_motion(p)
-        return [t.as_track(stamp_s) for t in self._tracks]
+        return self._report(stamp_s)
 
-    def _associate(self, tokens: list[Token], keys: list[str], r_var: np.ndarray) -> tuple[list[int], list[int]]:
+    def _predict(self, F: np.ndarray, Q: np.ndarray) -> None:
+        """x = F x, P = F P F^T + Q for every track; C = F C F^T (a still object has no process noise)."""
+        self._x = self._x @ F.T
+        self._P = F @ self._P @ F.T + Q
+        self._C = F @ self._C @ F.T
+
+    def _correct(self, rows: list[int], z: np.ndarray, r_var: np.ndarray) -> None:
+        """The measurement update of the matched tracks, R = r I per token, H = [I 0] (filterpy's equations:
+        K = P H^T S^-1, x += K y, P = (I - KH) P (I - KH)^T + K R K^T), and the same step for C."""
+        x, P, C = self._x[rows], self._P[rows], self._C[rows]
+        S = P[:, :2, :2] + r_var[:, None, None] * _EYE[2]
+        K = P[:, :, :2] @ np.linalg.inv(S)                                   # (k, d, 2)
+        self._x[rows] = x + (K @ (z - x[:, :2])[:, :, None])[:, :, 0]
+        A = np.broadcast_to(self._eye, P.shape).copy()                       # I - K H, H = [I 0]
+        A[:, :, :2] -= K
+        At = A.transpose(0, 2, 1)
+        KRK = r_var[:, None, None] * (K @ K.transpose(0, 2, 1))
+        self._P[rows] = A @ P @ At + KRK
+        self._C[rows] = A @ C @ At + KRK
+
+    def _birth(self, z: np.ndarray, r_var: np.ndarray) -> None:
+        """New tracks at their tokens: zero velocity (and acceleration); C = diag(R, 0), exact if still."""
+        p, k, d = self.params, len(z), self.params.dim_x
+        x = np.zeros((k, d))
+        x[:, :2] = z
+        var = np.empty((k, d))
+        var[:, :2] = r_var[:, None]
+        var[:, 2:4] = p.initial_speed_sigma_mps ** 2
+        var[:, 4:] = p.initial_accel_sigma_mps2 ** 2
+        C = np.zeros((k, d, d))
+        C[:, 0, 0] = C[:, 1, 1] = r_var
+        self._x = np.concatenate([self._x, x])
+        self._P = np.concatenate([self._P, var[:, :, None] * self._eye])
+        self._C = np.concatenate([self._C, C])
+
+    def _keep(self, rows: list[int]) -> None:
+        self._tracks = [self._tracks[r] for r in rows]
+        self._x, self._P, self._C = self._x[rows], self._P[rows], self._C[rows]
+
+    def _report(self, stamp_s: float) -> list[Track]:
+        """Judge every track still or moving (module docstring) and return them as ``Track``s."""
+        if not self._tracks:
+            return []
+        v0, v1 = self._x[:, 2], self._x[:, 3]
+        a, b, c = self._C[:, 2, 2], self._C[:, 2, 3], self._C[:, 3, 3]
+        det = a * c - b * b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d2 = (c * v0 * v0 - 2.0 * b * v0 * v1 + a * v1 * v1) / det
+        p = self.params
+        xs, Ps = self._x.tolist(), self._P[:, :2, :2].tolist()
+        out = []
+        for t, x, P, s, dt_, d in zip(self._tracks, xs, Ps, np.hypot(v0, v1).tolist(), det.tolist(), d2.tolist()):
+            t.judge_motion(p, s, dt_, d)
+            out.append(t.as_track(stamp_s, x, P))
+        return out
+
+    def _associate(self, tokens: list[Token], keys: list[str], z: np.ndarray,
+                   r_var: np.ndarray) -> tuple[list[int], list[int]]:
         """Globally optimal token <-> track pairs inside every gate: (track rows, token columns)."""
         if not self._tracks or not tokens:
             return [], []
         p = self.params
-        x = np.array([t.kf.x[:2] for t in self._tracks])                     # (n, 2) predicted H x
-        P = np.array([t.kf.P[:2, :2] for t in self._tracks])                 # (n, 2, 2) H P H^T
-        z = np.array([tok.position[:2] for tok in tokens], dtype=float)      # (m, 2)
+        x = self._x[:, :2]                                                   # (n, 2) predicted H x
+        P = self._P[:, :2, :2]                                               # (n, 2, 2) H P H^T
         # y = z - H x  (innovation of every token against every track)
         y = z[None, :, :] - x[:, None, :]                                    # (n, m, 2)
         # S = H P H^T + R, R = r I per token: S = [[a, b], [b, c]] per (track, token)

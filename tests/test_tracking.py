@@ -183,6 +183,52 @@ def test_kalman_velocity_heading_and_singer_acceleration_come_from_the_filter():
     assert track.accel_mps2 == pytest.approx(0.5, abs=0.2)
 
 
+
+@pytest.mark.parametrize("model", ["cv", "singer"])
+def test_the_stacked_filters_are_filterpys_kalman_filter_track_by_track(model):
+    # The tracker runs all tracks' filters as stacked arrays; each must be exactly the filterpy KalmanFilter
+    # that one track would have, through uneven frame gaps and missed frames (predict only).
+    from filterpy.kalman import KalmanFilter
+    from perception.tracking import MotionModel
+
+    params = KalmanParams(motion_model=model, measurement_sigma_m=0.04)
+    tracker, motion = KalmanTracker(params), MotionModel(params)
+    rng = np.random.default_rng(3)
+    starts = [(0.0, 0.0, 1.0, 0.2), (4.0, 3.0, -0.5, 0.8), (-3.0, 5.0, 0.0, -1.2)]   # x, y, vx, vy: far apart
+    reference, ids, t_prev = [], {}, None
+    t = 0.0
+    for k in range(60):
+        t += rng.choice([0.05, 0.1, 0.2])
+        seen = [i for i in range(3) if not (k > 5 and rng.random() < 0.2)]          # misses after start-up
+        truth = [(x + vx * t, y + vy * t) for x, y, vx, vy in starts]
+        z = {i: np.array(truth[i]) + rng.normal(0.0, 0.04, 2) for i in seen}
+        tracks = by_id(tracker.update([tok(*z[i], t) for i in seen], t))
+        for c, i in enumerate(seen):
+            ids.setdefault(i, tracker.assignment[c])
+        if k == 0:
+            for i in range(3):
+                kf = KalmanFilter(dim_x=params.dim_x, dim_z=2)
+                kf.x = np.zeros((params.dim_x, 1))           # filterpy's column vector
+                kf.x[:2, 0] = z[i]
+                kf.P = np.diag([0.04 ** 2] * 2 + [params.initial_speed_sigma_mps ** 2] * 2
+                               + [params.initial_accel_sigma_mps2 ** 2] * (params.dim_x - 4))
+                kf.H, kf.R = np.eye(2, params.dim_x), np.eye(2) * 0.04 ** 2
+                reference.append(kf)
+        else:
+            for i, kf in enumerate(reference):
+                F, Q = motion.matrices(t - t_prev)
+                kf.predict(F=F, Q=Q)
+                if i in z:
+                    kf.update(z[i])
+        t_prev = t
+        for i, kf in enumerate(reference):
+            track = tracks[ids[i]]
+            assert track.position == pytest.approx(tuple(kf.x[:2, 0]), abs=1e-9)
+            assert track.filter_velocity == pytest.approx(tuple(kf.x[2:4, 0]), abs=1e-9)
+            assert track.covariance == pytest.approx(tuple(kf.P[:2, :2].ravel()), abs=1e-12)
+    assert len(tracks) == 3 and all(t.state is TrackState.CONFIRMED or t.state is TrackState.LOST
+                                    for t in tracks.values())
+
 # --- the papers' tracker ---------------------------------------------------------------------------
 
 def test_paper_tracker_differences_the_matched_pair():
