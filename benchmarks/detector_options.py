@@ -1,6 +1,6 @@
 """Detector options against the FP32 416 reference: detection quality kept, and what each one costs.
 
-For each option (input size, FP32 or int8, intra-op threads) on the detection-quality set
+For each option (input size and height, FP32 or int8, intra-op threads) on the detection-quality set
 (``sim.photo_set``: real photos framed 640x480 + rendered frames of a person walking from 8 m to 2 m):
 
 - recall: the share of the FP32 416 model's boxes (score >= 0.5) found again, same class, IoU >= 0.5
@@ -44,9 +44,16 @@ def cost(detector, images, calls: int) -> dict[str, float]:
     return out
 
 
+def size_of(spec: str) -> tuple[int, int]:
+    """'320' -> (320, 0): square; '320x256' -> (320, 256): input_size 320, input_height 256."""
+    w, _, h = spec.partition("x")
+    return int(w), int(h or 0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--sizes", default="416,384,352,320,288,256", help="FP32 input sizes")
+    ap.add_argument("--sizes", default="416,384,352,320,320x256,288,256",
+                    help="FP32 inputs: W (square) or WxH (detector.input_size x input_height)")
     ap.add_argument("--int8", default="416,320", help="input sizes to try as int8 ('' = none)")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--calls", type=int, default=200, help="timed detect calls per option")
@@ -64,21 +71,22 @@ def main() -> None:
     ref_boxes = [photo_set.reference_boxes(reference.detect(img.rgb)) for img in images]
     print(f"quality set: {len(images)} images, {sum(map(len, ref_boxes))} reference boxes (FP32 416, score >= 0.5)")
     threads = [int(t) for t in args.threads.split(",")]
-    options = [(f"FP32 {s}", model, int(s)) for s in args.sizes.split(",")]
+    options = [(f"FP32 {s}", model, *size_of(s)) for s in args.sizes.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         for s in filter(None, args.int8.split(",")):
-            options.append((f"int8 {s}", str(quantize(model, Path(tmp) / f"int8_{s}.onnx", int(s))), int(s)))
-        print(f"{'option':10s} {'recall':>16s}  {'threads':>7s}  {'wall med':>8s} {'p99':>6s} {'CPU med':>8s}  "
+            options.append((f"int8 {s}", str(quantize(model, Path(tmp) / f"int8_{s}.onnx", int(s))), int(s), 0))
+        print(f"{'option':13s} {'recall':>16s}  {'threads':>7s}  {'wall med':>8s} {'p99':>6s} {'CPU med':>8s}  "
               "letterbox inference postprocess (median ms)")
-        for name, path, size in options:
-            found = photo_set.recall(images, ref_boxes, Detector(path, input_size=size, intra_op_threads=1).detect)
+        for name, path, size, height in options:
+            found = photo_set.recall(images, ref_boxes, Detector(path, input_size=size, input_height=height,
+                                                                 intra_op_threads=1).detect)
             for n in threads:
-                c = cost(Detector(path, input_size=size, intra_op_threads=n), images, args.calls)
-                print(f"{name:10s} {str(found):>16s}  {n:7d}  {c['wall_median']:8.2f} {c['wall_p99']:6.2f} "
+                c = cost(Detector(path, input_size=size, input_height=height, intra_op_threads=n), images, args.calls)
+                print(f"{name:13s} {str(found):>16s}  {n:7d}  {c['wall_median']:8.2f} {c['wall_p99']:6.2f} "
                       f"{c['cpu_median']:8.2f}  {c['letterbox_median']:9.2f} {c['inference_median']:9.2f} "
                       f"{c['postprocess_median']:11.2f}")
             if found.missed:
-                print(f"{'':10s} missed: {'; '.join(found.missed[:6])}{' ...' if len(found.missed) > 6 else ''}")
+                print(f"{'':13s} missed: {'; '.join(found.missed[:6])}{' ...' if len(found.missed) > 6 else ''}")
     print("load average %.2f %.2f %.2f" % os.getloadavg())
 
 

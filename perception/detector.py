@@ -324,6 +324,9 @@ class DetectorParams(Params):
     model_path: Optional[str] = None
     layout: Literal[("auto", *DECODERS)] = "auto"  # type: ignore[valid-type]  # auto or a decoder's name
     input_size: int = Field(320, ge=32, le=4096, multiple_of=32)  # 640x480 halves exactly: see README
+    # the network input's height; 0: square (input_size). 256 fits a 4:3 camera halved (320x240) with 16 rows of
+    # padding where a square input pads 80: a fifth less inference for the same pixels (README)
+    input_height: int = Field(0, ge=0, le=4096, multiple_of=32)
     score_threshold: float = Field(0.3, gt=0.0, le=1.0)
     iou_threshold: float = Field(0.45, gt=0.0, le=1.0)
     classes: Optional[list[str]] = None
@@ -336,8 +339,9 @@ class DetectorParams(Params):
 class Detector:
     """One loaded model: ``detect(rgb_image) -> list[Detection]`` in pixels of the image given.
 
-    ``input_size`` is the square network input used when the model's input is dynamic; a model with a
-    fixed input must agree with it (a silent mismatch would letterbox to the wrong size). ``classes``
+    ``input_size`` is the network input's width, and its height unless ``input_height`` is set; a
+    convolutional model exported at a fixed square size is re-declared at that input (a silent mismatch
+    would letterbox to the wrong size). ``classes``
     keeps only those class names (None = all). ``layout`` is 'auto' (chosen from the output shape) or
     one of ``perception.decoders.DECODERS``. ``provider_options`` maps a provider name to its onnxruntime
     options (e.g. the TensorRT engine cache); options of a provider not chosen are ignored. One ``detect`` at a time per instance (the network input
@@ -360,7 +364,7 @@ class Detector:
         self.exported_hw: Optional[tuple[int, int]] = None  # a fixed input re-declared at input_size
         self._session = self._open_session(p.intra_op_threads)
         inp = self._session.get_inputs()[0]
-        self.input_hw = self._input_hw(inp.shape, p.input_size)
+        self.input_hw = self._input_hw(inp.shape, p.input_size, p.input_height or p.input_size)
         if self.exported_hw is not None:
             self._session = self._open_session(p.intra_op_threads, redeclared_hw=self.input_hw)
             inp = self._session.get_inputs()[0]
@@ -402,19 +406,19 @@ class Detector:
         except Exception as err:  # onnxruntime raises its own pybind types (InvalidProtobuf, Fail, ...)
             raise DetectorError(f"{self.path}: not a loadable ONNX model ({type(err).__name__}: {err})") from None
 
-    def _input_hw(self, shape: Sequence, input_size: int) -> tuple[int, int]:
+    def _input_hw(self, shape: Sequence, input_size: int, input_height: int) -> tuple[int, int]:
         if len(shape) != 4 or (isinstance(shape[1], int) and shape[1] != 3):
             raise DetectorError(f"{self.path}: expected an image input [1, 3, H, W], got {list(shape)}")
         h, w = shape[2], shape[3]
         if isinstance(h, int) and isinstance(w, int) and h > 0 and w > 0:
-            if input_size == max(h, w):
+            if (input_height, input_size) == (h, w):
                 return h, w
             if h != w:
                 raise DetectorError(
-                    f"{self.path}: the model's input is fixed at {h}x{w} but input_size is {input_size}; "
-                    f"set detector.input_size: {max(h, w)}")
-            self.exported_hw = (h, w)  # a square export of a convolutional net: tried at input_size
-        return input_size, input_size
+                    f"{self.path}: the model's input is fixed at {h}x{w} but the configured input is "
+                    f"{input_height}x{input_size}; set detector.input_size: {w} and input_height: {h}")
+            self.exported_hw = (h, w)  # a square export of a convolutional net: tried at the configured input
+        return input_height, input_size
 
     def _choose_decoder(self, layout: str) -> Decoder:
         """Run the model once on a blank input: proves it executes and gives the real output shape."""
@@ -424,7 +428,7 @@ class Detector:
         except Exception as err:
             hint = "" if self.exported_hw is None else \
                 f"; it was exported for {self.exported_hw[0]}x{self.exported_hw[1]}: set detector.input_size: " \
-                f"{self.exported_hw[0]}"
+                f"{self.exported_hw[0]}, input_height: 0"
             raise DetectorError(f"{self.path}: the model fails to run on a {self.input_hw} input "
                                 f"({type(err).__name__}: {err}){hint}") from None
         shape = tuple(out.shape)
@@ -435,7 +439,8 @@ class Detector:
         except ValueError as err:
             if self.exported_hw is not None:
                 err = (f"exported for {self.exported_hw[0]}x{self.exported_hw[1]}, it does not run at "
-                       f"input_size {self.input_hw[0]} ({err}); set detector.input_size: {self.exported_hw[0]}")
+                       f"{self.input_hw[0]}x{self.input_hw[1]} ({err}); set detector.input_size: {self.exported_hw[0]}, "
+                       "input_height: 0")
             raise DetectorError(f"{self.path}: {err}") from None
         if num_classes != len(self.names):
             raise DetectorError(

@@ -161,7 +161,7 @@ def test_class_count_mismatch_fails_at_load(tmp_path):
 
 def test_a_fixed_input_that_does_not_run_at_another_size_names_its_exported_size(tmp_path):
     path = constant_output_model(tmp_path / "m.onnx", np.zeros((1, 84, 85)))  # its output ignores the input
-    with pytest.raises(DetectorError, match="exported for 64x64, it does not run at input_size 416.*input_size: 64"):
+    with pytest.raises(DetectorError, match="exported for 64x64, it does not run at 416x416.*input_size: 64"):
         Detector(path, input_size=416)
 
 
