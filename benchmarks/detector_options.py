@@ -44,16 +44,16 @@ def cost(detector, images, calls: int) -> dict[str, float]:
     return out
 
 
-def size_of(spec: str) -> tuple[int, int]:
-    """'320' -> (320, 0): square; '320x256' -> (320, 256): input_size 320, input_height 256."""
+def size_of(spec: str) -> tuple[int, float]:
+    """'320' -> (320, 1.0): square; '320x256' -> (320, 0.8): input_size 320, input_aspect 256 / 320."""
     w, _, h = spec.partition("x")
-    return int(w), int(h or 0)
+    return int(w), int(h) / int(w) if h else 1.0
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="416,384,352,320,320x256,288,256",
-                    help="FP32 inputs: W (square) or WxH (detector.input_size x input_height)")
+                    help="FP32 inputs: W (square) or WxH (detector.input_size, input_aspect H/W)")
     ap.add_argument("--int8", default="416,320", help="input sizes to try as int8 ('' = none)")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--calls", type=int, default=200, help="timed detect calls per option")
@@ -67,21 +67,21 @@ def main() -> None:
 
     print(f"{os.cpu_count()} CPUs, load average %.2f %.2f %.2f" % os.getloadavg())
     images = photo_set.quality_set()
-    reference = Detector(model, input_size=416, intra_op_threads=1)
+    reference = Detector(model, input_size=416, input_aspect=1.0, intra_op_threads=1)
     ref_boxes = [photo_set.reference_boxes(reference.detect(img.rgb)) for img in images]
     print(f"quality set: {len(images)} images, {sum(map(len, ref_boxes))} reference boxes (FP32 416, score >= 0.5)")
     threads = [int(t) for t in args.threads.split(",")]
     options = [(f"FP32 {s}", model, *size_of(s)) for s in args.sizes.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         for s in filter(None, args.int8.split(",")):
-            options.append((f"int8 {s}", str(quantize(model, Path(tmp) / f"int8_{s}.onnx", int(s))), int(s), 0))
+            options.append((f"int8 {s}", str(quantize(model, Path(tmp) / f"int8_{s}.onnx", int(s))), int(s), 1.0))
         print(f"{'option':13s} {'recall':>16s}  {'threads':>7s}  {'wall med':>8s} {'p99':>6s} {'CPU med':>8s}  "
               "letterbox inference postprocess (median ms)")
-        for name, path, size, height in options:
-            found = photo_set.recall(images, ref_boxes, Detector(path, input_size=size, input_height=height,
+        for name, path, size, aspect in options:
+            found = photo_set.recall(images, ref_boxes, Detector(path, input_size=size, input_aspect=aspect,
                                                                  intra_op_threads=1).detect)
             for n in threads:
-                c = cost(Detector(path, input_size=size, input_height=height, intra_op_threads=n), images, args.calls)
+                c = cost(Detector(path, input_size=size, input_aspect=aspect, intra_op_threads=n), images, args.calls)
                 print(f"{name:13s} {str(found):>16s}  {n:7d}  {c['wall_median']:8.2f} {c['wall_p99']:6.2f} "
                       f"{c['cpu_median']:8.2f}  {c['letterbox_median']:9.2f} {c['inference_median']:9.2f} "
                       f"{c['postprocess_median']:11.2f}")

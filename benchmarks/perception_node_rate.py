@@ -13,7 +13,7 @@
 The machine is shared: the load average is printed before and after. Targets (issue 16, 30 Hz camera):
 at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30 ms, the perception
 process at most 60 % of one core. The node runs with the configured detector (``--input-size``,
-``--node-threads``, ``--max-detect-hz`` override it); frames beyond ``detector.max_rate_hz`` are coasted
+``--input-aspect``, ``--node-threads``, ``--max-detect-hz`` override it); frames beyond ``detector.max_rate_hz`` are coasted
 (no detector), counted apart, and the frame -> tracks figures are those of the detected frames.
 Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/perception_node_rate.py [--rate 30] [--duration 20]
 """
@@ -52,13 +52,14 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def in_process(n_frames: int, threads: int, input_size: int) -> None:
+def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float) -> None:
     from perception.types import OdomSample
     from sim.ros_camera_publisher import Walk, render_frames
     from supervisor import config, perception_factory
     from deepspatial.model_store import open_detector
 
-    cfg = config.merge(config.Config(), {"detector": {"intra_op_threads": threads, "input_size": input_size}})
+    cfg = config.merge(config.Config(), {"detector": {"intra_op_threads": threads, "input_size": input_size,
+                                                       "input_aspect": input_aspect}})
     detector = open_detector(cfg.detector)
     fp = perception_factory.build_frame_processor(cfg, detector)
     walk = Walk(person_speed_mps=1.0, start_range_m=6.0, end_range_m=2.5)
@@ -87,7 +88,8 @@ def in_process(n_frames: int, threads: int, input_size: int) -> None:
     print(f"  {'CPU time':11s} {_q(cpu)}  (process CPU per frame, all threads)")
 
 
-def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int, max_detect_hz: float) -> None:
+def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int, input_aspect: float,
+                  max_detect_hz: float) -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -119,7 +121,7 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "cfg.yaml"
         cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n"
-                       f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n"
+                       f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n  input_aspect: {input_aspect}\n"
                        f"  max_rate_hz: {max_detect_hz}\n")
         env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
         perc = subprocess.Popen([sys.executable, "-m", "deepspatial.perception_main", "--config", str(cfg)],
@@ -185,6 +187,8 @@ def main() -> None:
                                                     "(default: the configured one, then 1)")
     ap.add_argument("--node-threads", type=int, default=None, help="the node's detector threads (default: config)")
     ap.add_argument("--input-size", type=int, default=None, help="detector input size (default: config)")
+    ap.add_argument("--input-aspect", type=float, default=None, help="detector input height / width, 1 = square "
+                    "(default: config)")
     ap.add_argument("--max-detect-hz", type=float, default=None,
                     help="the node's detector.max_rate_hz, 0: detect every frame (default: config)")
     ap.add_argument("--skip-ros", action="store_true")
@@ -196,15 +200,16 @@ def main() -> None:
 
     default = Config().detector
     size = args.input_size or default.input_size
+    aspect = default.input_aspect if args.input_aspect is None else args.input_aspect
     node_threads = args.node_threads or default.intra_op_threads
     tried = [int(t) for t in args.threads.split(",")] if args.threads else sorted({default.intra_op_threads, 1},
                                                                                   reverse=True)
     print(f"{os.cpu_count()} CPUs, {_load()}")
     for threads in ([] if args.skip_in_process else tried):
-        in_process(args.frames, threads, size)
+        in_process(args.frames, threads, size, aspect)
         print(_load())
     if not args.skip_ros:
-        cross_process(args.duration, args.rate, node_threads, size,
+        cross_process(args.duration, args.rate, node_threads, size, aspect,
                       default.max_rate_hz if args.max_detect_hz is None else args.max_detect_hz)
         print(_load())
 

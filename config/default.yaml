@@ -10,6 +10,7 @@ detector:
   model_path: null
   layout: auto
   input_size: 320
+  input_aspect: 0.75   # input height / width: 320x256 for a 4:3 camera; 1: square (README)
   score_threshold: 0.3
   iou_threshold: 0.45
   classes: null

@@ -18,6 +18,7 @@
     detector:
       layout: auto
       input_size: 320
+      input_aspect: 0.75
       score_threshold: 0.3
       iou_threshold: 0.45
       intra_op_threads: 1

@@ -132,7 +132,8 @@ def _cmd_model(sub) -> None:
 
             try:
                 det = load(args.config).detector
-                out = quantize(ms.resolve_model_path(det.model_path), args.out, args.input_size or det.input_size)
+                out = quantize(ms.resolve_model_path(det.model_path), args.out, args.input_size or det.input_size,
+                               det.input_aspect if args.input_size is None else 1.0)
             except (DetectorError, ValueError) as err:
                 print(f"deepspatial: model quantize: {err}", file=sys.stderr)
                 return 1

@@ -51,15 +51,15 @@ def head_convolutions(model) -> list[str]:
     return sorted(names)
 
 
-def quantize(src: str | Path, dest: str | Path, input_size: int = 416) -> Path:
-    """Write the int8 model of ``src`` at ``input_size`` to ``dest``; returns ``dest``."""
+def quantize(src: str | Path, dest: str | Path, input_size: int = 416, input_aspect: float = 1.0) -> Path:
+    """Write the int8 model of ``src`` at ``input_size`` (height / width ``input_aspect``) to ``dest``."""
     import onnx
     from onnx import version_converter
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
 
     from perception.detector import redeclare_input
 
-    detector = Detector(src, input_size=input_size, intra_op_threads=1)
+    detector = Detector(src, input_size=input_size, input_aspect=input_aspect, intra_op_threads=1)
     model = onnx.load_from_string(redeclare_input(Path(src), detector.input_hw))
     if model.opset_import[0].version < OPSET:
         model = version_converter.convert_version(model, OPSET)
@@ -74,5 +74,5 @@ def quantize(src: str | Path, dest: str | Path, input_size: int = 416) -> Path:
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         nodes_to_exclude=head_convolutions(model))
     dest.with_name(f"{dest.stem}.names").write_text("\n".join(detector.names) + "\n")  # same classes, same order
-    Detector(dest, input_size=input_size, intra_op_threads=1).detect(np.zeros((480, 640, 3), np.uint8))
+    Detector(dest, input_size=input_size, input_aspect=input_aspect, intra_op_threads=1).detect(np.zeros((480, 640, 3), np.uint8))
     return dest

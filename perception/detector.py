@@ -12,6 +12,7 @@ import ast
 import functools
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -324,9 +325,9 @@ class DetectorParams(Params):
     model_path: Optional[str] = None
     layout: Literal[("auto", *DECODERS)] = "auto"  # type: ignore[valid-type]  # auto or a decoder's name
     input_size: int = Field(320, ge=32, le=4096, multiple_of=32)  # 640x480 halves exactly: see README
-    # the network input's height; 0: square (input_size). 256 fits a 4:3 camera halved (320x240) with 16 rows of
-    # padding where a square input pads 80: a fifth less inference for the same pixels (README)
-    input_height: int = Field(0, ge=0, le=4096, multiple_of=32)
+    # the network input's height / width (the height rounded up to a multiple of 32); 1: square. 0.75 fits a 4:3
+    # camera: 640x480 halved is 320x240 in a 320x256 input, where a square one pads 80 rows (README)
+    input_aspect: float = Field(0.75, ge=0.25, le=1.0)
     score_threshold: float = Field(0.3, gt=0.0, le=1.0)
     iou_threshold: float = Field(0.45, gt=0.0, le=1.0)
     classes: Optional[list[str]] = None
@@ -335,11 +336,16 @@ class DetectorParams(Params):
     max_rate_hz: float = Field(0.0, ge=0.0, le=1000.0)
     providers: list[str] = Field(default_factory=lambda: ["CPUExecutionProvider"])
 
+    @property
+    def input_height(self) -> int:
+        """The network input's height: ``input_size * input_aspect`` rounded up to the models' stride, 32."""
+        return max(32, 32 * math.ceil(self.input_size * self.input_aspect / 32 - 1e-9))
+
 
 class Detector:
     """One loaded model: ``detect(rgb_image) -> list[Detection]`` in pixels of the image given.
 
-    ``input_size`` is the network input's width, and its height unless ``input_height`` is set; a
+    ``input_size`` is the network input's width, ``input_size * input_aspect`` (up to a multiple of 32) its height; a
     convolutional model exported at a fixed square size is re-declared at that input (a silent mismatch
     would letterbox to the wrong size). ``classes``
     keeps only those class names (None = all). ``layout`` is 'auto' (chosen from the output shape) or
@@ -364,7 +370,7 @@ class Detector:
         self.exported_hw: Optional[tuple[int, int]] = None  # a fixed input re-declared at input_size
         self._session = self._open_session(p.intra_op_threads)
         inp = self._session.get_inputs()[0]
-        self.input_hw = self._input_hw(inp.shape, p.input_size, p.input_height or p.input_size)
+        self.input_hw = self._input_hw(inp.shape, p.input_size, p.input_height)
         if self.exported_hw is not None:
             self._session = self._open_session(p.intra_op_threads, redeclared_hw=self.input_hw)
             inp = self._session.get_inputs()[0]
@@ -416,7 +422,7 @@ class Detector:
             if h != w:
                 raise DetectorError(
                     f"{self.path}: the model's input is fixed at {h}x{w} but the configured input is "
-                    f"{input_height}x{input_size}; set detector.input_size: {w} and input_height: {h}")
+                    f"{input_height}x{input_size}; set detector.input_size: {w} and input_aspect: {h / w:g}")
             self.exported_hw = (h, w)  # a square export of a convolutional net: tried at the configured input
         return input_height, input_size
 
@@ -428,7 +434,7 @@ class Detector:
         except Exception as err:
             hint = "" if self.exported_hw is None else \
                 f"; it was exported for {self.exported_hw[0]}x{self.exported_hw[1]}: set detector.input_size: " \
-                f"{self.exported_hw[0]}, input_height: 0"
+                f"{self.exported_hw[0]}, input_aspect: 1"
             raise DetectorError(f"{self.path}: the model fails to run on a {self.input_hw} input "
                                 f"({type(err).__name__}: {err}){hint}") from None
         shape = tuple(out.shape)
@@ -440,7 +446,7 @@ class Detector:
             if self.exported_hw is not None:
                 err = (f"exported for {self.exported_hw[0]}x{self.exported_hw[1]}, it does not run at "
                        f"{self.input_hw[0]}x{self.input_hw[1]} ({err}); set detector.input_size: {self.exported_hw[0]}, "
-                       "input_height: 0")
+                       "input_aspect: 1")
             raise DetectorError(f"{self.path}: {err}") from None
         if num_classes != len(self.names):
             raise DetectorError(

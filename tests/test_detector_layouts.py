@@ -161,7 +161,7 @@ def test_class_count_mismatch_fails_at_load(tmp_path):
 
 def test_a_fixed_input_that_does_not_run_at_another_size_names_its_exported_size(tmp_path):
     path = constant_output_model(tmp_path / "m.onnx", np.zeros((1, 84, 85)))  # its output ignores the input
-    with pytest.raises(DetectorError, match="exported for 64x64, it does not run at 416x416.*input_size: 64"):
+    with pytest.raises(DetectorError, match="exported for 64x64, it does not run at 320x416.*input_size: 64"):
         Detector(path, input_size=416)
 
 
@@ -184,8 +184,19 @@ def test_halving_640x480_gives_the_bilinear_result_exactly():
 def test_dynamic_input_takes_its_size_from_config(tmp_path):
     path = constant_output_model(tmp_path / "dyn.onnx", np.zeros((1, 84, 85)), dynamic_input=True)
     assert Detector(path, input_size=64).input_hw == (64, 64)  # 84 cells = a 64x64 grid
+    with pytest.raises(DetectorError, match="matches no known layout for input 320x416"):
+        Detector(path, input_size=416)                      # height 416 * 0.75 = 312 -> 320 (stride 32)
     with pytest.raises(DetectorError, match="matches no known layout for input 416x416"):
-        Detector(path, input_size=416)
+        Detector(path, input_size=416, input_aspect=1.0)
+
+
+def test_input_height_is_the_aspect_rounded_up_to_the_stride():
+    from perception.detector import DetectorParams
+
+    assert [DetectorParams(input_size=s).input_height for s in (64, 320, 416, 640)] == [64, 256, 320, 480]
+    assert DetectorParams(input_size=320, input_aspect=1.0).input_height == 320
+    with pytest.raises(ValueError, match="input_aspect"):
+        DetectorParams(input_aspect=0.0)
 
 
 def test_bad_layout_name_and_bad_image(tmp_path):

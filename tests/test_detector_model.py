@@ -55,7 +55,7 @@ def quality_reference(detector):
     from sim import photo_set
 
     images = photo_set.quality_set()
-    reference = Detector(detector.path, input_size=416, intra_op_threads=1)
+    reference = Detector(detector.path, input_size=416, input_aspect=1.0, intra_op_threads=1)  # the export
     return images, [photo_set.reference_boxes(reference.detect(img.rgb)) for img in images]
 
 
@@ -77,13 +77,15 @@ def test_a_much_smaller_input_loses_boxes_and_the_rule_says_so(quality_reference
     from sim import photo_set
 
     images, reference = quality_reference
-    found = photo_set.recall(images, reference, Detector(os.environ["DEEPSPATIAL_MODEL"], input_size=256).detect)
+    found = photo_set.recall(images, reference, Detector(os.environ["DEEPSPATIAL_MODEL"], input_size=256,
+                                                                 input_aspect=1.0).detect)
     assert found.share < 0.95 and found.missed
 
 
-def test_the_fixed_416_export_runs_at_320(detector):
-    small = Detector(detector.path, input_size=320)
-    assert small.exported_hw == (416, 416) and small.input_hw == (320, 320)
+@pytest.mark.parametrize("aspect, hw", [(0.75, (256, 320)), (1.0, (320, 320))])
+def test_the_fixed_416_export_runs_at_320_wide(detector, aspect, hw):
+    small = Detector(detector.path, input_size=320, input_aspect=aspect)
+    assert small.exported_hw == (416, 416) and small.input_hw == hw
     people = [d for d in small.detect(data.astronaut()) if d.class_name == "person"]
     assert people and iou(max(people, key=lambda d: d.score).box.corners, ASTRONAUT_BOX) >= 0.5
 
@@ -98,6 +100,6 @@ def test_model_quantize_writes_an_int8_model_that_loads(detector, tmp_path):
     ops = {n.op_type for n in onnx.load(str(out)).graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= ops
     assert (tmp_path / "int8.names").read_text().splitlines()[0] == "person"
-    int8 = Detector(out, input_size=320)
+    int8 = Detector(out, input_size=320, input_aspect=1.0)
     assert int8.names == detector.names and int8.exported_hw is None
     assert isinstance(int8.detect(data.astronaut()), list)

@@ -162,11 +162,11 @@ def test_cli_model_fetch_then_path(served, env, monkeypatch, capsys):
 
 
 def test_cli_detect_prints_json_lines_and_saves_annotated_copies(tmp_path, monkeypatch, capsys):
-    cells = yolox_cells((320, 320))  # the default input size
+    cells = yolox_cells((256, 320))  # the default input: 320 wide, aspect 0.75
     out = np.zeros((1, len(cells), 85))
     idx, row = yolox_row(cells, 16, (100.0, 60.0, 64.0, 96.0), 0.9, {0: 0.9}, 80)
     out[0, idx] = row
-    model = constant_output_model(tmp_path / "one_person.onnx", out, input_hw=(320, 320))
+    model = constant_output_model(tmp_path / "one_person.onnx", out, input_hw=(256, 320))
     img = tmp_path / "frame.png"
     iio.imwrite(img, np.full((480, 640, 3), 80, np.uint8))
     (tmp_path / "not_an_image.png").write_bytes(b"nope")
