@@ -109,6 +109,8 @@ class Forecaster:
         key = (track.class_name, track.alive)
         thr = self._thresholds.get(key)
         if thr is None:
+            if len(self._thresholds) >= 1024:      # class names come from the detector: a few dozen
+                self._thresholds.clear()
             thr = self._thresholds[key] = self.params.threshold_for(*key)
         return thr
 

@@ -53,7 +53,7 @@ from perception.types import Token, Track, TrackState
 IdGenerator = Callable[[], int]
 
 _INFEASIBLE = 1e9
-_EYE = {n: np.eye(n) for n in (2, 4, 6)}   # read-only identities for the per-track update (no allocation each)
+_EYE2 = np.eye(2)   # read-only: R = r I of a 2-D measurement
 
 # A note on imports: filterpy and scipy.optimize are imported when a tracker is built, not here. The
 # config model (and so the API process, the CLI and every node at start) imports this module for
@@ -327,7 +327,7 @@ class KalmanTracker:
         """The measurement update of the matched tracks, R = r I per token, H = [I 0] (filterpy's equations:
         K = P H^T S^-1, x += K y, P = (I - KH) P (I - KH)^T + K R K^T), and the same step for C."""
         x, P, C = self._x[rows], self._P[rows], self._C[rows]
-        S = P[:, :2, :2] + r_var[:, None, None] * _EYE[2]
+        S = P[:, :2, :2] + r_var[:, None, None] * _EYE2
         K = P[:, :, :2] @ np.linalg.inv(S)                                   # (k, d, 2)
         self._x[rows] = x + (K @ (z - x[:, :2])[:, :, None])[:, :, 0]
         A = np.broadcast_to(self._eye, P.shape).copy()                       # I - K H, H = [I 0]
