@@ -7,6 +7,7 @@ known aliases folded. ``ClassesParams`` (the config's ``classes`` section) holds
 """
 from __future__ import annotations
 
+import functools
 import re
 from typing import Iterable, Mapping, Optional
 
@@ -33,7 +34,6 @@ ALIASES: dict[str, str] = {
 }
 
 _SEPARATORS = re.compile(r"[\s_\-]+")
-_MEMO_SIZE = 1024   # distinct names a table remembers (a detector has ~80)
 
 
 def class_key(name: str, aliases: Mapping[str, str] = ALIASES) -> str:
@@ -55,9 +55,10 @@ class ClassTable:
     def __init__(self, dynamic: Iterable[str] = TABLE_I_DYNAMIC, alive: Iterable[str] = TABLE_I_ALIVE,
                  extra_aliases: Optional[Mapping[str, str]] = None) -> None:
         self._aliases = dict(ALIASES)
-        self._memo: dict[str, str] = {}
         for variant, canonical in (extra_aliases or {}).items():
             self._aliases[class_key(variant, {})] = class_key(canonical, {})
+        # a tracker asks per token: names are remembered (1024 distinct; a detector has ~80)
+        self._cached_key = functools.lru_cache(maxsize=1024)(functools.partial(class_key, aliases=self._aliases))
         self._dynamic = frozenset(self._keys(dynamic, "dynamic"))
         self._alive = frozenset(self._keys(alive, "alive"))
 
@@ -73,14 +74,8 @@ class ClassTable:
         return keys
 
     def key(self, name: str) -> str:
-        """The comparison key of ``name`` under this table's aliases (remembered: a tracker asks per token)."""
-        k = self._memo.get(name) if isinstance(name, str) else None
-        if k is None:
-            k = class_key(name, self._aliases)
-            if len(self._memo) >= _MEMO_SIZE:
-                self._memo.clear()
-            self._memo[name] = k
-        return k
+        """The comparison key of ``name`` under this table's aliases."""
+        return self._cached_key(name) if isinstance(name, str) else class_key(name, self._aliases)
 
     def is_dynamic(self, name: str) -> bool:
         return self.key(name) in self._dynamic

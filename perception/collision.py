@@ -9,6 +9,7 @@ approach is searched over [0, max horizon] on a fine grid with an exact minimum 
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -103,16 +104,8 @@ class Forecaster:
         grid = np.linspace(0.0, t_max, n_steps + 1)
         self._times = np.unique(np.concatenate([grid, hs]))              # CPA grid with the horizons in it
         self._h_idx = np.searchsorted(self._times, hs)
-        self._thresholds: dict[tuple[str, bool], float] = {}   # (class, alive) -> threshold; params are fixed
-
-    def _threshold(self, track: Track) -> float:
-        key = (track.class_name, track.alive)
-        thr = self._thresholds.get(key)
-        if thr is None:
-            if len(self._thresholds) >= 1024:      # class names come from the detector: a few dozen
-                self._thresholds.clear()
-            thr = self._thresholds[key] = self.params.threshold_for(*key)
-        return thr
+        # (class, alive) -> threshold, remembered: the params are fixed and a frame asks once per track
+        self._threshold_for = functools.lru_cache(maxsize=1024)(params.threshold_for)
 
     def reset(self) -> None:
         """Forget what the predictor learned (odometry jump, clock going back)."""
@@ -142,7 +135,7 @@ class Forecaster:
         sigma_h, rob_h = sigma[:, j].tolist(), [tuple(r) for r in rob[j].tolist()]
         out = []
         for tr, p_i, d_i, s_i, t_i, c_i in zip(chosen, at_h, dist_h, sigma_h, cpa_t.tolist(), cpa_d.tolist()):
-            thr = self._threshold(tr)
+            thr = self._threshold_for(tr.class_name, tr.alive)
             preds = tuple(
                 Prediction(track_id=tr.id, horizon_s=h, position=tuple(p), sigma_m=s, robot_position=r,
                            distance_m=d, collision=d < thr)
