@@ -39,8 +39,8 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from perception.params import Params
-from perception.track_arrays import as_times, track_arrays
-from perception.types import Track, Vec2
+from perception.track_arrays import OnePoint, as_times, track_arrays
+from perception.types import Track
 
 _EPS_S = 1e-6      # stamps within this are the same instant (window edges, maturity)
 _COVER = 0.865     # the 2-sigma share of a 2-D Gaussian: 1 - exp(-2)
@@ -98,7 +98,7 @@ class AdaptiveParams(Params):
         return v
 
 
-class AdaptivePredictor:
+class AdaptivePredictor(OnePoint):
     """``observe(tracks, stamp_s)`` each frame (the forecaster does), then ``predict_many`` as any predictor."""
 
     def __init__(self, params: AdaptiveParams = AdaptiveParams(), horizons_s: Sequence[float] = (1.0, 3.0, 5.0)) -> None:
@@ -278,10 +278,6 @@ class AdaptivePredictor:
                 for h, (c, s) in zip(self.horizons, self._choice)]
 
     # -- predicting -------------------------------------------------------------------------------------------
-
-    def predict(self, track: Track, horizon_s: float) -> tuple[Vec2, float]:
-        pos, sigma = self.predict_many([track], [horizon_s])
-        return (float(pos[0, 0, 0]), float(pos[0, 0, 1])), float(sigma[0, 0])
 
     def predict_many(self, tracks: Sequence[Track], times_s, stamp_s: Optional[float] = None):
         """Positions (n, k, 2) and 1-sigma (n, k) at ``times_s`` after ``stamp_s`` (None: each track's own

@@ -31,8 +31,8 @@ from pydantic import Field, field_validator
 
 from perception.adaptive_prediction import AdaptiveParams, AdaptivePredictor
 from perception.params import Params
-from perception.track_arrays import as_times, track_arrays
-from perception.types import Track, Vec2
+from perception.track_arrays import OnePoint, as_times, track_arrays
+from perception.types import Track
 
 
 class PredictorParams(Params):
@@ -45,15 +45,11 @@ class PredictorParams(Params):
     speed_sigma_mps: float = Field(0.25, ge=0.0, le=10.0)
 
 
-class _Base:
-    """Shared protocol glue: ``predict`` is ``predict_many`` for one track and one time."""
+class _Base(OnePoint):
+    """Shared protocol glue of the fixed models: the array form from a displacement, nothing to learn."""
 
     def __init__(self, params: PredictorParams = PredictorParams()) -> None:
         self.params = params
-
-    def predict(self, track: Track, horizon_s: float) -> tuple[Vec2, float]:
-        pos, sigma = self.predict_many([track], [horizon_s])
-        return (float(pos[0, 0, 0]), float(pos[0, 0, 1])), float(sigma[0, 0])
 
     def observe(self, tracks: Sequence[Track], stamp_s: float) -> None:
         """This frame's tracks: nothing to learn for a fixed model."""
