@@ -163,20 +163,27 @@ class _TrackRecord:
     def __init__(self, track_id: int, token: Token, key: str, dynamic: bool, alive: bool,
                  params: KalmanParams, stamp_s: float) -> None:
         self.moving = False
-        self.sensed = token.position_cam is not None
-        self.measured = (float(token.position[0]), float(token.position[1]))
         self.id = track_id
         self.class_name = token.class_name
         self.key = key
         self.dynamic = dynamic
         self.alive = alive
-        self.hits = 1
-        self.misses = 0
-        self.state = TrackState.CONFIRMED if params.confirm_hits <= 1 else TrackState.TENTATIVE
+        self.hits = 0
+        self.state = TrackState.TENTATIVE
         self.first_stamp_s = stamp_s
+        self.take(token, stamp_s, params.confirm_hits)
+
+    def take(self, token: Token, stamp_s: float, confirm_hits: int) -> None:
+        """Count the token this track was measured by (its birth token too) and keep what it tells."""
+        self.sensed = token.position_cam is not None
+        self.measured = (float(token.position[0]), float(token.position[1]))
+        self.hits += 1
+        self.misses = 0
         self.last_stamp_s = stamp_s
         self.hist_peak = int(token.hist_peak)
         self.z_m = _height(token)
+        if self.hits >= confirm_hits:
+            self.state = TrackState.CONFIRMED
 
     def judge_motion(self, params: KalmanParams, speed: float, det: float, d2: float) -> None:
         """Moving iff v^T C_v^-1 v > motion_chi2 and |v| >= motion_min_speed_mps (module docstring)."""
@@ -280,16 +287,8 @@ class KalmanTracker:
 
         assigned: list[Optional[int]] = [None] * len(tokens)
         for r, c in zip(rows, cols):
-            t, tok = self._tracks[r], tokens[idx[c]]
-            t.sensed = tok.position_cam is not None
-            t.measured = (float(tok.position[0]), float(tok.position[1]))
-            t.hits += 1
-            t.misses = 0
-            t.last_stamp_s = stamp_s
-            t.hist_peak = int(tok.hist_peak)
-            t.z_m = _height(tok)
-            if t.hits >= p.confirm_hits:
-                t.state = TrackState.CONFIRMED
+            t = self._tracks[r]
+            t.take(tokens[idx[c]], stamp_s, p.confirm_hits)
             assigned[idx[c]] = t.id
 
         matched = set(rows)
