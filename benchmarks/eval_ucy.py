@@ -3,7 +3,8 @@
     python benchmarks/eval_ucy.py [--data DIR] [--config FILE] [--json OUT]
 
 DIR defaults to $DEEPSPATIAL_UCY_DIR. Prints the per-file tables, the four-file means and the issue's
-acceptance checks (default vs cv; tracker within 5 % of oracle); the left-out figures are eval_loso.py's, and exits 1 when a check fails.
+acceptance checks (default vs cv; tracker within 5 % of oracle), and exits 1 when a check fails. The
+left-out figures are eval_loso.py's.
 """
 from __future__ import annotations
 

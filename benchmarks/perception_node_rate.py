@@ -121,7 +121,8 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "cfg.yaml"
         cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n"
-                       f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n  input_aspect: {input_aspect}\n"
+                       f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n"
+                       f"  input_aspect: {input_aspect}\n"
                        f"  max_rate_hz: {max_detect_hz}\n")
         env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
         perc = subprocess.Popen([sys.executable, "-m", "deepspatial.perception_main", "--config", str(cfg)],

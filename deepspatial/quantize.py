@@ -74,5 +74,6 @@ def quantize(src: str | Path, dest: str | Path, input_size: int = 416, input_asp
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         nodes_to_exclude=head_convolutions(model))
     dest.with_name(f"{dest.stem}.names").write_text("\n".join(detector.names) + "\n")  # same classes, same order
-    Detector(dest, input_size=input_size, input_aspect=input_aspect, intra_op_threads=1).detect(np.zeros((480, 640, 3), np.uint8))
+    check = Detector(dest, input_size=input_size, input_aspect=input_aspect, intra_op_threads=1)
+    check.detect(np.zeros((480, 640, 3), np.uint8))
     return dest

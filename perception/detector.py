@@ -345,12 +345,12 @@ class DetectorParams(Params):
 class Detector:
     """One loaded model: ``detect(rgb_image) -> list[Detection]`` in pixels of the image given.
 
-    ``input_size`` is the network input's width, ``input_size * input_aspect`` (up to a multiple of 32) its height; a
-    convolutional model exported at a fixed square size is re-declared at that input (a silent mismatch
-    would letterbox to the wrong size). ``classes``
-    keeps only those class names (None = all). ``layout`` is 'auto' (chosen from the output shape) or
-    one of ``perception.decoders.DECODERS``. ``provider_options`` maps a provider name to its onnxruntime
-    options (e.g. the TensorRT engine cache); options of a provider not chosen are ignored. One ``detect`` at a time per instance (the network input
+    ``input_size`` is the network input's width, ``input_size * input_aspect`` (up to a multiple of 32) its
+    height; a convolutional model exported at a fixed square size is re-declared at that input (a silent
+    mismatch would letterbox to the wrong size). ``classes`` keeps only those class names (None = all).
+    ``layout`` is 'auto' (chosen from the output shape) or one of ``perception.decoders.DECODERS``.
+    ``provider_options`` maps a provider name to its onnxruntime options (e.g. the TensorRT engine cache);
+    options of a provider not chosen are ignored. One ``detect`` at a time per instance (the network input
     buffer is reused across frames); give each worker thread its own Detector.
     """
 
