@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -37,6 +38,16 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def stale_age_s(reason: str, name: str) -> float:
+    """The input age the state machine faulted on, read from its reason ``"<name> stale: 0.512 s > 0.5 s"``.
+
+    Odometry is best effort: on a loaded machine the last samples sent can be lost, so the age counts from
+    the newest sample the supervisor took, not the newest one the test sent."""
+    m = re.search(rf"{name} stale: ([0-9.]+) s", reason)
+    assert m, reason
+    return float(m[1])
 
 
 def wait_until(condition: Callable[[], object], timeout_s: float, interval_s: float = 0.01, what: str = "") -> object:

@@ -35,7 +35,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from supervisor.ros import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
-from tests.ros_harness import RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.ros_harness import RosProcess, free_port, new_domain_id, ros_env, stale_age_s, wait_until  # noqa: E402
 from tests.test_supervisor_node import Driver, Records, _rows, _wait_rows  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -130,12 +130,17 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
 
         # odometry stops: fault within odom_timeout_s (+ a watchdog cycle), zeros, a fault row; then recovery
         drv.odom_on = False
-        last = drv.last_odom_stamp_s   # the newest stamp sent: the supervisor's age counts from it
+        last = drv.last_odom_stamp_s   # the newest stamp sent
         i, fault = drv.state("fault", start=len(drv.states) - 1)
         late_s = fault["since_s"] - last
-        print(f"last odometry -> fault: {late_s * 1e3:.0f} ms (timeout {SUP.odom_timeout_s} s)")
-        assert SUP.odom_timeout_s <= late_s <= SUP.odom_timeout_s + SLACK_S, fault
-        assert "odom" in fault["reason"], fault
+        # odometry is best effort: the age counts from the newest sample taken, which the reason reports
+        age_s = stale_age_s(fault["reason"], "odometry")
+        print(f"last odometry sent -> fault: {late_s * 1e3:.0f} ms; newest taken -> fault: {age_s * 1e3:.0f} ms "
+              f"(timeout {SUP.odom_timeout_s} s)")
+        assert SUP.odom_timeout_s <= age_s <= SUP.odom_timeout_s + SLACK_S, fault
+        assert late_s <= SUP.odom_timeout_s + SLACK_S, fault
+        # the sample it counted from was sent (no later than the last), and only a few were lost at 50 Hz
+        assert -0.005 <= age_s - late_s <= 0.25, (age_s, late_s)
         wait_until(lambda: len([o for o in rec.outputs(fault["since_s"] + 0.2) if o["v"] == ZERO]) >= 3, 5.0,
                    what="zeros while odometry is stale")
         assert rec.passed_while(fault["since_s"] + 0.2, time.time()) == []

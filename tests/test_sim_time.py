@@ -18,7 +18,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from supervisor.config import Config  # noqa: E402
 from tests.fake_robot import VX, FakeRobot  # noqa: E402
-from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.ros_harness import RosProcess, new_domain_id, ros_env, stale_age_s, wait_until  # noqa: E402
 
 SLACK_SIM_S = 1.0   # scheduling allowance on a shared 2-core machine, in simulated seconds
 
@@ -47,8 +47,10 @@ def test_supervisor_runs_on_simulated_time(tmp_path, rate):
         i, fault = robot.state("fault", timeout_s=15.0)
         wall_s = time.monotonic() - wall_stop
         waited_sim_s = fault["since_s"] - robot.last_odom_s
-        assert "odometry stale" in fault["reason"], fault
-        assert timeout_s <= waited_sim_s <= timeout_s + SLACK_SIM_S, (waited_sim_s, fault)
+        age_s = stale_age_s(fault["reason"], "odometry")   # from the newest sample it took (best effort)
+        assert timeout_s <= age_s <= timeout_s + SLACK_SIM_S, (age_s, fault)
+        assert waited_sim_s <= timeout_s + SLACK_SIM_S, (waited_sim_s, fault)
+        assert -0.005 <= age_s - waited_sim_s <= 0.25, (age_s, waited_sim_s)   # a few lost, not the stream
         if rate < 1.0:   # on the wall clock it would have faulted after 0.5 s
             assert wall_s >= 0.9 * (timeout_s / rate) - 0.02 * 2, wall_s
         t = time.monotonic()
