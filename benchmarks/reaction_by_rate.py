@@ -5,7 +5,8 @@ from the seed's sensor noise. This runs the four scenarios that have them (head_
 crossing_after_turn, office_loop) over ``--seeds`` seeds for each setting: 15 Hz, 30 Hz detecting every
 frame, 30 Hz with ``detector.max_rate_hz`` 15 (every other frame coasted), and prints the median, mean and
 count of the reactions and the collisions. Seeds start at ``--first-seed`` (3: not the bench's 0-2).
-Usage: ``python benchmarks/reaction_by_rate.py [--seeds 20] [--jobs 2]``.
+``--config`` runs another configuration (default: config/default.yaml).
+Usage: ``python benchmarks/reaction_by_rate.py [--seeds 20] [--jobs 2] [--config FILE]``.
 """
 from __future__ import annotations
 
@@ -25,9 +26,9 @@ SCENARIOS = ("head_on", "turning_person", "crossing_after_turn", "office_loop")
 SETTINGS = ((15.0, 0.0), (30.0, 0.0), (30.0, 15.0))   # (camera Hz, detector.max_rate_hz)
 
 
-def one_run(job: tuple[str, float, float, int]) -> tuple[float, float, list[float], int]:
-    name, camera_hz, cap_hz, seed = job
-    cfg = config.merge(config.Config(), {"detector": {"max_rate_hz": cap_hz}, "recording": {"enabled": False}})
+def one_run(job: tuple[config.Config, str, float, float, int]) -> tuple[float, float, list[float], int]:
+    base, name, camera_hz, cap_hz, seed = job
+    cfg = config.merge(base, {"detector": {"max_rate_hz": cap_hz}, "recording": {"enabled": False}})
     with tempfile.TemporaryDirectory() as tmp:
         sup = StackSupervisor(cfg, Path(tmp) / "events.sqlite")
         try:
@@ -43,8 +44,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=3)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
     args = ap.parse_args()
-    jobs = [(n, hz, cap, s) for s in range(args.first_seed, args.first_seed + args.seeds) for n in SCENARIOS
+    base = config.load(args.config)
+    jobs = [(base, n, hz, cap, s) for s in range(args.first_seed, args.first_seed + args.seeds) for n in SCENARIOS
             for hz, cap in SETTINGS]
     with Pool(args.jobs) as pool:
         results = pool.map(one_run, jobs, chunksize=1)
