@@ -131,6 +131,7 @@ supervisor:
   odom_timeout_s: 0.5
   cmd_timeout_s: 0.5
   trigger_cycles: 1
+  trigger_min_s: 0.05     # and lasting this long: one frame at 15 Hz, two at 30 Hz
   release_cycles: 3
   resume_hold_s: 1.0
   latch_faults: false

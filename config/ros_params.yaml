@@ -156,6 +156,7 @@
       odom_timeout_s: 0.5
       cmd_timeout_s: 0.5
       trigger_cycles: 1
+      trigger_min_s: 0.05
       release_cycles: 3
       resume_hold_s: 1.0
       latch_faults: false

@@ -36,7 +36,8 @@ POLICIES: dict[str, tuple[str, Optional[dict]]] = {
     "stop_circle": ("distance-only stop circle", {"policy": {"name": "stop_circle"}}),
     "paper": ("papers' method only", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
                                       "policy": {"name": "paper", "closest_approach": False},
-                                      "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}}}),
+                                      "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}},
+                                      "supervisor": {"trigger_min_s": 0.0}}),   # the papers stop at once
     "paper_hybrid": ("hybrid: papers' tracker + rules + our closest approach and 0.7 m alive margin",
                      {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"name": "paper"}}),
     "default": ("default (kalman + adaptive + paper rules)", {}),

@@ -51,6 +51,9 @@ class SupervisorConfig(_Model):
     odom_timeout_s: float = Field(0.5, gt=0.0, le=60.0)
     cmd_timeout_s: float = Field(0.5, gt=0.0, le=60.0)
     trigger_cycles: int = Field(1, ge=1, le=100)
+    # and the run of stop decisions has lasted this long since the last frame that did not decide stop, so
+    # the debounce does not shrink with the camera rate: one frame at 15 Hz, two at 30 Hz
+    trigger_min_s: float = Field(0.05, ge=0.0, le=5.0)
     release_cycles: int = Field(3, ge=1, le=1000)
     resume_hold_s: float = Field(1.0, ge=0.0, le=60.0)
     latch_faults: bool = False

@@ -146,7 +146,7 @@ class SupervisorService:
                 decision = Decision.stop(f"policy error: {type(err).__name__}")
                 self._failure = f"policy {self._policy.name} raised {type(err).__name__}: {err}"
             self._decision_counts[decision.action.value] += 1
-            self._machine.step(decision, *self._ages(), failure=self._failure)
+            self._machine.step(decision, *self._ages(), failure=self._failure, stamp_s=stamp_s)
             state = self._machine.state.value
             if self.recorder is not None:
                 self.recorder.add_scene(stamp_s, tracks, forecasts, robot)

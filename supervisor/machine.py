@@ -7,7 +7,9 @@ decision holds), ``holding`` (the stop cleared; wait ``resume_hold_s`` and ``rel
 One trigger, ``cycle``, is fired per perception cycle (``step``) and per watchdog tick (``tick``); its rows
 are tried in table order and the first whose guards hold is taken, so the table is also the priority
 (faults first). ``operator_reset`` leaves a latched fault. Debounce: a stop needs ``trigger_cycles``
-consecutive stop decisions; ``slowing`` returns to ``clear`` after ``release_cycles`` continue decisions;
+consecutive stop decisions lasting ``trigger_min_s`` since the last decision that was not a stop (frame
+stamps: at 15 Hz one frame is enough, at 30 Hz it takes two, so a camera twice as fast does not give noise
+twice the chances); ``slowing`` returns to ``clear`` after ``release_cycles`` continue decisions;
 ``holding`` releases after ``release_cycles`` non-stop cycles counted in ``holding`` AND ``resume_hold_s``
 spent there. Every transition becomes a ``Transition`` record (from, to, reason, stamp) handed to the
 injected listener from one ``after_state_change`` hook.
@@ -80,6 +82,9 @@ class SupervisorMachine:
         self.failure: Optional[str] = None
         self.latched = False
         self.stop_streak = self.restrict_streak = self.go_streak = 0
+        self._decision_s: Optional[float] = None   # the newest decision's stamp
+        self._not_stop_s: Optional[float] = None   # the newest decision that was not a stop
+        self._go_s: Optional[float] = None         # the newest continue decision
         self.hold_cycles = 0
         self.state_since_s = clock()
         self.history: list[Transition] = []  # the last few, for status; the event log keeps them all
@@ -96,10 +101,16 @@ class SupervisorMachine:
     # ---- inputs -----------------------------------------------------------------------------------------
 
     def step(self, decision: Decision, perception_age_s: Optional[float], odom_age_s: Optional[float],
-             failure: Optional[str] = None) -> State:
-        """One perception cycle: a new decision and the inputs' ages (None = never received)."""
+             failure: Optional[str] = None, stamp_s: Optional[float] = None) -> State:
+        """One perception cycle: a new decision, the inputs' ages (None = never received) and the frame's
+        stamp (None: the clock's now)."""
         self.decision = decision
         a = decision.action
+        self._decision_s = self._clock() if stamp_s is None else float(stamp_s)
+        if a is not Action.STOP:
+            self._not_stop_s = self._decision_s
+        if a is Action.CONTINUE:
+            self._go_s = self._decision_s
         if a is Action.SLOW:
             self._slow_decision = decision
         self.stop_streak = self.stop_streak + 1 if a is Action.STOP else 0
@@ -169,12 +180,19 @@ class SupervisorMachine:
         return self.decision.action is not Action.STOP
 
     def stop_confirmed(self, event=None) -> bool:
-        """``trigger_cycles`` consecutive stop decisions."""
-        return self.stop_streak >= self.config.trigger_cycles
+        """``trigger_cycles`` consecutive stop decisions, lasting ``trigger_min_s``."""
+        return self.stop_streak >= self.config.trigger_cycles and self._lasted(self._not_stop_s)
 
     def slow_confirmed(self, event=None) -> bool:
-        """The decision is slow after ``trigger_cycles`` consecutive restricting (slow or stop) decisions."""
-        return self.slow_decided() and self.restrict_streak >= self.config.trigger_cycles
+        """The decision is slow after ``trigger_cycles`` consecutive restricting (slow or stop) decisions,
+        lasting ``trigger_min_s``."""
+        return (self.slow_decided() and self.restrict_streak >= self.config.trigger_cycles
+                and self._lasted(self._go_s))
+
+    def _lasted(self, since_s: Optional[float]) -> bool:
+        """The run of decisions since ``since_s`` (the last one unlike them; None: there was none) has lasted
+        ``trigger_min_s``."""
+        return since_s is None or self._decision_s - since_s >= self.config.trigger_min_s - 1e-9
 
     def go_confirmed(self, event=None) -> bool:
         """``release_cycles`` consecutive continue decisions (slowing -> clear)."""

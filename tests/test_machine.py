@@ -1,4 +1,6 @@
 """The supervisor state machine, edge by edge, with an injected clock."""
+import itertools
+
 import pytest
 
 from policies.base import Decision
@@ -23,9 +25,14 @@ def machine(**cfg):
     return m, clock, seen
 
 
+_FRAMES = itertools.count(1)
+
+
 def drive(m, decision, n=1, ages=FRESH):
+    """``n`` perception frames of ``decision`` at 15 Hz stamps (the clock stays: time in holding is the
+    test's to move)."""
     for _ in range(n):
-        m.step(decision, *ages)
+        m.step(decision, *ages, stamp_s=next(_FRAMES) / 15.0)
     return m.state
 
 
@@ -101,6 +108,44 @@ def test_clear_to_stopped_after_trigger_cycles():
     assert drive(m, GO) is State.CLEAR          # streak broken
     assert drive(m, STOP, 2) is State.CLEAR
     assert drive(m, STOP) is State.STOPPED
+
+
+def test_a_stop_lasts_trigger_min_s_whatever_the_camera_rate():
+    """At 15 Hz one stop frame covers 0.05 s and stops; at 30 Hz it takes two; 0 s stops on the first."""
+    m, _, _ = into(State.CLEAR)
+    assert drive(m, STOP) is State.STOPPED
+    m, _, _ = into(State.CLEAR)
+    m.step(GO, *FRESH, stamp_s=10.0)
+    m.step(STOP, *FRESH, stamp_s=10.0 + 1 / 30)
+    assert m.state is State.CLEAR                # one 30 Hz frame: 33 ms of stop
+    m.step(GO, *FRESH, stamp_s=10.0 + 2 / 30)
+    m.step(STOP, *FRESH, stamp_s=10.0 + 3 / 30)
+    assert m.state is State.CLEAR                # the run was broken: it starts again
+    m.step(STOP, *FRESH, stamp_s=10.0 + 4 / 30)
+    assert m.state is State.STOPPED              # two frames: 67 ms
+    m, _, _ = into(State.CLEAR, trigger_min_s=0.0)
+    m.step(GO, *FRESH, stamp_s=10.0)
+    m.step(STOP, *FRESH, stamp_s=10.0 + 1 / 30)
+    assert m.state is State.STOPPED
+
+
+def test_a_stop_after_a_gap_in_frames_stops_at_once():
+    """The first stop decision after 0.2 s without frames covers the gap: no extra frame is waited for."""
+    m, _, _ = into(State.CLEAR)
+    m.step(GO, *FRESH, stamp_s=20.0)
+    m.step(STOP, *FRESH, stamp_s=20.2)
+    assert m.state is State.STOPPED
+
+
+def test_slowing_lasts_trigger_min_s_too():
+    m, _, _ = into(State.CLEAR)
+    m.step(GO, *FRESH, stamp_s=30.0)
+    m.step(SLOW, *FRESH, stamp_s=30.0 + 1 / 30)
+    assert m.state is State.CLEAR
+    m.step(STOP, *FRESH, stamp_s=30.0 + 2 / 30)    # stop and slow both restrict: the run goes on
+    assert m.state is State.CLEAR                  # but the stop's own run is one frame
+    m.step(SLOW, *FRESH, stamp_s=30.0 + 3 / 30)
+    assert m.state is State.SLOWING
 
 
 def test_clear_to_slowing_after_trigger_cycles():
