@@ -191,8 +191,12 @@ class SupervisorMachine:
 
     def _lasted(self, since_s: Optional[float]) -> bool:
         """The run of decisions since ``since_s`` (the last one unlike them; None: there was none) has lasted
-        ``trigger_min_s``."""
-        return since_s is None or self._decision_s - since_s >= self.config.trigger_min_s - 1e-9
+        ``trigger_min_s``. A stamp before ``since_s`` (the clock went back) counts as lasted: a stale stamp
+        must never hold a stop back."""
+        if since_s is None:
+            return True
+        lasted_s = self._decision_s - since_s
+        return lasted_s < 0.0 or lasted_s >= self.config.trigger_min_s - 1e-9
 
     def go_confirmed(self, event=None) -> bool:
         """``release_cycles`` consecutive continue decisions (slowing -> clear)."""

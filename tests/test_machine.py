@@ -137,6 +137,14 @@ def test_a_stop_after_a_gap_in_frames_stops_at_once():
     assert m.state is State.STOPPED
 
 
+def test_a_stop_stamped_before_the_last_go_stops_at_once():
+    """The clock went back (a bag looped): the run cannot be timed, and a stale stamp never holds a stop."""
+    m, _, _ = into(State.CLEAR)
+    m.step(GO, *FRESH, stamp_s=500.0)
+    m.step(STOP, *FRESH, stamp_s=3.0)
+    assert m.state is State.STOPPED
+
+
 def test_slowing_lasts_trigger_min_s_too():
     m, _, _ = into(State.CLEAR)
     m.step(GO, *FRESH, stamp_s=30.0)
