@@ -367,8 +367,9 @@ class KalmanTracker:
         p = self.params
         xs, Ps = self._x.tolist(), self._P[:, :2, :2].tolist()
         out = []
-        for t, x, P, s, dt_, d in zip(self._tracks, xs, Ps, np.hypot(v0, v1).tolist(), det.tolist(), d2.tolist()):
-            t.judge_motion(p, s, dt_, d)
+        for t, x, P, speed, det_i, d2_i in zip(self._tracks, xs, Ps, np.hypot(v0, v1).tolist(), det.tolist(),
+                                               d2.tolist()):
+            t.judge_motion(p, speed, det_i, d2_i)
             out.append(t.as_track(stamp_s, x, P))
         return out
 
