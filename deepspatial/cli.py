@@ -110,7 +110,8 @@ def _cmd_model(sub) -> None:
     quant = actions.add_parser("quantize", help="write an int8 copy of the model, calibrated on real photos "
                                                 "(needs the sim extra: scikit-image)")
     quant.add_argument("--config", default=None, help="YAML file: the model and input size to start from")
-    quant.add_argument("--input-size", type=int, default=None, help="network input (default: the config's)")
+    quant.add_argument("--input-size", type=int, default=None,
+                       help="square network input N x N (default: the config's input_size and input_aspect)")
     quant.add_argument("--out", required=True, help="the int8 model file to write")
 
     def run(args) -> int:
