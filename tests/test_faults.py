@@ -144,7 +144,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         wait_until(lambda: len([o for o in rec.outputs(fault["since_s"] + 0.2) if o["v"] == ZERO]) >= 3, 5.0,
                    what="zeros while odometry is stale")
         assert rec.passed_while(fault["since_s"] + 0.2, time.time()) == []
-        assert any("odom" in r["reason"] for r in _wait_rows(db, "fault"))
+        _wait_rows(db, "fault", reason="odom")   # raises unless the row is written within 5 s
         assert _status(port)["state"] == "fault"
         drv.odom_on = True
         _, clear = drv.state("clear", start=i, timeout_s=10.0)

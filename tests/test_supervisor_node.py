@@ -196,14 +196,16 @@ def _rows(db: Path, kind: str) -> list[sqlite3.Row]:
         conn.close()
 
 
-def _wait_rows(db: Path, kind: str, n: int = 1, timeout_s: float = 5.0) -> list[sqlite3.Row]:
+def _wait_rows(db: Path, kind: str, n: int = 1, timeout_s: float = 5.0, reason: str = "") -> list[sqlite3.Row]:
+    """At least ``n`` rows of ``kind`` whose reason contains ``reason``, once the writer has them (it is
+    asynchronous: an earlier row of the same kind may already be there while the one awaited is queued)."""
     def enough():
         try:
-            rows = _rows(db, kind)
+            rows = [r for r in _rows(db, kind) if reason in (r["reason"] or "")]
         except sqlite3.OperationalError:   # the file or table is not there yet
             return None
         return rows if len(rows) >= n else None
-    return wait_until(enough, timeout_s, interval_s=0.05, what=f"{n} {kind!r} row(s) in {db}")
+    return wait_until(enough, timeout_s, interval_s=0.05, what=f"{n} {kind!r} row(s) with {reason!r} in {db}")
 
 
 def test_supervisor_gates_a_live_graph(tmp_path):
@@ -290,7 +292,7 @@ def test_supervisor_gates_a_live_graph(tmp_path):
         print(f"last tracks -> fault: {late_s * 1e3:.1f} ms (timeout {sup_cfg.perception_timeout_s} s)")
         assert sup_cfg.perception_timeout_s <= late_s <= sup_cfg.perception_timeout_s + CYCLE_S + SLACK_S
         assert "perception stale" in fault["reason"]
-        assert any("perception stale" in r["reason"] for r in _wait_rows(db, "fault"))
+        _wait_rows(db, "fault", reason="perception stale")
         t_back = time.time() + 0.5
         wait_until(lambda: time.time() > t_back and any(o["v"] == [0.0] * 6 for o in rec.outputs(fault["since_s"])),
                    5.0, what="zeros while in fault")
