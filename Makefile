@@ -22,14 +22,14 @@ SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 QUIET := { grep -v 'is ignored' || true; }
 
-.PHONY: venv browser test demo bench perf eval soak clean
+.PHONY: venv browser postgres test demo bench perf eval soak clean
 
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 2>&1 | $(QUIET)
-	$(PY) -m pip install -q -e ".[ros,test,cpu,sim]" 2>&1 | $(QUIET)
+	$(PY) -m pip install -q -e ".[ros,test,cpu,sim,fleet]" 2>&1 | $(QUIET)
 	$(PY) -c "import numpy, scipy, filterpy, onnxruntime, transitions, fastapi, rclpy"
 	touch $(STAMP)
 
@@ -38,7 +38,11 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 browser:
 	test -x /usr/bin/chromium || { $(SUDO) apt-get update -q && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
 
-test: $(STAMP) browser
+# Debian's PostgreSQL server binaries for the fleet tests (each test starts its own cluster in a temp dir).
+postgres:
+	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || { $(SUDO) apt-get update -q && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q postgresql; }
+
+test: $(STAMP) browser postgres
 	$(PY) -m pytest -q -p no:cacheprovider
 
 # Without ../shared (a user's own machine) the model is downloaded once, sha256-checked, into the user cache.

@@ -154,7 +154,7 @@ def _cmd_model(sub) -> None:
 
 def _cmd_events(sub) -> None:
     p = sub.add_parser("events", help="review the event log: Table II summary, list, export, show, plot (SPEC 7)")
-    p.add_argument("action", choices=["summary", "list", "export", "show", "plot"])
+    p.add_argument("action", choices=["summary", "list", "export", "show", "plot", "ship"])
     p.add_argument("event_id", nargs="?", type=int, help="for 'show' and 'plot': the event id")
     p.add_argument("--id", dest="only_id", type=int, default=None, help="export --format mcap: this event's only")
     p.add_argument("--db", default=None, help="SQLite event log (default: events.path of the config)")
@@ -172,6 +172,9 @@ def _cmd_events(sub) -> None:
     p.add_argument("--output", "-o", default=None,
                    help="export: write to FILE instead of stdout (mcap: a DIR, default recordings/); "
                         "plot: the PNG (default event-ID.png)")
+    from fleet.cli import add_ship_arguments
+
+    add_ship_arguments(p)  # ship: this log to the fleet (fleet/)
 
     def run(args) -> int:
         from supervisor.config import load
@@ -179,6 +182,10 @@ def _cmd_events(sub) -> None:
         from supervisor.events.schema import EventLogError
         from supervisor.events.report import format_list, format_summary
 
+        if args.action == "ship":
+            from fleet.cli import ship
+
+            return ship(args, load(args.config))
         log = EventReader(args.db or load(args.config).events.path)
         window = dict(since_s=args.since, until_s=args.until, class_name=args.class_name, track_id=args.track)
         filters = dict(window, kind=args.kind, horizon_s=args.horizon, after_id=args.after_id)
@@ -424,6 +431,15 @@ def _cmd_demo(sub) -> None:
 
 
 COMMANDS.append(_cmd_demo)
+
+
+def _cmd_fleet(sub) -> None:
+    from fleet.cli import register
+
+    register(sub)
+
+
+COMMANDS.append(_cmd_fleet)
 
 
 #: What the [sim] extra brings (the simulator's sprites, bench figures, detect --save).

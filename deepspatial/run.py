@@ -106,7 +106,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     rclpy.init(args=["deepspatial", "--ros-args", *(ros_args or [])] if ros_args else None,
                signal_handler_options=SignalHandlerOptions.NO)
     processor = service = None
-    nodes, sup, perc, server = [], None, None, None
+    nodes, sup, perc, server, shipper = [], None, None, None, None
     try:
         if want_supervisor:
             from supervisor.ros import supervisor_node
@@ -169,6 +169,10 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
                 return 2
             if sup is not None:
                 sup.api = server
+        if cfg.fleet.enabled and service is not None:  # its own process: never on the gate's path (fleet/process.py)
+            from fleet.process import ShipperProcess
+
+            shipper = ShipperProcess(cfg).start()
         executors = _executors(sup, perc, os.environ.get("DEEPSPATIAL_EXECUTOR", "split"))
         for side in executors[1:]:
             threading.Thread(target=_spin_quietly, args=(side,), name="perception-executor", daemon=True).start()
@@ -195,6 +199,8 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
                 perc.close()
             if server is not None:
                 server.stop()
+            if shipper is not None:
+                shipper.stop()
             if service is not None:
                 service.close()
             for n in nodes:

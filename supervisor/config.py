@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal, Optional
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from perception.classes import ClassesParams
 from perception.collision import CollisionParams
@@ -105,6 +105,28 @@ class ApiSettings(_Model):
         return v
 
 
+class FleetConfig(_Model):
+    """Shipping this robot's closed events and recordings to the fleet (fleet/, ``deepspatial events ship``),
+    from a process of its own inside ``deepspatial run``; off unless ``enabled``."""
+
+    enabled: bool = False
+    db: Optional[str] = None          # postgresql://user@host/db (password: PGPASSWORD or ~/.pgpass)
+    recordings: Optional[str] = None  # s3://bucket/prefix (AWS_* environment) or file:///dir
+    robot: Optional[str] = Field(None, pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,62}$")  # its key in the fleet
+    batch_rows: int = Field(200, ge=1, le=10000)      # rows per transaction (and all the shipper holds)
+    poll_s: float = Field(2.0, gt=0.0, le=3600.0)     # how often it looks for newly closed events
+    max_backoff_s: float = Field(30.0, gt=0.0, le=3600.0)  # retries of a database or store that is down
+    max_recording_mb: float = Field(256.0, gt=0.0)    # a larger recording is skipped, its row says so
+    recording_wait_s: float = Field(60.0, ge=0.0, le=3600.0)  # how long a closed row waits for its recording
+    nice: int = Field(10, ge=0, le=19)
+
+    @model_validator(mode="after")
+    def _complete(self) -> "FleetConfig":
+        if self.enabled and not (self.db and self.recordings and self.robot):
+            raise ValueError("fleet.enabled needs fleet.db, fleet.recordings and fleet.robot")
+        return self
+
+
 class RosConfig(_Model):
     # relative names: `--ros-args -r __ns:=/robot1` moves every topic the nodes own (`/diagnostics` stays
     # absolute, as the ROS convention wants); without a namespace they resolve to /odom, /deepspatial/... as before
@@ -142,6 +164,7 @@ class Config(_Model):
     recording: RecordingConfig = Field(default_factory=RecordingConfig)
     api: ApiSettings = Field(default_factory=ApiSettings)
     ros: RosConfig = Field(default_factory=RosConfig)
+    fleet: FleetConfig = Field(default_factory=FleetConfig)
 
 
 def validate(data: dict[str, Any]) -> Config:

@@ -20,7 +20,10 @@ MAX_LIMIT = 10000
 
 
 class EventReader:
-    """Queries over one event-log file (which need not exist yet: each call checks)."""
+    """Queries over one event-log file (which need not exist yet: each call checks). ``fleet.reader.FleetReader``
+    answers the same calls over the fleet's database and inherits ``export`` (with its own columns)."""
+
+    export_columns = COLUMNS
 
     def __init__(self, path) -> None:
         self.path = str(path)
@@ -68,15 +71,19 @@ class EventReader:
         with its navigation snapshot (CSV: a JSON column)."""
         if fmt not in ("csv", "json"):
             raise ValueError(f"export format must be 'csv' or 'json', got {fmt!r}")
-        self._read().close()  # fail now, not half way through a stream, if the file is not there
+        self._check()  # fail now, not half way through a stream, if the file is not there
         filters = dict(since_s=since_s, until_s=until_s, kind=kind, horizon_s=horizon_s, class_name=class_name,
                        track_id=track_id)
         return self._export(fmt, filters, after_id, limit)
 
+    def _check(self) -> None:
+        self._read().close()
+
     def _export(self, fmt: str, filters: dict, after_id, limit) -> Iterator[str]:
         left = math.inf if limit is None else int(limit)
         first = True
-        yield ",".join(COLUMNS + ("snapshot",)) + "\r\n" if fmt == "csv" else "["
+        columns = tuple(self.export_columns) + ("snapshot",)
+        yield ",".join(columns) + "\r\n" if fmt == "csv" else "["
         while left > 0:
             page = self.query(**filters, after_id=after_id, limit=int(min(500, left)), with_snapshot=True)
             if not page:
@@ -88,7 +95,7 @@ class EventReader:
                 w = csv.writer(buf)
                 for r in page:
                     w.writerow([to_json(r[c]) if c in ("detail", "snapshot") else ("" if r[c] is None else r[c])
-                                for c in COLUMNS + ("snapshot",)])
+                                for c in columns])
                 yield buf.getvalue()
             else:
                 text = ",\n".join(json.dumps(r, allow_nan=False) for r in page)
