@@ -136,7 +136,8 @@ class FleetReader(EventReader):
 
     def local_copy(self, key: str) -> Path:
         """The object ``key`` as a file in the cache (fetched once; the cache trimmed oldest first)."""
-        path = self.cache_dir / hashlib.sha256(key.encode()).hexdigest()[:32]
+        # the object's own name last: the MCAP reader knows the format by its suffix
+        path = self.cache_dir / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}-{key.rsplit('/', 1)[-1]}"
         if not path.is_file():
             data = store.get(self.recordings, key)
             part = path.with_name(path.name + f".{os.getpid()}.part")
@@ -146,7 +147,8 @@ class FleetReader(EventReader):
         return path
 
     def _trim(self) -> None:
-        files = sorted(self.cache_dir.glob("*[!t]"), key=lambda p: p.stat().st_mtime)
+        files = sorted((p for p in self.cache_dir.iterdir() if not p.name.endswith(".part")),
+                       key=lambda p: p.stat().st_mtime)
         total = sum(p.stat().st_size for p in files)
         while files and total > self.cache_bytes:
             victim = files.pop(0)

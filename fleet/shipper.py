@@ -116,7 +116,7 @@ class Shipper:
         self.log_created_s = None if created is None else float(created[0])
         self.pool = psycopg_pool.ConnectionPool(
             self.db_url, min_size=1, max_size=2, open=False, check=psycopg_pool.ConnectionPool.check_connection,
-            kwargs={"autocommit": True, "connect_timeout": int(self.connect_timeout_s)}, reconnect_timeout=0,
+            kwargs={"autocommit": True, "connect_timeout": int(self.connect_timeout_s)},
             name=f"ship-{self.robot}")
         self.pool.open(wait=True, timeout=self.connect_timeout_s * 2)
         self._register()
