@@ -23,6 +23,7 @@ from supervisor.events.writer import EventWriter  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "deepspatial.cli"]
+SHIP_CHILD = [sys.executable, str(ROOT / "tests" / "procs" / "fleet_ship.py")]
 TOKEN = "fleet-test-token"
 
 
@@ -88,7 +89,7 @@ def sim_log(tmp_path_factory):
     path = tmp_path_factory.mktemp("robot") / "events.sqlite"
     sup = StackSupervisor(Config(), path)
     try:
-        run(scenarios.get("head_on"), sup, RunConfig(seed=3, mount=sup.mount()))
+        run(scenarios.get("head_on"), sup, RunConfig(seed=3, mount=sup.mount(), duration_s=12.0))
     finally:
         sup.close()
     return path
@@ -221,9 +222,8 @@ def test_the_shipper_killed_20_times_mid_ship_and_restarted_lands_every_row_once
     rng = random.Random(11)
     kills, seen = 0, 0
     while kills < 20:
-        proc = subprocess.Popen(CLI + ["events", "ship", "--db", str(big_log), "--to", pg.ship_url, "--recordings",
-                                       s3.url, "--robot", "robot-kill", "--batch", "7"], cwd=ROOT, env=_env(),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(SHIP_CHILD + [pg.ship_url, str(big_log), s3.url, "robot-kill", "7"], cwd=ROOT,
+                                env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 60.0
         while proc.poll() is None and _count(pg, "robot-kill") <= seen and time.monotonic() < deadline:
             time.sleep(0.01)  # until this run has committed something: then kill it at a random point
@@ -256,9 +256,8 @@ def _assert_recordings(s3, local, central):
 
 
 def test_the_database_stopped_mid_ship_and_restarted_loses_and_duplicates_nothing(pg, s3, big_log):
-    proc = subprocess.Popen(CLI + ["events", "ship", "--db", str(big_log), "--to", pg.ship_url, "--recordings",
-                                   s3.url, "--robot", "robot-dbdown", "--batch", "5"], cwd=ROOT, env=_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(SHIP_CHILD + [pg.ship_url, str(big_log), s3.url, "robot-dbdown", "5"], cwd=ROOT,
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60.0
         while proc.poll() is None and _count(pg, "robot-dbdown") == 0 and time.monotonic() < deadline:
