@@ -73,13 +73,19 @@ def bulk_load(pg, n_events: int, robots: list[str], t_end: float) -> float:
     return time.perf_counter() - t0
 
 
-def _robot_log(directory: Path, n: int, t_end: float) -> Path:
+def _robot_log(directory: Path, n: int, t_end: float, first_id: int) -> Path:
+    """The robot's log goes on where its preloaded history stops: local ids from ``first_id``."""
+    import sqlite3
+
     from supervisor.events.records import EpisodeClose, EpisodeOpen, LogEvent
     from supervisor.events.writer import EventWriter
 
     path = directory / "events.sqlite"
     w = EventWriter(path, queue_size=max(10, 2 * n))
     w.start()
+    with sqlite3.connect(path) as conn:  # AUTOINCREMENT keeps the sequence past a deleted row
+        conn.execute("INSERT INTO events (id, kind, start_s) VALUES (?, 'transition', 0)", (first_id - 1,))
+        conn.execute("DELETE FROM events WHERE id = ?", (first_id - 1,))
     for i in range(n):
         t = t_end + i * 0.1
         if i % 50 == 49:
@@ -158,7 +164,8 @@ def main(argv=None) -> dict:
     pg = PgCluster({"fsync": "on", "synchronous_commit": "on", "full_page_writes": "on",
                     "shared_buffers": "256MB"}).init()
     work = Path(tempfile.mkdtemp(prefix="deepspatial-fleet-bench-"))
-    out = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "events_preloaded": args.events,
+    out = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start",
+           "events_preloaded": args.events,
            "robots": args.robots}
     try:
         out["copy_s"] = round(bulk_load(pg, args.events, robots, t_end), 1)
@@ -167,7 +174,7 @@ def main(argv=None) -> dict:
         for name in robots:
             d = work / name
             d.mkdir()
-            logs.append(str(_robot_log(d, args.ship_rows, time.time())))
+            logs.append(str(_robot_log(d, args.ship_rows, time.time(), args.events // len(robots) + 1)))
         ctx = mp.get_context("spawn")
         go, done = ctx.Event(), ctx.Queue()
         procs = [ctx.Process(target=_ship_one, args=(pg.ship_url, log, f"file://{work}/store", name, go, done))
@@ -183,6 +190,7 @@ def main(argv=None) -> dict:
         for p in procs:
             p.join(30)
         shipped = sum(r[1] for r in results)
+        assert shipped == args.robots * args.ship_rows, f"shipped {shipped} of {args.robots * args.ship_rows} rows"
         out["ingest"] = {"rows": shipped, "wall_s": round(wall, 2), "rows_per_s": round(shipped / wall),
                          "batch_rows": 200, "recordings_per_robot": args.ship_rows // 50}
         out["reads_while_shipping"] = during

@@ -111,15 +111,25 @@ class Shipper:
             store.probe(self.store, self.recordings_url)
         except store.StoreError as err:
             raise ShipUnreachable(str(err)) from None
-        with closing(self._local()) as local:
-            created = local.execute("SELECT applied_s FROM schema_version WHERE version = 1").fetchone()
+        try:
+            with closing(self._local()) as local:
+                created = local.execute("SELECT applied_s FROM schema_version WHERE version = 1").fetchone()
+        except (EventLogError, sqlite3.Error) as err:
+            raise ShipError(f"event log {self.events_path}: {err}") from None
         self.log_created_s = None if created is None else float(created[0])
         self.pool = psycopg_pool.ConnectionPool(
             self.db_url, min_size=1, max_size=2, open=False, check=psycopg_pool.ConnectionPool.check_connection,
             kwargs={"autocommit": True, "connect_timeout": int(self.connect_timeout_s)},
             name=f"ship-{self.robot}")
-        self.pool.open(wait=True, timeout=self.connect_timeout_s * 2)
-        self._register()
+        try:
+            self.pool.open(wait=True, timeout=self.connect_timeout_s * 2)
+            self._register()
+        except (psycopg.OperationalError, psycopg_pool.PoolTimeout) as err:
+            self.close()
+            raise ShipUnreachable(f"database {redact(self.db_url)} unreachable: {_first_line(err)}") from None
+        except ShipError:
+            self.close()
+            raise
         return self
 
     def close(self) -> None:

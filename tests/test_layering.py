@@ -1,6 +1,6 @@
 """The house's import rule, checked over the source (SPEC 2, issue 12).
 
-Floors, bottom up: ``perception`` -> ``policies`` -> ``supervisor`` -> ``api`` -> ``sim`` -> ``deepspatial``
+Floors, bottom up: ``perception`` -> ``policies`` -> ``supervisor`` -> ``api`` -> ``fleet`` -> ``sim`` -> ``deepspatial``
 (the composition root: the CLI and the wiring of ``run``). An import may only point down a floor. ROS is
 imported only by the edge, ``supervisor/ros/`` (and ``sim``'s stand-ins for a robot's ROS graph). Every import
 counts, including those inside functions, and no module imports itself round a circle.
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-FLOORS = ("perception", "policies", "supervisor", "api", "sim", "deepspatial")
+FLOORS = ("perception", "policies", "supervisor", "api", "fleet", "sim", "deepspatial")
 ROS = {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "visualization_msgs", "diagnostic_msgs",
        "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "lifecycle_msgs"}
 #: The only places that may import ROS.
