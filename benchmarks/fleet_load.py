@@ -104,7 +104,7 @@ def _robot_log(directory: Path, n: int, t_end: float, first_id: int) -> Path:
 def _ship_one(db: str, log: str, store_url: str, robot: str, go, done) -> None:
     from fleet.shipper import Shipper
 
-    shipper = Shipper(db, log, store_url, robot, batch_rows=200).open()
+    shipper = Shipper(db, log, store_url, robot, batch_rows=200, connect_timeout_s=60.0).open()  # 50 at once on 2 cores
     go.wait()
     t0 = time.perf_counter()
     res = shipper.run(follow=False)
@@ -181,7 +181,7 @@ def main(argv=None) -> dict:
                  for name, log in zip(robots, logs)]
         for p in procs:
             p.start()
-        time.sleep(1.0)  # noqa: every shipper has opened (the barrier below is what counts)
+        time.sleep(1.0)  # a moment for the shippers to open; the ingest is timed from each one's go
         reader = open_reader(pg.review_url, f"file://{work}/store")
         go.set()
         during = measure_reads(reader, robots, t_end, 100, 10)
