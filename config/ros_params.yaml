@@ -201,3 +201,11 @@
       odom_wait_s: 0.1
       diagnostics_period_s: 1.0
       live_parameters: true
+    fleet:
+      enabled: false
+      batch_rows: 200
+      poll_s: 2.0
+      max_backoff_s: 30.0
+      max_recording_mb: 256.0
+      recording_wait_s: 60.0
+      nice: 10
