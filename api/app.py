@@ -15,9 +15,11 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from api import __version__
+from api.event_media import MediaCache
 from api.metrics import HttpMetricsMiddleware, build_registry
 from api.routes import build_router
 from api.security import BodyLimitMiddleware
+from api.stream import Slots
 from api.handle import SupervisorHandle
 from supervisor.config import ApiSettings
 from supervisor.events.schema import EventLogError
@@ -25,6 +27,8 @@ from supervisor.events.schema import EventLogError
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: Live streams served at once (a dashboard holds one; each costs a snapshot per 1/stream_hz).
 MAX_STREAMS = 16
+#: Exports streamed at once (each holds a page of rows and a connection's send buffer).
+MAX_EXPORTS = 8
 
 
 def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional[str]) -> FastAPI:
@@ -41,8 +45,9 @@ def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional
     app.state.settings = settings
     app.state.api_token = token or None
     app.state.stopping = threading.Event()  # set by ApiServer.stop(): live streams end before uvicorn exits
-    app.state.open_streams = [0]  # live SSE streams (api/stream.py)
-    app.state.max_streams = MAX_STREAMS
+    app.state.streams = Slots(MAX_STREAMS)  # live SSE streams (api/stream.py)
+    app.state.exports = Slots(MAX_EXPORTS)
+    app.state.media = MediaCache()  # plots and frame indexes, per recording (api/event_media.py)
     app.state.registry, http_metrics = build_registry(service)
 
     app.include_router(build_router())

@@ -97,6 +97,7 @@ def child_main(argv: list[str]) -> int:
     import uvicorn
 
     from api.app import create_app
+    from api.server import server_config
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
     snap, calls = Connection(int(argv[0])), Connection(int(argv[1]))
@@ -109,9 +110,7 @@ def child_main(argv: list[str]) -> int:
         pass
     remote = RemoteSupervisor(calls, events_path)
     app = create_app(remote, settings, token)
-    server = uvicorn.Server(uvicorn.Config(
-        app, host=settings.host, port=settings.port, log_level="warning", access_log=False, lifespan="off",
-        timeout_graceful_shutdown=2, ws="none"))
+    server = uvicorn.Server(server_config(app, settings.host, settings.port))  # limits against hostile clients
     server.install_signal_handlers = lambda: None
 
     def read_snapshots() -> None:

@@ -1,19 +1,38 @@
 """The event page's media: an episode's picture (``events plot``) and its recorded camera frames.
 
 Read from the episode's MCAP recording on demand (a worker thread of the API, never the gate); an event
-without one, or whose file the quota has removed, answers 404 with the reason.
+without one, or whose file the quota has removed, answers 404 with the reason. Each recording is read once
+per version of its file (path, mtime, size): the plot's data and the frames' index stay in a bounded LRU,
+so a page view costs one read, not one per frame, and a frame is then one seek (``read_frame``). The costly
+work (a full read, a plot: 0.2-0.5 s of CPU) runs behind a small semaphore; past it the caller is told to
+come back (``Busy``: 503 with Retry-After) instead of queueing threads.
 """
 from __future__ import annotations
 
 import io
+import threading
+from collections import OrderedDict
+from pathlib import Path
 from typing import Optional
 
 from supervisor.recording.plot import plot_episode
-from supervisor.recording.reading import Recording, RecordingError, read_recording
+from supervisor.recording.reading import Recording, RecordingError, read_frame, read_recording
+
+#: Costly media jobs at once (the API process has a core at most; more would only queue on the GIL).
+MEDIA_WORKERS = 2
+#: Recordings (plot data + frame index, no JPEGs: tens of kB each) and pictures (~100 kB each) kept.
+CACHED_RECORDINGS = 32
+CACHED_PLOTS = 32
+#: Seconds a client is asked to wait when the media workers are busy.
+RETRY_AFTER_S = 1
 
 
 class NoMedia(LookupError):
     """No such event, not an episode, or no recording: the text says which."""
+
+
+class Busy(RuntimeError):
+    """All media workers are busy: come back after ``RETRY_AFTER_S``."""
 
 
 def _episode(history, event_id: int) -> dict:
@@ -25,36 +44,127 @@ def _episode(history, event_id: int) -> dict:
     return row
 
 
-def _recording(row: dict, frames: bool) -> Optional[Recording]:
-    if not row.get("recording"):
+def _recording_path(row: dict) -> Optional[Path]:
+    """The episode's recording file, or None when it has none."""
+    return Path(row["recording"]) if row.get("recording") else None
+
+
+def _file_key(path: Optional[Path]) -> Optional[tuple]:
+    """(path, mtime, size): a rewritten or replaced file is a new key. None when the file is not there."""
+    if path is None:
         return None
     try:
-        return read_recording(row["recording"], frames=frames)
-    except RecordingError:
+        st = path.stat()
+    except OSError:
         return None
+    return (str(path), st.st_mtime_ns, st.st_size)
 
 
-def plot_png(history, event_id: int) -> bytes:
-    """The episode's picture (from its recording, else from its navigation snapshot)."""
-    row = _episode(history, event_id)
-    buf = io.BytesIO()
-    plot_episode(row, _recording(row, frames=False), buf)
-    return buf.getvalue()
+class _Lru(OrderedDict):
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+
+    def hit(self, key):
+        self.move_to_end(key)
+        return self[key]
+
+    def put(self, key, value) -> None:
+        self[key] = value
+        self.move_to_end(key)
+        while len(self) > self.size:
+            self.popitem(last=False)
 
 
-def frame_list(history, event_id: int) -> dict:
-    row = _episode(history, event_id)
-    rec = _recording(row, frames=True)
-    items = [] if rec is None else [{"index": i, "stamp_s": t, "offset_s": t - row["start_s"]}
-                                    for i, (t, _) in enumerate(rec.frames)]
-    return {"recording": row.get("recording"), "available": rec is not None, "items": items}
+class MediaCache:
+    """One per app: recordings read once per file version, pictures drawn once per episode and version,
+    the costly work behind ``workers`` permits. ``reads`` and ``plots`` count the work done (hits do none)."""
 
+    def __init__(self, workers: int = MEDIA_WORKERS, recordings: int = CACHED_RECORDINGS,
+                 plots: int = CACHED_PLOTS) -> None:
+        self.workers = threading.BoundedSemaphore(workers)
+        self._recordings, self._plots = _Lru(recordings), _Lru(plots)
+        self._lock = threading.Lock()
+        self._building: dict[tuple, threading.Lock] = {}
+        self.reads = self.plots = self.frame_reads = 0
 
-def frame_jpeg(history, event_id: int, index: int) -> bytes:
-    row = _episode(history, event_id)
-    rec = _recording(row, frames=True)
-    if rec is None:
-        raise NoMedia(f"event {event_id} has no recording on disk")
-    if not 0 <= index < len(rec.frames):
-        raise NoMedia(f"event {event_id} has {len(rec.frames)} recorded frame(s); no frame {index}")
-    return rec.frames[index][1]
+    def _costly(self, job):
+        if not self.workers.acquire(blocking=False):
+            raise Busy(f"media workers busy ({MEDIA_WORKERS} at once): retry in {RETRY_AFTER_S} s")
+        try:
+            return job()
+        finally:
+            self.workers.release()
+
+    def _once(self, cache: _Lru, key: tuple, job):
+        """``cache[key]``, computed by one caller while the others for the same key wait for it."""
+        with self._lock:
+            if key in cache:
+                return cache.hit(key)
+            building = self._building.setdefault(key, threading.Lock())
+        with building:
+            with self._lock:
+                if key in cache:
+                    return cache.hit(key)
+            try:
+                value = self._costly(job)
+                with self._lock:
+                    cache.put(key, value)
+            finally:
+                with self._lock:
+                    self._building.pop(key, None)
+            return value
+
+    def recording(self, row: dict) -> tuple[Optional[Recording], Optional[tuple]]:
+        """The episode's recording without its JPEGs (None: no file, or unreadable) and its file key."""
+        path = _recording_path(row)
+        key = _file_key(path)
+        if key is None:
+            return None, None
+
+        def read() -> Optional[Recording]:
+            with self._lock:
+                self.reads += 1
+            try:
+                return read_recording(path, frames=False)
+            except RecordingError:
+                return None  # kept as None: a corrupt file is not re-read on every request
+
+        return self._once(self._recordings, key, read), key
+
+    def plot_png(self, history, event_id: int) -> bytes:
+        """The episode's picture (from its recording, else from its navigation snapshot)."""
+        row = _episode(history, event_id)
+        rec, key = self.recording(row)
+
+        def draw() -> bytes:
+            with self._lock:
+                self.plots += 1
+            buf = io.BytesIO()
+            plot_episode(row, rec, buf)
+            return buf.getvalue()
+
+        # the row's end moves while the episode is open; the picture with it
+        return self._once(self._plots, ("plot", event_id, row.get("end_s"), key if rec is not None else None), draw)
+
+    def frame_list(self, history, event_id: int) -> dict:
+        row = _episode(history, event_id)
+        rec, _ = self.recording(row)
+        items = [] if rec is None else [{"index": i, "stamp_s": t_ns * 1e-9, "offset_s": t_ns * 1e-9 - row["start_s"]}
+                                        for i, t_ns in enumerate(rec.frame_log_ns)]
+        return {"recording": row.get("recording"), "available": rec is not None, "items": items}
+
+    def frame_jpeg(self, history, event_id: int, index: int) -> bytes:
+        """One recorded frame, read through the index (one chunk of the file, not all of it)."""
+        row = _episode(history, event_id)
+        rec, _ = self.recording(row)
+        if rec is None:
+            raise NoMedia(f"event {event_id} has no recording on disk")
+        if not 0 <= index < len(rec.frame_log_ns):
+            raise NoMedia(f"event {event_id} has {len(rec.frame_log_ns)} recorded frame(s); no frame {index}")
+        with self._lock:
+            self.frame_reads += 1
+        try:
+            return read_frame(rec.path, rec.frame_topic, rec.frame_log_ns[index])
+        except RecordingError as err:
+            raise NoMedia(f"event {event_id}: {err}") from None

@@ -4,20 +4,19 @@ from __future__ import annotations
 
 import functools
 import json
-import queue
-import threading
-from typing import Any, Iterator, Literal, Optional
+from typing import Any, Literal, Optional
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from starlette.background import BackgroundTask
 from starlette.concurrency import run_in_threadpool
 
 from api import schemas
 from api.handle import SNAPSHOT_STALE_S
 from api.sanitize import finite
 from api.security import require_token
-from api.stream import snapshot_stream
+from api.stream import pulled, snapshot_stream
 from supervisor.config import Config, ConfigError
 
 API_VERSION = "v1"
@@ -68,46 +67,11 @@ async def _list_filters(
     return {**base, "kind": kind, "horizon_s": horizon_s}
 
 
-def _in_one_thread(chunks: Iterator[str], depth: int = 64) -> Iterator[str]:
-    """Drive a (SQLite-backed) iterator from one dedicated thread, whatever thread consumes the result.
+def _busy(detail: str) -> HTTPException:
+    """503 with Retry-After: a bounded resource is in use; the client may come back shortly."""
+    from api.event_media import RETRY_AFTER_S
 
-    SQLite connections belong to the thread that made them; Starlette would otherwise call ``next`` from
-    a different pool thread each time.
-    """
-    q: queue.Queue = queue.Queue(maxsize=depth)
-    done = object()
-    cancelled = threading.Event()
-
-    def pump() -> None:
-        try:
-            for chunk in chunks:
-                while not cancelled.is_set():
-                    try:
-                        q.put(chunk, timeout=0.2)
-                        break
-                    except queue.Full:
-                        continue
-                if cancelled.is_set():
-                    return
-            q.put(done)
-        except BaseException as err:  # handed to the consumer, raised there
-            q.put(err)
-        finally:
-            close = getattr(chunks, "close", None)
-            if close is not None:
-                close()
-
-    threading.Thread(target=pump, name="api-export", daemon=True).start()
-    try:
-        while True:
-            item = q.get()
-            if item is done:
-                return
-            if isinstance(item, BaseException):
-                raise item
-            yield item
-    finally:
-        cancelled.set()
+    return HTTPException(status_code=503, detail=detail, headers={"Retry-After": str(RETRY_AFTER_S)})
 
 
 def build_router() -> APIRouter:
@@ -115,7 +79,13 @@ def build_router() -> APIRouter:
     on the event loop, with no hop through the thread pool and back (measured: half of /health's cost).
     Those that query the SQLite file send only the query to the pool, so a slow disk never holds the loop."""
     r = APIRouter(prefix=f"/api/{API_VERSION}")
+    # /events/export and /events/summary before /events/{event_id}, which would take them for ids
+    for add in (_service_routes, _scene_routes, _export_route, _event_routes, _media_routes, _config_routes):
+        add(r)
+    return r
 
+
+def _service_routes(r: APIRouter) -> None:
     @r.get("/health", response_model=schemas.HealthOut, tags=["service"])
     async def health() -> schemas.HealthOut:
         """Liveness: the API answers."""
@@ -136,11 +106,40 @@ def build_router() -> APIRouter:
         """State and time in it, decision and reason, input ages and rates, egomotion, timings, log health."""
         return finite(_service(request).status())
 
+    @r.get("/metrics", tags=["service"], response_class=Response,
+           responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}})
+    async def metrics(request: Request):
+        """Prometheus metrics: state, decisions, latencies, input rates, event log, API requests."""
+        return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
+
+
+def _scene_routes(r: APIRouter) -> None:
     @r.get("/tracks", response_model=list[schemas.TrackOut], tags=["scene"])
     async def tracks(request: Request):
         """Current tracks with their predictions at each horizon."""
         return _service(request).tracks()  # perception.codec's form: NaN/inf already null, no finite() walk
 
+    @r.get("/stream", tags=["scene"], response_class=StreamingResponse,
+           responses={200: {"content": {"text/event-stream": {}}, "description": "server-sent events"},
+                      503: {"model": schemas.ErrorOut, "description": "too many live streams"}})
+    async def stream(request: Request, max_messages: Optional[int] = Query(None, ge=1, le=1_000_000)):
+        """Live status + tracks (``event: snapshot``) at ``api.stream_hz``; ends on disconnect or shutdown."""
+        service, state = _service(request), request.app.state
+        slot = state.streams.take()  # each stream costs a snapshot per period: bound them
+        if slot is None:
+            raise _busy(f"too many live streams (max {state.streams.limit})")
+
+        def snapshot() -> dict:
+            return {"status": service.status(), "tracks": service.tracks()}
+
+        return StreamingResponse(
+            snapshot_stream(request, snapshot, state.settings.stream_hz, state.stopping, max_messages, slot=slot),
+            media_type="text/event-stream", headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+            background=BackgroundTask(slot.release),  # also when the client left before the first message
+        )
+
+
+def _event_routes(r: APIRouter) -> None:
     @r.get("/events", response_model=schemas.EventPage, tags=["events"], responses=_LOG_RESPONSES)
     async def events(
         request: Request, filters: dict = Depends(_list_filters),
@@ -160,21 +159,6 @@ def build_router() -> APIRouter:
         rows = await run_in_threadpool(functools.partial(_service(request).history.summary, **filters))
         return finite({"rows": rows})
 
-    @r.get("/events/export", tags=["events"], response_class=StreamingResponse,
-           responses={200: {"content": {"text/csv": {}, "application/json": {}},
-                            "description": "the filtered events, streamed"}, **_LOG_RESPONSES})
-    def export(
-        request: Request, filters: dict = Depends(_list_filters),
-        format: Literal["csv", "json"] = Query("csv"),
-    ):
-        """The filtered events as a CSV or JSON download, streamed."""
-        chunks = _service(request).history.export(format, **filters)
-        media = "text/csv; charset=utf-8" if format == "csv" else "application/json"
-        return StreamingResponse(
-            _in_one_thread(chunks), media_type=media,
-            headers={"Content-Disposition": f'attachment; filename="deepspatial_events.{format}"'},
-        )
-
     @r.get("/events/{event_id}", response_model=schemas.EventDetailOut, tags=["events"],
            responses={404: {"model": schemas.ErrorOut, "description": "no such event"}, **_LOG_RESPONSES})
     async def event(request: Request, event_id: int = Path(ge=0, le=2**62)):
@@ -184,40 +168,78 @@ def build_router() -> APIRouter:
             raise HTTPException(status_code=404, detail=f"no event with id {event_id}")
         return finite(row)
 
-    _media_404 = {404: {"model": schemas.ErrorOut, "description": "no such episode, or no recording"},
-                  **_LOG_RESPONSES}
 
-    async def _media(fn, *args):
-        from api.event_media import NoMedia
+#: Rows per page an export reads (each with its snapshot, tens to hundreds of kB): what one export holds.
+EXPORT_PAGE_ROWS = 10
 
+
+def _export_route(r: APIRouter) -> None:
+    @r.get("/events/export", tags=["events"], response_class=StreamingResponse,
+           responses={200: {"content": {"text/csv": {}, "application/json": {}},
+                            "description": "the filtered events, streamed"},
+                      503: {"model": schemas.ErrorOut, "description": "event log unavailable, or too many exports"}})
+    async def export(
+        request: Request, filters: dict = Depends(_list_filters),
+        format: Literal["csv", "json"] = Query("csv"),
+    ):
+        """The filtered events as a CSV or JSON download, streamed (a page at a time, as fast as the client
+        reads; a client that leaves ends it)."""
+        slots = request.app.state.exports
+        slot = slots.take()
+        if slot is None:
+            raise _busy(f"too many exports at once (max {slots.limit})")
         try:
-            return await run_in_threadpool(fn, *args)
-        except NoMedia as err:
-            raise HTTPException(status_code=404, detail=str(err)) from None
+            chunks = await run_in_threadpool(functools.partial(
+                _service(request).history.export, format, **filters, page_rows=EXPORT_PAGE_ROWS))
+        except BaseException:
+            slot.release()
+            raise
+        media = "text/csv; charset=utf-8" if format == "csv" else "application/json"
+        return StreamingResponse(
+            pulled(chunks), media_type=media, background=BackgroundTask(slot.release),
+            headers={"Content-Disposition": f'attachment; filename="deepspatial_events.{format}"'},
+        )
 
-    @r.get("/events/{event_id}/plot.png", tags=["events"], response_class=Response,
-           responses={200: {"content": {"image/png": {}}, "description": "the episode's picture"}, **_media_404})
+
+_MEDIA_RESPONSES = {404: {"model": schemas.ErrorOut, "description": "no such episode, or no recording"},
+                    503: {"model": schemas.ErrorOut, "description": "event log unavailable, or media workers busy "
+                                                                    "(Retry-After)"}}
+
+
+async def _media(request: Request, name: str, *args):
+    """Run ``MediaCache.<name>(history, *args)`` on the pool: 404 for no media, 503 + Retry-After when busy."""
+    from api.event_media import Busy, NoMedia
+
+    fn = getattr(request.app.state.media, name)
+    try:
+        return await run_in_threadpool(fn, _service(request).history, *args)
+    except NoMedia as err:
+        raise HTTPException(status_code=404, detail=str(err)) from None
+    except Busy as err:
+        raise _busy(str(err)) from None
+
+
+def _media_routes(r: APIRouter) -> None:
+    @r.get("/events/{event_id}/plot.png", tags=["events"], response_class=Response, responses={
+        200: {"content": {"image/png": {}}, "description": "the episode's picture"}, **_MEDIA_RESPONSES})
     async def event_plot(request: Request, event_id: int = Path(ge=0, le=2**62)):
         """The episode from above (path, tracks, 1/3/5 s forecasts, stop point) and its speeds in and out."""
-        from api.event_media import plot_png
+        return Response(await _media(request, "plot_png", event_id), media_type="image/png")
 
-        return Response(await _media(plot_png, _service(request).history, event_id), media_type="image/png")
-
-    @r.get("/events/{event_id}/frames", response_model=schemas.FrameListOut, tags=["events"], responses=_media_404)
+    @r.get("/events/{event_id}/frames", response_model=schemas.FrameListOut, tags=["events"],
+           responses=_MEDIA_RESPONSES)
     async def event_frames(request: Request, event_id: int = Path(ge=0, le=2**62)):
         """The camera frames recorded around the episode (index, stamp, offset from its start)."""
-        from api.event_media import frame_list
+        return finite(await _media(request, "frame_list", event_id))
 
-        return finite(await _media(frame_list, _service(request).history, event_id))
-
-    @r.get("/events/{event_id}/frames/{index}", tags=["events"], response_class=Response,
-           responses={200: {"content": {"image/jpeg": {}}, "description": "one recorded frame"}, **_media_404})
+    @r.get("/events/{event_id}/frames/{index}", tags=["events"], response_class=Response, responses={
+        200: {"content": {"image/jpeg": {}}, "description": "one recorded frame"}, **_MEDIA_RESPONSES})
     async def event_frame(request: Request, event_id: int = Path(ge=0, le=2**62), index: int = Path(ge=0, le=100_000)):
         """One recorded camera frame (JPEG, downscaled as recorded)."""
-        from api.event_media import frame_jpeg
+        return Response(await _media(request, "frame_jpeg", event_id, index), media_type="image/jpeg")
 
-        return Response(await _media(frame_jpeg, _service(request).history, event_id, index), media_type="image/jpeg")
 
+def _config_routes(r: APIRouter) -> None:
     @r.get("/config", response_model=Config, tags=["config"])
     async def get_config(request: Request):
         """The configuration in force."""
@@ -256,33 +278,6 @@ def build_router() -> APIRouter:
         service = _service(request)
         cleared = bool(service.reset())
         return schemas.ResetOut(reset=cleared, state=str(service.status().get("state", "unknown")))
-
-    @r.get("/metrics", tags=["service"], response_class=Response,
-           responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}})
-    async def metrics(request: Request):
-        """Prometheus metrics: state, decisions, latencies, input rates, event log, API requests."""
-        return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
-
-    @r.get("/stream", tags=["scene"], response_class=StreamingResponse,
-           responses={200: {"content": {"text/event-stream": {}}, "description": "server-sent events"},
-                      503: {"model": schemas.ErrorOut, "description": "too many live streams"}})
-    async def stream(request: Request, max_messages: Optional[int] = Query(None, ge=1, le=1_000_000)):
-        """Live status + tracks (``event: snapshot``) at ``api.stream_hz``; ends on disconnect or shutdown."""
-        service = _service(request)
-        settings, state = request.app.state.settings, request.app.state
-        if state.open_streams[0] >= state.max_streams:  # each stream costs a snapshot per period: bound them
-            raise HTTPException(status_code=503, detail=f"too many live streams (max {state.max_streams})")
-
-        def snapshot() -> dict:
-            return {"status": service.status(), "tracks": service.tracks()}
-
-        return StreamingResponse(
-            snapshot_stream(request, snapshot, settings.stream_hz, request.app.state.stopping, max_messages,
-                            open_streams=request.app.state.open_streams),
-            media_type="text/event-stream", headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
-        )
-
-    return r
 
 
 def readiness(status: dict, config: Config) -> schemas.ReadyOut:

@@ -131,3 +131,48 @@ def seed_events(service, events):
             decision="stop", state="stopped", reason="seeded", snapshot={"odom": [], "cmd": []}))
         service.events.record(EpisodeClose(key=key, end_s=e["start_s"] + 0.5))
     assert service.events.flush(10.0), "event log did not flush"
+
+
+class _SimClock:
+    def __init__(self, t0: float) -> None:
+        self.t = t0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def record_episodes(tmp_path, collide_at=(8.0,), seconds=16.0, frame_hz=10.0):
+    """A real service over a real SQLite log in ``tmp_path`` driven on a simulated clock (odometry and
+    commands at 20 Hz, 320x240 frames and perception at 10 Hz) with a person on a collision course at each
+    time in ``collide_at``: its recorder writes each episode's MCAP. Returns the log's path once closed."""
+    import numpy as np
+
+    from decision_fakes import forecast, robot, track
+    from perception.types import OdomSample
+    from supervisor.config import Config, merge
+    from supervisor.core import SupervisorService
+    from supervisor.gate import Command
+
+    db = tmp_path / "events.sqlite"
+    t0 = 1000.0
+    clock = _SimClock(t0)
+    cfg = merge(Config(), {"events": {"path": str(db)},
+                           "recording": {"before_s": 4.0, "after_s": 3.0, "frame_hz": frame_hz}})
+    svc = SupervisorService(cfg, clock=clock)
+    svc.start()
+    rng = np.random.default_rng(7)
+    try:
+        for i in range(int(round(seconds / 0.05))):
+            clock.t = now = round(clock.t + 0.05, 6)
+            svc.on_odom(OdomSample(now, 0.1 * (now - t0), 0.0, 0.0, 0.1, 0.0))
+            if i % 2 == 0:
+                svc.on_image(now, rng.integers(0, 255, (240, 320, 3), dtype=np.uint8))
+                r = robot(x=0.1 * (now - t0), v=0.1, stamp=now)
+                tracks = [track(tid=1, pos=(r.x + 0.7, 0.0), stamp=now) for t in collide_at if t <= now - t0 < t + 1.0]
+                svc.on_frame(tracks, [forecast(t, r) for t in tracks], r, now)
+            svc.on_command(Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1), now)
+            svc.tick(now)
+        assert svc.recorder.flush(20.0), "the recorder did not finish"
+    finally:
+        svc.close()
+    return db

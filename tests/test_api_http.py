@@ -309,13 +309,13 @@ def test_stream_yields_status_and_tracks_then_closes(service):
 
 def test_stream_ends_when_the_client_disconnects(service):
     with serve(service, stream_hz=20.0) as c:
-        streams = c.server.app.state.open_streams
+        streams = c.server.app.state.streams
         with c.stream("GET", "/api/v1/stream") as r:
             lines = r.iter_lines()
             assert next(line for line in lines if line.startswith("data:"))
-            wait_for(lambda: streams[0] == 1, what="one open stream")
+            wait_for(lambda: streams.open == 1, what="one open stream")
             assert next(line for line in lines if line.startswith("data:"))  # still streaming
-        wait_for(lambda: streams[0] == 0, what="the stream to end after the client left")
+        wait_for(lambda: streams.open == 0, what="the stream to end after the client left")
 
 
 def test_stream_ends_when_the_server_shuts_down(service):
@@ -376,12 +376,12 @@ def test_metrics_follow_the_scene(client, service):
 
 def test_live_streams_are_bounded(service):
     with serve(service, stream_hz=20.0) as c:
-        c.server.app.state.max_streams = 1
+        c.server.app.state.streams.limit = 1
         with c.stream("GET", "/api/v1/stream") as first:
             lines = first.iter_lines()
             assert next(line for line in lines if line.startswith("data:"))
             second = c.get("/api/v1/stream")
             assert second.status_code == 503 and "too many live streams" in second.json()["detail"]
-        wait_for(lambda: c.server.app.state.open_streams[0] == 0, what="the first stream to end")
+        wait_for(lambda: c.server.app.state.streams.open == 0, what="the first stream to end")
         with c.stream("GET", "/api/v1/stream", params={"max_messages": 1}) as again:
             assert again.status_code == 200

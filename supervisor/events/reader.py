@@ -63,22 +63,23 @@ class EventReader:
         return out
 
     def export(self, fmt: str = "json", *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None,
-               track_id=None, after_id=None, limit=None) -> Iterator[str]:
+               track_id=None, after_id=None, limit=None, page_rows: int = 500) -> Iterator[str]:
         """The filtered rows as streamed text chunks: ``csv`` (header first) or ``json`` (one array), each row
-        with its navigation snapshot (CSV: a JSON column)."""
+        with its navigation snapshot (CSV: a JSON column); one chunk per ``page_rows`` rows (the API reads
+        small pages: each row's snapshot can be hundreds of kB)."""
         if fmt not in ("csv", "json"):
             raise ValueError(f"export format must be 'csv' or 'json', got {fmt!r}")
         self._read().close()  # fail now, not half way through a stream, if the file is not there
         filters = dict(since_s=since_s, until_s=until_s, kind=kind, horizon_s=horizon_s, class_name=class_name,
                        track_id=track_id)
-        return self._export(fmt, filters, after_id, limit)
+        return self._export(fmt, filters, after_id, limit, max(1, int(page_rows)))
 
-    def _export(self, fmt: str, filters: dict, after_id, limit) -> Iterator[str]:
+    def _export(self, fmt: str, filters: dict, after_id, limit, page_rows: int = 500) -> Iterator[str]:
         left = math.inf if limit is None else int(limit)
         first = True
         yield ",".join(COLUMNS + ("snapshot",)) + "\r\n" if fmt == "csv" else "["
         while left > 0:
-            page = self.query(**filters, after_id=after_id, limit=int(min(500, left)), with_snapshot=True)
+            page = self.query(**filters, after_id=after_id, limit=int(min(page_rows, left)), with_snapshot=True)
             if not page:
                 break
             left -= len(page)

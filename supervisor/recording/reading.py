@@ -34,6 +34,9 @@ class Recording:
     scenes: list[Frame] = field(default_factory=list)
     states: list[dict] = field(default_factory=list)
     frames: list[tuple[float, bytes]] = field(default_factory=list)  # t, JPEG
+    # every frame's log time (ns) and topic, read even when ``frames`` is not: the index read_frame seeks by
+    frame_log_ns: list[int] = field(default_factory=list)
+    frame_topic: Optional[str] = None
 
 
 def read_recording(path: str | Path, *, frames: bool = True) -> Recording:
@@ -48,6 +51,8 @@ def read_recording(path: str | Path, *, frames: bool = True) -> Recording:
                 t = t_ns * 1e-9
                 topic, kind = conn.topic, conn.msgtype
                 if kind == "sensor_msgs/msg/CompressedImage":
+                    rec.frame_log_ns.append(t_ns)
+                    rec.frame_topic = topic
                     if frames:
                         rec.frames.append((t, bytes(reader.deserialize(raw, kind).data)))
                     continue
@@ -70,6 +75,24 @@ def read_recording(path: str | Path, *, frames: bool = True) -> Recording:
     except Exception as err:  # rosbags' own reader errors
         raise RecordingError(f"{p}: cannot read it: {type(err).__name__}: {err}") from None
     return rec
+
+
+def read_frame(path: str | Path, topic: str, log_ns: int) -> bytes:
+    """One frame's JPEG by its log time (from ``Recording.frame_log_ns``): mcap's seeking reader opens only
+    the chunk that holds it, not the whole file (a page of frames would otherwise read it once per frame)."""
+    from mcap.reader import make_reader
+
+    p = Path(path)
+    try:
+        with open(p, "rb") as stream:
+            for _, _, message in make_reader(stream).iter_messages(topics=[topic], start_time=log_ns,
+                                                                    end_time=log_ns + 1):
+                return bytes(TYPESTORE.deserialize_cdr(message.data, "sensor_msgs/msg/CompressedImage").data)
+    except OSError as err:
+        raise RecordingError(f"{p}: cannot read it: {err}") from None
+    except Exception as err:  # mcap's own reader errors (a truncated or corrupt file)
+        raise RecordingError(f"{p}: cannot read it: {type(err).__name__}: {err}") from None
+    raise RecordingError(f"{p}: no frame on {topic} at {log_ns} ns")
 
 
 def scene_at(rec: Recording, t_s: float) -> Optional[Frame]:
