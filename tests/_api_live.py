@@ -13,10 +13,11 @@ from supervisor.config import ApiSettings
 
 
 @contextlib.contextmanager
-def serve(service, token=None, **settings):
-    """Yield an httpx.Client bound to the app served on 127.0.0.1:<free port>; stop the server after."""
+def serve(service, token=None, server_options=None, **settings):
+    """Yield an httpx.Client bound to the app served on 127.0.0.1:<free port>; stop the server after.
+    ``server_options``: ApiServer's own keywords (``header_timeout_s``)."""
     app = create_app(service, ApiSettings(port=0, **settings), token)
-    server = ApiServer(app, "127.0.0.1", 0).start()
+    server = ApiServer(app, "127.0.0.1", 0, **(server_options or {})).start()
     try:
         with httpx.Client(base_url=server.url, timeout=10.0) as client:
             client.server = server
@@ -144,7 +145,9 @@ class _SimClock:
 def record_episodes(tmp_path, collide_at=(8.0,), seconds=16.0, frame_hz=10.0):
     """A real service over a real SQLite log in ``tmp_path`` driven on a simulated clock (odometry and
     commands at 20 Hz, 320x240 frames and perception at 10 Hz) with a person on a collision course at each
-    time in ``collide_at``: its recorder writes each episode's MCAP. Returns the log's path once closed."""
+    time in ``collide_at``: its recorder writes each episode's MCAP. Returns the log's path once closed. The
+    simulated clock ends at the wall clock's now, so a service opened on the log later keeps the rows (its
+    retention pass would drop rows from 1970)."""
     import numpy as np
 
     from decision_fakes import forecast, robot, track
@@ -154,7 +157,7 @@ def record_episodes(tmp_path, collide_at=(8.0,), seconds=16.0, frame_hz=10.0):
     from supervisor.gate import Command
 
     db = tmp_path / "events.sqlite"
-    t0 = 1000.0
+    t0 = round(time.time() - seconds, 3)
     clock = _SimClock(t0)
     cfg = merge(Config(), {"events": {"path": str(db)},
                            "recording": {"before_s": 4.0, "after_s": 3.0, "frame_hz": frame_hz}})

@@ -85,8 +85,8 @@ def read_frame(path: str | Path, topic: str, log_ns: int) -> bytes:
     p = Path(path)
     try:
         with open(p, "rb") as stream:
-            for _, _, message in make_reader(stream).iter_messages(topics=[topic], start_time=log_ns,
-                                                                    end_time=log_ns + 1):
+            for _, _, message in make_reader(stream).iter_messages(topics=[topic], starting_at=log_ns,
+                                                                    ending_before=log_ns + 1):
                 return bytes(TYPESTORE.deserialize_cdr(message.data, "sensor_msgs/msg/CompressedImage").data)
     except OSError as err:
         raise RecordingError(f"{p}: cannot read it: {err}") from None
