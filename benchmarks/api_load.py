@@ -31,7 +31,7 @@ from api.server import start_api  # noqa: E402
 from benchmarks.http_client import open_loop_gets  # noqa: E402
 from perception.types import Box, OdomSample, RobotState, Token  # noqa: E402
 from supervisor.config import Config  # noqa: E402
-from supervisor.events.writer import EventLog  # noqa: E402
+from supervisor.events.writer import EventWriter  # noqa: E402
 from supervisor.gate import Command  # noqa: E402
 from supervisor.perception_factory import build_pipeline  # noqa: E402
 from supervisor.core import SupervisorService  # noqa: E402
@@ -107,7 +107,7 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Config()
-        service = SupervisorService(cfg, events=EventLog(os.path.join(tmp, "events.sqlite")))
+        service = SupervisorService(cfg, events=EventWriter(os.path.join(tmp, "events.sqlite")))
         service.start()
         api = cfg.api.model_copy(update={"enabled": True, "port": 0, "isolation": args.isolation})
         server = start_api(service, api, environ={})
