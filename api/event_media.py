@@ -3,7 +3,9 @@
 Read from the episode's MCAP recording on demand (a worker thread of the API, never the gate); an event
 without one, or whose file the quota has removed, answers 404 with the reason. Each recording is read once
 per version of its file (path, mtime, size): the plot's data and the frames' index stay in a bounded LRU,
-so a page view costs one read, not one per frame, and a frame is then one seek (``read_frame``). The costly
+so a page view costs one read, not one per frame; a frame is then served from memory (a recording's JPEGs
+are kept while they are small: 2 Hz at 320 px is tens of kB a frame) or else read by one seek
+(``read_frame``). The costly
 work (a full read, a plot: 0.2-0.5 s of CPU) runs behind a small semaphore; past it the caller is told to
 come back (``Busy``: 503 with Retry-After) instead of queueing threads.
 """
@@ -23,6 +25,9 @@ MEDIA_WORKERS = 2
 #: Recordings (plot data + frame index, no JPEGs: tens of kB each) and pictures (~100 kB each) kept.
 CACHED_RECORDINGS = 32
 CACHED_PLOTS = 32
+#: A recording's JPEGs stay in memory up to this; all recordings' together up to FRAME_BYTES_TOTAL.
+FRAME_BYTES_PER_RECORDING = 8 << 20
+FRAME_BYTES_TOTAL = 32 << 20
 #: Seconds a client is asked to wait when the media workers are busy.
 RETRY_AFTER_S = 1
 
@@ -60,20 +65,28 @@ def _file_key(path: Optional[Path]) -> Optional[tuple]:
     return (str(path), st.st_mtime_ns, st.st_size)
 
 
+def _frame_bytes(rec: Optional[Recording]) -> int:
+    return 0 if rec is None else sum(len(jpeg) for _, jpeg in rec.frames)
+
+
 class _Lru(OrderedDict):
-    def __init__(self, size: int) -> None:
+    """At most ``size`` entries and ``budget`` of their ``weigh`` together; the least recently used go first."""
+
+    def __init__(self, size: int, weigh=lambda value: 0, budget: float = float("inf")) -> None:
         super().__init__()
-        self.size = size
+        self.size, self.weigh, self.budget, self.weight = size, weigh, budget, 0
 
     def hit(self, key):
         self.move_to_end(key)
         return self[key]
 
     def put(self, key, value) -> None:
+        if key in self:
+            self.weight -= self.weigh(self.pop(key))
         self[key] = value
-        self.move_to_end(key)
-        while len(self) > self.size:
-            self.popitem(last=False)
+        self.weight += self.weigh(value)
+        while len(self) > 1 and (len(self) > self.size or self.weight > self.budget):
+            self.weight -= self.weigh(self.popitem(last=False)[1])
 
 
 class MediaCache:
@@ -83,7 +96,8 @@ class MediaCache:
     def __init__(self, workers: int = MEDIA_WORKERS, recordings: int = CACHED_RECORDINGS,
                  plots: int = CACHED_PLOTS) -> None:
         self.workers = threading.BoundedSemaphore(workers)
-        self._recordings, self._plots = _Lru(recordings), _Lru(plots)
+        self._recordings = _Lru(recordings, _frame_bytes, FRAME_BYTES_TOTAL)
+        self._plots = _Lru(plots)
         self._lock = threading.Lock()
         self._building: dict[tuple, threading.Lock] = {}
         self.reads = self.plots = self.frame_reads = 0
@@ -116,7 +130,8 @@ class MediaCache:
             return value
 
     def recording(self, row: dict) -> tuple[Optional[Recording], Optional[tuple]]:
-        """The episode's recording without its JPEGs (None: no file, or unreadable) and its file key."""
+        """The episode's recording (None: no file, or unreadable) and its file key; its JPEGs with it when
+        they are small, else only their index."""
         path = _recording_path(row)
         key = _file_key(path)
         if key is None:
@@ -126,9 +141,12 @@ class MediaCache:
             with self._lock:
                 self.reads += 1
             try:
-                return read_recording(path, frames=False)
+                rec = read_recording(path, frames=True)  # the same one pass over the file either way
             except RecordingError:
                 return None  # kept as None: a corrupt file is not re-read on every request
+            if _frame_bytes(rec) > FRAME_BYTES_PER_RECORDING:
+                rec.frames = []  # served by seeking instead
+            return rec
 
         return self._once(self._recordings, key, read), key
 
@@ -155,13 +173,15 @@ class MediaCache:
         return {"recording": row.get("recording"), "available": rec is not None, "items": items}
 
     def frame_jpeg(self, history, event_id: int, index: int) -> bytes:
-        """One recorded frame, read through the index (one chunk of the file, not all of it)."""
+        """One recorded frame: from memory, or read through the index (one chunk of the file, not all of it)."""
         row = _episode(history, event_id)
         rec, _ = self.recording(row)
         if rec is None:
             raise NoMedia(f"event {event_id} has no recording on disk")
         if not 0 <= index < len(rec.frame_log_ns):
             raise NoMedia(f"event {event_id} has {len(rec.frame_log_ns)} recorded frame(s); no frame {index}")
+        if rec.frames:
+            return rec.frames[index][1]
         with self._lock:
             self.frame_reads += 1
         try:

@@ -74,7 +74,9 @@ def _episode(service) -> dict:
     return rows[0]
 
 
-def test_frames_come_from_an_index_made_once_per_recording(recorded):
+def test_frames_come_from_an_index_made_once_per_recording(recorded, monkeypatch):
+    from api import event_media
+
     with real_service(recorded) as service, serve(service) as c:
         row = _episode(service)
         media = c.server.app.state.media
@@ -85,17 +87,19 @@ def test_frames_come_from_an_index_made_once_per_recording(recorded):
             r = c.get(f"/api/v1/events/{row['id']}/frames/{i}")
             assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
             assert r.content == truth[i][1]
-        assert media.reads == 1 and media.frame_reads == 4  # one full read for the listing and four frames
+        assert media.reads == 1 and media.frame_reads == 0  # one read for the listing and four frames (in memory)
         assert c.get(f"/api/v1/events/{row['id']}/frames/{len(truth)}").status_code == 404
         plot = c.get(f"/api/v1/events/{row['id']}/plot.png")
         assert plot.status_code == 200 and plot.content[:8] == b"\x89PNG\r\n\x1a\n"
         assert c.get(f"/api/v1/events/{row['id']}/plot.png").content == plot.content
         assert media.reads == 1 and media.plots == 1  # the picture from the same read, drawn once
+        monkeypatch.setattr(event_media, "FRAME_BYTES_PER_RECORDING", 1024)  # too big to keep: seek instead
         path = Path(row["recording"])
         path.write_bytes(path.read_bytes())  # the same file rewritten: a new version, read again
         path.touch()
-        assert c.get(f"/api/v1/events/{row['id']}/frames/0").content == truth[0][1]
-        assert media.reads == 2
+        for i in (3, 3, 9):
+            assert c.get(f"/api/v1/events/{row['id']}/frames/{i}").content == truth[i][1]
+        assert media.reads == 2 and media.frame_reads == 3  # each frame one seek, the file read once
 
 
 def test_busy_media_workers_answer_503_with_retry_after(recorded):
