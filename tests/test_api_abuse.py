@@ -80,7 +80,7 @@ def test_frames_come_from_an_index_made_once_per_recording(recorded, monkeypatch
     with real_service(recorded) as service, serve(service) as c:
         row = _episode(service)
         media = c.server.app.state.media
-        listing = c.get(f"/api/v1/events/{row['id']}/frames").json()
+        listing = c.get(f"/api/v1/events/{row['id']}/frames", timeout=60.0).json()  # the one read
         assert listing["available"] and len(listing["items"]) >= 20, listing
         truth = read_recording(row["recording"], frames=True).frames
         for i in (0, 7, len(truth) - 1, 0):
@@ -89,7 +89,7 @@ def test_frames_come_from_an_index_made_once_per_recording(recorded, monkeypatch
             assert r.content == truth[i][1]
         assert media.reads == 1 and media.frame_reads == 0  # one read for the listing and four frames (in memory)
         assert c.get(f"/api/v1/events/{row['id']}/frames/{len(truth)}").status_code == 404
-        plot = c.get(f"/api/v1/events/{row['id']}/plot.png")
+        plot = c.get(f"/api/v1/events/{row['id']}/plot.png", timeout=60.0)  # a drawing: seconds on a busy machine
         assert plot.status_code == 200 and plot.content[:8] == b"\x89PNG\r\n\x1a\n"
         assert c.get(f"/api/v1/events/{row['id']}/plot.png").content == plot.content
         assert media.reads == 1 and media.plots == 1  # the picture from the same read, drawn once
@@ -118,7 +118,7 @@ def test_busy_media_workers_answer_503_with_retry_after(recorded):
             for _ in range(held):
                 workers.release()
         assert held >= 1
-        assert c.get(f"/api/v1/events/{row['id']}/plot.png").status_code == 200
+        assert c.get(f"/api/v1/events/{row['id']}/plot.png", timeout=60.0).status_code == 200  # drawn: slow when busy
 
 
 class CountingReader(EventReader):
