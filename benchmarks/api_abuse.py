@@ -330,7 +330,8 @@ def main(argv=None) -> int:
     for r in results:
         print(_line(r, idle))
     worst = max(r["gate"]["median_us"] for r in results[1:])
-    print(f"gate median: idle {idle:.1f} us, worst phase {worst:.1f} us ({(worst - idle) / 1000:+.3f} ms; target +0.2 ms)")
+    print(f"gate median: idle {idle:.1f} us, worst phase {worst:.1f} us "
+          f"({(worst - idle) / 1000:+.3f} ms; target +0.2 ms)")
     print(json.dumps({"results": results, "nofile": nofile, "events": len(ids), "snapshot_bytes": snap_bytes}))
     return 0
 
