@@ -15,10 +15,10 @@ import io
 import threading
 from collections import OrderedDict
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
-from supervisor.recording.plot import plot_episode
-from supervisor.recording.reading import Recording, RecordingError, read_frame, read_recording
+if TYPE_CHECKING:  # matplotlib and rosbags load on the first media request, not when the API process starts
+    from supervisor.recording.reading import Recording
 
 #: Costly media jobs at once (the API process has a core at most; more would only queue on the GIL).
 MEDIA_WORKERS = 2
@@ -138,6 +138,8 @@ class MediaCache:
             return None, None
 
         def read() -> Optional[Recording]:
+            from supervisor.recording.reading import RecordingError, read_recording
+
             with self._lock:
                 self.reads += 1
             try:
@@ -156,6 +158,8 @@ class MediaCache:
         rec, key = self.recording(row)
 
         def draw() -> bytes:
+            from supervisor.recording.plot import plot_episode
+
             with self._lock:
                 self.plots += 1
             buf = io.BytesIO()
@@ -182,6 +186,8 @@ class MediaCache:
             raise NoMedia(f"event {event_id} has {len(rec.frame_log_ns)} recorded frame(s); no frame {index}")
         if rec.frames:
             return rec.frames[index][1]
+        from supervisor.recording.reading import RecordingError, read_frame
+
         with self._lock:
             self.frame_reads += 1
         try:
