@@ -18,7 +18,7 @@ from fastapi.responses import JSONResponse, Response, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from api import schemas
-from api.routes import _in_one_thread
+from api.stream import pulled
 from api.security import require_token
 from fleet import schema, store
 from fleet.names import ROBOT_NAME, redact
@@ -111,7 +111,7 @@ def build_router(reader: FleetReader) -> APIRouter:
         """The filtered events as a CSV or JSON download, streamed (each row with robot and local id)."""
         chunks = reader.export(format, **filters)
         media_type = "text/csv; charset=utf-8" if format == "csv" else "application/json"
-        return StreamingResponse(_in_one_thread(chunks), media_type=media_type, headers={
+        return StreamingResponse(pulled(chunks), media_type=media_type, headers={
             "Content-Disposition": f'attachment; filename="deepspatial_fleet_events.{format}"'})
 
     @r.get("/events/{event_id}", response_model=schemas.EventDetailOut, tags=["events"])
