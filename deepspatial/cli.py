@@ -163,7 +163,7 @@ def _cmd_events(sub) -> None:
                    help="list/summary: text | json; export: csv | json (default) | mcap (the recordings, into -o DIR)")
     p.add_argument("--since", type=float, default=None, help="start stamp >= SECONDS")
     p.add_argument("--until", type=float, default=None, help="start stamp <= SECONDS")
-    p.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset | clock | lifecycle")
+    p.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset | clock | lifecycle | retention")
     p.add_argument("--horizon", type=float, default=None, help="horizon in seconds (0 = now)")
     p.add_argument("--class", dest="class_name", default=None)
     p.add_argument("--track", type=int, default=None)

@@ -168,7 +168,8 @@ def test_full_queue_drops_oldest_non_collision_first(tmp_path):
     rows = EventReader(log.path).query()
     assert [r["reason"] if r["kind"] != "collision" else r["start_s"] for r in rows] == [2.0, 4.0, "c1", 6.0, "t3"]
     h = log.health()
-    assert h == {"writable": True, "queue_depth": 0, "queue_size": 5, "dropped": 2, "written": 5, "last_error": None}
+    assert h == {"writable": True, "queue_depth": 0, "queue_size": 5, "dropped": 2, "written": 5, "errors": 0,
+                 "rejected": 0, "last_error": None}
     log.close()
 
 
@@ -260,7 +261,8 @@ def test_retention_by_age(tmp_path):
     log.record(opened("open-old", start=now[0] - 50 * 86400))   # still open: kept
     assert log.flush() and len(EventReader(log.path).query()) == 3
     assert log.retain()
-    assert sorted(r["reason"] for r in EventReader(log.path).query()) == ["collision predicted", "recent"]
+    assert sorted(r["reason"] for r in EventReader(log.path).query(kind="transition")) == ["recent"]
+    assert [r["reason"] for r in EventReader(log.path).query(kind="collision")] == ["collision predicted"]
     log.close()
 
 
@@ -272,7 +274,7 @@ def test_retention_by_size_removes_oldest_first(tmp_path):
         log.record(LogEvent("transition", float(i), "r", {"pad": blob}))
     assert log.flush()
     assert log.retain()
-    rows = EventReader(log.path).query(limit=10000)
+    rows = EventReader(log.path).query(kind="transition", limit=10000)
     assert 0 < len(rows) < 400
     assert rows[-1]["start_s"] == 399.0 and rows[0]["start_s"] > 0.0   # the newest survive
     with sqlite3.connect(log.path) as c:

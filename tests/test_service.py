@@ -164,7 +164,8 @@ def test_status_tracks_and_policy_failure(rig):
     assert st["inputs"]["camera"]["rate_hz"] == pytest.approx(10.0)
     assert st["inputs"]["odom"]["rate_hz"] == pytest.approx(20.0) and st["inputs"]["commands"]["age_s"] == 0.0
     assert set(st["egomotion"]) == {"lvs_mps", "avs_radps"} and "decision_ms" in st["frame_timings_ms"]
-    assert set(st["events"]) == {"writable", "queue_depth", "queue_size", "dropped", "written", "last_error"}
+    assert set(st["events"]) == {"writable", "queue_depth", "queue_size", "dropped", "written", "errors", "rejected",
+                                  "last_error"}
     tr = rig.svc.tracks()
     assert tr[0]["id"] == 3 and tr[0]["forecast"]["track_id"] == 3 and len(tr[0]["forecast"]["predictions"]) == 3
     # an old frame is ignored and counted

@@ -56,7 +56,7 @@ class EpisodeClose:
 
 
 #: Kinds of ``LogEvent`` (the event log's ``kind`` column; ``collision`` is the episodes').
-KINDS = ("collision", "transition", "fault", "config", "command", "reset", "clock", "lifecycle")
+KINDS = ("collision", "transition", "fault", "config", "command", "reset", "clock", "lifecycle", "retention")
 
 
 @dataclass(frozen=True)

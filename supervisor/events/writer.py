@@ -17,6 +17,7 @@ while the supervisor writes. Times are seconds on the ``clock`` the log is given
 from __future__ import annotations
 
 import logging
+import os
 import sqlite3
 import threading
 import time
@@ -33,6 +34,32 @@ log = logging.getLogger(__name__)
 _DEFAULTS = EventLogConfig()  # the writer's defaults are the config's (written once, there)
 
 _BATCH = 256
+
+#: SQLite's errors that belong to one row (a repeated episode key, a value it cannot bind). Any other exception
+#: while a row's values are built or bound (an integer past 64 bits: OverflowError) is the row's too; the
+#: remaining sqlite3 errors (a full disk, I/O, a locked file) are the file's: the whole batch fails.
+_ROW_SQL_ERRORS = (sqlite3.IntegrityError, sqlite3.InterfaceError, sqlite3.DataError)
+
+
+def _row_error(err: Exception) -> bool:
+    return not isinstance(err, sqlite3.Error) or isinstance(err, _ROW_SQL_ERRORS)
+
+
+def _describe(rejected: dict) -> str:
+    err = next(iter(rejected.values()))
+    return f"{type(err).__name__}: {str(err)[:200]}"
+
+
+def private_file(path: str | Path) -> None:
+    """Create ``path``'s missing folders 0700 and the file itself 0600 (an existing file is made 0600): the
+    log and the recordings say where the robot was and what it saw; no other user of the machine reads them."""
+    p = Path(path)
+    missing = [d for d in (p.parent, *p.parent.parents) if not d.exists()]
+    for d in reversed(missing):
+        d.mkdir(mode=0o700, exist_ok=True)
+        os.chmod(d, 0o700)  # mkdir's mode passes through the umask
+    os.close(os.open(p, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o600))
+    os.chmod(p, 0o600)
 
 
 class EventWriter:
@@ -62,6 +89,7 @@ class EventWriter:
         self._dropped = 0
         self._written = 0
         self._errors = 0
+        self._rejected = 0
         self._last_error: Optional[str] = None
         self._retain_req = self._retain_done = 0
         self._stopping = False
@@ -82,8 +110,8 @@ class EventWriter:
         """Open (create or migrate) the file and start the writer. Raises EventLogError if unusable."""
         if self._thread is not None:
             return
-        Path(self.path).parent.mkdir(parents=True, exist_ok=True)
         try:
+            private_file(self.path)
             conn = connect(self.path, create=True)
             # auto_vacuum only takes effect on a new file, before WAL and the first table; a no-op otherwise
             conn.execute("PRAGMA auto_vacuum = INCREMENTAL")
@@ -93,7 +121,7 @@ class EventWriter:
             # Episodes left open by a previous run end where they were last seen.
             conn.execute("UPDATE events SET open = 0 WHERE open = 1")
             self._retain(conn)
-        except sqlite3.Error as err:
+        except (sqlite3.Error, OSError) as err:
             raise EventLogError(f"{self.path}: {err}") from None
         self._conn = conn
         self._last_retention = self._clock()
@@ -174,11 +202,19 @@ class EventWriter:
             return True
 
     def health(self) -> dict:
+        """``writable`` false (with ``last_error`` saying why) while writes fail or the writer is not running;
+        ``errors`` counts failures, ``rejected`` the rows whose values SQLite could not hold (each one is
+        also a ``fault`` row in the log)."""
         with self._cond:
             alive = self._thread is not None and self._thread.is_alive()
-            return {"writable": alive and not self._closed and self._last_error is None,
+            error = self._last_error
+            if error is None and not alive and not self._closed:
+                error = "the event log writer is not running" if self._thread is None else \
+                    "the event log writer thread has stopped"
+            return {"writable": alive and not self._closed and error is None,
                     "queue_depth": len(self._coll) + len(self._other), "queue_size": self.queue_size,
-                    "dropped": self._dropped, "written": self._written, "last_error": self._last_error}
+                    "dropped": self._dropped, "written": self._written, "errors": self._errors,
+                    "rejected": self._rejected, "last_error": error}
 
     # ---- writer thread ----------------------------------------------------------------------------------------
 
@@ -192,44 +228,59 @@ class EventWriter:
         return batch
 
     def _run(self) -> None:
-        conn = self._conn
+        """The writer thread: it survives any exception (recorded in ``last_error``, counted in ``errors``),
+        so one bad row or one bug never ends the log for the rest of the run."""
         while True:
-            with self._cond:
-                while not (self._coll or self._other or self._stopping or self._retain_req > self._retain_done):
-                    self._cond.wait(1.0)
-                    if self._clock() - self._last_retention >= self.retention_interval_s:
-                        break
-                batch = self._take()
-                self._in_flight = bool(batch)
-                stop = self._stopping and not batch
-                retain_want = self._retain_req
-            if batch:
-                ok = self._write(conn, batch)
+            try:
+                if self._cycle():
+                    return
+            except Exception as err:  # noqa: BLE001 - the log must outlive anything one cycle meets
+                log.exception("event log writer cycle failed; going on")
+                self._note_error(err)
                 with self._cond:
-                    self._done_seq = max(self._done_seq, batch[-1][0])
                     self._in_flight = False
-                    if ok:
-                        self._written += len(batch)
-                    else:
-                        self._dropped += len(batch)
                     self._cond.notify_all()
-                if ok and self._on_commit is not None:
-                    try:
-                        self._on_commit([seq for seq, _ in batch])
-                    except Exception:  # noqa: BLE001 - an observer must never stop the writer
-                        log.exception("event log on_commit callback failed")
-            due = self._clock() - self._last_retention >= self.retention_interval_s
-            if retain_want > self._retain_done or due:
+                    self._cond.wait(0.1)  # an error that repeats must not spin
+
+    def _cycle(self) -> bool:
+        """One turn of the writer: wait, write one batch, run retention when due; True when stopping."""
+        conn = self._conn
+        with self._cond:
+            while not (self._coll or self._other or self._stopping or self._retain_req > self._retain_done):
+                self._cond.wait(1.0)
+                if self._clock() - self._last_retention >= self.retention_interval_s:
+                    break
+            batch = self._take()
+            self._in_flight = bool(batch)
+            stop = self._stopping and not batch
+            retain_want = self._retain_req
+        if batch:
+            rejected = self._write(conn, batch)
+            with self._cond:
+                self._done_seq = max(self._done_seq, batch[-1][0])
+                self._in_flight = False
+                if rejected is not None:
+                    self._written += len(batch) - len(rejected)
+                else:
+                    self._dropped += len(batch)
+                self._cond.notify_all()
+            if rejected is not None and self._on_commit is not None:
                 try:
-                    self._retain(conn)
-                except sqlite3.Error as err:
-                    self._note_error(err)
-                self._last_retention = self._clock()
-                with self._cond:
-                    self._retain_done = retain_want
-                    self._cond.notify_all()
-            if stop:
-                return
+                    self._on_commit([seq for seq, _ in batch if seq not in rejected])
+                except Exception:  # noqa: BLE001 - an observer must never stop the writer
+                    log.exception("event log on_commit callback failed")
+        due = self._clock() - self._last_retention >= self.retention_interval_s
+        if retain_want > self._retain_done or due:
+            try:
+                self._retain(conn)
+            except Exception as err:  # noqa: BLE001 - retention failing must not stop the writes
+                self._rollback(conn)
+                self._note_error(err)
+            self._last_retention = self._clock()
+            with self._cond:
+                self._retain_done = retain_want
+                self._cond.notify_all()
+        return stop
 
     def _note_error(self, err: Exception) -> None:
         with self._cond:
@@ -237,24 +288,54 @@ class EventWriter:
             self._last_error = f"{type(err).__name__}: {err}"
         log.error("event log write failed: %s", err)
 
-    def _write(self, conn: sqlite3.Connection, batch: list) -> bool:
+    def _write(self, conn: sqlite3.Connection, batch: list) -> Optional[set]:
+        """Write one batch in one transaction, each row under its own savepoint. Returns the sequence numbers
+        of the rows set aside (values SQLite cannot hold; one ``fault`` row says so), or None when the batch
+        failed as a whole (the file, not a row: a full disk, an I/O error) and nothing of it was kept."""
+        opened: list[str] = []
+        rejected: dict[int, BaseException] = {}
         try:
             conn.execute("BEGIN IMMEDIATE")
-            for _, ev in batch:
-                self._apply(conn, ev)
+            for seq, ev in batch:
+                conn.execute("SAVEPOINT row")
+                try:
+                    self._apply(conn, ev, opened)
+                except Exception as err:  # noqa: BLE001 - see _row_error: one bad row must not cost its batch
+                    if not _row_error(err):
+                        raise
+                    conn.execute("ROLLBACK TO row")
+                    rejected[seq] = err
+                conn.execute("RELEASE row")
+            if rejected:
+                self._apply(conn, self._rejection(batch, rejected), opened)
             conn.execute("COMMIT")
-        except (sqlite3.Error, ValueError, TypeError) as err:
-            try:
-                conn.execute("ROLLBACK")
-            except sqlite3.Error:
-                pass
+        except Exception as err:  # noqa: BLE001 - whatever it was, the batch is gone and the writer goes on
+            self._rollback(conn)
+            for key in opened:  # their rows were rolled back: a later update must not find a stale id
+                self._rowid.pop(key, None)
             self._note_error(err)
-            return False
+            return None
         with self._cond:
             self._last_error = None
-        return True
+            self._rejected += len(rejected)
+        if rejected:
+            log.warning("event log: %d row(s) could not be stored (%s)", len(rejected), _describe(rejected))
+        return set(rejected)
 
-    def _apply(self, conn: sqlite3.Connection, ev) -> None:
+    def _rejection(self, batch: list, rejected: dict) -> LogEvent:
+        kinds = sorted({getattr(ev, "kind", type(ev).__name__) for seq, ev in batch if seq in rejected})
+        return LogEvent("fault", self._clock(), f"event log: {len(rejected)} row(s) could not be stored: "
+                        f"{_describe(rejected)}", {"rejected": len(rejected), "kinds": kinds})
+
+    @staticmethod
+    def _rollback(conn: sqlite3.Connection) -> None:
+        try:
+            conn.execute("ROLLBACK")
+        except sqlite3.Error:
+            pass  # no transaction was open
+
+    def _apply(self, conn: sqlite3.Connection, ev, opened: list) -> None:
+        """One row's statement; ``opened`` collects the episode keys it gave a row id (undone on rollback)."""
         if isinstance(ev, LogEvent):
             conn.execute(
                 "INSERT INTO events (kind, start_s, end_s, track_id, decision, state, reason, detail) "
@@ -272,6 +353,7 @@ class EventWriter:
                  finite(ev.object_heading_rad), ev.decision, ev.state, ev.reason, to_json(ev.snapshot),
                  ev.recording))
             self._rowid[ev.key] = cur.lastrowid
+            opened.append(ev.key)
         elif isinstance(ev, EpisodeUpdate):
             rid = self._rowid.get(ev.key)
             if rid is None:
@@ -290,21 +372,33 @@ class EventWriter:
                 conn.execute("UPDATE events SET open = 0, end_s = ? WHERE id = ?", (ev.end_s, rid))
 
     def _retain(self, conn: sqlite3.Connection) -> int:
-        """Delete rows older than ``retention_days``, then the oldest rows while the file is over size."""
-        cutoff = self._clock() - self.retention_days * 86400.0
-        n = conn.execute("DELETE FROM events WHERE coalesce(end_s, start_s) < ? AND open = 0", (cutoff,)).rowcount
+        """Delete rows older than ``retention_days``, then the oldest rows while the file is over size, in one
+        transaction with a ``retention`` row that says what went. The size pass never deletes ``retention``
+        rows (the age pass does, once they are older than ``retention_days``): each deletion stays on record."""
+        now = self._clock()
+        conn.execute("BEGIN IMMEDIATE")
+        by_age = conn.execute("DELETE FROM events WHERE coalesce(end_s, start_s) < ? AND open = 0",
+                              (now - self.retention_days * 86400.0,)).rowcount
+        by_size = 0
         limit_b = self.max_size_mb * 1024 * 1024
         while self._used_bytes(conn) > limit_b:
-            total = conn.execute("SELECT count(*) FROM events").fetchone()[0]
-            if total == 0:
+            deletable = conn.execute("SELECT count(*) FROM events WHERE kind != 'retention'").fetchone()[0]
+            if deletable == 0:
                 break
-            chunk = max(1, total // 10)
-            n += conn.execute("DELETE FROM events WHERE id IN (SELECT id FROM events ORDER BY id LIMIT ?)",
-                              (chunk,)).rowcount
+            by_size += conn.execute("DELETE FROM events WHERE id IN (SELECT id FROM events WHERE kind != 'retention' "
+                                    "ORDER BY id LIMIT ?)", (max(1, deletable // 10),)).rowcount
+        n = by_age + by_size
+        if n:
+            reason = (f"retention removed {n} row(s): {by_age} older than {self.retention_days:g} days, "
+                      f"{by_size} over the {self.max_size_mb:g} MB size limit")
+            self._apply(conn, LogEvent("retention", now, reason, {
+                "removed": n, "by_age": by_age, "by_size": by_size, "retention_days": self.retention_days,
+                "max_size_mb": self.max_size_mb}), [])
+        conn.execute("COMMIT")
         if n:
             conn.executescript("PRAGMA incremental_vacuum;")  # execute() would free one page: exec runs it out
             conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-            log.info("event log retention removed %d rows", n)
+            log.info("event log %s", reason)
         return n
 
     @staticmethod

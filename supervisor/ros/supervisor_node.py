@@ -295,6 +295,9 @@ class SupervisorNode(Node):
         message = f"{state.value}: {reason}" if reason else state.value
         if recent:
             message += f"; {recent} bad input messages since the last report ({last_problem})"
+        if not st["events"].get("writable", True):  # gating goes on, but nothing is on record: an ERROR
+            level = 2
+            message += f"; the event log is not writable ({st['events'].get('last_error')})"
         api_up = None if self.api is None else bool(self.api.running)
         api = [] if api_up is None else [("api_running", str(api_up)), ("api_restarts", str(self.api.restarts))]
         if api_up is False:
