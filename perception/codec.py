@@ -15,6 +15,14 @@ from perception.types import Box, Forecast, Frame, Prediction, RobotState, Token
 #: Longest list a decoded message may hold (tokens, tracks, forecasts, predictions): the detector keeps
 #: 300 detections, so a longer list is a broken or hostile publisher, refused before any decoding work.
 MAX_ITEMS = 10_000
+#: Largest integer a decoded message may hold (ids, counts): JSON readers (the dashboard) hold integers
+#: exactly only to 2**53 - 1, well inside SQLite's signed 64 bits; past it a track id would break the log.
+MAX_INT = 2**53 - 1
+#: Longest class name, and most and longest ``timings_ms`` entries: the gate keeps them in every status
+#: snapshot (20 Hz) and in metric labels, so a hostile publisher must not grow them (COCO's longest name
+#: has 14 characters; perception reports about ten stages).
+MAX_NAME_CHARS = 64
+MAX_TIMINGS = 64
 
 
 def _finite_number(v) -> bool:
@@ -78,6 +86,39 @@ def _real(v: Any, key: str) -> float:
     raise ValueError(f"{key}: expected a finite number, got {v!r:.80}")
 
 
+def _int(v: Any, key: str) -> int:
+    """``v`` as an int within +-MAX_INT, or ValueError naming ``key``."""
+    i = int(v)
+    if not -MAX_INT <= i <= MAX_INT:
+        raise ValueError(f"{key}: an integer outside +-(2**53 - 1)")  # (its repr can be 4300 digits)
+    return i
+
+
+def _name(d: dict, key: str) -> str:
+    """``d[key]`` as a string of at most MAX_NAME_CHARS characters, or ValueError naming ``key``."""
+    v = str(d[key])
+    if len(v) > MAX_NAME_CHARS:
+        raise ValueError(f"{key}: {len(v)} characters, more than {MAX_NAME_CHARS}")
+    return v
+
+
+def _timings(d: dict) -> dict:
+    """The message's ``timings_ms``: at most MAX_TIMINGS names of at most MAX_NAME_CHARS characters."""
+    timings = d.get("timings_ms") or {}
+    if not isinstance(timings, dict):
+        raise ValueError("malformed frame: timings_ms must be an object")
+    if len(timings) > MAX_TIMINGS:
+        raise ValueError(f"malformed frame: {len(timings)} timings_ms entries, more than {MAX_TIMINGS}")
+    out = {}
+    for k, v in timings.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and _finite_number(v):
+            if len(str(k)) > MAX_NAME_CHARS:
+                raise ValueError(f"malformed frame: a timings_ms name of {len(str(k))} characters, "
+                                 f"more than {MAX_NAME_CHARS}")
+            out[str(k)] = _num(timings, k)
+    return out
+
+
 def _num(d: dict, key: str) -> float:
     return _real(d[key], key)
 
@@ -109,11 +150,11 @@ def decode_token(d: dict) -> Token:
     try:
         b = d["box"]
         return Token(
-            class_name=str(d["class_name"]), score=_num(d, "score"),
+            class_name=_name(d, "class_name"), score=_num(d, "score"),
             box=Box(_num(b, "cx"), _num(b, "cy"), _num(b, "w"), _num(b, "h")), stamp_s=_num(d, "stamp_s"),
             position_cam=_opt_vec(d, "position_cam", 3), position=_opt_vec(d, "position", 3),
-            hist_peak=int(d.get("hist_peak", 0)), hist_sum=_num_or(d, "hist_sum", 0.0),
-            valid_points=int(d.get("valid_points", 0)),
+            hist_peak=_int(d.get("hist_peak", 0), "hist_peak"), hist_sum=_num_or(d, "hist_sum", 0.0),
+            valid_points=_int(d.get("valid_points", 0), "valid_points"),
         )
     except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed token: {err!r}") from None
@@ -122,11 +163,11 @@ def decode_token(d: dict) -> Token:
 def decode_track(d: dict) -> Track:
     try:
         return Track(
-            id=int(d["id"]), class_name=str(d["class_name"]), dynamic=bool(d["dynamic"]), alive=bool(d["alive"]),
+            id=_int(d["id"], "id"), class_name=_name(d, "class_name"), dynamic=bool(d["dynamic"]), alive=bool(d["alive"]),
             state=TrackState(d["state"]), position=_vec(d, "position", 2), velocity=_vec(d, "velocity", 2),
-            accel=_vec(d, "accel", 2), covariance=_vec(d, "covariance", 4), hits=int(d["hits"]),
-            misses=int(d["misses"]), age_s=_num(d, "age_s"), last_stamp_s=_num(d, "last_stamp_s"),
-            hist_peak=int(d.get("hist_peak", 0)), z_m=_num_or(d, "z_m", 0.0), moving=bool(d.get("moving", True)),
+            accel=_vec(d, "accel", 2), covariance=_vec(d, "covariance", 4), hits=_int(d["hits"], "hits"),
+            misses=_int(d["misses"], "misses"), age_s=_num(d, "age_s"), last_stamp_s=_num(d, "last_stamp_s"),
+            hist_peak=_int(d.get("hist_peak", 0), "hist_peak"), z_m=_num_or(d, "z_m", 0.0), moving=bool(d.get("moving", True)),
             filter_velocity=_opt_vec(d, "filter_velocity", 2),
         )
     except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
@@ -137,14 +178,14 @@ def decode_forecast(d: dict) -> Forecast:
     try:
         preds = tuple(
             Prediction(
-                track_id=int(p["track_id"]), horizon_s=_num(p, "horizon_s"), position=_vec(p, "position", 2),
+                track_id=_int(p["track_id"], "track_id"), horizon_s=_num(p, "horizon_s"), position=_vec(p, "position", 2),
                 sigma_m=_num(p, "sigma_m"), robot_position=_vec(p, "robot_position", 2),
                 distance_m=_num(p, "distance_m"), collision=bool(p["collision"]),
             )
             for p in _bounded(d["predictions"], "predictions")
         )
         return Forecast(
-            track_id=int(d["track_id"]), predictions=preds, cpa_time_s=_num(d, "cpa_time_s"),
+            track_id=_int(d["track_id"], "track_id"), predictions=preds, cpa_time_s=_num(d, "cpa_time_s"),
             cpa_distance_m=_num(d, "cpa_distance_m"), cpa_collision=bool(d["cpa_collision"]),
             threshold_m=_num(d, "threshold_m"),
         )
@@ -191,16 +232,12 @@ def decode_frame(d: dict) -> Frame:
                 raise ValueError(f"malformed frame: {k} must be a list")
             if len(v) > MAX_ITEMS:
                 raise ValueError(f"malformed frame: {len(v)} {k}, more than {MAX_ITEMS}")
-        timings = d.get("timings_ms") or {}
-        if not isinstance(timings, dict):
-            raise ValueError("malformed frame: timings_ms must be an object")
+        timings = _timings(d)
         return Frame(stamp_s=_num(d, "stamp_s"), tokens=tuple(decode_token(t) for t in lists["tokens"]),
                      tracks=tuple(decode_track(t) for t in lists["tracks"]),
                      forecasts=tuple(decode_forecast(f) for f in lists["forecasts"]),
                      robot=None if d.get("robot") is None else decode_robot(d["robot"]),
-                     timings_ms={str(k): _num(timings, k) for k, v in timings.items()
-                                 if isinstance(v, (int, float)) and not isinstance(v, bool)
-                                 and _finite_number(v)},
+                     timings_ms=timings,
                      detected=bool(d.get("detected", True)))
     except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed frame: {err!r}") from None

@@ -77,3 +77,36 @@ def test_malformed_frame_message_is_a_value_error(mutate):
     mutate(d)
     with pytest.raises(ValueError):
         codec.decode_frame(d)
+
+
+FIVE_MB = "x" * (5 * 1024 * 1024)
+
+
+@pytest.mark.parametrize("mutate, says", [
+    (lambda d: d["tracks"][0].__setitem__("id", 2**63), "id: an integer outside"),
+    (lambda d: d["tracks"][0].__setitem__("id", -2**63 - 1), "id: an integer outside"),
+    (lambda d: d["tracks"][0].__setitem__("hits", 10**400), "hits: an integer outside"),
+    (lambda d: d["forecasts"][0].__setitem__("track_id", 2**53), "track_id: an integer outside"),
+    (lambda d: d["forecasts"][0]["predictions"][0].__setitem__("track_id", 2**64), "track_id"),
+    (lambda d: d["tokens"][0].__setitem__("valid_points", 2**63), "valid_points"),
+    (lambda d: d["tracks"][0].__setitem__("class_name", FIVE_MB), "class_name: 5242880 characters"),
+    (lambda d: d["tokens"][0].__setitem__("class_name", FIVE_MB), "class_name: 5242880 characters"),
+    (lambda d: d.__setitem__("timings_ms", {f"stage{i}": 1.0 for i in range(200_000)}), "200000 timings_ms"),
+    (lambda d: d.__setitem__("timings_ms", {FIVE_MB: 1.0}), "a timings_ms name of 5242880 characters"),
+])
+def test_ids_names_and_timings_are_bounded_at_the_decoder(mutate, says):
+    """What the gate keeps (ids in the log, names in every status snapshot and metric label) is refused past
+    what SQLite and JSON hold, or past a size no perception node sends: one clear ValueError."""
+    d = json.loads(json.dumps(codec.encode_frame(_frame(), tokens=True)))
+    mutate(d)
+    with pytest.raises(ValueError, match=says):
+        codec.decode_frame(json.loads(json.dumps(d)))
+
+
+def test_the_bounds_themselves_are_accepted():
+    d = json.loads(json.dumps(codec.encode_frame(_frame(), tokens=True)))
+    d["tracks"][0]["id"] = codec.MAX_INT
+    d["tracks"][0]["class_name"] = "n" * codec.MAX_NAME_CHARS
+    d["timings_ms"] = {"t" * codec.MAX_NAME_CHARS: 1.0, **{f"s{i}": float(i) for i in range(codec.MAX_TIMINGS - 1)}}
+    frame = codec.decode_frame(d)
+    assert frame.tracks[0].id == 2**53 - 1 and len(frame.timings_ms) == codec.MAX_TIMINGS
