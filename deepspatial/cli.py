@@ -343,7 +343,9 @@ def _cmd_replay(sub) -> None:
 
         print(f"replayed {bag}: {result.duration_s:.1f} s of bag, {result.frames} frames "
               f"({result.dropped_frames} dropped), {result.commands} commands"
-              + (" (constant: the bag has no navigation command)" if result.constant_command else ""))
+              + (" (constant: the bag has no navigation command)" if result.constant_command else "")
+              + ("; skipped (could not use): " + ", ".join(f"{n} {k}" for k, n in result.skipped.items())
+                 if result.skipped else ""))
         print(format_summary(EventReader(db).summary()))
         print(f"{result.stops} stop(s)\nevent log: {db}\nsummary: {result.summary_path}")
         return 0

@@ -6,13 +6,16 @@ command if the bag has it (otherwise a constant forward command at ``--cmd-hz``)
 order through the real front end (``FrameProcessor``: detector, lexical, egomotion, tracker, prediction) and
 the real ``SupervisorService``, whose clock is the bag's time, so timeouts, holds and stamps are the bag's.
 Writes the event log, the episode recordings and ``<db>.summary.json`` (Table II and the stops). Same bag,
-same events. A colour or depth encoding it cannot read is one clear ``ReplayError`` (exit 2), not a skip.
+same events. A message it cannot use (non-finite odometry, a malformed image or camera info, bytes that do not
+deserialize) is skipped and counted per kind in the summary (``skipped``, with the first reason); a stream
+none of whose images can be used (an encoding it cannot read) is one clear ``ReplayError`` (exit 2). At
+most ``PAIR_WAIT`` images of each stream wait for their pair, and as many pairs for their odometry.
 """
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -25,6 +28,11 @@ from supervisor.gate import Command
 from supervisor.perception_factory import build_frame_processor
 from supervisor.recording.messages import TYPESTORE
 from supervisor.ros import ros_io
+
+
+#: Images of one stream waiting for their pair, and pairs waiting for their odometry: more than a second of
+#: a 30 Hz camera; past it the oldest goes (an image, counted as ``unpaired``; a pair, decided without waiting).
+PAIR_WAIT = 32
 
 
 class ReplayError(RuntimeError):
@@ -43,6 +51,7 @@ class ReplayResult:
     episodes: int
     stops: int
     summary_path: Path
+    skipped: dict = field(default_factory=dict)  # kind -> messages it could not use (``unpaired``: images)
 
 
 def _open(bag: Path) -> AnyReader:
@@ -80,6 +89,9 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
         processor = build_frame_processor(cfg, detector)
         service.start()
         stats = {"messages": 0, "frames": 0, "dropped": 0, "commands": 0}
+        skipped: dict[str, int] = {}
+        reasons: dict[str, str] = {}
+        images_used = {"color": 0, "depth": 0}
         t_first, wall0 = None, time.monotonic()
         next_cmd = None
         intrinsics: Optional[Intrinsics] = None
@@ -108,32 +120,42 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
                 now[0] = t
                 stats["messages"] += 1
                 kind = kind_of[conn.topic]
-                msg = reader.deserialize(raw, conn.msgtype)
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                    if kind == "odom":
+                        sample = OdomSample(*ros_io.odometry_to_tuple(msg))
+                    elif kind == "info":
+                        intrinsics = Intrinsics(*ros_io.camera_info_to_k(msg))
+                    elif kind in ("color", "depth"):
+                        image = ros_io.color_to_numpy(msg) if kind == "color" else ros_io.depth_to_numpy(msg)
+                except Exception as err:  # noqa: BLE001 - rosbags' CDR errors, MessageError: skipped, counted
+                    _skip(skipped, reasons, kind, f"{conn.topic} at {t:.3f} s: {type(err).__name__}: {err}")
+                    continue
                 if kind == "odom":
-                    sample = OdomSample(*ros_io.odometry_to_tuple(msg))
                     processor.on_odom(sample)
                     service.on_odom(sample)
-                elif kind == "info":
-                    fx, fy, cx, cy, w, h = ros_io.camera_info_to_k(msg)
-                    intrinsics = Intrinsics(fx, fy, cx, cy, w, h)
                 elif kind == "cmd":
                     tw = msg.twist if conn.msgtype.endswith("TwistStamped") else msg
                     service.tick(t)
                     service.on_command(Command.from_tuple(ros_io.twist_to_tuple(tw)), t)
                     stats["commands"] += 1
                 elif kind in ("color", "depth"):
-                    try:
-                        image = ros_io.color_to_numpy(msg) if kind == "color" else ros_io.depth_to_numpy(msg)
-                    except ros_io.MessageError as err:
-                        raise ReplayError(f"{bag}: {conn.topic} at {t:.3f} s: {err}") from None
-                    stamp = ros_io.stamp_to_s(msg.header.stamp)
-                    (colour if kind == "color" else depth)[stamp] = image
+                    images_used[kind] += 1
+                    waiting = colour if kind == "color" else depth
+                    waiting[ros_io.stamp_to_s(msg.header.stamp)] = image
+                    while len(waiting) > PAIR_WAIT:
+                        waiting.pop(min(waiting))
+                        skipped["unpaired"] = skipped.get("unpaired", 0) + 1
                     _pair(colour, depth, cfg.camera.sync_slop_s, pending)
                 # a frame waits for the odometry at its stamp, as the live node waits (ros.odom_wait_s)
                 span = processor.egomotion.span_s
-                while pending and intrinsics is not None and span is not None and pending[0][0] <= span[1] + 1e-9:
+                while pending and intrinsics is not None and (len(pending) > PAIR_WAIT or (
+                        span is not None and pending[0][0] <= span[1] + 1e-9)):
                     stamp, rgb, dep = pending.pop(0)
                     _frame(processor, service, rgb, dep, intrinsics, stamp, stats)
+                if len(pending) > PAIR_WAIT:  # no camera info yet: the oldest pairs go, as dropped frames
+                    stats["dropped"] += len(pending) - PAIR_WAIT
+                    del pending[:-PAIR_WAIT]
             for stamp, rgb, dep in pending:  # the last frames, after the last odometry
                 if intrinsics is not None:
                     _frame(processor, service, rgb, dep, intrinsics, stamp, stats)
@@ -142,6 +164,9 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
             service.close()
     finally:
         reader.close()
+    for kind, used in images_used.items():
+        if not used and skipped.get(kind):
+            raise ReplayError(f"{bag}: none of the {skipped[kind]} {kind} image(s) could be used: {reasons[kind]}")
     episodes = service.history.query(kind="collision", limit=10000)
     stops = [e for e in service.history.query(kind="transition", limit=10000) if e["state"] == "stopped"]
     summary = {"bag": str(bag), "events_db": str(db), "duration_s": (now[0] - t_first) if t_first else 0.0,
@@ -149,11 +174,17 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
                "dropped_frames": stats["dropped"], "commands": stats["commands"],
                "table_ii": service.history.summary(), "episodes": len(episodes),
                "stops": [{"stamp_s": s["start_s"], "reason": s["reason"]} for s in stops],
-               "recordings": status["recordings"]}
+               "recordings": status["recordings"], "skipped": skipped, "skip_reasons": reasons}
     summary_path = db.with_name(db.name + ".summary.json")
     summary_path.write_text(json.dumps(summary, indent=1, default=str))
     return ReplayResult(db, stats["messages"], stats["frames"], stats["dropped"], stats["commands"], constant,
-                        summary["duration_s"], len(episodes), len(stops), summary_path)
+                        summary["duration_s"], len(episodes), len(stops), summary_path, skipped)
+
+
+def _skip(skipped: dict, reasons: dict, kind: str, reason: str) -> None:
+    """Count one message of ``kind`` that could not be used; the first reason per kind is kept for the summary."""
+    skipped[kind] = skipped.get(kind, 0) + 1
+    reasons.setdefault(kind, reason[:300])
 
 
 def _pair(colour: dict, depth: dict, slop_s: float, pending: list) -> None:
