@@ -23,10 +23,15 @@ NO_TOKEN_MESSAGE = (
 )
 
 
+#: Shortest token a token file may hold (bytes): shorter is guessable by anyone who can reach the port.
+MIN_TOKEN_BYTES = 16
+
+
 def resolve_token(settings: ApiSettings, environ: Mapping[str, str] = os.environ) -> Optional[str]:
     """The configured token: the environment first, then ``settings.token_file``; None = mutation disabled.
 
-    A token file that is named but unreadable or empty is a start-up error, not a silent "disabled".
+    A token file that is named but unreadable, empty, shorter than MIN_TOKEN_BYTES, or that group or others
+    may access (as ssh refuses such a key) is a start-up error with a one-line reason, not a silent "disabled".
     """
     value = environ.get(TOKEN_ENV, "").strip()
     if value:
@@ -35,11 +40,22 @@ def resolve_token(settings: ApiSettings, environ: Mapping[str, str] = os.environ
         return None
     path = Path(settings.token_file).expanduser()
     try:
-        value = path.read_text(encoding="utf-8").strip()
+        with open(path, "rb") as f:
+            mode = os.fstat(f.fileno()).st_mode
+            raw = f.read(65536)
     except OSError as err:
         raise ConfigError(f"api.token_file: cannot read {path}: {err.strerror}") from None
+    if mode & 0o077:
+        raise ConfigError(f"api.token_file: {path} is accessible by group or others (mode {mode & 0o777:04o}); "
+                          f"chmod 600 it")
+    try:
+        value = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise ConfigError(f"api.token_file: {path} is not UTF-8 text") from None
     if not value:
         raise ConfigError(f"api.token_file: {path} is empty")
+    if len(value.encode("utf-8")) < MIN_TOKEN_BYTES:
+        raise ConfigError(f"api.token_file: {path} holds a token shorter than {MIN_TOKEN_BYTES} bytes")
     return value
 
 

@@ -110,18 +110,52 @@ def test_wildcard_cors_is_refused_by_the_settings():
         ApiSettings(cors_origins=["*"])
 
 
+def _token_file(path, text: str, mode: int = 0o600):
+    path.write_text(text)
+    path.chmod(mode)
+    return ApiSettings(token_file=str(path))
+
+
 def test_token_from_env_then_file(tmp_path):
-    f = tmp_path / "token"
-    f.write_text("from-file\n")
-    settings = ApiSettings(token_file=str(f))
+    settings = _token_file(tmp_path / "token", "from-file-0123456789\n")
     assert resolve_token(settings, environ={TOKEN_ENV: "from-env"}) == "from-env"
-    assert resolve_token(settings, environ={}) == "from-file"
+    assert resolve_token(settings, environ={}) == "from-file-0123456789"
     assert resolve_token(ApiSettings(), environ={}) is None
     with pytest.raises(ConfigError, match="api.token_file"):
         resolve_token(ApiSettings(token_file=str(tmp_path / "missing")), environ={})
-    (tmp_path / "empty").write_text("  \n")
     with pytest.raises(ConfigError, match="empty"):
-        resolve_token(ApiSettings(token_file=str(tmp_path / "empty")), environ={})
+        resolve_token(_token_file(tmp_path / "empty", "  \n"), environ={})
+
+
+@pytest.mark.parametrize("mode", [0o644, 0o640, 0o604, 0o620, 0o660, 0o601])
+def test_a_token_file_group_or_others_may_access_is_refused(tmp_path, mode):
+    with pytest.raises(ConfigError, match=rf"accessible by group or others \(mode 0{mode:o}\); chmod 600 it"):
+        resolve_token(_token_file(tmp_path / "token", "a-long-enough-token-0123456789", mode), environ={})
+
+
+def test_a_token_file_shorter_than_16_bytes_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match="shorter than 16 bytes") as err:
+        resolve_token(_token_file(tmp_path / "token", "  " + "x" * 15 + "\n"), environ={})  # 15 once stripped
+    assert "\n" not in str(err.value)
+    assert resolve_token(_token_file(tmp_path / "t16", "sixteen-bytes-ok"), environ={}) == "sixteen-bytes-ok"
+
+
+def test_a_refused_token_file_stops_the_api_and_a_good_one_serves(tmp_path, service):
+    from api.server import start_api
+
+    bad = ApiSettings(port=0, token_file=str(tmp_path / "open"))
+    (tmp_path / "open").write_text(TOKEN)
+    (tmp_path / "open").chmod(0o644)
+    with pytest.raises(ConfigError, match="accessible by group or others"):
+        start_api(service, bad, environ={})
+    _token_file(tmp_path / "token", TOKEN)
+    good = ApiSettings(port=0, isolation="thread", token_file=str(tmp_path / "token"))  # uvicorn in this process
+    server = start_api(service, good, environ={})
+    try:
+        r = httpx.patch(f"{server.url}/api/v1/config", json=PATCH, headers=AUTH, timeout=5)
+        assert r.status_code == 200, r.text
+    finally:
+        server.stop()
 
 
 def test_server_binds_where_asked_and_reports_the_port(service):
