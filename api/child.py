@@ -27,7 +27,7 @@ CALL_TIMEOUT_S = 5.0
 class RemoteSupervisor:
     """api.handle.SupervisorHandle in the API process: snapshots from the parent, mutations sent to it."""
 
-    def __init__(self, calls, events_path: str) -> None:
+    def __init__(self, calls, events_path: str, recordings_dir=None) -> None:
         self._calls = calls
         self._call_lock = threading.Lock()
         self._lock = threading.Lock()
@@ -37,7 +37,7 @@ class RemoteSupervisor:
         self._config: Config = Config()
         self._at: Optional[float] = None
         self.first = threading.Event()
-        self.history = EventReader(events_path)
+        self.history = EventReader(events_path, recordings_dir=recordings_dir)
 
     def take(self, msg: dict) -> None:
         """A snapshot from the parent (the reader thread)."""
@@ -107,7 +107,7 @@ def child_main(argv: list[str]) -> int:
         os.nice(settings.nice)  # before any thread starts: Linux niceness is per thread, inherited
     except OSError:
         pass
-    remote = RemoteSupervisor(calls, events_path)
+    remote = RemoteSupervisor(calls, events_path, init.get("recordings_dir"))
     app = create_app(remote, settings, token)
     server = uvicorn.Server(uvicorn.Config(
         app, host=settings.host, port=settings.port, log_level="warning", access_log=False, lifespan="off",

@@ -1,7 +1,8 @@
 """The event page's media: an episode's picture (``events plot``) and its recorded camera frames.
 
 Read from the episode's MCAP recording on demand (a worker thread of the API, never the gate); an event
-without one, or whose file the quota has removed, answers 404 with the reason.
+without one, or whose file the quota has removed, answers 404 with the reason; so does one whose path does
+not lie under the recordings folder (``supervisor.recording.reading.recording_path``).
 """
 from __future__ import annotations
 
@@ -25,11 +26,14 @@ def _episode(history, event_id: int) -> dict:
     return row
 
 
-def _recording(row: dict, frames: bool) -> Optional[Recording]:
+def _recording(history, row: dict, frames: bool) -> Optional[Recording]:
     if not row.get("recording"):
         return None
+    root = getattr(history, "recordings_dir", None)
+    if root is None:
+        return None  # a store that cannot say where its recordings are serves none
     try:
-        return read_recording(row["recording"], frames=frames)
+        return read_recording(row["recording"], frames=frames, root=root)
     except RecordingError:
         return None
 
@@ -38,13 +42,13 @@ def plot_png(history, event_id: int) -> bytes:
     """The episode's picture (from its recording, else from its navigation snapshot)."""
     row = _episode(history, event_id)
     buf = io.BytesIO()
-    plot_episode(row, _recording(row, frames=False), buf)
+    plot_episode(row, _recording(history, row, frames=False), buf)
     return buf.getvalue()
 
 
 def frame_list(history, event_id: int) -> dict:
     row = _episode(history, event_id)
-    rec = _recording(row, frames=True)
+    rec = _recording(history, row, frames=True)
     items = [] if rec is None else [{"index": i, "stamp_s": t, "offset_s": t - row["start_s"]}
                                     for i, (t, _) in enumerate(rec.frames)]
     return {"recording": row.get("recording"), "available": rec is not None, "items": items}
@@ -52,7 +56,7 @@ def frame_list(history, event_id: int) -> dict:
 
 def frame_jpeg(history, event_id: int, index: int) -> bytes:
     row = _episode(history, event_id)
-    rec = _recording(row, frames=True)
+    rec = _recording(history, row, frames=True)
     if rec is None:
         raise NoMedia(f"event {event_id} has no recording on disk")
     if not 0 <= index < len(rec.frames):

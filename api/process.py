@@ -115,7 +115,8 @@ class ApiProcess:
         settings = self.settings.model_copy(update={"port": port})
         try:
             snap.send(("init", {"settings": settings, "token": self._token,
-                                "events_path": str(self.service.history.path)}))
+                                "events_path": str(self.service.history.path),
+                                "recordings_dir": getattr(self.service.history, "recordings_dir", None)}))
             self._push()  # the child serves nothing before its first snapshot
             if not snap.poll(timeout_s):
                 raise RuntimeError(f"no answer within {timeout_s} s")

@@ -179,7 +179,8 @@ def _cmd_events(sub) -> None:
         from supervisor.events.schema import EventLogError
         from supervisor.events.report import format_list, format_summary
 
-        log = EventReader(args.db or load(args.config).events.path)
+        cfg = load(args.config)
+        log = EventReader(args.db or cfg.events.path, recordings_dir=cfg.recording.dir)
         window = dict(since_s=args.since, until_s=args.until, class_name=args.class_name, track_id=args.track)
         filters = dict(window, kind=args.kind, horizon_s=args.horizon, after_id=args.after_id)
         fmt = args.format or ("json" if args.action in ("export", "show") else "text")
@@ -199,20 +200,20 @@ def _cmd_events(sub) -> None:
                     print(f"deepspatial: no event {args.event_id}", file=sys.stderr)
                     return 1
                 if args.action == "plot":
-                    return _plot(row, args.output or f"event-{args.event_id}.png")
+                    return _plot(row, args.output or f"event-{args.event_id}.png", log.recordings_dir)
                 print(json.dumps(row, indent=2))
             elif fmt == "mcap":
                 return _export_recordings(log, filters, args.only_id, args.output or "recordings", args.limit)
             else:
                 chunks = log.export(fmt, **filters, limit=args.limit)
-                out = open(args.output, "w", newline="") if args.output else sys.stdout
+                out = _export_file(args.output) if args.output else sys.stdout
                 try:
                     for chunk in chunks:
                         out.write(chunk)
                 finally:
                     if args.output:
                         out.close()
-        except (EventLogError, ValueError) as err:
+        except (EventLogError, ValueError, OSError) as err:
             print(f"deepspatial: {err}", file=sys.stderr)
             return 1
         return 0
@@ -220,14 +221,26 @@ def _cmd_events(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _plot(row: dict, out: str) -> int:
+def _export_file(path: str):
+    """The export's output file (text), created 0600 and never written through a symlink."""
+    import io
+
+    from supervisor.private_files import open_private
+
+    try:
+        return io.TextIOWrapper(open_private(path), encoding="utf-8", newline="")
+    except OSError as err:
+        raise OSError(f"{path}: {'a symlink: refused' if Path(path).is_symlink() else err.strerror}") from None
+
+
+def _plot(row: dict, out: str, root) -> int:
     from supervisor.recording.plot import plot_episode
     from supervisor.recording.reading import RecordingError, read_recording
 
     rec = None
     if row.get("recording"):
         try:
-            rec = read_recording(row["recording"], frames=False)
+            rec = read_recording(row["recording"], frames=False, root=root)
         except RecordingError as err:
             print(f"deepspatial: {err}; drawing from the navigation snapshot", file=sys.stderr)
     drawn = plot_episode(row, rec, out)
@@ -237,9 +250,13 @@ def _plot(row: dict, out: str) -> int:
 
 
 def _export_recordings(log, filters: dict, only_id, out_dir: str, limit) -> int:
-    """Copy the episodes' MCAP recordings into ``out_dir`` (one file per recording, named by its first event)."""
+    """Copy the episodes' MCAP recordings into ``out_dir`` (one file per recording, named by its first event).
+    Only a recording under the log's recordings folder is copied, never onto a symlink in ``out_dir``."""
     import shutil
     from pathlib import Path
+
+    from supervisor.private_files import open_private
+    from supervisor.recording.reading import RecordingError, recording_path
 
     rows = [log.get(only_id)] if only_id is not None else log.query(**{**filters, "kind": "collision"},
                                                                       limit=limit or 10000)
@@ -249,22 +266,33 @@ def _export_recordings(log, filters: dict, only_id, out_dir: str, limit) -> int:
         return 1
     dest = Path(out_dir)
     dest.mkdir(parents=True, exist_ok=True)
-    copied, missing = {}, 0
+    copied, missing, refused = {}, 0, 0
     for r in rows:
         src = r.get("recording")
         if not src or src in copied:
             continue
-        if not Path(src).is_file():
+        try:
+            path = recording_path(src, log.recordings_dir)
+        except RecordingError as err:
+            print(f"deepspatial: event {r['id']}: {err}", file=sys.stderr)
+            refused += 1
+            continue
+        if not path.is_file():
             missing += 1
             continue
-        target = dest / f"event-{r['id']}-{Path(src).name}"
-        shutil.copyfile(src, target)
+        target = dest / f"event-{r['id']}-{path.name}"
+        if target.is_symlink():
+            print(f"deepspatial: {target} is a symlink: refused (nothing written through it)", file=sys.stderr)
+            refused += 1
+            continue
+        with open(path, "rb") as f_in, open_private(target) as f_out:
+            shutil.copyfileobj(f_in, f_out)
         copied[src] = target
     for target in copied.values():
         print(target)
-    print(f"{len(copied)} recording(s) exported to {dest}" + (f"; {missing} no longer on disk" if missing else ""),
-          file=sys.stderr)
-    return 0 if copied or not rows else 1
+    print(f"{len(copied)} recording(s) exported to {dest}" + (f"; {missing} no longer on disk" if missing else "")
+          + (f"; {refused} refused" if refused else ""), file=sys.stderr)
+    return 0 if (copied or not rows) and not refused else 1
 
 
 def _cmd_run(sub) -> None:

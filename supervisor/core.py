@@ -83,7 +83,7 @@ class SupervisorService:
         self._clock = clock
         self._config = cfg
         self.events = events if events is not None else EventWriter.from_config(cfg.events, clock=clock)
-        self.history = EventReader(self.events.path)
+        self.history = EventReader(self.events.path, recordings_dir=cfg.recording.dir)
         if recorder is None and cfg.recording.enabled:
             # imported here: rosbags and Pillow load only where a service records (not in the API's process)
             from supervisor.recording.recorder import EpisodeRecorder, recordings_dir

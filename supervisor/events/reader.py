@@ -12,6 +12,7 @@ import json
 import math
 import sqlite3
 from contextlib import closing
+from pathlib import Path
 from typing import Iterator, Optional
 
 from supervisor.events.schema import COLUMNS, SUMMARY_FIELDS, EventLogError, connect, row_dict, to_json, where_clause
@@ -19,11 +20,22 @@ from supervisor.events.schema import COLUMNS, SUMMARY_FIELDS, EventLogError, con
 MAX_LIMIT = 10000
 
 
-class EventReader:
-    """Queries over one event-log file (which need not exist yet: each call checks)."""
+def recordings_root(events_path, configured: Optional[str] = None) -> Path:
+    """The folder of a log's episode recordings: ``recording.dir`` when set, else ``<log stem>_recordings``
+    beside the log. A recording path read from the log is used only if it lies under it."""
+    if configured:
+        return Path(configured)
+    p = Path(events_path)
+    return p.with_name(p.stem + "_recordings")
 
-    def __init__(self, path) -> None:
+
+class EventReader:
+    """Queries over one event-log file (which need not exist yet: each call checks). ``recordings_dir`` is
+    ``recording.dir`` of the config that wrote it (None: the default beside the log)."""
+
+    def __init__(self, path, recordings_dir: Optional[str] = None) -> None:
         self.path = str(path)
+        self.recordings_dir = recordings_root(path, recordings_dir)
 
     def _read(self) -> sqlite3.Connection:
         try:

@@ -17,17 +17,16 @@ while the supervisor writes. Times are seconds on the ``clock`` the log is given
 from __future__ import annotations
 
 import logging
-import os
 import sqlite3
 import threading
 import time
 from collections import deque
-from pathlib import Path
 from typing import Callable, Optional
 
 from supervisor.config import EventLogConfig
 from supervisor.events.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
 from supervisor.events.schema import EventLogError, connect, finite, migrate, to_json
+from supervisor.private_files import private_file
 
 log = logging.getLogger(__name__)
 
@@ -48,18 +47,6 @@ def _row_error(err: Exception) -> bool:
 def _describe(rejected: dict) -> str:
     err = next(iter(rejected.values()))
     return f"{type(err).__name__}: {str(err)[:200]}"
-
-
-def private_file(path: str | Path) -> None:
-    """Create ``path``'s missing folders 0700 and the file itself 0600 (an existing file is made 0600): the
-    log and the recordings say where the robot was and what it saw; no other user of the machine reads them."""
-    p = Path(path)
-    missing = [d for d in (p.parent, *p.parent.parents) if not d.exists()]
-    for d in reversed(missing):
-        d.mkdir(mode=0o700, exist_ok=True)
-        os.chmod(d, 0o700)  # mkdir's mode passes through the umask
-    os.close(os.open(p, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o600))
-    os.chmod(p, 0o600)
 
 
 class EventWriter:

@@ -11,6 +11,7 @@ from typing import Any, Iterable
 
 from mcap.writer import CompressionType, Writer
 
+from supervisor.private_files import open_private
 from supervisor.recording.messages import TYPESTORE
 
 
@@ -21,7 +22,7 @@ def write_mcap(path: str | Path, messages: Iterable[tuple[str, str, float, Any]]
     schemas: dict[str, int] = {}
     channels: dict[str, int] = {}
     try:
-        with open(part, "wb") as stream:
+        with open_private(part) as stream:  # 0600: what the camera saw is the service user's only
             w = Writer(stream, compression=CompressionType.ZSTD)
             w.start(profile="ros2", library="deepspatial")
             for topic, msgtype, t_s, msg in messages:

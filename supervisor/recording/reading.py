@@ -36,9 +36,20 @@ class Recording:
     frames: list[tuple[float, bytes]] = field(default_factory=list)  # t, JPEG
 
 
-def read_recording(path: str | Path, *, frames: bool = True) -> Recording:
-    """Read one recording written by ``supervisor.recording.bagfile`` (or any MCAP with the same topics)."""
-    p = Path(path)
+def recording_path(stored: str | Path, root: str | Path) -> Path:
+    """A recording path read from the event log, resolved (symlinks followed) and refused (RecordingError)
+    unless it lies under the recordings folder ``root``: a row of the log must not open any file it names."""
+    base = Path(root).resolve()
+    p = (base / stored).resolve()  # a relative path is under the root; an absolute one replaces it
+    if not p.is_relative_to(base):
+        raise RecordingError(f"{stored}: not under the recordings folder {base}; refused")
+    return p
+
+
+def read_recording(path: str | Path, *, frames: bool = True, root: Optional[str | Path] = None) -> Recording:
+    """Read one recording written by ``supervisor.recording.bagfile`` (or any MCAP with the same topics);
+    with ``root`` (the recordings folder), only a path under it (``recording_path``)."""
+    p = Path(path) if root is None else recording_path(path, root)
     if not p.is_file():
         raise RecordingError(f"{p}: no recording there (removed by the quota, or never written)")
     rec = Recording(p)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 import time
 from collections import OrderedDict, deque
@@ -23,6 +24,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from supervisor.config import RecordingConfig, RosConfig
+from supervisor.events.reader import recordings_root
+from supervisor.private_files import private_dir
 from supervisor.recording import messages as m
 from supervisor.recording.bagfile import write_mcap
 from supervisor.recording.buffer import RingBuffer, Sample
@@ -35,10 +38,7 @@ JPEG_CACHE = 512  # encoded frames kept by the writer: more than one window hold
 
 def recordings_dir(cfg: RecordingConfig, events_path: str | Path) -> Path:
     """Where recordings go: ``cfg.dir``, else ``<event log stem>_recordings`` beside the event log."""
-    if cfg.dir:
-        return Path(cfg.dir)
-    p = Path(events_path)
-    return p.with_name(p.stem + "_recordings")
+    return recordings_root(events_path, cfg.dir)
 
 
 @dataclass
@@ -91,7 +91,8 @@ class EpisodeRecorder:
     def start(self) -> None:
         if self._thread is not None:
             return
-        self.dir.mkdir(parents=True, exist_ok=True)
+        private_dir(self.dir)
+        os.chmod(self.dir, 0o700)  # the recordings' own folder: 0700 even when it was there before
         for stale in self.dir.glob("*" + SUFFIX + ".part"):  # a crash mid-write leaves a part file
             stale.unlink(missing_ok=True)
         self._enforce_quota()
