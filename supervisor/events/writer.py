@@ -10,7 +10,10 @@ The schema is versioned (``PRAGMA user_version`` and a ``schema_version`` table,
 applied): a newer build migrates an older file in place at ``start()``; a file newer than the build is
 refused with a clear error (the format and its migrations: supervisor/events/schema.py). Retention by age
 (``retention_days``) and by size (``max_size_mb``, oldest rows first) runs at start, then every
-``retention_interval_s`` from the writer thread, or on ``retain()``. Reading is
+``retention_interval_s`` from the writer thread, or on ``retain()``; each pass that deletes writes a
+``retention`` row, which the size pass never deletes. The writer cannot die: a row whose values SQLite cannot
+hold is set aside (a ``fault`` row says so), any other exception is recorded in ``health()`` and the loop
+goes on. The file is 0600 in folders it makes 0700 (supervisor/private_files.py). Reading is
 ``supervisor.events.reader.EventReader``'s job: its own short connections, so the API and the CLI read
 while the supervisor writes. Times are seconds on the ``clock`` the log is given (epoch for real).
 """

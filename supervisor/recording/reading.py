@@ -40,7 +40,10 @@ def recording_path(stored: str | Path, root: str | Path) -> Path:
     """A recording path read from the event log, resolved (symlinks followed) and refused (RecordingError)
     unless it lies under the recordings folder ``root``: a row of the log must not open any file it names."""
     base = Path(root).resolve()
-    p = (base / stored).resolve()  # a relative path is under the root; an absolute one replaces it
+    try:
+        p = (base / stored).resolve()  # a relative path is under the root; an absolute one replaces it
+    except (OSError, ValueError) as err:  # a NUL byte, a symlink loop
+        raise RecordingError(f"{stored!r:.200}: not a usable path: {err}") from None
     if not p.is_relative_to(base):
         raise RecordingError(f"{stored}: not under the recordings folder {base}; refused")
     return p
