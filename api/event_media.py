@@ -1,7 +1,8 @@
 """The event page's media: an episode's picture (``events plot``) and its recorded camera frames.
 
 Read from the episode's MCAP recording on demand (a worker thread of the API, never the gate); an event
-without one, or whose file the quota has removed, answers 404 with the reason. Each recording is read once
+without one, or whose file the quota has removed, answers 404 with the reason; so does one whose path does
+not lie under the recordings folder (``supervisor.recording.reading.recording_path``). Each recording is read once
 per version of its file (path, mtime, size): the plot's data and the frames' index stay in a bounded LRU,
 so a page view costs one read, not one per frame; a frame is then served from memory (a recording's JPEGs
 are kept while they are small: 2 Hz at 320 px is tens of kB a frame) or else read by one seek
@@ -49,9 +50,18 @@ def _episode(history, event_id: int) -> dict:
     return row
 
 
-def _recording_path(row: dict) -> Optional[Path]:
-    """The episode's recording file, or None when it has none."""
-    return Path(row["recording"]) if row.get("recording") else None
+def _recording_path(history, row: dict) -> Optional[Path]:
+    """The episode's recording file, resolved under the log's recordings folder; None when it has none, when
+    the log cannot say where its recordings are, or when the row names a file outside that folder."""
+    root = getattr(history, "recordings_dir", None)
+    if not row.get("recording") or root is None:
+        return None
+    from supervisor.recording.reading import RecordingError, recording_path
+
+    try:
+        return recording_path(row["recording"], root)
+    except RecordingError:
+        return None
 
 
 def _file_key(path: Optional[Path]) -> Optional[tuple]:
@@ -129,10 +139,10 @@ class MediaCache:
                     self._building.pop(key, None)
             return value
 
-    def recording(self, row: dict) -> tuple[Optional[Recording], Optional[tuple]]:
+    def recording(self, history, row: dict) -> tuple[Optional[Recording], Optional[tuple]]:
         """The episode's recording (None: no file, or unreadable) and its file key; its JPEGs with it when
         they are small, else only their index."""
-        path = _recording_path(row)
+        path = _recording_path(history, row)
         key = _file_key(path)
         if key is None:
             return None, None
@@ -155,7 +165,7 @@ class MediaCache:
     def plot_png(self, history, event_id: int) -> bytes:
         """The episode's picture (from its recording, else from its navigation snapshot)."""
         row = _episode(history, event_id)
-        rec, key = self.recording(row)
+        rec, key = self.recording(history, row)
 
         def draw() -> bytes:
             from supervisor.recording.plot import plot_episode
@@ -171,7 +181,7 @@ class MediaCache:
 
     def frame_list(self, history, event_id: int) -> dict:
         row = _episode(history, event_id)
-        rec, _ = self.recording(row)
+        rec, _ = self.recording(history, row)
         items = [] if rec is None else [{"index": i, "stamp_s": t_ns * 1e-9, "offset_s": t_ns * 1e-9 - row["start_s"]}
                                         for i, t_ns in enumerate(rec.frame_log_ns)]
         return {"recording": row.get("recording"), "available": rec is not None, "items": items}
@@ -179,7 +189,7 @@ class MediaCache:
     def frame_jpeg(self, history, event_id: int, index: int) -> bytes:
         """One recorded frame: from memory, or read through the index (one chunk of the file, not all of it)."""
         row = _episode(history, event_id)
-        rec, _ = self.recording(row)
+        rec, _ = self.recording(history, row)
         if rec is None:
             raise NoMedia(f"event {event_id} has no recording on disk")
         if not 0 <= index < len(rec.frame_log_ns):

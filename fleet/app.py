@@ -82,6 +82,9 @@ def build_router(reader: FleetReader) -> APIRouter:
     """The fleet's routes: the robot API's event routes (same shapes, ``robot`` added) and ``/robots``."""
     r = APIRouter(prefix="/api/v1", dependencies=[Depends(require_token)])
     media = MediaView(reader)
+    from api.event_media import MediaCache
+
+    media_cache = MediaCache()  # recordings read once per file version, pictures drawn once, as on a robot
 
     @r.get("/robots", tags=["fleet"])
     async def robots(since_s: Optional[float] = Query(None), until_s: Optional[float] = Query(None)):
@@ -134,32 +137,29 @@ def build_router(reader: FleetReader) -> APIRouter:
         return Response(data, media_type="application/octet-stream",
                         headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
-    async def _media(fn, *args):
-        from api.event_media import NoMedia
+    async def _media(name: str, *args):
+        from api.event_media import Busy, NoMedia, RETRY_AFTER_S
 
         try:
-            return await run_in_threadpool(fn, media, *args)
+            return await run_in_threadpool(getattr(media_cache, name), media, *args)
         except NoMedia as err:
             raise HTTPException(status_code=404, detail=str(err)) from None
+        except Busy as err:
+            raise HTTPException(status_code=503, detail=str(err),
+                                headers={"Retry-After": str(RETRY_AFTER_S)}) from None
 
     @r.get("/events/{event_id}/plot.png", tags=["events"], response_class=Response)
     async def event_plot(event_id: int = _ID):
         """The episode's picture, drawn from its recording fetched from the store."""
-        from api.event_media import plot_png
-
-        return Response(await _media(plot_png, event_id), media_type="image/png")
+        return Response(await _media("plot_png", event_id), media_type="image/png")
 
     @r.get("/events/{event_id}/frames", response_model=schemas.FrameListOut, tags=["events"])
     async def event_frames(event_id: int = _ID):
-        from api.event_media import frame_list
-
-        return await _media(frame_list, event_id)
+        return await _media("frame_list", event_id)
 
     @r.get("/events/{event_id}/frames/{index}", tags=["events"], response_class=Response)
     async def event_frame(event_id: int = _ID, index: int = Path(ge=0, le=100_000)):
-        from api.event_media import frame_jpeg
-
-        return Response(await _media(frame_jpeg, event_id, index), media_type="image/jpeg")
+        return Response(await _media("frame_jpeg", event_id, index), media_type="image/jpeg")
 
     return r
 

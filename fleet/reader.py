@@ -161,6 +161,7 @@ class MediaView:
 
     def __init__(self, reader: FleetReader) -> None:
         self.reader = reader
+        self.recordings_dir = reader.cache_dir  # every recording it hands on lies in the local cache
 
     def get(self, event_id: int) -> Optional[dict]:
         row = self.reader.get(event_id)
