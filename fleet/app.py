@@ -18,6 +18,7 @@ from fastapi.responses import JSONResponse, Response, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from api import schemas
+from api.event_media import Busy, MediaCache, NoMedia, RETRY_AFTER_S
 from api.stream import pulled
 from api.security import require_token
 from fleet import schema, store
@@ -82,8 +83,6 @@ def build_router(reader: FleetReader) -> APIRouter:
     """The fleet's routes: the robot API's event routes (same shapes, ``robot`` added) and ``/robots``."""
     r = APIRouter(prefix="/api/v1", dependencies=[Depends(require_token)])
     media = MediaView(reader)
-    from api.event_media import MediaCache
-
     media_cache = MediaCache()  # recordings read once per file version, pictures drawn once, as on a robot
 
     @r.get("/robots", tags=["fleet"])
@@ -138,8 +137,6 @@ def build_router(reader: FleetReader) -> APIRouter:
                         headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
     async def _media(name: str, *args):
-        from api.event_media import Busy, NoMedia, RETRY_AFTER_S
-
         try:
             return await run_in_threadpool(getattr(media_cache, name), media, *args)
         except NoMedia as err:
