@@ -6,6 +6,7 @@ camera:
   min_range_m: 0.3
   max_range_m: 6.0
   sync_slop_s: 0.02
+  depth_unit_m: 0.001   # 16UC1/mono16 counts in metres (README: depth units)
 detector:
   model_path: null
   layout: auto
@@ -136,6 +137,7 @@ supervisor:
   resume_hold_s: 1.0
   latch_faults: false
   watchdog_hz: 20.0
+  stop_pub_timeout_s: 2.0   # zeros this long after the last command, then silence
 events:
   path: deepspatial_events.sqlite
   queue_size: 10000
@@ -171,7 +173,10 @@ ros:
   odom_topic: odom
   cmd_in_topic: cmd_vel_smoothed
   cmd_out_topic: cmd_vel
-  stamped: false
+  cmd_in_stamped: false
+  cmd_out_stamped: false
+  base_frame_id: base_link
+  max_future_stamp_s: 0.2
   odom_history_s: 2.0
   tokens_topic: deepspatial/tokens
   tracks_topic: deepspatial/tracks

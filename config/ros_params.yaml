@@ -15,6 +15,7 @@
       - 0.0
       - 0.0
       sync_slop_s: 0.02
+      depth_unit_m: 0.001
     detector:
       layout: auto
       input_size: 320
@@ -161,6 +162,7 @@
       resume_hold_s: 1.0
       latch_faults: false
       watchdog_hz: 20.0
+      stop_pub_timeout_s: 2.0
     events:
       path: deepspatial_events.sqlite
       queue_size: 10000
@@ -192,7 +194,10 @@
       odom_topic: odom
       cmd_in_topic: cmd_vel_smoothed
       cmd_out_topic: cmd_vel
-      stamped: false
+      cmd_in_stamped: false
+      cmd_out_stamped: false
+      base_frame_id: base_link
+      max_future_stamp_s: 0.2
       odom_history_s: 2.0
       tokens_topic: deepspatial/tokens
       tracks_topic: deepspatial/tracks

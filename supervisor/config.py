@@ -44,6 +44,8 @@ class CameraConfig(CameraExtrinsic, DepthRange):
     """Camera mounting (camera body -> robot base), its usable depth range, and colour/depth pairing."""
 
     sync_slop_s: float = Field(0.02, ge=0.0, le=1.0)
+    # metres per count of a 16UC1/mono16 depth image (RealSense, OAK-D, Azure Kinect, Orbbec: 0.001); 32FC1 is metres
+    depth_unit_m: float = Field(0.001, gt=0.0, le=1.0)
 
 
 class SupervisorConfig(_Model):
@@ -58,6 +60,9 @@ class SupervisorConfig(_Model):
     resume_hold_s: float = Field(1.0, ge=0.0, le=60.0)
     latch_faults: bool = False
     watchdog_hz: float = Field(20.0, gt=0.0, le=1000.0)
+    # Nav2's collision monitor's meaning: zeros for this long after the last command, then silence until the
+    # next one, so another velocity source can drive the base while navigation is idle
+    stop_pub_timeout_s: float = Field(2.0, ge=0.0, le=3600.0)
 
 
 class EventLogConfig(_Model):
@@ -136,7 +141,14 @@ class RosConfig(_Model):
     odom_topic: str = "odom"
     cmd_in_topic: str = "cmd_vel_smoothed"
     cmd_out_topic: str = "cmd_vel"
-    stamped: bool = False
+    # Twist (false) or TwistStamped (true) on each side, independently (Nav2 sends Twist unless
+    # enable_stamped_cmd_vel; Jazzy's diff_drive_controller takes TwistStamped); a stamped output of an
+    # unstamped input carries the node clock's stamp and base_frame_id
+    cmd_in_stamped: bool = False
+    cmd_out_stamped: bool = False
+    base_frame_id: str = "base_link"
+    # an input (image, tracks, odometry) stamped further ahead of the node clock than this is not fresh
+    max_future_stamp_s: float = Field(0.2, ge=0.0, le=60.0)
     odom_history_s: float = Field(ODOM_HISTORY_S, gt=0.0, le=60.0)
     tokens_topic: str = "deepspatial/tokens"
     tracks_topic: str = "deepspatial/tracks"

@@ -26,6 +26,7 @@ from supervisor.events.reader import EventReader
 from supervisor.events.records import EpisodeOpen, LogEvent
 from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command, gate
+from supervisor.input_stat import InputStat
 from supervisor.live_config import ConfigListeners
 from supervisor.machine import State, SupervisorMachine, Transition
 
@@ -35,35 +36,6 @@ if TYPE_CHECKING:
 # How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
 # does not hold the caller longer: the change is applied, and the log's health reports the stall).
 _ON_RECORD_TIMEOUT_S = 2.0
-
-
-class _InputStat:
-    """Newest stamp, count and a smoothed rate of one input stream."""
-
-    def __init__(self) -> None:
-        self.last_s: Optional[float] = None
-        self.count = 0
-        self._dt_s: Optional[float] = None
-
-    def seen(self, stamp_s: float) -> None:
-        if self.last_s is not None and stamp_s > self.last_s:
-            dt = stamp_s - self.last_s
-            # exponential average of the interval: dt <- dt + 0.2 (dt_new - dt)
-            self._dt_s = dt if self._dt_s is None else self._dt_s + 0.2 * (dt - self._dt_s)
-        if self.last_s is None or stamp_s > self.last_s:
-            self.last_s = stamp_s
-        self.count += 1
-
-    def restart(self) -> None:
-        """Forget what was seen (the clock went back: those stamps lie in the future now)."""
-        self.last_s, self._dt_s = None, None
-
-    def age_s(self, now_s: float) -> Optional[float]:
-        return None if self.last_s is None else max(0.0, now_s - self.last_s)
-
-    def as_dict(self, now_s: float) -> dict:
-        return {"age_s": self.age_s(now_s), "rate_hz": (1.0 / self._dt_s) if self._dt_s else None,
-                "count": self.count}
 
 
 def encode_scene(tracks: Sequence[Track], forecasts: dict[int, Forecast]) -> list[dict]:
@@ -97,7 +69,10 @@ class SupervisorService:
         self._recorder = NavigationRecorder(cfg.events.snapshot_s)
         self._episodes = EpisodeTracker(episode_key) if episode_key else EpisodeTracker()
         self._config_listeners = ConfigListeners()
-        self._inputs = {"camera": _InputStat(), "odom": _InputStat(), "commands": _InputStat()}
+        ahead = cfg.ros.max_future_stamp_s
+        self._inputs = {"camera": InputStat(ahead), "odom": InputStat(ahead), "commands": InputStat()}
+        self._zeros_from_s: Optional[float] = None   # the watchdog's first zero-worthy tick with no command yet
+        self._zeroed_since_cmd = False
         self._failure: Optional[str] = None
         self._tracks: tuple[Track, ...] = ()
         self._forecasts: dict[int, Forecast] = {}
@@ -138,7 +113,10 @@ class SupervisorService:
                     or self._from_old_timeline(stamp_s):
                 self._dropped_frames += 1  # out of order or repeated: the newer frame already decided
                 return self._machine.decision
-            cam.seen(stamp_s)
+            if not cam.seen(stamp_s, self._clock()):
+                # stamped ahead of this clock: no evidence of a fresh scene; the machine faults on it
+                self._machine.tick(*self._ages(), failure=self._input_failure())
+                return self._machine.decision
             try:
                 decision = self._policy.decide(tracks, forecasts, robot)
                 self._failure = None
@@ -146,7 +124,7 @@ class SupervisorService:
                 decision = Decision.stop(f"policy error: {type(err).__name__}")
                 self._failure = f"policy {self._policy.name} raised {type(err).__name__}: {err}"
             self._decision_counts[decision.action.value] += 1
-            self._machine.step(decision, *self._ages(), failure=self._failure, stamp_s=stamp_s)
+            self._machine.step(decision, *self._ages(), failure=self._input_failure(), stamp_s=stamp_s)
             state = self._machine.state.value
             if self.recorder is not None:
                 self.recorder.add_scene(stamp_s, tracks, forecasts, robot)
@@ -193,7 +171,8 @@ class SupervisorService:
         with self._lock:
             if not all(math.isfinite(v) for v in values) or self._from_old_timeline(odom.stamp_s):
                 return  # a broken sample is not a fresh one: the watchdog will fault if nothing good follows
-            self._inputs["odom"].seen(odom.stamp_s)
+            if not self._inputs["odom"].seen(odom.stamp_s, self._clock()):
+                return  # stamped ahead of this clock: no evidence of fresh odometry (tick reports it)
             self._recorder.add_odom(*values)
             if self.recorder is not None:
                 self.recorder.add_odom(values)
@@ -204,7 +183,8 @@ class SupervisorService:
         """Gate one input command now, with the current decision (and fresh watchdog ages)."""
         with self._lock:
             self._inputs["commands"].seen(stamp_s)
-            self._machine.tick(*self._ages(), failure=self._failure)
+            self._zeroed_since_cmd = False
+            self._machine.tick(*self._ages(), failure=self._input_failure())
             out = gate(self._machine.state, self._machine.gate_decision, cmd)
             if not cmd.is_finite():
                 self._invalid_commands += 1
@@ -220,15 +200,37 @@ class SupervisorService:
             return out
 
     def tick(self, stamp_s: Optional[float] = None) -> Optional[Command]:
-        """The watchdog: re-check input ages; ZERO to publish when inputs are stale or commands stopped."""
+        """The watchdog: re-check input ages; ZERO to publish when inputs are stale or commands stopped.
+
+        Zeros go out for ``supervisor.stop_pub_timeout_s`` after the last command (Nav2's collision monitor's
+        meaning), at least one, then nothing until the next command, so another velocity source (teleop,
+        docking) can drive the base while navigation is idle. With no command yet, the first tick that would
+        publish zero starts that window."""
         with self._lock:
-            state = self._machine.tick(*self._ages(), failure=self._failure)
+            state = self._machine.tick(*self._ages(), failure=self._input_failure())
             if self.recorder is not None:
                 self.recorder.poll()
-            cmd_age = self._inputs["commands"].age_s(self._clock())
-            if state is State.FAULT or cmd_age is None or cmd_age > self._config.supervisor.cmd_timeout_s:
-                return ZERO
-            return None
+            now = self._clock()
+            sup = self._config.supervisor
+            cmd_age = self._inputs["commands"].age_s(now)
+            if not (state is State.FAULT or cmd_age is None or cmd_age > sup.cmd_timeout_s):
+                return None
+            if cmd_age is None:
+                if self._zeros_from_s is None:
+                    self._zeros_from_s = now
+                cmd_age = now - self._zeros_from_s
+            if self._zeroed_since_cmd and cmd_age > sup.stop_pub_timeout_s:
+                return None   # zeros for stop_pub_timeout_s, then silence
+            self._zeroed_since_cmd = True
+            return ZERO
+
+    def _input_failure(self) -> Optional[str]:
+        """(Under the lock.) The failure the machine sees: the policy's, else an input stamped ahead of this
+        clock (no evidence it is fresh: fault, and the reason says so)."""
+        if self._failure is not None:
+            return self._failure
+        return (self._inputs["camera"].ahead_reason("perception")
+                or self._inputs["odom"].ahead_reason("odometry"))
 
     def _ages(self) -> tuple[Optional[float], Optional[float]]:
         now = self._clock()
@@ -269,6 +271,7 @@ class SupervisorService:
         for stat in self._inputs.values():
             stat.restart()
         self._failure = f"{reason}: waiting for fresh inputs"
+        self._zeros_from_s, self._zeroed_since_cmd = None, False
         self._machine.tick(*self._ages(), failure=self._failure)
         if kind == "lifecycle":
             self._machine.latched = was_latched   # an activation is not a fault to latch (latch_faults)

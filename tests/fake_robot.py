@@ -47,6 +47,8 @@ class FakeRobot:
         self.clock = SimClock(n, sim_rate) if sim_rate else None
         self.now = now or self.clock or time.time
         self.odom_on = self.tracks_on = self.cmd_on = True
+        self.odom_ahead_s = self.tracks_ahead_s = 0.0   # a sender whose clock runs ahead by this much
+        self.last_cmd_s: Optional[float] = None          # wall monotonic of the last command published
         self.last_odom_s: Optional[float] = None
         self.outputs: list[tuple[float, float]] = []   # (wall monotonic, linear.x) of each cmd_vel
         self.states: list[dict] = []
@@ -73,7 +75,7 @@ class FakeRobot:
         if not self.odom_on:
             return
         m = Odometry()
-        t = self.now()
+        t = self.now() + self.odom_ahead_s
         ros_io.s_to_stamp(t, m.header.stamp)
         m.header.frame_id, m.child_frame_id = "odom", "base_link"
         m.pose.pose.orientation.w = 1.0
@@ -82,7 +84,7 @@ class FakeRobot:
 
     def _tracks(self) -> None:
         if self.tracks_on:
-            t = self.now()
+            t = self.now() + self.tracks_ahead_s
             frame = Frame(stamp_s=t, tokens=(), tracks=(), forecasts=(), robot=RobotState(0.0, 0.0, 0.0, 0.0, 0.0, t))
             self.tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame))))
 
@@ -91,6 +93,7 @@ class FakeRobot:
             m = Twist()
             m.linear.x = VX
             self.cmd_pub.publish(m)
+            self.last_cmd_s = time.monotonic()
 
     def state(self, name: str, start: int = 0, timeout_s: float = 20.0) -> tuple[int, dict]:
         """The first state message at index >= ``start`` named ``name``: (index, message)."""

@@ -165,7 +165,8 @@ class Records:
 def _config(tmp_path: Path, stamped: bool = False) -> Path:
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump({"events": {"path": str(tmp_path / "events.sqlite")},
-                                    "api": {"enabled": False}, "ros": {"stamped": stamped}}))
+                                    "api": {"enabled": False},
+                                    "ros": {"cmd_in_stamped": stamped, "cmd_out_stamped": stamped}}))
     return path
 
 

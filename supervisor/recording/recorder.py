@@ -66,7 +66,8 @@ class EpisodeRecorder:
                        "cmd_in": _topic(ros.cmd_in_topic), "cmd_out": _topic(ros.cmd_out_topic),
                        "markers": _topic(ros.markers_topic), "tracks": _topic(ros.tracks_topic),
                        "state": "/deepspatial/state"}
-        self.stamped = ros.stamped
+        self.stamped_in, self.stamped_out = ros.cmd_in_stamped, ros.cmd_out_stamped
+        self.base_frame_id = ros.base_frame_id
         self.frame_id = ros.odom_frame_id
         self._clock = clock
         self._lock = threading.Lock()
@@ -232,7 +233,7 @@ class EpisodeRecorder:
                 self._cond.notify_all()
 
     def _messages(self, samples: list[Sample]):
-        tw = m.twist_type(self.stamped)
+        tw_in, tw_out = m.twist_type(self.stamped_in), m.twist_type(self.stamped_out)
         for s in samples:
             if s.kind == "frame":
                 yield self.topics["frame"], "sensor_msgs/msg/CompressedImage", s.stamp_s, self._compressed(s)
@@ -240,8 +241,10 @@ class EpisodeRecorder:
                 yield self.topics["odom"], "nav_msgs/msg/Odometry", s.stamp_s, m.odometry(s.value, self.frame_id)
             elif s.kind == "command":
                 cin, cout = s.value
-                yield self.topics["cmd_in"], tw, s.stamp_s, m.twist(s.stamp_s, cin, self.stamped)
-                yield self.topics["cmd_out"], tw, s.stamp_s, m.twist(s.stamp_s, cout, self.stamped)
+                yield self.topics["cmd_in"], tw_in, s.stamp_s, m.twist(s.stamp_s, cin, self.stamped_in,
+                                                                      self.base_frame_id)
+                yield self.topics["cmd_out"], tw_out, s.stamp_s, m.twist(s.stamp_s, cout, self.stamped_out,
+                                                                        self.base_frame_id)
             elif s.kind == "scene":
                 tracks, forecasts, robot = s.value
                 yield self.topics["markers"], "visualization_msgs/msg/MarkerArray", s.stamp_s, \

@@ -3,8 +3,9 @@
 In: the tracks topic (``/deepspatial/tracks``, std_msgs/String JSON as written by the perception node and
 read by ``perception.codec.decode_frame``) — or, in one process with perception, frames handed straight to
 ``on_frame`` by ``FrameTap`` — odometry (``/odom``, best effort so any publisher matches) and the
-navigation stack's commands (``cmd_vel_smoothed``; Twist, or TwistStamped when ``ros.stamped``).
-Out: the gated ``cmd_vel`` (the input's type; a TwistStamped keeps the input's header),
+navigation stack's commands (``cmd_vel_smoothed``; Twist, or TwistStamped when ``ros.cmd_in_stamped``).
+Out: the gated ``cmd_vel`` (TwistStamped when ``ros.cmd_out_stamped``: the input's header when the input is
+stamped, else the node clock's stamp and ``ros.base_frame_id``),
 ``/deepspatial/state`` (String JSON, transient-local, on each state change), ``/deepspatial/collision_alert``
 (String JSON, when a predicted-collision episode opens) and ``/diagnostics``.
 
@@ -15,7 +16,10 @@ inputs are fresh on the new timeline (``SupervisorService.clock_went_back``).
 Gating is event-driven: each command is answered in its own callback with the current decision, so the
 gate adds one lock and one comparison per component to the DDS hop. The watchdog timer
 (``supervisor.watchdog_hz``) publishes zero while commands are older than ``cmd_timeout_s`` or the machine
-is in fault (perception or odometry older than their timeouts). Commands and the watchdog share one
+is in fault (perception or odometry older than their timeouts, or stamped ahead of this clock), for
+``supervisor.stop_pub_timeout_s`` after the last command, then nothing until the next one (Nav2's
+collision-monitor behaviour: another velocity source can drive the base while navigation is idle). The
+diagnostics status is named by the node's fully qualified name (``/robot1/deepspatial_supervisor``). Commands and the watchdog share one
 mutually exclusive callback group (a zero from the timer never overtakes a fresher answer); tracks and
 odometry have their own group, so a multi-threaded executor never queues the gate behind them. A
 malformed tracks message is counted and reported in ``/diagnostics``, never a crash: perception then
@@ -46,6 +50,7 @@ from std_msgs.msg import String
 from perception import codec
 from perception.types import Frame, OdomSample
 from supervisor.ros import ros_clock, ros_io
+from supervisor.ros.frame_ids import FrameIdCheck
 from supervisor.ros.ros_clock import NodeTime
 from supervisor.config import Config
 from supervisor.gate import ZERO, Command
@@ -140,9 +145,12 @@ class SupervisorNode(Node):
         if node_time is not None:
             node_time.bind(clock)
         self._jump_handle = ros_clock.on_jump_back(self, self._on_clock_back)
-        self._stamped = cfg.ros.stamped
-        self._msg_type = TwistStamped if self._stamped else Twist
-        self._frame_id = ""
+        self._in_stamped, self._out_stamped = cfg.ros.cmd_in_stamped, cfg.ros.cmd_out_stamped
+        self._in_type = TwistStamped if self._in_stamped else Twist
+        self._msg_type = TwistStamped if self._out_stamped else Twist
+        self._base_frame_id = cfg.ros.base_frame_id
+        self._frame_id = self._base_frame_id   # a stamped zero of the watchdog: the last input's frame
+        self.frame_ids = FrameIdCheck()
         self._last_state: Optional[State] = None
         self._state_lock = threading.Lock()
         self.counts = _Counts()
@@ -159,7 +167,7 @@ class SupervisorNode(Node):
         self._alert_pub = self.create_publisher(String, ALERT_TOPIC, ros_io.DATA_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.DATA_QOS)
         service.add_episode_listener(self._publish_alert)
-        self.create_subscription(self._msg_type, r.cmd_in_topic, self._on_command, ros_io.COMMAND_QOS,
+        self.create_subscription(self._in_type, r.cmd_in_topic, self._on_command, ros_io.COMMAND_QOS,
                                  callback_group=gate_group)
         self.create_timer(1.0 / cfg.supervisor.watchdog_hz, self._on_watchdog, callback_group=gate_group)
         self.create_subscription(Odometry, r.odom_topic, self._on_odom, ODOM_QOS, callback_group=input_group)
@@ -179,9 +187,9 @@ class SupervisorNode(Node):
         if not self.gating:
             return
         now = self._now()
-        twist = msg.twist if self._stamped else msg
+        twist = msg.twist if self._in_stamped else msg
         out = self.service.on_command(Command.from_tuple(ros_io.twist_to_tuple(twist)), now)
-        self._publish_command(out, msg.header if self._stamped else None)
+        self._publish_command(out, msg.header if self._in_stamped else None)
         if self.service.state is not self._last_state:
             self._publish_state()
 
@@ -196,7 +204,7 @@ class SupervisorNode(Node):
 
     def _publish_command(self, cmd: Command, header=None) -> None:
         msg = self._msg_type()
-        if self._stamped:
+        if self._out_stamped:
             if header is not None:
                 msg.header = header
                 self._frame_id = header.frame_id
@@ -253,6 +261,10 @@ class SupervisorNode(Node):
             self.service.on_odom(OdomSample(*ros_io.odometry_to_tuple(msg)))
         except ros_io.MessageError as err:
             self._problem("bad_odometry", str(err))
+            return
+        warning = self.frame_ids.check("odometry", msg.child_frame_id, self._base_frame_id, "ros.base_frame_id")
+        if warning:
+            self.get_logger().warning(f"{warning}: its twist is taken as the base's")
 
     def _on_clock_back(self, reason: str) -> None:
         self.get_logger().warning(f"{reason}: inputs forgotten, fault until they are fresh again")
@@ -298,6 +310,10 @@ class SupervisorNode(Node):
         if not st["events"].get("writable", True):  # gating goes on, but nothing is on record: an ERROR
             level = 2
             message += f"; the event log is not writable ({st['events'].get('last_error')})"
+        for key, name in (("camera", "perception"), ("odom", "odometry")):
+            ahead = st["inputs"][key].get("ahead_s")
+            if ahead is not None and name + " stamped" not in message:
+                message += f"; {name} stamped {ahead:.1f} s ahead of this clock"
         api_up = None if self.api is None else bool(self.api.running)
         api = [] if api_up is None else [("api_running", str(api_up)), ("api_restarts", str(self.api.restarts))]
         if api_up is False:
@@ -316,12 +332,14 @@ class SupervisorNode(Node):
                   *((f"{k}_age_s", fmt(v["age_s"])) for k, v in inputs.items()),
                   *((f"{k}_rate_hz", fmt(v["rate_hz"])) for k, v in inputs.items()),
                   ("malformed_tracks", str(malformed)), ("bad_odometry", str(bad_odom)),
-                  ("last_problem", last_problem), ("dropped_frames", str(st["dropped_frames"])),
+                  ("last_problem", last_problem), ("frame_id_warning", self.frame_ids.last_warning),
+                  ("dropped_frames", str(st["dropped_frames"])),
                   ("invalid_commands", str(st["invalid_commands"])), ("open_episodes", str(st["open_episodes"])),
                   *((f"events_{k}", fmt(v)) for k, v in st["events"].items()),
                   *((f"recording_{k}", fmt(v)) for k, v in st["recordings"].items()), *api, *self._extra_values()]
         msg = DiagnosticArray(status=[DiagnosticStatus(
-            level=bytes([level]), name=NODE_NAME, message=message, hardware_id=self.cfg.ros.cmd_out_topic,
+            level=bytes([level]), name=self.get_fully_qualified_name(), message=message,
+            hardware_id=self.cfg.ros.cmd_out_topic,
             values=[KeyValue(key=k, value=v) for k, v in values])])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
