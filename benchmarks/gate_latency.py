@@ -105,7 +105,7 @@ class Bench:
 
     def _on_diag(self, msg) -> None:
         for s in msg.status:
-            if s.name == "deepspatial_perception":
+            if s.name == "/deepspatial_perception":
                 for kv in s.values:
                     if kv.key == "frame_rate_hz":
                         self.perception_hz.append(float(kv.value))

@@ -110,7 +110,7 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
 
     def on_diag(msg):
         for st in msg.status:
-            if st.name == "deepspatial_perception":
+            if st.name == "/deepspatial_perception":
                 diags.append({kv.key: kv.value for kv in st.values})
 
     subs.append(node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, ros_io.DATA_QOS))

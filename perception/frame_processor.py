@@ -50,6 +50,7 @@ class DropReason(str, enum.Enum):
     # found here
     SIZE_MISMATCH = "size_mismatch"          # colour vs depth vs CameraInfo sizes
     BAD_STAMP = "bad_stamp"                  # not finite
+    STAMPED_AHEAD = "stamped_ahead"          # ahead of the node clock by more than ros.max_future_stamp_s
     OUT_OF_ORDER = "out_of_order"            # not after the previous processed frame
     NO_ODOMETRY = "no_odometry"              # no odometry received yet
     BEFORE_ODOMETRY = "before_odometry"      # older than the oldest odometry held

@@ -130,7 +130,7 @@ def depth_metres(depth: np.ndarray, rect: PixelRect, depth_unit_m: float) -> np.
         return crop.astype(np.float64) * depth_unit_m
     if np.issubdtype(depth.dtype, np.floating):
         return crop.astype(np.float64)
-    raise ValueError(f"depth image must be uint16 (mm) or float (m), got dtype {depth.dtype}")
+    raise ValueError(f"depth image must be uint16 (counts of depth_unit_m) or float (m), got dtype {depth.dtype}")
 
 
 def position_from_depth(depth: np.ndarray, rect: PixelRect, k: Intrinsics,

@@ -15,11 +15,13 @@ agree).
 A String on ``--mode-topic`` (transient-local) injects faults from now on: ``run`` (normal), ``silent``
 (no images; odometry goes on), ``no_depth`` (colour without depth), ``no_odom`` (images without odometry),
 ``teleport`` (odometry x jumps by ``--teleport-m`` and stays shifted) or ``clock_back`` (every stamp
-``--clock-back-s`` earlier, as when a bag restarts); ``run`` undoes the last two. Each switch prints
+``--clock-back-s`` earlier, as when a bag restarts) or ``camera_ahead`` (image and camera-info stamps
+``--ahead-s`` later: a camera computer whose clock runs ahead; odometry keeps the true time); ``run``
+undoes the last three. Each switch prints
 ``{"event": "mode", "name", "t"}``.
 
 ``--scenario malformed`` first sends frames the node must drop, one kind at a time (no camera info,
-mono8 colour, depth of another size, truncated colour data, 8UC1 depth, stamps older than the
+yuv422 colour, depth of another size, truncated colour data, 8UC1 depth, stamps older than the
 odometry history), then good frames (bgr8 + 32FC1). Progress is printed as JSON lines:
 ``{"event": "ready"|"start"|"phase"|"done", ...}``.
 
@@ -108,6 +110,7 @@ class Publisher:
         self.depth = node.create_publisher(Image, args.depth_topic, ros_io.SENSOR_QOS)
         self.info = node.create_publisher(CameraInfo, args.info_topic, ros_io.SENSOR_QOS)
         self.odom = node.create_publisher(Odometry, args.odom_topic, ros_io.SENSOR_QOS)
+        self.depth_frame_id, self.odom_child_frame_id = args.depth_frame_id, args.odom_child_frame_id
 
     def matched(self) -> bool:
         return all(p.get_subscription_count() > 0 for p in (self.color, self.depth, self.info, self.odom))
@@ -132,7 +135,7 @@ class Publisher:
     def publish_odom(self, stamp_s: float, x: float, v_mps: float) -> None:
         msg = self.Odometry()
         self.ros_io.s_to_stamp(stamp_s, msg.header.stamp)
-        msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+        msg.header.frame_id, msg.child_frame_id = "odom", self.odom_child_frame_id
         msg.pose.pose.position.x = float(x)
         msg.pose.pose.orientation.w = 1.0
         msg.twist.twist.linear.x = float(v_mps)
@@ -144,7 +147,7 @@ def _say(event: str, **fields) -> None:
 
 
 # (phase name, frames, what goes wrong) for --scenario malformed; the last phase is the good one.
-MALFORMED_PHASES = ("no_camera_info", "mono8_colour", "size_mismatch", "truncated_colour", "8uc1_depth",
+MALFORMED_PHASES = ("no_camera_info", "yuv422_colour", "size_mismatch", "truncated_colour", "8uc1_depth",
                     "stale_stamp", "good")
 
 
@@ -153,8 +156,8 @@ def _malformed(pub: Publisher, frame, phase: str, stamp_s: float) -> tuple:
     rgb, depth_mm = frame.color, frame.depth_mm
     if phase == "no_camera_info":
         return pub.image(rgb, "rgb8", stamp_s), pub.image(depth_mm, "16UC1", stamp_s), False
-    if phase == "mono8_colour":
-        return pub.image(rgb[:, :, 0], "mono8", stamp_s), pub.image(depth_mm, "16UC1", stamp_s), True
+    if phase == "yuv422_colour":
+        return pub.image(rgb[:, :, :2], "yuv422", stamp_s), pub.image(depth_mm, "16UC1", stamp_s), True
     if phase == "size_mismatch":
         return pub.image(rgb, "rgb8", stamp_s), pub.image(depth_mm[::2, ::2], "16UC1", stamp_s), True
     if phase == "truncated_colour":
@@ -227,7 +230,7 @@ def run(args) -> int:
                 if half == 1 or mode == "silent":
                     continue
                 frame = frames[_frame_index(k, len(frames), args.loop)]
-                stamp = t0 + k * period - back_s
+                stamp = t0 + k * period - back_s + (args.ahead_s if mode == "camera_ahead" else 0.0)
                 if args.scenario == "malformed":
                     name = MALFORMED_PHASES[min(k // per_phase, len(MALFORMED_PHASES) - 1)]
                     if name != phase:
@@ -239,7 +242,7 @@ def run(args) -> int:
                     color, depth, info = _malformed(pub, frame, name, stamp)
                 else:
                     color, depth, info = pub.image(frame.color, args.encoding, stamp), \
-                        pub.image(frame.depth_mm, "16UC1", stamp), True
+                        pub.image(frame.depth_mm, "16UC1", stamp, pub.depth_frame_id), True
                 if info:
                     pub.publish_info(frame.intrinsics, stamp)
                 pub.color.publish(color)
@@ -297,6 +300,9 @@ def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--mode-topic", default="/standin/camera_mode", help="fault injection (see above)")
     p.add_argument("--teleport-m", type=float, default=1.0, help="teleport: odometry x jump, m")
     p.add_argument("--clock-back-s", type=float, default=30.0, help="clock_back: stamps this much earlier, s")
+    p.add_argument("--depth-frame-id", default="camera_color_optical_frame", help="walk: the depth image's frame")
+    p.add_argument("--odom-child-frame-id", default="base_link", help="odometry's child_frame_id")
+    p.add_argument("--ahead-s", type=float, default=5.0, help="camera_ahead: image stamps this much later, s")
     args = p.parse_args(argv)
     if not (math.isfinite(args.rate) and args.rate > 0) or args.frames < 0 or args.person_speed + args.robot_speed <= 0:
         p.error("need --rate > 0, --frames >= 0 and a positive closing speed")

@@ -43,8 +43,8 @@ def follow_config(service, pipeline: Pipeline) -> None:
 
 
 def lexical_params(cfg: Config) -> LexicalParams:
-    """Box -> 3D point parameters: ``cfg.lexical`` plus the camera's depth range (RGB in, millimetre depth)."""
-    return LexicalParams.of(cfg.lexical, cfg.camera)
+    """Box -> 3D point parameters: ``cfg.lexical`` plus the camera's depth range and depth unit (RGB in)."""
+    return LexicalParams.of(cfg.lexical, cfg.camera, depth_unit_m=cfg.camera.depth_unit_m)
 
 
 def build_egomotion(cfg: Config) -> Egomotion:

@@ -271,7 +271,7 @@ class CameraDriver(Driver):
     def _on_diag(self, msg) -> None:
         super()._on_diag(msg)
         for s in msg.status:
-            if s.name == "deepspatial_perception":
+            if s.name == "/deepspatial_perception":
                 self._add(self.perc_diag, {kv.key: kv.value for kv in s.values} | {"_t": time.time()})
 
     def diag(self, key: str, default: str = "0") -> float:

@@ -70,7 +70,7 @@ def test_colour_decoder_raises_only_message_error(msg):
         img = ros_io.color_to_numpy(msg)
     except ros_io.MessageError:
         return
-    assert msg.encoding in ("rgb8", "bgr8")
+    assert msg.encoding in ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
     assert img.shape == (msg.height, msg.width, 3) and img.dtype == np.uint8
 
 

@@ -58,7 +58,7 @@ class Listener:
 
     def _on_diag(self, msg):
         for st in msg.status:
-            if st.name == "deepspatial_perception":
+            if st.name == "/deepspatial_perception":
                 d = {kv.key: kv.value for kv in st.values}
                 d["_level"], d["_message"] = st.level[0], st.message
                 with self._lock:
@@ -196,7 +196,7 @@ def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_process
     done = _event(pub, "done", 20)
     events = [json.loads(s) for s in list(pub.lines) if s.startswith("{")]
     phases = {e["name"]: e["first_stamp"] for e in events if e["event"] == "phase"}
-    assert list(phases) == ["no_camera_info", "mono8_colour", "size_mismatch", "truncated_colour", "8uc1_depth",
+    assert list(phases) == ["no_camera_info", "yuv422_colour", "size_mismatch", "truncated_colour", "8uc1_depth",
                             "stale_stamp", "good"]
     msg = _last_frame(listener, start, done, node)
     assert node.proc.poll() is None, node.output()                 # survived every bad frame
@@ -204,7 +204,7 @@ def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_process
     # under load its last pair can be paired after the next phase's CameraInfo arrived (rclpy's executor takes
     # ready topics in its own order), and is then rightly processed; its drops are checked in the diagnostics.
     early = [(m["stamp_s"] - start["t0"], [t.get("class_name") for t in m.get("tracks", [])]) for m in listener.tracks
-             if phases["mono8_colour"] - 1e-6 <= m["stamp_s"] < phases["good"] - 1e-6]
+             if phases["yuv422_colour"] - 1e-6 <= m["stamp_s"] < phases["good"] - 1e-6]
     assert not early, (early, {k: v - start["t0"] for k, v in phases.items()}, node.output())
     frame = codec.decode_frame(msg)
     assert any(t.class_name == "person" and t.state is TrackState.CONFIRMED for t in frame.tracks), frame.tracks
@@ -224,13 +224,13 @@ def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_process
     for reason, text in expected.items():
         assert int(report[f"dropped.{reason}"]) >= 1, report
         assert text in report[f"last.{reason}"], (reason, report)
-    assert int(report["dropped.bad_colour_image"]) >= 2               # mono8 and truncated
+    assert int(report["dropped.bad_colour_image"]) >= 2               # yuv422 and truncated
     # while only bad frames came, the status was not OK and its message named the reason
     assert any(d["_level"] >= 1 and any(r in d["_message"] for r in expected) for d in listener.diagnostics), \
         [(d["_level"], d["_message"]) for d in listener.diagnostics]
     # each kind of problem is logged, once: five bad frames of a kind within the 5 s log period
     logged = "\n".join(node.lines)
-    for text in ("unsupported colour encoding 'mono8'", *expected.values()):
+    for text in ("unsupported colour encoding 'yuv422'", *expected.values()):
         assert logged.count(text) == 1, (text, node.output())
 
 
@@ -341,3 +341,32 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
         node.destroy_node()
         io.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.model
+def test_a_camera_clock_ahead_makes_no_tracks_and_frame_id_mismatches_are_warned(model, graph):
+    """Images stamped 5 s ahead of the node clock (a camera computer whose clock leads) are dropped as
+    ``stamped_ahead``, named in diagnostics: no tracks come from them, so the supervisor's perception input
+    goes stale within its timeout. Depth in another frame than colour, and odometry whose child frame is not
+    ``ros.base_frame_id``, are each warned once, naming both frames."""
+    listener, start_graph = graph
+    node, pub = start_graph("--loop", "--duration", "60", "--depth-frame-id", "camera_depth_optical_frame",
+                            "--odom-child-frame-id", "base_footprint")
+    mode = listener.node.create_publisher(String, "/standin/camera_mode", ros_io.STATE_QOS)
+    _event(pub, "start", 45)
+    wait_until(lambda: len(listener.tracks) >= 5, 30.0, what="tracks from frames stamped on time")
+    mode.publish(String(data="camera_ahead"))
+    switched = _event(pub, "mode", 10)["t"]
+
+    def ahead_reported():
+        return next((d for d in reversed(listener.diagnostics) if int(d.get("dropped.stamped_ahead", 0)) >= 5), None)
+    report = wait_until(ahead_reported, 20.0, what="diagnostics counting frames stamped ahead")
+    assert "colour image stamped 5.0 s ahead of this clock" in report["last.stamped_ahead"], report
+    # no tracks message carries a stamp from the camera's leading clock
+    assert not [m["stamp_s"] for m in listener.tracks if m["stamp_s"] > switched + 1.0]
+    logged = "\n".join(node.lines)
+    for text in ("depth image has frame_id 'camera_depth_optical_frame', expected 'camera_color_optical_frame'",
+                 "odometry has frame_id 'base_footprint', expected 'base_link' (ros.base_frame_id)"):
+        assert logged.count(text) == 1, (text, node.output())
+    assert "odometry has frame_id 'base_footprint'" in listener.diagnostics[-1]["frame_id_warning"] \
+        or "depth image" in listener.diagnostics[-1]["frame_id_warning"]

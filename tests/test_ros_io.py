@@ -29,13 +29,33 @@ def test_depth_round_trip(array, enc):
     assert np.array_equal(ros_io.depth_to_numpy(msg), array)
 
 
+@pytest.mark.parametrize("encoding, channels", [("rgb8", 3), ("bgr8", 3), ("rgba8", 4), ("bgra8", 4), ("mono8", 1)])
+def test_every_accepted_colour_encoding_decodes_to_rgb(encoding, channels):
+    rgb = np.array([[[10, 20, 30], [40, 50, 60]]], dtype=np.uint8)
+    src = {"rgb8": rgb, "bgr8": rgb[:, :, ::-1], "rgba8": np.dstack([rgb, np.full((1, 2), 255, np.uint8)]),
+           "bgra8": np.dstack([rgb[:, :, ::-1], np.full((1, 2), 255, np.uint8)]), "mono8": rgb[:, :, :1]}[encoding]
+    msg = Image()
+    ros_io.numpy_to_image(np.ascontiguousarray(src), encoding, msg)
+    out = ros_io.color_to_numpy(msg)
+    assert out.shape == (1, 2, 3) and out.dtype == np.uint8
+    expected = np.repeat(rgb[:, :, :1], 3, axis=2) if encoding == "mono8" else rgb
+    assert np.array_equal(out, expected)
+
+
+def test_depth_unit_reaches_lexical_params():
+    from supervisor.config import Config, merge
+    from supervisor.perception_factory import lexical_params
+    assert lexical_params(Config()).depth_unit_m == 0.001
+    assert lexical_params(merge(Config(), {"camera": {"depth_unit_m": 0.0001}})).depth_unit_m == 0.0001
+
+
 def test_padded_rows_are_honoured():
     msg = Image(height=2, width=2, encoding="16UC1", step=6, data=bytes([1, 0, 2, 0, 99, 99, 3, 0, 4, 0, 99, 99]))
     assert ros_io.depth_to_numpy(msg).tolist() == [[1, 2], [3, 4]]
 
 
 @pytest.mark.parametrize("msg, match", [
-    (Image(height=2, width=2, encoding="mono8", step=2, data=bytes(4)), "encoding"),
+    (Image(height=2, width=2, encoding="yuv422", step=4, data=bytes(8)), "unsupported colour encoding 'yuv422'"),
     (Image(height=2, width=2, encoding="rgb8", step=6, data=bytes(7)), "truncated"),
     (Image(height=2, width=2, encoding="rgb8", step=3, data=bytes(12)), "step"),
     (Image(height=0, width=2, encoding="rgb8", step=6, data=bytes()), "no pixels"),

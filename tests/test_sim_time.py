@@ -25,7 +25,10 @@ SLACK_SIM_S = 1.0   # scheduling allowance on a shared 2-core machine, in simula
 
 def _supervisor(tmp_path: Path, domain: int) -> RosProcess:
     cfg = tmp_path / "config.yaml"
-    cfg.write_text(yaml.safe_dump({"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False}}))
+    # under simulated time the node clock lags the publishers' by /clock's period and delivery (x the rate):
+    # the README says to allow for it in ros.max_future_stamp_s, as this does for a loaded 2-core machine
+    cfg.write_text(yaml.safe_dump({"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False},
+                                   "ros": {"max_future_stamp_s": 1.0}}))
     return RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api", "--config", str(cfg),
                        "--ros-args", "-p", "use_sim_time:=true"], ros_env(domain), "supervisor")
 

@@ -82,7 +82,7 @@ class Driver:
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
-            if s.name == "deepspatial_supervisor":
+            if s.name == "/deepspatial_supervisor":
                 self._add(self.diagnostics, {kv.key: kv.value for kv in s.values})
 
     def _publish_tracks(self) -> None:

@@ -9,16 +9,20 @@ Threads: the executor thread only receives messages (cheap: push into the pairer
 publishes diagnostics; one worker thread takes the *newest* pair and runs detector -> lexical ->
 tracker -> prediction, so odometry keeps flowing while a frame is processed. A pair replaced before the
 worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
-waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (encoding other
-than rgb8/bgr8 and 16UC1/32FC1, truncated data, colour/depth/camera-info size mismatch, no camera
-info, a stamp outside the odometry history, a failing model) is dropped, counted under its reason in
+waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other
+than rgb8/bgr8/rgba8/bgra8/mono8, depth other than 16UC1/mono16 (counts of ``camera.depth_unit_m``) and
+32FC1 (metres), truncated data, colour/depth/camera-info size mismatch, no camera info, a stamp outside
+the odometry history or more than ``ros.max_future_stamp_s`` ahead of the node clock, a failing model)
+is dropped, counted under its reason in
 ``/diagnostics`` and logged at most once per reason every 5 s — never a crash, never a silent stall.
 
 Topics (defaults from ``RosConfig``): in ``/camera/camera/color/image_raw``,
 ``/camera/camera/aligned_depth_to_color/image_raw``, ``/camera/camera/color/camera_info``, ``/odom``;
 out ``/deepspatial/tokens`` and ``/deepspatial/tracks`` (std_msgs/String JSON, reliable depth 10),
 ``/deepspatial/markers`` (visualization_msgs/MarkerArray), ``/diagnostics`` (DiagnosticArray, one status
-named ``deepspatial_perception`` every ``ros.diagnostics_period_s``).
+named by the node's fully qualified name, ``/deepspatial_perception``, every ``ros.diagnostics_period_s``).
+Frame ids are checked, not transformed: depth and camera info must share the colour image's frame, and
+odometry's ``child_frame_id`` must be ``ros.base_frame_id``; a mismatch is a warning naming both.
 
 The tracks message (one per processed frame; positions in metres in ``frame_id``, the odom frame,
 velocities relative to the ground, angles in radians, stamps in seconds of the camera clock)::
@@ -65,6 +69,7 @@ from perception import codec
 from perception.frame_processor import Drop, DropReason, FrameProcessor
 from perception.types import Intrinsics, OdomSample
 from supervisor.ros import ros_clock, ros_io
+from supervisor.ros.frame_ids import FrameIdCheck
 from supervisor.config import Config
 from supervisor.ros.frame_sync import FrameSync, Pair
 from supervisor.ros.latest import LatestSlot
@@ -91,6 +96,10 @@ class PerceptionNode(Node):
         self._now = clock or (lambda: ros_clock.seconds(node_clock))
         self._frame_id = cfg.ros.odom_frame_id
         self._odom_wait_s = cfg.ros.odom_wait_s
+        self._max_future_s = cfg.ros.max_future_stamp_s
+        self._base_frame_id = cfg.ros.base_frame_id
+        self.frame_ids = FrameIdCheck()
+        self._info_frame_id: Optional[str] = None
         self.stats = PerceptionStats(odom_timeout_s=cfg.supervisor.odom_timeout_s)
         self._sync = FrameSync(cfg.camera.sync_slop_s)
         # (pair, received at, the camera's intrinsics when it arrived, or why there were none)
@@ -141,6 +150,7 @@ class PerceptionNode(Node):
         try:
             fx, fy, cx, cy, w, h = ros_io.camera_info_to_k(msg)
             self._intrinsics = Intrinsics(fx, fy, cx, cy, w, h)
+            self._info_frame_id = msg.header.frame_id
         except (ros_io.MessageError, ValueError) as err:   # fail closed: no trusted intrinsics, no frames
             self._intrinsics = None
             self._info_problem = f"camera info rejected: {err}"
@@ -153,6 +163,7 @@ class PerceptionNode(Node):
         except ValueError as err:   # MessageError is one
             self._log(self.stats.note(now, "bad_odometry", f"odometry rejected: {err}"))
             return
+        self._log(self.frame_ids.check("odometry", msg.child_frame_id, self._base_frame_id, "ros.base_frame_id"))
         self.stats.odom_received(now)
         if status.reset_needed:
             self.stats.odom_reset()
@@ -180,6 +191,11 @@ class PerceptionNode(Node):
 
     def _handle(self, pair: Pair, received_s: float, intrinsics: Optional[Intrinsics], info_problem: str) -> None:
         stamp = pair.stamp_s
+        ahead_s = stamp - self._now()
+        if ahead_s > self._max_future_s:   # a camera clock ahead: no evidence of a fresh scene
+            return self._drop(Drop(DropReason.STAMPED_AHEAD, f"colour image stamped {ahead_s:.1f} s ahead of "
+                                   f"this clock (more than {self._max_future_s:g} s)", stamp))
+        self._check_frames(pair)
         t0 = time.perf_counter()
         try:
             rgb = ros_io.color_to_numpy(pair.color)
@@ -207,6 +223,13 @@ class PerceptionNode(Node):
             "convert": convert_ms, "publish_tracks": (t2 - t1) * 1e3,
             "publish_tokens_markers": (time.perf_counter() - t2) * 1e3})
 
+    def _check_frames(self, pair: Pair) -> None:
+        """Depth aligned to colour and camera info of the colour camera, by their frame ids (a warning)."""
+        colour = pair.color.header.frame_id
+        self._log(self.frame_ids.check("depth image", pair.depth.header.frame_id, colour, "the colour image's"))
+        if self._info_frame_id is not None:
+            self._log(self.frame_ids.check("camera info", self._info_frame_id, colour, "the colour image's"))
+
     def _wait_for_odometry(self, stamp_s: float) -> None:
         """Images usually beat odometry by a few ms: give it ``odom_wait_s`` to cover the stamp."""
         deadline = self._now() + self._odom_wait_s
@@ -229,9 +252,10 @@ class PerceptionNode(Node):
 
     def _publish_diagnostics(self) -> None:
         report = self.stats.report(self._now())
-        status = DiagnosticStatus(level=bytes([report.level]), name=NODE_NAME, message=report.message,
-                                  hardware_id=self.cfg.ros.color_topic,
-                                  values=[KeyValue(key=k, value=v) for k, v in report.values])
+        values = [*report.values, ("frame_id_warning", self.frame_ids.last_warning)]
+        status = DiagnosticStatus(level=bytes([report.level]), name=self.get_fully_qualified_name(),
+                                  message=report.message, hardware_id=self.cfg.ros.color_topic,
+                                  values=[KeyValue(key=k, value=v) for k, v in values])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)

@@ -20,7 +20,7 @@ STATE_QOS = QoSProfile(
 )
 DATA_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
-_COLOR = {"rgb8": 3, "bgr8": 3}
+_COLOR = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}   # channels
 #: Plausible focal lengths (pixels): a 0.1 mm pinhole to a long telephoto on a large sensor.
 MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1.0e6
 _DEPTH = {"16UC1": np.dtype("<u2"), "mono16": np.dtype("<u2"), "32FC1": np.dtype("<f4")}
@@ -54,20 +54,26 @@ def _check_size(msg, channels: int, itemsize: int) -> None:
 
 
 def color_to_numpy(msg) -> np.ndarray:
-    """sensor_msgs/Image (rgb8/bgr8) -> HxWx3 uint8 in RGB order."""
-    if msg.encoding not in _COLOR:
-        raise MessageError(f"unsupported colour encoding {msg.encoding!r} (rgb8, bgr8)")
-    _check_size(msg, 3, 1)
+    """sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8, mono8) -> HxWx3 uint8 in RGB order (alpha dropped, grey
+    repeated in the three channels)."""
+    channels = _COLOR.get(msg.encoding)
+    if channels is None:
+        raise MessageError(f"unsupported colour encoding {msg.encoding!r} ({', '.join(_COLOR)})")
+    _check_size(msg, channels, 1)
     buf = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * msg.height)
-    img = buf.reshape(msg.height, msg.step)[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
-    return img[:, :, ::-1] if msg.encoding == "bgr8" else img
+    img = buf.reshape(msg.height, msg.step)[:, : msg.width * channels].reshape(msg.height, msg.width, channels)
+    if channels == 1:
+        return np.repeat(img, 3, axis=2)
+    img = img[:, :, :3]
+    return img[:, :, ::-1] if msg.encoding.startswith("bgr") else img
 
 
 def depth_to_numpy(msg) -> np.ndarray:
-    """sensor_msgs/Image (16UC1 millimetres or 32FC1 metres) -> HxW uint16 or float32, as sent."""
+    """sensor_msgs/Image (16UC1/mono16 counts of ``camera.depth_unit_m``, or 32FC1 metres) -> HxW uint16 or
+    float32, as sent."""
     dtype = _DEPTH.get(msg.encoding)
     if dtype is None:
-        raise MessageError(f"unsupported depth encoding {msg.encoding!r} (16UC1, 32FC1)")
+        raise MessageError(f"unsupported depth encoding {msg.encoding!r} ({', '.join(_DEPTH)})")
     _check_size(msg, 1, dtype.itemsize)
     if msg.is_bigendian:
         dtype = dtype.newbyteorder(">")
