@@ -310,7 +310,8 @@ def _cmd_run(sub) -> None:
     p.add_argument("--api", action=argparse.BooleanOptionalAction, default=None,
                    help="serve the REST API (default: api.enabled of the config)")
     p.add_argument("--managed", action="store_true",
-                   help="the supervisor as a lifecycle node (nav2_lifecycle_manager: configure, then activate)")
+                   help="lifecycle nodes (nav2_lifecycle_manager: configure, then activate): the supervisor "
+                        "gates and perception detects only while active")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                    help="the rest goes to ROS (e.g. --ros-args -r cmd_vel:=/base/cmd_vel)")
 
@@ -321,9 +322,6 @@ def _cmd_run(sub) -> None:
         missing = ros_missing()
         if missing:
             print(f"deepspatial run: {missing}", file=sys.stderr)
-            return 2
-        if args.managed and args.only == "perception":
-            print("deepspatial run: --managed applies to the supervisor; --only perception has none", file=sys.stderr)
             return 2
         return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args,
                          managed=args.managed)

@@ -82,6 +82,10 @@ def ros_missing() -> Optional[str]:
     return None
 
 
+#: how long a managed process stays up after its last node was shut down (see ``run``)
+FINALIZED_LINGER_S = 1.0
+
+
 def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
         out=sys.stderr, managed: bool = False) -> int:
     """Run until SIGINT/SIGTERM (or, ``managed``, the lifecycle shutdown). Start-up errors (model, event log,
@@ -102,6 +106,16 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
 
     want_perception, want_supervisor = only != "supervisor", only != "perception"
     stop = _StopRequested()
+    # managed: the process ends once every node in it was shut down (the manager shuts them down one by one),
+    # a second later, so the GetState nav2_lifecycle_manager sends after each shutdown is still answered
+    unfinalized = [int(want_perception) + int(want_supervisor)]
+    finalized_lock = threading.Lock()
+
+    def finalized() -> None:
+        with finalized_lock:
+            unfinalized[0] -= 1
+            if unfinalized[0] <= 0:
+                threading.Timer(FINALIZED_LINGER_S, stop.event.set).start()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=["deepspatial", "--ros-args", *(ros_args or [])] if ros_args else None,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -147,7 +161,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
         if want_supervisor:
             if managed:
                 sup = supervisor_node.ManagedSupervisorNode(cfg, service, subscribe_tracks=not want_perception,
-                                                            node_time=node_time, on_finalized=stop.event.set)
+                                                            node_time=node_time, on_finalized=finalized)
             else:
                 sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception,
                                                      node_time=node_time)
@@ -155,7 +169,10 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
             if processor is not None:
                 processor = supervisor_node.FrameTap(processor, sup.on_frame, service.on_image)
         if want_perception:
-            perc = perception_node.PerceptionNode(cfg, processor)
+            if managed:
+                perc = perception_node.ManagedPerceptionNode(cfg, processor, on_finalized=finalized)
+            else:
+                perc = perception_node.PerceptionNode(cfg, processor)
             nodes.append(perc)
         ConfigParameters(nodes[0], holder)
         use_api = cfg.api.enabled if api is None else api

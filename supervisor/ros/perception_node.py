@@ -59,6 +59,7 @@ from typing import Callable, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
@@ -86,6 +87,9 @@ _WAIT_FOR = (DropReason.NO_ODOMETRY, DropReason.AFTER_ODOMETRY)   # odometry may
 class PerceptionNode(Node):
     """Subscriptions, publishers and the worker thread around one ``FrameProcessor``."""
 
+    #: A plain node processes from the start; a managed one only while active.
+    STARTS_ACTIVE = True
+
     def __init__(self, cfg: Config, processor: FrameProcessor, clock: Optional[Callable[[], float]] = None,
                  **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
@@ -100,6 +104,7 @@ class PerceptionNode(Node):
         self._base_frame_id = cfg.ros.base_frame_id
         self.frame_ids = FrameIdCheck()
         self._info_frame_id: Optional[str] = None
+        self.active = self.STARTS_ACTIVE   # off: images are not paired, so nothing is detected
         self.stats = PerceptionStats(odom_timeout_s=cfg.supervisor.odom_timeout_s)
         self._sync = FrameSync(cfg.camera.sync_slop_s)
         # (pair, received at, the camera's intrinsics when it arrived, or why there were none)
@@ -124,10 +129,12 @@ class PerceptionNode(Node):
     # --- executor thread: receive --------------------------------------------------------------------
 
     def _on_color(self, msg: Image) -> None:
-        self._paired(self._sync.push_color(ros_io.stamp_to_s(msg.header.stamp), msg))
+        if self.active:
+            self._paired(self._sync.push_color(ros_io.stamp_to_s(msg.header.stamp), msg))
 
     def _on_depth(self, msg: Image) -> None:
-        self._paired(self._sync.push_depth(ros_io.stamp_to_s(msg.header.stamp), msg))
+        if self.active:
+            self._paired(self._sync.push_depth(ros_io.stamp_to_s(msg.header.stamp), msg))
 
     def _paired(self, pair: Optional[Pair]) -> None:
         now = self._now()
@@ -252,13 +259,16 @@ class PerceptionNode(Node):
 
     def _publish_diagnostics(self) -> None:
         report = self.stats.report(self._now())
-        values = [*report.values, ("frame_id_warning", self.frame_ids.last_warning)]
+        values = [*report.values, ("frame_id_warning", self.frame_ids.last_warning), *self._extra_values()]
         status = DiagnosticStatus(level=bytes([report.level]), name=self.get_fully_qualified_name(),
                                   message=report.message, hardware_id=self.cfg.ros.color_topic,
                                   values=[KeyValue(key=k, value=v) for k, v in values])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
+
+    def _extra_values(self) -> list[tuple[str, str]]:
+        return []
 
     def close(self) -> None:
         """Stop the worker (it finishes the frame in hand); call before destroying the node."""
@@ -267,3 +277,49 @@ class PerceptionNode(Node):
         with self._odom_cond:
             self._odom_cond.notify_all()
         self._worker.join(timeout=10.0)
+
+
+class ManagedPerceptionNode(LifecycleNodeMixin, PerceptionNode):
+    """Perception as a managed node (``deepspatial run --managed``), brought up with the supervisor by
+    ``nav2_lifecycle_manager``: only while active are images paired and run through the detector, so an
+    inactive node costs the DDS receive and nothing more, and publishes no tracks. Odometry keeps feeding the
+    history in every state (activation does not wait for it to fill)."""
+
+    STARTS_ACTIVE = False
+
+    def __init__(self, cfg: Config, processor: FrameProcessor, *, on_finalized: Callable[[], None] = lambda: None,
+                 **kwargs) -> None:
+        PerceptionNode.__init__(self, cfg, processor, **kwargs)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+        self._on_finalized = on_finalized
+
+    def _off(self, reason: str) -> TransitionCallbackReturn:
+        self.active = False
+        self._slot.take(timeout_s=0.0)   # a pair waiting for the worker is not processed after this
+        self.get_logger().info(f"lifecycle: {reason}; not detecting")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._off("configured (inactive)")
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        self.get_logger().info("lifecycle: activated; detecting")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._off("deactivated")
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._off("cleaned up (unconfigured)")
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._off(f"shut down from {state.label}")
+        self._on_finalized()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._off(f"error in a transition from {state.label}")
+
+    def _extra_values(self) -> list[tuple[str, str]]:
+        return [("lifecycle", self._state_machine.current_state[1])]
