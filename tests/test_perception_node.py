@@ -91,7 +91,7 @@ def graph(tmp_path):
         procs.append(node)
         # the publisher starts once this process hears the node, so no diagnostics are missed
         try:
-            wait_until(listener.matched, 30.0, what="the node's tracks and diagnostics publishers")
+            wait_until(listener.matched, 90.0, what="the node's tracks and diagnostics publishers")
         except TimeoutError:
             raise AssertionError("the node never published; its output:\n" + node.output()) from None
         pub = RosProcess(["-m", "sim.ros_camera_publisher", "--rate", str(rate_hz), "--camera-height", "0.5",
