@@ -151,6 +151,23 @@ MALFORMED_PHASES = ("no_camera_info", "yuv422_colour", "size_mismatch", "truncat
                     "stale_stamp", "good")
 
 
+def _encoded(rgb: np.ndarray, encoding: str) -> np.ndarray:
+    """An HxWx3 RGB frame in ``encoding``'s channel layout (what a camera driver sends)."""
+    if encoding == "mono8":
+        return np.ascontiguousarray(rgb.mean(axis=2).astype(np.uint8))
+    out = rgb[:, :, ::-1] if encoding.startswith("bgr") else rgb
+    if encoding.endswith("a8"):
+        out = np.dstack([out, np.full(rgb.shape[:2], 255, np.uint8)])
+    return np.ascontiguousarray(out)
+
+
+def _depth_counts(depth_mm: np.ndarray, unit_m: float) -> np.ndarray:
+    """Millimetre depth as uint16 counts of ``unit_m`` (0.001: as rendered; 0.0001 reaches 6.5 m at most)."""
+    if unit_m == 0.001:
+        return depth_mm
+    return np.clip(np.round(depth_mm.astype(np.float64) * (0.001 / unit_m)), 0, 65535).astype(np.uint16)
+
+
 def _malformed(pub: Publisher, frame, phase: str, stamp_s: float) -> tuple:
     """(colour msg, depth msg, send camera info?) for one frame of ``phase``."""
     rgb, depth_mm = frame.color, frame.depth_mm
@@ -241,8 +258,9 @@ def run(args) -> int:
                         frame = frames[_frame_index(good_k, len(frames), False)]
                     color, depth, info = _malformed(pub, frame, name, stamp)
                 else:
-                    color, depth, info = pub.image(frame.color, args.encoding, stamp), \
-                        pub.image(frame.depth_mm, "16UC1", stamp, pub.depth_frame_id), True
+                    color, depth, info = pub.image(_encoded(frame.color, args.encoding), args.encoding, stamp), \
+                        pub.image(_depth_counts(frame.depth_mm, args.depth_unit_m), "16UC1", stamp,
+                                  pub.depth_frame_id), True
                 if info:
                     pub.publish_info(frame.intrinsics, stamp)
                 pub.color.publish(color)
@@ -289,7 +307,8 @@ def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--start-range", type=float, default=6.0)
     p.add_argument("--end-range", type=float, default=3.2)
     p.add_argument("--camera-height", type=float, default=0.5, help="m above base_link (camera.translation_m z)")
-    p.add_argument("--encoding", choices=("rgb8", "bgr8"), default="rgb8")
+    p.add_argument("--encoding", choices=("rgb8", "bgr8", "rgba8", "bgra8", "mono8"), default="rgb8")
+    p.add_argument("--depth-unit-m", type=float, default=0.001, help="metres per count of the 16UC1 depth image")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--wait-subscribers", type=float, default=20.0, help="s to wait for the node's subscriptions")
     p.add_argument("--linger", type=float, default=0.5, help="s to stay up after the last frame")

@@ -113,7 +113,10 @@ def test_nav2_lifecycle_manager_startup_pause_resume_reset_shutdown(tmp_path: Pa
         pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
     db = tmp_path / "events.sqlite"
     cfg = tmp_path / "config.yaml"
-    cfg.write_text(yaml.safe_dump({"events": {"path": str(db)}, "api": {"enabled": False}}))
+    # the lifecycle is under test, not perception's rate: on a loaded 2-core machine the real detector can fall
+    # below 2 Hz, which the default 0.5 s perception timeout would rightly call a fault
+    cfg.write_text(yaml.safe_dump({"events": {"path": str(db)}, "api": {"enabled": False},
+                                   "supervisor": {"perception_timeout_s": 5.0, "odom_timeout_s": 2.0}}))
     domain = new_domain_id()
     env = ros_env(domain)
     robot = FakeRobot(domain)

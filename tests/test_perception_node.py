@@ -370,3 +370,20 @@ def test_a_camera_clock_ahead_makes_no_tracks_and_frame_id_mismatches_are_warned
         assert logged.count(text) == 1, (text, node.output())
     assert "odometry has frame_id 'base_footprint'" in listener.diagnostics[-1]["frame_id_warning"] \
         or "depth image" in listener.diagnostics[-1]["frame_id_warning"]
+
+
+@pytest.mark.model
+def test_a_bgra8_camera_with_a_tenth_of_a_millimetre_depth_unit_sees_the_person_at_its_true_range(model, graph):
+    """``camera.depth_unit_m`` reaches the lexical step: 16UC1 counts of 0.1 mm give the true range (with 1 mm
+    it would be ten times too far, beyond the camera's 6 m), and a bgra8 colour image is read."""
+    listener, start_graph = graph
+    node, pub = start_graph("--encoding", "bgra8", "--depth-unit-m", "0.0001", "--person-speed", "1.0",
+                            "--start-range", "5.5", "--end-range", "3.2",
+                            config_extra="  depth_unit_m: 0.0001\n")
+    start = _event(pub, "start", 45)
+    done = _event(pub, "done", 20)
+    frame = codec.decode_frame(_last_frame(listener, start, done, node))
+    confirmed = [t for t in frame.tracks if t.state is TrackState.CONFIRMED and t.class_name == "person"]
+    assert len(confirmed) == 1, frame.tracks
+    person_x = start["start_range_m"] - 1.0 * (frame.stamp_s - start["t0"])
+    assert confirmed[0].position[0] == pytest.approx(person_x, abs=0.25), (confirmed[0], person_x)
