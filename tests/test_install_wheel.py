@@ -79,7 +79,8 @@ def test_the_wheel_carries_the_config_files_and_a_clear_error_without_a_runtime(
     py = base / "venv/bin/python"
     share = Path(_sh(py, "-c", "from supervisor.config import CONFIG_DIR; print(CONFIG_DIR)", cwd=tmp_path,
                      env=env).stdout.strip())
-    for name in ("default.yaml", "fastdds.xml", "ros_params.yaml", "deepspatial.launch.py", "deepspatial.service"):
+    for name in ("default.yaml", "fastdds.xml", "ros_params.yaml", "nav2_lifecycle.yaml", "deepspatial.launch.py",
+                 "deepspatial.service"):
         assert (share / name).is_file(), name
     assert "site-packages" in str(share)
     no_runtime = _sh(py, "-c", "from perception.detector import select_providers; select_providers(['auto'])",

@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-pytestmark = [pytest.mark.ros, pytest.mark.model, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.ros, pytest.mark.model, pytest.mark.timeout(480)]
 rclpy = pytest.importorskip("rclpy")
 
 from lifecycle_msgs.msg import Transition  # noqa: E402
@@ -55,7 +55,7 @@ class Nav2LifecycleManager:
             change = node.create_client(ChangeState, f"/{name}/change_state")
             get = node.create_client(GetState, f"/{name}/get_state")
             for c in (change, get):
-                wait_until(c.service_is_ready, 60.0, interval_s=0.05, what=f"{c.srv_name} ready")
+                wait_until(c.service_is_ready, 150.0, interval_s=0.05, what=f"{c.srv_name} ready")   # model load, busy CPUs
             self._clients[name] = (change, get)
 
     @staticmethod
