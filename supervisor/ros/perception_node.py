@@ -113,8 +113,9 @@ class PerceptionNode(Node):
         self._intrinsics: Optional[Intrinsics] = None
         self._info_problem = f"no CameraInfo received on {cfg.ros.camera_info_topic}"
         r = cfg.ros
-        self.create_subscription(Image, r.color_topic, self._on_color, ros_io.SENSOR_QOS)
-        self.create_subscription(Image, r.depth_topic, self._on_depth, ros_io.SENSOR_QOS)
+        self._image_subs: list = []
+        if self.active:
+            self.subscribe_images(True)
         self.create_subscription(CameraInfo, r.camera_info_topic, self._on_info, ros_io.SENSOR_QOS)
         self.create_subscription(Odometry, r.odom_topic, self._on_odom, ODOM_QOS)
         self._tokens_pub = self.create_publisher(String, r.tokens_topic, ros_io.DATA_QOS)
@@ -127,6 +128,18 @@ class PerceptionNode(Node):
         self._worker.start()
 
     # --- executor thread: receive --------------------------------------------------------------------
+
+    def subscribe_images(self, on: bool) -> None:
+        """Colour and depth subscriptions on or off (a managed node off while inactive: no image is even
+        received, so an inactive node costs next to nothing)."""
+        if on and not self._image_subs:
+            r = self.cfg.ros
+            self._image_subs = [self.create_subscription(Image, r.color_topic, self._on_color, ros_io.SENSOR_QOS),
+                                self.create_subscription(Image, r.depth_topic, self._on_depth, ros_io.SENSOR_QOS)]
+        elif not on:
+            for sub in self._image_subs:
+                self.destroy_subscription(sub)
+            self._image_subs = []
 
     def _on_color(self, msg: Image) -> None:
         if self.active:
@@ -281,9 +294,9 @@ class PerceptionNode(Node):
 
 class ManagedPerceptionNode(LifecycleNodeMixin, PerceptionNode):
     """Perception as a managed node (``deepspatial run --managed``), brought up with the supervisor by
-    ``nav2_lifecycle_manager``: only while active are images paired and run through the detector, so an
-    inactive node costs the DDS receive and nothing more, and publishes no tracks. Odometry keeps feeding the
-    history in every state (activation does not wait for it to fill)."""
+    ``nav2_lifecycle_manager``: only while active does it subscribe to the images and run the detector, so an
+    inactive node receives no image and publishes no tracks. Odometry keeps feeding the history in every state
+    (activation does not wait for it to fill)."""
 
     STARTS_ACTIVE = False
 
@@ -295,6 +308,7 @@ class ManagedPerceptionNode(LifecycleNodeMixin, PerceptionNode):
 
     def _off(self, reason: str) -> TransitionCallbackReturn:
         self.active = False
+        self.subscribe_images(False)
         self._slot.take(timeout_s=0.0)   # a pair waiting for the worker is not processed after this
         self.get_logger().info(f"lifecycle: {reason}; not detecting")
         return TransitionCallbackReturn.SUCCESS
@@ -304,6 +318,7 @@ class ManagedPerceptionNode(LifecycleNodeMixin, PerceptionNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = True
+        self.subscribe_images(True)
         self.get_logger().info("lifecycle: activated; detecting")
         return TransitionCallbackReturn.SUCCESS
 
