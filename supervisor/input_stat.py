@@ -4,8 +4,8 @@ An input's age is ``now - its newest stamp``. A stamp more than ``max_future_s``
 whose clock runs ahead: the robot's two computers) is no evidence of freshness: counted as arrived, it
 leaves the newest trusted stamp where it was, and ``ahead_s`` says by how much it was ahead until a stamp
 within the bound comes. Otherwise such a stream would stay "fresh" for as long as its clock leads after
-it stopped. A clock at 0 (simulated time before the first ``/clock``) cannot judge a stamp: nothing
-counts as fresh until it runs.
+it stopped. A clock at 0 (simulated time before the first ``/clock``) cannot judge a stamp: until it runs,
+stamps are taken as they come (and forgotten when it starts: see ``SupervisorService.clock_went_back``).
 """
 from __future__ import annotations
 
@@ -26,9 +26,8 @@ class InputStat:
     def seen(self, stamp_s: float, now_s: Optional[float] = None) -> bool:
         """One message stamped ``stamp_s`` arrived at ``now_s``; False when its stamp is too far ahead."""
         self.count += 1
-        if now_s is not None and now_s <= 0.0:
-            return False   # the clock has not started (simulated time before the first /clock): no judgement
-        if now_s is not None and stamp_s - now_s > self.max_future_s:
+        # a clock at 0 has not started (simulated time before the first /clock): it cannot judge a stamp
+        if now_s is not None and now_s > 0.0 and stamp_s - now_s > self.max_future_s:
             self.ahead_s = stamp_s - now_s
             return False
         self.ahead_s = None

@@ -15,7 +15,7 @@ def test_a_stamp_ahead_of_the_clock_is_not_fresh_and_says_by_how_much():
     assert st.ahead_reason("odometry") == "odometry stamped 5.0 s ahead of this clock (more than 0.2 s)"
     assert st.seen(10.25, 10.1)                         # within the bound: trusted again
     assert st.ahead_reason("odometry") is None and st.last_s == 10.25
-    assert not st.seen(1000.0, 0.0) and st.ahead_s is None   # a clock not started judges nothing
+    assert st.seen(1000.0, 0.0) and st.ahead_s is None   # a clock not started judges nothing
 
 
 class Clock:
