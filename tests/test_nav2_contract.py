@@ -10,6 +10,7 @@ node clock (a second computer whose clock leads) faults within its timeout and d
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
 from pathlib import Path
@@ -165,9 +166,10 @@ def test_a_stream_stamped_ahead_of_the_clock_faults_within_its_timeout(tmp_path:
         _, fault = robot.state("fault", start=n, timeout_s=10.0)
         print(f"{stream} +5 s: fault {fault['since_s'] - t_ahead:.3f} s after the switch")
         assert fault["since_s"] - t_ahead <= timeout_s + 0.5, fault
-        d = wait_until(lambda: [x for x in base.diag_since(0) if f"{name} stamped 5.0 s ahead" in x[1]], 10.0,
-                       what=f"diagnostics naming the {stream} lead")
-        assert f"{name} stamped 5.0 s ahead of this clock" in d[-1][1]
+        # the lead as measured on arrival: 5 s less the delivery (4.9 s on a loaded machine)
+        lead = re.compile(rf"{name} stamped (4\.[89]|5\.0) s ahead of this clock")
+        wait_until(lambda: [x for x in base.diag_since(0) if lead.search(x[1])], 10.0,
+                   what=f"diagnostics naming the {stream} lead; seen {[x[1] for x in base.diag_since(0)][-3:]}")
 
         # the stream stops: still in fault (the lead never made it fresh), and after it, no "clear"
         robot.odom_on = stream != "odometry"
