@@ -15,8 +15,9 @@ import time
 from multiprocessing.connection import Connection
 from typing import Any, Optional
 
+from api.pipe import Call, Down, Reply, Up
+from perception.codec import encode_scene
 from supervisor.config import ApiSettings, Config, ConfigError
-from supervisor.core import encode_scene
 from supervisor.events.reader import EventReader
 from supervisor.process_tuning import freeze_startup_heap
 
@@ -68,94 +69,106 @@ class RemoteSupervisor:
             return self._config
 
     def apply_config(self, patch: dict) -> Config:
-        new = self._call("apply_config", patch)
+        new = self._call(Call.APPLY_CONFIG, patch)
         with self._lock:
             self._config = new
         return new
 
     def reset(self) -> bool:
-        return self._call("reset", None)
+        return self._call(Call.RESET, None)
 
-    def _call(self, name: str, arg: Any):
+    def _call(self, name: Call, arg: Any):
         with self._call_lock:  # one call in flight: answers come back in order
             self._calls.send((name, arg))
             if not self._calls.poll(CALL_TIMEOUT_S):
                 raise RuntimeError(f"supervisor did not answer {name} within {CALL_TIMEOUT_S} s")
             kind, value, snap = self._calls.recv()
         self.take(snap)
-        if kind == "config_error":
+        if kind == Reply.CONFIG_ERROR:
             raise ConfigError(value)
-        if kind != "ok":
+        if kind != Reply.OK:
             raise RuntimeError(f"supervisor failed {name}: {value}")
         return value
 
 
-def child_main(argv: list[str]) -> int:
-    """The API process (``python -m api.child SNAP_FD CALL_FD``): serve until the parent says stop or goes."""
-    import asyncio
-
+def _server(snap: Connection, calls: Connection):
+    """The uvicorn server for the parent's INIT message: (remote supervisor, app, server, settings)."""
     import uvicorn
 
     from api.app import create_app
     from api.server import server_config
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
-    snap, calls = Connection(int(argv[0])), Connection(int(argv[1]))
     kind, init = snap.recv()
+    if kind != Down.INIT:
+        raise RuntimeError(f"the parent's first message must be {Down.INIT.value!r}, got {kind!r}")
     settings: ApiSettings = init["settings"]
-    token, events_path = init["token"], init["events_path"]
     try:
         os.nice(settings.nice)  # before any thread starts: Linux niceness is per thread, inherited
     except OSError:
         pass
-    remote = RemoteSupervisor(calls, events_path, init.get("recordings_dir"))
-    app = create_app(remote, settings, token)
+    remote = RemoteSupervisor(calls, init["events_path"], init.get("recordings_dir"))
+    app = create_app(remote, settings, init["token"])
     server = uvicorn.Server(server_config(app, settings.host, settings.port))  # limits against hostile clients
     server.install_signal_handlers = lambda: None
+    return remote, app, server, settings
 
-    def read_snapshots() -> None:
-        try:
-            while True:
-                kind, msg = snap.recv()
-                if kind == "stop":
-                    break
-                remote.take(msg)
-        except (EOFError, OSError):
-            pass  # the parent is gone
-        app.state.stopping.set()
-        server.should_exit = True
 
-    threading.Thread(target=read_snapshots, name="api-snapshots", daemon=True).start()
+def _read_snapshots(snap: Connection, remote: RemoteSupervisor, app, server) -> None:
+    """Feed the parent's snapshots to ``remote`` until it says stop or goes; then end the server."""
+    try:
+        while True:
+            kind, msg = snap.recv()
+            if kind == Down.STOP:
+                break
+            remote.take(msg)
+    except (EOFError, OSError):
+        pass  # the parent is gone
+    app.state.stopping.set()
+    server.should_exit = True
+
+
+async def _serve(server, snap: Connection) -> None:
+    """Run ``server``; once it listens, tell the parent its port."""
+    import asyncio
+
+    task = asyncio.create_task(server.serve())
+    while not server.started and not task.done():
+        await asyncio.sleep(0.01)
+    if server.started:
+        port = next(s.getsockname()[1] for srv in server.servers for s in srv.sockets)
+        snap.send((Up.READY, port))
+    await task
+
+
+def _tell_error(snap: Connection, text: str) -> None:
+    try:
+        snap.send((Up.ERROR, text))
+    except OSError:
+        pass
+
+
+def child_main(argv: list[str]) -> int:
+    """The API process (``python -m api.child SNAP_FD CALL_FD``): serve until the parent says stop or goes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
+    snap, calls = Connection(int(argv[0])), Connection(int(argv[1]))
+    remote, app, server, settings = _server(snap, calls)
+    threading.Thread(target=_read_snapshots, args=(snap, remote, app, server), name="api-snapshots",
+                     daemon=True).start()
     remote.first.wait(10.0)
     freeze_startup_heap()  # shorter full collections here too (supervisor/process_tuning.py)
-
-    async def serve() -> None:
-        task = asyncio.create_task(server.serve())
-        while not server.started and not task.done():
-            await asyncio.sleep(0.01)
-        if server.started:
-            port = next(s.getsockname()[1] for srv in server.servers for s in srv.sockets)
-            snap.send(("ready", port))
-        await task
-
     try:
         import uvloop  # uvicorn's own choice when it runs the loop; here we run it, so we choose it
         run = uvloop.run
     except ImportError:
+        import asyncio
         run = asyncio.run
     try:
-        run(serve())
+        run(_serve(server, snap))
     except BaseException as err:  # noqa: BLE001 - told to the parent, which reports it as a start error
-        try:
-            snap.send(("error", f"{type(err).__name__}: {err}"))
-        except OSError:
-            pass
+        _tell_error(snap, f"{type(err).__name__}: {err}")
         return 1
     if not server.started:
-        try:
-            snap.send(("error", f"uvicorn could not bind {settings.host}:{settings.port} (port in use?)"))
-        except OSError:
-            pass
+        _tell_error(snap, f"uvicorn could not bind {settings.host}:{settings.port} (port in use?)")
         return 1
     return 0
 

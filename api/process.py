@@ -33,6 +33,7 @@ import time
 from multiprocessing.connection import Connection
 from typing import Optional
 
+from api.pipe import Call, Down, Reply, Up
 from supervisor.config import ApiSettings, Config, ConfigError
 
 #: Snapshots pushed to the API process per second: the staleness bound of /status and /tracks.
@@ -114,9 +115,9 @@ class ApiProcess:
             self._proc, self._snap, self._calls, self._sent_config = proc, snap, calls, None
         settings = self.settings.model_copy(update={"port": port})
         try:
-            snap.send(("init", {"settings": settings, "token": self._token,
-                                "events_path": str(self.service.history.path),
-                                "recordings_dir": getattr(self.service.history, "recordings_dir", None)}))
+            snap.send((Down.INIT, {"settings": settings, "token": self._token,
+                                   "events_path": str(self.service.history.path),
+                                   "recordings_dir": getattr(self.service.history, "recordings_dir", None)}))
             self._push()  # the child serves nothing before its first snapshot
             if not snap.poll(timeout_s):
                 raise RuntimeError(f"no answer within {timeout_s} s")
@@ -124,7 +125,7 @@ class ApiProcess:
         except (EOFError, OSError, RuntimeError) as err:
             self._end_child()
             raise RuntimeError(f"API process failed to start on {self.host}:{port}: {err}") from None
-        if kind != "ready":
+        if kind != Up.READY:
             self._end_child()
             raise RuntimeError(f"API server failed to start on {self.host}:{port}: {value}")
         self._port = int(value)
@@ -170,7 +171,7 @@ class ApiProcess:
     def _end_child(self, timeout_s: float = 5.0) -> None:
         if self._snap is not None and self._send_lock.acquire(timeout=1.0):  # not while a push is stuck
             try:
-                self._snap.send(("stop", None))
+                self._snap.send((Down.STOP, None))
             except (OSError, ValueError):
                 pass
             finally:
@@ -212,7 +213,7 @@ class ApiProcess:
             if cfg is not self._sent_config:  # configs are replaced, never mutated: identity says "changed"
                 msg["config"] = cfg
                 self._sent_config = cfg
-            self._snap.send(("snapshot", msg))
+            self._snap.send((Down.SNAPSHOT, msg))
 
     def _publish(self, snap: Connection, calls: Connection) -> None:
         while not self._stop.wait(self._period_s) and snap is self._snap:
@@ -230,16 +231,16 @@ class ApiProcess:
             except (OSError, ValueError, EOFError):
                 return
             try:
-                if name == "apply_config":
-                    reply = ("ok", self.service.apply_config(arg))
-                elif name == "reset":
-                    reply = ("ok", bool(self.service.reset()))
+                if name == Call.APPLY_CONFIG:
+                    reply = (Reply.OK, self.service.apply_config(arg))
+                elif name == Call.RESET:
+                    reply = (Reply.OK, bool(self.service.reset()))
                 else:
-                    reply = ("error", f"unknown call {name!r}")
+                    reply = (Reply.ERROR, f"unknown call {name!r}")
             except ConfigError as err:
-                reply = ("config_error", str(err))
+                reply = (Reply.CONFIG_ERROR, str(err))
             except Exception as err:  # noqa: BLE001 - reported to the caller as a 500, never kills the thread
-                reply = ("error", f"{type(err).__name__}: {err}")
+                reply = (Reply.ERROR, f"{type(err).__name__}: {err}")
             try:
                 calls.send((*reply, {"status": self.service.status(), "at": time.monotonic()}))
             except (OSError, ValueError):

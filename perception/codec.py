@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Mapping, Sequence
 
 from perception.types import Box, Forecast, Frame, Prediction, RobotState, Token, Track, TrackState
 
@@ -67,6 +67,11 @@ def encode(value: Any) -> Any:
         out.update(speed_mps=_plain(value.speed_mps), heading_rad=_plain(value.heading_rad),
                    accel_mps2=_plain(value.accel_mps2))
     return out
+
+
+def encode_scene(tracks: Sequence[Track], forecasts: Mapping[int, Forecast]) -> list[dict]:
+    """Tracks in codec form, each with its ``forecast`` (or None): what GET /tracks serves."""
+    return [{**encode(t), "forecast": encode(forecasts[t.id]) if t.id in forecasts else None} for t in tracks]
 
 
 def _real(v: Any, key: str) -> float:

@@ -15,7 +15,7 @@ import threading
 import time
 from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
-from perception.codec import encode
+from perception.codec import encode_scene
 from perception.types import Forecast, RobotState, Track
 from policies.base import Action, Decision, Policy
 from policies.registry import make_policy
@@ -36,11 +36,6 @@ if TYPE_CHECKING:
 # How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
 # does not hold the caller longer: the change is applied, and the log's health reports the stall).
 _ON_RECORD_TIMEOUT_S = 2.0
-
-
-def encode_scene(tracks: Sequence[Track], forecasts: dict[int, Forecast]) -> list[dict]:
-    """Tracks in perception.codec form, each with its ``forecast`` (or None): what GET /tracks serves."""
-    return [{**encode(t), "forecast": encode(forecasts[t.id]) if t.id in forecasts else None} for t in tracks]
 
 
 class SupervisorService:

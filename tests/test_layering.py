@@ -87,3 +87,17 @@ def test_no_import_circles():
         if m not in state:
             visit(m, [])
     assert not circles, "import circles: " + "; ".join(" -> ".join(c) for c in circles)
+
+
+def test_the_api_process_does_not_load_the_decision_core():
+    """The API child serves snapshots: importing it must not pull in the supervisor core (nor its state
+    machine, episode log or recorder), which would cost the API process memory and start-up for nothing."""
+    import subprocess
+    import sys
+
+    code = ("import sys, api.child; "
+            "loaded = sorted(m for m in ('supervisor.core', 'supervisor.machine', 'supervisor.episodes', "
+            "'supervisor.recording.recorder') if m in sys.modules); print(loaded); assert not loaded, loaded")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                          env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stdout + done.stderr
