@@ -30,6 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from api.server import start_api  # noqa: E402
 from benchmarks.http_client import open_loop_gets  # noqa: E402
 from perception.types import Box, OdomSample, RobotState, Token  # noqa: E402
+from supervisor.build import build_service  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.events.writer import EventWriter  # noqa: E402
 from supervisor.gate import Command  # noqa: E402
@@ -107,7 +108,7 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Config()
-        service = SupervisorService(cfg, events=EventWriter(os.path.join(tmp, "events.sqlite")))
+        service = build_service(cfg, events=EventWriter(os.path.join(tmp, "events.sqlite")))
         service.start()
         api = cfg.api.model_copy(update={"enabled": True, "port": 0, "isolation": args.isolation})
         server = start_api(service, api, environ={})

@@ -21,9 +21,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from perception.types import OdomSample  # noqa: E402
+from supervisor.build import build_service  # noqa: E402
 from supervisor.config import Config, merge  # noqa: E402
 from supervisor.gate import Command  # noqa: E402
-from supervisor.core import SupervisorService  # noqa: E402
 from tests.decision_fakes import forecast, robot, track  # noqa: E402
 
 
@@ -59,7 +59,7 @@ def main() -> int:
         now = [data[0][0]]
         with tempfile.TemporaryDirectory() as d:
             cfg = merge(Config(), {"events": {"path": os.path.join(d, "ev.sqlite")}, "policy": {"name": args.policy}})
-            svc = SupervisorService(cfg, clock=lambda: now[0])
+            svc = build_service(cfg, clock=lambda: now[0])
             svc.start()
             t_frame, t_cmd = [], []
             cmd = Command(0.4, 0, 0, 0, 0, 0.1)

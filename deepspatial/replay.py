@@ -22,6 +22,7 @@ from typing import Callable, Optional
 from rosbags.highlevel import AnyReader
 
 from perception.types import Intrinsics, OdomSample
+from supervisor.build import build_service
 from supervisor.config import Config, merge
 from supervisor.core import SupervisorService
 from supervisor.gate import Command
@@ -85,7 +86,7 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
         by_kind = {k: norm.get(t.lstrip("/")) for k, t in topics.items()}
         constant = by_kind["cmd"] is None
         now = [reader.start_time * 1e-9]  # the bag's clock from its first message on
-        service = SupervisorService(cfg, clock=lambda: now[0])
+        service = build_service(cfg, clock=lambda: now[0])
         processor = build_frame_processor(cfg, detector)
         service.start()
         stats = {"messages": 0, "frames": 0, "dropped": 0, "commands": 0}

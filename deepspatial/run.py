@@ -15,6 +15,7 @@ import os
 import signal
 import sys
 import threading
+from dataclasses import dataclass, field
 from typing import Optional
 
 from supervisor.config import FASTDDS_PROFILE
@@ -82,8 +83,170 @@ def ros_missing() -> Optional[str]:
     return None
 
 
-#: how long a managed process stays up after its last node was shut down (see ``run``)
+class _StartFailed(Exception):
+    """A start-up error already worded for the operator (``run`` prints it and returns 2)."""
+
+
+@dataclass
+class _Parts:
+    """What ``run`` built, so that the teardown stops exactly that, in order."""
+
+    processor: object = None
+    service: object = None
+    node_time: object = None
+    sup: object = None
+    perc: object = None
+    server: object = None
+    shipper: object = None
+    nodes: list = field(default_factory=list)
+
+
+#: how long a managed process stays up after its last node was shut down (see ``_finalizer``)
 FINALIZED_LINGER_S = 1.0
+
+
+def _finalizer(stop: "_StopRequested", nodes: int):
+    """managed: the process ends once every node in it was shut down (the manager shuts them down one by one),
+    a second later, so the GetState nav2_lifecycle_manager sends after each shutdown is still answered."""
+    unfinalized = [nodes]
+    lock = threading.Lock()
+
+    def finalized() -> None:
+        with lock:
+            unfinalized[0] -= 1
+            if unfinalized[0] <= 0:
+                threading.Timer(FINALIZED_LINGER_S, stop.event.set).start()
+    return finalized
+
+
+def _build_processor(cfg):
+    from perception.detector import DetectorError
+    from deepspatial.model_store import open_detector
+    from supervisor.perception_factory import build_frame_processor
+
+    try:
+        return build_frame_processor(cfg, open_detector(cfg.detector))
+    except DetectorError as err:
+        raise _StartFailed(f"detector: {err}") from None
+
+
+def _start_service(cfg, node_name: str):
+    """The supervisor service on the supervisor node's clock (ROS time: /clock under use_sim_time), started."""
+    from supervisor.build import build_service
+    from supervisor.events.schema import EventLogError
+    from supervisor.ros.ros_clock import NodeTime
+    from supervisor.ros.ros_params import use_sim_time_given
+
+    node_time = NodeTime(use_sim_time_given(node_name))
+    try:
+        service = build_service(cfg, clock=node_time)
+        service.start()
+    except EventLogError as err:
+        raise _StartFailed(f"event log: {err}") from None
+    return service, node_time
+
+
+def _build(parts: _Parts, cfg, only: Optional[str], managed: bool, stop: _StopRequested):
+    """Config overrides, then the perception pipeline, the service and the nodes ``only`` asks for; the
+    returned config is the one everything was built from."""
+    from supervisor.config import ConfigError
+    from supervisor.live_config import LiveConfig
+    from supervisor.ros.ros_params import ConfigParameters, config_with_overrides
+
+    want_perception, want_supervisor = only != "supervisor", only != "perception"
+    if want_supervisor:
+        from supervisor.ros import supervisor_node
+    if want_perception:
+        from supervisor.ros import perception_node
+    # parameters live on the supervisor node, or on the perception node when it runs alone
+    holder_name = supervisor_node.NODE_NAME if want_supervisor else perception_node.NODE_NAME
+    try:
+        cfg = config_with_overrides(cfg, holder_name)  # before anything is built from it
+    except ConfigError as err:
+        raise _StartFailed(f"config: {err}") from None
+    if want_perception:
+        parts.processor = _build_processor(cfg)
+    if want_supervisor:
+        parts.service, parts.node_time = _start_service(cfg, supervisor_node.NODE_NAME)
+    holder = parts.service if parts.service is not None else LiveConfig(cfg)
+    if parts.processor is not None:  # PATCH /config or a parameter set reaches the forecaster too
+        from supervisor.perception_factory import follow_config
+
+        follow_config(holder, parts.processor.pipeline)
+    finalized = _finalizer(stop, int(want_perception) + int(want_supervisor))
+    extra = {"on_finalized": finalized} if managed else {}
+    if want_supervisor:
+        node_class = supervisor_node.ManagedSupervisorNode if managed else supervisor_node.SupervisorNode
+        parts.sup = node_class(cfg, parts.service, subscribe_tracks=not want_perception,
+                               node_time=parts.node_time, **extra)
+        parts.nodes.append(parts.sup)
+        if parts.processor is not None:
+            parts.processor = supervisor_node.FrameTap(parts.processor, parts.sup.on_frame, parts.service.on_image)
+    if want_perception:
+        perc_class = perception_node.ManagedPerceptionNode if managed else perception_node.PerceptionNode
+        parts.perc = perc_class(cfg, parts.processor, **extra)
+        parts.nodes.append(parts.perc)
+    ConfigParameters(parts.nodes[0], holder)
+    return cfg
+
+
+def _start_api(parts: _Parts, cfg, api: Optional[bool]) -> None:
+    if not (cfg.api.enabled if api is None else api) or parts.service is None:
+        return
+    from api.server import start_api
+
+    try:
+        parts.server = start_api(parts.service, cfg.api.model_copy(update={"enabled": True}))
+    except RuntimeError as err:
+        raise _StartFailed(f"api: {err}") from None
+    if parts.sup is not None:
+        parts.sup.api = parts.server
+
+
+def _start_shipper(parts: _Parts, cfg) -> None:
+    if cfg.fleet.enabled and parts.service is not None:  # its own process: never on the gate's path (fleet/process.py)
+        from fleet.process import ShipperProcess
+
+        parts.shipper = ShipperProcess(cfg).start()
+
+
+def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested) -> None:
+    """Spin the nodes (perception's executor on a thread of its own) until a stop is requested."""
+    from rclpy.executors import ExternalShutdownException
+
+    executors = _executors(parts.sup, parts.perc, os.environ.get("DEEPSPATIAL_EXECUTOR", "split"))
+    for side in executors[1:]:
+        threading.Thread(target=_spin_quietly, args=(side,), name="perception-executor", daemon=True).start()
+    sides = " + ".join(SIDES if only is None else (only,))
+    api_text = f", API {parts.server.url}" if parts.server else ""
+    parts.nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
+                                     f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
+    freeze_startup_heap()  # after start-up, before the loop: see supervisor/process_tuning.py
+    shorten_gil_switch()
+    try:
+        while not stop.event.is_set():
+            executors[0].spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for ex in executors:
+            ex.shutdown(timeout_sec=2.0)
+
+
+def _teardown(parts: _Parts) -> None:
+    """Zero out before anything else goes away, then perception, the API, the log, the nodes."""
+    if parts.sup is not None:
+        parts.sup.stop()
+    if parts.perc is not None:
+        parts.perc.close()
+    if parts.server is not None:
+        parts.server.stop()
+    if parts.shipper is not None:
+        parts.shipper.stop()
+    if parts.service is not None:
+        parts.service.close()
+    for n in parts.nodes:
+        n.destroy_node()
 
 
 def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
@@ -94,137 +257,28 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
         raise ValueError(f"only must be one of {SIDES}, got {only!r}")
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # before rclpy.init
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from supervisor.config import ConfigError
-    from supervisor.core import SupervisorService
-    from supervisor.events.schema import EventLogError
-    from supervisor.live_config import LiveConfig
-    from supervisor.ros.ros_clock import NodeTime
-    from supervisor.ros.ros_params import ConfigParameters, config_with_overrides, use_sim_time_given
-
-    want_perception, want_supervisor = only != "supervisor", only != "perception"
     stop = _StopRequested()
-    # managed: the process ends once every node in it was shut down (the manager shuts them down one by one),
-    # a second later, so the GetState nav2_lifecycle_manager sends after each shutdown is still answered
-    unfinalized = [int(want_perception) + int(want_supervisor)]
-    finalized_lock = threading.Lock()
-
-    def finalized() -> None:
-        with finalized_lock:
-            unfinalized[0] -= 1
-            if unfinalized[0] <= 0:
-                threading.Timer(FINALIZED_LINGER_S, stop.event.set).start()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=["deepspatial", "--ros-args", *(ros_args or [])] if ros_args else None,
                signal_handler_options=SignalHandlerOptions.NO)
-    processor = service = None
-    nodes, sup, perc, server, shipper = [], None, None, None, None
+    parts = _Parts()
     try:
-        if want_supervisor:
-            from supervisor.ros import supervisor_node
-        if want_perception:
-            from supervisor.ros import perception_node
-        # parameters live on the supervisor node, or on the perception node when it runs alone
-        holder_name = supervisor_node.NODE_NAME if want_supervisor else perception_node.NODE_NAME
-        try:
-            cfg = config_with_overrides(cfg, holder_name)  # before anything is built from it
-        except ConfigError as err:
-            print(f"deepspatial run: config: {err}", file=out)
-            return 2
-        if want_perception:
-            from perception.detector import DetectorError
-            from deepspatial.model_store import open_detector
-            from supervisor.perception_factory import build_frame_processor
-
-            try:
-                processor = build_frame_processor(cfg, open_detector(cfg.detector))
-            except DetectorError as err:
-                print(f"deepspatial run: detector: {err}", file=out)
-                return 2
-        if want_supervisor:
-            try:
-                # the service's clock is the supervisor node's (ROS time: /clock under use_sim_time)
-                node_time = NodeTime(use_sim_time_given(supervisor_node.NODE_NAME))
-                built = SupervisorService(cfg, clock=node_time)
-                built.start()
-            except EventLogError as err:
-                print(f"deepspatial run: event log: {err}", file=out)
-                return 2
-            service = built
-        holder = service if service is not None else LiveConfig(cfg)
-        if processor is not None:  # PATCH /config or a parameter set reaches the forecaster too
-            from supervisor.perception_factory import follow_config
-
-            follow_config(holder, processor.pipeline)
-        if want_supervisor:
-            if managed:
-                sup = supervisor_node.ManagedSupervisorNode(cfg, service, subscribe_tracks=not want_perception,
-                                                            node_time=node_time, on_finalized=finalized)
-            else:
-                sup = supervisor_node.SupervisorNode(cfg, service, subscribe_tracks=not want_perception,
-                                                     node_time=node_time)
-            nodes.append(sup)
-            if processor is not None:
-                processor = supervisor_node.FrameTap(processor, sup.on_frame, service.on_image)
-        if want_perception:
-            if managed:
-                perc = perception_node.ManagedPerceptionNode(cfg, processor, on_finalized=finalized)
-            else:
-                perc = perception_node.PerceptionNode(cfg, processor)
-            nodes.append(perc)
-        ConfigParameters(nodes[0], holder)
-        use_api = cfg.api.enabled if api is None else api
-        if use_api and service is not None:
-            from api.server import start_api
-
-            try:
-                server = start_api(service, cfg.api.model_copy(update={"enabled": True}))
-            except RuntimeError as err:
-                print(f"deepspatial run: api: {err}", file=out)
-                return 2
-            if sup is not None:
-                sup.api = server
-        if cfg.fleet.enabled and service is not None:  # its own process: never on the gate's path (fleet/process.py)
-            from fleet.process import ShipperProcess
-
-            shipper = ShipperProcess(cfg).start()
-        executors = _executors(sup, perc, os.environ.get("DEEPSPATIAL_EXECUTOR", "split"))
-        for side in executors[1:]:
-            threading.Thread(target=_spin_quietly, args=(side,), name="perception-executor", daemon=True).start()
-        sides = " + ".join(SIDES if only is None else (only,))
-        api_text = f", API {server.url}" if server else ""
-        nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
-                                   f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
-        freeze_startup_heap()  # after start-up, before the loop: see supervisor/process_tuning.py
-        shorten_gil_switch()
-        try:
-            while not stop.event.is_set():
-                executors[0].spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            for ex in executors:
-                ex.shutdown(timeout_sec=2.0)
+        cfg = _build(parts, cfg, only, managed, stop)
+        _start_api(parts, cfg, api)
+        _start_shipper(parts, cfg)
+        _spin(parts, cfg, only, stop)
         return 0
+    except _StartFailed as err:
+        print(f"deepspatial run: {err}", file=out)
+        return 2
     finally:
         try:
-            if sup is not None:
-                sup.stop()   # zero out before anything else goes away
-            if perc is not None:
-                perc.close()
-            if server is not None:
-                server.stop()
-            if shipper is not None:
-                shipper.stop()
-            if service is not None:
-                service.close()
-            for n in nodes:
-                n.destroy_node()
+            _teardown(parts)
         finally:
             rclpy.try_shutdown()
             for s, h in old.items():
                 signal.signal(s, h)
-            if sup is not None:
-                print(f"deepspatial run: stopped in state {service.state.value}; event log closed", file=out)
+            if parts.sup is not None:
+                print(f"deepspatial run: stopped in state {parts.service.state.value}; event log closed", file=out)

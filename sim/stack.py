@@ -18,11 +18,11 @@ from typing import Optional
 from perception.types import OdomSample
 from sim.token_sensor import CameraMount, TokenFrame
 from sim.world import Cmd
+from supervisor.build import build_service
 from supervisor.config import Config
 from supervisor.events.writer import EventWriter
 from supervisor.gate import Command
 from supervisor.perception_factory import build_egomotion, build_pipeline, follow_config
-from supervisor.core import SupervisorService
 
 
 class StackSupervisor:
@@ -39,7 +39,7 @@ class StackSupervisor:
         if events_path is not None:
             cfg = self.config = cfg.model_copy(update={"events": cfg.events.model_copy(update={"path": str(events_path)})})
         self.events = EventWriter.from_config(cfg.events, clock=clock)
-        self.service = SupervisorService(cfg, clock=clock, events=self.events)
+        self.service = build_service(cfg, clock=clock, events=self.events)
         self.history = self.service.history
         self.service.start()
         self.pipeline = build_pipeline(cfg)

@@ -1,7 +1,8 @@
 """The supervisor core without ROS: what the ROS node and the REST API wrap.
 
-It holds the config, the policy, the state machine, the gate, the event log, the navigation recorder and the
-episode tracker, and is fed by three inputs: ``on_frame`` (a perception cycle: tracks, forecasts, robot),
+It holds the config, the policy, the state machine, the gate and the episode tracker; its collaborators
+(event writer and reader, the navigation window, the episode recorder, the clock) are handed to it by the
+composition root (supervisor/build.py wires them once), and is fed by three inputs: ``on_frame`` (a perception cycle: tracks, forecasts, robot),
 ``on_odom`` and ``on_command`` (answered at once with the current state and decision), plus ``tick`` (the
 watchdog timer). All public methods are thread-safe (one re-entrant lock) and cheap: the event log writes on
 its own thread. Time: ``clock`` is injected (STYLE #9); input stamps must be in the same timebase, and an
@@ -13,7 +14,7 @@ import dataclasses
 import math
 import threading
 import time
-from typing import TYPE_CHECKING, Callable, Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from perception.codec import encode_scene
 from perception.types import Forecast, RobotState, Track
@@ -21,7 +22,6 @@ from policies.base import Action, Decision, Policy
 from policies.registry import make_policy
 from supervisor.config import Config, ConfigError, flatten, merge
 from supervisor.episodes import EpisodeTracker
-from supervisor.events.navigation import NavigationRecorder
 from supervisor.events.reader import EventReader
 from supervisor.events.records import EpisodeOpen, LogEvent
 from supervisor.events.writer import EventWriter
@@ -29,9 +29,8 @@ from supervisor.gate import ZERO, Command, gate
 from supervisor.input_stat import InputStat
 from supervisor.live_config import ConfigListeners
 from supervisor.machine import State, SupervisorMachine, Transition
-
-if TYPE_CHECKING:
-    from supervisor.recording.recorder import EpisodeRecorder
+from supervisor.recording.null import Recorder
+from supervisor.recording.window import NavigationWindow
 
 # How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
 # does not hold the caller longer: the change is applied, and the log's health reports the stall).
@@ -41,27 +40,20 @@ _ON_RECORD_TIMEOUT_S = 2.0
 class SupervisorService:
     """The pure supervisor: inputs in, gated command out, status / tracks / config / events for the API."""
 
-    def __init__(self, config: Optional[Config] = None, *, clock: Callable[[], float] = time.time,
-                 events: Optional[EventWriter] = None, episode_key: Optional[Callable[[], str]] = None,
-                 recorder: Optional["EpisodeRecorder"] = None) -> None:
-        """``recorder`` defaults to one built from ``config.recording`` (None when it is disabled)."""
-        cfg = config or Config()
+    def __init__(self, config: Config, *, clock: Callable[[], float], events: EventWriter, history: EventReader,
+                 window: NavigationWindow, recorder: Recorder,
+                 episode_key: Optional[Callable[[], str]] = None) -> None:
+        """Built by ``supervisor.build.build_service``; ``window`` is the one the recorder reads."""
         self._lock = threading.RLock()
         self._clock = clock
-        self._config = cfg
-        self.events = events if events is not None else EventWriter.from_config(cfg.events, clock=clock)
-        self.history = EventReader(self.events.path, recordings_dir=cfg.recording.dir)
-        if recorder is None and cfg.recording.enabled:
-            # imported here: rosbags and Pillow load only where a service records (not in the API's process)
-            from supervisor.recording.recorder import EpisodeRecorder, recordings_dir
-
-            recorder = EpisodeRecorder(cfg.recording, recordings_dir(cfg.recording, self.events.path), ros=cfg.ros,
-                                       clock=clock)
+        self._config = cfg = config
+        self.events = events
+        self.history = history
         self.recorder = recorder
+        self._window = window
         self._episode_listeners: list[Callable[[EpisodeOpen], None]] = []
         self._policy: Policy = self._build_policy(cfg)
         self._machine = SupervisorMachine(cfg.supervisor, clock=clock, listener=self._on_transition)
-        self._recorder = NavigationRecorder(cfg.events.snapshot_s)
         self._episodes = EpisodeTracker(episode_key) if episode_key else EpisodeTracker()
         self._config_listeners = ConfigListeners()
         ahead = cfg.ros.max_future_stamp_s
@@ -85,16 +77,14 @@ class SupervisorService:
     def start(self) -> None:
         """Open the event log (raises EventLogError when the file is unusable: fail at start) and the recorder."""
         self.events.start()
-        if self.recorder is not None:
-            self.recorder.start()
+        self.recorder.start()
 
     def close(self, timeout_s: float = 5.0) -> None:
         with self._lock:
             for op in self._episodes.close_all(self._clock()):
                 self.events.record(op)
         self.events.close(timeout_s)
-        if self.recorder is not None:
-            self.recorder.close(timeout_s)
+        self.recorder.close(timeout_s)
 
     # ---- inputs ----------------------------------------------------------------------------------------------
 
@@ -121,11 +111,11 @@ class SupervisorService:
             self._decision_counts[decision.action.value] += 1
             self._machine.step(decision, *self._ages(), failure=self._input_failure(), stamp_s=stamp_s)
             state = self._machine.state.value
-            if self.recorder is not None:
-                self.recorder.add_scene(stamp_s, tracks, forecasts, robot)
+            self._window.add_scene(stamp_s, tracks, forecasts, robot)
+            self.recorder.poll()
             for op in self._episodes.update(stamp_s, tracks, forecasts, robot, decision, state,
-                                            self._recorder.snapshot, self._config.collision.threshold_m):
-                if isinstance(op, EpisodeOpen) and self.recorder is not None:
+                                            self._window.snapshot, self._config.collision.threshold_m):
+                if isinstance(op, EpisodeOpen):
                     op = dataclasses.replace(op, recording=self.recorder.episode_opened(op.start_s, op.key))
                 self.events.record(op)
                 if isinstance(op, EpisodeOpen):
@@ -152,8 +142,7 @@ class SupervisorService:
 
     def on_image(self, stamp_s: float, rgb) -> None:
         """A colour frame (H, W, 3 uint8) for the episode recorder: a few a second are kept, never encoded here."""
-        if self.recorder is not None:
-            self.recorder.add_frame(stamp_s, rgb)
+        self.recorder.add_frame(stamp_s, rgb)
 
     def note_dropped_frames(self, n: int = 1) -> None:
         """Perception dropped ``n`` frames (queue full, sync failure): counted in status."""
@@ -168,9 +157,7 @@ class SupervisorService:
                 return  # a broken sample is not a fresh one: the watchdog will fault if nothing good follows
             if not self._inputs["odom"].seen(odom.stamp_s, self._clock()):
                 return  # stamped ahead of this clock: no evidence of fresh odometry (tick reports it)
-            self._recorder.add_odom(*values)
-            if self.recorder is not None:
-                self.recorder.add_odom(values)
+            self._window.add_odom(values)
             self._egomotion = {"lvs_mps": float(odom.v_mps), "avs_radps": float(odom.w_radps)}
             self._robot = dict(zip(("stamp_s", "x", "y", "yaw", "v_mps", "w_radps"), map(float, values)))
 
@@ -189,9 +176,7 @@ class SupervisorService:
                 self._cmd_was_invalid = True
             else:
                 self._cmd_was_invalid = False
-            self._recorder.add_command(stamp_s, cmd.as_tuple(), out.as_tuple())
-            if self.recorder is not None:
-                self.recorder.add_command(stamp_s, cmd.as_tuple(), out.as_tuple())
+            self._window.add_command(stamp_s, cmd.as_tuple(), out.as_tuple())
             return out
 
     def tick(self, stamp_s: Optional[float] = None) -> Optional[Command]:
@@ -203,8 +188,7 @@ class SupervisorService:
         publish zero starts that window."""
         with self._lock:
             state = self._machine.tick(*self._ages(), failure=self._input_failure())
-            if self.recorder is not None:
-                self.recorder.poll()
+            self.recorder.poll()
             now = self._clock()
             sup = self._config.supervisor
             cmd_age = self._inputs["commands"].age_s(now)
@@ -262,14 +246,12 @@ class SupervisorService:
     def _forget_inputs(self, kind: str, reason: str) -> None:
         """(Under the lock.) Forget every input's stamps and fault until both are fresh (the next decided
         frame clears the failure; commands are zero until a new one comes)."""
-        was_latched = self._machine.latched
         for stat in self._inputs.values():
             stat.restart()
         self._failure = f"{reason}: waiting for fresh inputs"
         self._zeros_from_s, self._zeroed_since_cmd = None, False
-        self._machine.tick(*self._ages(), failure=self._failure)
-        if kind == "lifecycle":
-            self._machine.latched = was_latched   # an activation is not a fault to latch (latch_faults)
+        # an activation is not a fault to latch (latch_faults); a clock step is
+        self._machine.tick(*self._ages(), failure=self._failure, latch=kind != "lifecycle")
         self.events.record(LogEvent(kind, self._clock(), reason, {}, state=self._machine.state.value))
 
     def _from_old_timeline(self, stamp_s: float) -> bool:
@@ -290,7 +272,7 @@ class SupervisorService:
         """A JSON-ready snapshot of the supervisor (see the README for the keys)."""
         with self._lock:
             now = self._clock()
-            last = self._machine.history[-1].as_dict() if self._machine.history else None
+            last = self._machine.last_transition
             return {
                 "state": self._machine.state.value,
                 "state_since_s": self._machine.state_since_s,
@@ -308,9 +290,9 @@ class SupervisorService:
                 "dropped_frames": self._dropped_frames,
                 "invalid_commands": self._invalid_commands,
                 "open_episodes": len(self._episodes.open_keys),
-                "last_transition": last,
+                "last_transition": last.as_dict() if last is not None else None,
                 "events": self.events.health(),
-                "recordings": self.recorder.health() if self.recorder is not None else {"enabled": False},
+                "recordings": self.recorder.health(),
             }
 
     def tracks(self) -> list[dict]:
@@ -353,10 +335,9 @@ class SupervisorService:
             # everything built: swap
             self._config, self._policy = new, policy
             commit()
-            self._machine.config = new.supervisor
-            self._recorder.window_s = new.events.snapshot_s
-            if self.recorder is not None:
-                self.recorder.configure(new.recording)
+            self._machine.configure(new.supervisor)
+            self._window.configure(snapshot_s=new.events.snapshot_s)
+            self.recorder.configure(new.recording)
             self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb
             a, b = flatten(old.model_dump()), flatten(new.model_dump())
             changed = {k: {"from": a.get(k), "to": b.get(k)} for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
@@ -386,8 +367,7 @@ class SupervisorService:
         decision = self._machine.decision.action.value
         self.events.record(LogEvent("transition", rec.stamp_s, rec.reason, rec.as_dict(), state=rec.dest.value,
                                     decision=decision))
-        if self.recorder is not None:
-            self.recorder.add_state(rec.stamp_s, {**rec.as_dict(), "decision": decision})
+        self._window.add_state(rec.stamp_s, {**rec.as_dict(), "decision": decision})
         if rec.dest is State.FAULT:
             p, o = self._ages()
             self.events.record(LogEvent("fault", rec.stamp_s, rec.reason,

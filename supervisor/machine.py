@@ -81,6 +81,7 @@ class SupervisorMachine:
         self.odom_age_s: Optional[float] = None
         self.failure: Optional[str] = None
         self.latched = False
+        self._latch = True   # whether a fault entered in this cycle latches (see ``tick``)
         self.stop_streak = self.restrict_streak = self.go_streak = 0
         self._decision_s: Optional[float] = None   # the newest decision's stamp
         self._not_stop_s: Optional[float] = None   # the newest decision that was not a stop
@@ -129,11 +130,26 @@ class SupervisorMachine:
         return self.decision
 
     def tick(self, perception_age_s: Optional[float], odom_age_s: Optional[float],
-             failure: Optional[str] = None) -> State:
-        """A watchdog look: new ages (and an optional failure text), no new decision, no cycle counted."""
+             failure: Optional[str] = None, *, latch: bool = True) -> State:
+        """A watchdog look: new ages (and an optional failure text), no new decision, no cycle counted.
+        ``latch=False``: a fault entered now does not latch (``latch_faults``) and the latch stays as it was
+        (an activation's wait for fresh inputs is not a fault an operator must clear)."""
         self.perception_age_s, self.odom_age_s, self.failure = perception_age_s, odom_age_s, failure
-        self.cycle()
+        self._latch = latch
+        try:
+            self.cycle()
+        finally:
+            self._latch = True
         return self.state
+
+    def configure(self, config: SupervisorConfig) -> None:
+        """A live config change: the new timeouts and debounce apply from the next cycle on."""
+        self.config = config
+
+    @property
+    def last_transition(self) -> Optional[Transition]:
+        """The newest state change, or None before the first."""
+        return self.history[-1] if self.history else None
 
     def reset(self, perception_age_s: Optional[float] = None, odom_age_s: Optional[float] = None) -> bool:
         """The operator's explicit reset of a fault (required when ``latch_faults``). True if it left fault."""
@@ -256,7 +272,8 @@ class SupervisorMachine:
         if dest is State.HOLDING:
             self.hold_cycles = 0
         if dest is State.FAULT:
-            self.latched = self.config.latch_faults
+            if self._latch:
+                self.latched = self.config.latch_faults
         elif trigger == "operator_reset":
             self.latched = False
         self.history = (self.history + [rec])[-20:]

@@ -42,13 +42,13 @@ def wait_for(predicate, timeout_s=5.0, interval_s=0.02, what="condition"):
 @contextlib.contextmanager
 def real_service(tmp_path, config=None, clock=time.time):
     """The real supervisor service (supervisor.core) over a real SQLite event log in ``tmp_path``."""
+    from supervisor.build import build_service
     from supervisor.config import Config
     from supervisor.events.writer import EventWriter
-    from supervisor.core import SupervisorService
 
     cfg = config or Config()
     log = EventWriter(tmp_path / "events.sqlite", clock=clock)
-    service = SupervisorService(cfg, clock=clock, events=log)
+    service = build_service(cfg, clock=clock, events=log)
     service.start()
     try:
         yield service

@@ -343,11 +343,11 @@ def test_stream_ends_when_the_server_shuts_down(service):
 
 
 def test_unreadable_event_log_is_503_not_500(tmp_path):
+    from supervisor.build import build_service
     from supervisor.events.writer import EventWriter
-    from supervisor.core import SupervisorService
 
     missing = EventWriter(tmp_path / "never-started" / "events.sqlite")  # never started: no file to read
-    with serve(SupervisorService(events=missing)) as c:
+    with serve(build_service(events=missing)) as c:
         for path in ("/api/v1/events", "/api/v1/events/summary", "/api/v1/events/1", "/api/v1/events/export"):
             r = c.get(path)
             assert r.status_code == 503 and "event log unavailable" in r.json()["detail"], (path, r.text)

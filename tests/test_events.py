@@ -1,5 +1,5 @@
 """The event log on a real SQLite file: episodes, snapshots, WAL, the bounded queue, migrations,
-retention, Table II summary and export. Also the pure EpisodeTracker and the NavigationRecorder."""
+retention, Table II summary and export. Also the pure EpisodeTracker and the navigation window's snapshot."""
 import csv
 import io
 import json
@@ -14,8 +14,8 @@ from supervisor.episodes import EpisodeTracker, firing
 from supervisor.events.reader import EventReader
 from supervisor.events.schema import SCHEMA_VERSION, EventLogError
 from supervisor.events.writer import EventWriter
-from supervisor.events.navigation import NavigationRecorder
 from supervisor.events.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
+from supervisor.recording.window import NavigationWindow
 from decision_fakes import forecast, robot, track
 
 STOP, GO = Decision.stop("collision predicted", 1, 1.0), Decision.go()
@@ -92,12 +92,12 @@ def test_firing_now_and_forecast_without_track():
     assert 1.0 in fired and 0.0 not in fired
 
 
-# ---- recorder -----------------------------------------------------------------------------------------
+# ---- the navigation window's snapshot --------------------------------------------------------------------
 
-def test_recorder_keeps_the_last_window_only():
-    rec = NavigationRecorder(window_s=5.0)
+def test_the_snapshot_keeps_the_last_window_only():
+    rec = NavigationWindow(snapshot_s=5.0)
     for i in range(100):
-        rec.add_odom(i * 0.1, i * 0.01, 0.0, 0.0, 0.1, 0.0)
+        rec.add_odom((i * 0.1, i * 0.01, 0.0, 0.0, 0.1, 0.0))
         rec.add_command(i * 0.1, (0.2, 0, 0, 0, 0, float("nan")), (0.0,) * 6)
     snap = rec.snapshot()
     assert snap["odom"][0]["stamp_s"] == pytest.approx(4.9) and snap["odom"][-1]["stamp_s"] == pytest.approx(9.9)
@@ -106,6 +106,31 @@ def test_recorder_keeps_the_last_window_only():
     # the buffer already holds only [4.9, 9.9]; a window ending at 6.0 s gives 4.9 .. 6.0
     early = rec.snapshot(now_s=6.0)["odom"]
     assert len(early) == 12 and early[-1]["stamp_s"] == pytest.approx(6.0)
+
+
+def test_one_window_serves_the_snapshot_and_the_recording_each_its_own_depth():
+    win = NavigationWindow(snapshot_s=2.0, keep_s=6.0)  # the recorder wants 6 s before an episode
+    for i in range(100):
+        win.add_odom((i * 0.1, 0.0, 0.0, 0.0, 0.1, 0.0))
+        win.add_command(i * 0.1, (0.2,) * 6, (0.1,) * 6)
+    snap = win.snapshot()
+    assert snap["window_s"] == 2.0 and snap["odom"][0]["stamp_s"] == pytest.approx(7.9)  # the snapshot's 2 s
+    held = win.samples(0.0, 10.0)
+    assert min(s.stamp_s for s in held) == pytest.approx(3.9) and {s.kind for s in held} == {"odom", "command"}
+    win.hold_from(4.0)  # a pending recording from 4.0 s on: kept past the depth until it is released
+    for i in range(100, 200):
+        win.add_odom((i * 0.1, 0.0, 0.0, 0.0, 0.1, 0.0))
+    assert min(s.stamp_s for s in win.samples(0.0, 30.0)) == pytest.approx(4.0)
+    win.hold_from(None)
+    win.add_odom((20.0, 0.0, 0.0, 0.0, 0.1, 0.0))
+    assert min(s.stamp_s for s in win.samples(0.0, 30.0)) == pytest.approx(14.0)
+
+
+def test_the_window_is_bounded_in_count_whatever_the_stamps():
+    win = NavigationWindow(snapshot_s=600.0, max_samples=500)
+    for i in range(5000):  # a command flood at 1 kHz: all within the window's time
+        win.add_command(i * 1e-3, (0.0,) * 6, (0.0,) * 6)
+    assert win.health()[0] == 500 and len(win.snapshot()["commands"]) == 500
 
 
 # ---- the SQLite log -----------------------------------------------------------------------------------

@@ -177,12 +177,12 @@ class _Clock:
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
+    from supervisor.build import build_service
     from supervisor.config import Config
     from supervisor.events.writer import EventWriter
-    from supervisor.core import SupervisorService
 
     clock = _Clock()
-    svc = SupervisorService(Config(), clock=clock,
+    svc = build_service(Config(), clock=clock,
                             events=EventWriter(tmp_path_factory.mktemp("fuzz") / "events.sqlite", clock=clock))
     svc.start()
     svc.fuzz_clock = clock

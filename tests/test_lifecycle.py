@@ -114,15 +114,15 @@ def test_a_transition_the_log_cannot_commit_goes_through_errorprocessing_to_zero
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.signals import SignalHandlerOptions
 
+    from supervisor.build import build_service
     from supervisor.config import Config, merge
-    from supervisor.core import SupervisorService
     from supervisor.ros import ros_io
     from supervisor.ros.supervisor_node import ManagedSupervisorNode
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=new_domain_id(), signal_handler_options=SignalHandlerOptions.NO)
     cfg = merge(Config(), {"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False}})
-    service = SupervisorService(cfg)
+    service = build_service(cfg)
     service.start()
     node = ManagedSupervisorNode(cfg, service, context=ctx)
     io = rclpy.create_node("lifecycle_probe", context=ctx)

@@ -3,10 +3,10 @@ atomically: held by the supervisor service, or by a LiveConfig where perception 
 import pytest
 
 from perception.types import Box, RobotState, Token
+from supervisor.build import build_service
 from supervisor.config import Config, ConfigError, merge
 from supervisor.live_config import LiveConfig
 from supervisor.perception_factory import build_pipeline, follow_config
-from supervisor.core import SupervisorService
 
 
 def _walker_frames(pipeline, t0=0.0, n=12):
@@ -22,7 +22,7 @@ def _walker_frames(pipeline, t0=0.0, n=12):
 @pytest.fixture(params=["service", "perception alone"])
 def rig(tmp_path, request):
     cfg = merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}})
-    svc = SupervisorService(cfg) if request.param == "service" else LiveConfig(cfg)
+    svc = build_service(cfg) if request.param == "service" else LiveConfig(cfg)
     if request.param == "service":
         svc.start()
     pipeline = build_pipeline(svc.config())

@@ -11,10 +11,11 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from perception.types import OdomSample
+from supervisor.build import build_service
 from supervisor.config import Config, merge
-from supervisor.core import SupervisorService
 from supervisor.gate import Command
 from supervisor.recording.messages import TYPESTORE
+from supervisor.recording.null import NullRecorder
 from decision_fakes import forecast, robot, track
 
 CMD = Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1)
@@ -33,7 +34,7 @@ class Clock:
 def _service(tmp_path, **recording):
     cfg = merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}, "recording": recording})
     clock = Clock()
-    svc = SupervisorService(cfg, clock=clock)
+    svc = build_service(cfg, clock=clock)
     svc.start()
     return svc, clock
 
@@ -134,8 +135,12 @@ def test_recording_can_be_switched_off(tmp_path):
     svc, clock = _service(tmp_path, enabled=False)
     _drive(svc, clock, 3.0, collide_at=(1.0,))
     svc.close()
-    assert svc.recorder is None and svc.status()["recordings"] == {"enabled": False}
-    assert all(e["recording"] is None for e in svc.history.query(kind="collision", limit=100))
+    assert isinstance(svc.recorder, NullRecorder) and svc.status()["recordings"] == {"enabled": False}
+    episodes = svc.history.query(kind="collision", limit=100)
+    assert episodes and all(e["recording"] is None for e in episodes)
+    assert not (tmp_path / "ev_recordings").exists()
+    stop = next(e for e in episodes if e["decision"] == "stop")  # the snapshot is kept without a recorder
+    assert svc.history.get(stop["id"])["snapshot"]["odom"]
 
 
 def _cli(*args):

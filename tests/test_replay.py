@@ -17,8 +17,8 @@ from sim.runner import RunConfig, run
 from sim.sprites import SPRITES
 from sim.token_sensor import CameraMount
 from sim.world import Cmd
+from supervisor.build import build_service
 from supervisor.config import Config, merge
-from supervisor.core import SupervisorService
 from supervisor.gate import Command
 from supervisor.perception_factory import build_frame_processor
 from supervisor.recording import messages as m
@@ -76,7 +76,7 @@ class LiveRecorded:
 
     def __init__(self, cfg, detector, writer, conns, camera_sensor, commands=True, colour_encoding="rgb8"):
         self.t = 0.0
-        self.service = SupervisorService(cfg, clock=lambda: self.t)
+        self.service = build_service(cfg, clock=lambda: self.t)
         self.service.start()
         self.processor = build_frame_processor(cfg, detector)
         self.w, self.c, self.cam = writer, conns, camera_sensor

@@ -4,10 +4,10 @@ import math
 import pytest
 
 from perception.types import OdomSample
+from supervisor.build import build_service
 from supervisor.config import Config, ConfigError, merge
 from supervisor.gate import ZERO, Command
 from supervisor.machine import State
-from supervisor.core import SupervisorService
 from decision_fakes import forecast, robot, track
 
 CMD = Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1)
@@ -28,7 +28,7 @@ class Rig:
         cfg = merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")},
                                "supervisor": {"release_cycles": 3, "resume_hold_s": 1.0, **supervisor}})
         self.clock = Clock()
-        self.svc = SupervisorService(cfg, clock=self.clock)
+        self.svc = build_service(cfg, clock=self.clock)
         self.svc.start()
         self.outputs = []
         self.frames = True

@@ -1,9 +1,10 @@
 """The recorder's ring buffer: the last few seconds of stamped samples, bounded by time and by frame bytes.
 
-Pure and single-threaded (the recorder holds the lock). Samples are kept in arrival order; the oldest leave
-once they are older than ``depth_s`` before the newest stamp, unless a pending recording still needs them
-(``pin_s``). Frames are the only large samples: past ``max_frame_bytes`` a new frame is refused (the caller
-counts it), so a flood of frames can never grow memory.
+Pure and single-threaded (supervisor/recording/window.py holds the lock). Samples are kept in arrival order;
+the oldest leave once they are older than ``depth_s`` before the newest stamp, unless a pending recording
+still needs them (``pin_s``), and past ``max_samples`` whatever their age, so a flood of commands cannot grow
+it without limit. Frames are the only large samples: past ``max_frame_bytes`` a new frame is refused (the
+caller counts it), so a flood of frames can never grow memory.
 """
 from __future__ import annotations
 
@@ -24,9 +25,10 @@ class Sample:
 
 
 class RingBuffer:
-    def __init__(self, depth_s: float, max_frame_bytes: int) -> None:
+    def __init__(self, depth_s: float, max_frame_bytes: int, max_samples: int = 200_000) -> None:
         self.depth_s = float(depth_s)
         self.max_frame_bytes = int(max_frame_bytes)
+        self.max_samples = int(max_samples)
         self._samples: deque[Sample] = deque()
         self._frame_bytes = 0
         self._newest_s = -math.inf
@@ -48,6 +50,8 @@ class RingBuffer:
             return False
         self._samples.append(sample)
         self._frame_bytes += sample.nbytes
+        while len(self._samples) > self.max_samples:
+            self._frame_bytes -= self._samples.popleft().nbytes
         return True
 
     def prune(self, pin_s: Optional[float] = None) -> None:

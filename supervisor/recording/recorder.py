@@ -1,7 +1,8 @@
 """The episode recorder: a ring buffer of what the supervisor saw and did, written as MCAP around each episode.
 
-The control path only appends references to the buffer (a frame is downscaled by striding, one copy) under
-the recorder's own lock: no encoding, no disk. When an episode opens, a recording is planned over
+It reads the service's one window of recent navigation data (supervisor/recording/window.py), which the
+service feeds; the recorder adds only frames to it (downscaled by striding, one copy): no encoding, no disk on
+the control path. When an episode opens, a recording is planned over
 ``[open - before_s, open + after_s]``, one file per episode (its path is the episode's ``recording``), so an
 engineer opens one file for one stop. When the service's clock passes the end, the window's samples go to a
 bounded queue; one writer thread encodes (JPEG, CDR) and writes the file, then enforces the disk quota,
@@ -28,7 +29,8 @@ from supervisor.events.reader import recordings_root
 from supervisor.private_files import private_dir
 from supervisor.recording import messages as m
 from supervisor.recording.bagfile import write_mcap
-from supervisor.recording.buffer import RingBuffer, Sample
+from supervisor.recording.buffer import Sample
+from supervisor.recording.window import NavigationWindow
 
 log = logging.getLogger(__name__)
 
@@ -57,8 +59,8 @@ def _topic(name: str) -> str:
 class EpisodeRecorder:
     """See the module docstring. ``clock`` is the service's (simulated time in sim and replay)."""
 
-    def __init__(self, cfg: RecordingConfig, directory: str | Path, *, ros: Optional[RosConfig] = None,
-                 clock: Callable[[], float] = time.time) -> None:
+    def __init__(self, cfg: RecordingConfig, directory: str | Path, window: NavigationWindow, *,
+                 ros: Optional[RosConfig] = None, clock: Callable[[], float] = time.time) -> None:
         self.cfg = cfg
         self.dir = Path(directory)
         ros = ros or RosConfig()
@@ -72,7 +74,8 @@ class EpisodeRecorder:
         self._clock = clock
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
-        self._buffer = RingBuffer(cfg.before_s, int(cfg.buffer_mb * 1024 * 1024))
+        self._window = window
+        window.configure(keep_s=cfg.before_s, max_frame_bytes=int(cfg.buffer_mb * 1024 * 1024))
         self._plans: list[_Plan] = []  # planned recordings whose end the clock has not passed, oldest first
         self._queue: deque = deque()
         self._last_frame_s = -math.inf
@@ -115,8 +118,7 @@ class EpisodeRecorder:
         """A live config change: window, rate, size and quota apply from the next sample on."""
         with self._lock:
             self.cfg = cfg
-            self._buffer.depth_s = cfg.before_s
-            self._buffer.max_frame_bytes = int(cfg.buffer_mb * 1024 * 1024)
+            self._window.configure(keep_s=cfg.before_s, max_frame_bytes=int(cfg.buffer_mb * 1024 * 1024))
 
     def flush(self, timeout_s: float = 10.0) -> bool:
         """Wait until every queued recording is written (tests, shutdown); True if so."""
@@ -141,22 +143,11 @@ class EpisodeRecorder:
                 return
             k = max(1, math.ceil(rgb.shape[1] / self.cfg.frame_width_px))
             small = np.ascontiguousarray(rgb[::k, ::k])
-            if self._add(Sample(stamp_s, "frame", small, small.nbytes)):
+            self._queue_plans_locked()
+            if self._window.add_frame(stamp_s, small):
                 self._last_frame_s = stamp_s
             else:
                 self._counts["frames_dropped"] += 1
-
-    def add_odom(self, values: tuple) -> None:
-        self._add_small(values[0], "odom", tuple(float(v) for v in values))
-
-    def add_command(self, stamp_s: float, cmd_in: tuple, cmd_out: tuple) -> None:
-        self._add_small(stamp_s, "command", (cmd_in, cmd_out))
-
-    def add_scene(self, stamp_s: float, tracks, forecasts, robot) -> None:
-        self._add_small(stamp_s, "scene", (tuple(tracks), tuple(forecasts), robot))
-
-    def add_state(self, stamp_s: float, body: dict) -> None:
-        self._add_small(stamp_s, "state", dict(body))
 
     def episode_opened(self, stamp_s: float, key: str) -> Optional[str]:
         """Plan (or join) the recording around an episode opening at ``stamp_s``; returns its file path."""
@@ -167,6 +158,7 @@ class EpisodeRecorder:
             p = _Plan(self.dir / name, stamp_s, stamp_s - self.cfg.before_s, stamp_s + self.cfg.after_s, [key])
             self._plans.append(p)
             self._plans.sort(key=lambda plan: plan.end_s)  # (live config may change after_s between episodes)
+            self._hold_locked()
             return str(p.path.resolve())
 
     def poll(self) -> None:
@@ -175,24 +167,21 @@ class EpisodeRecorder:
             self._queue_plans_locked()
 
     def health(self) -> dict:
+        samples, frame_bytes = self._window.health()
         with self._lock:
             alive = self._thread is not None and self._thread.is_alive()
             return {"enabled": True, "writing": alive and not self._closed, **self._counts,
                     "queue_depth": len(self._queue), "queue_size": self.cfg.queue_size,
-                    "buffer_samples": len(self._buffer), "buffer_mb": round(self._buffer.frame_bytes / 2**20, 3),
+                    "buffer_samples": samples, "buffer_mb": round(frame_bytes / 2**20, 3),
                     "files": self._files, "disk_mb": round(self._bytes / 2**20, 3), "quota_mb": self.cfg.quota_mb,
                     "pending": len(self._plans), "last_recording": self._last_path,
                     "last_error": self._last_error}
 
     # ---- internals (lock held) ---------------------------------------------------------------------------
 
-    def _add_small(self, stamp_s: float, kind: str, value) -> None:
-        with self._lock:
-            self._add(Sample(float(stamp_s), kind, value))
-
-    def _add(self, sample: Sample) -> bool:
-        self._queue_plans_locked()
-        return self._buffer.add(sample, min(p.start_s for p in self._plans) if self._plans else None)
+    def _hold_locked(self) -> None:
+        """The window keeps what the pending recordings still need."""
+        self._window.hold_from(min(p.start_s for p in self._plans) if self._plans else None)
 
     def _queue_plans_locked(self, force: bool = False) -> None:
         now = self._clock()
@@ -202,8 +191,9 @@ class EpisodeRecorder:
                 self._counts["recordings_dropped"] += 1
                 log.warning("recorder: queue full, dropped the recording of %d episode(s)", len(p.episodes))
                 continue
-            self._queue.append((p, self._buffer.window(p.start_s, p.end_s)))
+            self._queue.append((p, self._window.samples(p.start_s, p.end_s)))
             self._cond.notify_all()
+        self._hold_locked()
 
     # ---- writer thread -----------------------------------------------------------------------------------
 

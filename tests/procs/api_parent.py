@@ -11,13 +11,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from api.server import start_api  # noqa: E402
+from supervisor.build import build_service  # noqa: E402
 from supervisor.config import ApiSettings, Config  # noqa: E402
 from supervisor.events.writer import EventWriter  # noqa: E402
-from supervisor.core import SupervisorService  # noqa: E402
 
 
 def main(db: str) -> int:
-    svc = SupervisorService(Config(), events=EventWriter(db))
+    svc = build_service(Config(), events=EventWriter(db))
     svc.start()
     server = start_api(svc, ApiSettings(port=0, isolation="process"), environ={})
     print(json.dumps({"port": server.port, "api_pid": server.pid}), flush=True)

@@ -4,6 +4,7 @@ import math
 import time
 
 from perception.types import OdomSample, RobotState
+from supervisor.build import build_service
 from supervisor.config import Config
 from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command
@@ -19,7 +20,7 @@ class SimClock:
 
 
 def clear_service(db, clock: SimClock) -> SupervisorService:
-    svc = SupervisorService(Config(), clock=clock, events=EventWriter(db, clock=clock))
+    svc = build_service(Config(), clock=clock, events=EventWriter(db, clock=clock))
     svc.start()
     return svc
 

@@ -12,11 +12,11 @@ import threading
 import time
 
 from perception.types import Forecast, OdomSample, Prediction, RobotState, Track, TrackState
+from supervisor.build import build_service
 from supervisor.config import Config
 from supervisor.events.writer import EventWriter
 from supervisor.gate import Command
 from supervisor.events.records import EpisodeOpen, LogEvent
-from supervisor.core import SupervisorService
 
 
 class CountingLog(EventWriter):
@@ -44,7 +44,7 @@ def main(db: str) -> int:
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, lambda *_: stop.set())
     log = CountingLog(db)
-    service = SupervisorService(Config(), events=log)
+    service = build_service(Config(), events=log)
     service.start()
     print("ready", flush=True)
     n = 0
