@@ -7,6 +7,8 @@ or its pipe closes, so it never outlives the supervisor.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 import signal
 import sys
@@ -20,6 +22,7 @@ from perception.codec import encode_scene
 from supervisor.config import ApiSettings, Config, ConfigError
 from supervisor.events.reader import EventReader
 from supervisor.process_tuning import freeze_startup_heap
+from supervisor.status import UNKNOWN, Status
 
 #: How long the API process waits for the parent to answer a mutation.
 CALL_TIMEOUT_S = 5.0
@@ -32,7 +35,7 @@ class RemoteSupervisor:
         self._calls = calls
         self._call_lock = threading.Lock()
         self._lock = threading.Lock()
-        self._status: dict = {"state": "unknown"}
+        self._status: Status = UNKNOWN
         self._scene: tuple = ((), {})
         self._tracks: Optional[list] = []
         self._config: Config = Config()
@@ -52,11 +55,11 @@ class RemoteSupervisor:
                 self._config = msg["config"]
         self.first.set()
 
-    def status(self) -> dict:
+    def status(self) -> Status:
         with self._lock:
             status, at = self._status, self._at
-        age = None if at is None else max(0.0, time.monotonic() - at)
-        return {**status, "snapshot_age_s": age}
+        age = math.inf if at is None else max(0.0, time.monotonic() - at)  # inf: no snapshot yet
+        return dataclasses.replace(status, snapshot_age_s=age)
 
     def tracks(self) -> list[dict]:
         with self._lock:  # encoded once per snapshot, on the first request that wants it

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Any, Iterator, Optional, Protocol, runtime_checkable
 
 from supervisor.config import Config
+from supervisor.status import Status
 
 #: /ready fails once the newest snapshot is older than this (a status with ``snapshot_age_s``: the API
 #: serves from its own process, and the supervisor stopped pushing).
@@ -44,8 +45,8 @@ class SupervisorHandle(Protocol):
 
     history: EventStore
 
-    def status(self) -> dict:
-        """State, decision, input ages and rates, egomotion, timings: a JSON-ready snapshot."""
+    def status(self) -> Status:
+        """State, decision, input ages and rates, egomotion, timings: a frozen snapshot (supervisor/status.py)."""
 
     def tracks(self) -> list[dict]:
         """The current tracks with their predictions, JSON-ready."""

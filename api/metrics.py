@@ -13,6 +13,8 @@ from prometheus_client import CollectorRegistry, Counter, Histogram
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
+from supervisor.status import Status
+
 
 def _number(value: Any) -> float | None:
     if isinstance(value, bool):
@@ -23,100 +25,104 @@ def _number(value: Any) -> float | None:
 
 
 class SupervisorCollector(Collector):
-    """Turns ``service.status()`` (its ``events`` health) and ``service.history``'s Table II into metric families on every scrape."""
+    """Turns ``service.status()`` (supervisor/status.py) and ``service.history``'s Table II into metric
+    families on every scrape."""
 
     def __init__(self, service) -> None:
         self.service = service
 
     def collect(self) -> Iterable:
-        status = self.service.status() or {}
-        state = GaugeMetricFamily("deepspatial_state", "1 for the supervisor's current state", labels=["state"])
-        state.add_metric([str(status.get("state", "unknown"))], 1.0)
-        yield state
-        since = _number(status.get("state_since_s"))
-        if since is not None:
-            yield GaugeMetricFamily("deepspatial_state_since_seconds", "when the current state began (service clock)",
-                                    value=since)
-        latched = _number(status.get("latched"))
-        if latched is not None:
-            yield GaugeMetricFamily("deepspatial_fault_latched", "1 while a fault is latched", value=latched)
-        decision = status.get("decision") or {}
-        if decision.get("action"):
-            current = GaugeMetricFamily("deepspatial_decision", "1 for the current decision", labels=["action"])
-            current.add_metric([str(decision["action"])], 1.0)
-            yield current
-            scale = _number(decision.get("speed_scale"))
-            if scale is not None:
-                yield GaugeMetricFamily("deepspatial_speed_scale", "speed scale of the current decision", value=scale)
+        status: Status = self.service.status()
+        yield from _state(status)
+        yield from _decisions(status)
+        yield from _inputs(status)
+        yield _timings(status)
+        yield from _counters(status)
+        yield self._episodes()
+        yield from _event_log(status)
 
-        counts = status.get("decision_counts") or {}
-        decisions = CounterMetricFamily("deepspatial_decisions", "decisions taken, by action", labels=["action"])
-        for action, n in sorted(counts.items()):
-            if _number(n) is not None:
-                decisions.add_metric([str(action)], float(n))
-        yield decisions
-
-        ages = GaugeMetricFamily("deepspatial_input_age_seconds", "age of the latest input", labels=["input"])
-        rates = GaugeMetricFamily("deepspatial_input_rate_hz", "measured input rate", labels=["input"])
-        counts_in = CounterMetricFamily("deepspatial_inputs", "inputs received", labels=["input"])
-        for name, info in sorted((status.get("inputs") or {}).items()):
-            if not isinstance(info, dict):
-                continue
-            age, rate, n = _number(info.get("age_s")), _number(info.get("rate_hz")), _number(info.get("count"))
-            if age is not None:
-                ages.add_metric([str(name)], age)
-            if rate is not None:
-                rates.add_metric([str(name)], rate)
-            if n is not None:
-                counts_in.add_metric([str(name)], n)
-        yield ages
-        yield rates
-        yield counts_in
-
-        timing = GaugeMetricFamily(
-            "deepspatial_latency_milliseconds", "processing latency by stage and statistic", labels=["stage", "stat"]
-        )
-        stages = status.get("frame_timings_ms") or status.get("timings_ms") or {}
-        for stage, value in sorted(stages.items()):
-            if isinstance(value, dict):
-                for stat, v in sorted(value.items()):
-                    if _number(v) is not None:
-                        timing.add_metric([str(stage), str(stat)], float(v))
-            elif _number(value) is not None:
-                timing.add_metric([str(stage), "last"], float(value))
-        yield timing
-
-        for key, doc in (("dropped_frames", "camera frames dropped"),
-                         ("invalid_commands", "non-finite input commands (answered with zero)")):
-            v = _number(status.get(key))
-            if v is not None:
-                yield CounterMetricFamily(f"deepspatial_{key}", doc, value=v)
-        episodes = _number(status.get("open_episodes"))
-        if episodes is not None:
-            yield GaugeMetricFamily("deepspatial_open_episodes", "predicted-collision episodes open now", value=episodes)
-
+    def _episodes(self):
         try:
             table = self.service.history.summary()
         except Exception:  # an unreadable log must not break the scrape; events_writable says why
             table = []
-        episodes_h = CounterMetricFamily("deepspatial_collision_episodes", "predicted-collision episodes logged",
-                                         labels=["horizon_s"])
+        episodes = CounterMetricFamily("deepspatial_collision_episodes", "predicted-collision episodes logged",
+                                       labels=["horizon_s"])
         for row in table:
             if _number(row.get("count")) is not None:
-                episodes_h.add_metric([f"{row['horizon_s']:g}"], float(row["count"]))
-        yield episodes_h
+                episodes.add_metric([f"{row['horizon_s']:g}"], float(row["count"]))
+        return episodes
 
-        health = status.get("events") or {}
-        for key, kind, doc in (
-            ("written", CounterMetricFamily, "events written to the log"),
-            ("dropped", CounterMetricFamily, "events dropped because the log queue was full"),
-            ("queue_depth", GaugeMetricFamily, "events waiting to be written"),
-            ("queue_size", GaugeMetricFamily, "capacity of the event queue"),
-            ("writable", GaugeMetricFamily, "1 when the event log is writable"),
-        ):
-            v = _number(health.get(key))
-            if v is not None:
-                yield kind(f"deepspatial_events_{key}", doc, value=v)
+
+def _state(status: Status) -> Iterable:
+    state = GaugeMetricFamily("deepspatial_state", "1 for the supervisor's current state", labels=["state"])
+    state.add_metric([str(status.state)], 1.0)
+    yield state
+    since = _number(status.state_since_s)
+    if since is not None:
+        yield GaugeMetricFamily("deepspatial_state_since_seconds", "when the current state began (service clock)",
+                                value=since)
+    yield GaugeMetricFamily("deepspatial_fault_latched", "1 while a fault is latched", value=float(status.latched))
+
+
+def _decisions(status: Status) -> Iterable:
+    decision = status.decision
+    current = GaugeMetricFamily("deepspatial_decision", "1 for the current decision", labels=["action"])
+    current.add_metric([decision.action.value], 1.0)
+    yield current
+    yield GaugeMetricFamily("deepspatial_speed_scale", "speed scale of the current decision",
+                            value=float(decision.speed_scale))
+    decisions = CounterMetricFamily("deepspatial_decisions", "decisions taken, by action", labels=["action"])
+    for action, n in sorted(status.decision_counts.items()):
+        if _number(n) is not None:
+            decisions.add_metric([str(action)], float(n))
+    yield decisions
+
+
+def _inputs(status: Status) -> Iterable:
+    ages = GaugeMetricFamily("deepspatial_input_age_seconds", "age of the latest input", labels=["input"])
+    rates = GaugeMetricFamily("deepspatial_input_rate_hz", "measured input rate", labels=["input"])
+    counts = CounterMetricFamily("deepspatial_inputs", "inputs received", labels=["input"])
+    for name, info in sorted(status.inputs.items()):
+        for family, value in ((ages, info.age_s), (rates, info.rate_hz), (counts, info.count)):
+            if _number(value) is not None:
+                family.add_metric([str(name)], float(value))
+    yield from (ages, rates, counts)
+
+
+def _timings(status: Status):
+    timing = GaugeMetricFamily(
+        "deepspatial_latency_milliseconds", "processing latency by stage and statistic", labels=["stage", "stat"]
+    )
+    for stage, value in sorted(status.frame_timings_ms.items()):
+        if isinstance(value, dict):
+            for stat, v in sorted(value.items()):
+                if _number(v) is not None:
+                    timing.add_metric([str(stage), str(stat)], float(v))
+        elif _number(value) is not None:
+            timing.add_metric([str(stage), "last"], float(value))
+    return timing
+
+
+def _counters(status: Status) -> Iterable:
+    yield CounterMetricFamily("deepspatial_dropped_frames", "camera frames dropped", value=status.dropped_frames)
+    yield CounterMetricFamily("deepspatial_invalid_commands", "non-finite input commands (answered with zero)",
+                              value=status.invalid_commands)
+    yield GaugeMetricFamily("deepspatial_open_episodes", "predicted-collision episodes open now",
+                            value=status.open_episodes)
+
+
+def _event_log(status: Status) -> Iterable:
+    for key, kind, doc in (
+        ("written", CounterMetricFamily, "events written to the log"),
+        ("dropped", CounterMetricFamily, "events dropped because the log queue was full"),
+        ("queue_depth", GaugeMetricFamily, "events waiting to be written"),
+        ("queue_size", GaugeMetricFamily, "capacity of the event queue"),
+        ("writable", GaugeMetricFamily, "1 when the event log is writable"),
+    ):
+        v = _number(status.events.get(key))
+        if v is not None:
+            yield kind(f"deepspatial_events_{key}", doc, value=v)
 
 
 class HttpMetrics:

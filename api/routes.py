@@ -18,6 +18,7 @@ from api.sanitize import finite
 from api.security import require_token
 from api.stream import pulled, snapshot_stream
 from supervisor.config import Config, ConfigError
+from supervisor.status import Status, status_json
 
 API_VERSION = "v1"
 
@@ -98,13 +99,13 @@ def _service_routes(r: APIRouter) -> None:
     async def ready(request: Request):
         """Readiness: inputs fresh, model loaded, event log writable (503 with the reasons otherwise)."""
         service = _service(request)
-        out = readiness(service.status(), service.config())
+        out = readiness(service.status())
         return JSONResponse(status_code=200 if out.ready else 503, content=out.model_dump())
 
     @r.get("/status", response_model=schemas.StatusOut, tags=["service"])
     async def status(request: Request):
         """State and time in it, decision and reason, input ages and rates, egomotion, timings, log health."""
-        return finite(_service(request).status())
+        return finite(status_json(_service(request).status()))
 
     @r.get("/metrics", tags=["service"], response_class=Response,
            responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}})
@@ -130,7 +131,7 @@ def _scene_routes(r: APIRouter) -> None:
             raise _busy(f"too many live streams (max {state.streams.limit})")
 
         def snapshot() -> dict:
-            return {"status": service.status(), "tracks": service.tracks()}
+            return {"status": status_json(service.status()), "tracks": service.tracks()}
 
         return StreamingResponse(
             snapshot_stream(request, snapshot, state.settings.stream_hz, state.stopping, max_messages, slot=slot),
@@ -277,33 +278,17 @@ def _config_routes(r: APIRouter) -> None:
         """Clear a latched fault (reset=false when there was none)."""
         service = _service(request)
         cleared = bool(service.reset())
-        return schemas.ResetOut(reset=cleared, state=str(service.status().get("state", "unknown")))
+        return schemas.ResetOut(reset=cleared, state=service.status().state)
 
 
-def readiness(status: dict, config: Config) -> schemas.ReadyOut:
+def readiness(status: Status) -> schemas.ReadyOut:
     """Ready = inputs fresh (camera and odometry younger than their watchdog timeouts), the model loaded
-    (the status' ``model_loaded`` where perception runs in-process, else: perception has delivered a
-    frame), the event log writable and, when served from its own process, the supervisor still pushing
-    snapshots. All read from the status snapshot."""
-    inputs = status.get("inputs") or {}
-    log = status.get("events") or status.get("event_log") or {}
-
-    def fresh(name: str, timeout_s: float) -> bool:
-        age = (inputs.get(name) or {}).get("age_s")
-        return isinstance(age, (int, float)) and 0.0 <= age <= timeout_s
-
-    if "inputs_fresh" in status:
-        inputs_fresh = bool(status["inputs_fresh"])
-    else:
-        sup = config.supervisor
-        inputs_fresh = fresh("camera", sup.perception_timeout_s) and fresh("odom", sup.odom_timeout_s)
-    if "model_loaded" in status:
-        model_loaded = bool(status["model_loaded"])
-    else:
-        model_loaded = bool((inputs.get("camera") or {}).get("count"))
-    checks = {"inputs_fresh": inputs_fresh, "model_loaded": model_loaded, "log_writable": bool(log.get("writable"))}
-    if "snapshot_age_s" in status:  # served from its own process (api/child.py): is the supervisor pushing?
-        age = status["snapshot_age_s"]
-        checks["supervisor_answering"] = isinstance(age, (int, float)) and age <= SNAPSHOT_STALE_S
+    (perception has delivered a frame), the event log writable and, when served from its own process, the
+    supervisor still pushing snapshots. All read from the status snapshot."""
+    camera = status.inputs.get("camera")
+    checks = {"inputs_fresh": bool(status.inputs_fresh), "model_loaded": bool(camera is not None and camera.count),
+              "log_writable": bool(status.events.get("writable"))}
+    if status.snapshot_age_s is not None:  # served from its own process (api/child.py): is the supervisor pushing?
+        checks["supervisor_answering"] = status.snapshot_age_s <= SNAPSHOT_STALE_S
     reasons = [name for name, ok in checks.items() if not ok]
     return schemas.ReadyOut(ready=not reasons, checks=checks, reasons=reasons)

@@ -126,7 +126,7 @@ def main(argv=None) -> int:
             loaded = gate_phase(service, args.cmd_hz, args.duration)
             load = q.get(timeout=args.duration + 30)
             loader.join(10)
-            state = service.status()["state"]
+            state = service.status().state
         finally:
             feeder.stop.set()
             feeder.thread.join(5)

@@ -175,7 +175,7 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
                "dropped_frames": stats["dropped"], "commands": stats["commands"],
                "table_ii": service.history.summary(), "episodes": len(episodes),
                "stops": [{"stamp_s": s["start_s"], "reason": s["reason"]} for s in stops],
-               "recordings": status["recordings"], "skipped": skipped, "skip_reasons": reasons}
+               "recordings": status.recordings, "skipped": skipped, "skip_reasons": reasons}
     summary_path = db.with_name(db.name + ".summary.json")
     summary_path.write_text(json.dumps(summary, indent=1, default=str))
     return ReplayResult(db, stats["messages"], stats["frames"], stats["dropped"], stats["commands"], constant,

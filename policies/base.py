@@ -11,7 +11,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import Optional, Protocol, Sequence
+from typing import Callable, Optional, Protocol, Sequence
 
 from perception.types import Forecast, RobotState, Track
 
@@ -69,6 +69,18 @@ class Decision:
                 "horizon_s": self.horizon_s, "speed_scale": self.speed_scale}
 
 
+@dataclass(frozen=True, order=True)
+class Candidate:
+    """One predicted collision a policy's decision weighs: when (0 = now, a forecast horizon, or the time of
+    the closest approach), how close, and which object. Ordered earliest first, then closest."""
+
+    horizon_s: float
+    distance_m: float
+    track_id: int
+    class_name: str = "unknown"
+    closest_approach: bool = False  # the closest point of approach (its time may fall between horizons)
+
+
 class Policy(Protocol):
     """The decision interface. Implementations: ``paper`` (default), ``ttc``, ``stop_circle``, ``none``."""
 
@@ -76,6 +88,11 @@ class Policy(Protocol):
 
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
         """One cycle: the tracks of this frame, their forecasts (matched by track id) and the robot."""
+
+    def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
+                   robot: RobotState) -> list[Candidate]:
+        """The predicted collisions this policy's decision rests on, by its own rules (what it clears is not
+        one): the one definition of a predicted collision, which the event log's episodes also use."""
 
     def reset(self) -> None:
         """Forget any state carried between cycles (back to the initial decision)."""
@@ -105,29 +122,51 @@ def closing_speed_mps(track: Track, robot: RobotState) -> float:
     return ((track.velocity[0] - rvx) * dx + (track.velocity[1] - rvy) * dy) / d
 
 
-def earliest_collision(track: Optional[Track], forecast: Optional[Forecast], robot: RobotState,
-                       default_threshold_m: float, now: bool = True,
-                       closest_approach: bool = True) -> Optional[tuple[float, float]]:
-    """The earliest predicted collision of one object as (horizon_s, distance_m), or None.
+def object_collisions(track_id: int, track: Optional[Track], forecast: Optional[Forecast], robot: RobotState,
+                      default_threshold_m: float, now: bool = True, closest_approach: bool = True) -> list[Candidate]:
+    """Every predicted collision of one object, as candidates.
 
-    Candidates: now (0 s, the current distance below the threshold), every colliding prediction, and the
-    closest point of approach when it collides (``closest_approach``: so a crossing between two horizons is
-    not missed). ``now=False`` drops every candidate at 0 s: the current distance, a 0 s horizon, and a
-    closest approach at 0 s (an object moving off is closest now: the same check seen through the forecast).
+    Now (0 s, the current distance below the threshold), every colliding prediction, and the closest point of
+    approach when it collides (``closest_approach``: so a crossing between two horizons is not missed).
+    ``now=False`` drops every candidate at 0 s: the current distance, a 0 s horizon, and a closest approach
+    at 0 s (an object moving off is closest now: the same check seen through the forecast).
+    ``default_threshold_m`` is for an object without a forecast (a forecast carries its own threshold).
     """
     threshold = forecast.threshold_m if forecast is not None else default_threshold_m
-    hits: list[tuple[float, float]] = []
+    name = track.class_name if track is not None else "unknown"
+    hits: list[Candidate] = []
     if track is not None:
         d = distance_now_m(track, robot)
         if d < threshold:
-            hits.append((0.0, d))
+            hits.append(Candidate(0.0, d, track_id, name))
     if forecast is not None:
-        hits.extend((p.horizon_s, p.distance_m) for p in forecast.predictions if p.collision)
+        hits.extend(Candidate(p.horizon_s, p.distance_m, track_id, name)
+                    for p in forecast.predictions if p.collision)
         if closest_approach and forecast.cpa_collision:
-            hits.append((forecast.cpa_time_s, forecast.cpa_distance_m))
+            hits.append(Candidate(forecast.cpa_time_s, forecast.cpa_distance_m, track_id, name, True))
     if not now:
-        hits = [h for h in hits if h[0] > 0.0]
-    return min(hits) if hits else None
+        hits = [h for h in hits if h.horizon_s > 0.0]
+    return hits
+
+
+def predicted_collisions(tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
+                         default_threshold_m: float, closest_approach: bool = True,
+                         cleared_now: Callable[[Track], bool] = lambda track: False) -> list[Candidate]:
+    """``object_collisions`` over every object (a forecast without a track too). ``cleared_now(track)``:
+    the policy lets this object pass the 0 s check (the paper policy's rule 2)."""
+    out: list[Candidate] = []
+    for tid, track, fc in pair_up(tracks, forecasts):
+        now = track is None or not cleared_now(track)
+        out.extend(object_collisions(tid, track, fc, robot, default_threshold_m, now, closest_approach))
+    return out
+
+
+def earliest_collision(track: Optional[Track], forecast: Optional[Forecast], robot: RobotState,
+                       default_threshold_m: float, now: bool = True,
+                       closest_approach: bool = True) -> Optional[tuple[float, float]]:
+    """The earliest of ``object_collisions`` as (horizon_s, distance_m), or None."""
+    hits = object_collisions(-1, track, forecast, robot, default_threshold_m, now, closest_approach)
+    return min((h.horizon_s, h.distance_m) for h in hits) if hits else None
 
 
 def pair_up(tracks: Sequence[Track], forecasts: Sequence[Forecast]):

@@ -33,7 +33,7 @@ from pydantic import Field
 
 from perception.params import Params
 from perception.types import Forecast, RobotState, Track
-from policies.base import Decision, closing_speed_mps, distance_now_m, earliest_collision, pair_up
+from policies.base import Candidate, Decision, closing_speed_mps, distance_now_m, predicted_collisions
 
 
 class PaperRuleParams(Params):
@@ -71,20 +71,21 @@ class PaperPolicy:
         return (track.speed_mps >= self.moving_speed_mps and closing_speed_mps(track, robot) <= 0.0
                 and distance_now_m(track, robot) > self.clear_distance_m)
 
+    def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
+                   robot: RobotState) -> list[Candidate]:
+        """Rule 1's predicted collisions, rule 2 first: an object rule 2 clears has no 0 s candidate."""
+        return predicted_collisions(tracks, forecasts, robot, self.threshold_m, self.closest_approach,
+                                    cleared_now=lambda track: self._rule2_clears(track, robot))
+
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
         # Rule 1: the earliest predicted collision over all objects wins.
-        first: Optional[tuple[float, float, int, str]] = None
-        for tid, track, fc in pair_up(tracks, forecasts):
-            now = track is None or not self._rule2_clears(track, robot)  # rule 2 before the 0 s check
-            hit = earliest_collision(track, fc, robot, self.threshold_m, now=now,
-                                     closest_approach=self.closest_approach)
-            if hit is not None:
-                cand = (hit[0], hit[1], tid, track.class_name if track else "unknown")
-                first = cand if first is None or cand < first else first
-        if first is not None:
-            h, d, tid, cls = first
+        hits = self.candidates(tracks, forecasts, robot)
+        if hits:
+            first = min(hits)
+            h, d = first.horizon_s, first.distance_m
             when = "now" if h == 0.0 else f"in {round(h, 2):g} s"
-            self._last = Decision.stop(f"collision predicted {when}: track {tid} ({cls}) at {d:.2f} m", tid, h)
+            self._last = Decision.stop(f"collision predicted {when}: track {first.track_id} ({first.class_name}) "
+                                       f"at {d:.2f} m", first.track_id, h)
             return self._last
 
         # Rule 2 / 3: every object either clears (rule 2) or keeps the current decision (rule 3).

@@ -13,7 +13,7 @@ from pydantic import Field
 
 from perception.params import Params
 from perception.types import Forecast, RobotState, Track
-from policies.base import Decision, distance_now_m
+from policies.base import Candidate, Decision, distance_now_m
 
 
 class StopCircleParams(Params):
@@ -29,13 +29,18 @@ class StopCirclePolicy:
     def reset(self) -> None:
         pass
 
+    def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
+                   robot: RobotState) -> list[Candidate]:
+        """No prediction: its one "collision" is an object inside the circle, now."""
+        inside = (Candidate(0.0, distance_now_m(t, robot), t.id, t.class_name) for t in tracks)
+        return [c for c in inside if c.distance_m < self.radius_m]
+
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
-        inside = [(distance_now_m(t, robot), t.id, t.class_name) for t in tracks]
-        inside = [x for x in inside if x[0] < self.radius_m]
+        inside = self.candidates(tracks, forecasts, robot)
         if inside:
-            d, tid, cls = min(inside)
-            return Decision.stop(f"track {tid} ({cls}) inside the stop circle: {d:.2f} m < {self.radius_m:g} m",
-                                 tid, 0.0)
+            c = min(inside, key=lambda c: (c.distance_m, c.track_id))
+            return Decision.stop(f"track {c.track_id} ({c.class_name}) inside the stop circle: "
+                                 f"{c.distance_m:.2f} m < {self.radius_m:g} m", c.track_id, 0.0)
         return Decision.go("stop circle empty")
 
 
@@ -44,6 +49,11 @@ class NoPolicy:
 
     def reset(self) -> None:
         pass
+
+    def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
+                   robot: RobotState) -> list[Candidate]:
+        """It weighs nothing: every object is cleared, so nothing opens an episode."""
+        return []
 
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
         return Decision.go("no supervision (policy 'none')")

@@ -18,7 +18,7 @@ from pydantic import Field
 
 from perception.params import Params
 from perception.types import Forecast, RobotState, Track
-from policies.base import Decision, distance_now_m, earliest_collision, pair_up
+from policies.base import Candidate, Decision, distance_now_m, earliest_collision, pair_up, predicted_collisions
 
 
 class TtcParams(Params):
@@ -50,6 +50,11 @@ class TtcPolicy:
         v = abs(robot.v_mps)
         # t_b = v / a ; d_b = v^2 / (2 a)
         return v / self.max_decel_mps2, v * v / (2.0 * self.max_decel_mps2)
+
+    def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
+                   robot: RobotState) -> list[Candidate]:
+        """Every predicted collision: now, at a horizon, at the closest approach (what ``decide`` grades)."""
+        return predicted_collisions(tracks, forecasts, robot, self.threshold_m)
 
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
         t_b, d_b = self.braking(robot)

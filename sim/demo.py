@@ -152,10 +152,10 @@ class PacedStack:
         fps = self.frame_rate_hz()
         wall = now - (self.wall0 or now)
         det = f"{self.detector.ms:.0f} ms" if self.detector.ms is not None else "-"
-        return (f"t {self.t_s:5.1f} s  state {st['state']:<8} tracks {len(tracks):2d} ({moving} moving)  "
+        return (f"t {self.t_s:5.1f} s  state {st.state:<8} tracks {len(tracks):2d} ({moving} moving)  "
                 f"{fps if fps is not None else 0.0:4.1f} frames/s  detector {det}  "
                 f"episodes {len(self.stack.history.query(kind='collision', limit=10000)):3d} logged, "
-                f"{st['open_episodes']} open  x{(self.t_s / wall) if wall > 0 else 0.0:.2f} "
+                f"{st.open_episodes} open  x{(self.t_s / wall) if wall > 0 else 0.0:.2f} "
                 f"real time")
 
 
@@ -272,7 +272,7 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
         "actor_classes": classes, "metrics": None if m is None else m.as_dict(),
         "table_ii": stack.history.summary(),
         "recordings": sorted({e["recording"] for e in events if e.get("recording")}),
-        "recording_health": stack.service.status()["recordings"],
+        "recording_health": stack.service.status().recordings,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print(f"\nevent log: {db}\nrun summary: {run_dir / 'summary.json'}\nreview it:\n"

@@ -18,7 +18,7 @@ from typing import Callable, Optional, Sequence
 
 from perception.codec import encode_scene
 from perception.types import Forecast, RobotState, Track
-from policies.base import Action, Decision, Policy
+from policies.base import Action, Decision, Policy, predicted_collisions
 from policies.registry import make_policy
 from supervisor.config import Config, ConfigError, flatten, merge
 from supervisor.episodes import EpisodeTracker
@@ -31,6 +31,7 @@ from supervisor.live_config import ConfigListeners
 from supervisor.machine import State, SupervisorMachine, Transition
 from supervisor.recording.null import Recorder
 from supervisor.recording.window import NavigationWindow
+from supervisor.status import InputStatus, Status
 
 # How long a config change or a reset waits for its row to be committed before it returns (a stalled disk
 # does not hold the caller longer: the change is applied, and the log's health reports the stall).
@@ -104,17 +105,20 @@ class SupervisorService:
                 return self._machine.decision
             try:
                 decision = self._policy.decide(tracks, forecasts, robot)
+                candidates = self._policy.candidates(tracks, forecasts, robot)
                 self._failure = None
             except Exception as err:  # fail closed: a broken policy is a fault, not a crash
                 decision = Decision.stop(f"policy error: {type(err).__name__}")
+                # it cleared nothing: every predicted collision is on record
+                candidates = predicted_collisions(tracks, forecasts, robot, self._config.collision.threshold_m)
                 self._failure = f"policy {self._policy.name} raised {type(err).__name__}: {err}"
             self._decision_counts[decision.action.value] += 1
             self._machine.step(decision, *self._ages(), failure=self._input_failure(), stamp_s=stamp_s)
             state = self._machine.state.value
             self._window.add_scene(stamp_s, tracks, forecasts, robot)
             self.recorder.poll()
-            for op in self._episodes.update(stamp_s, tracks, forecasts, robot, decision, state,
-                                            self._window.snapshot, self._config.collision.threshold_m):
+            for op in self._episodes.update(stamp_s, tracks, forecasts, robot, candidates, decision, state,
+                                            self._window.snapshot):
                 if isinstance(op, EpisodeOpen):
                     op = dataclasses.replace(op, recording=self.recorder.episode_opened(op.start_s, op.key))
                 self.events.record(op)
@@ -268,32 +272,32 @@ class SupervisorService:
     def state(self) -> State:
         return self._machine.state
 
-    def status(self) -> dict:
-        """A JSON-ready snapshot of the supervisor (see the README for the keys)."""
+    def status(self) -> Status:
+        """A frozen snapshot of the supervisor (supervisor/status.py; the README lists its JSON keys)."""
         with self._lock:
             now = self._clock()
             last = self._machine.last_transition
-            return {
-                "state": self._machine.state.value,
-                "state_since_s": self._machine.state_since_s,
-                "time_in_state_s": max(0.0, now - self._machine.state_since_s),
-                "robot": dict(self._robot) if self._robot else None,
-                "latched": self._machine.latched,
-                "policy": self._policy.name,
-                "decision": self._machine.decision.as_dict(),
-                "decision_counts": dict(self._decision_counts),
-                "inputs_fresh": self._machine.inputs_fresh(),
-                "failure": self._failure,
-                "inputs": {k: v.as_dict(now) for k, v in self._inputs.items()},
-                "egomotion": dict(self._egomotion),
-                "frame_timings_ms": dict(self._timings_ms),
-                "dropped_frames": self._dropped_frames,
-                "invalid_commands": self._invalid_commands,
-                "open_episodes": len(self._episodes.open_keys),
-                "last_transition": last.as_dict() if last is not None else None,
-                "events": self.events.health(),
-                "recordings": self.recorder.health(),
-            }
+            return Status(
+                state=self._machine.state.value,
+                state_since_s=self._machine.state_since_s,
+                time_in_state_s=max(0.0, now - self._machine.state_since_s),
+                robot=dict(self._robot) if self._robot else None,
+                latched=self._machine.latched,
+                policy=self._policy.name,
+                decision=self._machine.decision,
+                decision_counts=dict(self._decision_counts),
+                inputs_fresh=self._machine.inputs_fresh(),
+                failure=self._failure,
+                inputs={k: InputStatus(**v.as_dict(now)) for k, v in self._inputs.items()},
+                egomotion=dict(self._egomotion),
+                frame_timings_ms=dict(self._timings_ms),
+                dropped_frames=self._dropped_frames,
+                invalid_commands=self._invalid_commands,
+                open_episodes=len(self._episodes.open_keys),
+                last_transition=last.as_dict() if last is not None else None,
+                events=self.events.health(),
+                recordings=self.recorder.health(),
+            )
 
     def tracks(self) -> list[dict]:
         """The latest tracks (perception.codec form), each with its ``forecast`` (or None)."""

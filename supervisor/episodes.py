@@ -1,53 +1,48 @@
-"""Per-frame forecasts -> collision episodes: one per (track, horizon), open while the prediction fires.
+"""The policy's predicted collisions -> collision episodes: one per (track, horizon), open while it predicts one.
 
-Pure: no SQLite, no threads. The caller hands the operations to the event log. What counts as firing at a
-horizon: ``0`` = the current distance is below the threshold; each colliding prediction at its horizon; a
-colliding closest approach that falls between horizons counts under the next horizon up (so a crossing at
-2 s shows in the 3 s row, with the CPA distance as its predicted distance). An episode keeps the minimum
-predicted distance, the actual distance, speeds and heading at detection, and the most restrictive
-decision taken while it was open; the navigation snapshot is attached when that decision first is a stop.
+Pure: no SQLite, no threads. The caller hands the operations to the event log. What a predicted collision is
+the policy says (``Policy.candidates``: rule 2's precedence, closest approach on or off, a stop circle's
+"inside now"), so the log never disagrees with the decision: an object the policy cleared opens no episode.
+Each candidate is logged at its horizon (``0`` = now); a closest approach that falls between horizons counts
+under the next horizon up (so a crossing at 2 s shows in the 3 s row, with the CPA distance as its predicted
+distance). An episode keeps the minimum predicted distance, the actual distance, speeds and heading at
+detection, and the most restrictive decision taken while it was open; the navigation snapshot is attached
+when that decision first is a stop.
 """
 from __future__ import annotations
 
 import math
 import uuid
-from typing import Callable, Optional, Sequence, Union
+from collections import defaultdict
+from typing import Callable, Iterable, Optional, Sequence, Union
 
 from perception.types import Forecast, RobotState, Track
-from policies.base import Action, Decision, distance_now_m, pair_up
+from policies.base import Action, Candidate, Decision, distance_now_m
 from supervisor.events.records import EpisodeClose, EpisodeOpen, EpisodeUpdate
 
 Op = Union[EpisodeOpen, EpisodeUpdate, EpisodeClose]
 _RANK = {Action.CONTINUE: 0, Action.SLOW: 1, Action.STOP: 2}
 
 
-def firing(track: Optional[Track], fc: Optional[Forecast], robot: RobotState,
-           default_threshold_m: float) -> dict[float, float]:
-    """{horizon_s: predicted distance} for every horizon at which this object is predicted to collide;
-    ``default_threshold_m`` (the config's ``collision.threshold_m``) for an object without a forecast."""
-    out: dict[float, float] = {}
+def _row(c: Candidate, fc: Optional[Forecast]) -> float:
+    """The horizon a candidate is logged under: its own, or for a closest approach the next one up."""
+    if not c.closest_approach:
+        return c.horizon_s
+    horizons = [p.horizon_s for p in fc.predictions] if fc is not None else []
+    later = [h for h in horizons if h >= c.horizon_s - 1e-9]
+    if later:
+        return min(later)
+    return max(horizons) if horizons else round(c.horizon_s, 1)
 
-    def hit(h: float, d: float) -> None:
-        out[h] = min(d, out.get(h, math.inf))
 
-    threshold = fc.threshold_m if fc is not None else default_threshold_m
-    if track is not None:
-        d = distance_now_m(track, robot)
-        if d < threshold:
-            hit(0.0, d)
-    if fc is not None:
-        for p in fc.predictions:
-            if p.collision:
-                hit(p.horizon_s, p.distance_m)
-        if fc.cpa_collision:
-            later = [p.horizon_s for p in fc.predictions if p.horizon_s >= fc.cpa_time_s - 1e-9]
-            if later:
-                h = min(later)
-            elif fc.predictions:
-                h = max(p.horizon_s for p in fc.predictions)
-            else:
-                h = round(fc.cpa_time_s, 1)
-            hit(h, fc.cpa_distance_m)
+def firing(candidates: Iterable[Candidate], forecasts: Sequence[Forecast]) -> dict[int, dict[float, float]]:
+    """{track_id: {horizon_s: predicted distance}}: the policy's candidates by the row they are logged under."""
+    by_id = {f.track_id: f for f in forecasts}
+    out: dict[int, dict[float, float]] = defaultdict(dict)
+    for c in candidates:
+        rows = out[c.track_id]
+        h = _row(c, by_id.get(c.track_id))
+        rows[h] = min(c.distance_m, rows.get(h, math.inf))
     return out
 
 
@@ -71,14 +66,17 @@ class EpisodeTracker:
         return sorted(self._open)
 
     def update(self, stamp_s: float, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
-               decision: Decision, state: str, snapshot: Callable[[], dict], threshold_m: float) -> list[Op]:
-        """The operations for one frame. ``snapshot()`` is called only when a stop episode needs one;
-        ``threshold_m`` is the collision threshold for an object that comes without a forecast."""
+               candidates: Iterable[Candidate], decision: Decision, state: str,
+               snapshot: Callable[[], dict]) -> list[Op]:
+        """The operations for one frame; ``candidates`` are the policy's (``Policy.candidates``) for it.
+        ``snapshot()`` is called only when a stop episode needs one."""
         ops: list[Op] = []
         rank = _RANK[decision.action]
         seen: set[tuple[int, float]] = set()
-        for tid, track, fc in pair_up(tracks, forecasts):
-            for h, d in sorted(firing(track, fc, robot, threshold_m).items()):
+        by_id = {t.id: t for t in tracks}
+        for tid, rows in sorted(firing(candidates, forecasts).items()):
+            track = by_id.get(tid)
+            for h, d in sorted(rows.items()):
                 k = (tid, h)
                 seen.add(k)
                 ep = self._open.get(k)

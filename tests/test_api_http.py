@@ -72,7 +72,7 @@ def test_ready_is_503_until_inputs_arrive_then_200(client, service):
 def test_status_is_the_service_snapshot(client, service):
     r = client.get("/api/v1/status")
     assert r.status_code == 200
-    assert r.json()["state"] == "starting" == service.status()["state"]
+    assert r.json()["state"] == "starting" == service.status().state
     with scene_player(service):
         wait_for(lambda: client.get("/api/v1/status").json()["state"] == "clear", what="clear")
         body = client.get("/api/v1/status").json()
@@ -267,7 +267,7 @@ def test_metrics_in_prometheus_text_format(client, service):
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
     families = {f.name: f for f in text_string_to_metric_families(r.text)}
     state = [s for s in families["deepspatial_state"].samples if s.value == 1.0]
-    assert [s.labels["state"] for s in state] == [service.status()["state"]]
+    assert [s.labels["state"] for s in state] == [service.status().state]
     assert "deepspatial_events_written" in families and "deepspatial_events_queue_depth" in families
     reqs = [s for s in families["deepspatial_http_requests"].samples
             if s.name == "deepspatial_http_requests_total" and s.labels["route"] == "/api/v1/status"]

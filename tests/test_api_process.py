@@ -4,12 +4,14 @@ service in the parent, events come from the SQLite file, and it never outlives o
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import httpx
@@ -20,7 +22,8 @@ from api.handle import SNAPSHOT_STALE_S
 from api.process import ApiProcess
 from api.routes import readiness
 from api.server import start_api
-from supervisor.config import ApiSettings, Config
+from supervisor.config import ApiSettings
+from supervisor.status import InputStatus, Status
 
 ROOT = Path(__file__).resolve().parent.parent
 TOKEN = "t" * 32
@@ -141,10 +144,10 @@ def test_a_port_in_use_is_a_start_error_and_leaves_no_process(tmp_path):
 
 
 def test_ready_fails_once_the_supervisor_stops_pushing_snapshots():
-    cfg = Config()
-    fresh = {"state": "clear", "inputs_fresh": True, "model_loaded": True, "events": {"writable": True}}
-    assert readiness({**fresh, "snapshot_age_s": 0.05}, cfg).ready
-    stale = readiness({**fresh, "snapshot_age_s": SNAPSHOT_STALE_S + 0.5}, cfg)
+    fresh = Status(state="clear", inputs_fresh=True, inputs={"camera": InputStatus(0.01, 15.0, 3)},
+                   events={"writable": True})
+    assert readiness(replace(fresh, snapshot_age_s=0.05)).ready
+    stale = readiness(replace(fresh, snapshot_age_s=SNAPSHOT_STALE_S + 0.5))
     assert not stale.ready and stale.reasons == ["supervisor_answering"]
-    assert readiness({**fresh, "snapshot_age_s": None}, cfg).reasons == ["supervisor_answering"]
-    assert readiness(fresh, cfg).ready  # served in-process: no snapshot age, no such check
+    assert readiness(replace(fresh, snapshot_age_s=math.inf)).reasons == ["supervisor_answering"]  # none yet
+    assert readiness(fresh).ready  # served in-process: no snapshot age, no such check

@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from policies.base import Decision
+from policies.base import Decision, predicted_collisions
 from supervisor.episodes import EpisodeTracker, firing
 from supervisor.events.reader import EventReader
 from supervisor.events.schema import SCHEMA_VERSION, EventLogError
@@ -19,6 +19,11 @@ from supervisor.recording.window import NavigationWindow
 from decision_fakes import forecast, robot, track
 
 STOP, GO = Decision.stop("collision predicted", 1, 1.0), Decision.go()
+
+
+def every(tracks, forecasts, r):
+    """Every predicted collision (what the ttc policy weighs), with a 0.5 m threshold for a bare track."""
+    return predicted_collisions(tracks, forecasts, r, 0.5)
 
 
 def keys():
@@ -52,7 +57,8 @@ def test_episode_tracker_opens_updates_min_and_closes():
         return {"odom": [], "commands": []}
 
     t = track(pos=(2.0, 0.0), vel=(-1.0, 0.0))                        # 1 s: 1.0 m, 3 s: 1.0 m, CPA 0 m at 2 s
-    ops = et.update(1.0, [t], [forecast(t, r, threshold=1.2)], r, STOP, "stopped", snap, 0.5)
+    fcs = [forecast(t, r, threshold=1.2)]
+    ops = et.update(1.0, [t], fcs, r, every([t], fcs, r), STOP, "stopped", snap)
     opens = [o for o in ops if isinstance(o, EpisodeOpen)]
     assert {(o.track_id, o.horizon_s) for o in opens} == {(1, 1.0), (1, 3.0)}
     three = next(o for o in opens if o.horizon_s == 3.0)
@@ -60,12 +66,14 @@ def test_episode_tracker_opens_updates_min_and_closes():
     assert three.actual_distance_m == 2.0 and three.snapshot is not None and len(snaps) == 2
     # next frame, closer: 1 s horizon now 0.2 m (a new minimum) -> update; 3 s still 0 -> nothing
     t2 = track(pos=(1.2, 0.0), vel=(-1.0, 0.0))
-    ops = et.update(1.8, [t2], [forecast(t2, r, threshold=1.2)], r, STOP, "stopped", snap, 0.5)
+    fcs = [forecast(t2, r, threshold=1.2)]
+    ops = et.update(1.8, [t2], fcs, r, every([t2], fcs, r), STOP, "stopped", snap)
     assert [type(o) for o in ops if o.key == "ep1"] == [EpisodeUpdate]
     assert ops[0].predicted_distance_m == pytest.approx(0.2)
     # the prediction stops firing -> both close at that stamp
     t3 = track(pos=(5.0, 3.0), vel=(1.0, 0.0))
-    ops = et.update(2.0, [t3], [forecast(t3, r)], r, GO, "holding", snap, 0.5)
+    fcs = [forecast(t3, r)]
+    ops = et.update(2.0, [t3], fcs, r, every([t3], fcs, r), GO, "holding", snap)
     assert sorted((type(o).__name__, o.key, o.end_s) for o in ops) == [("EpisodeClose", "ep1", 2.0),
                                                                       ("EpisodeClose", "ep2", 2.0)]
     assert et.open_keys == []
@@ -76,19 +84,21 @@ def test_episode_snapshot_attached_when_the_decision_escalates_to_stop():
     r = robot()
     t = track(pos=(2.0, 0.0), vel=(-1.0, 0.0))
     fc = forecast(t, r, threshold=1.2)
-    ops = et.update(1.0, [t], [fc], r, Decision.slow("ttc", 0.5), "slowing", lambda: {"x": 1}, 0.5)
+    hits = every([t], [fc], r)
+    ops = et.update(1.0, [t], [fc], r, hits, Decision.slow("ttc", 0.5), "slowing", lambda: {"x": 1})
     assert all(o.snapshot is None for o in ops)
-    ops = et.update(1.1, [t], [fc], r, STOP, "stopped", lambda: {"x": 2}, 0.5)
+    ops = et.update(1.1, [t], [fc], r, hits, STOP, "stopped", lambda: {"x": 2})
     assert len(ops) == 2 and all(isinstance(o, EpisodeUpdate) and o.decision == "stop" and o.snapshot == {"x": 2}
                                  for o in ops)
-    assert et.update(1.2, [t], [fc], r, STOP, "stopped", lambda: {"x": 3}, 0.5) == []   # nothing new: no write
+    assert et.update(1.2, [t], [fc], r, hits, STOP, "stopped", lambda: {"x": 3}) == []   # nothing new: no write
 
 
 def test_firing_now_and_forecast_without_track():
     r = robot()
-    assert firing(track(pos=(0.3, 0.0)), None, r, 0.5) == {0.0: pytest.approx(0.3)}
+    near = track(pos=(0.3, 0.0))
+    assert firing(every([near], [], r), []) == {1: {0.0: pytest.approx(0.3)}}
     t = track(pos=(1.0, 0.0), vel=(-1.0, 0.0))
-    fired = firing(None, forecast(t, r), r, 0.5)
+    fired = firing(every([], [forecast(t, r)], r), [forecast(t, r)])[t.id]
     assert 1.0 in fired and 0.0 not in fired
 
 

@@ -112,7 +112,7 @@ def test_a_flood_of_frames_never_holds_a_command_and_drops_are_counted_within_th
     waits = []
     _drive(svc, clock, 30.0, collide_at=tuple(float(t) for t in range(11, 29, 2)), frame_every=1,
            frame=lambda t: noise[int(t * 20) % 4], new_track_per_episode=True, on_cmd=waits.append)
-    health = svc.status()["recordings"]
+    health = svc.status().recordings
     svc.close(timeout_s=60.0)
     after = svc.recorder.health()
     assert health["recordings_dropped"] >= 1, health  # the writer could not keep up, and said so
@@ -135,7 +135,7 @@ def test_recording_can_be_switched_off(tmp_path):
     svc, clock = _service(tmp_path, enabled=False)
     _drive(svc, clock, 3.0, collide_at=(1.0,))
     svc.close()
-    assert isinstance(svc.recorder, NullRecorder) and svc.status()["recordings"] == {"enabled": False}
+    assert isinstance(svc.recorder, NullRecorder) and svc.status().recordings == {"enabled": False}
     episodes = svc.history.query(kind="collision", limit=100)
     assert episodes and all(e["recording"] is None for e in episodes)
     assert not (tmp_path / "ev_recordings").exists()

@@ -1,13 +1,17 @@
 """The pure supervisor core, driven by a scripted scenario on an injected clock with a real event log."""
+import dataclasses
+import json
 import math
 
 import pytest
 
 from perception.types import OdomSample
+from policies.base import Action
 from supervisor.build import build_service
 from supervisor.config import Config, ConfigError, merge
 from supervisor.gate import ZERO, Command
 from supervisor.machine import State
+from supervisor.status import status_json
 from decision_fakes import forecast, robot, track
 
 CMD = Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1)
@@ -71,7 +75,7 @@ def test_scripted_scenario_stop_log_hold_resume(rig):
     first_zero = next(t for t, o, s in rig.outputs if t > start and o == ZERO)
     assert first_zero == stop_at and stop_at - start <= 0.1 + 1e-9
     rig.run(0.5, heading)
-    assert rig.svc.state is State.STOPPED and rig.svc.status()["decision"]["track_id"] == 7
+    assert rig.svc.state is State.STOPPED and rig.svc.status().decision.track_id == 7
 
     # the person turns away (now at ~2.3 m, walking off sideways and away): continue, but only after the hold
     turn = rig.clock.t
@@ -128,7 +132,7 @@ def test_latched_fault_needs_reset(tmp_path):
         assert rig.svc.state is State.FAULT
         rig.frames = True
         rig.run(0.5)
-        assert rig.svc.state is State.FAULT and rig.svc.status()["latched"]
+        assert rig.svc.state is State.FAULT and rig.svc.status().latched
         assert rig.svc.reset() is True and rig.svc.state is State.HOLDING
         assert rig.events(kind="reset")[0]["detail"] == {"from": "fault", "accepted": True}
     finally:
@@ -145,7 +149,7 @@ def test_nan_command_is_zeroed_and_logged_once_per_run(rig):
     rig.run(0.05, cmd=Command(math.inf, 0, 0, 0, 0, 0))
     ev = rig.events(kind="command")
     assert len(ev) == 2 and ev[0]["detail"]["in"]["angular_z"] is None
-    assert rig.svc.status()["invalid_commands"] == 5
+    assert rig.svc.status().invalid_commands == 5
 
 
 def test_commands_stop_arriving_tick_publishes_zero(rig):
@@ -159,18 +163,28 @@ def test_status_tracks_and_policy_failure(rig):
     start = rig.clock.t
     rig.run(0.5, lambda t: [track(3, pos=(4.0, 1.0), stamp=t)])
     st = rig.svc.status()
-    assert st["state"] == "clear" and st["decision"]["action"] == "continue" and st["policy"] == "paper"
-    assert st["decision_counts"] == {"continue": 5, "slow": 0, "stop": 0} and st["inputs_fresh"] is True
-    assert st["inputs"]["camera"]["rate_hz"] == pytest.approx(10.0)
-    assert st["inputs"]["odom"]["rate_hz"] == pytest.approx(20.0) and st["inputs"]["commands"]["age_s"] == 0.0
-    assert set(st["egomotion"]) == {"lvs_mps", "avs_radps"} and "decision_ms" in st["frame_timings_ms"]
-    assert set(st["events"]) == {"writable", "queue_depth", "queue_size", "dropped", "written", "errors", "rejected",
-                                  "last_error"}
+    assert st.state == "clear" and st.decision.action is Action.CONTINUE and st.policy == "paper"
+    assert st.decision_counts == {"continue": 5, "slow": 0, "stop": 0} and st.inputs_fresh is True
+    assert st.inputs["camera"].rate_hz == pytest.approx(10.0)
+    assert st.inputs["odom"].rate_hz == pytest.approx(20.0) and st.inputs["commands"].age_s == 0.0
+    assert set(st.egomotion) == {"lvs_mps", "avs_radps"} and "decision_ms" in st.frame_timings_ms
+    assert set(st.events) == {"writable", "queue_depth", "queue_size", "dropped", "written", "errors", "rejected",
+                               "last_error"}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        st.state = "stopped"  # a snapshot: nobody downstream can change what the next reader sees
+    # GET /status's JSON: the same keys as ever, in the same order (the dashboard and README rely on it)
+    body = status_json(st)
+    assert list(body) == ["state", "state_since_s", "time_in_state_s", "robot", "latched", "policy", "decision",
+                          "decision_counts", "inputs_fresh", "failure", "inputs", "egomotion", "frame_timings_ms",
+                          "dropped_frames", "invalid_commands", "open_episodes", "last_transition", "events",
+                          "recordings"]
+    assert body["decision"] == st.decision.as_dict() and body["inputs"]["camera"]["count"] == 5
+    assert body["last_transition"]["to"] == "clear" and json.loads(json.dumps(body)) == body
     tr = rig.svc.tracks()
     assert tr[0]["id"] == 3 and tr[0]["forecast"]["track_id"] == 3 and len(tr[0]["forecast"]["predictions"]) == 3
     # an old frame is ignored and counted
     rig.svc.on_frame([], [], robot(), start)
-    assert rig.svc.status()["dropped_frames"] == 1
+    assert rig.svc.status().dropped_frames == 1
 
     class Broken:
         name = "broken"
@@ -180,7 +194,7 @@ def test_status_tracks_and_policy_failure(rig):
 
     rig.svc._policy = Broken()
     rig.run(0.1)
-    assert rig.svc.state is State.FAULT and "bad maths" in rig.svc.status()["failure"]
+    assert rig.svc.state is State.FAULT and "bad maths" in rig.svc.status().failure
 
 
 def test_apply_config_is_atomic_and_logged(rig):
@@ -188,12 +202,12 @@ def test_apply_config_is_atomic_and_logged(rig):
     before = rig.svc.config()
     with pytest.raises(ConfigError, match="supervisor.resume_hold_s"):
         rig.svc.apply_config({"supervisor": {"resume_hold_s": -1}, "policy": {"name": "ttc"}})
-    assert rig.svc.config() is before and rig.svc.status()["policy"] == "paper"
+    assert rig.svc.config() is before and rig.svc.status().policy == "paper"
     with pytest.raises(ConfigError, match="events.path"):
         rig.svc.apply_config({"events": {"path": "/elsewhere.sqlite"}})
     new = rig.svc.apply_config({"policy": {"name": "stop_circle"}, "supervisor": {"resume_hold_s": 0.2}})
     assert new.policy.name == "stop_circle" and rig.svc.config() is new
-    assert rig.svc.status()["policy"] == "stop_circle" and rig.svc._machine.config.resume_hold_s == 0.2
+    assert rig.svc.status().policy == "stop_circle" and rig.svc._machine.config.resume_hold_s == 0.2
     ev = rig.events(kind="config")
     assert len(ev) == 1 and ev[0]["detail"]["changed"]["policy.name"] == {"from": "paper", "to": "stop_circle"}
     # the new policy acts: an object 0.85 m away, standing still, is inside the 1 m stop circle
@@ -218,7 +232,7 @@ def test_ttc_policy_slows_the_command_in_proportion(tmp_path):
         far = lambda t: [track(2, pos=(3.5 - 1.0 * (t - start), 0.0), vel=(-1.0, 0.0), stamp=t)]
         _, out, state = rig.run(0.2, far)
         assert state is State.SLOWING
-        scale = rig.svc.status()["decision"]["speed_scale"]
+        scale = rig.svc.status().decision.speed_scale
         assert 0.2 <= scale < 1.0
         assert out.linear_x == pytest.approx(CMD.linear_x * scale) and out.angular_z == pytest.approx(0.1 * scale)
     finally:
@@ -249,9 +263,9 @@ def test_concurrent_inputs_are_safe(rig):
 
 
 def test_status_carries_the_latest_robot_pose_and_time_in_state(rig):
-    assert rig.svc.status()["robot"] is None
+    assert rig.svc.status().robot is None
     rig.svc.on_odom(OdomSample(rig.clock.t, 1.5, -0.5, 0.25, 0.4, 0.1))
     rig.clock.t += 2.0
     st = rig.svc.status()
-    assert st["robot"] == {"stamp_s": 1000.0, "x": 1.5, "y": -0.5, "yaw": 0.25, "v_mps": 0.4, "w_radps": 0.1}
-    assert st["time_in_state_s"] == pytest.approx(rig.clock.t - st["state_since_s"])
+    assert st.robot == {"stamp_s": 1000.0, "x": 1.5, "y": -0.5, "yaw": 0.25, "v_mps": 0.4, "w_radps": 0.1}
+    assert st.time_in_state_s == pytest.approx(rig.clock.t - st.state_since_s)

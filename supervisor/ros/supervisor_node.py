@@ -282,14 +282,14 @@ class SupervisorNode(Node):
     def _publish_state(self) -> None:
         with self._state_lock:
             st = self.service.status()
-            state = State(st["state"])
+            state = State(st.state)
             if state is self._last_state:
                 return
             self._last_state = state
-            last = st["last_transition"] or {}
-            body = {"state": st["state"], "since_s": st["state_since_s"], "latched": st["latched"],
-                    "decision": st["decision"], "reason": last.get("reason", ""), "from": last.get("from"),
-                    "inputs_fresh": st["inputs_fresh"], "policy": st["policy"]}
+            last = st.last_transition or {}
+            body = {"state": st.state, "since_s": st.state_since_s, "latched": st.latched,
+                    "decision": st.decision.as_dict(), "reason": st.last_reason, "from": last.get("from"),
+                    "inputs_fresh": st.inputs_fresh, "policy": st.policy}
             self._state_pub.publish(String(data=json.dumps(body)))
 
     def _publish_alert(self, op: EpisodeOpen) -> None:
@@ -301,9 +301,9 @@ class SupervisorNode(Node):
         with c.lock:
             recent, c.since_report = c.since_report, 0
             malformed, bad_odom, last_problem = c.malformed_tracks, c.bad_odometry, c.last_problem
-        state = State(st["state"])
+        state = State(st.state)
         level = _LEVEL.get(state, 1 if recent else 0)
-        reason = (st["last_transition"] or {}).get("reason", "")
+        reason = st.last_reason
         message = f"{state.value}: {reason}" if reason else state.value
         if recent:
             message += f"; {recent} bad input messages since the last report ({last_problem})"
@@ -322,21 +322,21 @@ class SupervisorNode(Node):
             if self._api_was_running:
                 self.get_logger().error("the REST API has stopped; gating goes on without it")
         self._api_was_running = api_up is not False
-        inputs = st["inputs"]
+        inputs = st.inputs
 
         def fmt(v) -> str:
             return "none" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
 
-        values = [("state", state.value), ("policy", st["policy"]), ("decision", st["decision"]["action"]),
-                  ("decision_reason", st["decision"]["reason"]), ("latched", str(st["latched"])),
-                  *((f"{k}_age_s", fmt(v["age_s"])) for k, v in inputs.items()),
-                  *((f"{k}_rate_hz", fmt(v["rate_hz"])) for k, v in inputs.items()),
+        values = [("state", state.value), ("policy", st.policy), ("decision", st.decision.action.value),
+                  ("decision_reason", st.decision.reason), ("latched", str(st.latched)),
+                  *((f"{k}_age_s", fmt(v.age_s)) for k, v in inputs.items()),
+                  *((f"{k}_rate_hz", fmt(v.rate_hz)) for k, v in inputs.items()),
                   ("malformed_tracks", str(malformed)), ("bad_odometry", str(bad_odom)),
                   ("last_problem", last_problem), ("frame_id_warning", self.frame_ids.last_warning),
-                  ("dropped_frames", str(st["dropped_frames"])),
-                  ("invalid_commands", str(st["invalid_commands"])), ("open_episodes", str(st["open_episodes"])),
-                  *((f"events_{k}", fmt(v)) for k, v in st["events"].items()),
-                  *((f"recording_{k}", fmt(v)) for k, v in st["recordings"].items()), *api, *self._extra_values()]
+                  ("dropped_frames", str(st.dropped_frames)),
+                  ("invalid_commands", str(st.invalid_commands)), ("open_episodes", str(st.open_episodes)),
+                  *((f"events_{k}", fmt(v)) for k, v in st.events.items()),
+                  *((f"recording_{k}", fmt(v)) for k, v in st.recordings.items()), *api, *self._extra_values()]
         msg = DiagnosticArray(status=[DiagnosticStatus(
             level=bytes([level]), name=self.get_fully_qualified_name(), message=message,
             hardware_id=self.cfg.ros.cmd_out_topic,
