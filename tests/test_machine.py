@@ -236,6 +236,17 @@ def test_latched_fault_waits_for_reset():
     assert seen[-1].trigger == "operator_reset" and not m.latched
 
 
+def test_a_fault_entered_without_latch_does_not_latch_and_keeps_a_latch_it_had():
+    m, _, seen = into(State.CLEAR, latch_faults=True)
+    assert m.tick(*FRESH, failure="waiting for fresh inputs", latch=False) is State.FAULT and not m.latched
+    assert m.last_transition is seen[-1] and m.last_transition.dest is State.FAULT
+    assert drive(m, GO) is State.HOLDING  # not latched: it recovers on its own
+    m, _, _ = into(State.FAULT, latch_faults=True)
+    m.tick(*FRESH, failure="again", latch=False)
+    assert m.latched  # the latch it had stays until the operator's reset
+    assert m.tick(*FRESH, failure="a real fault") is State.FAULT and m.latched
+
+
 def test_reset_outside_fault_is_a_no_op():
     m, _, seen = into(State.CLEAR)
     n = len(seen)
