@@ -2,11 +2,11 @@
 
 It holds the config, the policy, the state machine, the gate and the episode tracker; its collaborators
 (event writer and reader, the navigation window, the episode recorder, the clock) are handed to it by the
-composition root (supervisor/build.py wires them once), and is fed by three inputs: ``on_frame`` (a perception cycle: tracks, forecasts, robot),
-``on_odom`` and ``on_command`` (answered at once with the current state and decision), plus ``tick`` (the
-watchdog timer). All public methods are thread-safe (one re-entrant lock) and cheap: the event log writes on
-its own thread. Time: ``clock`` is injected (STYLE #9); input stamps must be in the same timebase, and an
-input's age is ``clock() - its newest stamp``, so a late frame counts as stale.
+composition root (supervisor/build.py wires them once). It is fed by three inputs: ``on_frame`` (a perception
+cycle: tracks, forecasts, robot), ``on_odom`` and ``on_command`` (answered at once with the current state and
+decision), plus ``tick`` (the watchdog timer). All public methods are thread-safe (one re-entrant lock) and
+cheap: the event log writes on its own thread. Time: ``clock`` is injected (STYLE #9); input stamps must be in
+the same timebase, and an input's age is ``clock() - its newest stamp``, so a late frame counts as stale.
 """
 from __future__ import annotations
 
