@@ -290,7 +290,7 @@ def main(argv=None) -> int:
     from api.server import start_api
     from benchmarks.api_load import Feeder
     from supervisor.config import Config, merge
-    from supervisor.core import SupervisorService
+    from supervisor.build import build_service
     from supervisor.events.writer import EventWriter
 
     _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
@@ -299,7 +299,7 @@ def main(argv=None) -> int:
         ids, recorded, snap_bytes = _seed(db, args.events)
         cfg = merge(Config(), {"events": {"path": str(db)}})
         resource.setrlimit(resource.RLIMIT_NOFILE, (SOFT_NOFILE, hard))  # as systemd starts a service
-        service = SupervisorService(cfg, events=EventWriter(str(db)))
+        service = build_service(cfg, events=EventWriter(str(db)))
         service.start()
         server = start_api(service, cfg.api.model_copy(update={"port": 0, "isolation": "process"}), environ={})
         resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))  # the clients' process needs 1,500 sockets

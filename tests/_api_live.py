@@ -153,7 +153,7 @@ def record_episodes(tmp_path, collide_at=(8.0,), seconds=16.0, frame_hz=10.0):
     from decision_fakes import forecast, robot, track
     from perception.types import OdomSample
     from supervisor.config import Config, merge
-    from supervisor.core import SupervisorService
+    from supervisor.build import build_service
     from supervisor.gate import Command
 
     db = tmp_path / "events.sqlite"
@@ -161,7 +161,7 @@ def record_episodes(tmp_path, collide_at=(8.0,), seconds=16.0, frame_hz=10.0):
     clock = _SimClock(t0)
     cfg = merge(Config(), {"events": {"path": str(db)},
                            "recording": {"before_s": 4.0, "after_s": 3.0, "frame_hz": frame_hz}})
-    svc = SupervisorService(cfg, clock=clock)
+    svc = build_service(cfg, clock=clock)
     svc.start()
     rng = np.random.default_rng(7)
     try:

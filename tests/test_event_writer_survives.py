@@ -100,10 +100,10 @@ def test_any_exception_in_the_writer_loop_is_recorded_and_the_loop_goes_on(tmp_p
 
 def test_a_writer_that_is_not_running_is_not_ready_over_http(tmp_path):
     from supervisor.config import Config
-    from supervisor.core import SupervisorService
+    from supervisor.build import build_service
 
     log = EventWriter(tmp_path / "events.sqlite")
-    service = SupervisorService(Config(), events=log)  # the log never started: no writer thread
+    service = build_service(Config(), events=log)  # the log never started: no writer thread
     with serve(service) as c:
         r = c.get("/api/v1/ready")
         assert r.status_code == 503 and r.json()["checks"]["log_writable"] is False, r.text

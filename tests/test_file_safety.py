@@ -30,13 +30,13 @@ def recorded(tmp_path):
     """A service that recorded one episode, still running (its log writable), with the API served."""
     cfg_dir = tmp_path / "new" / "deeper"
     from supervisor.config import Config, merge
-    from supervisor.core import SupervisorService
+    from supervisor.build import build_service
     from test_recording import Clock
 
     cfg = merge(Config(), {"events": {"path": str(cfg_dir / "ev.sqlite")},
                            "recording": {"before_s": 2.0, "after_s": 1.0}})
     clock = Clock()
-    svc = SupervisorService(cfg, clock=clock)
+    svc = build_service(cfg, clock=clock)
     svc.start()
     try:
         _drive(svc, clock, 6.0, collide_at=(3.0,))

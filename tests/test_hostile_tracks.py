@@ -36,7 +36,7 @@ def graph(tmp_path):
     from rclpy.signals import SignalHandlerOptions
 
     from supervisor.config import Config, merge
-    from supervisor.core import SupervisorService
+    from supervisor.build import build_service
     from supervisor.ros import ros_io
     from supervisor.ros.supervisor_node import SupervisorNode
 
@@ -44,7 +44,7 @@ def graph(tmp_path):
     rclpy.init(context=ctx, domain_id=new_domain_id(), signal_handler_options=SignalHandlerOptions.NO)
     cfg = merge(Config(), {"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False},
                            "ros": {"diagnostics_period_s": 0.2}, "recording": {"enabled": False}})
-    service = SupervisorService(cfg)
+    service = build_service(cfg)
     service.start()
     node = SupervisorNode(cfg, service, context=ctx)
     probe = rclpy.create_node("hostile_probe", context=ctx)
