@@ -17,11 +17,12 @@ from policies.base import Decision
 
 @dataclass(frozen=True)
 class InputStatus:
-    """One input stream (camera, odom, commands): age of its newest stamp, smoothed rate, count."""
+    """One input stream (camera, odom, commands): age of its newest stamp, smoothed rate, count, lead."""
 
     age_s: Optional[float] = None
     rate_hz: Optional[float] = None
     count: int = 0
+    ahead_s: Optional[float] = None  # stamped ahead of the supervisor's clock by this much (None: not ahead)
 
 
 @dataclass(frozen=True)

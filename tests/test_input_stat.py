@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from supervisor.config import Config, merge
+from supervisor.build import build_service
 from supervisor.core import SupervisorService
 from supervisor.gate import ZERO, Command
 from supervisor.input_stat import InputStat
@@ -28,7 +29,7 @@ class Clock:
 
 def _service(tmp_path, clock) -> SupervisorService:
     cfg = merge(Config(), {"events": {"path": str(tmp_path / "e.sqlite")}, "recording": {"enabled": False}})
-    service = SupervisorService(cfg, clock=clock)
+    service = build_service(cfg, clock=clock)
     service.start()
     return service
 
@@ -62,9 +63,9 @@ def test_an_odometry_stream_stamped_ahead_faults_and_says_so(tmp_path):
         from perception.types import OdomSample
         service.on_odom(OdomSample(clock() + 5.0, 0, 0, 0, 0, 0))
         service.tick()
-        assert service.status()["inputs"]["odom"]["ahead_s"] == 5.0
-        assert service.status()["inputs"]["odom"]["age_s"] is None
-        assert "odometry stamped 5.0 s ahead of this clock" in (service.status()["last_transition"] or {})["reason"]
+        assert service.status().inputs["odom"].ahead_s == 5.0
+        assert service.status().inputs["odom"].age_s is None
+        assert "odometry stamped 5.0 s ahead of this clock" in service.status().last_reason
         assert service.state.value == "fault"
     finally:
         service.close()

@@ -307,11 +307,11 @@ class SupervisorNode(Node):
         message = f"{state.value}: {reason}" if reason else state.value
         if recent:
             message += f"; {recent} bad input messages since the last report ({last_problem})"
-        if not st["events"].get("writable", True):  # gating goes on, but nothing is on record: an ERROR
+        if not st.events.get("writable", True):  # gating goes on, but nothing is on record: an ERROR
             level = 2
-            message += f"; the event log is not writable ({st['events'].get('last_error')})"
+            message += f"; the event log is not writable ({st.events.get('last_error')})"
         for key, name in (("camera", "perception"), ("odom", "odometry")):
-            ahead = st["inputs"][key].get("ahead_s")
+            ahead = st.inputs[key].ahead_s
             if ahead is not None and name + " stamped" not in message:
                 message += f"; {name} stamped {ahead:.1f} s ahead of this clock"
         api_up = None if self.api is None else bool(self.api.running)
