@@ -94,7 +94,7 @@ def test_hostile_tracks_are_refused_and_the_next_event_is_logged(graph):
                    what=f"hostile message {n} reported as malformed")
         assert says in _value(latest(), "last_problem"), _value(latest(), "last_problem")
     st = service.status()
-    assert len(st["frame_timings_ms"]) <= codec.MAX_TIMINGS and not service.tracks(), st["frame_timings_ms"]
+    assert len(st.frame_timings_ms) <= codec.MAX_TIMINGS and not service.tracks(), st.frame_timings_ms
     service.reset()                                       # the next event: an operator reset, on record
     assert service.events.flush(10.0)
     resets = service.history.query(kind="reset")
