@@ -58,7 +58,7 @@ def main() -> int:
         data = frames(n, args.frames)
         now = [data[0][0]]
         with tempfile.TemporaryDirectory() as d:
-            cfg = merge(Config(), {"events": {"path": os.path.join(d, "ev.sqlite")}, "policy": {"name": args.policy}})
+            cfg = merge(Config(), {"events": {"path": os.path.join(d, "ev.sqlite")}, "policy": {"kind": args.policy}})
             svc = SupervisorService(cfg, clock=lambda: now[0])
             svc.start()
             t_frame, t_cmd = [], []

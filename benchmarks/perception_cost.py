@@ -62,7 +62,7 @@ def scenario(n: int, frames: int, seed: int = 1):
 
 def measure(n: int, frames: int, warmup: int, cfg) -> dict:
     pipe = build_pipeline(cfg)
-    policy = make_policy(cfg.policy, cfg.collision.threshold_m)
+    policy = make_policy(params=cfg.policy, threshold_m=cfg.collision.threshold_m)
     stages = {"tracking": [], "prediction": [], "decision": [], "total": []}
     n_tracks = []
     clock = time.perf_counter
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         cfg = cfg.model_copy(update={"tracker": cfg.tracker.model_copy(update={"kind": args.tracker})})
     print(f"machine: {platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, tracker {cfg.tracker.kind}, predictor {cfg.prediction.kind}, "
-          f"policy {cfg.policy.name}, {args.frames} frames at {RATE_HZ:g} Hz\n")
+          f"policy {cfg.policy.kind}, {args.frames} frames at {RATE_HZ:g} Hz\n")
     print("| objects | tracks | tracking | prediction + collision | decision | total | total per object |")
     print("|---|---|---|---|---|---|---|")
     for n in (int(x) for x in args.objects.split(",")):

@@ -106,22 +106,29 @@ prediction:
     quantile_window: 1000
     prior_quantile: 0.3
     sigma_floor_mps: 0.2
-  accel_time_constant_s: 0.5
-  velocity_time_constant_s: 30.0
-  max_accel_mps2: 1.5
-  max_speed_mps: 3.0
-  speed_sigma_mps: 0.25
-  cpa_step_s: 0.1
+  damped:                   # velocity and acceleration damped and capped (README: prediction)
+    accel_time_constant_s: 0.5
+    velocity_time_constant_s: 30.0
+    max_accel_mps2: 1.5
+    max_speed_mps: 3.0
+    speed_sigma_mps: 0.25
+  cv:
+    speed_sigma_mps: 0.25
+  paper:
+    speed_sigma_mps: 0.25
 collision:
   threshold_m: 0.5
   class_thresholds_m: {}
   alive_threshold_m: 0.7
+  cpa_step_s: 0.1           # the closest-approach search's grid between horizons
 policy:
-  name: paper
-  moving_speed_mps: 0.1
-  clear_distance_m: 0.5
-  closest_approach: true
-  stop_circle_radius_m: 1.0
+  kind: paper
+  paper:
+    moving_speed_mps: 0.1
+    clear_distance_m: 0.5
+    closest_approach: true
+  stop_circle:
+    radius_m: 1.0
   ttc:
     max_decel_mps2: 0.8
     stop_ttc_s: 1.0
@@ -185,6 +192,6 @@ ros:
   odom_wait_s: 0.1
   diagnostics_period_s: 1.0
   # every setting here is also a parameter of the node that holds the config (deepspatial_supervisor, or
-  # deepspatial_perception alone): `--ros-args -p policy.name:=ttc` at start; false refuses live sets
+  # deepspatial_perception alone): `--ros-args -p policy.kind:=ttc` at start; false refuses live sets
   live_parameters: true
 

@@ -102,17 +102,11 @@
         initial_speed_sigma_mps: 1.5
         initial_accel_sigma_mps2: 1.0
     prediction:
-      accel_time_constant_s: 0.5
-      velocity_time_constant_s: 30.0
-      max_accel_mps2: 1.5
-      max_speed_mps: 3.0
-      speed_sigma_mps: 0.25
       kind: adaptive
       horizons_s:
       - 1.0
       - 3.0
       - 5.0
-      cpa_step_s: 0.1
       adaptive:
         windows_s:
         - 0.4
@@ -138,15 +132,28 @@
         quantile_window: 1000
         prior_quantile: 0.3
         sigma_floor_mps: 0.2
+      damped:
+        speed_sigma_mps: 0.25
+        accel_time_constant_s: 0.5
+        velocity_time_constant_s: 30.0
+        max_accel_mps2: 1.5
+        max_speed_mps: 3.0
+      cv:
+        speed_sigma_mps: 0.25
+      paper:
+        speed_sigma_mps: 0.25
     collision:
       threshold_m: 0.5
       alive_threshold_m: 0.7
+      cpa_step_s: 0.1
     policy:
-      stop_circle_radius_m: 1.0
-      moving_speed_mps: 0.1
-      clear_distance_m: 0.5
-      closest_approach: true
-      name: paper
+      kind: paper
+      paper:
+        moving_speed_mps: 0.1
+        clear_distance_m: 0.5
+        closest_approach: true
+      stop_circle:
+        radius_m: 1.0
       ttc:
         max_decel_mps2: 0.8
         stop_ttc_s: 1.0

@@ -46,7 +46,7 @@ def _cmd_eval_trajectories(sub) -> None:
     p.add_argument("--method", default="default", help="default | cv | ca | paper | damped | kalman_cv")
     p.add_argument("--association", choices=["oracle", "tracker"], default="oracle")
     p.add_argument("--history", type=int, default=8)
-    p.add_argument("--horizons", type=_floats, default=[1.0, 3.0, 5.0])
+    p.add_argument("--horizons", type=_floats, default=None, help="seconds, comma-separated (default: the config's prediction.horizons_s)")
     p.add_argument("--config", default=None)
     p.add_argument("--odometry", default=None, metavar="FILE",
                    help="'frame x y yaw' rows: the observer's base_link pose in odom (then FILE's x y are in base_link)")
@@ -57,9 +57,10 @@ def _cmd_eval_trajectories(sub) -> None:
         from supervisor.perception_factory import pipeline_params
 
         try:
+            params = pipeline_params(load(args.config))
             result = evaluate_file(
                 args.file, frame_rate=args.frame_rate, method=args.method, association=args.association,
-                history=args.history, horizons=args.horizons, config=pipeline_params(load(args.config)),
+                history=args.history, horizons=args.horizons or params.prediction.horizons_s, config=params,
                 odometry=args.odometry,
             )
         except (ValueError, OSError) as err:

@@ -38,6 +38,7 @@ from typing import Optional, Sequence
 import numpy as np
 from pydantic import Field, field_validator
 
+from perception.horizons import DEFAULT_HORIZONS_S, check_horizons
 from perception.params import Params
 from perception.track_arrays import OnePoint, as_times, track_arrays
 from perception.types import Track
@@ -101,9 +102,13 @@ class AdaptiveParams(Params):
 class AdaptivePredictor(OnePoint):
     """``observe(tracks, stamp_s)`` each frame (the forecaster does), then ``predict_many`` as any predictor."""
 
-    def __init__(self, params: AdaptiveParams = AdaptiveParams(), horizons_s: Sequence[float] = (1.0, 3.0, 5.0)) -> None:
+    def __init__(self, params: AdaptiveParams = AdaptiveParams(),
+                 horizons_s: Sequence[float] = DEFAULT_HORIZONS_S) -> None:
+        """``horizons_s``: the config's (``check_horizons``); 0, "now", has nothing to learn: the learned
+        horizons are the positive ones, and a list of 0 alone learns at the first default horizon."""
         self.params = a = params
-        self.horizons = np.array(sorted(float(h) for h in horizons_s if h > 0) or [1.0])
+        learned = [h for h in check_horizons(horizons_s) if h > 0]
+        self.horizons = np.array(learned or [DEFAULT_HORIZONS_S[0]])
         self.windows = np.asarray(a.windows_s, dtype=float)
         self.shrinks = np.asarray(a.shrinks, dtype=float)
         self._hs = self.horizons[:, None, None, None] * self.shrinks[None, None, :, None]   # h * shrink

@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import Field, PrivateAttr, field_validator
 
 from perception.classes import class_key
+from perception.horizons import check_horizons
 from perception.params import Params
 from perception.types import Forecast, Prediction, RobotState, Track, TrackState
 
@@ -29,6 +30,7 @@ class CollisionParams(Params):
     threshold_m: float = Field(0.5, gt=0.0, le=20.0)
     class_thresholds_m: dict[str, float] = Field(default_factory=dict)
     alive_threshold_m: float = Field(0.7, gt=0.0, le=20.0)
+    cpa_step_s: float = Field(0.1, gt=0.0, le=1.0)  # the grid of the closest-approach search between horizons
     _by_key: dict[str, float] = PrivateAttr(default_factory=dict)
 
     @field_validator("class_thresholds_m")
@@ -91,9 +93,7 @@ class Forecaster:
     def __init__(self, predictor, horizons_s: Sequence[float], params: CollisionParams, cpa_step_s: float,
                  include_tentative: bool = False, max_robot_lag_s: float = 1.0) -> None:
         """``cpa_step_s``: the grid on which the closest point of approach is searched between horizons."""
-        hs = sorted(set(float(h) for h in horizons_s))
-        if not hs or any((not math.isfinite(h)) or h < 0 for h in hs):
-            raise ValueError(f"horizons must be finite and >= 0 s, got {list(horizons_s)!r}")
+        hs = check_horizons(horizons_s)
         self.predictor = predictor
         self.horizons_s = tuple(hs)
         self.params = params

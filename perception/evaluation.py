@@ -31,6 +31,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from perception.egomotion import Egomotion, base_to_odom
+from perception.horizons import DEFAULT_HORIZONS_S, check_horizons
 from perception.pipeline import PipelineParams
 from perception.types import Box, OdomSample, Token, Track, TrackState
 
@@ -251,7 +252,7 @@ def _stats(err: np.ndarray, H: np.ndarray) -> dict:
 
 
 def evaluate(data: np.ndarray, frame_rate: float, method: str = "default", association: str = "oracle",
-             history: int = 8, horizons: Sequence[float] = (1.0, 3.0, 5.0),
+             history: int = 8, horizons: Sequence[float] = DEFAULT_HORIZONS_S,
              params: Optional[PipelineParams] = None, odometry: Optional[np.ndarray] = None) -> dict:
     """Score one method on annotation rows (N, 4); see the module docstring for the protocol.
 
@@ -264,9 +265,7 @@ def evaluate(data: np.ndarray, frame_rate: float, method: str = "default", assoc
         raise ValueError(f"unknown association {association!r}; expected one of {list(ASSOCIATIONS)}")
     if not isinstance(history, int) or history < 3:
         raise ValueError(f"history must be an integer >= 3 (ca needs three points), got {history!r}")
-    H = np.array(sorted(set(float(h) for h in horizons)))
-    if H.size == 0 or not np.all(np.isfinite(H)) or np.any(H <= 0):
-        raise ValueError(f"horizons must be finite and > 0 s, got {list(horizons)!r}")
+    H = np.array(check_horizons(horizons))
     if METHODS[method] is None and association != "oracle":
         raise ValueError(f"method {method!r} reads the annotations directly: association must be 'oracle'")
     params = params if params is not None else PipelineParams()
@@ -319,7 +318,7 @@ def _calibration(err: np.ndarray, sigma: np.ndarray, H: np.ndarray) -> dict:
 
 
 def evaluate_file(path: str | Path, frame_rate: float, method: str = "default", association: str = "oracle",
-                  history: int = 8, horizons: Sequence[float] = (1.0, 3.0, 5.0),
+                  history: int = 8, horizons: Sequence[float] = DEFAULT_HORIZONS_S,
                   config: Optional[PipelineParams] = None, odometry: Optional[str | Path] = None) -> dict:
     """``evaluate`` on a file; ``config`` is the perception parameters (None: the defaults); ``odometry``
     a ``frame x y yaw`` file of the observer's pose (then the file's points are in base_link)."""

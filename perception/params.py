@@ -18,3 +18,14 @@ class Params(BaseModel):
 def explain(err: ValidationError) -> str:
     """One line naming every bad key and why: ``a.b: Input should be greater than 0; c: ...``."""
     return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in err.errors())
+
+
+def make_kind(registry: dict, what: str, kind: str, params: BaseModel, **context):
+    """``registry[kind](params, **context)``: the one factory shape of every choice (tracker, predictor,
+    policy). ``params`` is the choice's whole section (``kind`` and every kind's own settings); an unknown
+    kind is a ValueError listing the known ones."""
+    try:
+        factory = registry[kind]
+    except KeyError:
+        raise ValueError(f"unknown {what} kind {kind!r}; expected one of {sorted(registry)}") from None
+    return factory(params, **context)

@@ -40,8 +40,8 @@ class PipelineParams(Params):
         return make_predictor(kind, self.prediction)
 
     def make_forecaster(self) -> Forecaster:
-        p = self.prediction
-        return Forecaster(self.make_predictor(), p.horizons_s, self.collision, p.cpa_step_s)
+        return Forecaster(self.make_predictor(), self.prediction.horizons_s, self.collision,
+                          self.collision.cpa_step_s)
 
 
 def coasted(track: Track, dt_s: float) -> Track:

@@ -15,7 +15,8 @@
   extrapolation overshoots at 3-5 s), the speed capped at ``max_speed_mps``.
 
 Every other predictor gives a 1-sigma uncertainty growing with the horizon:
-sigma(T) = sqrt(tr(P_pos) / 2 + (speed_sigma_mps T)^2). A track the tracker judged still
+sigma(T) = sqrt(tr(P_pos) / 2 + (speed_sigma_mps T)^2), ``speed_sigma_mps`` from its own section
+(``prediction.cv``, ``prediction.paper``, ``prediction.damped``). A track the tracker judged still
 (``Track.moving`` False: velocity and acceleration reported zero) stays where it is, with the position
 part of that uncertainty only. ``predict_many`` is the vectorised form (tracks x times) the forecaster
 uses; ``predict`` is the protocol's one-point form. ``observe`` (each frame's tracks, before predicting)
@@ -30,25 +31,31 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from perception.adaptive_prediction import AdaptiveParams, AdaptivePredictor
-from perception.params import Params
+from perception.horizons import DEFAULT_HORIZONS_S, check_horizons
+from perception.params import Params, make_kind
 from perception.track_arrays import OnePoint, as_times, track_arrays
 from perception.types import Track
 
 
-class PredictorParams(Params):
-    """The damped predictor's numbers (``prediction.*`` in the config, beside ``kind`` and the horizons)."""
+class FixedModelParams(Params):
+    """A fixed model's uncertainty growth: the ``cv`` and ``paper`` sections (``damped`` adds its own numbers)."""
+
+    speed_sigma_mps: float = Field(0.25, ge=0.0, le=10.0)
+
+
+class DampedParams(FixedModelParams):
+    """The ``damped`` section: the caps and time constants of the damped model (module docstring)."""
 
     accel_time_constant_s: float = Field(0.5, gt=0.0, le=100.0)
     velocity_time_constant_s: float = Field(30.0, gt=0.0, le=1.0e6)
     max_accel_mps2: float = Field(1.5, ge=0.0, le=100.0)
     max_speed_mps: float = Field(3.0, gt=0.0, le=100.0)
-    speed_sigma_mps: float = Field(0.25, ge=0.0, le=10.0)
 
 
 class _Base(OnePoint):
     """Shared protocol glue of the fixed models: the array form from a displacement, nothing to learn."""
 
-    def __init__(self, params: PredictorParams = PredictorParams()) -> None:
+    def __init__(self, params: FixedModelParams = FixedModelParams()) -> None:
         self.params = params
 
     def observe(self, tracks: Sequence[Track], stamp_s: float) -> None:
@@ -102,6 +109,9 @@ class PaperPredictor(_Base):
 class DampedPredictor(_Base):
     """Velocity relaxing with tau_v, acceleration capped and decaying with tau_a; speed capped."""
 
+    def __init__(self, params: DampedParams = DampedParams()) -> None:
+        super().__init__(params)
+
     def _displacement(self, V, A, T):
         p = self.params
         speed = np.hypot(V[:, 0], V[:, 1])
@@ -121,38 +131,32 @@ class DampedPredictor(_Base):
         return disp * scale[..., None]
 
 
-def _adaptive(params: "PredictionParams") -> AdaptivePredictor:
-    return AdaptivePredictor(params.adaptive, params.horizons_s)
+#: kind -> factory(the ``PredictionParams``): the predictor registry; each reads its own section
+PREDICTORS = {
+    "cv": lambda p: CvPredictor(p.cv),
+    "paper": lambda p: PaperPredictor(p.paper),
+    "damped": lambda p: DampedPredictor(p.damped),
+    "adaptive": lambda p: AdaptivePredictor(p.adaptive, p.horizons_s),
+}
 
 
-#: name -> factory(the ``PredictionParams``): the predictor registry
-PREDICTORS = {"cv": CvPredictor, "paper": PaperPredictor, "damped": DampedPredictor, "adaptive": _adaptive}
-
-
-class PredictionParams(PredictorParams):
-    """The ``prediction`` section: which predictor, the horizons (s; 0 = now), the closest-approach grid step, the
-    damped model's numbers and the adaptive one's."""
+class PredictionParams(Params):
+    """The ``prediction`` section: which predictor, the horizons (s; 0 = now), and each predictor's own settings."""
 
     kind: Literal[tuple(PREDICTORS)] = "adaptive"  # type: ignore[valid-type]  # the registry's names
-    horizons_s: list[float] = Field(default_factory=lambda: [1.0, 3.0, 5.0])
-    cpa_step_s: float = Field(0.1, gt=0.0, le=1.0)  # the grid of the closest-approach search between horizons
+    horizons_s: list[float] = Field(default_factory=lambda: list(DEFAULT_HORIZONS_S))
     adaptive: AdaptiveParams = Field(default_factory=AdaptiveParams)
+    damped: DampedParams = Field(default_factory=DampedParams)
+    cv: FixedModelParams = Field(default_factory=FixedModelParams)
+    paper: FixedModelParams = Field(default_factory=FixedModelParams)
 
     @field_validator("horizons_s")
     @classmethod
     def _horizons_valid(cls, v: list[float]) -> list[float]:
-        if not v:
-            raise ValueError("at least one horizon is needed")
-        if any((not math.isfinite(h)) or h < 0 or h > 60 for h in v):
-            raise ValueError("horizons must be finite, between 0 and 60 s")
-        return sorted(set(float(h) for h in v))
+        return check_horizons(v)
 
 
 def make_predictor(kind: Optional[str] = None, params: Optional[PredictionParams] = None):
-    """The predictor ``kind`` (default: ``params.kind``) with ``params``' numbers (default: the defaults)."""
+    """The predictor ``kind`` (default: ``params.kind``) with ``params``' settings (default: the defaults)."""
     params = params if params is not None else PredictionParams()
-    kind = kind or params.kind
-    try:
-        return PREDICTORS[kind](params)
-    except KeyError:
-        raise ValueError(f"unknown predictor kind {kind!r}; expected one of {sorted(PREDICTORS)}") from None
+    return make_kind(PREDICTORS, "predictor", kind or params.kind, params)

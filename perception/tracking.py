@@ -46,7 +46,7 @@ import numpy as np
 from pydantic import Field
 
 from perception.classes import ClassTable
-from perception.params import Params
+from perception.params import Params, make_kind
 from perception.tracking_paper import PaperParams, PaperTracker
 from perception.types import Token, Track, TrackState
 
@@ -407,15 +407,15 @@ class KalmanTracker:
         return rows[keep].tolist(), cols[keep].tolist()
 
 
-def _kalman(params: "TrackerParams", classes, ids) -> "KalmanTracker":
+def _kalman(params: "TrackerParams", *, classes=None, ids=None) -> "KalmanTracker":
     return KalmanTracker(params.kalman, classes, ids)
 
 
-def _paper(params: "TrackerParams", classes, ids) -> PaperTracker:
+def _paper(params: "TrackerParams", *, classes=None, ids=None) -> PaperTracker:
     return PaperTracker(params.paper, classes, ids)
 
 
-#: name -> factory(tracker params, class table, id generator): the tracker registry
+#: kind -> factory(the ``TrackerParams``, *, class table, id generator): the tracker registry
 TRACKERS: dict[str, Callable] = {"kalman": _kalman, "paper": _paper}
 
 
@@ -431,9 +431,4 @@ def make_tracker(kind: Optional[str] = None, params: Optional[TrackerParams] = N
                  classes: Optional[ClassTable] = None, ids: Optional[IdGenerator] = None):
     """The tracker ``kind`` (default: ``params.kind``) with ``params``' settings (default: the defaults)."""
     params = params if params is not None else TrackerParams()
-    kind = kind or params.kind
-    try:
-        factory = TRACKERS[kind]
-    except KeyError:
-        raise ValueError(f"unknown tracker kind {kind!r}; expected one of {sorted(TRACKERS)}") from None
-    return factory(params, classes, ids)
+    return make_kind(TRACKERS, "tracker", kind or params.kind, params, classes=classes, ids=ids)

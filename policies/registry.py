@@ -1,36 +1,43 @@
-"""Policies by name: the one place that knows them all, and the ``policy`` section of the config.
+"""Policies by kind: the one place that knows them all, and the ``policy`` section of the config.
 
-Every swappable part of the house has a registry of this one shape: a module-level dict from name to
+Every swappable part of the house has a registry of this one shape: a module-level dict from kind to
 factory beside the part's ``Protocol`` (``perception.tracking.TRACKERS``, ``perception.prediction.PREDICTORS``,
-``perception.decoders.DECODERS``, ``POLICIES`` here), and the config's allowed names are that dict's keys.
+``perception.decoders.DECODERS``, ``POLICIES`` here), and the config's allowed kinds are that dict's keys.
+A factory takes the whole section and reads its own kind's settings (``policy.paper``, ``policy.ttc``...).
 """
 from __future__ import annotations
 
-from typing import Callable, Literal
+from typing import Callable, Literal, Optional
 
 from pydantic import Field
 
+from perception.params import Params, make_kind
 from policies.base import Policy
 from policies.paper import PaperPolicy, PaperRuleParams
 from policies.stop_circle import NoPolicy, StopCircleParams, StopCirclePolicy
 from policies.ttc import TtcParams, TtcPolicy
 
-#: name -> factory(policy params, collision threshold in metres)
-POLICIES: dict[str, Callable[["PolicyParams", float], Policy]] = {
-    "paper": lambda p, threshold_m: PaperPolicy(p, threshold_m),
-    "ttc": lambda p, threshold_m: TtcPolicy(p.ttc, threshold_m),
-    "stop_circle": lambda p, threshold_m: StopCirclePolicy(p),
-    "none": lambda p, threshold_m: NoPolicy(),
+#: kind -> factory(the ``PolicyParams``, *, threshold_m: the collision threshold in metres)
+POLICIES: dict[str, Callable[..., Policy]] = {
+    "paper": lambda p, *, threshold_m: PaperPolicy(p.paper, threshold_m),
+    "ttc": lambda p, *, threshold_m: TtcPolicy(p.ttc, threshold_m),
+    "stop_circle": lambda p, *, threshold_m: StopCirclePolicy(p.stop_circle),
+    "none": lambda p, *, threshold_m: NoPolicy(),
 }
 
 
-class PolicyParams(PaperRuleParams, StopCircleParams):
-    """The ``policy`` section: which policy decides, and every policy's own parameters."""
+class PolicyParams(Params):
+    """The ``policy`` section: which policy decides, and each policy's own parameters (``none`` has none)."""
 
-    name: Literal[tuple(POLICIES)] = "paper"  # type: ignore[valid-type]  # the registry's names
+    kind: Literal[tuple(POLICIES)] = "paper"  # type: ignore[valid-type]  # the registry's names
+    paper: PaperRuleParams = Field(default_factory=PaperRuleParams)
+    stop_circle: StopCircleParams = Field(default_factory=StopCircleParams)
     ttc: TtcParams = Field(default_factory=TtcParams)
 
 
-def make_policy(params: PolicyParams, threshold_m: float) -> Policy:
-    """The policy ``params.name`` with its parameters; ``threshold_m`` is the collision threshold (metres)."""
-    return POLICIES[params.name](params, threshold_m)
+def make_policy(kind: Optional[str] = None, params: Optional[PolicyParams] = None, *,
+                threshold_m: float) -> Policy:
+    """The policy ``kind`` (default: ``params.kind``) with ``params``' settings (default: the defaults);
+    ``threshold_m`` is the collision threshold (metres) for an object without a forecast."""
+    params = params if params is not None else PolicyParams()
+    return make_kind(POLICIES, "policy", kind or params.kind, params, threshold_m=threshold_m)

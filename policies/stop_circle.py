@@ -1,7 +1,7 @@
 """Two baselines for the benchmark: a distance-only stop circle and no supervision at all.
 
 ``stop_circle`` is Nav2 Collision Monitor's stop zone: any object (static or moving, whatever it is doing)
-within ``stop_circle_radius_m`` of the robot's centre -> STOP. No prediction, so it stops late for fast
+within ``policy.stop_circle.radius_m`` of the robot's centre -> STOP. No prediction, so it stops late for fast
 objects and needlessly for objects that pass by. ``none`` always continues (the robot without us).
 Both are stateless.
 """
@@ -17,14 +17,16 @@ from policies.base import Decision, distance_now_m
 
 
 class StopCircleParams(Params):
-    stop_circle_radius_m: float = Field(1.0, gt=0.0, le=20.0)
+    """The ``policy.stop_circle`` section."""
+
+    radius_m: float = Field(1.0, gt=0.0, le=20.0)
 
 
 class StopCirclePolicy:
     name = "stop_circle"
 
     def __init__(self, params: StopCircleParams) -> None:
-        self.radius_m = params.stop_circle_radius_m
+        self.radius_m = params.radius_m
 
     def reset(self) -> None:
         pass

@@ -29,7 +29,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--lead", type=float, default=0.0, help="--replay: cross this many seconds before the robot")
     ap.add_argument("--supervisor", choices=["none", "circle", "stack"], default="stack")
     ap.add_argument("--radius", type=float, default=1.0, help="stop circle radius (m)")
-    ap.add_argument("--policy", default=None, help="stack: policy name (default: the config's)")
+    ap.add_argument("--policy", default=None, help="stack: policy kind (default: the config's)")
     ap.add_argument("--config", default=None, help="stack: YAML config (default: config/default.yaml)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--horizon", type=float, default=5.0, help="largest horizon for the metrics (s)")
@@ -62,12 +62,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             try:
                 cfg = load(args.config)
                 if args.policy:
-                    cfg = merge(cfg, {"policy": {"name": args.policy}})
+                    cfg = merge(cfg, {"policy": {"kind": args.policy}})
             except ConfigError as err:
                 print(f"error: {err}", file=sys.stderr)
                 return 2
             stack = supervise = StackSupervisor(cfg, Path(tmp) / "events.sqlite")
-            label = f"stack:{cfg.policy.name}"
+            label = f"stack:{cfg.policy.kind}"
             config = RunConfig(seed=args.seed, mount=stack.mount())
         try:
             log = run(sc, supervise, config)

@@ -1,7 +1,7 @@
 """The SPEC 9.3 safety benchmark: the scenario suite x seeds x policies, at simulated time.
 
 Policies (``POLICIES``): ``none`` (no supervisor: the base gets the navigator's command), ``stop_circle``
-(Nav2 Collision Monitor's stop zone, radius ``policy.stop_circle_radius_m``), ``paper`` (the papers' method
+(Nav2 Collision Monitor's stop zone, radius ``policy.stop_circle.radius_m``), ``paper`` (the papers' method
 only: their tracker, eq. 9 predictor and rules at 1/3/5 s with one 0.5 m threshold for every class),
 ``paper_hybrid`` (the same plus two of ours: the closest-approach check and the 0.7 m alive margin) and
 ``default`` (the configuration as loaded: Kalman tracker, adaptive
@@ -33,13 +33,13 @@ from supervisor.config import Config, load, merge
 #: The benchmark's policies, in report order: name -> (label, config patch; None = no supervisor).
 POLICIES: dict[str, tuple[str, Optional[dict]]] = {
     "none": ("no supervisor", None),
-    "stop_circle": ("distance-only stop circle", {"policy": {"name": "stop_circle"}}),
+    "stop_circle": ("distance-only stop circle", {"policy": {"kind": "stop_circle"}}),
     "paper": ("papers' method only", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
-                                      "policy": {"name": "paper", "closest_approach": False},
+                                      "policy": {"kind": "paper", "paper": {"closest_approach": False}},
                                       "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}},
                                       "supervisor": {"trigger_min_s": 0.0}}),   # the papers stop at once
     "paper_hybrid": ("hybrid: papers' tracker + rules + our closest approach and 0.7 m alive margin",
-                     {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"name": "paper"}}),
+                     {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"kind": "paper"}}),
     "default": ("default (kalman + adaptive + paper rules)", {}),
 }
 
@@ -85,7 +85,7 @@ def policy_config(base: Config, policy: str, radius_m: Optional[float] = None) -
     # no episode recordings: the bench scores decisions, and a writer racing simulated time only drops them
     cfg = merge(base, {**patch, "recording": {"enabled": False}})
     if radius_m is not None:
-        cfg = merge(cfg, {"policy": {"stop_circle_radius_m": float(radius_m)}})
+        cfg = merge(cfg, {"policy": {"stop_circle": {"radius_m": float(radius_m)}}})
     return cfg
 
 
@@ -108,7 +108,7 @@ def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, 
         events = len(sup.history.query(kind="collision", limit=10000))
     out = metrics.summarize(log, decel_mps2=sc.limits.max_decel_mps2).as_dict()
     out.update(policy=policy, seed=seed, events=events, wall_s=time.perf_counter() - t0,
-               radius_m=(cfg.policy.stop_circle_radius_m if cfg is not None and cfg.policy.name == "stop_circle"
+               radius_m=(cfg.policy.stop_circle.radius_m if cfg is not None and cfg.policy.kind == "stop_circle"
                          else None), duration_s=float(log.t_s[-1]))
     return out
 
@@ -235,7 +235,7 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
     return {
         "scenarios": list(bc.scenarios), "seeds": bc.seeds,
         "camera_hz": bc.run.camera_hz, "latency_s": bc.run.latency_s, "reaction_budget_s": budget,
-        "stop_circle_radius_m": base.policy.stop_circle_radius_m,
+        "stop_circle_radius_m": base.policy.stop_circle.radius_m,
         "policies": {p: label for p, (label, _) in POLICIES.items()},
         "by_policy": by_policy, "by_scenario": by_scenario,
         "tuned_circle": None if tuned is None else {"radius_m": tuned["radius_m"], "tried": tuned["tried"],

@@ -208,7 +208,7 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
         url = server.url
         print(f"DeepSpatial demo: scenario {scenario.name} for {duration_s:g} s "
               f"({'unpaced' if fast else 'paced to the wall clock'}), camera {camera_hz:g} Hz, policy "
-              f"{cfg.policy.name}, tracker {cfg.tracker.kind}, predictor {cfg.prediction.kind}", file=out)
+              f"{cfg.policy.kind}, tracker {cfg.tracker.kind}, predictor {cfg.prediction.kind}", file=out)
         print(f"  {scenario.description}", file=out)
         print(f"dashboard: {url}/   (API: {url}/api/v1/status)", file=out, flush=True)
         camera = SyntheticCamera(seed=seed + 1)

@@ -385,7 +385,7 @@ class SupervisorService:
 
     @staticmethod
     def _build_policy(cfg: Config) -> Policy:
-        return make_policy(cfg.policy, cfg.collision.threshold_m)
+        return make_policy(params=cfg.policy, threshold_m=cfg.collision.threshold_m)
 
     def _on_transition(self, rec: Transition) -> None:
         decision = self._machine.decision.action.value

@@ -187,11 +187,11 @@ def test_patch_config_applies_a_partial_update(client, service):
     assert r.status_code == 200, r.text
     assert r.json()["collision"]["threshold_m"] == 0.8
     cfg = service.config()
-    assert (cfg.collision.threshold_m, cfg.policy.name) == (0.8, "ttc")
+    assert (cfg.collision.threshold_m, cfg.policy.kind) == (0.8, "ttc")
     assert cfg.collision.alive_threshold_m == Config().collision.alive_threshold_m  # untouched keys kept
-    assert client.get("/api/v1/config").json()["policy"]["name"] == "ttc"
+    assert client.get("/api/v1/config").json()["policy"]["kind"] == "ttc"
     events = client.get("/api/v1/events", params={"kind": "config"}).json()["items"]
-    assert len(events) == 1 and "collision.threshold_m" in events[0]["reason"] and "policy.name" in events[0]["reason"]
+    assert len(events) == 1 and "collision.threshold_m" in events[0]["reason"] and "policy.kind" in events[0]["reason"]
 
 
 @pytest.mark.parametrize("body, field", [
@@ -202,8 +202,8 @@ def test_patch_config_applies_a_partial_update(client, service):
     ({"no_such_section": {}}, "no_such_section"),                              # unknown section
     ({"policy": 5}, "policy"),                                                 # wrong shape
     ({"prediction": {"horizons_s": "1,3,5"}}, "prediction.horizons_s"),        # wrong shape
-    ({"policy": {"name": "magic"}}, "policy.name"),                            # not one of the choices
-    ([{"policy": {"name": "ttc"}}], "<root>"),                                 # not an object
+    ({"policy": {"kind": "magic"}}, "policy.kind"),                            # not one of the choices
+    ([{"policy": {"kind": "ttc"}}], "<root>"),                                 # not an object
     ({"events": {"path": "/tmp/elsewhere.sqlite"}}, "events.path"),            # not changeable while running
 ])
 def test_bad_config_is_422_naming_the_field_and_changes_nothing(client, service, body, field):

@@ -70,14 +70,14 @@ def test_schemathesis_stateful_workflow(tmp_path):
 
 GOOD_PATCHES = st.one_of(
     st.builds(lambda v: {"collision": {"threshold_m": v}}, st.floats(0.05, 20.0)),
-    st.builds(lambda v: {"policy": {"name": v}}, st.sampled_from(["paper", "ttc", "stop_circle", "none"])),
+    st.builds(lambda v: {"policy": {"kind": v}}, st.sampled_from(["paper", "ttc", "stop_circle", "none"])),
     st.builds(lambda v: {"supervisor": {"cmd_timeout_s": v}}, st.floats(0.01, 60.0)),
     st.builds(lambda v: {"prediction": {"horizons_s": v}}, st.lists(st.floats(0.0, 60.0), min_size=1, max_size=4)),
     st.builds(lambda a, b: {"policy": {"ttc": {"min_scale": a, "stop_ttc_s": b}}}, st.floats(0, 1), st.floats(0, 60)),
 )
 BAD_BODIES = st.sampled_from([
     b'{"collision": {"threshold_m": 0}}', b'{"collision": {"threshold_m": 25}}', b'{"collision": {"treshold_m": 1}}',
-    b'{"nope": {}}', b'{"policy": {"name": "yolo"}}', b'{"collision": {"threshold_m": NaN}}',
+    b'{"nope": {}}', b'{"policy": {"kind": "yolo"}}', b'{"collision": {"threshold_m": NaN}}',
     b'{"collision": {"threshold_m": "far"}}', b'[1, 2]', b'"config"', b'{"events": {"path": "/tmp/x.sqlite"}}',
     b'{"api": {"cors_origins": ["*"]}}', b"{", b"\xff\xfe\x00", b"[" * 5000 + b"]" * 5000,
     b'{"prediction": {"horizons_s": []}}', b'{"camera": {"min_range_m": 7, "max_range_m": 6}}',

@@ -32,18 +32,18 @@ def test_each_policy_is_a_config_of_the_same_stack(base):
     """(The sweep in the CLI test below runs the stop circle at 0.6 m, which collides, and 1.5 m, which does not.)"""
     assert bench.policy_config(base, "none") is None
     circle = bench.policy_config(base, "stop_circle", radius_m=0.6)
-    assert circle.policy.name == "stop_circle" and circle.policy.stop_circle_radius_m == 0.6
+    assert circle.policy.kind == "stop_circle" and circle.policy.stop_circle.radius_m == 0.6
     assert circle.tracker == base.tracker and circle.prediction == base.prediction
     paper = bench.policy_config(base, "paper")
-    assert (paper.tracker.kind, paper.prediction.kind, paper.policy.name) == ("paper", "paper", "paper")
+    assert (paper.tracker.kind, paper.prediction.kind, paper.policy.kind) == ("paper", "paper", "paper")
     # the papers' method only: their horizons (no closest approach of ours), one 0.5 m threshold for all
-    assert paper.policy.closest_approach is False
+    assert paper.policy.paper.closest_approach is False
     assert paper.collision.alive_threshold_m == paper.collision.threshold_m == 0.5
     assert not paper.collision.class_thresholds_m
     # the hybrid is named as one and carries our two additions
     hybrid = bench.policy_config(base, "paper_hybrid")
-    assert (hybrid.tracker.kind, hybrid.prediction.kind, hybrid.policy.name) == ("paper", "paper", "paper")
-    assert hybrid.policy.closest_approach is True and hybrid.collision.alive_threshold_m == 0.7
+    assert (hybrid.tracker.kind, hybrid.prediction.kind, hybrid.policy.kind) == ("paper", "paper", "paper")
+    assert hybrid.policy.paper.closest_approach is True and hybrid.collision.alive_threshold_m == 0.7
     assert "hybrid" in bench.POLICIES["paper_hybrid"][0] and "only" in bench.POLICIES["paper"][0]
 
 

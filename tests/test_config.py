@@ -59,6 +59,6 @@ def test_dotted_keys_round_trip_and_name_a_conflict():
     empty = {f"{k}.{kk}" for k, v in tree.items() for kk, vv in v.items() if vv == {}}   # no leaf to carry
     assert empty == {"collision.class_thresholds_m"}
     assert cfg.merge(cfg.Config(), cfg.unflatten(flat)) == cfg.Config()
-    assert cfg.merge(cfg.Config(), cfg.unflatten({"policy.name": "ttc"})).policy.name == "ttc"
+    assert cfg.merge(cfg.Config(), cfg.unflatten({"policy.kind": "ttc"})).policy.kind == "ttc"
     with pytest.raises(cfg.ConfigError, match="a.b.c: b is a value"):
         cfg.unflatten({"a.b": 1, "a.b.c": 2})

@@ -160,7 +160,7 @@ def _cli(*args) -> subprocess.CompletedProcess:
     ({"camera": {"max_range_m": 500}}, "camera.max_range_m", "less than or equal to 100"),
     ({"tracker": {"kalman": {"gate_chi2": 0}}}, "tracker.kalman.gate_chi2", "greater than 0"),
     ({"tracker": {"kalman": {"gate_chi": 3}}}, "tracker.kalman.gate_chi", "Extra inputs are not permitted"),
-    ({"policy": {"name": "yolo"}}, "policy.name", "Input should be"),
+    ({"policy": {"kind": "yolo"}}, "policy.kind", "Input should be"),
     ({"api": {"port": "http"}}, "api.port", "valid integer"),
     ({"camera": {"translation_m": [".nan", 0, 0]}}, "camera.translation_m.0", "finite number"),
     ({"api": {"cors_origins": ["*"]}}, "api.cors_origins", "wildcard"),

@@ -13,7 +13,7 @@ THRESHOLD_M = Config().collision.threshold_m
 
 def make_policy(name, params):
     """The registry's policy ``name`` from a plain dict of the ``policy`` section (as a YAML file gives)."""
-    return _make(PolicyParams(**{**params, "name": name}), THRESHOLD_M)
+    return _make(name, PolicyParams(**params), threshold_m=THRESHOLD_M)
 
 
 def paper():
@@ -37,10 +37,13 @@ def test_registry_builds_every_policy_and_rejects_unknown():
     assert sorted(POLICIES) == ["none", "paper", "stop_circle", "ttc"]
     for name in POLICIES:
         assert make_policy(name, PARAMS).name == name
-    with pytest.raises(ValueError, match="'paper', 'ttc', 'stop_circle' or 'none'"):
+    with pytest.raises(ValueError, match=r"unknown policy kind 'magic'; expected one of \['none', 'paper', "
+                                         r"'stop_circle', 'ttc'\]"):
         make_policy("magic", PARAMS)
-    with pytest.raises(ValueError, match="clear_distance_m"):
-        make_policy("paper", {"clear_distance_m": -1})
+    with pytest.raises(ValueError, match="'paper', 'ttc', 'stop_circle' or 'none'"):
+        PolicyParams(kind="magic")                                    # the config refuses it too
+    with pytest.raises(ValueError, match="paper.clear_distance_m"):
+        make_policy("paper", {"paper": {"clear_distance_m": -1}})
 
 
 # ---- paper: the application rules ---------------------------------------------------------------------
@@ -106,7 +109,7 @@ def test_paper_approaching_without_collision_keeps_the_current_decision():
 
 
 def test_paper_within_clear_distance_keeps_and_reset_forgets():
-    p = make_policy("paper", {**PARAMS, "clear_distance_m": 1.0})
+    p = make_policy("paper", {**PARAMS, "paper": {**PARAMS["paper"], "clear_distance_m": 1.0}})
     tr, fc, r = scene([track(pos=(0.3, 0.0))], robot())
     assert p.decide(tr, fc, r).action is Action.STOP
     # moving away but still within clear_distance_m (0.8 m < 1.0 m), no collision: keep STOP
@@ -150,7 +153,7 @@ def test_paper_rule2_clears_a_person_walking_away_inside_the_alive_margin():
     # DeepSpatial section IV, rule 2: in motion, not towards the robot, farther than 0.5 m -> continue.
     # 0.6 m away walking off at 1 m/s: inside the 0.7 m alive margin "now", yet rule 2 says continue.
     alive = Config().collision.alive_threshold_m
-    assert Config().policy.clear_distance_m < 0.6 < alive
+    assert Config().policy.paper.clear_distance_m < 0.6 < alive
     tr, fc, r = scene([track(pos=(0.6, 0.0), vel=(1.0, 0.0))], robot(), threshold=alive)
     # no collision at 1/3/5 s; the closest approach is now (0 s), the 0 s check seen through the forecast
     assert not any(p.collision for p in fc[0].predictions) and fc[0].cpa_time_s == 0.0
@@ -203,7 +206,7 @@ def test_paper_closest_approach_is_ours_and_can_be_switched_off():
     # closest approach (0 m at 1.3 s) sees the collision. The papers' rules alone check the horizons only.
     tr, fc, r = scene([track(pos=(2.0, 0.0), vel=(-1.0, 0.0))], robot(v=0.5))
     assert paper().decide(tr, fc, r).action is Action.STOP
-    papers_only = make_policy("paper", {**PARAMS, "closest_approach": False})
+    papers_only = make_policy("paper", {**PARAMS, "paper": {**PARAMS["paper"], "closest_approach": False}})
     assert papers_only.decide(tr, fc, r).action is Action.CONTINUE      # rule 3: approaching, keep
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from perception.collision import CollisionParams, Forecaster, closest_approach, robot_path
-from perception.prediction import PredictionParams, PredictorParams, make_predictor
+from perception.prediction import DampedParams, PredictionParams, make_predictor
 from perception.types import RobotState, Track, TrackState
 
 STILL_ROBOT = RobotState(0.0, 0.0, 0.0)
@@ -129,8 +129,8 @@ def test_paper_predictor_stops_a_decelerating_object_instead_of_walking_it_back(
 
 
 def test_damped_predictor_caps_acceleration_and_speed():
-    params = PredictionParams(accel_time_constant_s=0.5, velocity_time_constant_s=1e6, max_accel_mps2=1.0,
-                              max_speed_mps=2.0)  # 1e6 s: no velocity damping to speak of
+    params = PredictionParams(damped=DampedParams(accel_time_constant_s=0.5, velocity_time_constant_s=1e6,
+                                                  max_accel_mps2=1.0, max_speed_mps=2.0))  # 1e6 s: no damping to speak of
     pred = make_predictor("damped", params)
     wild = track(vel=(1.0, 0.0), accel=(50.0, 0.0))
     pos, _ = pred.predict(wild, 5.0)
@@ -159,5 +159,7 @@ def test_bad_inputs_are_rejected_clearly():
         Forecaster(make_predictor("cv"), (1.0, 3.0, 5.0), CollisionParams(), 0.1).forecast([track()], RobotState(0.0, 0.0, 0.0, stamp_s=0.0), 1.0e9)
     with pytest.raises(ValueError, match="threshold_m"):
         CollisionParams(threshold_m=0.0)
-    with pytest.raises(ValueError, match="max_speed_mps"):
-        PredictorParams(max_speed_mps=-1.0)
+    with pytest.raises(ValueError, match="damped.max_speed_mps"):
+        PredictionParams(damped={"max_speed_mps": -1.0})
+    with pytest.raises(ValueError, match=r"unknown predictor kind 'magic'; expected one of \['adaptive', 'cv'"):
+        make_predictor("magic")

@@ -132,7 +132,7 @@ def test_run_loads_params_files_written_by_config(tmp_path):
                      ros_env(domain), "supervisor", cwd=str(tmp_path))
     try:
         sup.wait_for_line(lambda s: "ready" in s, 60.0)
-        got = _get_parameters(domain, ["supervisor.resume_hold_s", "supervisor.odom_timeout_s", "policy.name",
+        got = _get_parameters(domain, ["supervisor.resume_hold_s", "supervisor.odom_timeout_s", "policy.kind",
                                        "events.path", "camera.translation_m", "use_sim_time"])
         assert got[:4] == [2.5, 0.75, "ttc", str(tmp_path / "ev.sqlite")], got
         assert list(got[4]) == list(load().camera.translation_m) and got[5] is False

@@ -68,7 +68,7 @@ def _config(tmp_path: Path, port: int) -> Path:
 def test_parameters_at_start_live_and_after_a_patch(tmp_path):
     port, domain = free_port(), new_domain_id()
     sup = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--config", str(_config(tmp_path, port)),
-                      "--ros-args", "-p", "policy.name:=ttc", "-p", "supervisor.resume_hold_s:=2"],
+                      "--ros-args", "-p", "policy.kind:=ttc", "-p", "supervisor.resume_hold_s:=2"],
                      ros_env(domain, DEEPSPATIAL_API_TOKEN=TOKEN), "supervisor")
     client = None
     try:
@@ -77,10 +77,10 @@ def test_parameters_at_start_live_and_after_a_patch(tmp_path):
         http = httpx.Client(base_url=f"http://127.0.0.1:{port}/api/v1", timeout=5.0,
                             headers={"Authorization": f"Bearer {TOKEN}"})
         # start-up overrides: validated (an integer 2 is 2.0 s) and in force in the service
-        name, hold, threshold = client.get("policy.name", "supervisor.resume_hold_s", "collision.threshold_m")
+        name, hold, threshold = client.get("policy.kind", "supervisor.resume_hold_s", "collision.threshold_m")
         assert (name, hold, threshold) == ("ttc", 2.0, DEFAULT.collision.threshold_m) and isinstance(hold, float)
         cfg = http.get("/config").json()
-        assert (cfg["policy"]["name"], cfg["supervisor"]["resume_hold_s"]) == ("ttc", 2.0)
+        assert (cfg["policy"]["kind"], cfg["supervisor"]["resume_hold_s"]) == ("ttc", 2.0)
         assert client.get("detector.model_path") == [None]   # unset optional: a parameter with no value
 
         # a bad live set: refused with the model's reason, nothing changed
@@ -92,21 +92,21 @@ def test_parameters_at_start_live_and_after_a_patch(tmp_path):
         assert http.get("/config").json()["collision"]["threshold_m"] == DEFAULT.collision.threshold_m
 
         # a good live set reaches the service (and its event log), atomically with its neighbour
-        assert [r.successful for r in client.set(**{"policy.name": "stop_circle",
+        assert [r.successful for r in client.set(**{"policy.kind": "stop_circle",
                                                     "collision.threshold_m": 1})] == [True, True]
-        wait_until(lambda: http.get("/config").json()["policy"]["name"] == "stop_circle", 5.0,
+        wait_until(lambda: http.get("/config").json()["policy"]["kind"] == "stop_circle", 5.0,
                    what="the new policy over REST")
         assert http.get("/status").json()["policy"] == "stop_circle"
         wait_until(lambda: isinstance(client.get("collision.threshold_m")[0], float), 5.0,
                    what="the integer 1 shown as the model holds it, 1.0")
         reasons = [e["reason"] for e in http.get("/events", params={"kind": "config"}).json()["items"]]
-        assert any("policy.name" in r for r in reasons), reasons
+        assert any("policy.kind" in r for r in reasons), reasons
 
         # a PATCH over REST shows on the parameters
         r = http.patch("/config", json={"collision": {"threshold_m": 0.9}})
         assert r.status_code == 200, r.text
         wait_until(lambda: client.get("collision.threshold_m") == [0.9], 5.0, what="the PATCH on the parameter")
-        assert client.get("policy.name") == ["stop_circle"]
+        assert client.get("policy.kind") == ["stop_circle"]
         http.close()
         assert sup.stop() == 0, sup.output()
     finally:
@@ -117,7 +117,7 @@ def test_parameters_at_start_live_and_after_a_patch(tmp_path):
 
 @pytest.mark.parametrize("override, key", [("supervisor.resume_hold_s:=-1", "supervisor.resume_hold_s"),
                                            ("supervisor.no_such_key:=1", "supervisor.no_such_key"),
-                                           ("policy.name:=fastest", "policy.name")])
+                                           ("policy.kind:=fastest", "policy.kind")])
 def test_a_bad_start_up_override_is_a_start_error_naming_the_key(tmp_path, override, key):
     r = subprocess.run([sys.executable, "-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api",
                         "--config", str(_config(tmp_path, 0)), "--ros-args", "-p", override],

@@ -191,11 +191,11 @@ def test_apply_config_is_atomic_and_logged(rig):
     assert rig.svc.config() is before and rig.svc.status()["policy"] == "paper"
     with pytest.raises(ConfigError, match="events.path"):
         rig.svc.apply_config({"events": {"path": "/elsewhere.sqlite"}})
-    new = rig.svc.apply_config({"policy": {"name": "stop_circle"}, "supervisor": {"resume_hold_s": 0.2}})
-    assert new.policy.name == "stop_circle" and rig.svc.config() is new
+    new = rig.svc.apply_config({"policy": {"kind": "stop_circle"}, "supervisor": {"resume_hold_s": 0.2}})
+    assert new.policy.kind == "stop_circle" and rig.svc.config() is new
     assert rig.svc.status()["policy"] == "stop_circle" and rig.svc._machine.config.resume_hold_s == 0.2
     ev = rig.events(kind="config")
-    assert len(ev) == 1 and ev[0]["detail"]["changed"]["policy.name"] == {"from": "paper", "to": "stop_circle"}
+    assert len(ev) == 1 and ev[0]["detail"]["changed"]["policy.kind"] == {"from": "paper", "to": "stop_circle"}
     # the new policy acts: an object 0.85 m away, standing still, is inside the 1 m stop circle
     rig.run(0.2, lambda t: [track(1, pos=(0.6, 0.6), stamp=t)])
     assert rig.svc.state is State.STOPPED
@@ -213,7 +213,7 @@ def test_config_change_and_reset_are_on_record_when_they_return(rig):
 def test_ttc_policy_slows_the_command_in_proportion(tmp_path):
     rig = Rig(tmp_path)
     try:
-        rig.svc.apply_config({"policy": {"name": "ttc"}})
+        rig.svc.apply_config({"policy": {"kind": "ttc"}})
         start = rig.clock.t
         far = lambda t: [track(2, pos=(3.5 - 1.0 * (t - start), 0.0), vel=(-1.0, 0.0), stamp=t)]
         _, out, state = rig.run(0.2, far)
