@@ -15,7 +15,7 @@ import time
 from multiprocessing.connection import Connection
 from typing import Any, Optional
 
-from supervisor.config import ApiSettings, Config, ConfigError
+from supervisor.config import ApiSettings, Config, ConfigError, ConfigRefused
 from supervisor.core import encode_scene
 from supervisor.events.reader import EventReader
 from supervisor.process_tuning import freeze_startup_heap
@@ -67,8 +67,8 @@ class RemoteSupervisor:
         with self._lock:
             return self._config
 
-    def apply_config(self, patch: dict) -> Config:
-        new = self._call("apply_config", patch)
+    def apply_config(self, patch: dict, source: str = "local") -> Config:
+        new = self._call("apply_config", (patch, source))
         with self._lock:
             self._config = new
         return new
@@ -83,6 +83,8 @@ class RemoteSupervisor:
                 raise RuntimeError(f"supervisor did not answer {name} within {CALL_TIMEOUT_S} s")
             kind, value, snap = self._calls.recv()
         self.take(snap)
+        if kind == "config_refused":
+            raise ConfigRefused(value)
         if kind == "config_error":
             raise ConfigError(value)
         if kind != "ok":

@@ -53,8 +53,9 @@ class SupervisorHandle(Protocol):
     def config(self) -> Config:
         """The configuration in force."""
 
-    def apply_config(self, patch: dict) -> Config:
-        """Deep-merge ``patch``, validate, apply atomically; ConfigError (nothing changed) when rejected."""
+    def apply_config(self, patch: dict, source: str = "local") -> Config:
+        """Deep-merge ``patch``, validate, apply atomically; ConfigError (nothing changed) when rejected,
+        ConfigRefused when valid but restart-only or weakening; ``source`` is logged with the change."""
 
     def reset(self) -> bool:
         """Clear a latched fault; True when there was one to clear."""

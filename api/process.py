@@ -33,7 +33,7 @@ import time
 from multiprocessing.connection import Connection
 from typing import Optional
 
-from supervisor.config import ApiSettings, Config, ConfigError
+from supervisor.config import ApiSettings, Config, ConfigError, ConfigRefused
 
 #: Snapshots pushed to the API process per second: the staleness bound of /status and /tracks.
 SNAPSHOT_HZ = 20.0
@@ -231,11 +231,14 @@ class ApiProcess:
                 return
             try:
                 if name == "apply_config":
-                    reply = ("ok", self.service.apply_config(arg))
+                    patch, source = arg
+                    reply = ("ok", self.service.apply_config(patch, source))
                 elif name == "reset":
                     reply = ("ok", bool(self.service.reset()))
                 else:
                     reply = ("error", f"unknown call {name!r}")
+            except ConfigRefused as err:
+                reply = ("config_refused", str(err))
             except ConfigError as err:
                 reply = ("config_error", str(err))
             except Exception as err:  # noqa: BLE001 - reported to the caller as a 500, never kills the thread

@@ -17,7 +17,7 @@ from api.handle import SNAPSHOT_STALE_S
 from api.sanitize import finite
 from api.security import require_token
 from api.stream import pulled, snapshot_stream
-from supervisor.config import Config, ConfigError
+from supervisor.config import Config, ConfigError, ConfigRefused
 
 API_VERSION = "v1"
 
@@ -45,9 +45,9 @@ def _split_errors(message: str) -> list[schemas.FieldError]:
     return out
 
 
-def _config_error(message: str) -> JSONResponse:
+def _config_error(message: str, status_code: int = 422) -> JSONResponse:
     body = schemas.ConfigErrorOut(detail=message, errors=_split_errors(message))
-    return JSONResponse(status_code=422, content=body.model_dump())
+    return JSONResponse(status_code=status_code, content=body.model_dump())
 
 
 async def _filters(  # async: plain parsing, no reason to hop to the thread pool
@@ -248,7 +248,9 @@ def _config_routes(r: APIRouter) -> None:
     @r.patch(
         "/config", response_model=Config, tags=["config"], dependencies=[Depends(require_token)],
         responses={**_AUTH_RESPONSES, **_BODY_RESPONSES,
-                   422: {"model": schemas.ConfigErrorOut, "description": "rejected; nothing changed"}},
+                   422: {"model": schemas.ConfigErrorOut, "description": "rejected; nothing changed"},
+                   409: {"model": schemas.ConfigErrorOut, "description": "valid, but restart-only or weakening "
+                                                                        "supervision; nothing changed"}},
         # The body is the Config schema itself: every key has a default, so any subset of it is a patch.
         openapi_extra={"requestBody": {"required": True, "description": "only the keys to change, nested as in "
                                        "GET /config, e.g. {\"collision\": {\"threshold_m\": 0.6}}",
@@ -267,7 +269,10 @@ def _config_routes(r: APIRouter) -> None:
         if not isinstance(patch, dict):
             return _config_error("<root>: a config patch must be a JSON object")
         try:
-            return await run_in_threadpool(_service(request).apply_config, patch)
+            source = f"REST {request.client.host if request.client else 'unknown client'}"
+            return await run_in_threadpool(_service(request).apply_config, patch, source)
+        except ConfigRefused as err:
+            return _config_error(str(err), 409)
         except ConfigError as err:
             return _config_error(str(err))
 

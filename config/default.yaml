@@ -150,7 +150,7 @@ events:
   queue_size: 10000
   snapshot_s: 5.0
   retention_days: 30.0
-  max_size_mb: 512.0
+  max_size_mb: 512.0       # floors: retention_days >= 1, max_size_mb >= 16 (recording.quota_mb too)
 recording:  # episode recordings (MCAP): N s before each episode, M s after, a few frames a second, a disk quota
   enabled: true
   dir: null  # null: "<event log stem>_recordings" beside the event log
@@ -192,6 +192,7 @@ ros:
   odom_wait_s: 0.1
   diagnostics_period_s: 1.0
   # every setting here is also a parameter of the node that holds the config (deepspatial_supervisor, or
-  # deepspatial_perception alone): `--ros-args -p policy.kind:=ttc` at start; false refuses live sets
-  live_parameters: true
+  # deepspatial_perception alone): `--ros-args -p policy.kind:=ttc` at start; true lets `ros2 param set`
+  # change the live settings while running, in the safe direction only (README: Configuration)
+  live_parameters: false
 

@@ -1,5 +1,5 @@
 # DeepSpatial as ROS 2 parameters: deepspatial run --ros-args --params-file THIS_FILE
-# (written by `deepspatial config --ros-params`; every setting is also a live parameter)
+# (written by `deepspatial config --ros-params`; which settings are live: README, Configuration)
 /**:
   ros__parameters:
     use_sim_time: false
@@ -212,7 +212,7 @@
       odom_frame_id: odom
       odom_wait_s: 0.1
       diagnostics_period_s: 1.0
-      live_parameters: true
+      live_parameters: false
     fleet:
       enabled: false
       batch_rows: 200

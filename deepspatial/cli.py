@@ -23,12 +23,16 @@ def _cmd_config(sub) -> None:
     p.add_argument("--ros-params", action="store_true",
                    help="print a ROS 2 params file (ros__parameters) for --ros-args --params-file instead of JSON")
     p.add_argument("--use-sim-time", action="store_true", help="with --ros-params: use_sim_time: true (Gazebo, bags)")
+    p.add_argument("--liveness", action="store_true",
+                   help="print which settings change live and which need a restart (the README's table)")
 
     def run(args) -> int:
-        from supervisor.config import load
+        from supervisor.config import liveness_table, load
 
         cfg = load(args.config)
-        if args.ros_params:
+        if args.liveness:
+            sys.stdout.write(liveness_table())
+        elif args.ros_params:
             from supervisor.params_file import dump
 
             sys.stdout.write(dump(cfg, use_sim_time=args.use_sim_time))

@@ -7,8 +7,9 @@ so a typo is an error that names the key, at start or at PATCH, never deep insid
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Iterator, Literal, Optional
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -40,6 +41,14 @@ class ConfigError(ValueError):
     """A configuration value was rejected; the message names the key and the reason."""
 
 
+class ConfigRefused(ConfigError):
+    """A valid change refused while running (restart-only, or weakening supervision): PATCH answers 409."""
+
+    def __init__(self, message: str, keys: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.keys = keys
+
+
 class CameraConfig(CameraExtrinsic, DepthRange):
     """Camera mounting (camera body -> robot base), its usable depth range, and colour/depth pairing."""
 
@@ -69,8 +78,9 @@ class EventLogConfig(_Model):
     path: str = "deepspatial_events.sqlite"
     queue_size: int = Field(10000, ge=10, le=10_000_000)
     snapshot_s: float = Field(5.0, gt=0.0, le=600.0)
-    retention_days: float = Field(30.0, gt=0.0)
-    max_size_mb: float = Field(512.0, gt=0.0)
+    # floors: a tiny value would let one change wipe the log, the config-change event among it
+    retention_days: float = Field(30.0, ge=1.0, le=36500.0)
+    max_size_mb: float = Field(512.0, ge=16.0, le=1_000_000.0)
 
 
 class RecordingConfig(_Model):
@@ -84,7 +94,7 @@ class RecordingConfig(_Model):
     frame_hz: float = Field(2.0, gt=0.0, le=30.0)    # colour frames kept per second
     frame_width_px: int = Field(320, ge=16, le=1920)  # frames are downscaled to this width (never up)
     jpeg_quality: int = Field(75, ge=10, le=95)
-    quota_mb: float = Field(1024.0, gt=0.0)          # all recordings together; the oldest go first
+    quota_mb: float = Field(1024.0, ge=16.0, le=10_000_000.0)  # all recordings together; the oldest go first
     queue_size: int = Field(16, ge=1, le=100)        # recordings waiting for the writer; more are dropped
     buffer_mb: float = Field(64.0, gt=0.0, le=4096.0)  # raw frames held in the ring buffer; more are dropped
 
@@ -159,7 +169,7 @@ class RosConfig(_Model):
     diagnostics_period_s: float = Field(1.0, gt=0.0, le=60.0)
     # the config as parameters of the node (supervisor/ros/ros_params.py): false refuses `ros2 param set` while
     # running (anyone on the DDS domain can call it); start-up overrides (-p, --params-file) always apply
-    live_parameters: bool = True
+    live_parameters: bool = False
 
 
 class Config(_Model):
@@ -239,3 +249,129 @@ def merge(config: Config, patch: dict[str, Any]) -> Config:
     if not isinstance(patch, dict):
         raise ConfigError("<root>: a config patch must be a mapping")
     return validate(deep(config.model_dump(), patch))
+
+
+# ---- run-time changes: the metadata of every setting, in this one place ----------------------------------------
+# Read by SupervisorService.apply_config / LiveConfig (supervisor/live_config.py), by the ROS parameters'
+# descriptors (read_only) and by the README's table (``liveness_table``). A live setting is named one by one
+# and says which direction keeps supervision at least as strong; a restart-only one may be a whole section.
+
+
+@dataclass(frozen=True)
+class Liveness:
+    """How a setting takes a change while the supervisor runs."""
+
+    live: bool                        # applied live with an observable effect; False: refused, needs a restart
+    safer: Optional[str] = None       # "lower" / "higher": the direction that never weakens supervision
+    weakening: tuple[Any, ...] = ()   # or: the values that weaken it (policy.kind none, closest_approach off)
+
+    @property
+    def tunable(self) -> bool:
+        """May change at run time (REST or ROS), in the safe direction."""
+        return self.live
+
+    def weakens(self, old: Any, new: Any) -> bool:
+        if new in self.weakening and old not in self.weakening:
+            return True
+        if self.safer == "lower":
+            return new > old
+        return self.safer == "higher" and new < old
+
+
+RESTART = Liveness(live=False)
+LOWER_IS_SAFER = Liveness(live=True, safer="lower")    # a timeout, a debounce: longer weakens
+HIGHER_IS_SAFER = Liveness(live=True, safer="higher")  # a threshold, a distance, a hold, a retention: less weakens
+
+#: dotted key (or a whole section) -> how a change while running is taken; the longest match wins.
+LIVENESS: dict[str, Liveness] = {
+    # built once at start (camera mount, detector session, lexical, classes, tracker, predictor, API, topics)
+    "camera": RESTART, "detector": RESTART, "lexical": RESTART, "classes": RESTART, "tracker": RESTART,
+    "prediction": RESTART, "api": RESTART, "ros": RESTART, "fleet": RESTART,
+    "collision.threshold_m": HIGHER_IS_SAFER,
+    "collision.alive_threshold_m": HIGHER_IS_SAFER,
+    "collision.class_thresholds_m": RESTART,   # a removed class falls back to another threshold: no one direction
+    "collision.cpa_step_s": LOWER_IS_SAFER,     # a finer closest-approach grid
+    "policy.kind": Liveness(live=True, weakening=("none",)),
+    "policy.paper.moving_speed_mps": RESTART,  # rule 2 reads it both ways: no safe direction
+    "policy.paper.clear_distance_m": HIGHER_IS_SAFER,
+    "policy.paper.closest_approach": Liveness(live=True, weakening=(False,)),
+    "policy.stop_circle.radius_m": HIGHER_IS_SAFER,
+    "policy.ttc.max_decel_mps2": LOWER_IS_SAFER,
+    "policy.ttc.stop_ttc_s": HIGHER_IS_SAFER,
+    "policy.ttc.slow_ttc_s": HIGHER_IS_SAFER,
+    "policy.ttc.min_scale": LOWER_IS_SAFER,
+    "supervisor.perception_timeout_s": LOWER_IS_SAFER,
+    "supervisor.odom_timeout_s": LOWER_IS_SAFER,
+    "supervisor.cmd_timeout_s": LOWER_IS_SAFER,
+    "supervisor.trigger_cycles": LOWER_IS_SAFER,
+    "supervisor.trigger_min_s": LOWER_IS_SAFER,
+    "supervisor.release_cycles": HIGHER_IS_SAFER,
+    "supervisor.resume_hold_s": HIGHER_IS_SAFER,
+    "supervisor.latch_faults": Liveness(live=True, weakening=(False,)),
+    "supervisor.watchdog_hz": RESTART,         # the node's timer is made at start
+    "supervisor.stop_pub_timeout_s": HIGHER_IS_SAFER,   # read each watchdog tick; shorter: zeros held less long
+    "events.path": RESTART, "events.queue_size": RESTART,
+    "events.snapshot_s": HIGHER_IS_SAFER,
+    "events.retention_days": HIGHER_IS_SAFER,
+    "events.max_size_mb": HIGHER_IS_SAFER,
+    "recording.enabled": RESTART, "recording.dir": RESTART,
+    "recording.before_s": HIGHER_IS_SAFER, "recording.after_s": HIGHER_IS_SAFER,
+    "recording.frame_hz": HIGHER_IS_SAFER, "recording.frame_width_px": HIGHER_IS_SAFER,
+    "recording.jpeg_quality": HIGHER_IS_SAFER, "recording.quota_mb": HIGHER_IS_SAFER,
+    "recording.queue_size": HIGHER_IS_SAFER, "recording.buffer_mb": HIGHER_IS_SAFER,
+}
+
+
+def setting_keys(model: type[BaseModel] = Config, prefix: str = "") -> Iterator[str]:
+    """Every leaf setting of the model, as its dotted key, in the model's order (sections walked, not values)."""
+    for name, field in model.model_fields.items():
+        sub = field.annotation
+        if isinstance(sub, type) and issubclass(sub, BaseModel):
+            yield from setting_keys(sub, f"{prefix}{name}.")
+        else:
+            yield f"{prefix}{name}"
+
+
+def liveness(key: str) -> Liveness:
+    """The metadata of ``key`` (a leaf, or a key inside a mapping setting); KeyError when none is written."""
+    parts = key.split(".")
+    for n in range(len(parts), 0, -1):
+        found = LIVENESS.get(".".join(parts[:n]))
+        if found is not None:
+            return found
+    raise KeyError(f"{key}: no liveness metadata in supervisor/config.py LIVENESS")
+
+
+def field_of(key: str):
+    """The pydantic ``FieldInfo`` of a leaf setting (``supervisor.cmd_timeout_s``)."""
+    model: Any = Config
+    *sections, leaf = key.split(".")
+    for name in sections:
+        model = model.model_fields[name].annotation
+    return model.model_fields[leaf]
+
+
+def bounds(key: str) -> tuple[Optional[float], Optional[float]]:
+    """The (lower, upper) bounds the model puts on a numeric setting (None where it has none)."""
+    lo = hi = None
+    for m in field_of(key).metadata:   # annotated_types' Ge / Gt / Le / Lt, one per bound
+        lo = next((v for v in (getattr(m, "ge", None), getattr(m, "gt", None)) if v is not None), lo)
+        hi = next((v for v in (getattr(m, "le", None), getattr(m, "lt", None)) if v is not None), hi)
+    return lo, hi
+
+
+def _describe(meta: Liveness) -> tuple[str, str]:
+    if not meta.live:
+        return "restart", ""
+    if meta.weakening:
+        return "live", "to " + " or ".join(f"`{yaml.safe_dump(v).splitlines()[0]}`" for v in meta.weakening)
+    return "live", "larger" if meta.safer == "lower" else "smaller"
+
+
+def liveness_table() -> str:
+    """The README's table of every setting: applied live or at a restart, and which live change is refused."""
+    rows = ["| setting | while running | refused as weakening |", "|---|---|---|"]
+    for entry, meta in LIVENESS.items():
+        applied, weak = _describe(meta)
+        rows.append(f"| `{entry}{'.*' if entry in Config.model_fields else ''}` | {applied} | {weak} |")
+    return "\n".join(rows) + "\n"

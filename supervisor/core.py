@@ -19,7 +19,7 @@ from perception.codec import encode
 from perception.types import Forecast, RobotState, Track
 from policies.base import Action, Decision, Policy
 from policies.registry import make_policy
-from supervisor.config import Config, ConfigError, flatten, merge
+from supervisor.config import Config, merge
 from supervisor.episodes import EpisodeTracker
 from supervisor.events.navigation import NavigationRecorder
 from supervisor.events.reader import EventReader
@@ -27,7 +27,7 @@ from supervisor.events.records import EpisodeOpen, LogEvent
 from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command, gate
 from supervisor.input_stat import InputStat
-from supervisor.live_config import ConfigListeners
+from supervisor.live_config import ConfigListeners, check_runtime_change
 from supervisor.machine import State, SupervisorMachine, Transition
 
 if TYPE_CHECKING:
@@ -340,15 +340,14 @@ class SupervisorService:
         """
         self._config_listeners.add(prepare)
 
-    def apply_config(self, patch: dict) -> Config:
-        """Validate ``patch`` through ``supervisor.config.merge`` and apply it atomically, or raise ConfigError."""
+    def apply_config(self, patch: dict, source: str = "local") -> Config:
+        """Validate ``patch`` through ``supervisor.config.merge`` and apply it atomically, or raise ConfigError
+        (ConfigRefused: valid, but restart-only or weakening; ``check_runtime_change``). ``source`` names who
+        asked (``ROS parameter``, ``REST 10.0.0.5``) in the config event."""
         with self._lock:
             old = self._config
             new = merge(old, patch)  # raises ConfigError naming the key; nothing changed yet
-            for section, key in (("events", "path"), ("events", "queue_size"), ("recording", "enabled"),
-                                 ("recording", "dir")):
-                if getattr(getattr(new, section), key) != getattr(getattr(old, section), key):
-                    raise ConfigError(f"{section}.{key}: cannot change while running (restart with the new value)")
+            changed = check_runtime_change(old, new)
             policy = self._policy
             if new.policy != old.policy or new.collision.threshold_m != old.collision.threshold_m:
                 policy = self._build_policy(new)
@@ -363,10 +362,10 @@ class SupervisorService:
             if self.recorder is not None:
                 self.recorder.configure(new.recording)
             self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb
-            a, b = flatten(old.model_dump()), flatten(new.model_dump())
-            changed = {k: {"from": a.get(k), "to": b.get(k)} for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
-            self.events.record(LogEvent("config", self._clock(), f"config changed: {', '.join(changed) or 'nothing'}",
-                                        {"patch": patch, "changed": changed}, state=self._machine.state.value))
+            self.events.record(LogEvent("config", self._clock(),
+                                        f"config changed by {source}: {', '.join(changed) or 'nothing'}",
+                                        {"patch": patch, "changed": changed, "source": source},
+                                        state=self._machine.state.value))
         self.events.flush(_ON_RECORD_TIMEOUT_S)  # on record before the caller hears "applied"
         return new
 

@@ -35,5 +35,5 @@ def ros_params(cfg: Config, node: str = ALL_NODES, use_sim_time: bool = False) -
 
 def dump(cfg: Config, node: str = ALL_NODES, use_sim_time: bool = False) -> str:
     header = ("# DeepSpatial as ROS 2 parameters: deepspatial run --ros-args --params-file THIS_FILE\n"
-              "# (written by `deepspatial config --ros-params`; every setting is also a live parameter)\n")
+              "# (written by `deepspatial config --ros-params`; which settings are live: README, Configuration)\n")
     return header + yaml.safe_dump(ros_params(cfg, node, use_sim_time), sort_keys=False)

@@ -29,8 +29,9 @@ def follow_config(service, pipeline: Pipeline) -> None:
     """Make ``pipeline`` follow live config changes of ``service`` (PATCH /api/v1/config, a parameter set);
     ``service`` is a SupervisorService or a supervisor.live_config.LiveConfig.
 
-    Horizons, the predictor and the collision thresholds are rebuilt and swapped atomically with the
-    service's own change; the tracker keeps its tracks (changing ``tracker.*`` takes effect at restart).
+    The collision thresholds are rebuilt into a new forecaster, swapped atomically with the service's own
+    change; the tracker keeps its tracks. ``tracker.*`` and ``prediction.*`` are restart-only
+    (``supervisor.config.LIVENESS``): the service refuses them before this is asked.
     """
     def prepare(new: Config):
         old = service.config()

@@ -182,7 +182,7 @@ def test_get_config_is_the_model(client, service):
 
 
 def test_patch_config_applies_a_partial_update(client, service):
-    r = client.patch("/api/v1/config", json={"collision": {"threshold_m": 0.8}, "policy": {"name": "ttc"}},
+    r = client.patch("/api/v1/config", json={"collision": {"threshold_m": 0.8}, "policy": {"kind": "ttc"}},
                      headers=AUTH)
     assert r.status_code == 200, r.text
     assert r.json()["collision"]["threshold_m"] == 0.8
@@ -204,7 +204,6 @@ def test_patch_config_applies_a_partial_update(client, service):
     ({"prediction": {"horizons_s": "1,3,5"}}, "prediction.horizons_s"),        # wrong shape
     ({"policy": {"kind": "magic"}}, "policy.kind"),                            # not one of the choices
     ([{"policy": {"kind": "ttc"}}], "<root>"),                                 # not an object
-    ({"events": {"path": "/tmp/elsewhere.sqlite"}}, "events.path"),            # not changeable while running
 ])
 def test_bad_config_is_422_naming_the_field_and_changes_nothing(client, service, body, field):
     before = client.get("/api/v1/config").json()
@@ -216,6 +215,27 @@ def test_bad_config_is_422_naming_the_field_and_changes_nothing(client, service,
     assert client.get("/api/v1/config").json() == before
     assert service.config() == Config.model_validate(before)
     assert client.get("/api/v1/events", params={"kind": "config"}).json()["items"] == []
+
+
+@pytest.mark.parametrize("body, field, says", [
+    ({"events": {"path": "/tmp/elsewhere.sqlite"}}, "events.path", "restart"),       # restart-only
+    ({"tracker": {"kind": "paper"}}, "tracker.kind", "restart"),
+    ({"policy": {"kind": "none"}}, "policy.kind", "needs a restart with the new config"),  # weakening
+    ({"supervisor": {"odom_timeout_s": 60}}, "supervisor.odom_timeout_s", "needs a restart with the new config"),
+])
+def test_a_restart_only_or_weakening_change_is_409_naming_the_key(client, service, body, field, says):
+    r = client.patch("/api/v1/config", json=body, headers=AUTH)
+    assert r.status_code == 409, r.text
+    err = r.json()
+    assert [e["field"] for e in err["errors"]] == [field] and says in err["detail"], err
+    assert service.config() == Config()
+    assert client.get("/api/v1/events", params={"kind": "config"}).json()["items"] == []
+
+
+def test_an_accepted_change_names_the_rest_client(client, service):
+    assert client.patch("/api/v1/config", json={"supervisor": {"odom_timeout_s": 0.3}}, headers=AUTH).status_code == 200
+    [event] = client.get("/api/v1/events", params={"kind": "config"}).json()["items"]
+    assert "by REST 127.0.0.1" in event["reason"], event
 
 
 def test_malformed_json_is_422(client, service):

@@ -78,7 +78,7 @@ GOOD_PATCHES = st.one_of(
 BAD_BODIES = st.sampled_from([
     b'{"collision": {"threshold_m": 0}}', b'{"collision": {"threshold_m": 25}}', b'{"collision": {"treshold_m": 1}}',
     b'{"nope": {}}', b'{"policy": {"kind": "yolo"}}', b'{"collision": {"threshold_m": NaN}}',
-    b'{"collision": {"threshold_m": "far"}}', b'[1, 2]', b'"config"', b'{"events": {"path": "/tmp/x.sqlite"}}',
+    b'{"collision": {"threshold_m": "far"}}', b'[1, 2]', b'"config"',
     b'{"api": {"cors_origins": ["*"]}}', b"{", b"\xff\xfe\x00", b"[" * 5000 + b"]" * 5000,
     b'{"prediction": {"horizons_s": []}}', b'{"camera": {"min_range_m": 7, "max_range_m": 6}}',
 ])
@@ -118,11 +118,27 @@ class ConfigApi(RuleBasedStateMachine):
             if cursor is None:
                 return items
 
+    def _refused(self, new: dict) -> bool:
+        """The live-config contract for GOOD_PATCHES' keys: horizons need a restart; a smaller threshold, policy
+        none, a longer timeout, a larger min_scale or a smaller stop_ttc_s weakens supervision."""
+        old = self.model
+        return (new["prediction"]["horizons_s"] != old["prediction"]["horizons_s"]
+                or new["collision"]["threshold_m"] < old["collision"]["threshold_m"]
+                or (new["policy"]["kind"] == "none" != old["policy"]["kind"])
+                or new["supervisor"]["cmd_timeout_s"] > old["supervisor"]["cmd_timeout_s"]
+                or new["policy"]["ttc"]["min_scale"] > old["policy"]["ttc"]["min_scale"]
+                or new["policy"]["ttc"]["stop_ttc_s"] < old["policy"]["ttc"]["stop_ttc_s"])
+
     @rule(patch=GOOD_PATCHES)
     def patch_good(self, patch):
         r = self.client.patch("/api/v1/config", json=patch, headers=AUTH)
+        new = Config.model_validate(_deep_merge(self.model, patch)).model_dump(mode="json")
+        if self._refused(new):
+            assert r.status_code == 409 and "restart" in r.json()["detail"], (patch, r.text)
+            assert self.client.get("/api/v1/config").json() == self.model
+            return
         assert r.status_code == 200, r.text
-        self.model = Config.model_validate(_deep_merge(self.model, patch)).model_dump(mode="json")
+        self.model = new
         assert r.json() == self.model
         self.expected_events += 1
 

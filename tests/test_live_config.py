@@ -1,9 +1,10 @@
 """A live config change (what PATCH /api/v1/config or a parameter set does) reaches the perception forecaster
-atomically: held by the supervisor service, or by a LiveConfig where perception runs alone."""
+atomically, held by the supervisor service or by a LiveConfig where perception runs alone; a restart-only or
+weakening one is refused on both and changes nothing."""
 import pytest
 
 from perception.types import Box, RobotState, Token
-from supervisor.config import Config, ConfigError, merge
+from supervisor.config import Config, ConfigError, ConfigRefused, merge
 from supervisor.live_config import LiveConfig
 from supervisor.perception_factory import build_pipeline, follow_config
 from supervisor.core import SupervisorService
@@ -32,16 +33,24 @@ def rig(tmp_path, request):
         svc.close()
 
 
-def test_horizons_and_threshold_follow_a_patch(rig):
+def test_collision_thresholds_follow_a_patch(rig):
     svc, pipeline = rig
     before = _walker_frames(pipeline)
-    assert [p.horizon_s for p in before.forecasts[0].predictions] == [1.0, 3.0, 5.0]
-    svc.apply_config({"prediction": {"horizons_s": [2, 4]}, "collision": {"threshold_m": 0.9}})
+    assert before.forecasts[0].threshold_m == Config().collision.alive_threshold_m   # a person: alive
+    svc.apply_config({"collision": {"alive_threshold_m": 0.9, "threshold_m": 0.6}})
     after = _walker_frames(pipeline, t0=1.2, n=3)
-    fc = after.forecasts[0]
-    assert [p.horizon_s for p in fc.predictions] == [2.0, 4.0]
-    assert svc.config().prediction.horizons_s == [2.0, 4.0]
+    assert after.forecasts[0].threshold_m == 0.9
     assert after.tracks[0].id == before.tracks[0].id  # the tracker kept its track
+
+
+@pytest.mark.parametrize("patch, says", [({"prediction": {"horizons_s": [2, 4]}}, "restart"),
+                                         ({"collision": {"alive_threshold_m": 0.3}}, "weakens supervision")])
+def test_a_restart_only_or_weakening_change_is_refused_on_both_holders(rig, patch, says):
+    svc, pipeline = rig
+    forecaster = pipeline.forecaster
+    with pytest.raises(ConfigRefused, match=says):
+        svc.apply_config(patch)
+    assert pipeline.forecaster is forecaster and svc.config() == merge(Config(), {"events": svc.config().events.model_dump()})
 
 
 def test_a_rejected_change_changes_neither_side(rig):
@@ -61,8 +70,8 @@ def test_a_failing_prepare_rejects_the_whole_change(rig):
     svc.add_config_listener(refuse)
     forecaster = pipeline.forecaster
     with pytest.raises(ConfigError, match="not today"):
-        svc.apply_config({"prediction": {"horizons_s": [2]}})
-    assert pipeline.forecaster is forecaster and svc.config().prediction.horizons_s == [1.0, 3.0, 5.0]
+        svc.apply_config({"collision": {"threshold_m": 0.8}})
+    assert pipeline.forecaster is forecaster and svc.config().collision.threshold_m == Config().collision.threshold_m
 
 
 def test_an_unrelated_change_keeps_the_forecaster(rig):

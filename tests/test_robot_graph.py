@@ -120,7 +120,7 @@ def _get_parameters(domain: int, names: list[str]) -> list:
 def test_run_loads_params_files_written_by_config(tmp_path):
     changed = tmp_path / "changed.yaml"
     changed.write_text(yaml.safe_dump({"supervisor": {"resume_hold_s": 2.5, "odom_timeout_s": 0.75},
-                                       "policy": {"name": "ttc"}, "events": {"path": str(tmp_path / "ev.sqlite")}}))
+                                       "policy": {"kind": "ttc"}, "events": {"path": str(tmp_path / "ev.sqlite")}}))
     params = tmp_path / "params.yaml"
     subprocess.run([sys.executable, "-m", "deepspatial.cli", "config", "--config", str(changed), "--ros-params"],
                    stdout=params.open("w"), check=True)

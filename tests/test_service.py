@@ -187,13 +187,13 @@ def test_apply_config_is_atomic_and_logged(rig):
     rig.run(0.3)
     before = rig.svc.config()
     with pytest.raises(ConfigError, match="supervisor.resume_hold_s"):
-        rig.svc.apply_config({"supervisor": {"resume_hold_s": -1}, "policy": {"name": "ttc"}})
+        rig.svc.apply_config({"supervisor": {"resume_hold_s": -1}, "policy": {"kind": "ttc"}})
     assert rig.svc.config() is before and rig.svc.status()["policy"] == "paper"
     with pytest.raises(ConfigError, match="events.path"):
         rig.svc.apply_config({"events": {"path": "/elsewhere.sqlite"}})
-    new = rig.svc.apply_config({"policy": {"kind": "stop_circle"}, "supervisor": {"resume_hold_s": 0.2}})
+    new = rig.svc.apply_config({"policy": {"kind": "stop_circle"}, "supervisor": {"resume_hold_s": 2.0}})
     assert new.policy.kind == "stop_circle" and rig.svc.config() is new
-    assert rig.svc.status()["policy"] == "stop_circle" and rig.svc._machine.config.resume_hold_s == 0.2
+    assert rig.svc.status()["policy"] == "stop_circle" and rig.svc._machine.config.resume_hold_s == 2.0
     ev = rig.events(kind="config")
     assert len(ev) == 1 and ev[0]["detail"]["changed"]["policy.kind"] == {"from": "paper", "to": "stop_circle"}
     # the new policy acts: an object 0.85 m away, standing still, is inside the 1 m stop circle
@@ -204,7 +204,7 @@ def test_apply_config_is_atomic_and_logged(rig):
 def test_config_change_and_reset_are_on_record_when_they_return(rig):
     """An operator who PATCHes and then lists the events sees the change: no flush by the reader."""
     rig.run(0.3)
-    rig.svc.apply_config({"supervisor": {"resume_hold_s": 0.4}})
+    rig.svc.apply_config({"supervisor": {"resume_hold_s": 1.4}})
     assert [e["kind"] for e in rig.svc.history.query(kind="config")] == ["config"]
     rig.svc.reset()
     assert [e["detail"]["accepted"] for e in rig.svc.history.query(kind="reset")] == [False]

@@ -1,7 +1,7 @@
 """The config as ROS parameters: ``--ros-args -p key:=value`` / ``--params-file`` at start, set live after.
 
 One parameter per setting, named by its dotted path in the config model (``supervisor.resume_hold_s``,
-``policy.name``...), on the node that holds the config: the supervisor node, or the perception node under
+``policy.kind``...), on the node that holds the config: the supervisor node, or the perception node under
 ``--only perception``. Every value goes through the one config model (SPEC 6), like a YAML key or a PATCH:
 
 - ``config_with_overrides(cfg, node_name)`` reads the start-up overrides before anything is built (so
@@ -9,8 +9,11 @@ One parameter per setting, named by its dotted path in the config model (``super
   or an unknown key inside a config section, is a ConfigError naming the key.
 - ``ConfigParameters(node, holder)`` declares the parameters with the running values and applies a live
   set through ``holder.apply_config``: refused with the model's reason, nothing changed, when it does not
-  validate, or always when ``ros.live_parameters`` is false. A change made elsewhere (PATCH /config) is
-  copied back to the parameters, so ``ros2 param get`` tells the truth.
+  validate, when it needs a restart or weakens supervision (``supervisor.config.LIVENESS``), or always when
+  ``ros.live_parameters`` is false (the default: anyone on the DDS domain can call SetParameters). A
+  restart-only setting is declared ``read_only``, a numeric one carries the model's bounds in its
+  descriptor (``ros2 param describe`` shows both). A change made elsewhere (PATCH /config) is copied back
+  to the parameters, so ``ros2 param get`` tells the truth.
 
 Types are dynamic on purpose: ``-p collision.threshold_m:=1`` (an integer) is a valid 1.0 m; the model,
 not rclpy, decides. An unset optional setting (``detector.model_path``) or an empty list is a parameter
@@ -21,11 +24,11 @@ from __future__ import annotations
 import array
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from supervisor.config import Config, ConfigError, flatten, merge, unflatten
+from supervisor.config import Config, ConfigError, bounds, field_of, flatten, liveness, merge, unflatten
 
 SECTIONS = frozenset(Config.model_fields)
 #: How often a change made through the REST API is copied to the parameters.
@@ -55,6 +58,20 @@ def _patch(cfg: Config, settings: dict[str, Any]) -> dict:
     """Dotted parameter values -> a patch for ``merge``; no value on a list setting is the empty list."""
     current = flatten(cfg.model_dump())
     return unflatten({k: ([] if v is None and isinstance(current.get(k), list) else v) for k, v in settings.items()})
+
+
+def descriptor(name: str) -> ParameterDescriptor:
+    """``name``'s descriptor: read_only when only a restart changes it, the model's bounds when numeric."""
+    meta = liveness(name)
+    d = ParameterDescriptor(dynamic_typing=True, read_only=not meta.live,
+                            description=("restart-only" if not meta.live else "live") + "; see config/default.yaml")
+    lo, hi = bounds(name)
+    if lo is not None and hi is not None:
+        if field_of(name).annotation is int:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
 
 
 def _overrides(node_name: str, context=None) -> dict[str, Any]:
@@ -93,10 +110,9 @@ class ConfigParameters:
         self._shown = holder.config()
         values = flatten(self._shown.model_dump())
         for name, value in values.items():
-            declared = node.declare_parameter(
-                name, _to_ros(value), ParameterDescriptor(dynamic_typing=True, description="see config/default.yaml"))
-            if not _shows(declared.value, value):  # an override as given (1), shown as validated (1.0)
-                node.set_parameters([Parameter(name, value=_to_ros(value))])
+            # the validated value, not the override as given (``1`` for 1.0): the holder's config has the
+            # overrides in it already (config_with_overrides), and a read_only parameter takes no later set
+            node.declare_parameter(name, _to_ros(value), descriptor(name), ignore_override=True)
         node.add_on_set_parameters_callback(self._on_set)
         node.create_timer(SYNC_PERIOD_S, self._copy_back)
 
@@ -111,7 +127,7 @@ class ConfigParameters:
             return SetParametersResult(successful=False, reason="ros.live_parameters is false: settings are "
                                                                 "read-only while running (PATCH /api/v1/config)")
         try:
-            self.holder.apply_config(_patch(cfg, settings))
+            self.holder.apply_config(_patch(cfg, settings), "ROS parameter")
         except ConfigError as err:
             return SetParametersResult(successful=False, reason=str(err))
         self._shown = None   # stored as given: _copy_back shows it as the model holds it
@@ -128,7 +144,7 @@ class ConfigParameters:
         for k, v in flatten(cfg.model_dump()).items():
             if self.node.has_parameter(k) and not _shows(self.node.get_parameter(k).value, v):
                 changed.append(Parameter(k, value=_to_ros(v)))
-        if changed:
+        if changed:   # live settings only: a restart-only (read_only) one never changes while running
             self._copying = True
             try:
                 self.node.set_parameters(changed)

@@ -56,7 +56,8 @@ def main(db: str) -> int:
         service.on_frame([track], [fc], robot, now)
         service.on_command(Command(0.3 if n % 7 else float("nan")), now)  # some non-finite: command events
         if n % 50 == 0:
-            service.apply_config({"collision": {"alive_threshold_m": 0.7 + (n % 100) / 1000}})
+            # rising: a smaller threshold weakens supervision, refused while running
+            service.apply_config({"collision": {"alive_threshold_m": min(20.0, 0.7 + n / 100_000)}})
         n += 1
         stop.wait(0.002)
     service.close()
