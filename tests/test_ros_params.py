@@ -2,8 +2,10 @@
 
 The run is a child process; this test is another node on the graph, calling the supervisor node's own
 parameter services (what ``ros2 param get/set`` call). Start-up overrides (``--ros-args -p``) are
-validated by the config model and reach the running service; a live set is validated the same way (a bad
-value is refused with the model's reason and changes nothing); a PATCH over REST shows on the parameters.
+validated by the config model and reach the running service; a live set (``ros.live_parameters: true``) is
+validated the same way (a bad value is refused with the model's reason and changes nothing, a restart-only
+setting is read_only, a weakening change is refused); a PATCH over REST shows on the parameters. Under the
+default config no set changes anything; descriptors carry the model's bounds (``ros2 param describe``).
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ import yaml
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 rclpy = pytest.importorskip("rclpy")
 
-from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 
 from supervisor.config import Config  # noqa: E402
@@ -37,7 +39,8 @@ class ParamClient:
         self.bg = BackgroundNode("param_test_client", domain)
         self._get = self.bg.node.create_client(GetParameters, f"/{node_name}/get_parameters")
         self._set = self.bg.node.create_client(SetParameters, f"/{node_name}/set_parameters")
-        for c in (self._get, self._set):
+        self._describe = self.bg.node.create_client(DescribeParameters, f"/{node_name}/describe_parameters")
+        for c in (self._get, self._set, self._describe):
             wait_until(lambda c=c: c.service_is_ready(), 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
 
     def _call(self, client, request):
@@ -54,6 +57,9 @@ class ParamClient:
         params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
         return list(self._call(self._set, SetParameters.Request(parameters=params)).results)
 
+    def describe(self, *names: str) -> list:
+        return list(self._call(self._describe, DescribeParameters.Request(names=list(names))).descriptors)
+
     def close(self) -> None:
         self.bg.close()
 
@@ -68,7 +74,8 @@ def _config(tmp_path: Path, port: int) -> Path:
 def test_parameters_at_start_live_and_after_a_patch(tmp_path):
     port, domain = free_port(), new_domain_id()
     sup = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--config", str(_config(tmp_path, port)),
-                      "--ros-args", "-p", "policy.kind:=ttc", "-p", "supervisor.resume_hold_s:=2"],
+                      "--ros-args", "-p", "policy.kind:=ttc", "-p", "supervisor.resume_hold_s:=2",
+                      "-p", "ros.live_parameters:=true"],
                      ros_env(domain, DEEPSPATIAL_API_TOKEN=TOKEN), "supervisor")
     client = None
     try:
@@ -87,7 +94,10 @@ def test_parameters_at_start_live_and_after_a_patch(tmp_path):
         [bad] = client.set(**{"collision.threshold_m": -1.0})
         assert not bad.successful and "collision.threshold_m" in bad.reason, bad
         [moved] = client.set(**{"events.path": str(tmp_path / "elsewhere.sqlite")})
-        assert not moved.successful and "cannot change while running" in moved.reason, moved
+        assert not moved.successful and "read-only" in moved.reason, moved             # restart-only
+        for weaker in ({"policy.kind": "none"}, {"supervisor.odom_timeout_s": 60.0}):
+            [r] = client.set(**weaker)
+            assert not r.successful and "weakens supervision: needs a restart with the new config" in r.reason, r
         assert client.get("collision.threshold_m") == [DEFAULT.collision.threshold_m]
         assert http.get("/config").json()["collision"]["threshold_m"] == DEFAULT.collision.threshold_m
 
@@ -102,10 +112,12 @@ def test_parameters_at_start_live_and_after_a_patch(tmp_path):
         reasons = [e["reason"] for e in http.get("/events", params={"kind": "config"}).json()["items"]]
         assert any("policy.kind" in r for r in reasons), reasons
 
+        assert any("by ROS parameter" in r for r in reasons), reasons
+
         # a PATCH over REST shows on the parameters
-        r = http.patch("/config", json={"collision": {"threshold_m": 0.9}})
+        r = http.patch("/config", json={"collision": {"threshold_m": 1.2}})
         assert r.status_code == 200, r.text
-        wait_until(lambda: client.get("collision.threshold_m") == [0.9], 5.0, what="the PATCH on the parameter")
+        wait_until(lambda: client.get("collision.threshold_m") == [1.2], 5.0, what="the PATCH on the parameter")
         assert client.get("policy.kind") == ["stop_circle"]
         http.close()
         assert sup.stop() == 0, sup.output()
@@ -127,18 +139,32 @@ def test_a_bad_start_up_override_is_a_start_error_naming_the_key(tmp_path, overr
     assert not (tmp_path / "events.sqlite").exists()   # refused before anything was built
 
 
-def test_live_parameters_false_keeps_them_read_only(tmp_path):
+def test_under_the_default_config_no_set_changes_supervision_and_descriptors_say_why(tmp_path):
+    """ros.live_parameters is false by default: policy none or a 60 s odometry timeout is refused with a reason;
+    restart-only parameters are described read_only, numeric ones with the model's range."""
+    assert DEFAULT.ros.live_parameters is False
     domain = new_domain_id()
     sup = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api",
-                      "--config", str(_config(tmp_path, 0)), "--ros-args", "-p", "ros.live_parameters:=false"],
-                     ros_env(domain), "supervisor")
+                      "--config", str(_config(tmp_path, 0))], ros_env(domain), "supervisor")
     client = None
     try:
         sup.wait_for_line(lambda s: "ready" in s, 60.0)
         client = ParamClient(domain, NODE_NAME)
-        [r] = client.set(**{"collision.threshold_m": 0.8})
-        assert not r.successful and "live_parameters" in r.reason, r
-        assert client.get("collision.threshold_m", "ros.live_parameters") == [DEFAULT.collision.threshold_m, False]
+        for change in ({"policy.kind": "none"}, {"supervisor.odom_timeout_s": 60.0}, {"collision.threshold_m": 0.8}):
+            [r] = client.set(**change)
+            assert not r.successful and "ros.live_parameters is false" in r.reason, (change, r)
+        [r] = client.set(**{"ros.cmd_out_topic": "elsewhere"})
+        assert not r.successful and "read-only" in r.reason, r
+        assert client.get("collision.threshold_m", "ros.live_parameters", "policy.kind", "supervisor.odom_timeout_s") \
+            == [DEFAULT.collision.threshold_m, False, "paper", DEFAULT.supervisor.odom_timeout_s]
+        out_topic, cmd_timeout, cycles, kind = client.describe("ros.cmd_out_topic", "supervisor.cmd_timeout_s",
+                                                               "supervisor.release_cycles", "policy.kind")
+        assert out_topic.read_only and not cmd_timeout.read_only and not kind.read_only
+        [rng] = cmd_timeout.floating_point_range
+        assert (rng.from_value, rng.to_value) == (0.0, 60.0)
+        [irng] = cycles.integer_range
+        assert (irng.from_value, irng.to_value) == (1, 1000)
+        assert not kind.floating_point_range and not kind.integer_range
     finally:
         if client is not None:
             client.close()
@@ -153,17 +179,20 @@ def test_perception_alone_holds_the_parameters(tmp_path):
 
     domain = new_domain_id()
     perc = RosProcess(["-m", "deepspatial.cli", "run", "--only", "perception", "--config", str(_config(tmp_path, 0)),
-                       "--ros-args", "-p", "prediction.horizons_s:=[2, 4]"], ros_env(domain), "perception")
+                       "--ros-args", "-p", "prediction.horizons_s:=[2, 4]", "-p", "ros.live_parameters:=true"],
+                      ros_env(domain), "perception")
     client = None
     try:
         perc.wait_for_line(lambda s: "ready" in s, 60.0)
         client = ParamClient(domain, PERCEPTION)
         assert client.get("prediction.horizons_s") == [[2.0, 4.0]]
-        [bad] = client.set(**{"prediction.horizons_s": [-1.0]})
-        assert not bad.successful and "prediction.horizons_s" in bad.reason, bad
-        [good] = client.set(**{"prediction.horizons_s": [1.0, 5.0]})
+        [bad] = client.set(**{"prediction.horizons_s": [1.0, 5.0]})
+        assert not bad.successful and "read-only" in bad.reason, bad                  # restart-only
+        [weaker] = client.set(**{"collision.alive_threshold_m": 0.3})
+        assert not weaker.successful and "weakens supervision" in weaker.reason, weaker
+        [good] = client.set(**{"collision.alive_threshold_m": 0.9})
         assert good.successful, good
-        assert client.get("prediction.horizons_s") == [[1.0, 5.0]]
+        assert client.get("prediction.horizons_s", "collision.alive_threshold_m") == [[2.0, 4.0], 0.9]
         assert perc.stop() == 0, perc.output()
     finally:
         if client is not None:
