@@ -62,3 +62,20 @@ def test_dotted_keys_round_trip_and_name_a_conflict():
     assert cfg.merge(cfg.Config(), cfg.unflatten({"policy.kind": "ttc"})).policy.kind == "ttc"
     with pytest.raises(cfg.ConfigError, match="a.b.c: b is a value"):
         cfg.unflatten({"a.b": 1, "a.b.c": 2})
+
+
+def test_every_choice_has_one_shape_in_the_shipped_file():
+    """tracker, prediction and policy: ``kind`` selects, and every other key is a kind's own section (the
+    prediction horizons aside), so no setting of one implementation sits beside another's."""
+    import yaml
+
+    from perception.prediction import PREDICTORS
+    from perception.tracking import TRACKERS
+    from policies.registry import POLICIES
+
+    raw = yaml.safe_load(cfg.DEFAULT_CONFIG_PATH.read_text())
+    for section, registry, extra in (("tracker", TRACKERS, set()), ("prediction", PREDICTORS, {"horizons_s"}),
+                                     ("policy", POLICIES, set())):
+        assert raw[section]["kind"] in registry
+        assert set(raw[section]) - {"kind"} - extra <= set(registry), section
+        assert all(isinstance(raw[section][k], dict) for k in set(raw[section]) - {"kind"} - extra), section
