@@ -30,8 +30,10 @@ class Clock:
         return self.t
 
 
-def _service(tmp_path, **recording):
+def _service(tmp_path, below_floor_quota_mb=None, **recording):
     cfg = merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}, "recording": recording})
+    if below_floor_quota_mb is not None:   # the config's floor is 16 MB; the eviction is tested at a test's size
+        cfg = cfg.model_copy(update={"recording": cfg.recording.model_copy(update={"quota_mb": below_floor_quota_mb})})
     clock = Clock()
     svc = SupervisorService(cfg, clock=clock)
     svc.start()
@@ -107,7 +109,7 @@ def test_a_flood_of_frames_never_holds_a_command_and_drops_are_counted_within_th
     rng = np.random.default_rng(0)
     noise = [rng.integers(0, 255, (480, 640, 3), dtype=np.uint8) for _ in range(4)]  # JPEG's worst case
     svc, clock = _service(tmp_path, before_s=10.0, after_s=0.5, frame_hz=30.0, frame_width_px=320,
-                          jpeg_quality=95, queue_size=1, quota_mb=QUOTA_MB, buffer_mb=32.0)
+                          jpeg_quality=95, queue_size=1, below_floor_quota_mb=QUOTA_MB, buffer_mb=32.0)
     waits = []
     _drive(svc, clock, 30.0, collide_at=tuple(float(t) for t in range(11, 29, 2)), frame_every=1,
            frame=lambda t: noise[int(t * 20) % 4], new_track_per_episode=True, on_cmd=waits.append)
