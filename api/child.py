@@ -19,7 +19,7 @@ from typing import Any, Optional
 
 from api.pipe import Call, Down, Reply, Up
 from perception.codec import encode_scene
-from supervisor.config import ApiSettings, Config, ConfigError
+from supervisor.config import ApiSettings, Config, ConfigError, ConfigRefused
 from supervisor.events.reader import EventReader
 from supervisor.process_tuning import freeze_startup_heap
 from supervisor.status import UNKNOWN, Status
@@ -71,8 +71,8 @@ class RemoteSupervisor:
         with self._lock:
             return self._config
 
-    def apply_config(self, patch: dict) -> Config:
-        new = self._call(Call.APPLY_CONFIG, patch)
+    def apply_config(self, patch: dict, source: str = "local") -> Config:
+        new = self._call(Call.APPLY_CONFIG, (patch, source))
         with self._lock:
             self._config = new
         return new
@@ -87,6 +87,8 @@ class RemoteSupervisor:
                 raise RuntimeError(f"supervisor did not answer {name} within {CALL_TIMEOUT_S} s")
             kind, value, snap = self._calls.recv()
         self.take(snap)
+        if kind == Reply.CONFIG_REFUSED:
+            raise ConfigRefused(value)
         if kind == Reply.CONFIG_ERROR:
             raise ConfigError(value)
         if kind != Reply.OK:

@@ -37,4 +37,5 @@ class Reply(str, enum.Enum):
 
     OK = "ok"
     CONFIG_ERROR = "config_error"
+    CONFIG_REFUSED = "config_refused"  # valid, but not while running (restart-only or weakening)
     ERROR = "error"

@@ -34,7 +34,7 @@ from multiprocessing.connection import Connection
 from typing import Optional
 
 from api.pipe import Call, Down, Reply, Up
-from supervisor.config import ApiSettings, Config, ConfigError
+from supervisor.config import ApiSettings, Config, ConfigError, ConfigRefused
 
 #: Snapshots pushed to the API process per second: the staleness bound of /status and /tracks.
 SNAPSHOT_HZ = 20.0
@@ -232,11 +232,14 @@ class ApiProcess:
                 return
             try:
                 if name == Call.APPLY_CONFIG:
-                    reply = (Reply.OK, self.service.apply_config(arg))
+                    patch, source = arg
+                    reply = (Reply.OK, self.service.apply_config(patch, source))
                 elif name == Call.RESET:
                     reply = (Reply.OK, bool(self.service.reset()))
                 else:
                     reply = (Reply.ERROR, f"unknown call {name!r}")
+            except ConfigRefused as err:
+                reply = (Reply.CONFIG_REFUSED, str(err))
             except ConfigError as err:
                 reply = (Reply.CONFIG_ERROR, str(err))
             except Exception as err:  # noqa: BLE001 - reported to the caller as a 500, never kills the thread

@@ -23,12 +23,16 @@ def _cmd_config(sub) -> None:
     p.add_argument("--ros-params", action="store_true",
                    help="print a ROS 2 params file (ros__parameters) for --ros-args --params-file instead of JSON")
     p.add_argument("--use-sim-time", action="store_true", help="with --ros-params: use_sim_time: true (Gazebo, bags)")
+    p.add_argument("--liveness", action="store_true",
+                   help="print which settings change live and which need a restart (the README's table)")
 
     def run(args) -> int:
-        from supervisor.config import load
+        from supervisor.config import liveness_table, load
 
         cfg = load(args.config)
-        if args.ros_params:
+        if args.liveness:
+            sys.stdout.write(liveness_table())
+        elif args.ros_params:
             from supervisor.params_file import dump
 
             sys.stdout.write(dump(cfg, use_sim_time=args.use_sim_time))
@@ -46,7 +50,7 @@ def _cmd_eval_trajectories(sub) -> None:
     p.add_argument("--method", default="default", help="default | cv | ca | paper | damped | kalman_cv")
     p.add_argument("--association", choices=["oracle", "tracker"], default="oracle")
     p.add_argument("--history", type=int, default=8)
-    p.add_argument("--horizons", type=_floats, default=[1.0, 3.0, 5.0])
+    p.add_argument("--horizons", type=_floats, default=None, help="seconds, comma-separated (default: the config's prediction.horizons_s)")
     p.add_argument("--config", default=None)
     p.add_argument("--odometry", default=None, metavar="FILE",
                    help="'frame x y yaw' rows: the observer's base_link pose in odom (then FILE's x y are in base_link)")
@@ -57,9 +61,10 @@ def _cmd_eval_trajectories(sub) -> None:
         from supervisor.perception_factory import pipeline_params
 
         try:
+            params = pipeline_params(load(args.config))
             result = evaluate_file(
                 args.file, frame_rate=args.frame_rate, method=args.method, association=args.association,
-                history=args.history, horizons=args.horizons, config=pipeline_params(load(args.config)),
+                history=args.history, horizons=args.horizons or params.prediction.horizons_s, config=params,
                 odometry=args.odometry,
             )
         except (ValueError, OSError) as err:

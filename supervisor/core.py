@@ -20,14 +20,14 @@ from perception.codec import encode_scene
 from perception.types import Forecast, RobotState, Track
 from policies.base import Action, Decision, Policy, predicted_collisions
 from policies.registry import make_policy
-from supervisor.config import Config, ConfigError, flatten, merge
+from supervisor.config import Config, merge
 from supervisor.episodes import EpisodeTracker
 from supervisor.events.reader import EventReader
 from supervisor.events.records import EpisodeOpen, LogEvent
 from supervisor.events.writer import EventWriter
 from supervisor.gate import ZERO, Command, gate
 from supervisor.input_stat import InputStat
-from supervisor.live_config import ConfigListeners
+from supervisor.live_config import ConfigListeners, check_runtime_change
 from supervisor.machine import State, SupervisorMachine, Transition
 from supervisor.recording.null import Recorder
 from supervisor.recording.window import NavigationWindow
@@ -321,15 +321,14 @@ class SupervisorService:
         """
         self._config_listeners.add(prepare)
 
-    def apply_config(self, patch: dict) -> Config:
-        """Validate ``patch`` through ``supervisor.config.merge`` and apply it atomically, or raise ConfigError."""
+    def apply_config(self, patch: dict, source: str = "local") -> Config:
+        """Validate ``patch`` through ``supervisor.config.merge`` and apply it atomically, or raise ConfigError
+        (ConfigRefused: valid, but restart-only or weakening; ``check_runtime_change``). ``source`` names who
+        asked (``ROS parameter``, ``REST 10.0.0.5``) in the config event."""
         with self._lock:
             old = self._config
             new = merge(old, patch)  # raises ConfigError naming the key; nothing changed yet
-            for section, key in (("events", "path"), ("events", "queue_size"), ("recording", "enabled"),
-                                 ("recording", "dir")):
-                if getattr(getattr(new, section), key) != getattr(getattr(old, section), key):
-                    raise ConfigError(f"{section}.{key}: cannot change while running (restart with the new value)")
+            changed = check_runtime_change(old, new)
             policy = self._policy
             if new.policy != old.policy or new.collision.threshold_m != old.collision.threshold_m:
                 policy = self._build_policy(new)
@@ -343,10 +342,10 @@ class SupervisorService:
             self._window.configure(snapshot_s=new.events.snapshot_s)
             self.recorder.configure(new.recording)
             self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb
-            a, b = flatten(old.model_dump()), flatten(new.model_dump())
-            changed = {k: {"from": a.get(k), "to": b.get(k)} for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
-            self.events.record(LogEvent("config", self._clock(), f"config changed: {', '.join(changed) or 'nothing'}",
-                                        {"patch": patch, "changed": changed}, state=self._machine.state.value))
+            self.events.record(LogEvent("config", self._clock(),
+                                        f"config changed by {source}: {', '.join(changed) or 'nothing'}",
+                                        {"patch": patch, "changed": changed, "source": source},
+                                        state=self._machine.state.value))
         self.events.flush(_ON_RECORD_TIMEOUT_S)  # on record before the caller hears "applied"
         return new
 
@@ -365,7 +364,7 @@ class SupervisorService:
 
     @staticmethod
     def _build_policy(cfg: Config) -> Policy:
-        return make_policy(cfg.policy, cfg.collision.threshold_m)
+        return make_policy(params=cfg.policy, threshold_m=cfg.collision.threshold_m)
 
     def _on_transition(self, rec: Transition) -> None:
         decision = self._machine.decision.action.value

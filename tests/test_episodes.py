@@ -45,36 +45,36 @@ def test_paper_rule_2_clears_a_person_walking_off_inside_the_alive_margin(tmp_pa
     # 0.6 m ahead (inside the 0.7 m alive margin: "collision now" by distance), walking off at 1 m/s and
     # farther than rule 2's 0.5 m: rule 2 clears it, so the log has no "collision now" either
     r = robot()
-    decision, episodes = _run(tmp_path, {"name": "paper"}, [track(pos=(0.6, 0.0), vel=(1.0, 0.0))], r,
+    decision, episodes = _run(tmp_path, {"kind": "paper"}, [track(pos=(0.6, 0.0), vel=(1.0, 0.0))], r,
                               threshold=0.7)
     assert decision.action is Action.CONTINUE and episodes == []
 
 
 def test_paper_logs_what_it_stops_for(tmp_path):
-    decision, episodes = _run(tmp_path, {"name": "paper"}, [track(pos=(2.0, 0.0), vel=(-1.0, 0.0))], robot(v=0.5))
+    decision, episodes = _run(tmp_path, {"kind": "paper"}, [track(pos=(2.0, 0.0), vel=(-1.0, 0.0))], robot(v=0.5))
     assert decision.action is Action.STOP and {e["horizon_s"] for e in episodes} == {3.0}  # the CPA, 3 s row
     assert all(e["decision"] == "stop" for e in episodes)
 
 
 def test_paper_without_closest_approach_logs_no_closest_approach(tmp_path):
     # head-on from 2 m: only the closest approach (0 m at 1.3 s) collides; the papers' rules alone ignore it
-    decision, episodes = _run(tmp_path, {"name": "paper", "closest_approach": False},
+    decision, episodes = _run(tmp_path, {"kind": "paper", "paper": {"closest_approach": False}},
                               [track(pos=(2.0, 0.0), vel=(-1.0, 0.0))], robot(v=0.5))
     assert decision.action is Action.CONTINUE and episodes == []
 
 
 def test_ttc_logs_no_episode_for_an_object_it_lets_pass(tmp_path):
     # approaching on a line 1 m beside the robot: no predicted collision, so nothing to slow for or log
-    decision, episodes = _run(tmp_path, {"name": "ttc"}, [track(pos=(4.0, 1.0), vel=(-0.5, 0.0))], robot())
+    decision, episodes = _run(tmp_path, {"kind": "ttc"}, [track(pos=(4.0, 1.0), vel=(-0.5, 0.0))], robot())
     assert decision.action is Action.CONTINUE and episodes == []
-    decision, episodes = _run(tmp_path / "head_on", {"name": "ttc"}, [track(pos=(1.5, 0.0), vel=(-1.0, 0.0))],
+    decision, episodes = _run(tmp_path / "head_on", {"kind": "ttc"}, [track(pos=(1.5, 0.0), vel=(-1.0, 0.0))],
                               robot())
     assert decision.action is Action.SLOW and episodes
 
 
 def test_ttc_logs_a_collision_beyond_its_slow_band_with_the_continue_it_got(tmp_path):
     # a collision predicted at 5 s is weighed and found far enough (slow band 4 s): on record, as a continue
-    decision, episodes = _run(tmp_path, {"name": "ttc"}, [track(pos=(5.3, 0.0), vel=(-1.0, 0.0))], robot())
+    decision, episodes = _run(tmp_path, {"kind": "ttc"}, [track(pos=(5.3, 0.0), vel=(-1.0, 0.0))], robot())
     assert decision.action is Action.CONTINUE
     assert {e["horizon_s"] for e in episodes} == {5.0} and all(e["decision"] == "continue" for e in episodes)
 
@@ -82,15 +82,15 @@ def test_ttc_logs_a_collision_beyond_its_slow_band_with_the_continue_it_got(tmp_
 def test_stop_circle_logs_only_what_is_inside_its_circle(tmp_path):
     # on a collision course in 1 s but 1.4 m away: outside the 1 m circle, so the circle does not stop, and
     # its log has no predicted collision it never weighed
-    decision, episodes = _run(tmp_path, {"name": "stop_circle"}, [track(pos=(1.4, 0.0), vel=(-1.0, 0.0))],
+    decision, episodes = _run(tmp_path, {"kind": "stop_circle"}, [track(pos=(1.4, 0.0), vel=(-1.0, 0.0))],
                               robot())
     assert decision.action is Action.CONTINUE and episodes == []
-    decision, episodes = _run(tmp_path / "inside", {"name": "stop_circle"}, [track(pos=(0.8, 0.0))], robot())
+    decision, episodes = _run(tmp_path / "inside", {"kind": "stop_circle"}, [track(pos=(0.8, 0.0))], robot())
     assert decision.action is Action.STOP and [(e["horizon_s"], e["decision"]) for e in episodes] == [(0.0, "stop")]
 
 
 def test_no_policy_logs_no_episode(tmp_path):
-    decision, episodes = _run(tmp_path, {"name": "none"}, [track(pos=(0.3, 0.0), vel=(-1.0, 0.0))], robot())
+    decision, episodes = _run(tmp_path, {"kind": "none"}, [track(pos=(0.3, 0.0), vel=(-1.0, 0.0))], robot())
     assert decision.action is Action.CONTINUE and episodes == []
 
 
@@ -98,7 +98,7 @@ def test_no_policy_logs_no_episode(tmp_path):
 def test_a_forecast_without_its_track_still_opens_an_episode(tmp_path, name):
     """A forecast whose track was dropped this frame is still a predicted collision for the predicting policies."""
     cfg = merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}, "recording": {"enabled": False},
-                           "policy": {"name": name}})
+                           "policy": {"kind": name}})
     svc = build_service(cfg, clock=lambda: T0)
     svc.start()
     try:
