@@ -74,7 +74,7 @@ def test_each_live_group_takes_effect_in_the_running_service(svc):
                       "recording": {"quota_mb": 2048, "frame_hz": 4.0}}, "test")
     machine = svc._machine.config
     assert (machine.odom_timeout_s, machine.resume_hold_s, machine.latch_faults) == (0.3, 2.0, True)
-    assert svc.status()["policy"] == "ttc" and svc._policy.stop_ttc_s == 1.5 and svc._policy.threshold_m == 0.6
+    assert svc.status().policy == "ttc" and svc._policy.stop_ttc_s == 1.5 and svc._policy.threshold_m == 0.6
     assert (svc.events.retention_days, svc.events.max_size_mb) == (60, 1024)
     assert (svc.recorder.cfg.quota_mb, svc.recorder.cfg.frame_hz) == (2048, 4.0)
     [event] = svc.history.query(kind="config")
