@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from perception.detector import Detector, _Workspace, letterbox_into
-from sim.camera import SceneObject, SyntheticCamera
+from sim.sensors.camera import SceneObject, SyntheticCamera
 
 
 def stats(times_ms: list[float]) -> str:
@@ -47,7 +47,7 @@ def main() -> None:
         t0 = time.perf_counter()
         frames.append(cam.render(scene(i, 15.0), stamp_s=i / 15.0))
         render_ms.append((time.perf_counter() - t0) * 1e3)
-    print(f"render (sim.camera, 640x480, 3 objects)    {stats(render_ms)}")
+    print(f"render (sim.sensors.camera, 640x480, 3 objects)    {stats(render_ms)}")
     close_ms = []
     for i in range(min(args.frames, 100)):
         t0 = time.perf_counter()

@@ -1,7 +1,7 @@
 """Detector options against the FP32 416 reference: detection quality kept, and what each one costs.
 
 For each option (input size and height, FP32 or int8, intra-op threads) on the detection-quality set
-(``sim.photo_set``: real photos framed 640x480 + rendered frames of a person walking from 8 m to 2 m):
+(``sim.bench.photo_set``: real photos framed 640x480 + rendered frames of a person walking from 8 m to 2 m):
 
 - recall: the share of the FP32 416 model's boxes (score >= 0.5) found again, same class, IoU >= 0.5
   (issue 16's rule: an option can be the default only at >= 95 %);
@@ -63,7 +63,7 @@ def main() -> None:
         raise SystemExit("set DEEPSPATIAL_MODEL to the detector model (make sets it from ../shared/models)")
     from deepspatial.quantize import quantize
     from perception.detector import Detector
-    from sim import photo_set
+    from sim.bench import photo_set
 
     print(f"{os.cpu_count()} CPUs, load average %.2f %.2f %.2f" % os.getloadavg())
     images = photo_set.quality_set()

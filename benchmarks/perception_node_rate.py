@@ -1,7 +1,7 @@
 """The lexical front end on 640x480 RGB-D frames: every stage's latency, the process's CPU share, the node's rate.
 
 1. In-process: ``FrameProcessor`` (real detector from DEEPSPATIAL_MODEL, lexical, Kalman tracker,
-   the configured predictor) on rendered frames of the astronaut walking at the camera (``sim.camera``):
+   the configured predictor) on rendered frames of the astronaut walking at the camera (``sim.sensors.camera``):
    letterbox, inference, postprocess (decode + NMS), lexical (depth crops), tracking, prediction and the
    whole frame -> tracks, median and p99, and the process CPU time per frame.
 2. Cross-process, real DDS: ``sim.ros_camera_publisher`` at ``--rate`` Hz -> ``deepspatial.perception_main``

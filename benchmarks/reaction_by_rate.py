@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import metrics, scenarios
+from sim.bench import metrics
+from sim.world import scenarios
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
 from supervisor import config

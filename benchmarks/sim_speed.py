@@ -13,8 +13,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim import scenarios
-from sim.baselines import PassThrough
+from sim.world import scenarios
+from sim.bench.baselines import PassThrough
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
 from supervisor.config import Config

@@ -404,17 +404,17 @@ def _cmd_bench(sub) -> None:
     p.add_argument("--camera-hz", type=float, default=None, help="camera frame rate (default 15)")
 
     def run(args) -> int:
-        from sim import bench, bench_report
+        from sim.bench import report, suite
 
         names = [n.strip() for n in args.scenarios.split(",") if n.strip()] if args.scenarios else None
         progress = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
         try:
-            result, written = bench.main(names, args.seeds, args.quick, args.out, args.config, args.radii,
+            result, written = suite.main(names, args.seeds, args.quick, args.out, args.config, args.radii,
                                          args.sweep, progress, args.camera_hz)
         except ValueError as err:
             print(f"deepspatial: bench: {err}", file=sys.stderr)
             return 2
-        print(bench_report.report(result))
+        print(report.report(result))
         for path in written:
             print(f"wrote {path}")
         return 0

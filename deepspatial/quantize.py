@@ -1,7 +1,7 @@
 """``deepspatial model quantize``: an int8 copy of the detector, calibrated on real photos.
 
 Static quantization with ``onnxruntime.quantization`` (QDQ, per-channel int8 weights, uint8 activations),
-calibrated on the detection-quality set (``sim.photo_set``: the photos scikit-image ships, letterboxed
+calibrated on the detection-quality set (``sim.bench.photo_set``: the photos scikit-image ships, letterboxed
 exactly as the detector feeds them). The model is first raised to opset 13 (per-channel scales need it)
 and its input declared at the chosen size. The head's last convolutions (box, objectness and class
 logits) stay float: their ranges are what an int8 model gets most wrong. Measured results (recall of
@@ -24,7 +24,7 @@ class _Photos:
     """onnxruntime's CalibrationDataReader: the quality set as network inputs, one at a time."""
 
     def __init__(self, detector: Detector) -> None:
-        from sim.photo_set import quality_set
+        from sim.bench.photo_set import quality_set
 
         pre = detector.decoder.preprocess
         self._items = iter([{detector.input_name: letterbox(img.rgb, detector.input_hw, pre,

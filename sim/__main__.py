@@ -17,8 +17,9 @@ from typing import Optional, Sequence
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    from sim import metrics, scenarios
-    from sim.baselines import PassThrough, StopCircle
+    from sim.bench import metrics
+    from sim.world import scenarios
+    from sim.bench.baselines import PassThrough, StopCircle
     from sim.runner import RunConfig, run
 
     ap = argparse.ArgumentParser(prog="python -m sim", description=__doc__.splitlines()[0])

@@ -1,7 +1,7 @@
 """`deepspatial demo`: the whole service on a simulated robot, watchable in a browser.
 
-Simulator -> rendered RGB-D frames -> the real detector and lexical step (``sim.camera_sensor``; classes
-without a photo sprite, the chair, through the token-level model in the same frames: ``sim.mixed_sensor``) ->
+Simulator -> rendered RGB-D frames -> the real detector and lexical step (``sim.sensors.camera_sensor``; classes
+without a photo sprite, the chair, through the token-level model in the same frames: ``sim.sensors.mixed_sensor``) ->
 egomotion, tracker, predictor, policy, state machine, gate (``sim.stack``) -> the SQLite event log, with
 the REST API and dashboard serving the same ``SupervisorService``. The simulation is paced to the wall
 clock (``--fast``: as fast as the machine goes); its clock is the service's clock, so stamps are simulated
@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 from typing import Callable, Optional, Sequence, TextIO
 
-from sim.actors import Actor
-from sim.token_sensor import TokenFrame
-from sim.world import Cmd
+from sim.world.actors import Actor
+from sim.sensors.token_sensor import TokenFrame
+from sim.world.world import Cmd
 
-#: The built-in scene when none is named (``sim.showcase``).
+#: The built-in scene when none is named (``sim.world.showcase``).
 DEFAULT_SCENARIO = "showcase"
 #: A track is about an actor when their centres are this close (m), frame by frame.
 ATTRIBUTION_RADIUS_M = 1.0
@@ -180,14 +180,15 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
     """Run the demo (see the module docstring); returns the exit status. ``cfg`` is a ``supervisor.config.Config``,
     ``detector`` the opened ONNX detector (``deepspatial.model_store.open_detector``: the caller finds the model)."""
     from api.server import start_api
-    from sim import metrics, scenarios
-    from sim.camera import SyntheticCamera
-    from sim.camera_sensor import CameraSensor
-    from sim.mixed_sensor import MixedSensor
-    from sim.sprites import SPRITES
-    from sim.token_sensor import SensorNoise, TokenSensor
+    from sim.bench import metrics
+    from sim.world import scenarios
+    from sim.sensors.camera import SyntheticCamera
+    from sim.sensors.camera_sensor import CameraSensor
+    from sim.sensors.mixed_sensor import MixedSensor
+    from sim.sensors.sprites import SPRITES
+    from sim.sensors.token_sensor import SensorNoise, TokenSensor
     from sim.runner import RunConfig, run
-    from sim.showcase import showcase
+    from sim.world.showcase import showcase
     from sim.stack import StackSupervisor
     from supervisor.config import merge
     from supervisor.events.report import format_summary

@@ -1,6 +1,6 @@
 """A RealSense + odometry stand-in on a real DDS graph: synthetic RGB-D frames of a person walking at the robot.
 
-For the perception node's tests and benchmark. Frames come from ``sim.camera`` (the astronaut billboard
+For the perception node's tests and benchmark. Frames come from ``sim.sensors.camera`` (the astronaut billboard
 over a wall) and are rendered before publishing starts, so the publishing loop keeps its rate on a busy
 machine. Every stamp comes from one clock: frame k is stamped ``t0 + k / rate_hz`` (t0 = wall time at
 start) and published at that wall time; odometry is published at twice the frame rate from the same
@@ -81,7 +81,7 @@ class Walk:
 
 def render_frames(walk: Walk, n: int, rate_hz: float, camera_height_m: float, loop: bool, seed: int = 0):
     """``n`` RgbdFrames (stamped from 0 s) of the walk, as seen from the robot's camera."""
-    from sim.camera import CameraPose, SceneObject, SyntheticCamera
+    from sim.sensors.camera import CameraPose, SceneObject, SyntheticCamera
 
     cam = SyntheticCamera(seed=seed)
     frames = []

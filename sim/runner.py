@@ -23,12 +23,12 @@ from typing import Callable, Optional
 import numpy as np
 
 from perception.types import OdomSample
-from sim.navigator import Navigator
-from sim.odometry import Odometry, OdometryNoise
+from sim.world.navigator import Navigator
+from sim.world.odometry import Odometry, OdometryNoise
 from sim.runlog import RunLog
-from sim.scenarios import Scenario
-from sim.token_sensor import CameraMount, SensorNoise, TokenFrame, TokenSensor
-from sim.world import Cmd, World
+from sim.world.scenarios import Scenario
+from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenFrame, TokenSensor
+from sim.world.world import Cmd, World
 
 Supervise = Callable[[Cmd, Optional[TokenFrame], Optional[OdomSample], float], Cmd]
 
@@ -105,7 +105,7 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
         requested = nav.command(truth)
         gated = supervise(requested, frame, odom, t)
         if not isinstance(gated, Cmd):
-            raise TypeError(f"supervise must return a sim.world.Cmd, got {type(gated).__name__}")
+            raise TypeError(f"supervise must return a sim.world.world.Cmd, got {type(gated).__name__}")
         rec_t.append(t)
         rec_robot.append((truth.x, truth.y, truth.yaw, truth.v_mps, truth.w_radps))
         rec_req.append((requested.v_mps, requested.w_radps))

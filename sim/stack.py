@@ -16,8 +16,8 @@ from typing import Optional
 
 
 from perception.types import OdomSample
-from sim.token_sensor import CameraMount, TokenFrame
-from sim.world import Cmd
+from sim.sensors.token_sensor import CameraMount, TokenFrame
+from sim.world.world import Cmd
 from supervisor.build import build_service
 from supervisor.config import Config
 from supervisor.events.writer import EventWriter

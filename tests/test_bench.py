@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from sim import bench, scenarios
+from sim.bench import suite
+from sim.world import scenarios
 from deepspatial import cli
 from supervisor.config import Config
 
@@ -19,10 +20,10 @@ def test_the_default_policy_passes_every_scenario_the_baseline_collides_where_bu
     """The default stack never collides, finishes the route and never exceeds the request; without a
     supervisor the robot collides exactly in the scenarios built for it (same seed, same bench path)."""
     sc = scenarios.get(name)
-    default = bench.run_one(name, "default", 1, base, tmp_path)
+    default = suite.run_one(name, "default", 1, base, tmp_path)
     assert default["collisions"] == 0, default
     assert default["time_to_finish_s"] is not None and default["overspeed_steps"] == 0
-    none = bench.run_one(name, "none", 1, base, tmp_path)
+    none = suite.run_one(name, "none", 1, base, tmp_path)
     assert (none["collisions"] > 0) == sc.collides_unsupervised, none
     if sc.collides_unsupervised:  # the default avoided it by stopping, and logged the predicted collision
         assert default["stop_count"] >= 1 and default["events"] >= 1
@@ -30,21 +31,21 @@ def test_the_default_policy_passes_every_scenario_the_baseline_collides_where_bu
 
 def test_each_policy_is_a_config_of_the_same_stack(base):
     """(The sweep in the CLI test below runs the stop circle at 0.6 m, which collides, and 1.5 m, which does not.)"""
-    assert bench.policy_config(base, "none") is None
-    circle = bench.policy_config(base, "stop_circle", radius_m=0.6)
+    assert suite.policy_config(base, "none") is None
+    circle = suite.policy_config(base, "stop_circle", radius_m=0.6)
     assert circle.policy.name == "stop_circle" and circle.policy.stop_circle_radius_m == 0.6
     assert circle.tracker == base.tracker and circle.prediction == base.prediction
-    paper = bench.policy_config(base, "paper")
+    paper = suite.policy_config(base, "paper")
     assert (paper.tracker.kind, paper.prediction.kind, paper.policy.name) == ("paper", "paper", "paper")
     # the papers' method only: their horizons (no closest approach of ours), one 0.5 m threshold for all
     assert paper.policy.closest_approach is False
     assert paper.collision.alive_threshold_m == paper.collision.threshold_m == 0.5
     assert not paper.collision.class_thresholds_m
     # the hybrid is named as one and carries our two additions
-    hybrid = bench.policy_config(base, "paper_hybrid")
+    hybrid = suite.policy_config(base, "paper_hybrid")
     assert (hybrid.tracker.kind, hybrid.prediction.kind, hybrid.policy.name) == ("paper", "paper", "paper")
     assert hybrid.policy.closest_approach is True and hybrid.collision.alive_threshold_m == 0.7
-    assert "hybrid" in bench.POLICIES["paper_hybrid"][0] and "only" in bench.POLICIES["paper"][0]
+    assert "hybrid" in suite.POLICIES["paper_hybrid"][0] and "only" in suite.POLICIES["paper"][0]
 
 
 def _run(scenario, seed, **kw):
@@ -57,7 +58,7 @@ def _run(scenario, seed, **kw):
 
 
 def test_aggregate_pools_reactions_and_counts_an_unfinished_run_at_its_duration():
-    t = bench.aggregate([_run("a", 0, reaction_times_s=[0.1, 0.3]), _run("a", 1, reaction_times_s=[0.2]),
+    t = suite.aggregate([_run("a", 0, reaction_times_s=[0.1, 0.3]), _run("a", 1, reaction_times_s=[0.2]),
                          _run("b", 0, time_to_finish_s=None, duration_s=60.0, collisions=2, unnecessary_stops=1)])
     assert t["median_reaction_s"] == pytest.approx(0.2) and t["reactions"] == 3
     assert t["route_time_s"] == pytest.approx(30.0 + 60.0) and t["unfinished"] == 1
@@ -66,7 +67,7 @@ def test_aggregate_pools_reactions_and_counts_an_unfinished_run_at_its_duration(
 
 
 def test_aggregate_pools_reached_and_pre_empted_no_return_reactions():
-    t = bench.aggregate([_run("a", 0, no_return_reaction_times_s=[-0.2, 0.4], no_return_missed=1),
+    t = suite.aggregate([_run("a", 0, no_return_reaction_times_s=[-0.2, 0.4], no_return_missed=1),
                          _run("a", 1, pre_empted_margins_s=[-1.5, -0.9, -0.7])])
     assert t["median_no_return_reaction_s"] == pytest.approx(-0.7)   # of -1.5, -0.9, -0.7, -0.2, 0.4
     assert (t["no_return_pre_empted"], t["no_return_stopped_first"], t["no_return_reached"],
@@ -74,24 +75,24 @@ def test_aggregate_pools_reached_and_pre_empted_no_return_reactions():
 
 
 def test_targets_say_met_and_not_met():
-    none = bench.aggregate([_run("a", 0, time_to_finish_s=40.0)])
-    good = bench.aggregate([_run("a", 0, time_to_finish_s=48.0, reaction_times_s=[0.1], seen_reaction_times_s=[0.1],
+    none = suite.aggregate([_run("a", 0, time_to_finish_s=40.0)])
+    good = suite.aggregate([_run("a", 0, time_to_finish_s=48.0, reaction_times_s=[0.1], seen_reaction_times_s=[0.1],
                                  pre_empted_margins_s=[-1.0])])
-    slow = bench.aggregate([_run("a", 0, time_to_finish_s=51.0, collisions=1, unnecessary_stops=3,
+    slow = suite.aggregate([_run("a", 0, time_to_finish_s=51.0, collisions=1, unnecessary_stops=3,
                                  reaction_times_s=[0.5], seen_reaction_times_s=[0.1],
                                  no_return_reaction_times_s=[0.3])])
-    tuned = {**bench.aggregate([_run("a", 0, unnecessary_stops=2)]), "radius_m": 1.2}
+    tuned = {**suite.aggregate([_run("a", 0, unnecessary_stops=2)]), "radius_m": 1.2}
     by = {"none": none, "default": good, "paper": slow}
-    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "default")] == [True] * 6
-    assert [t["met"] for t in bench.targets(by, tuned, 0.117, "paper")] == [False, False, False, False, True, False]
-    assert bench.targets(by, None, 0.117, "default")[1]["met"] is None  # no collision-free radius in the grid
+    assert [t["met"] for t in suite.targets(by, tuned, 0.117, "default")] == [True] * 6
+    assert [t["met"] for t in suite.targets(by, tuned, 0.117, "paper")] == [False, False, False, False, True, False]
+    assert suite.targets(by, None, 0.117, "default")[1]["met"] is None  # no collision-free radius in the grid
 
 
 def test_bad_bench_settings_are_refused():
     with pytest.raises(ValueError, match="unknown scenario"):
-        bench.BenchConfig(scenarios=("nope",))
+        suite.BenchConfig(scenarios=("nope",))
     with pytest.raises(ValueError):
-        bench.BenchConfig(seeds=0)
+        suite.BenchConfig(seeds=0)
     assert cli.main(["bench", "--scenarios", "nope"]) == 2
 
 

@@ -6,8 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from sim.camera import CameraPose, SceneObject, SyntheticCamera
-from sim.sprites import astronaut
+from sim.sensors.camera import CameraPose, SceneObject, SyntheticCamera
+from sim.sensors.sprites import astronaut
 
 
 @pytest.fixture(scope="module")

@@ -52,7 +52,7 @@ def test_bgr_order_and_grey_frames_are_handled(detector):
 
 @pytest.fixture(scope="module")
 def quality_reference(detector):
-    from sim import photo_set
+    from sim.bench import photo_set
 
     images = photo_set.quality_set()
     reference = Detector(detector.path, input_size=416, input_aspect=1.0, intra_op_threads=1)  # the export
@@ -61,7 +61,7 @@ def quality_reference(detector):
 
 def test_the_default_input_size_finds_what_the_416_model_finds(quality_reference):
     """Issue 16's rule for a faster default: >= 95 % of the FP32 416 boxes (score >= 0.5) found again."""
-    from sim import photo_set
+    from sim.bench import photo_set
     from supervisor.config import Config
 
     images, reference = quality_reference
@@ -74,7 +74,7 @@ def test_the_default_input_size_finds_what_the_416_model_finds(quality_reference
 
 def test_a_much_smaller_input_loses_boxes_and_the_rule_says_so(quality_reference):
     """The comparison can fail: at 256 the small cups and cats go (measured 51/57)."""
-    from sim import photo_set
+    from sim.bench import photo_set
 
     images, reference = quality_reference
     found = photo_set.recall(images, reference, Detector(os.environ["DEEPSPATIAL_MODEL"], input_size=256,

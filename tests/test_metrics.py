@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim import metrics
+from sim.bench import metrics
 from sim.runlog import RunLog
 
 DT = 0.1

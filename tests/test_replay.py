@@ -10,13 +10,13 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from perception.types import Intrinsics
-from sim import scenarios
-from sim.camera import SceneObject, SyntheticCamera
-from sim.camera_sensor import CameraSensor
+from sim.world import scenarios
+from sim.sensors.camera import SceneObject, SyntheticCamera
+from sim.sensors.camera_sensor import CameraSensor
 from sim.runner import RunConfig, run
-from sim.sprites import SPRITES
-from sim.token_sensor import CameraMount
-from sim.world import Cmd
+from sim.sensors.sprites import SPRITES
+from sim.sensors.token_sensor import CameraMount
+from sim.world.world import Cmd
 from supervisor.build import build_service
 from supervisor.config import Config, merge
 from supervisor.gate import Command

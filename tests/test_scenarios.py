@@ -6,10 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim import metrics, scenarios
-from sim.actors import PathActor, walk
-from sim.baselines import PassThrough, StopCircle
-from sim.replay import Placement, heading_at, load_trajectories, place_crossing, replay_actor
+from sim.bench import metrics
+from sim.world import scenarios
+from sim.world.actors import PathActor, walk
+from sim.bench.baselines import PassThrough, StopCircle
+from sim.world.trajectories import Placement, heading_at, load_trajectories, place_crossing, replay_actor
 from sim.runner import RunConfig, run
 
 

@@ -4,10 +4,11 @@ import os
 
 import pytest
 
-from sim import metrics, scenarios
+from sim.bench import metrics
+from sim.world import scenarios
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
-from sim.token_sensor import SensorNoise
+from sim.sensors.token_sensor import SensorNoise
 from supervisor import config
 from supervisor.config import Config
 
@@ -85,8 +86,8 @@ def test_the_whole_chain_on_rendered_frames_stops_for_the_head_on_person(tmp_pat
     if not path:
         pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it when ../shared/models exists)")
     from perception.detector import Detector
-    from sim.camera import SyntheticCamera
-    from sim.camera_sensor import CameraSensor
+    from sim.sensors.camera import SyntheticCamera
+    from sim.sensors.camera_sensor import CameraSensor
 
     sup = StackSupervisor(Config(), tmp_path / "camera.sqlite")
     sensor = CameraSensor(SyntheticCamera(seed=1), Detector(path), sup.mount())

@@ -17,9 +17,9 @@ from perception.pipeline import Pipeline, PipelineParams
 from perception.prediction import make_predictor
 from perception.tracking import KalmanParams, KalmanTracker, TrackerParams
 from perception.types import Box, OdomSample, RobotState, Token, Track, TrackState
-from sim.actors import StaticObject
-from sim.token_sensor import CameraMount, SensorNoise, TokenSensor
-from sim.world import RobotTruth
+from sim.world.actors import StaticObject
+from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenSensor
+from sim.world.world import RobotTruth
 
 CAMERA_HZ = 15.0
 
@@ -171,7 +171,8 @@ def test_replayed_annotations_keep_the_filter_velocity_unless_asked():
 # --- through the real stack (sim.stack: egomotion -> pipeline -> supervisor service) ------------------
 
 def _stack_run(name, seed, tmp_path):
-    from sim import metrics, scenarios
+    from sim.bench import metrics
+    from sim.world import scenarios
     from sim.runner import RunConfig, run
     from sim.stack import StackSupervisor
     from supervisor.config import Config

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from perception.types import OdomSample, Token
-from sim.actors import ActorState
-from sim.token_sensor import CameraMount, SensorNoise, TokenSensor
-from sim.world import RobotTruth
+from sim.world.actors import ActorState
+from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenSensor
+from sim.world.world import RobotTruth
 from supervisor.config import CameraConfig
 
 ROBOT = RobotTruth(0.0, 0.0, 0.0, 0.0)

@@ -4,13 +4,13 @@ import math
 import numpy as np
 import pytest
 
-from sim.actors import StaticObject
-from sim.baselines import PassThrough
-from sim.navigator import OFFICE_LOOP, Navigator, Route
-from sim.odometry import Odometry, OdometryNoise
+from sim.world.actors import StaticObject
+from sim.bench.baselines import PassThrough
+from sim.world.navigator import OFFICE_LOOP, Navigator, Route
+from sim.world.odometry import Odometry, OdometryNoise
 from sim.runner import RunConfig, run
-from sim.scenarios import Scenario
-from sim.world import Cmd, RobotLimits, RobotTruth, Unicycle, World, start_pose, wrap_angle
+from sim.world.scenarios import Scenario
+from sim.world.world import Cmd, RobotLimits, RobotTruth, Unicycle, World, start_pose, wrap_angle
 
 LIMITS = RobotLimits()
 

@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from sim.world import Cmd, RobotLimits, RobotTruth, ZERO, wrap_angle
+from sim.world.world import Cmd, RobotLimits, RobotTruth, ZERO, wrap_angle
 
 Vec2 = tuple[float, float]
 

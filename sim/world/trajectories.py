@@ -14,7 +14,7 @@ from typing import Optional
 
 import numpy as np
 
-from sim.actors import PathActor
+from sim.world.actors import PathActor
 
 Vec2 = tuple[float, float]
 

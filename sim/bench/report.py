@@ -1,6 +1,6 @@
 """The benchmark's views: markdown tables for the terminal and the README, and one PNG figure.
 
-Pure functions of the ``sim.bench.run_bench`` result; matplotlib is imported only to draw (Agg backend).
+Pure functions of the ``sim.bench.suite.run_bench`` result; matplotlib is imported only to draw (Agg backend).
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """A synthetic RGB-D camera: RealSense-like colour, aligned depth (uint16 mm) and intrinsics from a scene.
 
-Objects are fronto-parallel billboards cut from real photos (``sim.sprites``), placed at 3D positions and
+Objects are fronto-parallel billboards cut from real photos (``sim.sensors.sprites``), placed at 3D positions and
 scaled by the pinhole model over a background wall (and optionally a floor); painter's order plus a
 z-test against the background give the occlusions. Depth holds each billboard's z on its mask pixels
 and the background's elsewhere, with the D435's faults: range-dependent noise (sigma = k * z^2), random
@@ -25,7 +25,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d
 
 from perception.types import Box, Intrinsics
-from sim.sprites import Sprite, sprite_for
+from sim.sensors.sprites import Sprite, sprite_for
 
 Vec3 = tuple[float, float, float]
 BACKGROUND_VARIANTS = 4

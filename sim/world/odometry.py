@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perception.types import OdomSample
-from sim.world import RobotTruth, integrate_arc
+from sim.world.world import RobotTruth, integrate_arc
 
 
 @dataclass(frozen=True)

@@ -67,7 +67,7 @@ def photo_images() -> list[Image]:
 
 def walk_images() -> list[Image]:
     """The simulator's camera (0.5 m high) looking at the astronaut billboard from 8 m to 2 m (13 images)."""
-    from sim.camera import CameraPose, SceneObject, SyntheticCamera
+    from sim.sensors.camera import CameraPose, SceneObject, SyntheticCamera
 
     cam = SyntheticCamera(seed=0)
     out = []

@@ -19,10 +19,10 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from sim.actors import Actor, PathActor, StaticObject, walk
-from sim.navigator import OFFICE_LOOP, Navigator, NavigatorConfig, Route
-from sim.replay import load_trajectories, place_crossing, replay_actor
-from sim.world import RobotLimits, RobotTruth, Unicycle, start_pose
+from sim.world.actors import Actor, PathActor, StaticObject, walk
+from sim.world.navigator import OFFICE_LOOP, Navigator, NavigatorConfig, Route
+from sim.world.trajectories import load_trajectories, place_crossing, replay_actor
+from sim.world.world import RobotLimits, RobotTruth, Unicycle, start_pose
 
 CORRIDOR: tuple[tuple[float, float], ...] = ((0.0, 0.0), (12.0, 0.0), (12.0, 4.0))
 

@@ -48,7 +48,7 @@ from typing import Optional
 import numpy as np
 
 from sim.runlog import RunLog
-from sim.world import RobotLimits
+from sim.world.world import RobotLimits
 
 MOVING_MPS = 0.05
 ZERO_EPS = 1e-6

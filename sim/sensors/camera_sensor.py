@@ -1,7 +1,7 @@
 """The synthetic RGB-D camera + a real detector + the real lexical step, as a runner sensor.
 
 Same ``observe(truth, odom, actors, stamp_s) -> tuple[Token, ...]`` as ``TokenSensor``, but every
-frame is rendered (``sim.camera``) from the camera's true pose on the robot, run through the detector
+frame is rendered (``sim.sensors.camera``) from the camera's true pose on the robot, run through the detector
 and turned into tokens by ``perception.lexical`` (odom positions through the odometry pose at the
 image stamp). Slow (a detector pass per frame): for the demo and for checks of the whole chain; the
 token sensor is for long benchmark runs. Actors whose class has no sprite are not rendered (listed in
@@ -17,11 +17,11 @@ import numpy as np
 from perception.egomotion import CameraExtrinsic
 from perception.lexical import LexicalParams, tokens_for_frame
 from perception.types import Detection, OdomSample, RobotState, Token
-from sim.actors import ActorState
-from sim.camera import CameraPose, RgbdFrame, SceneObject, SyntheticCamera
-from sim.sprites import SPRITES
-from sim.token_sensor import CameraMount
-from sim.world import RobotTruth
+from sim.world.actors import ActorState
+from sim.sensors.camera import CameraPose, RgbdFrame, SceneObject, SyntheticCamera
+from sim.sensors.sprites import SPRITES
+from sim.sensors.token_sensor import CameraMount
+from sim.world.world import RobotTruth
 
 
 class FrameDetector(Protocol):

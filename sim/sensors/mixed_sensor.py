@@ -13,11 +13,11 @@ from __future__ import annotations
 from typing import Sequence
 
 from perception.types import OdomSample, Token
-from sim.actors import ActorState
-from sim.camera_sensor import CameraSensor
-from sim.sprites import SPRITES
-from sim.token_sensor import TokenSensor
-from sim.world import RobotTruth
+from sim.world.actors import ActorState
+from sim.sensors.camera_sensor import CameraSensor
+from sim.sensors.sprites import SPRITES
+from sim.sensors.token_sensor import TokenSensor
+from sim.world.world import RobotTruth
 
 
 class MixedSensor:

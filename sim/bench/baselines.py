@@ -8,8 +8,8 @@ import math
 from typing import Optional
 
 from perception.types import OdomSample
-from sim.token_sensor import TokenFrame
-from sim.world import Cmd, ZERO
+from sim.sensors.token_sensor import TokenFrame
+from sim.world.world import Cmd, ZERO
 
 
 class PassThrough:

@@ -5,7 +5,7 @@ Within the first ten seconds: the DeepSpatial Fig. 14 turning person, then a per
 class that must read 0 m/s and never fire). The rest of the lap, for a minute-long demo: a person
 crossing well ahead, a bystander, and two people side by side.
 
-Actors are scripted (``sim.scenarios``): the first two against the nominal schedule of a robot that
+Actors are scripted (``sim.world.scenarios``): the first two against the nominal schedule of a robot that
 never stops; each is placed so that a robot that did stop for the previous one still meets it. The
 later actors are shifted by ``LATER_DELAY_S``, about the time a supervised robot loses to the first
 two stops, so that it meets them as choreographed; a robot without supervisor meets them a little early.
@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.actors import PathActor
-from sim.navigator import OFFICE_LOOP, Route
-from sim.scenarios import Scenario, beside, crosser, oncoming, pair, schedule, turner
+from sim.world.actors import PathActor
+from sim.world.navigator import OFFICE_LOOP, Route
+from sim.world.scenarios import Scenario, beside, crosser, oncoming, pair, schedule, turner
 
 #: Seconds by which the later actors (legs 2-4) are shifted: the supervised robot's delay after the
 #: two early stops (measured with the default stack: about 8.5 s).

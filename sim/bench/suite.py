@@ -10,7 +10,7 @@ tracker, predictor, policy, state machine, gate, SQLite event log) on the token 
 
 Also "the distance-only circle tuned to the same zero-collision result": the smallest radius of a grid at
 which the stop circle has no collision over the whole suite and every seed (``tune_circle``).
-The metrics are ``sim.metrics``; this module only runs, aggregates and reports them.
+The metrics are ``sim.bench.metrics``; this module only runs, aggregates and reports them.
 """
 from __future__ import annotations
 
@@ -24,8 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from sim import metrics, scenarios
-from sim.baselines import PassThrough
+from sim.bench import metrics
+from sim.world import scenarios
+from sim.bench.baselines import PassThrough
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
 from supervisor.config import Config, load, merge
@@ -253,7 +254,7 @@ def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_d
          progress: Progress = lambda s: None, camera_hz: Optional[float] = None) -> tuple[dict, list[Path]]:
     """``deepspatial bench``: run, then write bench.json and bench.png into ``out_dir`` (if given);
     ``camera_hz`` None: ``RunConfig``'s default (15 Hz)."""
-    from sim import bench_report  # matplotlib only when a figure is drawn
+    from sim.bench import report  # matplotlib only when a figure is drawn
 
     names = tuple(scenario_names) if scenario_names else (QUICK_SCENARIOS if quick else tuple(scenarios.SCENARIOS))
     bc = BenchConfig(scenarios=names, seeds=1 if quick else seeds, radii_m=tuple(radii_m or DEFAULT_RADII_M),
@@ -265,7 +266,7 @@ def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_d
         out.mkdir(parents=True, exist_ok=True)
         (out / "bench.json").write_text(json.dumps(_finite(result), indent=1, allow_nan=False))
         written.append(out / "bench.json")
-        written.append(bench_report.plot(result, out / "bench.png"))
+        written.append(report.plot(result, out / "bench.png"))
     return result, written
 
 

@@ -37,8 +37,8 @@ from pydantic import Field
 from perception.egomotion import CameraExtrinsic
 from perception.lexical import DepthRange
 from perception.types import Box, Intrinsics, OdomSample, Token
-from sim.actors import CLASS_SHAPES, ActorState
-from sim.world import RobotTruth
+from sim.world.actors import CLASS_SHAPES, ActorState
+from sim.world.world import RobotTruth
 
 # Optical axes expressed in the camera link frame (x forward, y left, z up): link = M @ optical.
 _LINK_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])

@@ -1,7 +1,7 @@
 """The simulated world at simulated time: a unicycle robot among static objects and moving actors.
 
 The world knows the truth (where the robot and every actor really are); everything the supervisor
-sees comes out of it through odometry (``sim.odometry``) and a sensor (``sim.token_sensor`` or the
+sees comes out of it through odometry (``sim.world.odometry``) and a sensor (``sim.sensors.token_sensor`` or the
 synthetic camera). Frames: the world frame is x, y on the ground plane, metres; the odometry frame
 coincides with it at t = 0.
 """
@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Iterable
 
-from sim.actors import Actor, ActorState
+from sim.world.actors import Actor, ActorState
 
 
 @dataclass(frozen=True)
