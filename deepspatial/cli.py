@@ -470,6 +470,51 @@ def _cmd_fleet(sub) -> None:
 COMMANDS.append(_cmd_fleet)
 
 
+def _cmd_sim(sub) -> None:
+    p = sub.add_parser("sim", help="one scenario at simulated time under one supervisor: its SPEC 9.3 metrics as JSON")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--scenario", default="head_on")
+    p.add_argument("--replay", default=None, help="a 'frame ped_id x y' file: replay its farthest walker across the route")
+    p.add_argument("--frame-rate", type=float, default=25.0, help="frame rate of the --replay file (Hz)")
+    p.add_argument("--lead", type=float, default=0.0, help="--replay: cross this many seconds before the robot")
+    p.add_argument("--supervisor", choices=["none", "circle", "stack"], default="stack")
+    p.add_argument("--radius", type=float, default=None, help="stop circle radius (m; default: the policy's, 1.0)")
+    p.add_argument("--policy", default=None, help="stack: policy name (default: the config's)")
+    p.add_argument("--config", default=None, help="stack: YAML config (default: config/default.yaml)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--horizon", type=float, default=5.0, help="largest horizon for the metrics (s)")
+    p.add_argument("--log", default=None, help="write the run log (JSON) here")
+
+    def run(args) -> int:
+        from sim.bench import single
+
+        if args.list:
+            print("\n".join(single.scenario_lines()))
+            return 0
+        cfg = None
+        if args.supervisor == "stack":
+            from supervisor.config import load, merge
+
+            cfg = load(args.config)
+            if args.policy:
+                cfg = merge(cfg, {"policy": {"name": args.policy}})
+        try:
+            sc = single.pick_scenario(args.scenario, args.replay, args.frame_rate, args.lead)
+            out, log = single.run_single(sc, args.supervisor, args.seed, args.horizon, args.radius, cfg)
+        except (ValueError, OSError) as err:
+            print(f"deepspatial: sim: {err}", file=sys.stderr)
+            return 2
+        if args.log:
+            log.save(args.log)
+        print(json.dumps(out, indent=2))
+        return 0
+
+    p.set_defaults(run=run)
+
+
+COMMANDS.append(_cmd_sim)
+
+
 #: What the [sim] extra brings (the simulator's sprites, bench figures, detect --save).
 SIM_MODULES = ("skimage", "matplotlib")
 

@@ -7,12 +7,13 @@ Both are stateless.
 """
 from __future__ import annotations
 
-from typing import Sequence
+import math
+from typing import Optional, Sequence
 
 from pydantic import Field
 
 from perception.params import Params
-from perception.types import Forecast, RobotState, Track
+from perception.types import Forecast, RobotState, Track, Vec2
 from policies.base import Candidate, Decision, distance_now_m
 
 
@@ -28,6 +29,12 @@ class StopCirclePolicy:
 
     def reset(self) -> None:
         pass
+
+    def nearest_inside(self, positions: Sequence[Vec2], centre: Vec2) -> Optional[tuple[float, int]]:
+        """The rule itself: the nearest of ``positions`` strictly inside the circle round ``centre``, as
+        (distance, index), or None. The simulator's token-level circle (``sim.bench.baselines``) asks it too."""
+        inside = [(math.hypot(p[0] - centre[0], p[1] - centre[1]), i) for i, p in enumerate(positions)]
+        return min((x for x in inside if x[0] < self.radius_m), default=None)
 
     def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
                    robot: RobotState) -> list[Candidate]:

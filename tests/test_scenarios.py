@@ -188,16 +188,22 @@ def test_real_ucy_pedestrian_replayed_across_the_route():
     assert not ahead.collides_unsupervised
 
 
-def test_python_m_sim_prints_the_metrics_and_writes_the_log(tmp_path, capsys):
+def test_deepspatial_sim_prints_the_metrics_and_writes_the_log(tmp_path, capsys):
     import json
 
-    from sim.__main__ import main
+    from deepspatial.cli import main
     from sim.runlog import RunLog
 
-    assert main(["--scenario", "head_on", "--supervisor", "circle", "--radius", "1.5", "--seed", "4",
+    assert main(["sim", "--scenario", "head_on", "--supervisor", "circle", "--radius", "1.5", "--seed", "4",
                  "--log", str(tmp_path / "run.json")]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["scenario"] == "head_on" and out["collisions"] == 0 and out["stop_count"] >= 1
+    assert out["supervisor"] == "circle"
     assert RunLog.load(tmp_path / "run.json").steps > 1000
-    assert main(["--scenario", "nope"]) == 2
+    assert main(["sim", "--scenario", "nope"]) == 2
     assert "unknown scenario" in capsys.readouterr().err
+    assert main(["sim", "--scenario", "head_on", "--supervisor", "circle", "--radius", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "radius" in err and len(err.strip().splitlines()) == 1
+    assert main(["sim", "--list"]) == 0
+    assert "head_on" in capsys.readouterr().out

@@ -4,10 +4,12 @@ Both have the runner's ``supervise(requested, frame, odom, t_s) -> Cmd`` shape a
 """
 from __future__ import annotations
 
-import math
 from typing import Optional
 
+from pydantic import ValidationError
+
 from perception.types import OdomSample
+from policies.stop_circle import StopCircleParams, StopCirclePolicy
 from sim.sensors.token_sensor import TokenFrame
 from sim.world.world import Cmd, ZERO
 
@@ -24,16 +26,24 @@ class PassThrough:
 
 class StopCircle:
     """Nav2 Collision Monitor's stop zone, on tokens: zero while any detected object's centre is
-    within ``radius_m`` of the robot (any class, moving or not; no prediction).
+    within ``radius_m`` of the robot (any class, moving or not; no prediction): the rule, default and
+    bounds of ``policies.stop_circle``, applied to the tokens without a tracker.
 
     Fail closed: zero until the first frame and odometry arrive, and when the last frame is older
     than ``timeout_s``. A stop holds until a frame comes with nothing inside the circle.
     """
 
-    def __init__(self, radius_m: float = 1.0, timeout_s: float = 0.5) -> None:
-        if not (math.isfinite(radius_m) and radius_m > 0):
-            raise ValueError(f"radius_m must be positive, got {radius_m!r}")
-        self.radius_m, self.timeout_s = float(radius_m), float(timeout_s)
+    def __init__(self, radius_m: Optional[float] = None, timeout_s: float = 0.5) -> None:
+        """``radius_m`` None: the policy's default; outside the policy's bounds: ValueError."""
+        if radius_m is None:
+            params = StopCircleParams()
+        else:
+            try:
+                params = StopCircleParams(stop_circle_radius_m=radius_m)
+            except ValidationError as err:
+                raise ValueError(f"stop circle radius {radius_m!r}: {err.errors()[0]['msg']}") from None
+        self.circle = StopCirclePolicy(params)
+        self.radius_m, self.timeout_s = self.circle.radius_m, float(timeout_s)
         self.odom: Optional[OdomSample] = None
         self.frame_t_s: Optional[float] = None
         self.inside = False
@@ -51,9 +61,8 @@ class StopCircle:
         if frame is not None and self.odom is not None:
             self.frame_t_s = frame.stamp_s
             o = self.odom
-            self.inside = any(tok.position is not None
-                              and math.hypot(tok.position[0] - o.x, tok.position[1] - o.y) < self.radius_m
-                              for tok in frame.tokens)
+            seen = [tok.position for tok in frame.tokens if tok.position is not None]
+            self.inside = self.circle.nearest_inside(seen, (o.x, o.y)) is not None
         if self.odom is None or self.frame_t_s is None or t_s - self.frame_t_s > self.timeout_s or self.inside:
             return ZERO
         return requested

@@ -27,6 +27,7 @@ from typing import Callable, Optional, Sequence
 from sim.bench import metrics
 from sim.world import scenarios
 from sim.bench.baselines import PassThrough
+from sim.runlog import RunLog
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
 from supervisor.config import Config, load, merge
@@ -101,17 +102,23 @@ def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, 
         log = run(sc, PassThrough(), dataclasses.replace(run_config, seed=seed))
     else:
         db = tmp_dir / f"{policy}_{radius_m or 'cfg'}_{scenario}_{seed}.sqlite"
-        sup = StackSupervisor(cfg, db)
-        try:
-            log = run(sc, sup, dataclasses.replace(run_config, seed=seed, mount=sup.mount()))
-        finally:
-            sup.close()
-        events = len(sup.history.query(kind="collision", limit=10000))
+        log, events = run_stack(sc, cfg, db, dataclasses.replace(run_config, seed=seed))
     out = metrics.summarize(log, decel_mps2=sc.limits.max_decel_mps2).as_dict()
     out.update(policy=policy, seed=seed, events=events, wall_s=time.perf_counter() - t0,
                radius_m=(cfg.policy.stop_circle_radius_m if cfg is not None and cfg.policy.name == "stop_circle"
                          else None), duration_s=float(log.t_s[-1]))
     return out
+
+
+def run_stack(sc: scenarios.Scenario, cfg: Config, db: Path, run_config: RunConfig) -> tuple[RunLog, int]:
+    """``sc`` through the real stack configured by ``cfg`` (its event log at ``db``; the camera mount is the
+    config's): the run's log and how many collision episodes it logged."""
+    sup = StackSupervisor(cfg, db)
+    try:
+        log = run(sc, sup, dataclasses.replace(run_config, mount=sup.mount()))
+    finally:
+        sup.close()
+    return log, len(sup.history.query(kind="collision", limit=10000))
 
 
 def _median(xs: Sequence[float]) -> Optional[float]:
