@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from perception.detector import Detector, _Workspace, letterbox_into
+from perception.detector import Detector, Workspace, letterbox_into
 from sim.sensors.camera import SceneObject, SyntheticCamera
 
 
@@ -58,7 +58,7 @@ def main() -> None:
     for f in frames[:10]:
         det.detect(f.color)  # warm-up
     pre_ms, infer_ms, post_ms, detect_ms, found = [], [], [], [], 0
-    blob, work = np.empty((1, 3, *det.input_hw), np.float32), _Workspace()
+    blob, work = np.empty((1, 3, *det.input_hw), np.float32), Workspace()
     for f in frames:
         t0 = time.perf_counter()
         lb = letterbox_into(f.color, blob, det.decoder.preprocess, flip_channels=True, work=work)

@@ -167,12 +167,12 @@ def test_a_fixed_input_that_does_not_run_at_another_size_names_its_exported_size
 
 def test_halving_640x480_gives_the_bilinear_result_exactly():
     """The 2x2-mean fast path of the letterbox (640x480 -> 320) equals the general bilinear resize."""
-    from perception.detector import _Workspace, letterbox_into, resize_bilinear_chw
+    from perception.detector import Workspace, letterbox_into, resize_bilinear_chw
 
     rgb = np.random.default_rng(3).integers(0, 256, (480, 640, 3), dtype=np.uint8)
     for flip in (False, True):
         fast = np.empty((1, 3, 320, 320), np.float32)
-        lb = letterbox_into(rgb, fast, YOLOX_PRE, flip_channels=flip, work=_Workspace())
+        lb = letterbox_into(rgb, fast, YOLOX_PRE, flip_channels=flip, work=Workspace())
         general = np.full((1, 3, 320, 320), YOLOX_PRE.pad_value, np.float32)
         planar = np.ascontiguousarray(rgb.transpose(2, 0, 1)[::-1] if flip else rgb.transpose(2, 0, 1))
         resize_bilinear_chw(planar, general[0, :, :240, :320])
