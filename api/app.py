@@ -14,7 +14,6 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from api import __version__
 from api.event_media import MediaCache
 from api.metrics import HttpMetricsMiddleware, build_registry
 from api.routes import build_router
@@ -23,6 +22,7 @@ from api.stream import Slots
 from api.handle import SupervisorHandle
 from supervisor.config import ApiSettings
 from supervisor.events.schema import EventLogError
+from supervisor.version import package_version
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: Live streams served at once (a dashboard holds one; each costs a snapshot per 1/stream_hz).
@@ -36,7 +36,7 @@ def create_app(service: SupervisorHandle, settings: ApiSettings, token: Optional
     if "*" in settings.cors_origins:  # ApiSettings already refuses it; a hand-built model must not slip by
         raise ValueError("api.cors_origins: wildcard CORS origin is not allowed")
     app = FastAPI(
-        title="DeepSpatial supervisor API", version=__version__,
+        title="DeepSpatial supervisor API", version=package_version(),
         description="Status, tracks, events and live configuration of the DeepSpatial safety supervisor.",
         docs_url=None, redoc_url=None,
     )

@@ -14,11 +14,12 @@ from starlette.concurrency import run_in_threadpool
 
 from api import schemas
 from api.handle import SNAPSHOT_STALE_S
-from api.sanitize import finite
 from api.security import require_token
 from api.stream import pulled, snapshot_stream
+from perception.codec import json_safe
 from supervisor.config import Config, ConfigError
 from supervisor.status import Status, status_json
+from supervisor.version import package_version
 
 API_VERSION = "v1"
 
@@ -90,9 +91,7 @@ def _service_routes(r: APIRouter) -> None:
     @r.get("/health", response_model=schemas.HealthOut, tags=["service"])
     async def health() -> schemas.HealthOut:
         """Liveness: the API answers."""
-        from api import __version__
-
-        return schemas.HealthOut(version=__version__)
+        return schemas.HealthOut(version=package_version())
 
     @r.get("/ready", response_model=schemas.ReadyOut, tags=["service"],
            responses={503: {"model": schemas.ReadyOut, "description": "not ready"}})
@@ -105,7 +104,7 @@ def _service_routes(r: APIRouter) -> None:
     @r.get("/status", response_model=schemas.StatusOut, tags=["service"])
     async def status(request: Request):
         """State and time in it, decision and reason, input ages and rates, egomotion, timings, log health."""
-        return finite(status_json(_service(request).status()))
+        return json_safe(status_json(_service(request).status()))
 
     @r.get("/metrics", tags=["service"], response_class=Response,
            responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}})
@@ -118,7 +117,7 @@ def _scene_routes(r: APIRouter) -> None:
     @r.get("/tracks", response_model=list[schemas.TrackOut], tags=["scene"])
     async def tracks(request: Request):
         """Current tracks with their predictions at each horizon."""
-        return _service(request).tracks()  # perception.codec's form: NaN/inf already null, no finite() walk
+        return _service(request).tracks()  # perception.codec's form: NaN/inf already null, no json_safe() check
 
     @r.get("/stream", tags=["scene"], response_class=StreamingResponse,
            responses={200: {"content": {"text/event-stream": {}}, "description": "server-sent events"},
@@ -152,13 +151,13 @@ def _event_routes(r: APIRouter) -> None:
             _service(request).history.query, **filters, after_id=cursor, limit=limit + 1))
         more = len(rows) > limit
         rows = rows[:limit]
-        return finite({"items": rows, "next_cursor": rows[-1]["id"] if more else None})
+        return json_safe({"items": rows, "next_cursor": rows[-1]["id"] if more else None})
 
     @r.get("/events/summary", response_model=schemas.SummaryOut, tags=["events"], responses=_LOG_RESPONSES)
     async def summary(request: Request, filters: dict = Depends(_filters)):
         """DeepSpatial Table II: per horizon, count and mean/min/max of distances and speeds."""
         rows = await run_in_threadpool(functools.partial(_service(request).history.summary, **filters))
-        return finite({"rows": rows})
+        return json_safe({"rows": rows})
 
     @r.get("/events/{event_id}", response_model=schemas.EventDetailOut, tags=["events"],
            responses={404: {"model": schemas.ErrorOut, "description": "no such event"}, **_LOG_RESPONSES})
@@ -167,7 +166,7 @@ def _event_routes(r: APIRouter) -> None:
         row = await run_in_threadpool(_service(request).history.get, event_id)
         if row is None:
             raise HTTPException(status_code=404, detail=f"no event with id {event_id}")
-        return finite(row)
+        return json_safe(row)
 
 
 #: Rows per page an export reads (each with its snapshot, tens to hundreds of kB): what one export holds.
@@ -231,7 +230,7 @@ def _media_routes(r: APIRouter) -> None:
            responses=_MEDIA_RESPONSES)
     async def event_frames(request: Request, event_id: int = Path(ge=0, le=2**62)):
         """The camera frames recorded around the episode (index, stamp, offset from its start)."""
-        return finite(await _media(request, "frame_list", event_id))
+        return json_safe(await _media(request, "frame_list", event_id))
 
     @r.get("/events/{event_id}/frames/{index}", tags=["events"], response_class=Response, responses={
         200: {"content": {"image/jpeg": {}}, "description": "one recorded frame"}, **_MEDIA_RESPONSES})

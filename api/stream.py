@@ -16,7 +16,7 @@ from typing import AsyncIterator, Callable, Iterator, Optional
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 
-from api.sanitize import finite
+from perception.codec import json_safe
 
 
 class Slot:
@@ -71,7 +71,7 @@ async def pulled(chunks: Iterator[str]) -> AsyncIterator[str]:
 
 
 def sse_message(event: str, data: dict, event_id: int) -> str:
-    return f"id: {event_id}\nevent: {event}\ndata: {json.dumps(finite(data), separators=(',', ':'))}\n\n"
+    return f"id: {event_id}\nevent: {event}\ndata: {json.dumps(json_safe(data), separators=(',', ':'))}\n\n"
 
 
 async def snapshot_stream(

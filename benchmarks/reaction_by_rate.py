@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from sim.bench import metrics
-from sim.world import scenarios
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
+from sim.world import scenarios
 from supervisor import config
 
 SCENARIOS = ("head_on", "turning_person", "crossing_after_turn", "office_loop")

@@ -13,10 +13,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim.world import scenarios
 from sim.bench.baselines import PassThrough
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
+from sim.world import scenarios
 from supervisor.config import Config
 
 

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from sim.bench import metrics
-from sim.world import scenarios
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
+from sim.world import scenarios
 from supervisor.config import load
 
 #: scenario -> the class of its still actor whose track speed is reported (None: no still actor)

@@ -474,7 +474,8 @@ def _cmd_sim(sub) -> None:
     p = sub.add_parser("sim", help="one scenario at simulated time under one supervisor: its SPEC 9.3 metrics as JSON")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--scenario", default="head_on")
-    p.add_argument("--replay", default=None, help="a 'frame ped_id x y' file: replay its farthest walker across the route")
+    p.add_argument("--replay", default=None,
+                   help="a 'frame ped_id x y' file: replay its farthest walker across the route")
     p.add_argument("--frame-rate", type=float, default=25.0, help="frame rate of the --replay file (Hz)")
     p.add_argument("--lead", type=float, default=0.0, help="--replay: cross this many seconds before the robot")
     p.add_argument("--supervisor", choices=["none", "circle", "stack"], default="stack")
@@ -519,20 +520,13 @@ COMMANDS.append(_cmd_sim)
 SIM_MODULES = ("skimage", "matplotlib")
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("deepspatial")
-    except PackageNotFoundError:   # a source tree that was never installed
-        return "unknown (not installed)"
-
-
 def build_parser() -> argparse.ArgumentParser:
+    from supervisor.version import package_version
+
     parser = argparse.ArgumentParser(
         prog="deepspatial",
         description="DeepSpatial: a collision-predicting cmd_vel supervisor. Run it, review its events, evaluate it.")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for register in COMMANDS:
         register(sub)

@@ -163,11 +163,11 @@ def build_router(reader: FleetReader) -> APIRouter:
 
 def create_fleet_app(reader: FleetReader, token: str) -> FastAPI:
     """The review app; ``token`` is required (no anonymous reading of a fleet's history)."""
-    from api import __version__
+    from supervisor.version import package_version
 
     if not token:
         raise FleetServeError("fleet serve needs an API token (DEEPSPATIAL_API_TOKEN or --token-file)")
-    app = FastAPI(title="DeepSpatial fleet review API", version=__version__, docs_url=None, redoc_url=None)
+    app = FastAPI(title="DeepSpatial fleet review API", version=package_version(), docs_url=None, redoc_url=None)
     app.state.api_token = token
 
     @app.get("/api/v1/health", tags=["service"])

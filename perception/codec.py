@@ -6,6 +6,7 @@ what it reads (types, finiteness) and raises ValueError on a malformed message, 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from typing import Any, Mapping, Sequence
 
@@ -56,6 +57,30 @@ def _plain(value: Any) -> Any:
         return [_plain(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):  # float subclasses (numpy.float64)
         return None
+    return value
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` as strict JSON can carry it: every non-finite float (JSON has no NaN or inf) becomes None,
+    so one bad number never fails a response or loses a batch; a key json cannot write becomes its str().
+
+    Nearly every value has none: a C-speed strict ``json.dumps`` proves it and the value is returned as it
+    is (for 50 tracks: 0.3 ms instead of 3 ms of walking it in Python); else a copy."""
+    try:
+        json.dumps(value, allow_nan=False)
+        return value
+    except (ValueError, TypeError, RecursionError):  # a NaN/inf somewhere, or a type json does not know
+        return _finite_copy(value)
+
+
+def _finite_copy(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k if k is None or isinstance(k, (str, int, float)) else str(k): _finite_copy(v)
+                for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_copy(v) for v in value]
     return value
 
 

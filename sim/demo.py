@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 from typing import Callable, Optional, Sequence, TextIO
 
-from sim.world.actors import Actor
 from sim.sensors.token_sensor import TokenFrame
+from sim.world.actors import Actor
 from sim.world.world import Cmd
 
 #: The built-in scene when none is named (``sim.world.showcase``).
@@ -181,15 +181,15 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
     ``detector`` the opened ONNX detector (``deepspatial.model_store.open_detector``: the caller finds the model)."""
     from api.server import start_api
     from sim.bench import metrics
-    from sim.world import scenarios
+    from sim.runner import RunConfig, run
     from sim.sensors.camera import SyntheticCamera
     from sim.sensors.camera_sensor import CameraSensor
     from sim.sensors.mixed_sensor import MixedSensor
     from sim.sensors.sprites import SPRITES
     from sim.sensors.token_sensor import SensorNoise, TokenSensor
-    from sim.runner import RunConfig, run
-    from sim.world.showcase import showcase
     from sim.stack import StackSupervisor
+    from sim.world import scenarios
+    from sim.world.showcase import showcase
     from supervisor.config import merge
     from supervisor.events.report import format_summary
     from supervisor.perception_factory import lexical_params

@@ -23,11 +23,11 @@ from typing import Callable, Optional
 import numpy as np
 
 from perception.types import OdomSample
+from sim.runlog import RunLog
+from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenFrame, TokenSensor
 from sim.world.navigator import Navigator
 from sim.world.odometry import Odometry, OdometryNoise
-from sim.runlog import RunLog
 from sim.world.scenarios import Scenario
-from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenFrame, TokenSensor
 from sim.world.world import Cmd, World
 
 Supervise = Callable[[Cmd, Optional[TokenFrame], Optional[OdomSample], float], Cmd]

@@ -110,3 +110,13 @@ def test_the_bounds_themselves_are_accepted():
     d["timings_ms"] = {"t" * codec.MAX_NAME_CHARS: 1.0, **{f"s{i}": float(i) for i in range(codec.MAX_TIMINGS - 1)}}
     frame = codec.decode_frame(d)
     assert frame.tracks[0].id == 2**53 - 1 and len(frame.timings_ms) == codec.MAX_TIMINGS
+
+
+def test_json_safe_nulls_every_non_finite_number_and_returns_a_clean_value_itself():
+    clean = {"a": [1.0, 2], "b": {"c": "x"}}
+    assert codec.json_safe(clean) is clean
+    dirty = {"a": [1.0, math.nan, (math.inf, -math.inf)], "b": {"c": math.nan}, 3: None, ("t", 1): 1.5}
+    out = codec.json_safe(dirty)
+    assert out == {"a": [1.0, None, [None, None]], "b": {"c": None}, 3: None, "('t', 1)": 1.5}
+    assert math.isnan(dirty["b"]["c"])  # a copy: the caller's value is left as it was
+    json.dumps(out, allow_nan=False)

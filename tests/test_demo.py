@@ -84,8 +84,8 @@ def test_without_a_model_the_demo_says_how_to_fetch_one(tmp_path):
 def test_tracks_are_attributed_to_the_actor_they_followed_most_often():
     from types import SimpleNamespace
 
-    from sim.world.actors import PathActor, StaticObject
     from sim.demo import TrackAttribution
+    from sim.world.actors import PathActor, StaticObject
 
     walker = PathActor("walker", "person", [[0.0, 5.0, 0.0], [10.0, -5.0, 0.0]])  # (0, 0) at t = 5 s
     attribution = TrackAttribution([StaticObject("chair", "chair", (0.0, 2.0)), walker])

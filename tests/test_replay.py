@@ -10,12 +10,12 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from perception.types import Intrinsics
-from sim.world import scenarios
+from sim.runner import RunConfig, run
 from sim.sensors.camera import SceneObject, SyntheticCamera
 from sim.sensors.camera_sensor import CameraSensor
-from sim.runner import RunConfig, run
 from sim.sensors.sprites import SPRITES
 from sim.sensors.token_sensor import CameraMount
+from sim.world import scenarios
 from sim.world.world import Cmd
 from supervisor.build import build_service
 from supervisor.config import Config, merge

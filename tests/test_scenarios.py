@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from sim.bench import metrics
+from sim.bench.baselines import PassThrough, StopCircle
+from sim.runner import RunConfig, run
 from sim.world import scenarios
 from sim.world.actors import PathActor, walk
-from sim.bench.baselines import PassThrough, StopCircle
 from sim.world.trajectories import Placement, heading_at, load_trajectories, place_crossing, replay_actor
-from sim.runner import RunConfig, run
 
 
 @pytest.mark.parametrize("name", sorted({**scenarios.SCENARIOS, **scenarios.EXTRA}))

@@ -5,10 +5,10 @@ import os
 import pytest
 
 from sim.bench import metrics
-from sim.world import scenarios
 from sim.runner import RunConfig, run
-from sim.stack import StackSupervisor
 from sim.sensors.token_sensor import SensorNoise
+from sim.stack import StackSupervisor
+from sim.world import scenarios
 from supervisor import config
 from supervisor.config import Config
 

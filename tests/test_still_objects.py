@@ -17,8 +17,8 @@ from perception.pipeline import Pipeline, PipelineParams
 from perception.prediction import make_predictor
 from perception.tracking import KalmanParams, KalmanTracker, TrackerParams
 from perception.types import Box, OdomSample, RobotState, Token, Track, TrackState
-from sim.world.actors import StaticObject
 from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenSensor
+from sim.world.actors import StaticObject
 from sim.world.world import RobotTruth
 
 CAMERA_HZ = 15.0
@@ -172,9 +172,9 @@ def test_replayed_annotations_keep_the_filter_velocity_unless_asked():
 
 def _stack_run(name, seed, tmp_path):
     from sim.bench import metrics
-    from sim.world import scenarios
     from sim.runner import RunConfig, run
     from sim.stack import StackSupervisor
+    from sim.world import scenarios
     from supervisor.config import Config
 
     sup = StackSupervisor(Config(), tmp_path / f"{name}_{seed}.sqlite")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from perception.types import OdomSample, Token
-from sim.world.actors import ActorState
 from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenSensor
+from sim.world.actors import ActorState
 from sim.world.world import RobotTruth
 from supervisor.config import CameraConfig
 

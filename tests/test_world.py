@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from sim.world.actors import StaticObject
 from sim.bench.baselines import PassThrough
+from sim.runner import RunConfig, run
+from sim.world.actors import StaticObject
 from sim.world.navigator import OFFICE_LOOP, Navigator, Route
 from sim.world.odometry import Odometry, OdometryNoise
-from sim.runner import RunConfig, run
 from sim.world.scenarios import Scenario
 from sim.world.world import Cmd, RobotLimits, RobotTruth, Unicycle, World, start_pose, wrap_angle
 

@@ -4,7 +4,8 @@ providers, input re-declaration) and ``errors``. Its names are handed on here.""
 from perception.detector.class_names import COCO80, NAMES_FILES, load_class_names
 from perception.detector.detector import MAX_CANDIDATES, MAX_DETECTIONS, Detector
 from perception.detector.errors import DetectorError
-from perception.detector.letterbox import Letterbox, Workspace, halve_chw, letterbox, letterbox_into, resize_bilinear_chw
+from perception.detector.letterbox import (Letterbox, Workspace, halve_chw, letterbox, letterbox_into,
+                                          resize_bilinear_chw)
 from perception.detector.nms import batched_nms, nms
 from perception.detector.params import DetectorParams
 from perception.detector.session import AUTO_PROVIDERS, onnxruntime, open_session, redeclare_input, select_providers

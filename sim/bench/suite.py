@@ -24,12 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
+from perception.codec import json_safe
 from sim.bench import metrics
-from sim.world import scenarios
 from sim.bench.baselines import PassThrough
 from sim.runlog import RunLog
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
+from sim.world import scenarios
 from supervisor.config import Config, load, merge
 
 #: The benchmark's policies, in report order: name -> (label, config patch; None = no supervisor).
@@ -271,18 +272,7 @@ def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_d
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "bench.json").write_text(json.dumps(_finite(result), indent=1, allow_nan=False))
+        (out / "bench.json").write_text(json.dumps(json_safe(result), indent=1, allow_nan=False))
         written.append(out / "bench.json")
         written.append(report.plot(result, out / "bench.png"))
     return result, written
-
-
-def _finite(v):
-    """Strict JSON: a non-finite number (the clearance of a run with no actor) becomes null."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    return v

@@ -10,23 +10,19 @@ token sensor is for long benchmark runs. Actors whose class has no sprite are no
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional, Protocol, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
 from perception.egomotion import CameraExtrinsic
+from perception.frame_processor import FrameDetector
 from perception.lexical import LexicalParams, tokens_for_frame
 from perception.types import Detection, OdomSample, RobotState, Token
-from sim.world.actors import ActorState
 from sim.sensors.camera import CameraPose, RgbdFrame, SceneObject, SyntheticCamera
 from sim.sensors.sprites import SPRITES
 from sim.sensors.token_sensor import CameraMount
+from sim.world.actors import ActorState
 from sim.world.world import RobotTruth
-
-
-class FrameDetector(Protocol):
-    def detect(self, image) -> list[Detection]:
-        """Detections in an RGB HxWx3 uint8 image."""
 
 
 class CameraSensor:

@@ -13,10 +13,10 @@ from __future__ import annotations
 from typing import Sequence
 
 from perception.types import OdomSample, Token
-from sim.world.actors import ActorState
 from sim.sensors.camera_sensor import CameraSensor
 from sim.sensors.sprites import SPRITES
 from sim.sensors.token_sensor import TokenSensor
+from sim.world.actors import ActorState
 from sim.world.world import RobotTruth
 
 

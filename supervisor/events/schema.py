@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Optional
 
+from perception.codec import json_safe
+
 log = logging.getLogger(__name__)
 
 
@@ -112,21 +114,10 @@ def where_clause(since_s=None, until_s=None, kind=None, horizon_s=None, class_na
     return (" WHERE " + " AND ".join(sql)) if sql else "", args
 
 
-def clean(value: Any) -> Any:
-    """JSON has no NaN or inf: such numbers become null, so one bad number never loses a batch."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    return value
-
-
 def to_json(value: Any) -> Optional[str]:
     if value is None:
         return None
-    return json.dumps(clean(value), allow_nan=False, default=str, separators=(",", ":"))
+    return json.dumps(json_safe(value), allow_nan=False, default=str, separators=(",", ":"))
 
 
 def finite(v: Optional[float]) -> Optional[float]:
