@@ -180,19 +180,11 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
     """Run the demo (see the module docstring); returns the exit status. ``cfg`` is a ``supervisor.config.Config``,
     ``detector`` the opened ONNX detector (``deepspatial.model_store.open_detector``: the caller finds the model)."""
     from api.server import start_api
-    from sim.bench import metrics
     from sim.runner import RunConfig, run
-    from sim.sensors.camera import SyntheticCamera
-    from sim.sensors.camera_sensor import CameraSensor
-    from sim.sensors.mixed_sensor import MixedSensor
-    from sim.sensors.sprites import SPRITES
-    from sim.sensors.token_sensor import SensorNoise, TokenSensor
     from sim.stack import StackSupervisor
     from sim.world import scenarios
     from sim.world.showcase import showcase
     from supervisor.config import merge
-    from supervisor.events.report import format_summary
-    from supervisor.perception_factory import lexical_params
 
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"--duration must be a positive number of seconds, got {duration_s}")
@@ -207,25 +199,8 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
     try:
         server = start_api(stack.service, cfg.api)
         url = server.url
-        print(f"DeepSpatial demo: scenario {scenario.name} for {duration_s:g} s "
-              f"({'unpaced' if fast else 'paced to the wall clock'}), camera {camera_hz:g} Hz, policy "
-              f"{cfg.policy.name}, tracker {cfg.tracker.kind}, predictor {cfg.prediction.kind}", file=out)
-        print(f"  {scenario.description}", file=out)
-        print(f"dashboard: {url}/   (API: {url}/api/v1/status)", file=out, flush=True)
-        camera = SyntheticCamera(seed=seed + 1)
-        k = camera.intrinsics
-        # One field of view for everything: the rendered camera's (the D435 colour stream), so the
-        # token-level model and the metrics' "in view" agree with what the detector can see.
-        mount = stack.mount(hfov_deg=math.degrees(2 * math.atan(k.width / 2 / k.fx)),
-                            vfov_deg=math.degrees(2 * math.atan(k.height / 2 / k.fy)),
-                            width_px=k.width, height_px=k.height)
-        sensor = MixedSensor(CameraSensor(camera, detector, mount, lexical_params(cfg), on_image=stack.service.on_image),
-                             TokenSensor(mount, SensorNoise(false_positive_rate=0.0), np.random.default_rng(seed + 2)))
-        modelled = sorted({a.class_name for a in scenario.actors if a.class_name not in SPRITES})
-        if modelled:
-            print(f"  no photo sprite for {', '.join(modelled)}: rendered frames carry the people, the token-level "
-                  f"sensor model carries the {', '.join(modelled)} (same camera geometry, depth noise, misses)",
-                  file=out)
+        _announce(out, scenario, cfg, duration_s, fast, camera_hz, url)
+        mount, sensor = _demo_sensor(stack, cfg, detector, scenario, seed, out)
         attribution = TrackAttribution(scenario.actors)
         status = StatusLine(out)
         paced = PacedStack(stack, attribution, status, detector, speed=None if fast else 1.0)
@@ -242,6 +217,54 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
         stack.close()
         if server is not None:
             server.stop()
+    summary = _report(out, scenario, paced, log, wall_s, interrupted)
+    summary.update(duration_s=duration_s, events_db=str(db))
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    _print_review(out, db, run_dir / "summary.json", url)
+    return 130 if interrupted else 0
+
+
+def _announce(out: TextIO, scenario, cfg, duration_s: float, fast: bool, camera_hz: float, url: str) -> None:
+    print(f"DeepSpatial demo: scenario {scenario.name} for {duration_s:g} s "
+          f"({'unpaced' if fast else 'paced to the wall clock'}), camera {camera_hz:g} Hz, policy "
+          f"{cfg.policy.name}, tracker {cfg.tracker.kind}, predictor {cfg.prediction.kind}", file=out)
+    print(f"  {scenario.description}", file=out)
+    print(f"dashboard: {url}/   (API: {url}/api/v1/status)", file=out, flush=True)
+
+
+def _demo_sensor(stack, cfg, detector: TimedDetector, scenario, seed: int, out: TextIO):
+    """The camera mount and the mixed sensor: rendered frames through the detector for the classes with a photo
+    sprite, the token-level model for the rest, in one field of view."""
+    from sim.sensors.camera import SyntheticCamera
+    from sim.sensors.camera_sensor import CameraSensor
+    from sim.sensors.mixed_sensor import MixedSensor
+    from sim.sensors.sprites import SPRITES
+    from sim.sensors.token_sensor import SensorNoise, TokenSensor
+    from supervisor.perception_factory import lexical_params
+
+    camera = SyntheticCamera(seed=seed + 1)
+    k = camera.intrinsics
+    # One field of view for everything: the rendered camera's (the D435 colour stream), so the
+    # token-level model and the metrics' "in view" agree with what the detector can see.
+    mount = stack.mount(hfov_deg=math.degrees(2 * math.atan(k.width / 2 / k.fx)),
+                        vfov_deg=math.degrees(2 * math.atan(k.height / 2 / k.fy)),
+                        width_px=k.width, height_px=k.height)
+    sensor = MixedSensor(CameraSensor(camera, detector, mount, lexical_params(cfg), on_image=stack.service.on_image),
+                         TokenSensor(mount, SensorNoise(false_positive_rate=0.0), np.random.default_rng(seed + 2)))
+    modelled = sorted({a.class_name for a in scenario.actors if a.class_name not in SPRITES})
+    if modelled:
+        print(f"  no photo sprite for {', '.join(modelled)}: rendered frames carry the people, the token-level "
+              f"sensor model carries the {', '.join(modelled)} (same camera geometry, depth noise, misses)",
+              file=out)
+    return mount, sensor
+
+
+def _report(out: TextIO, scenario, paced: PacedStack, log, wall_s: float, interrupted: bool) -> dict:
+    """Print what the run did (the robot's metrics, Table II, episodes by actor); returns the run summary."""
+    from sim.bench import metrics
+    from supervisor.events.report import format_summary
+
+    stack, detector, attribution = paced.stack, paced.detector, paced.attribution
     events = stack.history.query(kind="collision", limit=10000)
     by_actor = episodes_by_actor(events, attribution)
     print(f"\n{'interrupted' if interrupted else 'done'}: {paced.t_s:.1f} s simulated in {wall_s:.1f} s wall, "
@@ -256,18 +279,17 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
     print("\nEvent log, DeepSpatial Table II (collision episodes per horizon):", file=out)
     print(format_summary(stack.history.summary()), file=out)
     print("\nEpisodes by simulated actor (each episode's track, matched to the actor it followed):", file=out)
-    names = [a.name for a in scenario.actors]
     classes = {a.name: a.class_name for a in scenario.actors}
     tracked = attribution.frames_by_actor()
-    for name in names + (["-"] if "-" in by_actor else []):
+    for name in [a.name for a in scenario.actors] + (["-"] if "-" in by_actor else []):
         eps = by_actor.get(name, [])
         horizons = sorted({e["horizon_s"] for e in eps})
         print(f"  {name:<12} {classes.get(name, 'no actor (false positive)'):<14} tracked in "
               f"{tracked.get(None if name == '-' else name, 0):4d} frame(s)  {len(eps):3d} episode(s)"
               + (f"  horizons {', '.join(f'{h:g}' for h in horizons)} s" if eps else ""), file=out)
-    summary = {
-        "scenario": scenario.name, "duration_s": duration_s, "simulated_s": paced.t_s, "wall_s": wall_s,
-        "interrupted": interrupted, "frames": stack.frames, "detector_ms": detector.ms, "events_db": str(db),
+    return {
+        "scenario": scenario.name, "simulated_s": paced.t_s, "wall_s": wall_s,
+        "interrupted": interrupted, "frames": stack.frames, "detector_ms": detector.ms,
         "episodes_by_actor": {k: len(v) for k, v in by_actor.items()},
         "track_frames_by_actor": {k or "-": v for k, v in tracked.items()},
         "actor_classes": classes, "metrics": None if m is None else m.as_dict(),
@@ -275,12 +297,13 @@ def run_demo(cfg, detector, scenario_name: str = DEFAULT_SCENARIO, duration_s: f
         "recordings": sorted({e["recording"] for e in events if e.get("recording")}),
         "recording_health": stack.service.status().recordings,
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
-    print(f"\nevent log: {db}\nrun summary: {run_dir / 'summary.json'}\nreview it:\n"
+
+
+def _print_review(out: TextIO, db: Path, summary_path: Path, url: str) -> None:
+    print(f"\nevent log: {db}\nrun summary: {summary_path}\nreview it:\n"
           f"  deepspatial events summary --db {db}\n"
           f"  deepspatial events list --db {db} --kind collision\n"
           f"  deepspatial events export --db {db} --format csv -o events.csv\n"
           f"  deepspatial events plot ID --db {db}   (a picture of one episode; its MCAP recording opens in Foxglove)\n"
           f"  the API served during the run (and serves under `deepspatial run`): {url}/api/v1/events?kind=collision, "
           f"{url}/api/v1/events/summary", file=out)
-    return 130 if interrupted else 0

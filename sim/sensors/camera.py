@@ -224,16 +224,7 @@ class SyntheticCamera:
     def render(self, objects: Sequence[SceneObject], pose: Optional[CameraPose] = None,
                stamp_s: float = 0.0) -> RgbdFrame:
         """Render ``objects`` (optical frame, or world frame when ``pose`` is given) into one frame."""
-        placed = []
-        for obj in objects:
-            p = pose.to_optical(obj.position_m) if pose is not None else tuple(float(c) for c in obj.position_m)
-            if not all(math.isfinite(c) for c in p):
-                raise ValueError(f"render: non-finite position {obj.position_m!r} for {obj.class_name}")
-            sprite = sprite_for(obj.class_name)
-            height = sprite.height_m if obj.height_m is None else float(obj.height_m)
-            if height <= 0:
-                raise ValueError(f"render: height_m must be > 0, got {height} for {obj.class_name}")
-            placed.append((p, sprite, height))
+        placed = self._place(objects, pose)
         variant = int(self._rng.integers(0, BACKGROUND_VARIANTS))
         rgb = self._bg_rgb[variant].copy()
         sc = self._scratch
@@ -244,40 +235,7 @@ class SyntheticCamera:
         rects = [None] * len(placed)
         color_noise = self._bank(self._gauss)
         for i in sorted(range(len(placed)), key=lambda j: -placed[j][0][2]):  # far to near: painter's order
-            p, sprite, height = placed[i]
-            if p[2] <= 0.05:
-                continue  # behind or at the lens
-            u_left, v_top, scale, u0, u1, v0, v1 = self._extent(sprite, p, height)
-            if u0 >= u1 or v0 >= v1:
-                continue
-            level = min(len(sprite.levels) - 1, max(0, int(math.floor(math.log2(1.0 / scale))))) if scale < 1 else 0
-            colour_l, alpha_l = sprite.levels[level]
-            s = scale * (2 ** level)  # frame px per level px
-            ys = (np.arange(v0, v1, dtype=np.float64) - v_top) / s - 0.5
-            xs = (np.arange(u0, u1, dtype=np.float64) - u_left) / s - 0.5
-            hw = (v1 - v0, u1 - u0)
-            a = _bilinear(alpha_l, ys, xs, sc, "a_")
-            premult = _bilinear(colour_l, ys, xs, sc, "c_")
-            in_front = np.greater(z[v0:v1, u0:u1], p[2], out=sc("front", hw, bool))  # z-test vs the background
-            if not in_front.all():
-                a *= in_front[:, :, None]
-                premult *= in_front[:, :, None]
-            # colour = premultiplied sprite + (1 - a) * what is behind + a * sensor noise
-            out = sc("mix", (*hw, 3))
-            np.copyto(out, rgb[v0:v1, u0:u1])  # uint8 -> float32 first: a mixed-type multiply is 3x slower
-            out *= np.subtract(1.0, a, out=sc("inv", a.shape))
-            out += premult
-            if self.color_noise > 0:
-                noise = np.multiply(a, color_noise[v0:v1, u0:u1, None], out=sc("noise", a.shape))
-                noise *= self.color_noise
-                out += noise
-            out += 0.5
-            np.clip(out, 0.0, 255.0, out=out)
-            rgb[v0:v1, u0:u1] = out  # truncation after +0.5: rounding
-            mask = np.greater(a[:, :, 0], 0.5, out=sc("mask", hw, bool))
-            np.copyto(z[v0:v1, u0:u1], np.float32(p[2]), where=mask)
-            np.copyto(ids[v0:v1, u0:u1], np.int16(i), where=mask)
-            rects[i] = (u0, u1, v0, v1)
+            rects[i] = self._paint(i, *placed[i], rgb, z, ids, color_noise)
         truth, holes, dirty = self._truth_and_shadows(placed, rects, ids, z)
         depth_mm = self._bg_mm[variant].copy()
         if dirty is not None:
@@ -286,6 +244,60 @@ class SyntheticCamera:
             self._depth_faults(z[window], holes[window], self._bank(self._gauss)[window],
                                self._bank(self._uniform)[window], depth_mm[window])
         return RgbdFrame(rgb, depth_mm, self.intrinsics, float(stamp_s), tuple(truth))
+
+    @staticmethod
+    def _place(objects: Sequence[SceneObject], pose: Optional[CameraPose]) -> list:
+        """Each object as (optical-frame position, sprite, height in m); ValueError for a bad one."""
+        placed = []
+        for obj in objects:
+            p = pose.to_optical(obj.position_m) if pose is not None else tuple(float(c) for c in obj.position_m)
+            if not all(math.isfinite(c) for c in p):
+                raise ValueError(f"render: non-finite position {obj.position_m!r} for {obj.class_name}")
+            sprite = sprite_for(obj.class_name)
+            height = sprite.height_m if obj.height_m is None else float(obj.height_m)
+            if height <= 0:
+                raise ValueError(f"render: height_m must be > 0, got {height} for {obj.class_name}")
+            placed.append((p, sprite, height))
+        return placed
+
+    def _paint(self, i: int, p, sprite: Sprite, height: float, rgb: np.ndarray, z: np.ndarray, ids: np.ndarray,
+               color_noise: np.ndarray) -> Optional[tuple[int, int, int, int]]:
+        """Blend object ``i`` over what is drawn so far (colour, z and id buffers, in place); its pixel
+        rectangle (u0, u1, v0, v1), or None when it is behind the lens or outside the image."""
+        if p[2] <= 0.05:
+            return None  # behind or at the lens
+        u_left, v_top, scale, u0, u1, v0, v1 = self._extent(sprite, p, height)
+        if u0 >= u1 or v0 >= v1:
+            return None
+        sc = self._scratch
+        level = min(len(sprite.levels) - 1, max(0, int(math.floor(math.log2(1.0 / scale))))) if scale < 1 else 0
+        colour_l, alpha_l = sprite.levels[level]
+        s = scale * (2 ** level)  # frame px per level px
+        ys = (np.arange(v0, v1, dtype=np.float64) - v_top) / s - 0.5
+        xs = (np.arange(u0, u1, dtype=np.float64) - u_left) / s - 0.5
+        hw = (v1 - v0, u1 - u0)
+        a = _bilinear(alpha_l, ys, xs, sc, "a_")
+        premult = _bilinear(colour_l, ys, xs, sc, "c_")
+        in_front = np.greater(z[v0:v1, u0:u1], p[2], out=sc("front", hw, bool))  # z-test vs the background
+        if not in_front.all():
+            a *= in_front[:, :, None]
+            premult *= in_front[:, :, None]
+        # colour = premultiplied sprite + (1 - a) * what is behind + a * sensor noise
+        out = sc("mix", (*hw, 3))
+        np.copyto(out, rgb[v0:v1, u0:u1])  # uint8 -> float32 first: a mixed-type multiply is 3x slower
+        out *= np.subtract(1.0, a, out=sc("inv", a.shape))
+        out += premult
+        if self.color_noise > 0:
+            noise = np.multiply(a, color_noise[v0:v1, u0:u1, None], out=sc("noise", a.shape))
+            noise *= self.color_noise
+            out += noise
+        out += 0.5
+        np.clip(out, 0.0, 255.0, out=out)
+        rgb[v0:v1, u0:u1] = out  # truncation after +0.5: rounding
+        mask = np.greater(a[:, :, 0], 0.5, out=sc("mask", hw, bool))
+        np.copyto(z[v0:v1, u0:u1], np.float32(p[2]), where=mask)
+        np.copyto(ids[v0:v1, u0:u1], np.int16(i), where=mask)
+        return (u0, u1, v0, v1)
 
     def _truth_and_shadows(self, placed, rects, ids, z):
         """Visible boxes from the id buffer; the occlusion band left of each object (depth holes); the
