@@ -45,8 +45,31 @@ def plot_episode(row: dict, rec: Optional[Recording], out) -> dict:
     t_open = float(row["start_s"])
     t_end = float(row["end_s"] if row.get("end_s") is not None else t_open)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 9), gridspec_kw={"height_ratios": [3, 1]})
-    drawn = {"tracks": [], "forecasts": 0}
+    drawn = {"tracks": _draw_paths(top, row, rec, t_open), "forecasts": _draw_forecasts(top, row, rec, t_open)}
+    top.set_aspect("equal", adjustable="datalim")
+    top.grid(True, alpha=0.3)
+    top.set_xlabel("x (m, odom)")
+    top.set_ylabel("y (m, odom)")
+    dist = row.get("predicted_distance_m")
+    top.set_title(f"event {row['id']}: {row.get('class_name')} track {row.get('track_id')}, horizon "
+                  f"{row.get('horizon_s'):g} s, predicted {dist if dist is None else round(dist, 2)} m, "
+                  f"{row.get('decision')} ({source})", fontsize=10)
+    handles, labels = top.get_legend_handles_labels()
+    if handles:
+        top.legend(fontsize=8, loc="best")
+    _draw_speeds(bottom, rec, t_open, t_end)
+    fig.tight_layout()
+    if isinstance(out, (str, Path)):
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100, format="png")
+    plt.close(fig)
+    return {"path": str(out) if isinstance(out, Path) else None, "source": source, **drawn}
 
+
+def _draw_paths(top, row: dict, rec: Recording, t_open: float) -> list[int]:
+    """The robot's path and where it was at the episode; every track's path, this episode's bold. Returns the
+    track ids drawn."""
     if rec.odom:
         xs, ys = [o[1] for o in rec.odom], [o[2] for o in rec.odom]
         top.plot(xs, ys, "-", color="black", lw=2, label="robot path")
@@ -64,29 +87,28 @@ def plot_episode(row: dict, rec: Optional[Recording], out) -> dict:
         top.plot([p[0] for p in pts], [p[1] for p in pts], "-", lw=lw, color="tab:orange" if lw > 2 else "0.5",
                  label=label)
         top.plot(pts[-1][0], pts[-1][1], "o", color="tab:orange" if lw > 2 else "0.5")
-        drawn["tracks"].append(tid)
-    scene = scene_at(rec, t_open)
-    if scene is not None:
-        for fc in scene.forecasts:
-            for k, p in enumerate(p for p in fc.predictions if p.horizon_s > 0):
-                rgb = HORIZON_COLOURS[min(k, len(HORIZON_COLOURS) - 1)]
-                top.plot(p.position[0], p.position[1], "o", color=rgb, ms=7,
-                         label=f"forecast {p.horizon_s:g} s" if fc.track_id == row.get("track_id") else None)
-                top.add_patch(Circle(p.position, max(p.sigma_m, 0.05), fill=False, color=rgb, lw=0.8))
-                top.plot(p.robot_position[0], p.robot_position[1], "s", color=rgb, ms=4, mfc="none")
-                drawn["forecasts"] += 1
-    top.set_aspect("equal", adjustable="datalim")
-    top.grid(True, alpha=0.3)
-    top.set_xlabel("x (m, odom)")
-    top.set_ylabel("y (m, odom)")
-    dist = row.get("predicted_distance_m")
-    top.set_title(f"event {row['id']}: {row.get('class_name')} track {row.get('track_id')}, horizon "
-                  f"{row.get('horizon_s'):g} s, predicted {dist if dist is None else round(dist, 2)} m, "
-                  f"{row.get('decision')} ({source})", fontsize=10)
-    handles, labels = top.get_legend_handles_labels()
-    if handles:
-        top.legend(fontsize=8, loc="best")
+    return sorted(paths)
 
+
+def _draw_forecasts(top, row: dict, rec: Recording, t_open: float) -> int:
+    """The forecasts of the scene when the episode opened, with their uncertainty circles; returns how many."""
+    scene = scene_at(rec, t_open)
+    if scene is None:
+        return 0
+    n = 0
+    for fc in scene.forecasts:
+        for k, p in enumerate(p for p in fc.predictions if p.horizon_s > 0):
+            rgb = HORIZON_COLOURS[min(k, len(HORIZON_COLOURS) - 1)]
+            top.plot(p.position[0], p.position[1], "o", color=rgb, ms=7,
+                     label=f"forecast {p.horizon_s:g} s" if fc.track_id == row.get("track_id") else None)
+            top.add_patch(Circle(p.position, max(p.sigma_m, 0.05), fill=False, color=rgb, lw=0.8))
+            top.plot(p.robot_position[0], p.robot_position[1], "s", color=rgb, ms=4, mfc="none")
+            n += 1
+    return n
+
+
+def _draw_speeds(bottom, rec: Recording, t_open: float, t_end: float) -> None:
+    """Commanded speed in and out over time, the episode's opening and closing marked."""
     for series, name, style in ((rec.cmd_in, "speed in (navigation)", "--"), (rec.cmd_out, "speed out (gate)", "-")):
         if series:
             bottom.plot([c[0] - t_open for c in series], [c[1] for c in series], style, label=name)
@@ -97,10 +119,3 @@ def plot_episode(row: dict, rec: Optional[Recording], out) -> dict:
     bottom.set_ylabel("linear x (m/s)")
     bottom.grid(True, alpha=0.3)
     bottom.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    if isinstance(out, (str, Path)):
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100, format="png")
-    plt.close(fig)
-    return {"path": str(out) if isinstance(out, Path) else None, "source": source, **drawn}
