@@ -172,7 +172,7 @@ def create_fleet_app(reader: FleetReader, token: str) -> FastAPI:
 
     @app.get("/api/v1/health", tags=["service"])
     async def health():
-        return {"status": "ok", "version": __version__}
+        return {"status": "ok", "version": package_version()}
 
     app.include_router(build_router(reader))
 

@@ -81,7 +81,7 @@ def _assert_same(pg, robot, log):
 @pytest.fixture(scope="module")
 def sim_log(tmp_path_factory):
     """A real supervisor's log of the head-on scenario (sim API: rendered tokens, real pipeline, recorder)."""
-    from sim import scenarios
+    from sim.world import scenarios
     from sim.runner import RunConfig, run
     from sim.stack import StackSupervisor
     from supervisor.config import Config
