@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import metrics, scenarios
+from sim.bench import metrics
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
+from sim.world import scenarios
 from supervisor import config
 
 SCENARIOS = ("head_on", "turning_person", "crossing_after_turn", "office_loop")

@@ -409,17 +409,17 @@ def _cmd_bench(sub) -> None:
     p.add_argument("--camera-hz", type=float, default=None, help="camera frame rate (default 15)")
 
     def run(args) -> int:
-        from sim import bench, bench_report
+        from sim.bench import report, suite
 
         names = [n.strip() for n in args.scenarios.split(",") if n.strip()] if args.scenarios else None
         progress = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
         try:
-            result, written = bench.main(names, args.seeds, args.quick, args.out, args.config, args.radii,
+            result, written = suite.main(names, args.seeds, args.quick, args.out, args.config, args.radii,
                                          args.sweep, progress, args.camera_hz)
         except ValueError as err:
             print(f"deepspatial: bench: {err}", file=sys.stderr)
             return 2
-        print(bench_report.report(result))
+        print(report.report(result))
         for path in written:
             print(f"wrote {path}")
         return 0
@@ -475,24 +475,63 @@ def _cmd_fleet(sub) -> None:
 COMMANDS.append(_cmd_fleet)
 
 
+def _cmd_sim(sub) -> None:
+    p = sub.add_parser("sim", help="one scenario at simulated time under one supervisor: its SPEC 9.3 metrics as JSON")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--scenario", default="head_on")
+    p.add_argument("--replay", default=None,
+                   help="a 'frame ped_id x y' file: replay its farthest walker across the route")
+    p.add_argument("--frame-rate", type=float, default=25.0, help="frame rate of the --replay file (Hz)")
+    p.add_argument("--lead", type=float, default=0.0, help="--replay: cross this many seconds before the robot")
+    p.add_argument("--supervisor", choices=["none", "circle", "stack"], default="stack")
+    p.add_argument("--radius", type=float, default=None, help="stop circle radius (m; default: the policy's, 1.0)")
+    p.add_argument("--policy", default=None, help="stack: policy kind (default: the config's)")
+    p.add_argument("--config", default=None, help="stack: YAML config (default: config/default.yaml)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--horizon", type=float, default=5.0, help="largest horizon for the metrics (s)")
+    p.add_argument("--log", default=None, help="write the run log (JSON) here")
+
+    def run(args) -> int:
+        from sim.bench import single
+
+        if args.list:
+            print("\n".join(single.scenario_lines()))
+            return 0
+        cfg = None
+        if args.supervisor == "stack":
+            from supervisor.config import load, merge
+
+            cfg = load(args.config)
+            if args.policy:
+                cfg = merge(cfg, {"policy": {"kind": args.policy}})
+        try:
+            sc = single.pick_scenario(args.scenario, args.replay, args.frame_rate, args.lead)
+            out, log = single.run_single(sc, args.supervisor, args.seed, args.horizon, args.radius, cfg)
+        except (ValueError, OSError) as err:
+            print(f"deepspatial: sim: {err}", file=sys.stderr)
+            return 2
+        if args.log:
+            log.save(args.log)
+        print(json.dumps(out, indent=2))
+        return 0
+
+    p.set_defaults(run=run)
+
+
+COMMANDS.append(_cmd_sim)
+
+
 #: What the [sim] extra brings (the simulator's sprites, bench figures, detect --save).
 SIM_MODULES = ("skimage", "matplotlib")
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("deepspatial")
-    except PackageNotFoundError:   # a source tree that was never installed
-        return "unknown (not installed)"
-
-
 def build_parser() -> argparse.ArgumentParser:
+    from supervisor.version import package_version
+
     parser = argparse.ArgumentParser(
         prog="deepspatial",
         description="DeepSpatial: a collision-predicting cmd_vel supervisor. Run it, review its events, evaluate it.")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for register in COMMANDS:
         register(sub)

@@ -7,12 +7,13 @@ Both are stateless.
 """
 from __future__ import annotations
 
-from typing import Sequence
+import math
+from typing import Optional, Sequence
 
 from pydantic import Field
 
 from perception.params import Params
-from perception.types import Forecast, RobotState, Track
+from perception.types import Forecast, RobotState, Track, Vec2
 from policies.base import Candidate, Decision, distance_now_m
 
 
@@ -31,11 +32,21 @@ class StopCirclePolicy:
     def reset(self) -> None:
         pass
 
+    def contains(self, distance_m: float) -> bool:
+        """The rule itself: an object strictly inside the circle."""
+        return distance_m < self.radius_m
+
+    def nearest_inside(self, positions: Sequence[Vec2], centre: Vec2) -> Optional[tuple[float, int]]:
+        """The nearest of ``positions`` inside the circle round ``centre``, as (distance, index), or None.
+        The simulator's token-level circle (``sim.bench.baselines``) asks it."""
+        inside = [(math.hypot(p[0] - centre[0], p[1] - centre[1]), i) for i, p in enumerate(positions)]
+        return min((x for x in inside if self.contains(x[0])), default=None)
+
     def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
                    robot: RobotState) -> list[Candidate]:
         """No prediction: its one "collision" is an object inside the circle, now."""
         inside = (Candidate(0.0, distance_now_m(t, robot), t.id, t.class_name) for t in tracks)
-        return [c for c in inside if c.distance_m < self.radius_m]
+        return [c for c in inside if self.contains(c.distance_m)]
 
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
         inside = self.candidates(tracks, forecasts, robot)

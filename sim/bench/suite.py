@@ -10,7 +10,7 @@ tracker, predictor, policy, state machine, gate, SQLite event log) on the token 
 
 Also "the distance-only circle tuned to the same zero-collision result": the smallest radius of a grid at
 which the stop circle has no collision over the whole suite and every seed (``tune_circle``).
-The metrics are ``sim.metrics``; this module only runs, aggregates and reports them.
+The metrics are ``sim.bench.metrics``; this module only runs, aggregates and reports them.
 """
 from __future__ import annotations
 
@@ -24,10 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from sim import metrics, scenarios
-from sim.baselines import PassThrough
+from perception.codec import json_safe
+from sim.bench import metrics
+from sim.bench.baselines import PassThrough
+from sim.runlog import RunLog
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
+from sim.world import scenarios
 from supervisor.config import Config, load, merge
 
 #: The benchmark's policies, in report order: name -> (label, config patch; None = no supervisor).
@@ -100,17 +103,23 @@ def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, 
         log = run(sc, PassThrough(), dataclasses.replace(run_config, seed=seed))
     else:
         db = tmp_dir / f"{policy}_{radius_m or 'cfg'}_{scenario}_{seed}.sqlite"
-        sup = StackSupervisor(cfg, db)
-        try:
-            log = run(sc, sup, dataclasses.replace(run_config, seed=seed, mount=sup.mount()))
-        finally:
-            sup.close()
-        events = len(sup.history.query(kind="collision", limit=10000))
+        log, events = run_stack(sc, cfg, db, dataclasses.replace(run_config, seed=seed))
     out = metrics.summarize(log, decel_mps2=sc.limits.max_decel_mps2).as_dict()
     out.update(policy=policy, seed=seed, events=events, wall_s=time.perf_counter() - t0,
                radius_m=(cfg.policy.stop_circle.radius_m if cfg is not None and cfg.policy.kind == "stop_circle"
                          else None), duration_s=float(log.t_s[-1]))
     return out
+
+
+def run_stack(sc: scenarios.Scenario, cfg: Config, db: Path, run_config: RunConfig) -> tuple[RunLog, int]:
+    """``sc`` through the real stack configured by ``cfg`` (its event log at ``db``; the camera mount is the
+    config's): the run's log and how many collision episodes it logged."""
+    sup = StackSupervisor(cfg, db)
+    try:
+        log = run(sc, sup, dataclasses.replace(run_config, mount=sup.mount()))
+    finally:
+        sup.close()
+    return log, len(sup.history.query(kind="collision", limit=10000))
 
 
 def _median(xs: Sequence[float]) -> Optional[float]:
@@ -253,7 +262,7 @@ def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_d
          progress: Progress = lambda s: None, camera_hz: Optional[float] = None) -> tuple[dict, list[Path]]:
     """``deepspatial bench``: run, then write bench.json and bench.png into ``out_dir`` (if given);
     ``camera_hz`` None: ``RunConfig``'s default (15 Hz)."""
-    from sim import bench_report  # matplotlib only when a figure is drawn
+    from sim.bench import report  # matplotlib only when a figure is drawn
 
     names = tuple(scenario_names) if scenario_names else (QUICK_SCENARIOS if quick else tuple(scenarios.SCENARIOS))
     bc = BenchConfig(scenarios=names, seeds=1 if quick else seeds, radii_m=tuple(radii_m or DEFAULT_RADII_M),
@@ -263,18 +272,7 @@ def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_d
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "bench.json").write_text(json.dumps(_finite(result), indent=1, allow_nan=False))
+        (out / "bench.json").write_text(json.dumps(json_safe(result), indent=1, allow_nan=False))
         written.append(out / "bench.json")
-        written.append(bench_report.plot(result, out / "bench.png"))
+        written.append(report.plot(result, out / "bench.png"))
     return result, written
-
-
-def _finite(v):
-    """Strict JSON: a non-finite number (the clearance of a run with no actor) becomes null."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    return v
