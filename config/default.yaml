@@ -78,9 +78,10 @@ tracker:
     gate_chi2: 13.8
     max_gate_m: 1.5
     max_hist_diff: 60
-    confirm_hits: 3
-    max_misses: 5
-    max_coast_s: 1.5
+    confirm_s: 0.1            # seconds of measurements (at least two) before a track is confirmed
+    max_coast_s: 0.5          # a lost track is deleted this long after its last measurement
+    manoeuvre_speed_mps: 1.5  # sigma of a velocity change between two measurements (0: off)
+    manoeuvre_cost: 4.0
     initial_speed_sigma_mps: 1.5
     # R per token from its camera depth z (stereo: sigma = base + max(k z^2, bearing z)); fixed: measurement_sigma_m
     measurement_model: fixed

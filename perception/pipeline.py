@@ -40,8 +40,12 @@ class PipelineParams(Params):
         return make_predictor(kind, self.prediction)
 
     def make_forecaster(self) -> Forecaster:
+        """Under the ``paper`` tracker every dynamic object is forecast, one without a speed yet (tentative:
+        unmatched) at its present position (eq. 9 with zero speed): the papers predict "all future positions
+        of the dynamic objects". The Kalman tracker's tentative tracks are not forecast (unconfirmed noise)."""
         p = self.prediction
-        return Forecaster(self.make_predictor(), p.horizons_s, self.collision, p.cpa_step_s)
+        return Forecaster(self.make_predictor(), p.horizons_s, self.collision, p.cpa_step_s,
+                          include_tentative=self.tracker.kind == "paper")
 
 
 def coasted(track: Track, dt_s: float) -> Track:

@@ -73,7 +73,11 @@ class KalmanParams(Params):
     against what noise makes a still object read (d^2 > ``motion_chi2``, 2 dof; it stays moving while d^2 >
     ``motion_hold_chi2``) and its speed is >= ``motion_min_speed_mps``; else velocity 0 (0 turns a test
     off). ``motion_test`` camera: only tracks fed by camera tokens (with a depth point) are tested; all:
-    replayed annotations too.
+    replayed annotations too. ``manoeuvre_speed_mps``: sigma of the velocity change a person may make between
+    two measurements (a second gate and update hypothesis, module docstring; 0 = off), ``manoeuvre_cost``
+    what choosing it costs in d^2 units. Life cycle in seconds, so a 15 and a 30 Hz camera behave alike: a
+    track is confirmed once it has been measured (at least twice) over ``confirm_s``, and deleted
+    ``max_coast_s`` after its last measurement (a tentative one at its first miss).
     """
 
     motion_model: Literal["cv", "singer"] = "cv"
@@ -93,9 +97,10 @@ class KalmanParams(Params):
     max_gate_m: float = Field(1.5, gt=0.0, le=20.0)
     max_hist_diff: int = Field(60, ge=0, le=255)
     hist_cost_weight: float = Field(1.0, ge=0.0, le=100.0)
-    confirm_hits: int = Field(3, ge=1, le=100)
-    max_misses: int = Field(5, ge=1, le=1000)
-    max_coast_s: float = Field(1.5, gt=0.0, le=60.0)
+    manoeuvre_speed_mps: float = Field(1.5, ge=0.0, le=20.0)
+    manoeuvre_cost: float = Field(4.0, ge=0.0, le=1000.0)
+    confirm_s: float = Field(0.1, ge=0.0, le=10.0)
+    max_coast_s: float = Field(0.5, gt=0.0, le=60.0)
     initial_speed_sigma_mps: float = Field(1.5, gt=0.0, le=50.0)
     initial_accel_sigma_mps2: float = Field(1.0, gt=0.0, le=50.0)
 
@@ -171,9 +176,9 @@ class _TrackRecord:
         self.hits = 0
         self.state = TrackState.TENTATIVE
         self.first_stamp_s = stamp_s
-        self.take(token, stamp_s, params.confirm_hits)
+        self.take(token, stamp_s, params.confirm_s)
 
-    def take(self, token: Token, stamp_s: float, confirm_hits: int) -> None:
+    def take(self, token: Token, stamp_s: float, confirm_s: float) -> None:
         """Count the token this track was measured by (its birth token too) and keep what it tells."""
         self.sensed = token.position_cam is not None
         self.measured = (float(token.position[0]), float(token.position[1]))
@@ -182,7 +187,7 @@ class _TrackRecord:
         self.last_stamp_s = stamp_s
         self.hist_peak = int(token.hist_peak)
         self.z_m = _height(token)
-        if self.hits >= confirm_hits:
+        if self.hits >= 2 and stamp_s - self.first_stamp_s >= confirm_s - 1e-6:
             self.state = TrackState.CONFIRMED
 
     def judge_motion(self, params: KalmanParams, speed: float, det: float, d2: float) -> None:
@@ -281,14 +286,16 @@ class KalmanTracker:
         keys = [self.classes.key(tokens[i].class_name) for i in idx]
         r_var = np.array([p.measurement_var(tokens[i]) for i in idx])
         z = np.array([tokens[i].position[:2] for i in idx], dtype=float).reshape(-1, 2)
-        rows, cols = self._associate([tokens[i] for i in idx], keys, z, r_var)
+        rows, cols, manoeuvred = self._associate([tokens[i] for i in idx], keys, z, r_var, stamp_s)
+        if manoeuvred:
+            self._manoeuvre(manoeuvred, stamp_s)
         if rows:
             self._correct(rows, z[cols], r_var[cols])
 
         assigned: list[Optional[int]] = [None] * len(tokens)
         for r, c in zip(rows, cols):
             t = self._tracks[r]
-            t.take(tokens[idx[c]], stamp_s, p.confirm_hits)
+            t.take(tokens[idx[c]], stamp_s, p.confirm_s)
             assigned[idx[c]] = t.id
 
         matched = set(rows)
@@ -296,7 +303,7 @@ class KalmanTracker:
         for r, t in enumerate(self._tracks):
             if r not in matched:
                 t.misses += 1
-                if t.state is TrackState.TENTATIVE or t.misses > p.max_misses:
+                if t.state is TrackState.TENTATIVE:
                     continue
                 t.state = TrackState.LOST
             survivors.append(r)
@@ -373,38 +380,75 @@ class KalmanTracker:
             out.append(t.as_track(stamp_s, x, P))
         return out
 
-    def _associate(self, tokens: list[Token], keys: list[str], z: np.ndarray,
-                   r_var: np.ndarray) -> tuple[list[int], list[int]]:
-        """Globally optimal token <-> track pairs inside every gate: (track rows, token columns)."""
+    def _manoeuvre_var(self, stamp_s: float) -> np.ndarray:
+        """tau^2 sigma_m^2 per track: the position variance a velocity change of sigma_m at the last measurement
+        (tau ago) adds to the prediction."""
+        sigma = self.params.manoeuvre_speed_mps
+        tau = stamp_s - np.array([t.last_stamp_s for t in self._tracks])
+        return (tau * sigma) ** 2
+
+    def _manoeuvre(self, rows: list[int], stamp_s: float) -> None:
+        """P += sigma_m^2 [[tau^2 I, tau I], [tau I, I]] for the tracks a manoeuvre explained: their velocity
+        may have changed by sigma_m since the last measurement, so this update re-learns it."""
+        sigma2 = self.params.manoeuvre_speed_mps ** 2
+        for r in rows:
+            tau = stamp_s - self._tracks[r].last_stamp_s
+            J = np.zeros((self.params.dim_x,) * 2)
+            J[:2, :2] = tau * tau * _EYE2
+            J[:2, 2:4] = J[2:4, :2] = tau * _EYE2
+            J[2:4, 2:4] = _EYE2
+            self._P[r] += sigma2 * J
+
+    def _associate(self, tokens: list[Token], keys: list[str], z: np.ndarray, r_var: np.ndarray,
+                   stamp_s: float) -> tuple[list[int], list[int], list[int]]:
+        """Globally optimal token <-> track pairs inside every gate: (track rows, token columns, the rows of
+        those pairs that a manoeuvre explained, module docstring)."""
         if not self._tracks or not tokens:
-            return [], []
+            return [], [], []
         p = self.params
         x = self._x[:, :2]                                                   # (n, 2) predicted H x
         P = self._P[:, :2, :2]                                               # (n, 2, 2) H P H^T
         # y = z - H x  (innovation of every token against every track)
         y = z[None, :, :] - x[:, None, :]                                    # (n, m, 2)
+        y0, y1 = y[..., 0], y[..., 1]
         # S = H P H^T + R, R = r I per token: S = [[a, b], [b, c]] per (track, token)
         a = P[:, 0, 0][:, None] + r_var[None, :]
         b = P[:, 0, 1][:, None] + np.zeros_like(r_var)[None, :]
         c = P[:, 1, 1][:, None] + r_var[None, :]
         # d^2 = y^T S^-1 y  (squared Mahalanobis distance), closed-form 2x2 inverse
-        y0, y1 = y[..., 0], y[..., 1]
-        d2 = (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / (a * c - b * b)
+        det = a * c - b * b
+        d2 = (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det
         dist_m = np.hypot(y0, y1)
         track_keys = np.array([t.key for t in self._tracks], dtype=object)
         same_class = track_keys[:, None] == np.array(keys, dtype=object)[None, :]
         hist_diff = np.abs(np.array([t.hist_peak for t in self._tracks])[:, None]
                            - np.array([tok.hist_peak for tok in tokens])[None, :])
-        feasible = (d2 <= p.gate_chi2) & (dist_m <= p.max_gate_m) & same_class & (hist_diff <= p.max_hist_diff)
+        allowed = (dist_m <= p.max_gate_m) & same_class & (hist_diff <= p.max_hist_diff)
+        feasible = (d2 <= p.gate_chi2) & allowed
+        cost = d2
+        manoeuvre = np.zeros_like(feasible)
+        if p.manoeuvre_speed_mps > 0.0:
+            # the manoeuvre hypothesis: S_m = S + tau^2 sigma_m^2 I; chosen where its negative log-likelihood
+            # (d^2 + ln det S, plus manoeuvre_cost) is below the constant-velocity one
+            m_var = self._manoeuvre_var(stamp_s)[:, None]
+            am, cm = a + m_var, c + m_var
+            det_m = am * cm - b * b
+            d2_m = (cm * y0 * y0 - 2.0 * b * y0 * y1 + am * y1 * y1) / det_m
+            cost_m = d2_m + np.log(det_m / det) + p.manoeuvre_cost
+            feasible_m = (d2_m <= p.gate_chi2) & allowed
+            manoeuvre = feasible_m & (~feasible | (cost_m < d2))
+            cost = np.where(manoeuvre, cost_m, d2)
+            feasible = feasible | feasible_m
         if not feasible.any():
-            return [], []
-        cost = d2 + p.hist_cost_weight * (hist_diff / max(p.max_hist_diff, 1)) ** 2
+            return [], [], []
+        cost = cost + p.hist_cost_weight * (hist_diff / max(p.max_hist_diff, 1)) ** 2
         cost = np.where(feasible, cost, _INFEASIBLE)
         from scipy.optimize import linear_sum_assignment  # lazily: see the note on imports above
 
         rows, cols = linear_sum_assignment(cost)
         keep = feasible[rows, cols]
-        return rows[keep].tolist(), cols[keep].tolist()
+        rows, cols = rows[keep], cols[keep]
+        return rows.tolist(), cols.tolist(), rows[manoeuvre[rows, cols]].tolist()
 
 
 def _kalman(params: "TrackerParams", classes, ids) -> "KalmanTracker":

@@ -2,8 +2,11 @@
 
 I3P Algorithm 2: every token at t against every token at t-1; a pair matches when both are dynamic, of
 the same class, |histogram peak difference| <= ``max_hist_diff`` and ``min_distance_m`` < distance <
-``max_distance_m`` (DeepSpatial's jitter floor and gate), the distance being the 3-D Euclidean distance
-between the tokens' points (both papers: "the Euclidean distance between P_t[x, y, z]"). The loop is greedy and keeps every pair, so a
+``max_distance_m``, the distance being the 3-D Euclidean distance between the tokens' points (both papers:
+"the Euclidean distance between P_t[x, y, z]"). The defaults are DeepSpatial's 0.035 m jitter floor and
+I3P's 0.7 m gate (for its 0.1-0.5 s frame gaps; DeepSpatial's own gate is 0.15 m at 10 Hz). The floor is a
+distance a frame, so the slowest speed it can see depends on the frame rate: 0.35 m/s at 10 Hz, 0.53 m/s at
+15 Hz, 1.05 m/s at 30 Hz. The loop is greedy and keeps every pair, so a
 token at t-1 can be matched by two tokens at t, and a token at t matched by several at t-1; as in the
 papers' loops over ``same_token``, a later pair overwrites an earlier one for the same token at t.
 Algorithms 3-5 then difference the matched pair (the printed t-1 index ``id_(t)`` is a typo: we use the
@@ -13,7 +16,9 @@ not used), acceleration = (speed_t - speed_t-1) / dt only when both speeds exist
 
 The papers have no track identities; to return ``Track`` values we let a matched token inherit the id of
 its t-1 token (the first claimant in loop order wins, so ids stay unique within a frame) and give every
-other token a new id. A matched token is ``confirmed`` (it has a speed), an unmatched one ``tentative``.
+other token a new id. A matched token is ``confirmed`` (it has a speed), an unmatched one ``tentative``
+(a first sighting, a person standing, anything below the jitter floor): speed zero, and the pipeline's
+forecaster still forecasts it, at its present position (``PipelineParams.make_forecaster``).
 """
 from __future__ import annotations
 

@@ -90,19 +90,35 @@ def test_two_people_side_by_side_keep_their_identities_with_the_default_tracker(
 # --- life cycle, classes, histogram, ids -------------------------------------------------------------
 
 def test_tentative_confirmed_lost_deleted():
-    tr = KalmanTracker(KalmanParams(confirm_hits=3, max_misses=2, max_coast_s=10.0))
+    tr = KalmanTracker(KalmanParams(confirm_s=0.2, max_coast_s=0.25))
     states = [tr.update([tok(0.1 * k, 0.0, 0.1 * k)], 0.1 * k)[0].state for k in range(3)]
-    assert states == [TrackState.TENTATIVE, TrackState.TENTATIVE, TrackState.CONFIRMED]
+    assert states == [TrackState.TENTATIVE, TrackState.TENTATIVE, TrackState.CONFIRMED]   # measured over 0.2 s
     (lost,) = tr.update([], 0.3)
     assert lost.state is TrackState.LOST and lost.misses == 1
     assert lost.position[0] == pytest.approx(0.3, abs=0.05)      # coasting: predicted to the frame stamp
     assert lost.last_stamp_s == pytest.approx(0.2)
     assert len(tr.update([], 0.4)) == 1
-    assert tr.update([], 0.5) == []                               # a third miss > max_misses = 2
+    assert tr.update([], 0.5) == []                               # 0.3 s since the last measurement > 0.25 s
+
+
+def test_life_cycle_counts_seconds_so_15_and_30_hz_alike():
+    """Confirmed after confirm_s of measurements, deleted max_coast_s after the last: the same times at
+    15 and 30 Hz (within a frame), not the same number of frames."""
+    for hz in (15.0, 30.0):
+        tr = KalmanTracker(KalmanParams(confirm_s=0.2, max_coast_s=0.4))
+        k = 0
+        while tr.update([tok(k / hz, 0.0, k / hz)], k / hz)[0].state is TrackState.TENTATIVE:
+            k += 1
+        assert 0.2 <= k / hz < 0.2 + 1.0 / hz
+        last, alive = k / hz, True
+        while alive:
+            k += 1
+            alive = bool(tr.update([], k / hz))
+        assert 0.4 < k / hz - last <= 0.4 + 1.0 / hz
 
 
 def test_tentative_track_dies_on_its_first_miss_and_coast_time_limits_a_lost_one():
-    tr = KalmanTracker(KalmanParams(confirm_hits=3, max_misses=100, max_coast_s=0.5))
+    tr = KalmanTracker(KalmanParams(confirm_s=0.2, max_coast_s=0.5))
     tr.update([tok(0.0, 0.0, 0.0)], 0.0)
     assert tr.update([], 0.1) == []
     for k in range(3):
@@ -256,6 +272,32 @@ def test_paper_tracker_gates_jitter_static_classes_and_gaps():
     assert late.state is TrackState.TENTATIVE
 
 
+def test_paper_mode_stops_for_a_person_standing_ahead_whom_it_sees_without_speed():
+    """A person standing 0.9 m ahead of a robot driving at 0.5 m/s: the papers' tracker gives it no speed
+    (jitter below the 0.035 m floor), yet the papers predict every dynamic object; at zero speed (eq. 9) the
+    1 s horizon has the robot 0.4 m from it, inside 0.5 m: stop, on the first frame and every one after."""
+    from policies.paper import PaperPolicy, PaperRuleParams
+
+    params = PipelineParams(tracker=TrackerParams(kind="paper"), prediction={"kind": "paper"},
+                            collision=CollisionParams(threshold_m=0.5, alive_threshold_m=0.5))
+    pipe = Pipeline.build(params)
+    policy = PaperPolicy(PaperRuleParams(closest_approach=False), 0.5)   # the papers' method only
+    rng = np.random.default_rng(3)
+    for k in range(8):
+        t = k / 15.0
+        robot = RobotState(0.0, 0.0, 0.0, v_mps=0.5, stamp_s=t)
+        frame = pipe.step([tok(0.9 + rng.normal(0, 0.005), rng.normal(0, 0.005), t)], t, robot)
+        (track,) = frame.tracks
+        assert track.state is TrackState.TENTATIVE and track.speed_mps == 0.0
+        (fc,) = frame.forecasts
+        one_s = next(p for p in fc.predictions if p.horizon_s == 1.0)
+        assert one_s.position == pytest.approx(track.position) and one_s.collision
+        assert policy.decide(frame.tracks, frame.forecasts, robot).action.value == "stop"
+    # the default (Kalman) tracker still forecasts no tentative track: its first sighting is unconfirmed
+    first = Pipeline.build(PipelineParams()).step([tok(0.9, 0.0, 0.0)], 0.0, RobotState(0.0, 0.0, 0.0, 0.5))
+    assert first.tracks[0].state is TrackState.TENTATIVE and first.forecasts == ()
+
+
 def test_paper_tracker_gates_and_differences_in_3d_as_the_papers_write():
     # both papers: "the Euclidean distance between P_t[x, y, z]". 0.6 m apart on the ground but 0.45 m
     # apart in height is 0.75 m in 3-D: beyond I3P's 0.7 m gate, so not the same token
@@ -295,7 +337,7 @@ frame_strategy = st.lists(
 @given(frames=st.lists(st.tuples(st.floats(0.05, 0.6), frame_strategy), min_size=2, max_size=12),
        kind=st.sampled_from(["kalman", "paper"]))
 def test_no_two_tracks_share_a_token_and_no_track_jumps_beyond_its_gate(frames, kind):
-    kalman = KalmanParams(max_gate_m=1.0, confirm_hits=2, max_hist_diff=60)
+    kalman = KalmanParams(max_gate_m=1.0, confirm_s=0.0, max_hist_diff=60)
     paper = PaperParams(max_distance_m=0.7, min_distance_m=0.0)
     tracker = make_tracker(kind, TrackerParams(kalman=kalman, paper=paper))
     t, prev = 0.0, {}
