@@ -1,10 +1,10 @@
 """Tracking quality: MOTA, IDF1, identity switches and per-frame time, the project's tracker against norfair.
 
     python benchmarks/tracker_quality.py [--sets smooth,turn3,turn6,instant] [--rates 15,30]
-        [--people 10,50,100] [--seeds 2] [--ucy DIR] [--no-synthetic] [--json FILE]
+        [--people 10,50,100] [--seeds 2] [--duration 20] [--ucy DIR] [--no-synthetic] [--json FILE]
 
 Both trackers get the same points. Synthetic walkers in the odom plane (density 0.1 people per m^2, speeds
-1.0-1.6 m/s, 20 s, 3 cm Gaussian noise per axis, 5 % of detections missed at random): ``smooth`` walkers
+1.0-1.6 m/s, 20 s by default, 3 cm Gaussian noise per axis, 5 % of detections missed at random): ``smooth`` walkers
 drift their heading slowly; ``turn3`` / ``turn6`` walk straight 3-5 s, then turn 90-180 deg at 3 / 6 rad/s;
 ``instant`` turns 90-180 deg in one step (reversals included). The UCY files (``DEEPSPATIAL_UCY_DIR``, 2.5 Hz
 hand annotations) are fed as detections as they are. Scoring is py-motmetrics (CLEAR MOT and IDF1, a hit
@@ -252,7 +252,10 @@ def main() -> None:
     ap.add_argument("--ucy", default=os.environ.get("DEEPSPATIAL_UCY_DIR", ""))
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--json", default="")
+    ap.add_argument("--duration", type=float, default=DURATION_S, help="seconds of synthetic walking (default 20)")
     a = ap.parse_args()
+    global DURATION_S
+    DURATION_S = a.duration
     results = {}
     if not a.no_synthetic:
         for kind in a.sets.split(","):

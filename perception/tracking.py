@@ -5,8 +5,18 @@ worse, acceleration noise; a greedy match can give one token to two objects. Her
 global assignment (``scipy.optimize.linear_sum_assignment``) over a cost that is the Mahalanobis distance
 of each token to each track's predicted measurement, gated by chi-square, a hard distance cap, class
 compatibility and grey-level histogram similarity. Velocity, heading and acceleration are read from the
-filter state. Tracks live tentative -> confirmed (``confirm_hits``) -> lost (missed, coasting) -> deleted
-(``max_misses`` misses in a row or ``max_coast_s`` without a measurement).
+filter state. Tracks live tentative -> confirmed (measured over ``confirm_s``) -> lost (missed, coasting) ->
+deleted (``max_coast_s`` without a measurement), counted in seconds so that 15 and 30 Hz behave alike.
+
+Manoeuvres: a person can turn on the spot or reverse, which a constant-velocity filter tuned for walking
+reads as noise: its gate loses the person after a frame or two and a new track starts without velocity,
+exactly when someone turns towards the robot. So each (track, token) pair is also tested under a second
+hypothesis, that the velocity changed by ``manoeuvre_speed_mps`` (sigma) at the track's last measurement,
+tau ago: S_m = S + tau^2 sigma^2 I, a gate in metres that grows with the elapsed time (3.7 sigma tau:
+0.37 m at 15 Hz, 0.19 m at 30 Hz). A pair's cost is the lower negative log-likelihood of the two (d^2 +
+ln det S, plus ``manoeuvre_cost`` for the manoeuvre), so a pair the constant-velocity filter explains costs
+exactly d^2, as before. A pair matched as a manoeuvre is updated with P inflated by that velocity change
+(``_manoeuvre``), so this one update re-learns the velocity instead of the filter's slow drift.
 
 Positions of returned tracks are the filter state at the frame stamp (a coasting track is predicted
 forward); ``last_stamp_s`` is the stamp of the last measurement.
