@@ -252,7 +252,7 @@ def main() -> None:
     ap.add_argument("--ucy", default=os.environ.get("DEEPSPATIAL_UCY_DIR", ""))
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--json", default="")
-    ap.add_argument("--duration", type=float, default=DURATION_S, help="seconds of synthetic walking (default 20)")
+    ap.add_argument("--duration", type=float, default=20.0, help="seconds of synthetic walking (default 20)")
     a = ap.parse_args()
     global DURATION_S
     DURATION_S = a.duration
