@@ -149,3 +149,45 @@ class RosProcess:
                 self.proc.wait(5)
         self._reader.join(2)
         return self.proc.returncode
+
+
+class ParamClient:
+    """``ros2 param get/set/describe`` against one node (``name`` or ``ns/name``), from a node of its own."""
+
+    def __init__(self, domain: int, node_name: str) -> None:
+        from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+
+        self.bg = BackgroundNode("param_test_client", domain)
+        self._get = self.bg.node.create_client(GetParameters, f"/{node_name}/get_parameters")
+        self._set = self.bg.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+        self._describe = self.bg.node.create_client(DescribeParameters, f"/{node_name}/describe_parameters")
+        for c in (self._get, self._set, self._describe):
+            wait_until(lambda c=c: c.service_is_ready(), 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
+
+    def _call(self, client, request):
+        future = client.call_async(request)
+        wait_until(future.done, 10.0, what=f"{client.srv_name} answered")
+        return future.result()
+
+    def get(self, *names: str) -> list:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        res = self._call(self._get, GetParameters.Request(names=list(names)))
+        return [parameter_value_to_python(v) for v in res.values]
+
+    def set(self, **values) -> list:
+        """``set(**{"a.b": 1})``: one SetParameters call; the result of each, in order."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        return list(self._call(self._set, SetParameters.Request(parameters=params)).results)
+
+    def describe(self, *names: str) -> list:
+        from rcl_interfaces.srv import DescribeParameters
+
+        return list(self._call(self._describe, DescribeParameters.Request(names=list(names))).descriptors)
+
+    def close(self) -> None:
+        self.bg.close()

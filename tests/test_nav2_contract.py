@@ -5,7 +5,8 @@ is the robot (``tests.fake_robot``: odometry, tracks, Twist commands) and the ba
 subscription on ``cmd_vel``). Checked: Twist in gives TwistStamped out (node clock's stamp, frame
 ``base_link``); in fault every command is answered with zero for as long as commands flow; after the last
 command zeros stop within ``stop_pub_timeout_s`` (+0.5 s) and another publisher on ``cmd_vel`` is not
-fought; the diagnostics status is named ``/robot1/deepspatial_supervisor``; an input stamped ahead of the
+fought; the diagnostics status is named ``/robot1/deepspatial_supervisor``; ``ros.cmd_out_topic`` is read_only
+and ``supervisor.cmd_timeout_s`` described with its range; an input stamped ahead of the
 node clock (a second computer whose clock leads) faults within its timeout and diagnostics say so.
 """
 from __future__ import annotations
@@ -27,7 +28,7 @@ from geometry_msgs.msg import TwistStamped  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.ros import ros_io  # noqa: E402
 from tests.fake_robot import VX, FakeRobot  # noqa: E402
-from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.ros_harness import BackgroundNode, ParamClient, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 NS = "/robot1"
 SLACK_S = 0.5        # the acceptance bound's allowance past stop_pub_timeout_s (a busy 2-core machine)
@@ -95,6 +96,18 @@ def test_twist_in_stamped_out_in_a_namespace_zeros_stop_after_stop_pub_timeout(t
         # the diagnostics status name is fully qualified
         wait_until(lambda: base.diag_since(0), 10.0, what="a diagnostics status")
         assert {name for name, _, _ in base.diag_since(0)} == {f"{NS}/deepspatial_supervisor"}
+
+        # the output topic cannot be moved while running (read_only); the command timeout shows its range
+        params = ParamClient(domain, f"{NS.strip('/')}/deepspatial_supervisor")
+        try:
+            [r] = params.set(**{"ros.cmd_out_topic": "elsewhere"})
+            assert not r.successful and "read-only" in r.reason, r
+            out_topic, cmd_timeout = params.describe("ros.cmd_out_topic", "supervisor.cmd_timeout_s")
+        finally:
+            params.close()
+        assert out_topic.read_only and not cmd_timeout.read_only
+        [rng] = cmd_timeout.floating_point_range
+        assert (rng.from_value, rng.to_value) == (0.0, 60.0)
 
         # fault with commands flowing: every command answered with zero, past stop_pub_timeout_s
         n = len(robot.states)

@@ -21,47 +21,13 @@ import yaml
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 rclpy = pytest.importorskip("rclpy")
 
-from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters  # noqa: E402
-from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 
 from supervisor.config import Config  # noqa: E402
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
-from tests.ros_harness import BackgroundNode, RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
+from tests.ros_harness import ParamClient, RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
 
 TOKEN = "p" * 32
 DEFAULT = Config()
-
-
-class ParamClient:
-    """``ros2 param get/set`` against one node, from this process's own node."""
-
-    def __init__(self, domain: int, node_name: str) -> None:
-        self.bg = BackgroundNode("param_test_client", domain)
-        self._get = self.bg.node.create_client(GetParameters, f"/{node_name}/get_parameters")
-        self._set = self.bg.node.create_client(SetParameters, f"/{node_name}/set_parameters")
-        self._describe = self.bg.node.create_client(DescribeParameters, f"/{node_name}/describe_parameters")
-        for c in (self._get, self._set, self._describe):
-            wait_until(lambda c=c: c.service_is_ready(), 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
-
-    def _call(self, client, request):
-        future = client.call_async(request)
-        wait_until(future.done, 10.0, what=f"{client.srv_name} answered")
-        return future.result()
-
-    def get(self, *names: str) -> list:
-        res = self._call(self._get, GetParameters.Request(names=list(names)))
-        return [parameter_value_to_python(v) for v in res.values]
-
-    def set(self, **values) -> list:
-        """``set(**{"a.b": 1})``: one SetParameters call; the result of each, in order."""
-        params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-        return list(self._call(self._set, SetParameters.Request(parameters=params)).results)
-
-    def describe(self, *names: str) -> list:
-        return list(self._call(self._describe, DescribeParameters.Request(names=list(names))).descriptors)
-
-    def close(self) -> None:
-        self.bg.close()
 
 
 def _config(tmp_path: Path, port: int) -> Path:
