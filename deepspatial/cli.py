@@ -77,9 +77,12 @@ def _cmd_eval_trajectories(sub) -> None:
 
 
 def _cmd_detect(sub) -> None:
-    p = sub.add_parser("detect", help="run the detector on image files: one JSON line per image")
-    p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (PNG, JPEG, ...)")
-    p.add_argument("--save", metavar="DIR", default=None, help="write annotated copies (<name>_det.png) here")
+    p = sub.add_parser("detect", help="run the detector on images: one JSON line per image on stdout, "
+                                      "a summary line on stderr")
+    p.add_argument("images", nargs="+", metavar="IMAGE",
+                   help="image files (PNG, JPEG, ...), directories of them, or quoted globs ('photos/*.jpg')")
+    p.add_argument("--save", metavar="DIR", default=None,
+                   help="write annotated copies (<name>_det.png: boxes with class and score) here")
     p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
     p.add_argument("--model", default=None, help="ONNX model file (overrides detector.model_path)")
 
@@ -97,7 +100,7 @@ def _cmd_detect(sub) -> None:
         except DetectorError as err:
             print(f"deepspatial: detector: {err}", file=sys.stderr)
             return 2
-        return detect_files(detector, args.images, sys.stdout, args.save)
+        return detect_files(detector, args.images, sys.stdout, args.save, summary=sys.stderr)
 
     p.set_defaults(run=run)
 

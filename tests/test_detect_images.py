@@ -31,7 +31,7 @@ def test_boxes_are_outlined_in_their_class_colour_and_clipped():
     img = np.zeros((50, 80, 3), np.uint8)
     dets = [Detection(Box.from_corners(10, 10, 40, 30), "cup", 0.9),
             Detection(Box.from_corners(60, 20, 120, 70), "person", 0.8)]  # runs off the image
-    out = draw_detections(img, dets, ["person", "bicycle", "cup"], thickness_px=2)
+    out = draw_detections(img, dets, ["person", "bicycle", "cup"], thickness_px=2, labels=False)
     assert np.all(img == 0)  # a copy, the input untouched
     assert tuple(out[10, 25]) == tuple(PALETTE[2]) and tuple(out[20, 25]) == (0, 0, 0)
     assert tuple(out[20, 70]) == tuple(PALETTE[0]) and tuple(out[30, 79]) == tuple(PALETTE[0])  # clipped edge
