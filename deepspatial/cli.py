@@ -339,7 +339,8 @@ def _cmd_run(sub) -> None:
 
 def _cmd_replay(sub) -> None:
     p = sub.add_parser("replay", help="run the pipeline and the supervisor on a recorded bag (rosbag2 or MCAP)")
-    p.add_argument("bag", help="a rosbag2 folder (sqlite3 or mcap storage) or an .mcap file")
+    p.add_argument("bag", help="a rosbag2 folder (sqlite3 or mcap storage) or an .mcap file holding the colour "
+                               "and depth Image topics, camera_info and odom (cmd_in optional)")
     p.add_argument("--db", default=None, help="event log to write (default: <bag name>_replay.sqlite here)")
     p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
     pace = p.add_mutually_exclusive_group()
@@ -376,7 +377,7 @@ def _cmd_replay(sub) -> None:
         try:
             cfg = merge(load(args.config), {"ros": remap})
             result = replay(bag, cfg, open_detector(cfg.detector), db, rate=None if args.fast else args.rate,
-                            cmd_hz=args.cmd_hz, constant_cmd_mps=args.constant_cmd)
+                            cmd_hz=args.cmd_hz, constant_cmd_mps=args.constant_cmd, out=sys.stderr)
         except (ReplayError, DetectorError) as err:
             print(f"deepspatial: replay: {err}", file=sys.stderr)
             return 2

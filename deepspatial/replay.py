@@ -6,7 +6,9 @@ command if the bag has it (otherwise a constant forward command at ``--cmd-hz``)
 order through the real front end (``FrameProcessor``: detector, lexical, egomotion, tracker, prediction) and
 the real ``SupervisorService``, whose clock is the bag's time, so timeouts, holds and stamps are the bag's.
 Writes the event log, the episode recordings and ``<db>.summary.json`` (Table II and the stops). Same bag,
-same events. A message it cannot use (non-finite odometry, a malformed image or camera info, bytes that do not
+same events. Paced (``rate``), it prints its progress on ``out`` once a second. A bag missing a needed
+stream is refused with the topics it lacks (an episode recording, which has no depth or camera info, is named
+as such). A message it cannot use (non-finite odometry, a malformed image or camera info, bytes that do not
 deserialize) is skipped and counted per kind in the summary (``skipped``, with the first reason); a stream
 none of whose images can be used (an encoding it cannot read) is one clear ``ReplayError`` (exit 2). At
 most ``PAIR_WAIT`` images of each stream wait for their pair, and as many pairs for their odometry.
@@ -58,12 +60,65 @@ class ReplayResult:
 def _open(bag: Path) -> AnyReader:
     if not bag.exists():
         raise ReplayError(f"{bag}: no such bag")
+    if bag.is_dir() and not (bag / "metadata.yaml").is_file():
+        raise ReplayError(f"{bag}: not a rosbag2 folder (no metadata.yaml); give the bag's folder or an .mcap file")
     try:
         reader = AnyReader([bag], default_typestore=TYPESTORE)
         reader.open()
     except Exception as err:  # rosbags' reader errors: not a bag, unknown storage
         raise ReplayError(f"{bag}: cannot read it as a rosbag2 or MCAP file: {err}") from None
     return reader
+
+
+#: What the pipeline needs from a bag: the ``--topic`` kind, the config's key, the message type it must have.
+NEEDED = {"color": ("color", "sensor_msgs/msg/Image"), "depth": ("depth", "sensor_msgs/msg/Image"),
+          "info": ("camera_info", "sensor_msgs/msg/CameraInfo"), "odom": ("odom", "nav_msgs/msg/Odometry")}
+#: A topic only DeepSpatial's own episode recordings carry (supervisor.recording.recorder).
+EPISODE_MARK = "/deepspatial/state"
+
+
+def missing_topics_message(bag: Path, topics: dict[str, str], have: dict[str, str]) -> Optional[str]:
+    """None when ``have`` (topic -> type) holds every needed stream, else one sentence: which are missing, a
+    ``--topic`` remap only where a topic of the right type exists, and why an episode recording will not do."""
+    norm = {t.lstrip("/") for t in have}
+    missing = [k for k in NEEDED if topics[k].lstrip("/") not in norm]
+    if not missing:
+        return None
+    parts = []
+    for kind in missing:
+        flag, msgtype = NEEDED[kind]
+        others = sorted(t for t, ty in have.items() if ty == msgtype and t.lstrip("/") not in
+                        {v.lstrip("/") for v in topics.values()})
+        kind_name = msgtype.split("/")[-1]
+        hint = f" (try --topic {flag}={others[0]})" if others else f" (no other {kind_name} topic to remap)"
+        parts.append(f"{flag} {topics[kind]}{hint}")
+    text = f"{bag}: the bag lacks what replay needs: {'; '.join(parts)}"
+    if EPISODE_MARK in have or EPISODE_MARK.lstrip("/") in have:
+        text += (". It is an episode recording DeepSpatial wrote (compressed frames, no depth or camera info): "
+                 "those are for review (Foxglove, `deepspatial events plot`), not for replay; record the raw "
+                 "camera, depth, camera_info and odom topics with `ros2 bag record`")
+    return text
+
+
+class Progress:
+    """A paced replay's progress on ``out`` once a wall second: overwritten in place on a terminal, a line each
+    otherwise (a log file gets no carriage returns)."""
+
+    def __init__(self, out, total_s: float):
+        self.out, self.total_s, self.last = out, total_s, None
+        self.tty = bool(getattr(out, "isatty", lambda: False)())
+
+    def update(self, bag_s: float, frames: int, force: bool = False) -> None:
+        wall = time.monotonic()
+        if self.out is None or (not force and self.last is not None and wall - self.last < 1.0):
+            return
+        self.last = wall
+        text = f"replay: {bag_s:.1f} / {self.total_s:.1f} s of bag, {frames} frames"
+        print(("\r" + text) if self.tty else text, end="" if self.tty else "\n", file=self.out, flush=True)
+
+    def close(self) -> None:
+        if self.out is not None and self.tty and self.last is not None:
+            print(file=self.out, flush=True)
 
 
 def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Optional[float] = None,
@@ -77,12 +132,13 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
               "cmd": r.cmd_in_topic}
     reader = _open(bag)
     try:
-        have = {c.topic for c in reader.connections}
+        have = {c.topic: c.msgtype for c in reader.connections}
         norm = {t: t for t in have} | {t.lstrip("/"): t for t in have}
-        missing = [f"{k} ({t})" for k, t in topics.items() if k != "cmd" and t.lstrip("/") not in norm]
-        if missing:
-            raise ReplayError(f"{bag}: the bag has no {', '.join(missing)}; it has {', '.join(sorted(have))} "
-                              "(remap with --topic KIND=NAME)")
+        problem = missing_topics_message(bag, topics, have)
+        if problem:
+            raise ReplayError(problem)
+        duration_s = reader.duration * 1e-9  # the bag's own span (rosbag2 metadata, MCAP statistics)
+        progress = Progress(out if rate is not None else None, duration_s)
         by_kind = {k: norm.get(t.lstrip("/")) for k, t in topics.items()}
         constant = by_kind["cmd"] is None
         now = [reader.start_time * 1e-9]  # the bag's clock from its first message on
@@ -111,6 +167,7 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
                     ahead = (t - t_first) / rate - (time.monotonic() - wall0)
                     if ahead > 0:
                         sleep(ahead)
+                    progress.update(t - t_first, stats["frames"])
                 if constant:  # the constant command, on the bag's time, up to this message
                     while next_cmd <= t:
                         now[0] = next_cmd
@@ -161,7 +218,9 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
                 if intrinsics is not None:
                     _frame(processor, service, rgb, dep, intrinsics, stamp, stats)
             status = service.status()
+            progress.update(duration_s, stats["frames"], force=True)
         finally:
+            progress.close()
             service.close()
     finally:
         reader.close()
@@ -170,7 +229,7 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
             raise ReplayError(f"{bag}: none of the {skipped[kind]} {kind} image(s) could be used: {reasons[kind]}")
     episodes = service.history.query(kind="collision", limit=10000)
     stops = [e for e in service.history.query(kind="transition", limit=10000) if e["state"] == "stopped"]
-    summary = {"bag": str(bag), "events_db": str(db), "duration_s": (now[0] - t_first) if t_first else 0.0,
+    summary = {"bag": str(bag), "events_db": str(db), "duration_s": duration_s,
                "constant_command": constant, "messages": stats["messages"], "frames": stats["frames"],
                "dropped_frames": stats["dropped"], "commands": stats["commands"],
                "table_ii": service.history.summary(), "episodes": len(episodes),
@@ -179,7 +238,7 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
     summary_path = db.with_name(db.name + ".summary.json")
     summary_path.write_text(json.dumps(summary, indent=1, default=str))
     return ReplayResult(db, stats["messages"], stats["frames"], stats["dropped"], stats["commands"], constant,
-                        summary["duration_s"], len(episodes), len(stops), summary_path, skipped)
+                        duration_s, len(episodes), len(stops), summary_path, skipped)
 
 
 def _skip(skipped: dict, reasons: dict, kind: str, reason: str) -> None:
