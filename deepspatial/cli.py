@@ -401,13 +401,15 @@ COMMANDS: list[Callable] = [_cmd_config, _cmd_eval_trajectories, _cmd_detect, _c
 
 
 def _cmd_bench(sub) -> None:
-    p = sub.add_parser("bench", help="the SPEC 9.3 safety benchmark: scenarios x seeds x policies, simulated time")
+    p = sub.add_parser("bench", help="the safety benchmark: scenarios x seeds x policies at simulated time "
+                                     "(metrics: docs/bench.md)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per scenario (default 3)")
     p.add_argument("--quick", action="store_true", help="1 seed, 4 scenarios (CI smoke run, under a minute)")
     p.add_argument("--scenarios", default=None, help="comma-separated scenario names (default: the whole suite)")
     p.add_argument("--radii", type=_floats, default=None, help="stop-circle radii to sweep, metres (default 0.6..2.5)")
     p.add_argument("--no-sweep", dest="sweep", action="store_false", help="skip tuning the stop circle")
-    p.add_argument("--out", default=None, metavar="DIR", help="write bench.json and bench.png here")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write bench.json, bench.md (every table) and bench.png here (default: runs/bench-<time>/)")
     p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
     p.add_argument("--quiet", action="store_true", help="no per-run progress on stderr")
     p.add_argument("--camera-hz", type=float, default=None, help="camera frame rate (default 15)")
@@ -423,9 +425,7 @@ def _cmd_bench(sub) -> None:
         except ValueError as err:
             print(f"deepspatial: bench: {err}", file=sys.stderr)
             return 2
-        print(report.report(result))
-        for path in written:
-            print(f"wrote {path}")
+        print(report.terminal_report(result, written[0].parent))
         return 0
 
     p.set_defaults(run=run)
@@ -480,7 +480,8 @@ COMMANDS.append(_cmd_fleet)
 
 
 def _cmd_sim(sub) -> None:
-    p = sub.add_parser("sim", help="one scenario at simulated time under one supervisor: its SPEC 9.3 metrics as JSON")
+    p = sub.add_parser("sim", help="one scenario at simulated time under one supervisor: its bench metrics "
+                                   "(docs/bench.md) as JSON")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--scenario", default="head_on")
     p.add_argument("--replay", default=None,

@@ -1,4 +1,4 @@
-"""`deepspatial bench` (SPEC 9.3): each scenario through the bench's own run path, the aggregates and
+"""`deepspatial bench` (docs/bench.md): each scenario through the bench's own run path, the aggregates and
 targets, and the command end to end (tables, bench.json, bench.png) on a small suite."""
 import json
 
@@ -45,7 +45,7 @@ def test_each_policy_is_a_config_of_the_same_stack(base):
     hybrid = suite.policy_config(base, "paper_hybrid")
     assert (hybrid.tracker.kind, hybrid.prediction.kind, hybrid.policy.kind) == ("paper", "paper", "paper")
     assert hybrid.policy.paper.closest_approach is True and hybrid.collision.alive_threshold_m == 0.7
-    assert "hybrid" in suite.POLICIES["paper_hybrid"][0] and "only" in suite.POLICIES["paper"][0]
+    assert suite.POLICIES["paper_hybrid"][0] == "paper hybrid" and suite.POLICIES["paper"][0] == "paper"
 
 
 def _run(scenario, seed, **kw):
@@ -96,16 +96,29 @@ def test_bad_bench_settings_are_refused():
     assert cli.main(["bench", "--scenarios", "nope"]) == 2
 
 
-def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, capsys):
-    rc = cli.main(["bench", "--scenarios", "head_on", "--seeds", "1", "--radii", "0.6,1.5", "--out", str(tmp_path),
-                   "--quiet"])
+def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, capsys, monkeypatch):
+    """Without --out it writes into a new runs/bench-<time>/ and says so; the terminal summary fits 100 columns,
+    every table is in bench.md, and each policy has one name in all of them."""
+    monkeypatch.chdir(tmp_path)
+    rc = cli.main(["bench", "--scenarios", "head_on", "--seeds", "1", "--radii", "0.6,1.5", "--quiet"])
     out = capsys.readouterr().out
     assert rc == 0
-    for text in ("Suite totals", "stop circle tuned, r = 1.5 m", "papers' method only", "hybrid: papers' method", "Targets",
-                 "zero collisions while moving", "in-view onset", "no-return onset",
-                 "median reaction, no-return onset (s)"):
+    (folder,) = (tmp_path / "runs").glob("bench-*")
+    assert f"wrote runs/{folder.name}/: bench.json, bench.md, bench.png" in out
+    assert max(len(line) for line in out.splitlines()) <= 100, out
+    for text in ("no supervisor", "stop circle", "tuned circle r = 1.5 m", "paper hybrid", "default",
+                 "targets, default:"):
         assert text in out
-    result = json.loads((tmp_path / "bench.json").read_text())
+    full = (folder / "bench.md").read_text()
+    for text in ("Suite totals", "Targets", "zero collisions while moving", "in-view onset", "no-return onset",
+                 "median reaction, no-return onset (s)", "| tuned circle |", "| paper hybrid |"):
+        assert text in full
+    names = {"none": "no supervisor", "stop_circle": "stop circle", "stop_circle_tuned": "tuned circle",
+             "paper": "paper", "paper_hybrid": "paper hybrid", "default": "default"}
+    for retired in ("papers' method only", "hybrid:", "SPEC"):
+        assert retired not in out and retired not in full
+    result = json.loads((folder / "bench.json").read_text())
+    assert result["policies"] == names
     assert result["tuned_circle"]["radius_m"] == 1.5
     assert [t["collision"] is not None for t in result["tuned_circle"]["tried"]] == [True, False]  # 0.6 m too late
     assert {r["radius_m"] for r in result["runs"] if r["policy"] == "stop_circle_tuned"} == {1.5}
@@ -116,4 +129,4 @@ def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, c
     assert default["no_return_missed"] == 0 and default["median_no_return_reaction_s"] < 0
     assert {r["policy"] for r in result["runs"]} == {"none", "stop_circle", "paper", "paper_hybrid", "default",
                                                       "stop_circle_tuned"}
-    assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (folder / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,4 +1,4 @@
-"""The SPEC 9.3 safety benchmark: the scenario suite x seeds x policies, at simulated time.
+"""The safety benchmark (docs/bench.md): the scenario suite x seeds x policies, at simulated time.
 
 Policies (``POLICIES``): ``none`` (no supervisor: the base gets the navigator's command), ``stop_circle``
 (Nav2 Collision Monitor's stop zone, radius ``policy.stop_circle.radius_m``), ``paper`` (the papers' method
@@ -33,18 +33,24 @@ from sim.stack import StackSupervisor
 from sim.world import scenarios
 from supervisor.config import Config, load, merge
 
-#: The benchmark's policies, in report order: name -> (label, config patch; None = no supervisor).
+#: The benchmark's policies, in report order: key -> (display name, config patch; None = no supervisor). The
+#: display name is the policy's one name in every table, the figure, bench.json's ``policies`` and the README.
 POLICIES: dict[str, tuple[str, Optional[dict]]] = {
     "none": ("no supervisor", None),
-    "stop_circle": ("distance-only stop circle", {"policy": {"kind": "stop_circle"}}),
-    "paper": ("papers' method only", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
-                                      "policy": {"kind": "paper", "paper": {"closest_approach": False}},
-                                      "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}},
-                                      "supervisor": {"trigger_min_s": 0.0}}),   # the papers stop at once
-    "paper_hybrid": ("hybrid: papers' tracker + rules + our closest approach and 0.7 m alive margin",
+    "stop_circle": ("stop circle", {"policy": {"kind": "stop_circle"}}),
+    # the papers' method only: their tracker, predictor and rules, no closest approach, 0.5 m for everyone
+    "paper": ("paper", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
+                        "policy": {"kind": "paper", "paper": {"closest_approach": False}},
+                        "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}},
+                        "supervisor": {"trigger_min_s": 0.0}}),   # the papers stop at once
+    # the papers' tracker + rules plus our closest-approach check and 0.7 m alive margin
+    "paper_hybrid": ("paper hybrid",
                      {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"kind": "paper"}}),
-    "default": ("default (kalman + adaptive + paper rules)", {}),
+    "default": ("default", {}),
 }
+#: Every name a bench row can have: the policies and the sweep's tuned circle.
+DISPLAY_NAMES: dict[str, str] = {key: name for key, (name, _) in POLICIES.items()} | {
+    "stop_circle_tuned": "tuned circle"}
 
 #: The scenarios of ``--quick``: the two built to collide, one crossing ahead, the static objects.
 QUICK_SCENARIOS = ("head_on", "turning_person", "crossing_ahead", "static_objects")
@@ -210,7 +216,7 @@ def targets(by_policy: dict, tuned: Optional[dict], budget_s: float, policy: str
     out.append({"target": f"route time at most {ROUTE_TIME_MARGIN:.0%} longer than without supervisor",
                 "value": ratio, "bound": ROUTE_TIME_MARGIN,
                 "met": ratio <= ROUTE_TIME_MARGIN and p["unfinished"] == 0})
-    for key, onset in (("median_reaction_s", "SPEC onset: collision course begins"),
+    for key, onset in (("median_reaction_s", "course onset: collision course begins"),
                        ("median_seen_reaction_s", "in-view onset: course holds with the actor in view"),
                        ("median_no_return_reaction_s", "no-return onset: contact unavoidable by braking")):
         v = p[key]
@@ -245,7 +251,7 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
         "scenarios": list(bc.scenarios), "seeds": bc.seeds,
         "camera_hz": bc.run.camera_hz, "latency_s": bc.run.latency_s, "reaction_budget_s": budget,
         "stop_circle_radius_m": base.policy.stop_circle.radius_m,
-        "policies": {p: label for p, (label, _) in POLICIES.items()},
+        "policies": dict(DISPLAY_NAMES),
         "by_policy": by_policy, "by_scenario": by_scenario,
         "tuned_circle": None if tuned is None else {"radius_m": tuned["radius_m"], "tried": tuned["tried"],
                                                     "totals": tuned_agg},
@@ -260,19 +266,28 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
 def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_dir: Optional[str],
          config_path: Optional[str], radii_m: Optional[Sequence[float]] = None, sweep: bool = True,
          progress: Progress = lambda s: None, camera_hz: Optional[float] = None) -> tuple[dict, list[Path]]:
-    """``deepspatial bench``: run, then write bench.json and bench.png into ``out_dir`` (if given);
-    ``camera_hz`` None: ``RunConfig``'s default (15 Hz)."""
+    """``deepspatial bench``: run, then write bench.json, bench.md (every table) and bench.png into ``out_dir``
+    (None: a new ``runs/bench-<UTC time>/``); ``camera_hz`` None: ``RunConfig``'s default (15 Hz)."""
     from sim.bench import report  # matplotlib only when a figure is drawn
 
     names = tuple(scenario_names) if scenario_names else (QUICK_SCENARIOS if quick else tuple(scenarios.SCENARIOS))
     bc = BenchConfig(scenarios=names, seeds=1 if quick else seeds, radii_m=tuple(radii_m or DEFAULT_RADII_M),
                      sweep=sweep, run=RunConfig() if camera_hz is None else RunConfig(camera_hz=camera_hz))
     result = run_bench(bc, load(config_path), progress)
-    written = []
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "bench.json").write_text(json.dumps(json_safe(result), indent=1, allow_nan=False))
-        written.append(out / "bench.json")
-        written.append(report.plot(result, out / "bench.png"))
+    out = Path(out_dir) if out_dir is not None else default_out_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(json_safe(result), indent=1, allow_nan=False))
+    (out / "bench.md").write_text(report.report(result) + "\n")
+    written = [out / "bench.json", out / "bench.md", report.plot(result, out / "bench.png")]
     return result, written
+
+
+def default_out_dir(runs_dir: Path = Path("runs")) -> Path:
+    """``runs/bench-<UTC time>``, beside the demo's runs; a second bench in the same second gets ``-2``."""
+    import datetime
+
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    out, n = runs_dir / f"bench-{stamp}", 2
+    while out.exists():
+        out, n = runs_dir / f"bench-{stamp}-{n}", n + 1
+    return out
