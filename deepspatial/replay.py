@@ -124,7 +124,10 @@ class Progress:
 def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Optional[float] = None,
            cmd_hz: float = 20.0, constant_cmd_mps: float = 0.3, sleep: Callable[[float], None] = time.sleep,
            out=None) -> ReplayResult:
-    """Replay ``bag`` (see the module docstring). ``rate`` None = as fast as it goes, 1.0 = the bag's pace."""
+    """Replay ``bag`` (see the module docstring). ``rate`` None = as fast as it goes, 1.0 = the bag's pace.
+
+    Long because it is the one loop that feeds the bag's messages, in log-time order, to the front end and the
+    supervisor: pacing, the constant command, pairing and the odometry wait read top to bottom in that order."""
     bag, db = Path(bag), Path(db)
     cfg = merge(cfg, {"events": {"path": str(db)}, "api": {"enabled": False}})
     r = cfg.ros
