@@ -10,6 +10,42 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse that ends bad usage with ONE line (the cause, then where the help is), exit 2: the usage block
+    argparse prints first hides the line that matters."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+class CliError(Exception):
+    """A failure already worded for the operator: ``main`` prints it as one line and exits with ``code``
+    (2: bad input, 1: the command failed)."""
+
+    def __init__(self, message: str, code: int = 1) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def check_port_free(host: str, port: int) -> None:
+    """Raise CliError when ``port`` is taken on ``host`` (0 is always free): said before anything starts,
+    instead of uvicorn's traceback half way through the start-up."""
+    import errno
+    import socket
+
+    if not port:
+        return
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, int(port)))
+        except OSError as err:
+            if err.errno == errno.EADDRINUSE:
+                raise CliError(f"port {port} is in use: --port 0 picks a free one") from None
+            raise CliError(f"cannot listen on {host}:{port} ({err.strerror}): --port 0 picks a free one") from None
+
+
 def _floats(text: str) -> list[float]:
     try:
         return [float(x) for x in text.split(",") if x.strip()]
@@ -320,6 +356,9 @@ def _cmd_run(sub) -> None:
     p.add_argument("--managed", action="store_true",
                    help="lifecycle nodes (nav2_lifecycle_manager: configure, then activate): the supervisor "
                         "gates and perception detects only while active")
+    p.add_argument("--port", type=int, default=None, help="API / dashboard port (default api.port; 0 = a free one)")
+    p.add_argument("--log-level", default="info", choices=["debug", "info", "warn", "error"],
+                   help="the nodes' ROS log level (default info: the bring-up, topics, API address, states)")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                    help="the rest goes to ROS (e.g. --ros-args -r cmd_vel:=/base/cmd_vel)")
 
@@ -327,12 +366,18 @@ def _cmd_run(sub) -> None:
         from supervisor.config import load
         from deepspatial.run import ros_missing, run as run_nodes
 
+        from supervisor.config import merge
+
         missing = ros_missing()
         if missing:
-            print(f"deepspatial run: {missing}", file=sys.stderr)
-            return 2
-        return run_nodes(load(args.config), only=args.only, api=args.api, ros_args=args.ros_args,
-                         managed=args.managed)
+            raise CliError(missing, 2)
+        cfg = load(args.config)
+        if args.port is not None:
+            cfg = merge(cfg, {"api": {"port": args.port}})
+        if (cfg.api.enabled if args.api is None else args.api) and args.only != "perception":
+            check_port_free(cfg.api.host, cfg.api.port)
+        return run_nodes(cfg, only=args.only, api=args.api, ros_args=args.ros_args, managed=args.managed,
+                         log_level=args.log_level, config_path=args.config)
 
     p.set_defaults(run=run)
 
@@ -454,6 +499,7 @@ def _cmd_demo(sub) -> None:
 
         try:
             cfg = load(args.config)
+            check_port_free(cfg.api.host, cfg.api.port if args.port is None else args.port)
             # a missing model fails here, before anything starts
             return run_demo(cfg, open_detector(cfg.detector), args.scenario, args.duration, args.port, args.fast, args.runs_dir,
                             args.camera_hz, args.seed)
@@ -533,10 +579,11 @@ SIM_MODULES = ("skimage", "matplotlib")
 def build_parser() -> argparse.ArgumentParser:
     from supervisor.version import package_version
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="deepspatial",
         description="DeepSpatial: a collision-predicting cmd_vel supervisor. Run it, review its events, evaluate it.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    parser.add_argument("--debug", action="store_true", help="a failure prints its traceback (default: one line)")
     sub = parser.add_subparsers(dest="command", required=True)
     for register in COMMANDS:
         register(sub)
@@ -544,21 +591,45 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Exit 0, 2 for bad input (usage, config, files that are not what they should be), 1 for a failure,
+    130 on Ctrl-C; every failure is one line on stderr, its traceback only with ``--debug``."""
     from supervisor.config import ConfigError
 
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        return 130
+    name = f"deepspatial {args.command}"
     try:
         return int(args.run(args) or 0)
+    except CliError as err:
+        print(f"{name}: {err}", file=sys.stderr)
+        return err.code
     except ConfigError as err:
-        print(f"deepspatial: config error: {err}", file=sys.stderr)
+        print(f"{name}: config error: {err}", file=sys.stderr)
         return 2
     except BrokenPipeError:
         return 0
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"{name}: interrupted (Ctrl-C); stopped", file=sys.stderr)
+        return 130
     except ModuleNotFoundError as err:
         if err.name and err.name.split(".")[0] in SIM_MODULES:   # an install without [sim]
-            print(f"deepspatial {args.command}: needs {err.name}: pip install 'deepspatial[sim]'", file=sys.stderr)
+            print(f"{name}: needs {err.name}: pip install 'deepspatial[sim]'", file=sys.stderr)
             return 2
-        raise
+        if args.debug:
+            raise
+        print(f"{name}: {err} (is the package installed with its extras?)", file=sys.stderr)
+        return 1
+    except Exception as err:  # noqa: BLE001 - the last line of defence: one line, not a traceback
+        if args.debug:
+            raise
+        text = " ".join(str(err).split()) or "no message"
+        print(f"{name}: {type(err).__name__}: {text} (deepspatial --debug {args.command} ... shows the traceback)",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

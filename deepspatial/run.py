@@ -210,7 +210,7 @@ def _start_shipper(parts: _Parts, cfg) -> None:
         parts.shipper = ShipperProcess(cfg).start()
 
 
-def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested) -> None:
+def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested, config_path=None) -> None:
     """Spin the nodes (perception's executor on a thread of its own) until a stop is requested."""
     from rclpy.executors import ExternalShutdownException
 
@@ -221,6 +221,7 @@ def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested) -> None
     api_text = f", API {parts.server.url}" if parts.server else ""
     parts.nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
                                      f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
+    bring_up = _log_bring_up(parts, cfg, only, config_path)  # noqa: F841 - its timer lives as long as the loop
     freeze_startup_heap()  # after start-up, before the loop: see supervisor/process_tuning.py
     shorten_gil_switch()
     try:
@@ -231,6 +232,68 @@ def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested) -> None
     finally:
         for ex in executors:
             ex.shutdown(timeout_sec=2.0)
+
+
+def _config_lines(cfg, config_path) -> list[str]:
+    """The bring-up's first lines: which file, and each setting that differs from the built-in default."""
+    from supervisor.config import DEFAULT_CONFIG_PATH, flatten, validate
+
+    defaults = flatten(validate({}).model_dump())
+    changed = {k: v for k, v in flatten(cfg.model_dump()).items() if defaults.get(k) != v}
+    lines = [f"config {config_path or DEFAULT_CONFIG_PATH}"
+             + ("" if changed else " (every value the built-in default)")]
+    lines += [f"  {k} = {v!r}" for k, v in sorted(changed.items())]
+    return lines
+
+
+def _waited_topics(cfg, only: Optional[str]) -> dict[str, list[str]]:
+    """The input each side waits for -> its topics (the keys are SupervisorService's input names)."""
+    r = cfg.ros
+    camera = [r.color_topic, r.depth_topic, r.camera_info_topic] if only != "supervisor" else [r.tracks_topic]
+    topics = {"camera": camera, "odom": [r.odom_topic]}
+    if only != "perception":
+        topics["commands"] = [r.cmd_in_topic]
+    return topics
+
+
+class _BringUpLog:
+    """Logs like a Nav2 node's bring-up: each awaited input when it first arrives, and every state change
+    (polled from the service's status on a node timer: the nodes' own callbacks stay as they are)."""
+
+    def __init__(self, node, service, topics: dict[str, list[str]]) -> None:
+        self.node, self.service, self.topics = node, service, topics
+        self.seen: set[str] = set()
+        self.state: Optional[str] = None
+        self.started = node.get_clock().now()
+        if service is not None:
+            self.timer = node.create_timer(0.2, self.poll)
+
+    def poll(self) -> None:
+        st = self.service.status()
+        log = self.node.get_logger()
+        for name, topics in self.topics.items():
+            got = st.inputs.get(name)
+            if name not in self.seen and got is not None and got.count > 0:
+                self.seen.add(name)
+                left = [n for n in self.topics if n not in self.seen]
+                log.info(f"{name} arrived ({', '.join(topics)})" + (f"; still waiting for {', '.join(left)}"
+                                                                     if left else "; every input is in"))
+        if st.state != self.state:
+            reason = f" ({st.last_reason})" if st.last_reason else ""
+            log.info(f"state {self.state or 'start'} -> {st.state}{reason}" if self.state else
+                     f"state {st.state}{reason}")
+            self.state = st.state
+
+
+def _log_bring_up(parts: _Parts, cfg, only: Optional[str], config_path) -> "_BringUpLog":
+    log = parts.nodes[0].get_logger()
+    for line in _config_lines(cfg, config_path):
+        log.info(line)
+    topics = _waited_topics(cfg, only)
+    log.info("waiting for " + "; ".join(f"{name} on {', '.join(t)}" for name, t in topics.items()))
+    if parts.server is not None:
+        log.info(f"API and dashboard at {parts.server.url}/ (status {parts.server.url}/api/v1/status)")
+    return _BringUpLog(parts.nodes[0], parts.service, topics)
 
 
 def _teardown(parts: _Parts) -> None:
@@ -250,7 +313,7 @@ def _teardown(parts: _Parts) -> None:
 
 
 def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
-        out=sys.stderr, managed: bool = False) -> int:
+        out=sys.stderr, managed: bool = False, log_level: str = "info", config_path=None) -> int:
     """Run until SIGINT/SIGTERM (or, ``managed``, the lifecycle shutdown). Start-up errors (model, event log,
     API port) print one line, return 2. ``managed``: the supervisor is a lifecycle node (supervisor_node)."""
     if only not in (None, *SIDES):
@@ -261,14 +324,14 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
 
     stop = _StopRequested()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=["deepspatial", "--ros-args", *(ros_args or [])] if ros_args else None,
+    rclpy.init(args=["deepspatial", "--ros-args", "--log-level", log_level, *(ros_args or [])],
                signal_handler_options=SignalHandlerOptions.NO)
     parts = _Parts()
     try:
         cfg = _build(parts, cfg, only, managed, stop)
         _start_api(parts, cfg, api)
         _start_shipper(parts, cfg)
-        _spin(parts, cfg, only, stop)
+        _spin(parts, cfg, only, stop, config_path)
         return 0
     except _StartFailed as err:
         print(f"deepspatial run: {err}", file=out)
