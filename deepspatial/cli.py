@@ -196,80 +196,181 @@ def _cmd_model(sub) -> None:
     p.set_defaults(run=run)
 
 
+_EVENT_ACTIONS = {
+    "summary": "DeepSpatial Table II: per horizon, the episode count and mean / min / max",
+    "list": "one line per event, oldest first (times from the run's start for a simulated log)",
+    "show": "one event: a titled summary with its snapshot abridged (--format json: the whole row)",
+    "plot": "a PNG of one collision episode: paths, forecasts, distances",
+    "export": "the filtered rows as CSV or JSON with their snapshots, or the episodes' MCAP recordings",
+    "serve": "the dashboard and event pages over a finished log, read-only",
+    "ship": "this log to the fleet database (fleet/)",
+}
+
+
 def _cmd_events(sub) -> None:
-    p = sub.add_parser("events", help="review the event log: Table II summary, list, export, show, plot (SPEC 7)")
-    p.add_argument("action", choices=["summary", "list", "export", "show", "plot", "ship"])
-    p.add_argument("event_id", nargs="?", type=int, help="for 'show' and 'plot': the event id")
-    p.add_argument("--id", dest="only_id", type=int, default=None, help="export --format mcap: this event's only")
-    p.add_argument("--db", default=None, help="SQLite event log (default: events.path of the config)")
-    p.add_argument("--config", default=None)
-    p.add_argument("--format", default=None,
-                   help="list/summary: text | json; export: csv | json (default) | mcap (the recordings, into -o DIR)")
-    p.add_argument("--since", type=float, default=None, help="start stamp >= SECONDS")
-    p.add_argument("--until", type=float, default=None, help="start stamp <= SECONDS")
-    p.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset | clock | lifecycle | retention")
-    p.add_argument("--horizon", type=float, default=None, help="horizon in seconds (0 = now)")
-    p.add_argument("--class", dest="class_name", default=None)
-    p.add_argument("--track", type=int, default=None)
-    p.add_argument("--after-id", type=int, default=None)
-    p.add_argument("--limit", type=int, default=None)
-    p.add_argument("--output", "-o", default=None,
-                   help="export: write to FILE instead of stdout (mcap: a DIR, default recordings/); "
-                        "plot: the PNG (default event-ID.png)")
+    p = sub.add_parser("events", help="review the event log: summary, list, show, plot, export, serve, ship",
+                       description="Review an event log. Without --db: events.path of the config, or when that "
+                                   "file does not exist the newest run's log under runs/.")
+    common = _Parser(add_help=False)
+    common.add_argument("--db", default=None,
+                        help="SQLite event log (default: events.path of the config, else the newest runs/*/events.sqlite)")
+    common.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
+    window = _Parser(add_help=False)
+    window.add_argument("--since", type=float, default=None, help="start stamp >= SECONDS")
+    window.add_argument("--until", type=float, default=None, help="start stamp <= SECONDS")
+    window.add_argument("--class", dest="class_name", default=None, help="only this class (e.g. person)")
+    window.add_argument("--track", type=int, default=None, help="only this track id")
+    rows = _Parser(add_help=False)
+    rows.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset | "
+                                                   "clock | lifecycle | retention")
+    rows.add_argument("--horizon", type=float, default=None, help="horizon in seconds (0 = now)")
+    rows.add_argument("--after-id", type=int, default=None, help="events after this id (paging)")
+    rows.add_argument("--limit", type=int, default=None, help="at most this many events")
+    actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    mk = lambda name, *parents: actions.add_parser(name, help=_EVENT_ACTIONS[name], description=_EVENT_ACTIONS[name],
+                                                   parents=[common, *parents])
+    mk("summary", window).add_argument("--format", choices=["text", "json"], default="text")
+    mk("list", window, rows).add_argument("--format", choices=["text", "json"], default="text")
+    for name in ("show", "plot"):
+        q = mk(name)
+        q.add_argument("event_id", type=int, metavar="ID", help="the event id (see events list)")
+        if name == "show":
+            q.add_argument("--format", choices=["text", "json"], default="text")
+        else:
+            q.add_argument("--output", "-o", default=None, help="the PNG (default event-ID.png)")
+    q = mk("export", window, rows)
+    q.add_argument("--format", choices=["csv", "json", "mcap"], default="json",
+                   help="csv | json (default) | mcap (the recordings, into -o DIR)")
+    q.add_argument("--id", dest="only_id", type=int, default=None, help="--format mcap: this event's only")
+    q.add_argument("--output", "-o", default=None,
+                   help="write to FILE instead of stdout (mcap: a DIR, default recordings/)")
+    q = mk("serve")
+    q.add_argument("--port", type=int, default=8080, help="the dashboard's port (default 8080; 0 = a free one)")
+    q.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     from fleet.cli import add_ship_arguments
 
-    add_ship_arguments(p)  # ship: this log to the fleet (fleet/)
+    add_ship_arguments(mk("ship"))  # ship: this log to the fleet (fleet/)
 
     def run(args) -> int:
         from supervisor.config import load
-        from supervisor.events.reader import EventReader
-        from supervisor.events.schema import EventLogError
-        from supervisor.events.report import format_list, format_summary
 
         cfg = load(args.config)
         if args.action == "ship":
             from fleet.cli import ship
 
             return ship(args, cfg)
-        log = EventReader(args.db or cfg.events.path, recordings_dir=cfg.recording.dir)
-        window = dict(since_s=args.since, until_s=args.until, class_name=args.class_name, track_id=args.track)
-        filters = dict(window, kind=args.kind, horizon_s=args.horizon, after_id=args.after_id)
-        fmt = args.format or ("json" if args.action in ("export", "show") else "text")
-        try:
-            if args.action == "summary":
-                rows = log.summary(**window)
-                print(json.dumps(rows, indent=2) if fmt == "json" else format_summary(rows))
-            elif args.action == "list":
-                rows = log.query(**filters, limit=args.limit or 100)
-                print(json.dumps(rows, indent=2) if fmt == "json" else format_list(rows))
-            elif args.action in ("show", "plot"):
-                if args.event_id is None:
-                    print(f"deepspatial: events {args.action} needs an event id", file=sys.stderr)
-                    return 2
-                row = log.get(args.event_id)
-                if row is None:
-                    print(f"deepspatial: no event {args.event_id}", file=sys.stderr)
-                    return 1
-                if args.action == "plot":
-                    return _plot(row, args.output or f"event-{args.event_id}.png", log.recordings_dir)
-                print(json.dumps(row, indent=2))
-            elif fmt == "mcap":
-                return _export_recordings(log, filters, args.only_id, args.output or "recordings", args.limit)
-            else:
-                chunks = log.export(fmt, **filters, limit=args.limit)
-                out = _export_file(args.output) if args.output else sys.stdout
-                try:
-                    for chunk in chunks:
-                        out.write(chunk)
-                finally:
-                    if args.output:
-                        out.close()
-        except (EventLogError, ValueError, OSError) as err:
-            print(f"deepspatial: {err}", file=sys.stderr)
-            return 1
-        return 0
+        return _events(args, cfg)
 
     p.set_defaults(run=run)
+
+
+def _event_log_path(db: Optional[str], configured: str) -> Path:
+    """``--db``, else the configured log, else (when that does not exist) the newest ``runs/*/events.sqlite``."""
+    if db:
+        return Path(db)
+    if Path(configured).exists():
+        return Path(configured)
+    runs = sorted(Path("runs").glob("*/events.sqlite"), key=lambda f: f.stat().st_mtime)
+    if runs:
+        return runs[-1]
+    raise CliError(f"no event log at {configured} and none under runs/: --db PATH names one "
+                   "(deepspatial demo writes runs/demo-*/events.sqlite)", 2)
+
+
+def _open_log(path: Path, recordings_dir):
+    """The reader, once the file is known to be an event log (one line otherwise, exit 2)."""
+    import sqlite3
+
+    from supervisor.events.reader import EventReader
+
+    if not path.exists():
+        raise CliError(f"{path}: no such file: --db names the event log (e.g. runs/demo-*/events.sqlite)", 2)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+    except OSError as err:
+        raise CliError(f"{path}: {err.strerror}", 2) from None
+    if head != b"SQLite format 3\x00":
+        raise CliError(f"{path} is not a DeepSpatial event log (not an SQLite database)", 2)
+    log = EventReader(path, recordings_dir=recordings_dir)
+    try:
+        log.query(limit=1)
+    except (sqlite3.DatabaseError, Exception) as err:  # noqa: BLE001 - an SQLite file of another program
+        raise CliError(f"{path} is not a DeepSpatial event log ({' '.join(str(err).split())})", 2) from None
+    return log
+
+
+def _check_filters(args, log) -> None:
+    """Refuse an unknown kind, class or horizon with the valid ones (a typo must not read as 'no events')."""
+    import sqlite3
+    from contextlib import closing
+
+    from supervisor.events.records import KINDS
+
+    if getattr(args, "kind", None) is not None and args.kind not in KINDS:
+        raise CliError(f"unknown --kind {args.kind!r}: one of {', '.join(KINDS)}", 2)
+    with closing(sqlite3.connect(f"file:{Path(log.path).resolve()}?mode=ro", uri=True)) as conn:
+        classes = sorted(r[0] for r in conn.execute("SELECT DISTINCT class_name FROM events "
+                                                    "WHERE class_name IS NOT NULL"))
+        horizons = sorted(r[0] for r in conn.execute("SELECT DISTINCT horizon_s FROM events "
+                                                     "WHERE horizon_s IS NOT NULL"))
+    if getattr(args, "class_name", None) is not None and args.class_name not in classes:
+        raise CliError(f"no class {args.class_name!r} in this log: {', '.join(classes) or 'none logged'}", 2)
+    if getattr(args, "horizon", None) is not None and args.horizon not in horizons:
+        raise CliError(f"no horizon {args.horizon:g} s in this log: "
+                       f"{', '.join(f'{h:g}' for h in horizons) or 'none logged'}", 2)
+
+
+def _events(args, cfg) -> int:
+    """The reading actions of ``deepspatial events``: the log named (on stderr), its filters checked."""
+    from supervisor.events.report import format_event, format_list, format_summary
+    from supervisor.events.schema import EventLogError
+
+    path = _event_log_path(args.db, cfg.events.path)
+    log = _open_log(path, cfg.recording.dir)
+    print(f"event log: {path}", file=sys.stderr)
+    _check_filters(args, log)
+    if args.action == "serve":
+        return _serve(log, args.host, args.port)
+    window = dict(since_s=getattr(args, "since", None), until_s=getattr(args, "until", None),
+                  class_name=getattr(args, "class_name", None), track_id=getattr(args, "track", None))
+    filters = dict(window, kind=getattr(args, "kind", None), horizon_s=getattr(args, "horizon", None),
+                   after_id=getattr(args, "after_id", None))
+    try:
+        if args.action == "summary":
+            rows = log.summary(**window)
+            print(json.dumps(rows, indent=2) if args.format == "json" else format_summary(rows))
+        elif args.action == "list":
+            rows = log.query(**filters, limit=args.limit or 100)
+            print(json.dumps(rows, indent=2) if args.format == "json" else format_list(rows))
+        elif args.action in ("show", "plot"):
+            row = log.get(args.event_id)
+            if row is None:
+                raise CliError(f"no event {args.event_id} in {path}: events list shows the ids", 2)
+            if args.action == "plot":
+                if row["kind"] != "collision":
+                    raise CliError(f"event {args.event_id} is a {row['kind']} event: only collision episodes "
+                                   "have a plot (events list --kind collision)", 2)
+                return _plot(row, args.output or f"event-{args.event_id}.png", log.recordings_dir)
+            print(json.dumps(row, indent=2) if args.format == "json" else format_event(row))
+        elif args.format == "mcap":
+            return _export_recordings(log, filters, args.only_id, args.output or "recordings", args.limit)
+        else:
+            chunks = log.export(args.format, **filters, limit=args.limit)
+            out = _export_file(args.output) if args.output else sys.stdout
+            try:
+                for chunk in chunks:
+                    out.write(chunk)
+            finally:
+                if args.output:
+                    out.close()
+    except (EventLogError, ValueError, OSError) as err:
+        raise CliError(str(err)) from None
+    return 0
+
+
+def _serve(log, host: str, port: int) -> int:
+    raise CliError("events serve: not built yet", 1)
 
 
 def _export_file(path: str):

@@ -34,17 +34,63 @@ def format_summary(rows: Sequence[dict]) -> str:
     return "\n".join(lines)
 
 
+#: Stamps below this (2001-09-09) are a simulated clock's seconds from its start, not the epoch.
+SIMULATED_BEFORE_S = 1e9
+
+
+def when(stamp_s: Optional[float]) -> str:
+    """A stamp for people: ISO 8601 UTC, or ``t+12.345 s`` on a simulated clock (never 1970-01-01)."""
+    if stamp_s is None:
+        return "-"
+    return f"t+{stamp_s:.3f} s" if abs(stamp_s) < SIMULATED_BEFORE_S else iso(stamp_s)
+
+
+def _what(r: dict) -> str:
+    if r["kind"] != "collision":
+        return r["reason"] or ""
+    return (f"track {r['track_id']} ({r['class_name']}) at {r['horizon_s']:g} s: predicted "
+            f"{_f(r['predicted_distance_m'])} m, actual {_f(r['actual_distance_m'])} m, "
+            f"{r['decision']}{' [snapshot]' if r['has_snapshot'] else ''}"
+            f"{' [recording]' if r.get('recording') else ''}{' [open]' if r['open'] else ''}")
+
+
 def format_list(rows: Sequence[dict]) -> str:
     if not rows:
         return "no events"
-    lines = []
-    for r in rows:
-        if r["kind"] == "collision":
-            what = (f"track {r['track_id']} ({r['class_name']}) at {r['horizon_s']:g} s: predicted "
-                    f"{_f(r['predicted_distance_m'])} m, actual {_f(r['actual_distance_m'])} m, "
-                    f"{r['decision']}{' [snapshot]' if r['has_snapshot'] else ''}"
-                    f"{' [recording]' if r.get('recording') else ''}{' [open]' if r['open'] else ''}")
-        else:
-            what = r["reason"] or ""
-        lines.append(f"{r['id']:>6} {iso(r['start_s'])} {r['kind']:<10} {what}")
+    stamps = [when(r["start_s"]) for r in rows]
+    width = max(len("start"), *(len(t) for t in stamps))
+    lines = [f"{'id':>6} {'start':<{width}} {'kind':<10} what"]
+    lines += [f"{r['id']:>6} {t:<{width}} {r['kind']:<10} {_what(r)}" for r, t in zip(rows, stamps)]
+    return "\n".join(lines)
+
+
+def _abridged(value, depth: int = 0) -> str:
+    """A snapshot entry in one line: lists by their length and first/last item, numbers to 3 decimals."""
+    if isinstance(value, float):
+        return f"{value:.3f}".rstrip("0").rstrip(".")
+    if isinstance(value, list):
+        if len(value) <= 3 or depth:
+            return "[" + ", ".join(_abridged(v, depth + 1) for v in value[:3]) + (", ..." if len(value) > 3 else "") + "]"
+        return f"{len(value)} items, first {_abridged(value[0], 1)}, last {_abridged(value[-1], 1)}"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k}: {_abridged(v, depth + 1)}" for k, v in list(value.items())[:6]) + \
+            (", ..." if len(value) > 6 else "") + "}"
+    return str(value)
+
+
+def format_event(row: dict) -> str:
+    """One event as a titled summary that fits a screen; the snapshot abridged (``--format json``: all of it)."""
+    title = f"event {row['id']}: {row['kind']}" + (" (open)" if row.get("open") else "")
+    lines = [title, "=" * len(title), f"{'start':<22} {when(row['start_s'])}", f"{'end':<22} {when(row.get('end_s'))}"]
+    fields = ("decision", "state", "reason", "horizon_s", "track_id", "class_name", "alive", "predicted_distance_m",
+              "actual_distance_m", "robot_speed_mps", "object_speed_mps", "object_heading_rad", "recording")
+    for k in fields:
+        if row.get(k) is not None:
+            lines.append(f"{k:<22} {_abridged(row[k])}")
+    for k, v in (row.get("detail") or {}).items():
+        lines.append(f"{'detail.' + k:<22} {_abridged(v)}")
+    snap = row.get("snapshot") or {}
+    if snap:
+        lines.append("snapshot (abridged; --format json has it whole):")
+        lines += [f"  {k:<20} {_abridged(v)}"[:160] for k, v in snap.items()]
     return "\n".join(lines)
