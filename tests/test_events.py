@@ -374,13 +374,15 @@ def test_cli_summary_list_export(elog, capsys, tmp_path):
     assert json.loads(capsys.readouterr().out)[0]["count"] == 3
     assert main(["events", "list", "--db", elog.path, "--kind", "collision", "--horizon", "3"]) == 0
     out = capsys.readouterr().out
-    assert "track 1 (person) at 3 s" in out and out.count("\n") == 1
+    assert "track 1 (person) at 3 s" in out and out.count("\n") == 2 and out.split()[:2] == ["id", "start"]
     dest = tmp_path / "out.csv"
     assert main(["events", "export", "--format", "csv", "--db", elog.path, "--class", "dog", "-o", str(dest)]) == 0
     assert [r["class_name"] for r in csv.DictReader(dest.open())] == ["dog"]
     assert main(["events", "export", "--db", elog.path, "--kind", "transition"]) == 0
     assert [r["reason"] for r in json.loads(capsys.readouterr().out)] == ["x"]
-    assert main(["events", "show", "1", "--db", elog.path]) == 0
+    assert main(["events", "show", "1", "--db", elog.path, "--format", "json"]) == 0
     assert json.loads(capsys.readouterr().out)["id"] == 1
-    assert main(["events", "list", "--db", str(tmp_path / "none.sqlite")]) == 1
-    assert "no event log" in capsys.readouterr().err
+    assert main(["events", "show", "1", "--db", elog.path]) == 0
+    assert capsys.readouterr().out.startswith("event 1: ")
+    assert main(["events", "list", "--db", str(tmp_path / "none.sqlite")]) == 2
+    assert "no such file" in capsys.readouterr().err

@@ -182,7 +182,7 @@ def test_events_plot_draws_the_episode_and_export_copies_its_recording(tmp_path,
     rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     assert rows and all(json.loads(r["snapshot"])["odom"] for r in rows if r["decision"] == "stop")
     assert _cli("events", "list", "--kind", "collision", "--db", db) == 0
-    assert "1970-01-01T00:16:46" in capsys.readouterr().out  # T0 + 6 s, as UTC
+    assert "t+1006.050 s" in capsys.readouterr().out  # T0 + 6 s on a simulated clock, not 1970-01-01
 
 
 def test_events_export_mcap_copies_each_recording_once(tmp_path, capsys):
