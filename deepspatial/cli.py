@@ -331,7 +331,7 @@ def _events(args, cfg) -> int:
     print(f"event log: {path}", file=sys.stderr)
     _check_filters(args, log)
     if args.action == "serve":
-        return _serve(log, args.host, args.port)
+        return _serve(log, cfg, args.host, args.port)
     window = dict(since_s=getattr(args, "since", None), until_s=getattr(args, "until", None),
                   class_name=getattr(args, "class_name", None), track_id=getattr(args, "track", None))
     filters = dict(window, kind=getattr(args, "kind", None), horizon_s=getattr(args, "horizon", None),
@@ -369,8 +369,11 @@ def _events(args, cfg) -> int:
     return 0
 
 
-def _serve(log, host: str, port: int) -> int:
-    raise CliError("events serve: not built yet", 1)
+def _serve(log, cfg, host: str, port: int) -> int:
+    from deepspatial.serve_log import serve
+
+    check_port_free(host, port)
+    return serve(log, cfg, host, port, sys.stderr)
 
 
 def _export_file(path: str):
