@@ -79,34 +79,88 @@ def _cmd_config(sub) -> None:
     p.set_defaults(run=run)
 
 
+#: Median walking speeds outside this (m/s) mean the frame rate does not match the file's frame numbers (0.3, not
+#: 0.1: zara01 read at 2.5 Hz instead of 25, the likely slip, walks at a median 0.12 m/s).
+PLAUSIBLE_WALK_MPS = (0.3, 3.0)
+
+
+def median_walk_speed(path: str, frame_rate: float) -> Optional[float]:
+    """The median speed of the file's walkers between consecutive annotations (m/s), at ``frame_rate``."""
+    import numpy as np
+
+    from perception.evaluation import load_trajectories
+
+    data = load_trajectories(path)
+    speeds = []
+    for ped in np.unique(data[:, 1]):
+        rows = data[data[:, 1] == ped]
+        rows = rows[np.argsort(rows[:, 0])]
+        dt = np.diff(rows[:, 0]) / frame_rate
+        ok = dt > 0
+        speeds.extend(np.hypot(*np.diff(rows[:, 2:4], axis=0)[ok].T) / dt[ok])
+    return float(np.median(speeds)) if speeds else None
+
+
+def _eval_table(results: list[dict]) -> str:
+    """Mean / median displacement error per horizon, one row per method (the cv baseline first)."""
+    horizons = list(results[0]["horizons"])
+    head = f"{'method':<12} {'scored':>7} " + " ".join(f"{h + ' s mean/median (m)':>22}" for h in horizons)
+    lines = [head]
+    for r in results:
+        cells = " ".join(f"{r['horizons'][h]['mean_m']:>12.3f} / {r['horizons'][h]['median_m']:<7.3f}"
+                         for h in horizons)
+        lines.append(f"{r['method']:<12} {r['scored']:>7} {cells}")
+    return "\n".join(lines)
+
+
 def _cmd_eval_trajectories(sub) -> None:
-    p = sub.add_parser("eval-trajectories", help="score a predictor on a real pedestrian file (SPEC 9.1)")
-    p.add_argument("file", help="whitespace-separated 'frame ped_id x y' file (UCY/ETH form)")
-    p.add_argument("--frame-rate", type=float, required=True, help="frames per second (time = frame / HZ)")
+    p = sub.add_parser("eval-trajectories", help="score a predictor on a real pedestrian file, beside the "
+                                                 "constant-velocity baseline")
+    p.add_argument("file", help="whitespace-separated 'frame ped_id x y' file (UCY/ETH form, x y in metres)")
+    p.add_argument("--frame-rate", type=float, required=True,
+                   help="frames per second of the file's frame numbers, Hz (time = frame / HZ; UCY: 25)")
     p.add_argument("--method", default="default", help="default | cv | ca | paper | damped | kalman_cv")
-    p.add_argument("--association", choices=["oracle", "tracker"], default="oracle")
-    p.add_argument("--history", type=int, default=8)
-    p.add_argument("--horizons", type=_floats, default=None, help="seconds, comma-separated (default: the config's prediction.horizons_s)")
-    p.add_argument("--config", default=None)
+    p.add_argument("--association", choices=["oracle", "tracker"], default="oracle",
+                   help="oracle: the file's ids; tracker: the project's tracker associates the points")
+    p.add_argument("--history", type=int, default=8, help="annotations of past track each forecast sees (count)")
+    p.add_argument("--horizons", type=_floats, default=None,
+                   help="seconds ahead, comma-separated (default: the config's prediction.horizons_s)")
+    p.add_argument("--config", default=None, help="YAML file (default: config/default.yaml)")
     p.add_argument("--odometry", default=None, metavar="FILE",
-                   help="'frame x y yaw' rows: the observer's base_link pose in odom (then FILE's x y are in base_link)")
+                   help="'frame x y yaw' rows (m, rad): the observer's base_link pose in odom "
+                        "(then FILE's x y are in base_link)")
+    p.add_argument("--format", choices=["table", "json"], default="table",
+                   help="table (default) or json (one object per method, the baseline first)")
 
     def run(args) -> int:
         from perception.evaluation import evaluate_file
         from supervisor.config import load
         from supervisor.perception_factory import pipeline_params
 
+        if not (math.isfinite(args.frame_rate) and args.frame_rate > 0):
+            raise CliError(f"--frame-rate must be a positive number of Hz, got {args.frame_rate}", 2)
+        params = pipeline_params(load(args.config))
+        methods = ["cv"] + ([args.method] if args.method != "cv" else [])
         try:
-            params = pipeline_params(load(args.config))
-            result = evaluate_file(
-                args.file, frame_rate=args.frame_rate, method=args.method, association=args.association,
-                history=args.history, horizons=args.horizons or params.prediction.horizons_s, config=params,
-                odometry=args.odometry,
-            )
+            speed = median_walk_speed(args.file, args.frame_rate)
+            results = [evaluate_file(args.file, frame_rate=args.frame_rate, method=m, association=args.association,
+                                     history=args.history, horizons=args.horizons or params.prediction.horizons_s,
+                                     config=params, odometry=args.odometry) for m in methods]
         except (ValueError, OSError) as err:
-            print(f"deepspatial: eval-trajectories: {err}", file=sys.stderr)
-            return 2
-        print(json.dumps(result))
+            raise CliError(str(err), 2) from None
+        low, high = PLAUSIBLE_WALK_MPS
+        if speed is not None and not low <= speed <= high:
+            print(f"deepspatial eval-trajectories: warning: the median walking speed is {speed:.2f} m/s at "
+                  f"--frame-rate {args.frame_rate:g} (people walk {low:g}-{high:g} m/s): is the rate the file's? "
+                  f"(e.g. --frame-rate 2.5 on 25 fps numbering)", file=sys.stderr)
+        if args.format == "json":
+            print(json.dumps(results, indent=2))
+        else:
+            print(f"{Path(args.file).name}: {results[0]['samples']} samples at {args.frame_rate:g} Hz, "
+                  f"association {args.association}, median walking speed "
+                  + (f"{speed:.2f} m/s" if speed is not None else "-"))
+            print(_eval_table(results))
+            print("displacement error at each horizon, metres (lower is better); cv = constant velocity")
         return 0
 
     p.set_defaults(run=run)

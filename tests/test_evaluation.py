@@ -98,10 +98,28 @@ def test_bad_inputs_are_clear_errors(lines, tmp_path):
         load_trajectories(tmp_path / "missing.txt")
 
 
-def test_cli_prints_one_json_object(lines, capsys):
-    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--method", "cv"]) == 0
-    out = json.loads(capsys.readouterr().out)
+def test_cli_prints_a_table_beside_the_baseline_or_json(lines, capsys):
+    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--method", "cv", "--format", "json"]) == 0
+    (out,) = json.loads(capsys.readouterr().out)  # cv is its own baseline
     assert out["method"] == "cv" and out["association"] == "oracle" and out["samples"] == 11
+    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--method", "paper"]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[1].split()[:2] == ["method", "scored"]
+    assert [row.split()[0] for row in table[2:4]] == ["cv", "paper"]
+
+
+def test_cli_warns_when_the_frame_rate_makes_walking_implausible():
+    """zara01's frames are numbered at 25 fps: read at 2.5 Hz its people crawl at a tenth of their speed."""
+    import subprocess
+    import sys
+
+    path = Path(UCY or "/nonexistent") / "crowds_zara01.txt"
+    if not path.is_file():
+        pytest.skip(f"{path} missing: DEEPSPATIAL_UCY_DIR names the UCY files")
+    done = subprocess.run([sys.executable, "-m", "deepspatial.cli", "eval-trajectories", str(path), "--frame-rate",
+                           "2.5", "--method", "cv"], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
+    assert done.returncode == 0 and "--frame-rate 2.5 on 25 fps numbering" in done.stderr, done.stderr
 
 
 FILES = ["crowds_zara01.txt", "crowds_zara02.txt", "crowds_zara03.txt", "students001.txt", "students003.txt",
@@ -240,6 +258,7 @@ def test_odometry_bad_inputs_are_clear_errors(lines, tmp_path, capsys):
     with pytest.raises(ValueError, match="'frame x y yaw'"):
         evaluate_file(lines, 25.0, odometry=tmp_path / "short.txt")
     good = write_odom(tmp_path / "good.txt", odom)
-    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--odometry", str(good)]) == 0
-    assert json.loads(capsys.readouterr().out)["odometry"] == "good.txt"
+    assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--odometry", str(good),
+                 "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out)[-1]["odometry"] == "good.txt"
     assert main(["eval-trajectories", str(lines), "--frame-rate", "25", "--odometry", str(late)]) == 2
