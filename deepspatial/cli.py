@@ -656,6 +656,8 @@ def _cmd_demo(sub) -> None:
         from supervisor.config import load
 
         try:
+            if not (math.isfinite(args.duration) and args.duration > 0):
+                raise CliError(f"--duration must be a positive number of seconds, got {args.duration}", 2)
             cfg = load(args.config)
             check_port_free(cfg.api.host, cfg.api.port if args.port is None else args.port)
             # a missing model fails here, before anything starts
