@@ -210,7 +210,7 @@ def _start_shipper(parts: _Parts, cfg) -> None:
         parts.shipper = ShipperProcess(cfg).start()
 
 
-def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested, config_path=None) -> None:
+def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested) -> None:
     """Spin the nodes (perception's executor on a thread of its own) until a stop is requested."""
     from rclpy.executors import ExternalShutdownException
 
@@ -221,7 +221,7 @@ def _spin(parts: _Parts, cfg, only: Optional[str], stop: _StopRequested, config_
     api_text = f", API {parts.server.url}" if parts.server else ""
     parts.nodes[0].get_logger().info(f"deepspatial run: {sides} ready{api_text}; "
                                      f"{cfg.ros.cmd_in_topic} -> {cfg.ros.cmd_out_topic}")
-    bring_up = _log_bring_up(parts, cfg, only, config_path)  # noqa: F841 - its timer lives as long as the loop
+    bring_up = _log_bring_up(parts, cfg, only)  # noqa: F841 - its timer lives as long as the loop
     freeze_startup_heap()  # after start-up, before the loop: see supervisor/process_tuning.py
     shorten_gil_switch()
     try:
@@ -285,15 +285,25 @@ class _BringUpLog:
             self.state = st.state
 
 
-def _log_bring_up(parts: _Parts, cfg, only: Optional[str], config_path) -> "_BringUpLog":
-    log = parts.nodes[0].get_logger()
+def _log_intent(cfg, only: Optional[str], api: Optional[bool], config_path) -> None:
+    """Before the model and the nodes are built (seconds on a busy machine): the config, what will be
+    awaited, where the API will listen."""
+    import rclpy.logging
+
+    log = rclpy.logging.get_logger("deepspatial_run")
     for line in _config_lines(cfg, config_path):
         log.info(line)
-    topics = _waited_topics(cfg, only)
-    log.info("waiting for " + "; ".join(f"{name} on {', '.join(t)}" for name, t in topics.items()))
+    log.info("waiting for " + "; ".join(f"{name} on {', '.join(t)}" for name, t in _waited_topics(cfg, only).items()))
+    if (cfg.api.enabled if api is None else api) and only != "perception":
+        where = f"http://{cfg.api.host}:{cfg.api.port}/" if cfg.api.port else f"http://{cfg.api.host}:<a free port>/"
+        log.info(f"API and dashboard will listen on {where} (starting the detector and the nodes first)")
+
+
+def _log_bring_up(parts: _Parts, cfg, only: Optional[str]) -> "_BringUpLog":
     if parts.server is not None:
-        log.info(f"API and dashboard at {parts.server.url}/ (status {parts.server.url}/api/v1/status)")
-    return _BringUpLog(parts.nodes[0], parts.service, topics)
+        parts.nodes[0].get_logger().info(f"API and dashboard at {parts.server.url}/ "
+                                         f"(status {parts.server.url}/api/v1/status)")
+    return _BringUpLog(parts.nodes[0], parts.service, _waited_topics(cfg, only))
 
 
 def _teardown(parts: _Parts) -> None:
@@ -327,11 +337,12 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     rclpy.init(args=["deepspatial", "--ros-args", "--log-level", log_level, *(ros_args or [])],
                signal_handler_options=SignalHandlerOptions.NO)
     parts = _Parts()
+    _log_intent(cfg, only, api, config_path)
     try:
         cfg = _build(parts, cfg, only, managed, stop)
         _start_api(parts, cfg, api)
         _start_shipper(parts, cfg)
-        _spin(parts, cfg, only, stop, config_path)
+        _spin(parts, cfg, only, stop)
         return 0
     except _StartFailed as err:
         print(f"deepspatial run: {err}", file=out)
