@@ -109,7 +109,7 @@ def _eval_table(results: list[dict]) -> str:
     for r in results:
         cells = " ".join(f"{r['horizons'][h]['mean_m']:>12.3f} / {r['horizons'][h]['median_m']:<7.3f}"
                          for h in horizons)
-        lines.append(f"{r['method']:<12} {r['scored']:>7} {cells}")
+        lines.append(f"{r['method']:<12} {r['scored']:>7} {cells}".rstrip())
     return "\n".join(lines)
 
 
