@@ -51,17 +51,17 @@ demo: $(STAMP)
 	$(VENV)/bin/deepspatial demo --duration $(DURATION)
 
 eval: $(STAMP)
-	$(PY) benchmarks/eval_loso.py
-	$(PY) benchmarks/eval_ucy.py
+	$(PY) -m benchmarks.eval_loso
+	$(PY) -m benchmarks.eval_ucy
 
 bench: $(STAMP)
 	$(VENV)/bin/deepspatial bench --seeds 5 --out artifacts/bench
 
 perf: $(STAMP)
-	$(PY) benchmarks/perception_cost.py
-	$(PY) benchmarks/lexical_cost.py
-	$(PY) benchmarks/decision_cost.py
-	$(PY) benchmarks/detector_latency.py
+	$(PY) -m benchmarks.perception_cost
+	$(PY) -m benchmarks.lexical_cost
+	$(PY) -m benchmarks.decision_cost
+	$(PY) -m benchmarks.detector_latency
 
 soak: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider -m soak

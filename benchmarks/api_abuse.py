@@ -1,6 +1,6 @@
 """The API against hostile clients (issue 28, point 3), with the gate timed beside it.
 
-    python benchmarks/api_abuse.py [--phase-s 8] [--events 10000] [--connections 1500]
+    python -m benchmarks.api_abuse [--phase-s 8] [--events 10000] [--connections 1500]
 
 The real supervisor service over a real SQLite log, its API in a process of its own (``api.isolation:
 process``, as ``deepspatial run`` serves it) on 127.0.0.1 and a free port, both started under a soft limit
@@ -44,10 +44,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
-
-from benchmarks.http_client import nearest_rank  # noqa: E402
+from benchmarks.http_client import nearest_rank
 
 SOFT_NOFILE = 1024
 HEALTH_TIMEOUT_S = 5.0
@@ -286,7 +283,7 @@ def main(argv=None) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")  # an API restart is shown
 
-    from _api_live import record_episodes
+    from testbed.api_live import record_episodes
     from api.server import start_api
     from benchmarks.api_load import Feeder
     from supervisor.config import Config, merge

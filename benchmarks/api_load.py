@@ -2,7 +2,7 @@
 around each call from a 20 Hz thread) while idle, then while a separate process sends 200 requests/s to
 GET /api/v1/status for the same duration. Target: p99 under load within 2x of the idle p99.
 
-    python benchmarks/api_load.py [--duration 10] [--rate 200] [--cmd-hz 20] [--objects 10] [--isolation process]
+    python -m benchmarks.api_load [--duration 10] [--rate 200] [--cmd-hz 20] [--objects 10] [--isolation process]
 
 The service is the real one over a real SQLite event log in a temporary directory, served as
 ``deepspatial run`` serves it (api.server.start_api): by default from a process of its own fed snapshots
@@ -25,17 +25,15 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from api.server import start_api  # noqa: E402
-from benchmarks.http_client import open_loop_gets  # noqa: E402
-from perception.types import Box, OdomSample, RobotState, Token  # noqa: E402
-from supervisor.build import build_service  # noqa: E402
-from supervisor.config import Config  # noqa: E402
-from supervisor.events.writer import EventWriter  # noqa: E402
-from supervisor.gate import Command  # noqa: E402
-from supervisor.perception_factory import build_pipeline  # noqa: E402
-from supervisor.core import SupervisorService  # noqa: E402
+from api.server import start_api
+from benchmarks.http_client import open_loop_gets
+from perception.types import Box, OdomSample, RobotState, Token
+from supervisor.build import build_service
+from supervisor.config import Config
+from supervisor.events.writer import EventWriter
+from supervisor.gate import Command
+from supervisor.perception_factory import build_pipeline
+from supervisor.core import SupervisorService
 
 
 def _percentile(xs, q):

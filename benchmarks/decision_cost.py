@@ -1,7 +1,7 @@
 """In-process cost of the decision layer: SupervisorService.on_command (state check + gate) and on_frame
 (policy + state machine + episode tracking + event queueing), for 1, 10 and 100 tracks.
 
-    python benchmarks/decision_cost.py [--frames 2000] [--objects 1,10,100] [--policy paper]
+    python -m benchmarks.decision_cost [--frames 2000] [--objects 1,10,100] [--policy paper]
 
 Tracks and forecasts are built before the clock starts (constant-velocity fakes as in the tests). The event
 log is a real SQLite file in a temporary directory; its writer thread runs alongside. Prints median and
@@ -18,13 +18,11 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from perception.types import OdomSample  # noqa: E402
-from supervisor.build import build_service  # noqa: E402
-from supervisor.config import Config, merge  # noqa: E402
-from supervisor.gate import Command  # noqa: E402
-from tests.decision_fakes import forecast, robot, track  # noqa: E402
+from perception.types import OdomSample
+from supervisor.build import build_service
+from supervisor.config import Config, merge
+from supervisor.gate import Command
+from testbed.decision_fakes import forecast, robot, track
 
 
 def frames(n: int, count: int, seed: int = 1):

@@ -2,7 +2,7 @@
 
 Frames come from the synthetic camera (a person walking towards it from 6 m, another crossing, a cup);
 they are rendered before timing starts. Prints median and p99 (ms) per stage. Not a test: figures for
-the README. Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/detector_latency.py [--frames N]
+the README. Run: DEEPSPATIAL_MODEL=... .venv/bin/python -m benchmarks.detector_latency [--frames N]
 """
 from __future__ import annotations
 

@@ -10,21 +10,17 @@ For each option (input size and height, FP32 or int8, intra-op threads) on the d
 
 int8 models are made with ``deepspatial model quantize`` (``deepspatial.quantize``) into a temp dir.
 The machine is shared: the load average is printed before and after.
-Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/detector_options.py [--sizes 416,320] [--calls 200]
+Run: DEEPSPATIAL_MODEL=... .venv/bin/python -m benchmarks.detector_options [--sizes 416,320] [--calls 200]
 """
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 
 def cost(detector, images, calls: int) -> dict[str, float]:

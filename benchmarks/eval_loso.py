@@ -1,6 +1,6 @@
 """SPEC 9.1 leave-one-scene-out on the seven development scenes: how the default predictor's constants are chosen.
 
-    python benchmarks/eval_loso.py [--ucy DIR] [--edinburgh DIR] [--association oracle|tracker] [--json OUT]
+    python -m benchmarks.eval_loso [--ucy DIR] [--edinburgh DIR] [--association oracle|tracker] [--json OUT]
 
 Scenes: the six UCY files (25 fps, annotated at 2.5 Hz, spline-smoothed) and Edinburgh (automatic tracker
 output, ~9 Hz). The adaptive predictor learns its velocity window, damping and uncertainty from each scene as it
@@ -23,11 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from benchmarks.acceptance import report  # noqa: E402
-from perception.evaluation import evaluate, load_trajectories  # noqa: E402
-from perception.pipeline import PipelineParams  # noqa: E402
+from benchmarks.acceptance import report
+from perception.evaluation import evaluate, load_trajectories
+from perception.pipeline import PipelineParams
 
 SCENES = {"zara01": ("ucy", "crowds_zara01.txt", 25.0), "zara02": ("ucy", "crowds_zara02.txt", 25.0),
           "zara03": ("ucy", "crowds_zara03.txt", 25.0), "students001": ("ucy", "students001.txt", 25.0),

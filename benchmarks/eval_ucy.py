@@ -1,6 +1,6 @@
 """SPEC 9.1 on the UCY development set: every method, oracle and tracker association, as markdown tables.
 
-    python benchmarks/eval_ucy.py [--data DIR] [--config FILE] [--json OUT]
+    python -m benchmarks.eval_ucy [--data DIR] [--config FILE] [--json OUT]
 
 DIR defaults to $DEEPSPATIAL_UCY_DIR. Prints the per-file tables, the four-file means and the issue's
 acceptance checks (default vs cv; tracker within 5 % of oracle), and exits 1 when a check fails. The
@@ -16,12 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from benchmarks.acceptance import report  # noqa: E402
-from perception.evaluation import evaluate_file  # noqa: E402
-from supervisor.config import load  # noqa: E402
-from supervisor.perception_factory import pipeline_params  # noqa: E402
+from benchmarks.acceptance import report
+from perception.evaluation import evaluate_file
+from supervisor.config import load
+from supervisor.perception_factory import pipeline_params
 
 FILES = {"zara01": "crowds_zara01.txt", "zara02": "crowds_zara02.txt",
          "students001": "students001.txt", "students003": "students003.txt"}

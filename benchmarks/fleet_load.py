@@ -1,7 +1,7 @@
 """Fleet review at scale: 50 robots shipping at once into one PostgreSQL that already holds 1 M events, and
 what a reviewer waits for meanwhile and after: one robot's shift (8 h) of events, and the fleet's Table II.
 
-    python benchmarks/fleet_load.py [--events 1000000] [--robots 50] [--ship-rows 1000] [--no-compare]
+    python -m benchmarks.fleet_load [--events 1000000] [--robots 50] [--ship-rows 1000] [--no-compare]
 
 A throw-away cluster from Debian's binaries in a temp dir (durable settings: fsync and synchronous_commit on),
 the fleet schema applied by the shipper's own migrations, then 1 M events over 30 days bulk-loaded with COPY
@@ -27,9 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
 DAY = 86400.0
 INDEXES = ("events_robot_start", "events_start", "events_collision_summary")
@@ -157,7 +154,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--no-compare", action="store_true", help="skip the run without the review indexes")
     args = ap.parse_args(argv)
     from fleet.app import open_reader
-    from pg_harness import PgCluster
+    from testbed.pg_harness import PgCluster
 
     robots = [f"robot-{i:02d}" for i in range(args.robots)]
     t_end = time.time() - 3600.0

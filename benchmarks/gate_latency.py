@@ -1,13 +1,13 @@
 """The gate's added latency across processes: command publish -> gated command received, through the
 supervisor node, against a plain relay node (cmd_vel_smoothed -> cmd_vel, nothing else) in the same run.
 
-    python benchmarks/gate_latency.py [--seconds 20] [--rate 50] [--perception auto|inprocess|topic]
+    python -m benchmarks.gate_latency [--seconds 20] [--rate 50] [--perception auto|inprocess|topic]
                                       [--executor split|multi] [--detector-threads N]
 
 Target: the supervisor's median within 0.5 ms of the relay's, its p99 <= 5 ms, while perception runs at
 15 Hz in the supervisor's process. ``inprocess`` (the default when DEEPSPATIAL_MODEL is set) runs
 ``deepspatial run`` exactly as deployed, perception node + supervisor node in one MultiThreadedExecutor,
-fed 15 Hz synthetic RGB-D frames of a person walking slowly at the robot (``sim.ros_camera_publisher``;
+fed 15 Hz synthetic RGB-D frames of a person walking slowly at the robot (``testbed.ros_camera_publisher``;
 the person never comes close enough to stop it). ``topic`` runs ``deepspatial run --only supervisor`` and
 this process publishes 15 Hz tracks messages and 50 Hz odometry instead (no detector anywhere).
 
@@ -34,12 +34,11 @@ import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "fastdds.xml"))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_LOG_DIR", str(ROOT / ".ros_log"))
 
-from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until
 
 BASE_X = 0.1
 ID_STEP = 1e-6
@@ -159,7 +158,7 @@ def main(argv=None) -> int:
     cfg.write_text(yaml.safe_dump(overrides))
     domain = new_domain_id()
     env = ros_env(domain)
-    procs = {"relay": RosProcess(["-m", "sim.ros_standins", "relay", "--cmd-in", "bench/relay_in",
+    procs = {"relay": RosProcess(["-m", "testbed.ros_standins", "relay", "--cmd-in", "bench/relay_in",
                                   "--cmd-out", "bench/relay_out"], env, "relay")}
     run_args = ["-m", "deepspatial.cli", "run", "--no-api", "--config", str(cfg)]
     if mode == "topic":
@@ -167,7 +166,7 @@ def main(argv=None) -> int:
     procs["supervisor"] = RosProcess(run_args, {**env, "DEEPSPATIAL_EXECUTOR": args.executor}, "supervisor")
     if mode == "inprocess":
         duration = args.seconds + args.warmup + 90
-        procs["camera"] = RosProcess(["-m", "sim.ros_camera_publisher", "--loop", "--duration", str(duration),
+        procs["camera"] = RosProcess(["-m", "testbed.ros_camera_publisher", "--loop", "--duration", str(duration),
                                       "--person-speed", "0.3", "--start-range", "6.0", "--end-range", "4.0",
                                       "--wait-subscribers", "60"], env, "camera")
     bench = Bench(domain, feed_tracks=(mode == "topic"))

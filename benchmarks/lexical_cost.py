@@ -1,7 +1,7 @@
 """Cost of the lexical step (detections -> tokens in odom) per frame, 640x480, 1/10/100 boxes.
 
 Prints one line per case: median and p99 in ms. Not a test: figures for the README (SPEC 9.2).
-Run: .venv/bin/python benchmarks/lexical_cost.py
+Run: .venv/bin/python -m benchmarks.lexical_cost
 """
 from __future__ import annotations
 

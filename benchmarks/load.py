@@ -2,7 +2,7 @@
 and 200 API requests/s, every part in its own process.
 
 Children: ``deepspatial run --only supervisor`` (API on a free port, SQLite log in a temporary directory),
-the navigation and base stand-ins (``sim.ros_standins``: every command carries its sequence number, so each
+the navigation and base stand-ins (``testbed.ros_standins``: every command carries its sequence number, so each
 output is traced to the input it answers), a tracks publisher (``tracks`` below: the real tracker and
 predictor run once at start on ``--objects`` people walking across the view 4-10 m ahead of a parked
 robot, then the frames are replayed at 15 Hz with fresh stamps, so the publisher costs little CPU beside
@@ -16,7 +16,7 @@ command's latency nav -> supervisor -> base (p50/p99/max, idle vs load), the sup
 /proc every second: start, end, growth), its CPU (% of one core, from /proc/PID/stat), the same two for
 the API process (``api.isolation: process``), the API's replies and the event log's row counts.
 
-    python benchmarks/load.py [--duration 60] [--idle 15] [--objects 50] [--api-rate 200] [--json out.json]
+    python -m benchmarks.load [--duration 60] [--idle 15] [--objects 50] [--api-rate 200] [--json out.json]
                               [--api-nice N] [--api-isolation process|thread]
 """
 from __future__ import annotations
@@ -34,10 +34,9 @@ from pathlib import Path
 from typing import Optional
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 FASTDDS_PROFILE = ROOT / "config" / "fastdds.xml"
 
-from benchmarks.http_client import nearest_rank, open_loop_gets  # noqa: E402
+from benchmarks.http_client import nearest_rank, open_loop_gets
 
 API_PATHS = ("/api/v1/status", "/api/v1/tracks", "/api/v1/events?limit=20", "/api/v1/events/summary",
              "/api/v1/health", "/api/v1/metrics")
@@ -279,8 +278,8 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
              cmd_hz: float = 20.0, workdir: Optional[Path] = None, domain_id: Optional[int] = None,
              progress=None, api_settings: Optional[dict] = None) -> dict:
     """One run (see the module docstring); returns the figures as a dict. Children are always stopped."""
-    from sim.ros_standins import SEQ_STEP
-    from tests.ros_harness import RosProcess, free_port, new_domain_id, ros_env, wait_until
+    from testbed.ros_standins import SEQ_STEP
+    from testbed.ros_harness import RosProcess, free_port, new_domain_id, ros_env, wait_until
 
     import yaml
 
@@ -301,8 +300,8 @@ def run_load(duration_s: float = 60.0, idle_s: float = 15.0, objects: int = 50, 
     try:
         procs["supervisor"] = RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--config", str(cfg)],
                                          env, "supervisor")
-        procs["base"] = RosProcess(["-m", "sim.ros_standins", "base"], env, "base")
-        procs["nav"] = RosProcess(["-m", "sim.ros_standins", "nav", "--rate", str(cmd_hz), "--vx", str(vx),
+        procs["base"] = RosProcess(["-m", "testbed.ros_standins", "base"], env, "base")
+        procs["nav"] = RosProcess(["-m", "testbed.ros_standins", "nav", "--rate", str(cmd_hz), "--vx", str(vx),
                                    "--wz", "0.1"], env, "nav")
         procs["tracks"] = RosProcess([script, "tracks", "--objects", str(objects), "--idle", str(idle_s + 5.0)],
                                      env, "tracks")

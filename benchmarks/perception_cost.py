@@ -1,6 +1,6 @@
 """SPEC 9.2: per-frame wall time of tokens -> tracks -> predictions + collision checks -> decision.
 
-    python benchmarks/perception_cost.py [--frames 1000] [--objects 1,10,100] [--tracker kalman]
+    python -m benchmarks.perception_cost [--frames 1000] [--objects 1,10,100] [--tracker kalman]
 
 Objects walk realistically (0.5-1.5 m/s, heading random walk, bouncing in a square whose size grows with
 their number so density stays that of a busy corridor), seen at 10 Hz with 3 cm noise and 5 % missed

@@ -4,7 +4,7 @@
    the configured predictor) on rendered frames of the astronaut walking at the camera (``sim.sensors.camera``):
    letterbox, inference, postprocess (decode + NMS), lexical (depth crops), tracking, prediction and the
    whole frame -> tracks, median and p99, and the process CPU time per frame.
-2. Cross-process, real DDS: ``sim.ros_camera_publisher`` at ``--rate`` Hz -> ``deepspatial.perception_main``
+2. Cross-process, real DDS: ``testbed.ros_camera_publisher`` at ``--rate`` Hz -> ``deepspatial.perception_main``
    -> this process listening on the tracks topic: frames published vs tracks messages received, the
    node's drops by reason, every stage it times (its /diagnostics: message conversion, the processor's
    stages, publishing) and the perception process's CPU time over the stream (utime + stime from
@@ -15,7 +15,7 @@ at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30
 process at most 60 % of one core. The node runs with the configured detector (``--input-size``,
 ``--input-aspect``, ``--node-threads``, ``--max-detect-hz`` override it); frames beyond ``detector.max_rate_hz`` are coasted
 (no detector), counted apart, and the frame -> tracks figures are those of the detected frames.
-Run: DEEPSPATIAL_MODEL=... .venv/bin/python benchmarks/perception_node_rate.py [--rate 30] [--duration 20]
+Run: DEEPSPATIAL_MODEL=... .venv/bin/python -m benchmarks.perception_node_rate [--rate 30] [--duration 20]
 """
 from __future__ import annotations
 
@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "fastdds.xml"))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -54,7 +53,7 @@ def proc_cpu_s(pid: int) -> float:
 
 def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float) -> None:
     from perception.types import OdomSample
-    from sim.ros_camera_publisher import Walk, render_frames
+    from testbed.ros_camera_publisher import Walk, render_frames
     from supervisor import config, perception_factory
     from deepspatial.model_store import open_detector
 
@@ -132,7 +131,7 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
             if time.monotonic() > deadline or perc.poll() is not None:
                 raise SystemExit("the perception node never published")
             time.sleep(0.05)
-        pub = subprocess.Popen([sys.executable, "-m", "sim.ros_camera_publisher", "--loop", "--duration",
+        pub = subprocess.Popen([sys.executable, "-m", "testbed.ros_camera_publisher", "--loop", "--duration",
                                 str(duration_s), "--rate", str(rate_hz), "--start-range", "6.0", "--end-range", "2.5",
                                 "--linger", "1.0"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)

@@ -6,7 +6,7 @@ crossing_after_turn, office_loop) over ``--seeds`` seeds for each setting: 15 Hz
 frame, 30 Hz with ``detector.max_rate_hz`` 15 (every other frame coasted), and prints the median, mean and
 count of the reactions and the collisions. Seeds start at ``--first-seed`` (3: not the bench's 0-2).
 ``--config`` runs another configuration (default: config/default.yaml).
-Usage: ``python benchmarks/reaction_by_rate.py [--seeds 20] [--jobs 2] [--config FILE]``.
+Usage: ``python -m benchmarks.reaction_by_rate [--seeds 20] [--jobs 2] [--config FILE]``.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Prints, per scenario, the simulated duration, the wall time and the real-time factor for (a) no
 supervisor and (b) the real stack (egomotion, tracker, predictor, policy, state machine, gate and the
-SQLite event log, through ``sim.stack``). Usage: ``python benchmarks/sim_speed.py [--seeds N]``.
+SQLite event log, through ``sim.stack``). Usage: ``python -m benchmarks.sim_speed [--seeds N]``.
 """
 from __future__ import annotations
 

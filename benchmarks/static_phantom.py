@@ -1,6 +1,6 @@
 """Phantom velocity of still objects under the simulator's sensor noise, and what it costs in stops.
 
-    python benchmarks/static_phantom.py [--seeds 4] [--config FILE] [--scenarios a,b,...]
+    python -m benchmarks.static_phantom [--seeds 4] [--config FILE] [--scenarios a,b,...]
 
 For each scenario and seed, through the real stack (``sim.stack.StackSupervisor``: egomotion ->
 pipeline -> supervisor service, default token-sensor noise): the reported speed of the tracks of the

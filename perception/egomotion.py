@@ -5,7 +5,7 @@ motion along the line of sight. We keep a short odometry pose history instead, i
 at the *image* stamp and move every token into the odom frame, where a static chair stays put. Never
 "latest": images reach us 20-40 ms after their stamp, and at 0.5 rad/s a 30 ms error swings a point 3 m
 ahead by 4.5 cm; with jittering latency the latest-pose reading of a static chair reaches ~0.3 m/s at
-10 Hz differencing, the interpolated one stays under 0.03 m/s (tests/test_egomotion.py). LVS / AVS
+10 Hz differencing, the interpolated one stays under 0.03 m/s (tests/unit/perception/test_egomotion.py). LVS / AVS
 are still reported.
 
 Planar robot: the base moves in the odom x-y plane and turns about z only (roll, pitch of the base and

@@ -150,7 +150,7 @@ def record_episodes(tmp_path, collide_at=(8.0,), seconds=16.0, frame_hz=10.0):
     retention pass would drop rows from 1970)."""
     import numpy as np
 
-    from decision_fakes import forecast, robot, track
+    from testbed.decision_fakes import forecast, robot, track
     from perception.types import OdomSample
     from supervisor.config import Config, merge
     from supervisor.build import build_service

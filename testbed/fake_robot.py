@@ -17,7 +17,7 @@ from std_msgs.msg import String
 from perception import codec
 from perception.types import Frame, RobotState
 from supervisor.ros import ros_io
-from tests.ros_harness import BackgroundNode, wait_until
+from testbed.ros_harness import BackgroundNode, wait_until
 
 VX = 0.3
 

@@ -25,7 +25,7 @@ yuv422 colour, depth of another size, truncated colour data, 8UC1 depth, stamps 
 odometry history), then good frames (bgr8 + 32FC1). Progress is printed as JSON lines:
 ``{"event": "ready"|"start"|"phase"|"done", ...}``.
 
-Run: ``python -m sim.ros_camera_publisher [--scenario walk|malformed] [--rate 15] ...``
+Run: ``python -m testbed.ros_camera_publisher [--scenario walk|malformed] [--rate 15] ...``
 """
 from __future__ import annotations
 
@@ -294,7 +294,7 @@ def _spin_until(node, wall_s: float) -> None:
 
 
 def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m sim.ros_camera_publisher", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m testbed.ros_camera_publisher", description=__doc__.split("\n")[0])
     p.add_argument("--scenario", choices=("walk", "malformed"), default="walk")
     p.add_argument("--rate", type=float, default=15.0, help="frames per second")
     p.add_argument("--frames", type=int, default=0,

@@ -8,7 +8,7 @@ String on ``--mode-topic`` (transient-local) switches it: ``run``, ``silent`` (p
 ``base``: records ``cmd_vel``, one line per message: ``{"t": wall_s, "v": [6 components], "stamp": s}``.
 ``relay``: republishes ``cmd_vel_smoothed`` on ``cmd_vel`` unchanged (the baseline of the latency benchmark).
 
-Run: ``python -m sim.ros_standins nav|base|relay [--stamped] ...``; stops on SIGINT/SIGTERM.
+Run: ``python -m testbed.ros_standins nav|base|relay [--stamped] ...``; stops on SIGINT/SIGTERM.
 """
 from __future__ import annotations
 
@@ -85,7 +85,7 @@ def build(kind: str, args):
 
 
 def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m sim.ros_standins", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m testbed.ros_standins", description=__doc__.splitlines()[0])
     p.add_argument("kind", choices=["nav", "base", "relay"])
     p.add_argument("--stamped", action="store_true", help="TwistStamped instead of Twist")
     p.add_argument("--cmd-in", default="cmd_vel_smoothed", help="what nav publishes / relay reads")

@@ -16,11 +16,11 @@ from pathlib import Path
 import httpx
 import pytest
 
-from _api_live import real_service, record_episodes, seed_events, serve, wait_for
+from testbed.api_live import real_service, record_episodes, seed_events, serve, wait_for
 from supervisor.events.reader import EventReader
 from supervisor.recording.reading import read_recording
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -214,12 +214,12 @@ def test_idle_and_slow_header_connections_are_closed_and_oversized_headers_refus
 
 
 def _api_parent(tmp_path, soft: int, hard: int):
-    """tests/procs/api_parent.py (a real service, its API in a process of its own) started under an
+    """tests/support/procs/api_parent.py (a real service, its API in a process of its own) started under an
     open-files limit of ``soft``/``hard``, as systemd starts a service; returns (process, port, api pid)."""
     def limit():
         resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
 
-    parent = subprocess.Popen([sys.executable, str(ROOT / "tests" / "procs" / "api_parent.py"),
+    parent = subprocess.Popen([sys.executable, str(ROOT / "tests" / "support" / "procs" / "api_parent.py"),
                                str(tmp_path / "events.sqlite")], stdout=subprocess.PIPE, text=True, preexec_fn=limit)
     info = json.loads(parent.stdout.readline())
     return parent, info["port"], info["api_pid"]

@@ -12,7 +12,7 @@ import httpx
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from _api_live import real_service, scene_player, seed_events, serve, wait_for
+from testbed.api_live import real_service, scene_player, seed_events, serve, wait_for
 from perception.types import OdomSample, RobotState
 from supervisor.config import Config
 from supervisor.gate import Command

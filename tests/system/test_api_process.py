@@ -17,7 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from _api_live import real_service, scene_player, wait_for
+from testbed.api_live import real_service, scene_player, wait_for
 from api.handle import SNAPSHOT_STALE_S
 from api.process import ApiProcess
 from api.routes import readiness
@@ -25,7 +25,7 @@ from api.server import start_api
 from supervisor.config import ApiSettings
 from supervisor.status import InputStatus, Status
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TOKEN = "t" * 32
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
@@ -117,7 +117,7 @@ def test_a_killed_api_process_is_started_again_on_its_port(served):
 
 
 def test_the_api_process_exits_when_its_parent_is_killed(tmp_path):
-    parent = subprocess.Popen([sys.executable, str(ROOT / "tests" / "procs" / "api_parent.py"),
+    parent = subprocess.Popen([sys.executable, str(ROOT / "tests" / "support" / "procs" / "api_parent.py"),
                                str(tmp_path / "events.sqlite")], stdout=subprocess.PIPE, text=True)
     try:
         info = json.loads(parent.stdout.readline())

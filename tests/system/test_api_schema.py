@@ -8,7 +8,7 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 from schemathesis import checks
 
-from _api_live import real_service, scene_player, serve, wait_for
+from testbed.api_live import real_service, scene_player, serve, wait_for
 
 TOKEN = "schema-test-token"
 CHECKS = [checks.not_a_server_error, checks.status_code_conformance, checks.content_type_conformance,

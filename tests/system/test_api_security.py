@@ -7,7 +7,7 @@ import socket
 import httpx
 import pytest
 
-from _api_live import real_service, serve
+from testbed.api_live import real_service, serve
 from api.security import NO_TOKEN_MESSAGE, TOKEN_ENV, resolve_token
 from supervisor.config import ApiSettings, Config, ConfigError
 

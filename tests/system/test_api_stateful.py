@@ -1,4 +1,4 @@
-"""The API under abuse, over real HTTP against the real service (issue 7); what tests/test_api_security.py
+"""The API under abuse, over real HTTP against the real service (issue 7); what tests/system/test_api_security.py
 already covers (401/403, 413 with and without Content-Length, 415 for three types, CORS) is not repeated.
 
 - schemathesis' stateful workflow (the links it infers: events -> event by id, tracks -> events by track)
@@ -27,7 +27,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, ru
 from schemathesis import checks
 
 import api.security
-from _api_live import real_service, scene_player, serve, wait_for
+from testbed.api_live import real_service, scene_player, serve, wait_for
 from api.app import create_app
 from supervisor.config import ApiSettings, Config
 

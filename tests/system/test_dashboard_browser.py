@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from _api_live import real_service, scene_player, serve
-from ros_harness import wait_until
+from testbed.api_live import real_service, scene_player, serve
+from testbed.ros_harness import wait_until
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts"
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 
 pytestmark = pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
                                 reason=f"{CHROMIUM} missing: `make browser` installs Debian's chromium")

@@ -11,7 +11,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 _SCRIPT = Path(sys.executable).parent / "deepspatial"
 CLI = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "deepspatial.cli"]
 

@@ -23,15 +23,14 @@ from pathlib import Path
 import httpx
 import pytest
 
-from _api_live import serve, wait_for
+from testbed.api_live import serve, wait_for
 from supervisor.events.writer import EventWriter, EventLogError
 from supervisor.events.records import LogEvent
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "procs"))
-from gating_check import SimClock, clear_service, feed, gating_still_works  # noqa: E402
+from tests.support.procs.gating_check import SimClock, clear_service, feed, gating_still_works
 
-PROCS = Path(__file__).resolve().parent / "procs"
-ROOT = PROCS.parent.parent
+ROOT = Path(__file__).resolve().parents[2]
+PROCS = ROOT / "tests" / "support" / "procs"
 
 
 # ---- the acknowledgement itself ----------------------------------------------------------------------------------

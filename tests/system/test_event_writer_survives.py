@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from _api_live import serve, wait_for
+from testbed.api_live import serve, wait_for
 from supervisor.events.reader import EventReader
 from supervisor.events.records import EpisodeOpen, EpisodeUpdate, LogEvent
 from supervisor.events.writer import EventWriter

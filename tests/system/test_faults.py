@@ -1,16 +1,16 @@
 """Fault injection through the real nodes over DDS (issue 7): each fault asserts the output command and the
 state within a bounded time, and an event in the SQLite log.
 
-``deepspatial run`` runs in a child (``tests/procs/run_with_faults.py``: the real ``deepspatial.run.run`` plus
+``deepspatial run`` runs in a child (``tests/support/procs/run_with_faults.py``: the real ``deepspatial.run.run`` plus
 two test-only hooks, SIGUSR1 kills the API process and a flag file makes the detector raise), with
 the navigation and base stand-ins as children (every command carries its sequence number, so each answer
 is traced to its input). The test process is perception (tracks + odometry, the real tracker) for the
 supervisor-only run, or a camera publisher child (synthetic RGB-D + odometry, switched by a mode topic)
 feeds the one-process run with the real detector.
 
-Covered elsewhere, not repeated here: the event log's disk full and read-only file (tests/test_durability.py,
+Covered elsewhere, not repeated here: the event log's disk full and read-only file (tests/system/test_durability.py,
 a child serving the API: gating goes on, /health and /ready report the log), tracks stopping and a NaN
-command (tests/test_supervisor_node.py).
+command (tests/system/test_supervisor_node.py).
 """
 from __future__ import annotations
 
@@ -35,11 +35,11 @@ from std_msgs.msg import String  # noqa: E402
 
 from supervisor.ros import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
-from tests.ros_harness import RosProcess, free_port, new_domain_id, ros_env, stale_age_s, wait_until  # noqa: E402
-from tests.test_supervisor_node import Driver, Records, _rows, _wait_rows  # noqa: E402
+from testbed.ros_harness import RosProcess, free_port, new_domain_id, ros_env, stale_age_s, wait_until  # noqa: E402
+from tests.system.test_supervisor_node import Driver, Records, _rows, _wait_rows  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-RUN = str(ROOT / "tests" / "procs" / "run_with_faults.py")
+ROOT = Path(__file__).resolve().parents[2]
+RUN = str(ROOT / "tests" / "support" / "procs" / "run_with_faults.py")
 SUP = Config().supervisor
 SLACK_S = 1.0           # scheduling allowance: a 2-core machine with two CPU-bound jobs beside the test
 ZERO = [0.0] * 6
@@ -118,8 +118,8 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
     procs = {
         "supervisor": RosProcess([RUN, "--only", "supervisor", "--config",
                                   str(_config(tmp_path, port, ros={"diagnostics_period_s": 0.2}))], env, "supervisor"),
-        "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
-        "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
+        "nav": RosProcess(["-m", "testbed.ros_standins", "nav"], env, "nav"),
+        "base": RosProcess(["-m", "testbed.ros_standins", "base"], env, "base"),
     }
     drv = OdomDriver(domain)
     rec = Records(procs["nav"], procs["base"])
@@ -166,7 +166,7 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         # the API process dies (SIGKILL): the gate goes on (passes traced), /diagnostics WARNs while the API
         # is down, and a new API process serves the same port (tracks stop -> fault, zeros)
         assert any(d.get("api_running") == "True" and d.get("api_restarts") == "0" for d in drv.diagnostics)
-        # the episode recorder's health rides along (its drops are counted there, tests/test_recording.py floods it)
+        # the episode recorder's health rides along (its drops are counted there, tests/unit/supervisor/recording/test_recording.py floods it)
         assert all(d.get("recording_recordings_dropped") == "0" and "recording_frames_dropped" in d
                    for d in drv.diagnostics)
         n_diag = len(drv.diagnostics)
@@ -217,8 +217,8 @@ def test_event_log_disk_full_through_the_node_gating_goes_on_and_the_api_says_so
     procs = {
         "supervisor": RosProcess([RUN, "--only", "supervisor", "--config", str(_config(tmp_path, port))],
                                  ros_env(domain, DEEPSPATIAL_FAULT_DB=str(db)), "supervisor"),
-        "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
-        "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
+        "nav": RosProcess(["-m", "testbed.ros_standins", "nav"], env, "nav"),
+        "base": RosProcess(["-m", "testbed.ros_standins", "base"], env, "base"),
     }
     drv = Driver(domain)
     rec = Records(procs["nav"], procs["base"])
@@ -331,9 +331,9 @@ def test_one_process_faults_detector_camera_depth_odometry_jumps_starvation_sigi
     procs = {
         "supervisor": RosProcess([RUN, "--config", str(_config(tmp_path, port))],
                                  ros_env(domain, DEEPSPATIAL_FAULT_FILE=str(flag)), "run"),
-        "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
-        "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
-        "camera": RosProcess(["-m", "sim.ros_camera_publisher", "--loop", "--duration", "300", "--person-speed",
+        "nav": RosProcess(["-m", "testbed.ros_standins", "nav"], env, "nav"),
+        "base": RosProcess(["-m", "testbed.ros_standins", "base"], env, "base"),
+        "camera": RosProcess(["-m", "testbed.ros_camera_publisher", "--loop", "--duration", "300", "--person-speed",
                               "0.6", "--start-range", "7.0", "--end-range", "4.5", "--teleport-m", "0.5",
                               "--wait-subscribers", "90"],
                              env, "camera"),
@@ -448,7 +448,7 @@ def test_a_frame_flood_over_dds_fills_the_recorder_drops_are_reported_and_comman
     frame in a buffer of two: frames are refused and counted in ``/diagnostics`` and ``/status``, the buffer's
     bound holds, and every command the navigation stand-in sends meanwhile is answered. (The person walks
     8.5 -> 7 m, beyond ``camera.max_range_m``: the state stays clear, so each answer is traced to its input.
-    The write queue and the disk quota under a flood are tests/test_recording.py's, in-process.)"""
+    The write queue and the disk quota under a flood are tests/unit/supervisor/recording/test_recording.py's, in-process.)"""
     if not os.environ.get("DEEPSPATIAL_MODEL"):
         pytest.skip("DEEPSPATIAL_MODEL is not set (the detector model; make test sets it)")
     port = free_port()
@@ -460,9 +460,9 @@ def test_a_frame_flood_over_dds_fills_the_recorder_drops_are_reported_and_comman
         "supervisor": RosProcess(["-m", "deepspatial.cli", "run", "--config",
                                   str(_config(tmp_path, port, recording=recording,
                                               ros={"diagnostics_period_s": 0.5}))], env, "run"),
-        "nav": RosProcess(["-m", "sim.ros_standins", "nav"], env, "nav"),
-        "base": RosProcess(["-m", "sim.ros_standins", "base"], env, "base"),
-        "camera": RosProcess(["-m", "sim.ros_camera_publisher", "--rate", "30", "--loop", "--duration", "300",
+        "nav": RosProcess(["-m", "testbed.ros_standins", "nav"], env, "nav"),
+        "base": RosProcess(["-m", "testbed.ros_standins", "base"], env, "base"),
+        "camera": RosProcess(["-m", "testbed.ros_camera_publisher", "--rate", "30", "--loop", "--duration", "300",
                               "--person-speed", "0.5", "--start-range", "8.5", "--end-range", "7.0",
                               "--wait-subscribers", "90"], env, "camera"),
     }

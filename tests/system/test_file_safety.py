@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from _api_live import serve
-from test_recording import _drive, _service
+from testbed.api_live import serve
+from tests.unit.supervisor.recording.test_recording import _drive, _service
 
 
 def _mode(p: Path) -> int:
@@ -31,7 +31,7 @@ def recorded(tmp_path):
     cfg_dir = tmp_path / "new" / "deeper"
     from supervisor.config import Config, merge
     from supervisor.build import build_service
-    from test_recording import Clock
+    from tests.unit.supervisor.recording.test_recording import Clock
 
     cfg = merge(Config(), {"events": {"path": str(cfg_dir / "ev.sqlite")},
                            "recording": {"before_s": 2.0, "after_s": 1.0}})

@@ -16,14 +16,14 @@ import pytest
 psycopg = pytest.importorskip("psycopg")
 pytest.importorskip("obstore")
 
-from pg_harness import PgCluster, S3Server  # noqa: E402
+from testbed.pg_harness import PgCluster, S3Server  # noqa: E402
 from supervisor.events.reader import EventReader  # noqa: E402
 from supervisor.events.records import EpisodeClose, EpisodeOpen, LogEvent  # noqa: E402
 from supervisor.events.writer import EventWriter  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "deepspatial.cli"]
-SHIP_CHILD = [sys.executable, str(ROOT / "tests" / "procs" / "fleet_ship.py")]
+SHIP_CHILD = [sys.executable, str(ROOT / "tests" / "support" / "procs" / "fleet_ship.py")]
 TOKEN = "fleet-test-token"
 
 
@@ -204,7 +204,7 @@ def test_ship_to_an_unreachable_or_wrong_url_is_one_line_and_exit_2_within_15_s(
 
 
 def _free_port():
-    from pg_harness import free_port
+    from testbed.pg_harness import free_port
 
     return free_port()
 

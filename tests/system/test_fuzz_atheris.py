@@ -1,6 +1,6 @@
 """Coverage-guided fuzzing (atheris / libFuzzer) of the codec and ros_io decoders, a short bounded run.
 
-The harness (tests/procs/fuzz_decoders.py) runs in a child process: libFuzzer owns the process and exits
+The harness (tests/support/procs/fuzz_decoders.py) runs in a child process: libFuzzer owns the process and exits
 when done. It starts from a seed corpus of valid messages; any exception other than ValueError /
 MessageError is a crash (non-zero exit, the input saved in the corpus directory's parent).
 """
@@ -16,8 +16,8 @@ import pytest
 pytest.importorskip("atheris", reason="atheris not installed (pip install atheris; x86-64 Linux wheels)")
 pytest.importorskip("rclpy")
 
-HARNESS = Path(__file__).resolve().parent / "procs" / "fuzz_decoders.py"
-ROOT = HARNESS.parent.parent.parent
+ROOT = Path(__file__).resolve().parents[2]
+HARNESS = ROOT / "tests" / "support" / "procs" / "fuzz_decoders.py"
 
 
 def _fuzz(tmp_path: Path, runs: int, max_s: int, **env) -> subprocess.CompletedProcess:

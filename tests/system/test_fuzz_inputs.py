@@ -4,7 +4,7 @@ gate's output never exceeds its input, component by component, and is zero for a
 
 Hypothesis drives real rclpy message types, real JSON text, a real ONNX detector (a constant-output
 model) and the real SupervisorService over a real SQLite log. The coverage-guided (atheris) run is in
-tests/test_fuzz_atheris.py.
+tests/system/test_fuzz_atheris.py.
 """
 from __future__ import annotations
 
@@ -390,7 +390,7 @@ CELLS = 64 // 8 * 64 // 8 + 64 // 16 * 64 // 16 + 64 // 32 * 64 // 32  # 84 anch
 
 @pytest.fixture(scope="module")
 def detectors(tmp_path_factory):
-    from onnx_fixtures import constant_output_model
+    from tests.support.onnx_fixtures import constant_output_model
 
     d = tmp_path_factory.mktemp("det")
     yolox = Detector(constant_output_model(d / "yolox.onnx", np.zeros((1, CELLS, 85), np.float32), HW),

@@ -17,7 +17,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from perception import codec  # noqa: E402
 from perception.types import Frame, RobotState, Track, TrackState  # noqa: E402
-from tests.ros_harness import new_domain_id, wait_until  # noqa: E402
+from testbed.ros_harness import new_domain_id, wait_until  # noqa: E402
 
 
 def _message(**change) -> str:

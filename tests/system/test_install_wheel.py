@@ -21,7 +21,7 @@ from supervisor.events.records import LogEvent
 from supervisor.events.writer import EventWriter
 
 pytestmark = [pytest.mark.install, pytest.mark.timeout(900)]
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _sh(*cmd, cwd=None, env=None, check=True, timeout=600) -> subprocess.CompletedProcess:

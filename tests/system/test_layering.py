@@ -2,22 +2,27 @@
 
 Floors, bottom up: ``perception`` -> ``policies`` -> ``supervisor`` -> ``api`` -> ``fleet`` -> ``sim`` -> ``deepspatial``
 (the composition root: the CLI and the wiring of ``run``). An import may only point down a floor. ROS is
-imported only by the edge, ``supervisor/ros/`` (and ``sim``'s stand-ins for a robot's ROS graph). Every import
-counts, including those inside functions, and no module imports itself round a circle.
+imported only by the edge, ``supervisor/ros/`` and the composition root. Every import counts, including those
+inside functions, and no module imports itself round a circle. Beside the house: ``testbed/`` (what tests and
+benchmarks share) and ``benchmarks/`` are never imported by the wheel's packages, and benchmarks import nothing
+from ``tests/`` nor patch ``sys.path``.
 """
 from __future__ import annotations
 
 import ast
+import tomllib
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 FLOORS = ("perception", "policies", "supervisor", "api", "fleet", "sim", "deepspatial")
 ROS = {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "visualization_msgs", "diagnostic_msgs",
        "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "lifecycle_msgs"}
 #: The only places that may import ROS.
-ROS_EDGE = ("supervisor.ros", "deepspatial", "sim")
+ROS_EDGE = ("supervisor.ros", "deepspatial")
+#: Importable from a checkout, never shipped: the wheel's packages must not reach them.
+OUTSIDE_THE_WHEEL = {"testbed", "benchmarks", "tests"}
 
 
 def _module_name(path: Path) -> str:
@@ -48,6 +53,8 @@ def _floor(module: str) -> int:
 
 
 MODULES = _modules()
+BENCHMARKS = sorted((ROOT / "benchmarks").glob("*.py"))
+TESTBED = sorted((ROOT / "testbed").glob("*.py"))
 
 
 def test_the_rule_sees_the_whole_house():
@@ -101,3 +108,26 @@ def test_the_api_process_does_not_load_the_decision_core():
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
                           env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_the_wheel_ships_the_floors_and_nothing_beside_them():
+    include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
+    assert {pattern.rstrip("*") for pattern in include} == set(FLOORS)
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_the_wheel_does_not_import_what_it_does_not_ship(module):
+    outside = sorted(m for m in _imports(MODULES[module]) if m.split(".")[0] in OUTSIDE_THE_WHEEL)
+    assert not outside, f"{module} imports {outside}, which the wheel does not ship"
+
+
+def _patches_sys_path(path: Path) -> bool:
+    return any(isinstance(n, ast.Attribute) and n.attr == "path" and isinstance(n.value, ast.Name)
+               and n.value.id == "sys" for n in ast.walk(ast.parse(path.read_text(), str(path))))
+
+
+@pytest.mark.parametrize("path", BENCHMARKS + TESTBED, ids=lambda p: f"{p.parent.name}.{p.stem}")
+def test_benchmarks_and_testbed_import_nothing_from_tests(path):
+    from_tests = sorted(m for m in _imports(path) if m.split(".")[0] == "tests")
+    assert not from_tests, f"{path.relative_to(ROOT)} imports {from_tests}: shared helpers belong in testbed/"
+    assert not _patches_sys_path(path), f"{path.relative_to(ROOT)} patches sys.path: run it with python -m"

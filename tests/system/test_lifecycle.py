@@ -21,8 +21,8 @@ from lifecycle_msgs.msg import Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
-from tests.fake_robot import VX, FakeRobot  # noqa: E402
-from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.fake_robot import VX, FakeRobot  # noqa: E402
+from testbed.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 QUIET_S = 1.5   # how long "then nothing" is watched (30 commands at 20 Hz)
 

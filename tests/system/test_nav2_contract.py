@@ -1,7 +1,7 @@
 """The supervisor's contract with the Nav2 stack around it, over a real DDS graph (issue 24).
 
 The supervisor runs in its own process (``deepspatial run --only supervisor``) under ``/robot1``; this process
-is the robot (``tests.fake_robot``: odometry, tracks, Twist commands) and the base (a TwistStamped
+is the robot (``testbed.fake_robot``: odometry, tracks, Twist commands) and the base (a TwistStamped
 subscription on ``cmd_vel``). Checked: Twist in gives TwistStamped out (node clock's stamp, frame
 ``base_link``); in fault every command is answered with zero for as long as commands flow; after the last
 command zeros stop within ``stop_pub_timeout_s`` (+0.5 s) and another publisher on ``cmd_vel`` is not
@@ -27,8 +27,8 @@ from geometry_msgs.msg import TwistStamped  # noqa: E402
 
 from supervisor.config import Config  # noqa: E402
 from supervisor.ros import ros_io  # noqa: E402
-from tests.fake_robot import VX, FakeRobot  # noqa: E402
-from tests.ros_harness import BackgroundNode, ParamClient, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.fake_robot import VX, FakeRobot  # noqa: E402
+from testbed.ros_harness import BackgroundNode, ParamClient, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 NS = "/robot1"
 SLACK_S = 0.5        # the acceptance bound's allowance past stop_pub_timeout_s (a busy 2-core machine)

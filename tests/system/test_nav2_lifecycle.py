@@ -8,7 +8,7 @@ deactivate, cleanup, shutdown all. With ``bond_timeout: 0.0`` (config/nav2_lifec
 formed, so nothing else is asked of the nodes.
 
 Processes: perception (``deepspatial run --only perception --managed``, the real detector), the supervisor
-(``--only supervisor --managed``), the camera stand-in (``sim.ros_camera_publisher``: RGB-D + odometry) and
+(``--only supervisor --managed``), the camera stand-in (``testbed.ros_camera_publisher``: RGB-D + odometry) and
 this process (the manager, the navigation commands and the base). Checked in each phase: the gate's output
 is zero (or nothing) whenever the supervisor is not active, and commands pass while it is; perception
 publishes no tracks while inactive and its CPU time over a window is well below the active figure; it
@@ -33,8 +33,8 @@ from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from supervisor.ros import ros_io  # noqa: E402
-from tests.fake_robot import VX, FakeRobot  # noqa: E402
-from tests.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.fake_robot import VX, FakeRobot  # noqa: E402
+from testbed.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 NODE_NAMES = ["deepspatial_perception", "deepspatial_supervisor"]   # config/nav2_lifecycle.yaml's order
 TARGET = {Transition.TRANSITION_CONFIGURE: "inactive", Transition.TRANSITION_ACTIVATE: "active",
@@ -136,7 +136,7 @@ def test_nav2_lifecycle_manager_startup_pause_resume_reset_shutdown(tmp_path: Pa
     run = ["-m", "deepspatial.cli", "run", "--no-api", "--managed", "--config", str(cfg), "--only"]
     perc = RosProcess([*run, "perception"], env, "perception")
     sup = RosProcess([*run, "supervisor"], env, "supervisor")
-    camera = RosProcess(["-m", "sim.ros_camera_publisher", "--loop", "--duration", "240", "--wait-subscribers", "90"],
+    camera = RosProcess(["-m", "testbed.ros_camera_publisher", "--loop", "--duration", "240", "--wait-subscribers", "90"],
                         env, "camera")
     try:
         mgr = Nav2LifecycleManager(robot.node, NODE_NAMES)

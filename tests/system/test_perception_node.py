@@ -1,6 +1,6 @@
 """The perception node over a real DDS graph: three processes (camera publisher, node, this test listening).
 
-The publisher (sim.ros_camera_publisher) renders the astronaut billboard walking at the camera at a known
+The publisher (testbed.ros_camera_publisher) renders the astronaut billboard walking at the camera at a known
 ground speed while the robot drives forward, and sends RGB-D + CameraInfo + odometry at 15 Hz from one
 clock; the node runs the real YOLOX-Nano model. The tracks topic must show the person as one confirmed
 dynamic track at the right speed with its 1/3/5 s predictions; malformed frames must be dropped with a
@@ -23,7 +23,7 @@ from std_msgs.msg import String  # noqa: E402
 from perception import codec  # noqa: E402
 from perception.types import TrackState  # noqa: E402
 from supervisor.ros import ros_io  # noqa: E402
-from ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
 
@@ -94,7 +94,7 @@ def graph(tmp_path):
             wait_until(listener.matched, 90.0, what="the node's tracks and diagnostics publishers")
         except TimeoutError:
             raise AssertionError("the node never published; its output:\n" + node.output()) from None
-        pub = RosProcess(["-m", "sim.ros_camera_publisher", "--rate", str(rate_hz), "--camera-height", "0.5",
+        pub = RosProcess(["-m", "testbed.ros_camera_publisher", "--rate", str(rate_hz), "--camera-height", "0.5",
                           *publisher_args], env, name="camera publisher")
         procs.insert(0, pub)
         return node, pub

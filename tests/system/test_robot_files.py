@@ -45,7 +45,7 @@ def test_the_launch_command_runs_a_managed_node_in_its_namespace(tmp_path):
     pytest.importorskip("rclpy")
     from lifecycle_msgs.srv import GetState
 
-    from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until
+    from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until
 
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {

@@ -27,10 +27,10 @@ from rclpy.parameter import parameter_value_to_python  # noqa: E402
 from supervisor.config import CONFIG_DIR, load  # noqa: E402
 from supervisor.params_file import dump  # noqa: E402
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
-from tests.fake_robot import VX, FakeRobot  # noqa: E402
-from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.fake_robot import VX, FakeRobot  # noqa: E402
+from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 ROS_OWN = {"/rosout", "/parameter_events", "/diagnostics"}
 SUPERVISOR_PUBS = {"cmd_vel", "deepspatial/state", "deepspatial/collision_alert"}
 SUPERVISOR_SUBS = {"cmd_vel_smoothed", "odom", "deepspatial/tracks"}

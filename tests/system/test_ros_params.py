@@ -24,7 +24,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from supervisor.config import Config  # noqa: E402
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
-from tests.ros_harness import ParamClient, RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import ParamClient, RosProcess, free_port, new_domain_id, ros_env, wait_until  # noqa: E402
 
 TOKEN = "p" * 32
 DEFAULT = Config()

@@ -17,8 +17,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
 rclpy = pytest.importorskip("rclpy")
 
 from supervisor.config import Config  # noqa: E402
-from tests.fake_robot import VX, FakeRobot  # noqa: E402
-from tests.ros_harness import RosProcess, new_domain_id, ros_env, stale_age_s, wait_until  # noqa: E402
+from testbed.fake_robot import VX, FakeRobot  # noqa: E402
+from testbed.ros_harness import RosProcess, new_domain_id, ros_env, stale_age_s, wait_until  # noqa: E402
 
 SLACK_SIM_S = 1.0   # scheduling allowance on a shared 2-core machine, in simulated seconds
 

@@ -2,7 +2,7 @@
 
 Children: the supervisor (``deepspatial run --only supervisor``, a temporary config, API off), a stand-in
 navigation stack publishing commands at 20 Hz and a stand-in base recording ``cmd_vel``
-(``sim.ros_standins``). This test process is the perception side: it runs the real tracker and predictor
+(``testbed.ros_standins``). This test process is the perception side: it runs the real tracker and predictor
 on a scripted person and publishes the tracks JSON at 15 Hz plus odometry at 50 Hz, and it listens to
 the state, alert and diagnostics topics. Every command the navigation stand-in sends carries its sequence
 number in ``linear.x`` (``vx + seq * 1e-6``), so each output is traced to the input it answers and the
@@ -32,11 +32,11 @@ from std_msgs.msg import String  # noqa: E402
 
 from perception import codec  # noqa: E402
 from perception.types import RobotState, Token, Box  # noqa: E402
-from sim.ros_standins import SEQ_STEP  # noqa: E402
+from testbed.ros_standins import SEQ_STEP  # noqa: E402
 from supervisor.ros import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.perception_factory import build_pipeline  # noqa: E402
-from tests.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 
 VX, WZ = 0.3, 0.1
 CYCLE_S = 0.05          # the navigation stand-in's period (20 Hz)
@@ -177,8 +177,8 @@ def _start(tmp_path: Path, stamped: bool = False, only: tuple[str, ...] = ("--on
     procs = {
         "supervisor": RosProcess(["-m", "deepspatial.cli", "run", *only, "--no-api",
                                   "--config", str(_config(tmp_path, stamped))], env, "supervisor"),
-        "nav": RosProcess(["-m", "sim.ros_standins", "nav", *flag], env, "nav"),
-        "base": RosProcess(["-m", "sim.ros_standins", "base", *flag], env, "base"),
+        "nav": RosProcess(["-m", "testbed.ros_standins", "nav", *flag], env, "nav"),
+        "base": RosProcess(["-m", "testbed.ros_standins", "base", *flag], env, "base"),
     }
     return domain, procs
 
@@ -373,7 +373,7 @@ def test_perception_stops_the_robot_for_a_person_walking_at_it(tmp_path, split):
     if split:
         procs["perception"] = RosProcess(["-m", "deepspatial.cli", "run", "--only", "perception", "--no-api",
                                           "--config", str(tmp_path / "config.yaml")], ros_env(domain), "perception")
-    procs["camera"] = RosProcess(["-m", "sim.ros_camera_publisher", "--person-speed", "1.0", "--end-range",
+    procs["camera"] = RosProcess(["-m", "testbed.ros_camera_publisher", "--person-speed", "1.0", "--end-range",
                                   "2.0", "--wait-subscribers", "60"], ros_env(domain), "camera")
     drv = Driver(domain, perception=False)
     rec = Records(procs["nav"], procs["base"])

@@ -1,14 +1,14 @@
 """Child process: a real SupervisorService with its API in a process of its own (api.process.ApiProcess).
 
-Usage: ``python tests/procs/api_parent.py DB``. Prints one JSON line with the API's port and process id,
-then serves until killed: tests/test_api_process.py kills this parent and checks the API process goes too.
+Usage: ``python tests/support/procs/api_parent.py DB``. Prints one JSON line with the API's port and process id,
+then serves until killed: tests/system/test_api_process.py kills this parent and checks the API process goes too.
 """
 import json
 import sys
 import threading
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[3]))
 
 from api.server import start_api  # noqa: E402
 from supervisor.build import build_service  # noqa: E402

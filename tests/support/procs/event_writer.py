@@ -1,7 +1,7 @@
 """Child process for the durability test: log events fast through the real EventWriter and print, line by
 line, the rows whose commit the log acknowledged (``on_commit``), until killed.
 
-Usage: ``python tests/procs/event_writer.py DB RUN ACK_FILE [RATE_HZ]``. Row i of run RUN has reason
+Usage: ``python tests/support/procs/event_writer.py DB RUN ACK_FILE [RATE_HZ]``. Row i of run RUN has reason
 "RUN:i"; an ack line is ``A first last`` (rows first..last committed). The parent SIGKILLs this process
 and checks that every acknowledged row is in the file.
 """

@@ -1,7 +1,7 @@
 """Child process: a SupervisorService whose event log hits a file-size limit (RLIMIT_FSIZE: "the disk is
 full" for this process alone, no mount needed), with the API served on a free port.
 
-Usage: ``python tests/procs/full_disk_service.py DB``. Prints one JSON line (health, gating result, API
+Usage: ``python tests/support/procs/full_disk_service.py DB``. Prints one JSON line (health, gating result, API
 port), then serves until stdin closes.
 """
 import json

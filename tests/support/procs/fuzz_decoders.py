@@ -1,6 +1,6 @@
 """atheris (libFuzzer) harness over the message decoders: perception.codec and supervisor.ros.ros_io.
 
-Run: ``python tests/procs/fuzz_decoders.py -runs=3000`` (libFuzzer flags). Any exception other than the
+Run: ``python tests/support/procs/fuzz_decoders.py -runs=3000`` (libFuzzer flags). Any exception other than the
 documented ValueError / MessageError is a crash: atheris prints it and exits non-zero.
 """
 import json

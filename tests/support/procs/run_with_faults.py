@@ -1,15 +1,15 @@
 """Child process: ``deepspatial run`` (the real ``deepspatial.run.run``) with two test-only fault hooks, for
-tests/test_faults.py. Nothing in the product imports this; the hooks wrap the real parts from outside.
+tests/system/test_faults.py. Nothing in the product imports this; the hooks wrap the real parts from outside.
 
 - SIGUSR1: the API dies: its process is killed (SIGKILL; ``api.isolation: process``, the default), or its
   uvicorn server exits and its thread ends (``thread``); the nodes go on.
 - SIGUSR2: "the event-log disk is full" for this process: RLIMIT_FSIZE is set to the size of the largest
   file of ``DEEPSPATIAL_FAULT_DB`` (the database, its WAL and shm), so the next write that grows one fails
-  with EFBIG (SIGXFSZ ignored), the way tests/procs/full_disk_service.py does it, no mount needed.
+  with EFBIG (SIGXFSZ ignored), the way tests/support/procs/full_disk_service.py does it, no mount needed.
 - ``DEEPSPATIAL_FAULT_FILE``: while that file exists the detector raises (a model session failing mid-run);
   remove it and the next frame runs the real model again.
 
-Usage: ``python tests/procs/run_with_faults.py [deepspatial run arguments...]``; prints
+Usage: ``python tests/support/procs/run_with_faults.py [deepspatial run arguments...]``; prints
 ``{"event": "api_stopped"}`` once the API thread has ended after SIGUSR1, ``{"event": "disk_full"}`` after
 SIGUSR2.
 """
@@ -22,7 +22,7 @@ import threading
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[3]))
 
 import api.server  # noqa: E402
 from api.process import ApiProcess  # noqa: E402

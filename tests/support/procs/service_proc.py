@@ -1,7 +1,7 @@
 """Child process for the shutdown test: the real SupervisorService under load until SIGTERM / SIGINT, then
 ``close()``, then one JSON line with what it recorded.
 
-Usage: ``python tests/procs/service_proc.py DB``. Prints ``ready`` once the log is open; on the signal it
+Usage: ``python tests/support/procs/service_proc.py DB``. Prints ``ready`` once the log is open; on the signal it
 stops feeding, closes the service and prints ``{"rows": n, "dropped": d, ...}``: ``rows`` is how many rows
 the log accepted (LogEvents and opened collision episodes), which the parent then counts in the file.
 """

@@ -10,7 +10,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from onnx_fixtures import constant_output_model, yolox_cells, yolox_row
+from tests.support.onnx_fixtures import constant_output_model, yolox_cells, yolox_row
 from perception.detector import DetectorError
 from deepspatial import cli
 from deepspatial import model_store as ms

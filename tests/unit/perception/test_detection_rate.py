@@ -8,7 +8,7 @@ from perception.detection_rate import DetectionRate
 from perception.pipeline import Pipeline, PipelineParams
 from perception.types import Box, RobotState, Token
 from supervisor import config, perception_factory
-from tests.test_frame_processor import K, BrokenDetector, RedBlobDetector, odom, person_frame
+from tests.unit.perception.test_frame_processor import K, BrokenDetector, RedBlobDetector, odom, person_frame
 
 
 def processor(detector, max_rate_hz=None):

@@ -5,7 +5,7 @@ from policies.base import Action, Decision
 from policies.registry import POLICIES, PolicyParams
 from policies.registry import make_policy as _make
 from supervisor.config import Config
-from decision_fakes import forecast, robot, scene, track
+from testbed.decision_fakes import forecast, robot, scene, track
 
 PARAMS = Config().policy.model_dump()
 THRESHOLD_M = Config().collision.threshold_m

@@ -17,7 +17,7 @@ from pydantic import BaseModel
 
 from supervisor.config import Config, ConfigError, validate
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def _unwrap(annotation):

@@ -10,7 +10,7 @@ from supervisor.config import (LIVENESS, Config, ConfigError, ConfigRefused, liv
                                setting_keys, validate)
 from supervisor.build import build_service
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[3] / "README.md"
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ from supervisor.config import Config, ConfigError, merge
 from supervisor.gate import ZERO, Command
 from supervisor.machine import State
 from supervisor.status import status_json
-from decision_fakes import forecast, robot, track
+from testbed.decision_fakes import forecast, robot, track
 
 CMD = Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1)
 

@@ -11,7 +11,7 @@ from supervisor.build import build_service
 from supervisor.config import Config, merge
 from supervisor.episodes import firing
 from supervisor.gate import Command
-from decision_fakes import forecast, robot, track
+from testbed.decision_fakes import forecast, robot, track
 
 T0 = 1000.0
 

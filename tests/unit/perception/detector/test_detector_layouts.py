@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from onnx_fixtures import constant_output_model, yolox_cells, yolox_row
+from tests.support.onnx_fixtures import constant_output_model, yolox_cells, yolox_row
 from perception.decoders import YOLOX_PRE, ULTRALYTICS_PRE, infer_layout
 from perception.detector import COCO80, Detector, DetectorError, batched_nms, letterbox, select_providers
 

@@ -16,7 +16,7 @@ from supervisor.events.schema import SCHEMA_VERSION, EventLogError
 from supervisor.events.writer import EventWriter
 from supervisor.events.records import EpisodeClose, EpisodeOpen, EpisodeUpdate, LogEvent
 from supervisor.recording.window import NavigationWindow
-from decision_fakes import forecast, robot, track
+from testbed.decision_fakes import forecast, robot, track
 
 STOP, GO = Decision.stop("collision predicted", 1, 1.0), Decision.go()
 

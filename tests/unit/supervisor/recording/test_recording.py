@@ -16,7 +16,7 @@ from supervisor.config import Config, merge
 from supervisor.gate import Command
 from supervisor.recording.messages import TYPESTORE
 from supervisor.recording.null import NullRecorder
-from decision_fakes import forecast, robot, track
+from testbed.decision_fakes import forecast, robot, track
 
 CMD = Command(0.3, 0.0, 0.0, 0.0, 0.0, 0.1)
 T0 = 1000.0

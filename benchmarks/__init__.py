@@ -1,0 +1,1 @@
+"""Scripts that print the README's figures; run from the repository root as ``python -m benchmarks.<name>``."""
