@@ -1,6 +1,6 @@
 """Tracking quality: MOTA, IDF1, identity switches and per-frame time, the project's tracker against norfair.
 
-    python benchmarks/tracker_quality.py [--sets smooth,turn3,turn6,instant] [--rates 15,30]
+    python -m benchmarks.tracker_quality [--sets smooth,turn3,turn6,instant] [--rates 15,30]
         [--people 10,50,100] [--seeds 2] [--duration 20] [--ucy DIR] [--no-synthetic] [--json FILE]
 
 Both trackers get the same points. Synthetic walkers in the odom plane (density 0.1 people per m^2, speeds

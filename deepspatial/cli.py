@@ -161,6 +161,8 @@ def _cmd_model(sub) -> None:
 
 
 def _cmd_events(sub) -> None:
+    """``deepspatial events``: the parser and its handler side by side (over 60 lines on purpose: one flag
+    per line, each next to the action that reads it)."""
     p = sub.add_parser("events", help="review the event log: Table II summary, list, export, show, plot (SPEC 7)")
     p.add_argument("action", choices=["summary", "list", "export", "show", "plot", "ship"])
     p.add_argument("event_id", nargs="?", type=int, help="for 'show' and 'plot': the event id")

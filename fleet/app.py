@@ -80,7 +80,9 @@ async def _list_filters(
 
 
 def build_router(reader: FleetReader) -> APIRouter:
-    """The fleet's routes: the robot API's event routes (same shapes, ``robot`` added) and ``/robots``."""
+    """The fleet's routes: the robot API's event routes (same shapes, ``robot`` added) and ``/robots``.
+
+    Over 60 lines on purpose: one short handler per route, read as the fleet API's table of contents."""
     r = APIRouter(prefix="/api/v1", dependencies=[Depends(require_token)])
     media = MediaView(reader)
     media_cache = MediaCache()  # recordings read once per file version, pictures drawn once, as on a robot

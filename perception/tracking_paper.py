@@ -90,6 +90,23 @@ class PaperTracker:
         self._past_stamp_s = None
         self.assignment = ()
 
+    def _same_token(self, cur: list[Token], keys: list, dyn: list[bool], past: list[_Past]) -> list[tuple[int, int]]:
+        """Algorithm 2: every (i, j) pair passing all four checks, in loop order."""
+        p = self.params
+        same_token: list[tuple[int, int]] = []
+        for i, tok in enumerate(cur):
+            if not dyn[i]:
+                continue
+            for j, old in enumerate(past):
+                if not old.dynamic or old.key != keys[i]:
+                    continue
+                if abs(int(tok.hist_peak) - old.hist_peak) > p.max_hist_diff:
+                    continue
+                d = math.dist(tok.position[:3], (old.x, old.y, old.z))       # 3-D, as both papers
+                if p.min_distance_m < d < p.max_distance_m:
+                    same_token.append((i, j))
+        return same_token
+
     def update(self, tokens: Sequence[Token], stamp_s: float) -> list[Track]:
         if not math.isfinite(stamp_s):
             raise ValueError(f"stamp_s must be finite, got {stamp_s!r}")
@@ -105,23 +122,9 @@ class PaperTracker:
         keys = [self.classes.key(t.class_name) for t in cur]
         dyn = [self.classes.is_dynamic(t.class_name) for t in cur]
 
-        # Algorithm 2: same_token = every (i, j) pair passing all four checks, in loop order.
-        same_token: list[tuple[int, int]] = []
-        for i, tok in enumerate(cur):
-            if not dyn[i]:
-                continue
-            for j, old in enumerate(past):
-                if not old.dynamic or old.key != keys[i]:
-                    continue
-                if abs(int(tok.hist_peak) - old.hist_peak) > p.max_hist_diff:
-                    continue
-                d = math.dist(tok.position[:3], (old.x, old.y, old.z))       # 3-D, as both papers
-                if p.min_distance_m < d < p.max_distance_m:
-                    same_token.append((i, j))
-
         # Algorithms 3-5 over the matched pairs; a later pair overwrites an earlier one for the same i.
         match: dict[int, int] = {}
-        for i, j in same_token:
+        for i, j in self._same_token(cur, keys, dyn, past):
             match[i] = j
         tracks: list[Track] = []
         new_past: list[_Past] = []
