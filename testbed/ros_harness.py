@@ -14,8 +14,11 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Callable, Optional, Sequence
 
+#: The checkout's root: ``python -m testbed.<name>`` children find testbed (not in the wheel) from any folder.
+REPO = Path(__file__).resolve().parent.parent
 _domains = itertools.count()
 
 
@@ -29,6 +32,7 @@ def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
     env.update(extra)
     return env
 

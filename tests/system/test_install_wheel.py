@@ -12,6 +12,7 @@ import os
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -86,3 +87,12 @@ def test_the_wheel_carries_the_config_files_and_a_clear_error_without_a_runtime(
     no_runtime = _sh(py, "-c", "from perception.detector import select_providers; select_providers(['auto'])",
                      cwd=tmp_path, env=env, check=False)
     assert no_runtime.returncode != 0 and "pip install 'deepspatial[cpu]'" in no_runtime.stderr, no_runtime
+
+
+def test_the_wheel_ships_the_product_and_none_of_what_drives_it_in_tests(installed):
+    base, _, _ = installed
+    wheel = next((base / "dist").glob("deepspatial-*.whl"))
+    tops = {name.split("/")[0] for name in zipfile.ZipFile(wheel).namelist() if not name.startswith("deepspatial-")}
+    assert tops == {"perception", "policies", "supervisor", "api", "fleet", "sim", "deepspatial"}, tops
+    names = zipfile.ZipFile(wheel).namelist()
+    assert not [n for n in names if "ros_standins" in n or "ros_camera_publisher" in n], names
