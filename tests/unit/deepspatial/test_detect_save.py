@@ -8,18 +8,9 @@ import numpy as np
 import pytest
 from skimage import data
 
-from perception.detector import Detector
 from deepspatial.detect_images import detect_files, draw_detections
 
 pytestmark = pytest.mark.model
-
-
-@pytest.fixture(scope="module")
-def detector():
-    path = os.environ.get("DEEPSPATIAL_MODEL")
-    if not path:
-        pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it when ../shared/models exists)")
-    return Detector(path)
 
 
 @pytest.fixture()

@@ -15,14 +15,6 @@ ASTRONAUT_BOX = (18.0, 14.0, 362.0, 512.0)
 CUP_BOX = (170.0, 20.0, 415.0, 290.0)
 
 
-@pytest.fixture(scope="module")
-def detector():
-    path = os.environ.get("DEEPSPATIAL_MODEL")
-    if not path:
-        pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it when ../shared/models exists)")
-    return Detector(path)
-
-
 def iou(a, b):
     iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
     ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))

@@ -1,7 +1,6 @@
 """The synthetic RGB-D camera: pinhole geometry, depth faults, determinism; and the issue's end-to-end
 check, rendered person -> real detector -> lexical -> 3D token within 5 cm (2 % of range beyond 2.5 m)."""
 import math
-import os
 
 import numpy as np
 import pytest
@@ -121,16 +120,6 @@ def test_bad_scene_values_are_rejected(cam):
 
 
 # --- end to end: rendered person -> real detector -> lexical -> token -------------------------------------
-@pytest.fixture(scope="module")
-def detector():
-    path = os.environ.get("DEEPSPATIAL_MODEL")
-    if not path:
-        pytest.skip("DEEPSPATIAL_MODEL is not set (make test sets it when ../shared/models exists)")
-    from perception.detector import Detector
-
-    return Detector(path)
-
-
 # Below ~2.5 m a 1.7 m person overflows the 42 deg vertical FOV; the token measures the visible part, so
 # those positions keep the frame's cut symmetric about the billboard centre (y = 0, body inside in x).
 @pytest.mark.model
