@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from ros_harness import new_domain_id, ros_env
+from testbed.ros_harness import new_domain_id, ros_env
 
 pytest.importorskip("rclpy")
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.model

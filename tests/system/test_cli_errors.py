@@ -16,7 +16,7 @@ import pytest
 from supervisor.events.records import EpisodeOpen, LogEvent
 from supervisor.events.writer import EventWriter
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-m", "deepspatial.cli"]
 
 
