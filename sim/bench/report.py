@@ -8,6 +8,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+from sim.bench.policies import DISPLAY_NAMES
+
 _COLUMNS = ("policy", "collisions", "min clearance (m)", "stops", "unnecessary stops", "stopped (s)",
             "median reaction, course onset (s)", "median reaction, in-view onset (s)",
             "median reaction, no-return onset (s)", "no-return: pre-empted / stopped first / late / missed",
@@ -29,8 +31,6 @@ def _f(v, fmt: str = ".2f") -> str:
 
 def names(result: dict) -> dict[str, str]:
     """Policy key -> its one display name (bench.json's ``policies``; older files fall back to the suite's)."""
-    from sim.bench.suite import DISPLAY_NAMES
-
     return DISPLAY_NAMES | result.get("policies", {})
 
 

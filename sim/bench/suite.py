@@ -27,30 +27,13 @@ from typing import Callable, Optional, Sequence
 from perception.codec import json_safe
 from sim.bench import metrics
 from sim.bench.baselines import PassThrough
+from sim.bench.policies import DISPLAY_NAMES, POLICIES
 from sim.runlog import RunLog
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
 from sim.world import scenarios
 from supervisor.config import Config, load, merge
 
-#: The benchmark's policies, in report order: key -> (display name, config patch; None = no supervisor). The
-#: display name is the policy's one name in every table, the figure, bench.json's ``policies`` and the README.
-POLICIES: dict[str, tuple[str, Optional[dict]]] = {
-    "none": ("no supervisor", None),
-    "stop_circle": ("stop circle", {"policy": {"kind": "stop_circle"}}),
-    # the papers' method only: their tracker, predictor and rules, no closest approach, 0.5 m for everyone
-    "paper": ("paper", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
-                        "policy": {"kind": "paper", "paper": {"closest_approach": False}},
-                        "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}},
-                        "supervisor": {"trigger_min_s": 0.0}}),   # the papers stop at once
-    # the papers' tracker + rules plus our closest-approach check and 0.7 m alive margin
-    "paper_hybrid": ("paper hybrid",
-                     {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"kind": "paper"}}),
-    "default": ("default", {}),
-}
-#: Every name a bench row can have: the policies and the sweep's tuned circle.
-DISPLAY_NAMES: dict[str, str] = {key: name for key, (name, _) in POLICIES.items()} | {
-    "stop_circle_tuned": "tuned circle"}
 
 #: The scenarios of ``--quick``: the two built to collide, one crossing ahead, the static objects.
 QUICK_SCENARIOS = ("head_on", "turning_person", "crossing_ahead", "static_objects")
