@@ -18,8 +18,8 @@ from typing import Iterator, Optional
 from psycopg.rows import dict_row
 
 from fleet import store
-from supervisor.events.reader import MAX_LIMIT, EventReader
-from supervisor.events.schema import COLUMNS, SUMMARY_FIELDS
+from supervisor.events.reader import MAX_LIMIT, EventReader, summary_rows, summary_sql
+from supervisor.events.schema import COLUMNS
 
 #: What the fleet adds to a robot's row.
 FLEET_COLUMNS = ("robot", "local_id") + COLUMNS + ("recording_status", "recording_bytes")
@@ -86,17 +86,8 @@ class FleetReader(EventReader):
     def summary(self, *, robot=None, since_s=None, until_s=None, class_name=None, track_id=None) -> list[dict]:
         """DeepSpatial Table II over the fleet (or one robot): the collision rows per horizon."""
         w, args = where(robot, since_s, until_s, "collision", None, class_name, track_id, None)
-        cols = ", ".join(f"avg({f}), min({f}), max({f})" for f in SUMMARY_FIELDS)
         with self.pool.connection() as conn:
-            rows = conn.execute(f"SELECT horizon_s, count(*), {cols} FROM fleet.events{w} AND horizon_s IS NOT NULL "
-                                "GROUP BY horizon_s ORDER BY horizon_s", args).fetchall()
-        out = []
-        for r in rows:
-            d = {"horizon_s": r[0], "count": r[1]}
-            for i, f in enumerate(SUMMARY_FIELDS):
-                d[f] = {"mean": _finite(r[2 + 3 * i]), "min": _finite(r[3 + 3 * i]), "max": _finite(r[4 + 3 * i])}
-            out.append(d)
-        return out
+            return summary_rows(conn.execute(summary_sql("fleet.events", w), args).fetchall(), _finite)
 
     def export(self, fmt: str = "json", *, robot=None, since_s=None, until_s=None, kind=None, horizon_s=None,
                class_name=None, track_id=None, after_id=None, limit=None) -> Iterator[str]:

@@ -29,6 +29,24 @@ def recordings_root(events_path, configured: Optional[str] = None) -> Path:
     return p.with_name(p.stem + "_recordings")
 
 
+def summary_sql(table: str, where: str) -> str:
+    """Table II's one query over ``table`` with its ``where`` clause (SQLite's and PostgreSQL's alike)."""
+    cols = ", ".join(f"avg({f}), min({f}), max({f})" for f in SUMMARY_FIELDS)
+    return (f"SELECT horizon_s, count(*), {cols} FROM {table}{where} AND horizon_s IS NOT NULL "
+            "GROUP BY horizon_s ORDER BY horizon_s")
+
+
+def summary_rows(rows, clean=lambda v: v) -> list[dict]:
+    """``summary_sql``'s rows as Table II: per horizon the count and each field's mean / min / max."""
+    out = []
+    for r in rows:
+        d = {"horizon_s": r[0], "count": r[1]}
+        for i, f in enumerate(SUMMARY_FIELDS):
+            d[f] = {"mean": clean(r[2 + 3 * i]), "min": clean(r[3 + 3 * i]), "max": clean(r[4 + 3 * i])}
+        out.append(d)
+    return out
+
+
 class EventReader:
     """Queries over one event-log file (which need not exist yet: each call checks). ``recordings_dir`` is
     ``recording.dir`` of the config that wrote it (None: the default beside the log).
@@ -66,17 +84,8 @@ class EventReader:
     def summary(self, *, since_s=None, until_s=None, class_name=None, track_id=None) -> list[dict]:
         """DeepSpatial Table II: per horizon, the episode count and mean/min/max of the four quantities."""
         where, args = where_clause(since_s, until_s, "collision", None, class_name, track_id, None)
-        cols = ", ".join(f"avg({f}), min({f}), max({f})" for f in SUMMARY_FIELDS)
         with closing(self._read()) as conn:
-            rows = conn.execute(f"SELECT horizon_s, count(*), {cols} FROM events{where} AND horizon_s IS NOT NULL "
-                                "GROUP BY horizon_s ORDER BY horizon_s", args).fetchall()
-        out = []
-        for r in rows:
-            d = {"horizon_s": r[0], "count": r[1]}
-            for i, f in enumerate(SUMMARY_FIELDS):
-                d[f] = {"mean": r[2 + 3 * i], "min": r[3 + 3 * i], "max": r[4 + 3 * i]}
-            out.append(d)
-        return out
+            return summary_rows(conn.execute(summary_sql("events", where), args).fetchall())
 
     def export(self, fmt: str = "json", *, since_s=None, until_s=None, kind=None, horizon_s=None, class_name=None,
                track_id=None, after_id=None, limit=None, page_rows: int = 500) -> Iterator[str]:
