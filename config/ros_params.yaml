@@ -96,10 +96,10 @@
         max_gate_m: 1.5
         max_hist_diff: 60
         hist_cost_weight: 1.0
-        confirm_s: 0.1
-        max_coast_s: 0.5
         manoeuvre_speed_mps: 1.5
         manoeuvre_cost: 4.0
+        confirm_s: 0.1
+        max_coast_s: 0.5
         initial_speed_sigma_mps: 1.5
         initial_accel_sigma_mps2: 1.0
     prediction:
