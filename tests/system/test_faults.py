@@ -295,7 +295,7 @@ class CameraDriver(Driver):
 def _fault_then_clear(drv: CameraDriver, rec: Records, t_fault: float, what: str, undo) -> tuple[float, dict]:
     """The fault within perception/odometry timeout + slack of ``t_fault``, zeros meanwhile, then ``undo()``
     and clear again. Returns (reaction s, the fault message)."""
-    i, fault = drv.state("fault", start=len(drv.states) - 1, timeout_s=10.0)
+    i, fault = drv.state("fault", start=len(drv.states) - 1, timeout_s=20.0)  # the wait only; the reaction is bounded below
     react_s = fault["since_s"] - t_fault
     print(f"{what}: fault after {react_s * 1e3:.0f} ms ({fault['reason']})")
     assert react_s <= max(SUP.perception_timeout_s, SUP.odom_timeout_s) + 1.0 / 15 + SLACK_S, (what, fault)
