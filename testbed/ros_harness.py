@@ -174,24 +174,20 @@ class ParamClient:
         return future.result()
 
     def get(self, *names: str) -> list:
-        from rcl_interfaces.srv import GetParameters
         from rclpy.parameter import parameter_value_to_python
 
-        res = self._call(self._get, GetParameters.Request(names=list(names)))
+        res = self._call(self._get, self._get.srv_type.Request(names=list(names)))
         return [parameter_value_to_python(v) for v in res.values]
 
     def set(self, **values) -> list:
         """``set(**{"a.b": 1})``: one SetParameters call; the result of each, in order."""
-        from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
         params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-        return list(self._call(self._set, SetParameters.Request(parameters=params)).results)
+        return list(self._call(self._set, self._set.srv_type.Request(parameters=params)).results)
 
     def describe(self, *names: str) -> list:
-        from rcl_interfaces.srv import DescribeParameters
-
-        return list(self._call(self._describe, DescribeParameters.Request(names=list(names))).descriptors)
+        return list(self._call(self._describe, self._describe.srv_type.Request(names=list(names))).descriptors)
 
     def close(self) -> None:
         self.bg.close()
