@@ -26,13 +26,20 @@ def add_ship_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=None, help="ship: rows per transaction (default fleet.batch_rows)")
 
 
+def _lacks_fleet_extra(err: ModuleNotFoundError, command: str) -> bool:
+    """True (and the one line said) when ``err`` is a module of the ``fleet`` extra that is not installed."""
+    if err.name and err.name.split(".")[0] in FLEET_MODULES:
+        print(f"deepspatial {command}: {_NEEDS_EXTRA}", file=sys.stderr)
+        return True
+    return False
+
+
 def ship(args, cfg) -> int:
     """``deepspatial events ship``: one pass (or ``--follow``); a bad or unreachable URL is one line, exit 2."""
     try:
         from fleet.shipper import Shipper, ShipError
     except ModuleNotFoundError as err:
-        if err.name and err.name.split(".")[0] in FLEET_MODULES:
-            print(f"deepspatial events ship: {_NEEDS_EXTRA}", file=sys.stderr)
+        if _lacks_fleet_extra(err, "events ship"):
             return 2
         raise
     logging.basicConfig(level=logging.WARNING, format="deepspatial events ship: %(message)s")
@@ -78,8 +85,7 @@ def _serve(args) -> int:
     try:
         from fleet.app import FleetServeError, create_fleet_app, open_reader
     except ModuleNotFoundError as err:
-        if err.name and err.name.split(".")[0] in FLEET_MODULES:
-            print(f"deepspatial fleet serve: {_NEEDS_EXTRA}", file=sys.stderr)
+        if _lacks_fleet_extra(err, "fleet serve"):
             return 2
         raise
     from api.security import resolve_token
