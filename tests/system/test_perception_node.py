@@ -173,8 +173,12 @@ def test_a_30hz_camera_with_the_detector_capped_at_15hz_coasts_every_other_frame
         frames = [codec.decode_frame(m) for m in listener.tracks if m["stamp_s"] >= start["t0"]]
     coasted = [f for f in frames if not f.detected]
     detected = [f for f in frames if f.detected]
-    # under load a frame may be superseded; most pairs still alternate
-    assert len(coasted) >= 0.3 * len(frames) and len(detected) >= 0.3 * len(frames), (len(coasted), len(frames))
+    # how many frames coast depends on how busy the machine is (a slow detector lets frames be superseded);
+    # what must hold on any machine: both kinds occur, and detections never come faster than the 15 Hz cap
+    assert len(coasted) >= 5 and len(detected) >= 5, (len(coasted), len(detected), len(frames))
+    gaps = [b.stamp_s - a.stamp_s for a, b in zip(detected, detected[1:])]
+    assert min(gaps) >= 0.75 / 15.0 - 0.005, sorted(gaps)[:5]      # DetectionRate.EARLY: a quarter period
+    assert sum(gaps) / len(gaps) >= 0.95 / 15.0, gaps
     assert all(set(f.timings_ms) == {"coast", "prediction"} and f.tokens == () for f in coasted)
     late = [f for f in coasted if f.stamp_s - start["t0"] > 1.5]    # the track confirmed and at speed
     assert late
