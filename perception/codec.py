@@ -10,7 +10,7 @@ import json
 import math
 from typing import Any, Mapping, Sequence
 
-from perception.types import Box, Forecast, Frame, Prediction, RobotState, Token, Track, TrackState
+from perception.types import Box, CameraView, Forecast, Frame, Prediction, RobotState, Token, Track, TrackState
 
 
 #: Longest list a decoded message may hold (tokens, tracks, forecasts, predictions): the detector keeps
@@ -240,7 +240,7 @@ def encode_frame(frame: Frame, frame_id: str = "odom", tokens: bool = False) -> 
            "robot": None if frame.robot is None else encode(frame.robot),
            "tracks": [encode(t) for t in frame.tracks], "forecasts": [encode(f) for f in frame.forecasts],
            "timings_ms": {k: _plain(float(v)) for k, v in frame.timings_ms.items()},
-           "detected": frame.detected}
+           "detected": frame.detected, "view": None if frame.view is None else encode(frame.view)}
     if tokens:
         out["tokens"] = [encode(t) for t in frame.tokens]
     return out
@@ -268,6 +268,21 @@ def decode_frame(d: dict) -> Frame:
                      forecasts=tuple(decode_forecast(f) for f in lists["forecasts"]),
                      robot=None if d.get("robot") is None else decode_robot(d["robot"]),
                      timings_ms=timings,
-                     detected=bool(d.get("detected", True)))
+                     detected=bool(d.get("detected", True)),
+                     view=None if d.get("view") is None else decode_view(d["view"]))
     except (KeyError, TypeError, OverflowError) as err:  # int(inf), float(10**400)
         raise ValueError(f"malformed frame: {err!r}") from None
+
+
+def decode_view(d: dict) -> CameraView:
+    """A frame's ``view`` (the camera and the sector it saw); a field of the wrong kind is a ValueError."""
+    if not isinstance(d, dict):
+        raise ValueError(f"malformed view: expected an object, got {type(d).__name__}")
+    try:
+        view = CameraView(camera=_name(d, "camera"), stamp_s=_num(d, "stamp_s"), x=_num(d, "x"), y=_num(d, "y"),
+                          yaw=_num(d, "yaw"), half_fov_rad=_num(d, "half_fov_rad"), range_m=_num(d, "range_m"))
+    except (KeyError, TypeError, OverflowError) as err:
+        raise ValueError(f"malformed view: {err!r}") from None
+    if not (0.0 < view.half_fov_rad <= math.pi and 0.0 < view.range_m <= 1000.0):
+        raise ValueError(f"malformed view: half_fov_rad {view.half_fov_rad} (0, pi], range_m {view.range_m} (0, 1000]")
+    return view

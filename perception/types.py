@@ -184,9 +184,26 @@ class Predictor(Protocol):
 
 
 @dataclass(frozen=True)
+class CameraView:
+    """The ground one camera saw on one frame, in the odom frame: a sector with its apex at the camera
+    (``x``, ``y``), facing ``yaw``, ``half_fov_rad`` either side (from camera_info: atan(w / 2 fx)) and
+    reaching ``range_m`` (the far end of its depth range). Coverage (supervisor/coverage.py) remembers
+    these to tell ground seen lately from ground no camera has looked at."""
+
+    camera: str
+    stamp_s: float
+    x: float
+    y: float
+    yaw: float
+    half_fov_rad: float
+    range_m: float
+
+
+@dataclass(frozen=True)
 class Frame:
     """What the perception pipeline produced for one camera frame.
 
+    With several cameras each frame is one camera's (``view.camera``); their tracks are one tracker's.
     ``detected`` False: a coasted frame (``detector.max_rate_hz``): the detector did not run on it, so it
     has no tokens, and its tracks are the last detected frame's, moved to this stamp at their velocity
     (each track's ``last_stamp_s`` still says when it was last measured).
@@ -199,6 +216,7 @@ class Frame:
     robot: Optional[RobotState] = None
     timings_ms: dict = field(default_factory=dict)
     detected: bool = True
+    view: Optional[CameraView] = None   # which camera took it and the ground it saw (None: not known)
 
 
 @dataclass(frozen=True)

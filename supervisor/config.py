@@ -7,6 +7,7 @@ so a typo is an error that names the key, at start or at PATCH, never deep insid
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Literal, Optional
@@ -55,6 +56,20 @@ class CameraConfig(CameraExtrinsic, DepthRange):
     sync_slop_s: float = Field(0.02, ge=0.0, le=1.0)
     # metres per count of a 16UC1/mono16 depth image (RealSense, OAK-D, Azure Kinect, Orbbec: 0.001); 32FC1 is metres
     depth_unit_m: float = Field(0.001, gt=0.0, le=1.0)
+
+
+class CameraEntry(CameraConfig):
+    """One camera of the ``cameras:`` section (keyed by its name): its three topics and all ``camera:`` holds."""
+
+    color_topic: str = "camera/camera/color/image_raw"
+    depth_topic: str = "camera/camera/aligned_depth_to_color/image_raw"
+    camera_info_topic: str = "camera/camera/color/camera_info"
+
+
+class CameraSource(CameraEntry):
+    """A camera with its name: what ``Config.camera_sources()`` gives, one per camera."""
+
+    name: str = "front"
 
 
 class SupervisorConfig(_Model):
@@ -174,6 +189,9 @@ class RosConfig(_Model):
 
 class Config(_Model):
     camera: CameraConfig = Field(default_factory=CameraConfig)
+    # several cameras, by name (as Nav2's collision monitor names its sources), each with its topics and mount;
+    # empty: the one camera is ``camera:`` on the ``ros.*_topic`` topics (``camera_sources()`` gives them either way)
+    cameras: dict[str, CameraEntry] = Field(default_factory=dict, max_length=8)
     detector: DetectorParams = Field(default_factory=DetectorParams)
     lexical: LexicalConfig = Field(default_factory=LexicalConfig)
     classes: ClassesParams = Field(default_factory=ClassesParams)
@@ -187,6 +205,33 @@ class Config(_Model):
     api: ApiSettings = Field(default_factory=ApiSettings)
     ros: RosConfig = Field(default_factory=RosConfig)
     fleet: FleetConfig = Field(default_factory=FleetConfig)
+
+    @model_validator(mode="after")
+    def _one_way_to_name_cameras(self) -> "Config":
+        if not self.cameras:
+            return self
+        for name in self.cameras:
+            if not _CAMERA_NAME.fullmatch(name):
+                raise ValueError(f"cameras.{name}: a camera's name is a letter then letters, digits or _ (32 at most)")
+        topics = [t for c in self.cameras.values() for t in (c.color_topic, c.depth_topic, c.camera_info_topic)]
+        if len(set(topics)) != len(topics):
+            raise ValueError("cameras: two cameras share a topic; give each its own color, depth and info topics")
+        given = [f"camera.{k}" for k in sorted(self.camera.model_fields_set)] + \
+                [f"ros.{k}" for k in sorted(self.ros.model_fields_set & set(_CAMERA_TOPICS))]
+        if given:
+            raise ValueError(f"cameras: given with {', '.join(given)}; put those in each camera's entry")
+        return self
+
+    def camera_sources(self) -> tuple[CameraSource, ...]:
+        """Every camera, named, with its topics and mount: the ``cameras:`` list, or the one camera."""
+        if self.cameras:
+            return tuple(CameraSource(name=name, **c.model_dump()) for name, c in self.cameras.items())
+        topics = {k: getattr(self.ros, k) for k in _CAMERA_TOPICS}
+        return (CameraSource(name="front", **self.camera.model_dump(), **topics),)
+
+
+_CAMERA_TOPICS = ("color_topic", "depth_topic", "camera_info_topic")
+_CAMERA_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,31}")
 
 
 def validate(data: dict[str, Any]) -> Config:
@@ -285,7 +330,7 @@ HIGHER_IS_SAFER = Liveness(live=True, safer="higher")  # a threshold, a distance
 #: dotted key (or a whole section) -> how a change while running is taken; the longest match wins.
 LIVENESS: dict[str, Liveness] = {
     # built once at start (camera mount, detector session, lexical, classes, tracker, predictor, API, topics)
-    "camera": RESTART, "detector": RESTART, "lexical": RESTART, "classes": RESTART, "tracker": RESTART,
+    "camera": RESTART, "cameras": RESTART, "detector": RESTART, "lexical": RESTART, "classes": RESTART, "tracker": RESTART,
     "prediction": RESTART, "api": RESTART, "ros": RESTART, "fleet": RESTART,
     "collision.threshold_m": HIGHER_IS_SAFER,
     "collision.alive_threshold_m": HIGHER_IS_SAFER,
