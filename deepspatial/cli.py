@@ -521,21 +521,20 @@ def _cmd_run(sub) -> None:
                    help="the rest goes to ROS (e.g. --ros-args -r cmd_vel:=/base/cmd_vel)")
 
     def run(args) -> int:
-        from supervisor.config import load
-        from deepspatial.run import ros_missing, run as run_nodes
+        from supervisor.config import load, merge
+        from deepspatial.run import log_intent, ros_missing, run as run_nodes
 
-        from supervisor.config import merge
-
-        missing = ros_missing()
-        if missing:
-            raise CliError(missing, 2)
         cfg = load(args.config)
         if args.port is not None:
             cfg = merge(cfg, {"api": {"port": args.port}})
         if (cfg.api.enabled if args.api is None else args.api) and args.only != "perception":
             check_port_free(cfg.api.host, cfg.api.port)
+        log_intent(cfg, args.only, args.api, args.config, args.log_level)  # first: ROS takes a second to import
+        missing = ros_missing()
+        if missing:
+            raise CliError(missing, 2)
         return run_nodes(cfg, only=args.only, api=args.api, ros_args=args.ros_args, managed=args.managed,
-                         log_level=args.log_level, config_path=args.config)
+                         log_level=args.log_level, config_path=args.config, announced=True)
 
     p.set_defaults(run=run)
 

@@ -15,6 +15,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -285,18 +286,21 @@ class _BringUpLog:
             self.state = st.state
 
 
-def _log_intent(cfg, only: Optional[str], api: Optional[bool], config_path) -> None:
-    """Before the model and the nodes are built (seconds on a busy machine): the config, what will be
-    awaited, where the API will listen."""
-    import rclpy.logging
-
-    log = rclpy.logging.get_logger("deepspatial_run")
-    for line in _config_lines(cfg, config_path):
-        log.info(line)
-    log.info("waiting for " + "; ".join(f"{name} on {', '.join(t)}" for name, t in _waited_topics(cfg, only).items()))
+def log_intent(cfg, only: Optional[str] = None, api: Optional[bool] = None, config_path=None,
+               log_level: str = "info", out=sys.stderr) -> None:
+    """Before ROS, the model and the nodes are loaded (seconds on a busy machine): the config, what will be
+    awaited, where the API will listen. Printed in the ROS console's format by hand, because importing rclpy
+    alone takes most of a second here and the operator should see at once what the process waits for."""
+    if log_level not in ("debug", "info"):
+        return
+    lines = _config_lines(cfg, config_path)
+    lines.append("waiting for " + "; ".join(f"{name} on {', '.join(t)}"
+                                            for name, t in _waited_topics(cfg, only).items()))
     if (cfg.api.enabled if api is None else api) and only != "perception":
         where = f"http://{cfg.api.host}:{cfg.api.port}/" if cfg.api.port else f"http://{cfg.api.host}:<a free port>/"
-        log.info(f"API and dashboard will listen on {where} (starting the detector and the nodes first)")
+        lines.append(f"API and dashboard will listen on {where} (starting the detector and the nodes first)")
+    for line in lines:
+        print(f"[INFO] [{time.time():.9f}] [deepspatial_run]: {line}", file=out, flush=True)
 
 
 def _log_bring_up(parts: _Parts, cfg, only: Optional[str]) -> "_BringUpLog":
@@ -323,9 +327,11 @@ def _teardown(parts: _Parts) -> None:
 
 
 def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: Optional[list[str]] = None,
-        out=sys.stderr, managed: bool = False, log_level: str = "info", config_path=None) -> int:
+        out=sys.stderr, managed: bool = False, log_level: str = "info", config_path=None,
+        announced: bool = False) -> int:
     """Run until SIGINT/SIGTERM (or, ``managed``, the lifecycle shutdown). Start-up errors (model, event log,
-    API port) print one line, return 2. ``managed``: the supervisor is a lifecycle node (supervisor_node)."""
+    API port) print one line, return 2. ``managed``: the supervisor is a lifecycle node (supervisor_node).
+    ``announced``: the caller already printed ``log_intent``."""
     if only not in (None, *SIDES):
         raise ValueError(f"only must be one of {SIDES}, got {only!r}")
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # before rclpy.init
@@ -337,7 +343,8 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     rclpy.init(args=["deepspatial", "--ros-args", "--log-level", log_level, *(ros_args or [])],
                signal_handler_options=SignalHandlerOptions.NO)
     parts = _Parts()
-    _log_intent(cfg, only, api, config_path)
+    if not announced:
+        log_intent(cfg, only, api, config_path, log_level)
     try:
         cfg = _build(parts, cfg, only, managed, stop)
         _start_api(parts, cfg, api)
