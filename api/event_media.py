@@ -1,6 +1,7 @@
 """The event page's media: an episode's picture (``events plot``) and its recorded camera frames.
 
-Read from the episode's MCAP recording on demand (a worker thread of the API, never the gate); an event
+Read from the episode's MCAP recording on demand (a worker thread of the API, never the gate; pictures are
+drawn in a child process, ``api.plot_worker``); an event
 without one, or whose file the quota has removed, answers 404 with the reason; so does one whose path does
 not lie under the recordings folder (``supervisor.recording.reading.recording_path``). Each recording is read once
 per version of its file (path, mtime, size): the plot's data and the frames' index stay in a bounded LRU,
@@ -12,17 +13,22 @@ come back (``Busy``: 503 with Retry-After) instead of queueing threads.
 """
 from __future__ import annotations
 
-import io
 import threading
 from collections import OrderedDict
 from pathlib import Path
 from typing import TYPE_CHECKING, Optional
+
+import anyio
+
+from api.plot_worker import PlotWorker
 
 if TYPE_CHECKING:  # matplotlib and rosbags load on the first media request, not when the API process starts
     from supervisor.recording.reading import Recording
 
 #: Costly media jobs at once (the API process has a core at most; more would only queue on the GIL).
 MEDIA_WORKERS = 2
+#: Media requests in threads at once (frames are cheap; pictures and full reads also take a ``workers`` permit).
+MEDIA_THREADS = 4
 #: Recordings (plot data + frame index, no JPEGs: tens of kB each) and pictures (~100 kB each) kept.
 CACHED_RECORDINGS = 32
 CACHED_PLOTS = 32
@@ -106,11 +112,18 @@ class MediaCache:
     def __init__(self, workers: int = MEDIA_WORKERS, recordings: int = CACHED_RECORDINGS,
                  plots: int = CACHED_PLOTS) -> None:
         self.workers = threading.BoundedSemaphore(workers)
+        # threads serving media requests at once: each holds the GIL in turn with the event loop, so 40 of them
+        # (the default pool) made /health wait seconds behind 48 picture clients; queued requests cost no thread
+        self.threads = anyio.CapacityLimiter(MEDIA_THREADS)
+        self.plotter = PlotWorker()   # pictures drawn in a child process (api/plot_worker.py)
         self._recordings = _Lru(recordings, _frame_bytes, FRAME_BYTES_TOTAL)
         self._plots = _Lru(plots)
         self._lock = threading.Lock()
         self._building: dict[tuple, threading.Lock] = {}
         self.reads = self.plots = self.frame_reads = 0
+
+    def close(self) -> None:
+        self.plotter.close()
 
     def _costly(self, job):
         if not self.workers.acquire(blocking=False):
@@ -168,13 +181,9 @@ class MediaCache:
         rec, key = self.recording(history, row)
 
         def draw() -> bytes:
-            from supervisor.recording.plot import plot_episode
-
             with self._lock:
                 self.plots += 1
-            buf = io.BytesIO()
-            plot_episode(row, rec, buf)
-            return buf.getvalue()
+            return self.plotter.draw(row, key[0] if rec is not None else None)
 
         # the row's end moves while the episode is open; the picture with it
         return self._once(self._plots, ("plot", event_id, row.get("end_s"), key if rec is not None else None), draw)

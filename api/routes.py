@@ -6,6 +6,7 @@ import functools
 import json
 from typing import Any, Literal, Optional
 
+import anyio.to_thread
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
@@ -210,9 +211,11 @@ async def _media(request: Request, name: str, *args):
     """Run ``MediaCache.<name>(history, *args)`` on the pool: 404 for no media, 503 + Retry-After when busy."""
     from api.event_media import Busy, NoMedia
 
-    fn = getattr(request.app.state.media, name)
-    try:
-        return await run_in_threadpool(fn, _service(request).history, *args)
+    media = request.app.state.media
+    fn = getattr(media, name)
+    try:  # at most media.threads requests in threads at once; the rest wait here, costing no thread
+        return await anyio.to_thread.run_sync(functools.partial(fn, _service(request).history, *args),
+                                              limiter=media.threads)
     except NoMedia as err:
         raise HTTPException(status_code=404, detail=str(err)) from None
     except Busy as err:

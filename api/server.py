@@ -211,6 +211,9 @@ class ApiServer:
             if self._thread.is_alive():
                 self._server.force_exit = True
                 self._thread.join(timeout_s)
+        media = getattr(getattr(self.app, "state", None), "media", None)
+        if media is not None:
+            media.close()   # its plot process
 
     def __enter__(self) -> "ApiServer":
         return self.start()

@@ -273,12 +273,21 @@ def _line(r: dict, idle_median_us: float) -> str:
             f" | {json.dumps(extra)}")
 
 
+PHASES = ("page", "half-open", "streams", "plots", "exports")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--phase-s", type=float, default=8.0, help="seconds per phase")
     ap.add_argument("--events", type=int, default=10000, help="events in the log (copies of recorded episodes)")
     ap.add_argument("--connections", type=int, default=1500, help="half-open connections")
+    ap.add_argument("--phases", default=",".join(PHASES),
+                    help=f"comma-separated phases to run after idle (default all: {','.join(PHASES)})")
     args = ap.parse_args(argv)
+    phases = ["idle"] + [p for p in args.phases.split(",") if p and p != "idle"]
+    unknown = sorted(set(phases) - {"idle", *PHASES})
+    if unknown:
+        ap.error(f"unknown phase(s) {unknown}; the phases are {', '.join(PHASES)}")
     import logging
 
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")  # an API restart is shown
@@ -311,7 +320,7 @@ def main(argv=None) -> int:
             from benchmarks.api_load import gate_phase
 
             gate_phase(service, 20.0, 1.0)  # warm up
-            for kind in ("idle", "page", "half-open", "streams", "plots", "exports"):
+            for kind in phases:
                 results.append(run_phase(kind, service, server, phase_args, ctx))
             nofile = _nofile(server.pid)
         finally:
