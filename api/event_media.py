@@ -182,7 +182,8 @@ class MediaCache:
     def frame_list(self, history, event_id: int) -> dict:
         row = _episode(history, event_id)
         rec, _ = self.recording(history, row)
-        items = [] if rec is None else [{"index": i, "stamp_s": t_ns * 1e-9, "offset_s": t_ns * 1e-9 - row["start_s"]}
+        items = [] if rec is None else [{"index": i, "stamp_s": t_ns * 1e-9, "offset_s": t_ns * 1e-9 - row["start_s"],
+                                         "camera": rec.frame_cameras[i] if i < len(rec.frame_cameras) else None}
                                         for i, t_ns in enumerate(rec.frame_log_ns)]
         return {"recording": row.get("recording"), "available": rec is not None, "items": items}
 
@@ -201,6 +202,6 @@ class MediaCache:
         with self._lock:
             self.frame_reads += 1
         try:
-            return read_frame(rec.path, rec.frame_topic, rec.frame_log_ns[index])
+            return read_frame(rec.path, rec.frame_topics[index], rec.frame_log_ns[index])
         except RecordingError as err:
             raise NoMedia(f"event {event_id}: {err}") from None

@@ -117,6 +117,7 @@ class FrameOut(_Closed):
     index: int
     stamp_s: float
     offset_s: float
+    camera: Optional[str] = None  # the camera that saw it (config ``cameras:``; "front" with one camera)
 
 
 class FrameListOut(_Closed):

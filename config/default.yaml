@@ -163,6 +163,8 @@ recording:  # episode recordings (MCAP): N s before each episode, M s after, a f
   quota_mb: 1024.0
   queue_size: 16
   buffer_mb: 64.0
+  isolation: process  # deepspatial run: frames, JPEG and MCAP in a child process (thread: in the gate's)
+  nice: 10
 api:
   enabled: true
   host: 127.0.0.1

@@ -187,6 +187,8 @@
       quota_mb: 1024.0
       queue_size: 16
       buffer_mb: 64.0
+      isolation: process
+      nice: 10
     api:
       enabled: true
       host: 127.0.0.1

@@ -131,7 +131,7 @@ def _build_processor(cfg):
         raise _StartFailed(f"detector: {err}") from None
 
 
-def _start_service(cfg, node_name: str):
+def _start_service(cfg, node_name: str, ros_args: Optional[list[str]] = None):
     """The supervisor service on the supervisor node's clock (ROS time: /clock under use_sim_time), started."""
     from supervisor.build import build_service
     from supervisor.events.schema import EventLogError
@@ -140,14 +140,17 @@ def _start_service(cfg, node_name: str):
 
     node_time = NodeTime(use_sim_time_given(node_name))
     try:
-        service = build_service(cfg, clock=node_time)
+        # the recorder's frames, JPEG and MCAP in a child process of its own (supervisor/recording/process.py)
+        service = build_service(cfg, clock=node_time, isolate_recorder=cfg.recording.isolation == "process",
+                                ros_args=ros_args)
         service.start()
     except EventLogError as err:
         raise _StartFailed(f"event log: {err}") from None
     return service, node_time
 
 
-def _build(parts: _Parts, cfg, only: Optional[str], managed: bool, stop: _StopRequested):
+def _build(parts: _Parts, cfg, only: Optional[str], managed: bool, stop: _StopRequested,
+           ros_args: Optional[list[str]] = None):
     """Config overrides, then the perception pipeline, the service and the nodes ``only`` asks for; the
     returned config is the one everything was built from."""
     from supervisor.config import ConfigError
@@ -168,7 +171,7 @@ def _build(parts: _Parts, cfg, only: Optional[str], managed: bool, stop: _StopRe
     if want_perception:
         parts.processor = _build_processor(cfg)
     if want_supervisor:
-        parts.service, parts.node_time = _start_service(cfg, supervisor_node.NODE_NAME)
+        parts.service, parts.node_time = _start_service(cfg, supervisor_node.NODE_NAME, ros_args)
     holder = parts.service if parts.service is not None else LiveConfig(cfg)
     if parts.processor is not None:  # PATCH /config or a parameter set reaches the forecaster too
         from supervisor.perception_factory import follow_config
@@ -346,7 +349,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     if not announced:
         log_intent(cfg, only, api, config_path, log_level)
     try:
-        cfg = _build(parts, cfg, only, managed, stop)
+        cfg = _build(parts, cfg, only, managed, stop, ros_args)
         _start_api(parts, cfg, api)
         _start_shipper(parts, cfg)
         _spin(parts, cfg, only, stop)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Literal, Optional
+from typing import Any, Iterator, Literal, Optional, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -112,6 +112,11 @@ class RecordingConfig(_Model):
     quota_mb: float = Field(1024.0, ge=16.0, le=10_000_000.0)  # all recordings together; the oldest go first
     queue_size: int = Field(16, ge=1, le=100)        # recordings waiting for the writer; more are dropped
     buffer_mb: float = Field(64.0, gt=0.0, le=4096.0)  # raw frames held in the ring buffer; more are dropped
+    # "process": under ``deepspatial run``, a child process of its own subscribes every camera's colour topic,
+    # keeps the frames and encodes and writes the recordings (supervisor/recording/process.py), so none of it
+    # holds the gate's interpreter lock; "thread": all of it in the gate's process (embedding)
+    isolation: Literal["process", "thread"] = "process"
+    nice: int = Field(10, ge=0, le=19)  # the recorder process's CPU priority below the gate's
 
 
 class ApiSettings(_Model):
@@ -364,6 +369,7 @@ LIVENESS: dict[str, Liveness] = {
     "recording.frame_hz": HIGHER_IS_SAFER, "recording.frame_width_px": HIGHER_IS_SAFER,
     "recording.jpeg_quality": HIGHER_IS_SAFER, "recording.quota_mb": HIGHER_IS_SAFER,
     "recording.queue_size": HIGHER_IS_SAFER, "recording.buffer_mb": HIGHER_IS_SAFER,
+    "recording.isolation": RESTART, "recording.nice": RESTART,
 }
 
 
@@ -388,11 +394,12 @@ def liveness(key: str) -> Liveness:
 
 
 def field_of(key: str):
-    """The pydantic ``FieldInfo`` of a leaf setting (``supervisor.cmd_timeout_s``)."""
+    """The pydantic ``FieldInfo`` of a leaf setting (``supervisor.cmd_timeout_s``, ``cameras.rear.color_topic``)."""
     model: Any = Config
     *sections, leaf = key.split(".")
     for name in sections:
-        model = model.model_fields[name].annotation
+        # in a mapping section (``cameras``) the key is an entry's name: the entry's model goes on
+        model = get_args(model)[1] if get_origin(model) is dict else model.model_fields[name].annotation
     return model.model_fields[leaf]
 
 

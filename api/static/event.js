@@ -40,8 +40,8 @@ async function main() {
     box.replaceChildren(...(frames.items || []).map((f) => {
       const fig = document.createElement("figure");
       const im = document.createElement("img");
-      im.src = `${API}/events/${id}/frames/${f.index}`; im.width = 160; im.alt = `frame at ${f.offset_s.toFixed(1)} s`;
-      const cap = document.createElement("figcaption"); cap.textContent = `${f.offset_s >= 0 ? "+" : ""}${f.offset_s.toFixed(1)} s`;
+      im.src = `${API}/events/${id}/frames/${f.index}`; im.width = 160; im.alt = `${f.camera || "camera"} frame at ${f.offset_s.toFixed(1)} s`;
+      const cap = document.createElement("figcaption"); cap.textContent = `${f.camera ? f.camera + " " : ""}${f.offset_s >= 0 ? "+" : ""}${f.offset_s.toFixed(1)} s`;
       fig.append(im, cap);
       return fig;
     }));

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Optional
 
 from mcap.writer import CompressionType, Writer
 
@@ -15,8 +15,10 @@ from supervisor.private_files import open_private
 from supervisor.recording.messages import TYPESTORE
 
 
-def write_mcap(path: str | Path, messages: Iterable[tuple[str, str, float, Any]]) -> int:
-    """Write ``(topic, msgtype, stamp_s, message)`` tuples (log time = stamp) to ``path``; returns its bytes."""
+def write_mcap(path: str | Path, messages: Iterable[tuple[str, str, float, Any]],
+               channel_metadata: Optional[dict[str, dict[str, str]]] = None) -> int:
+    """Write ``(topic, msgtype, stamp_s, message)`` tuples (log time = stamp) to ``path``; returns its bytes.
+    ``channel_metadata``: a topic's channel metadata (a frame topic's camera name)."""
     path = Path(path)
     part = path.with_name(path.name + ".part")
     schemas: dict[str, int] = {}
@@ -31,7 +33,8 @@ def write_mcap(path: str | Path, messages: Iterable[tuple[str, str, float, Any]]
                     schemas[msgtype] = w.register_schema(name=msgtype, encoding="ros2msg", data=msgdef.encode())
                 if topic not in channels:
                     channels[topic] = w.register_channel(topic=topic, message_encoding="cdr",
-                                                         schema_id=schemas[msgtype])
+                                                         schema_id=schemas[msgtype],
+                                                         metadata=(channel_metadata or {}).get(topic, {}))
                 ns = int(round(t_s * 1e9))
                 w.add_message(channel_id=channels[topic], log_time=ns, publish_time=ns,
                               data=bytes(TYPESTORE.serialize_cdr(msg, msgtype)))

@@ -16,12 +16,14 @@ from typing import Any, Optional
 
 @dataclass(frozen=True)
 class Sample:
-    """One recorded input or output: ``kind`` is frame | odom | command | scene | state."""
+    """One recorded input or output: ``kind`` is frame | odom | command | scene | state; a frame's
+    ``camera`` names the camera that saw it (``Config.camera_sources()``)."""
 
     stamp_s: float
     kind: str
     value: Any
     nbytes: int = 0
+    camera: str = ""
 
 
 class RingBuffer:

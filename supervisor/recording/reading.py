@@ -34,9 +34,12 @@ class Recording:
     scenes: list[Frame] = field(default_factory=list)
     states: list[dict] = field(default_factory=list)
     frames: list[tuple[float, bytes]] = field(default_factory=list)  # t, JPEG
-    # every frame's log time (ns) and topic, read even when ``frames`` is not: the index read_frame seeks by
+    # every frame's log time (ns), topic and camera, read even when ``frames`` is not: the index read_frame
+    # seeks by (a frame's topic is its camera's; the camera's name is its MCAP channel's, else the topic)
     frame_log_ns: list[int] = field(default_factory=list)
-    frame_topic: Optional[str] = None
+    frame_topics: list[str] = field(default_factory=list)
+    frame_cameras: list[str] = field(default_factory=list)
+    frame_topic: Optional[str] = None  # the last frame's (one camera: every frame's)
 
 
 def recording_path(stored: str | Path, root: str | Path) -> Path:
@@ -60,12 +63,15 @@ def read_recording(path: str | Path, *, frames: bool = True, root: Optional[str 
         raise RecordingError(f"{p}: no recording there (removed by the quota, or never written)")
     rec = Recording(p)
     try:
+        cameras = _camera_names(p)
         with AnyReader([p], default_typestore=TYPESTORE) as reader:
             for conn, t_ns, raw in reader.messages():
                 t = t_ns * 1e-9
                 topic, kind = conn.topic, conn.msgtype
                 if kind == "sensor_msgs/msg/CompressedImage":
                     rec.frame_log_ns.append(t_ns)
+                    rec.frame_topics.append(topic)
+                    rec.frame_cameras.append(cameras.get(topic, topic))
                     rec.frame_topic = topic
                     if frames:
                         rec.frames.append((t, bytes(reader.deserialize(raw, kind).data)))
@@ -89,6 +95,20 @@ def read_recording(path: str | Path, *, frames: bool = True, root: Optional[str 
     except Exception as err:  # rosbags' own reader errors
         raise RecordingError(f"{p}: cannot read it: {type(err).__name__}: {err}") from None
     return rec
+
+
+def _camera_names(p: Path) -> dict[str, str]:
+    """Frame topic -> its camera's name, from the channels' metadata in the MCAP summary (one seek)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(p, "rb") as stream:
+            summary = make_reader(stream).get_summary()
+    except Exception:  # noqa: BLE001 - no summary (a foreign file): the topics name the cameras
+        return {}
+    if summary is None:
+        return {}
+    return {c.topic: c.metadata["camera"] for c in summary.channels.values() if "camera" in (c.metadata or {})}
 
 
 def read_frame(path: str | Path, topic: str, log_ns: int) -> bytes:

@@ -56,15 +56,25 @@ def _topic(name: str) -> str:
     return name if name.startswith("/") else "/" + name
 
 
+def recording_name(stamp_s: float, key: str) -> str:
+    """The file name of the recording of the episode ``key`` opening at ``stamp_s`` (one per episode)."""
+    return f"episode-{stamp_s:012.3f}-{key[:12]}{SUFFIX}"
+
+
 class EpisodeRecorder:
     """See the module docstring. ``clock`` is the service's (simulated time in sim and replay)."""
 
     def __init__(self, cfg: RecordingConfig, directory: str | Path, window: NavigationWindow, *,
-                 ros: Optional[RosConfig] = None, clock: Callable[[], float] = time.time) -> None:
+                 ros: Optional[RosConfig] = None, clock: Callable[[], float] = time.time,
+                 cameras: Optional[dict[str, str]] = None) -> None:
+        """``cameras``: each camera's name -> its colour topic (default: "front" on ``ros.color_topic``)."""
         self.cfg = cfg
         self.dir = Path(directory)
         ros = ros or RosConfig()
-        self.topics = {"frame": _topic(ros.color_topic) + "/compressed", "odom": _topic(ros.odom_topic),
+        cameras = cameras or {"front": ros.color_topic}
+        #: each camera's frame topic in the recording: its colour topic + /compressed, as image_transport names it
+        self.frame_topics = {name: _topic(topic) + "/compressed" for name, topic in cameras.items()}
+        self.topics = {"frame": next(iter(self.frame_topics.values())), "odom": _topic(ros.odom_topic),
                        "cmd_in": _topic(ros.cmd_in_topic), "cmd_out": _topic(ros.cmd_out_topic),
                        "markers": _topic(ros.markers_topic), "tracks": _topic(ros.tracks_topic),
                        "state": "/deepspatial/state"}
@@ -78,7 +88,7 @@ class EpisodeRecorder:
         window.configure(keep_s=cfg.before_s, max_frame_bytes=int(cfg.buffer_mb * 1024 * 1024))
         self._plans: list[_Plan] = []  # planned recordings whose end the clock has not passed, oldest first
         self._queue: deque = deque()
-        self._last_frame_s = -math.inf
+        self._last_frame_s: dict[str, float] = {}  # per camera
         self._counts = {"recordings_written": 0, "recordings_dropped": 0, "recordings_evicted": 0,
                         "frames_dropped": 0, "write_errors": 0}
         self._bytes = 0
@@ -133,10 +143,19 @@ class EpisodeRecorder:
 
     # ---- the control path's side (cheap, never blocks on the writer) --------------------------------------
 
-    def add_frame(self, stamp_s: float, rgb: np.ndarray) -> None:
-        """A colour frame (H, W, 3) uint8; kept at most ``frame_hz``, downscaled to ``frame_width_px``."""
+    def wants_frame(self, camera: str, stamp_s: float) -> bool:
+        """Whether ``add_frame`` would keep a frame of ``camera`` at ``stamp_s`` (convert only those)."""
         with self._lock:
-            if stamp_s - self._last_frame_s < 1.0 / self.cfg.frame_hz - 1e-9:
+            return camera in self.frame_topics and \
+                stamp_s - self._last_frame_s.get(camera, -math.inf) >= 1.0 / self.cfg.frame_hz - 1e-9
+
+    def add_frame(self, stamp_s: float, rgb: np.ndarray, camera: str = "front") -> None:
+        """A colour frame (H, W, 3) uint8 of ``camera``; kept at most ``frame_hz`` per camera, downscaled to
+        ``frame_width_px``."""
+        with self._lock:
+            if camera not in self.frame_topics:
+                return  # not a camera of this config
+            if stamp_s - self._last_frame_s.get(camera, -math.inf) < 1.0 / self.cfg.frame_hz - 1e-9:
                 return
             rgb = np.asarray(rgb)
             if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
@@ -144,8 +163,8 @@ class EpisodeRecorder:
             k = max(1, math.ceil(rgb.shape[1] / self.cfg.frame_width_px))
             small = np.ascontiguousarray(rgb[::k, ::k])
             self._queue_plans_locked()
-            if self._window.add_frame(stamp_s, small):
-                self._last_frame_s = stamp_s
+            if self._window.add_frame(stamp_s, small, camera):
+                self._last_frame_s[camera] = stamp_s
             else:
                 self._counts["frames_dropped"] += 1
 
@@ -154,12 +173,18 @@ class EpisodeRecorder:
         with self._lock:
             if self._closed:
                 return None
-            name = f"episode-{stamp_s:012.3f}-{key[:12]}{SUFFIX}"
+            name = recording_name(stamp_s, key)
             p = _Plan(self.dir / name, stamp_s, stamp_s - self.cfg.before_s, stamp_s + self.cfg.after_s, [key])
             self._plans.append(p)
             self._plans.sort(key=lambda plan: plan.end_s)  # (live config may change after_s between episodes)
             self._hold_locked()
             return str(p.path.resolve())
+
+    def has_plan(self, stamp_s: float, key: str) -> bool:
+        """Whether the recording of the episode ``key`` opening at ``stamp_s`` is planned and not yet queued."""
+        name = recording_name(stamp_s, key)
+        with self._lock:
+            return any(p.path.name == name for p in self._plans)
 
     def poll(self) -> None:
         """Hand the planned recording to the writer once the clock has passed its end (also on every add)."""
@@ -207,7 +232,8 @@ class EpisodeRecorder:
                 plan, samples = self._queue.popleft()
                 self._busy = True
             try:
-                size = write_mcap(plan.path, self._messages(samples))
+                samples = sorted(samples, key=lambda s: s.stamp_s)  # (merged from two windows: see process.py)
+                size = write_mcap(plan.path, self._messages(samples), self._channel_metadata())
                 with self._lock:
                     self._counts["recordings_written"] += 1
                     self._last_path, self._last_error = str(plan.path), None
@@ -226,7 +252,8 @@ class EpisodeRecorder:
         tw_in, tw_out = m.twist_type(self.stamped_in), m.twist_type(self.stamped_out)
         for s in samples:
             if s.kind == "frame":
-                yield self.topics["frame"], "sensor_msgs/msg/CompressedImage", s.stamp_s, self._compressed(s)
+                topic = self.frame_topics.get(s.camera or "front", self.topics["frame"])
+                yield topic, "sensor_msgs/msg/CompressedImage", s.stamp_s, self._compressed(s)
             elif s.kind == "odom":
                 yield self.topics["odom"], "nav_msgs/msg/Odometry", s.stamp_s, m.odometry(s.value, self.frame_id)
             elif s.kind == "command":
@@ -243,6 +270,10 @@ class EpisodeRecorder:
                     m.text(m.scene_json(s.stamp_s, tracks, forecasts, robot, self.frame_id))
             elif s.kind == "state":
                 yield self.topics["state"], "std_msgs/msg/String", s.stamp_s, m.text(s.value)
+
+    def _channel_metadata(self) -> dict[str, dict[str, str]]:
+        """Each frame topic's camera name, on its MCAP channel (what readers show a frame's camera by)."""
+        return {topic: {"camera": name} for name, topic in self.frame_topics.items()}
 
     def _compressed(self, s: Sample):
         """The frame's CompressedImage, encoded once for all the recordings that hold it (writer thread)."""

@@ -80,9 +80,15 @@ class NavigationWindow:
     def add_state(self, stamp_s: float, body: dict) -> None:
         self._add(Sample(float(stamp_s), "state", dict(body)))
 
-    def add_frame(self, stamp_s: float, rgb) -> bool:
-        """A (downscaled) colour frame; False when the frame-byte bound refused it."""
-        return self._add(Sample(float(stamp_s), "frame", rgb, rgb.nbytes))
+    def add_frame(self, stamp_s: float, rgb, camera: str = "front") -> bool:
+        """A (downscaled) colour frame of ``camera``; False when the frame-byte bound refused it."""
+        return self._add(Sample(float(stamp_s), "frame", rgb, rgb.nbytes, camera))
+
+    def add_samples(self, samples) -> None:
+        """Samples recorded elsewhere (the gate's process, for the recorder process's window)."""
+        with self._lock:
+            for s in samples:
+                self._buffer.add(s, self._pin_s)
 
     def hold_from(self, pin_s: Optional[float]) -> None:
         """Keep every sample from ``pin_s`` on, however deep (a planned recording needs them); None: release."""
