@@ -115,9 +115,11 @@ def graph(tmp_path_factory):
 
 def test_an_episode_gets_a_recording_with_every_cameras_frames(graph):
     tmp_path, port, drv, rec, procs = graph
+    drv.pipeline.reset()
     t0 = time.time()
-    drv.scene = lambda t: [_person(1.0, 0.0, t)]   # a person standing 1 m ahead: stop, an episode opens
-    drv.state("stop", timeout_s=10.0)
+    # a person walking at the robot at 1 m/s from 4 m: a collision predicted, stop, an episode opens
+    drv.scene = lambda t: [_person(max(1.0, 4.0 - 1.0 * (t - t0)), 0.0, t)]
+    drv.state("stopped", timeout_s=15.0)
     row, path = wait_until(lambda: _recorded_episode(tmp_path / "events.sqlite"), 30.0, interval_s=0.2,
                            what="an episode whose recording is on disk: " + procs["supervisor"].output(20))
     drv.scene = lambda t: []
