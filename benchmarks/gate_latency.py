@@ -17,6 +17,15 @@ process), so both paths pay the same DDS hops and the same executor costs at thi
 ``linear.x`` carries its id; a command the supervisor zeroed (it was not clear) counts as ``zeroed``, not as
 a latency. Prints one JSON object: both paths' median / p99 / max / n, the load average seen, the
 perception rate the perception node reported, and whether the targets held.
+
+``--recording-flood`` (topic mode) measures the gate twice in one run, with the same supervisor process and
+config (two cameras, ``recording.isolation: process``), while a publisher process sends ``--flood-rate`` Hz
+``--flood-width`` x ``--flood-height`` noise images on every camera throughout (the recorder process
+receives them and keeps ``recording.frame_hz``): first without episodes, then the flood, an episode opening
+every ``--flood-episode-s`` (a person 0.3 m ahead for one tracks message, so each is a new episode and the
+gate is clear again the next cycle; commands zeroed meanwhile are not timed), so the recorder JPEG-encodes
+and writes a recording per episode. Prints
+both measurements and the supervisor's p50 / p99 differences; target: p50 within +0.2 ms, p99 within +1 ms.
 """
 from __future__ import annotations
 
@@ -55,7 +64,7 @@ def _stats(xs_ms: list[float]) -> dict:
 class Bench:
     """This process's node: both command paths, the state and diagnostics, and (topic mode) perception."""
 
-    def __init__(self, domain: int, feed_tracks: bool) -> None:
+    def __init__(self, domain: int, feed_tracks: bool, flood_episode_s: float = 1.0) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
@@ -70,8 +79,14 @@ class Bench:
         self.lat_ms: dict[str, list[float]] = {"supervisor": [], "relay": []}
         self.zeroed = 0
         self.first_id = 0   # answers to earlier ids (the warm-up) are not timed
+        self.next_id = 0    # the next command's id (--recording-flood measures twice)
         self.state = None
         self.perception_hz: list[float] = []
+        self.recording: dict[str, str] = {}   # the supervisor's latest recording_* diagnostics
+        self.flood = False                    # episodes: a person close ahead every flood_episode_s
+        self.flood_episode_s = flood_episode_s
+        self.episodes = 0
+        self._last_episode_s = 0.0
         self._lock = threading.Lock()
         q = ros_io.COMMAND_QOS
         self.pub = {"supervisor": n.create_publisher(Twist, "cmd_vel_smoothed", q),
@@ -104,6 +119,8 @@ class Bench:
 
     def _on_diag(self, msg) -> None:
         for s in msg.status:
+            if s.name == "/deepspatial_supervisor":
+                self.recording = {kv.key: kv.value for kv in s.values if kv.key.startswith("recording_")}
             if s.name == "/deepspatial_perception":
                 for kv in s.values:
                     if kv.key == "frame_rate_hz":
@@ -111,7 +128,12 @@ class Bench:
 
     def _tracks(self) -> None:
         t = time.time()
-        body = {"stamp_s": t, "frame_id": "odom", "tracks": [], "forecasts": [], "timings_ms": {},
+        tracks = []
+        if self.flood and t - self._last_episode_s >= self.flood_episode_s:
+            self._last_episode_s = t
+            self.episodes += 1
+            tracks = [_close_person(self.episodes, t)]
+        body = {"stamp_s": t, "frame_id": "odom", "tracks": tracks, "forecasts": [], "timings_ms": {},
                 "robot": {"x": 0.0, "y": 0.0, "yaw": 0.0, "v_mps": 0.0, "w_radps": 0.0, "stamp_s": t}}
         self.tracks_pub.publish(self.String(data=json.dumps(body)))
 
@@ -133,6 +155,132 @@ class Bench:
         self._bg.close()
 
 
+def _close_person(track_id: int, t: float) -> dict:
+    """A person standing 0.3 m ahead (inside collision.threshold_m): a collision now, one episode."""
+    from perception.codec import encode
+    from perception.types import Track, TrackState
+
+    return encode(Track(id=track_id, class_name="person", dynamic=True, alive=True, state=TrackState.CONFIRMED,
+                        position=(0.3, 0.0), velocity=(0.0, 0.0), accel=(0.0, 0.0),
+                        covariance=(0.01, 0.0, 0.0, 0.01), hits=10, misses=0, age_s=1.0, last_stamp_s=t))
+
+
+FLOOD_TOPIC = "bench/flood"   # "on" / "off": the image publisher's switch
+
+
+def publish_images(topics: list[str], width: int, height: int, rate_hz: float) -> int:
+    """The flood's camera process: noise images on every topic at ``rate_hz`` while the switch is on."""
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+
+    from supervisor.ros import ros_io
+
+    bg = BackgroundNode("gate_latency_cameras", int(os.environ["ROS_DOMAIN_ID"]))
+    rng = np.random.default_rng(1)
+    pictures = [rng.integers(0, 255, (height, width, 3), dtype=np.uint8) for _ in range(4)]
+    msgs = []
+    for pic in pictures:
+        m = Image()
+        ros_io.numpy_to_image(pic, "rgb8", m)
+        msgs.append(m)
+    pubs = [bg.node.create_publisher(Image, t, ros_io.SENSOR_QOS) for t in topics]
+    on = threading.Event()
+    bg.node.create_subscription(String, FLOOD_TOPIC, lambda m: on.set() if m.data == "on" else on.clear(),
+                                ros_io.STATE_QOS)
+    k = [0]
+
+    def tick() -> None:
+        if not on.is_set():
+            return
+        k[0] += 1
+        m = msgs[k[0] % len(msgs)]
+        ros_io.s_to_stamp(time.time(), m.header.stamp)
+        for pub in pubs:
+            pub.publish(m)
+
+    bg.node.create_timer(1.0 / rate_hz, tick)
+    print("publishing", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bg.close()
+    return 0
+
+
+def _measure(bench: Bench, rate_hz: float, warmup_s: float, seconds: float) -> dict:
+    """Alternate commands to the supervisor and the relay for ``warmup_s`` + ``seconds``; both paths' stats."""
+    period = 1.0 / rate_hz
+    start = bench.next_id   # ids go on across measurements: a late answer is never taken for a new one
+    n_warm, n = int(warmup_s * rate_hz), int(seconds * rate_hz)
+    load0 = os.getloadavg()
+    t_next = time.perf_counter()
+    for j in range(n_warm + n):
+        i = start + j
+        if j == n_warm:
+            with bench._lock:
+                bench.lat_ms = {"supervisor": [], "relay": []}
+                bench.zeroed, bench.first_id = 0, i
+        for k, path in enumerate(("supervisor", "relay")):
+            t_due = t_next + k * period / 2
+            while (left := t_due - time.perf_counter()) > 0:
+                time.sleep(left)
+            bench.send(path, i)
+        t_next += period
+    time.sleep(0.2)   # let the last answers arrive (not part of any figure)
+    load1 = os.getloadavg()
+    with bench._lock:
+        bench.next_id = start + n_warm + n
+        return {"supervisor": _stats(bench.lat_ms["supervisor"]), "relay": _stats(bench.lat_ms["relay"]),
+                "zeroed": bench.zeroed, "sent_per_path": n,
+                "loadavg_1min_before_after": [round(load0[0], 2), round(load1[0], 2)]}
+
+
+def _flood_config(n_cameras: int) -> dict:
+    cams = {f"cam{i}": {"color_topic": f"bench/cam{i}/color", "depth_topic": f"bench/cam{i}/depth",
+                        "camera_info_topic": f"bench/cam{i}/camera_info"} for i in range(n_cameras)}
+    return {"cameras": cams, "recording": {"isolation": "process", "frame_hz": 10.0, "buffer_mb": 256.0},
+            # each episode's stop lasts one tracks cycle: the gate is clear again the next one
+            "supervisor": {"resume_hold_s": 0.0, "release_cycles": 1}}
+
+
+def _flood_run(bench: Bench, args, procs: dict, after_s: float) -> dict:
+    """Without, then with the recording flood (see the module docstring)."""
+    from std_msgs.msg import String
+
+    from supervisor.ros import ros_io
+
+    switch = bench.node.create_publisher(String, FLOOD_TOPIC, ros_io.STATE_QOS)
+    switch.publish(String(data="on"))   # the cameras run in both measurements, as on a robot
+    without = _measure(bench, args.rate, max(args.warmup, 3.0), args.seconds)
+    written0 = int(bench.recording.get("recording_recordings_written", 0))
+    bench.flood = True
+    # warm-up: the first recordings are being written (after_s after their episode) before timing starts
+    with_flood = _measure(bench, args.rate, max(args.warmup, after_s + 2.0), args.seconds)
+    bench.flood = False
+    switch.publish(String(data="off"))
+    time.sleep(1.0)
+    rec = dict(bench.recording)
+    sup0, sup1 = without["supervisor"], with_flood["supervisor"]
+    out = {"without_flood": without, "with_flood": with_flood, "episodes_opened": bench.episodes,
+           "recordings_written_during_flood": int(rec.get("recording_recordings_written", 0)) - written0,
+           "recorder": {k[len("recording_"):]: v for k, v in rec.items() if k.split("_", 1)[1] in (
+               "frames_received", "frames_dropped", "recordings_dropped", "write_errors", "process_running",
+               "buffer_mb")},
+           "flood": {"cameras": args.flood_cameras, "image": f"{args.flood_width}x{args.flood_height}",
+                     "rate_hz": args.flood_rate, "episode_every_s": args.flood_episode_s}}
+    if sup0["n"] and sup1["n"]:
+        d50 = round(sup1["median_ms"] - sup0["median_ms"], 3)
+        d99 = round(sup1["p99_ms"] - sup0["p99_ms"], 3)
+        out["difference_ms"] = {"p50": d50, "p99": d99,
+                                "relay_p50": round(with_flood["relay"]["median_ms"] - without["relay"]["median_ms"], 3),
+                                "relay_p99": round(with_flood["relay"]["p99_ms"] - without["relay"]["p99_ms"], 3)}
+        out["targets_met"] = {"p50_within_0.2ms": d50 <= 0.2, "p99_within_1ms": d99 <= 1.0}
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=20.0, help="measuring time")
@@ -143,8 +291,20 @@ def main(argv=None) -> int:
                    help="in-process: one single-threaded executor per node, or one MultiThreadedExecutor")
     p.add_argument("--detector-threads", type=int, default=None,
                    help="detector.intra_op_threads for the supervisor's process (default: the config's)")
+    p.add_argument("--recording-flood", action="store_true",
+                   help="measure without and with a recording flood (topic mode; see the module docstring)")
+    p.add_argument("--flood-cameras", type=int, default=2)
+    p.add_argument("--flood-rate", type=float, default=30.0, help="images per second on every camera")
+    p.add_argument("--flood-width", type=int, default=640)
+    p.add_argument("--flood-height", type=int, default=480)
+    p.add_argument("--flood-episode-s", type=float, default=1.0, help="an episode opens this often")
+    p.add_argument("--image-publisher", nargs="+", metavar="TOPIC", help=argparse.SUPPRESS)  # the flood's cameras
     args = p.parse_args(argv)
+    if args.image_publisher:
+        return publish_images(args.image_publisher, args.flood_width, args.flood_height, args.flood_rate)
     mode = args.perception
+    if args.recording_flood:
+        mode = "topic"   # no detector beside the gate: the flood is the only load that differs
     if mode == "auto":
         mode = "inprocess" if os.environ.get("DEEPSPATIAL_MODEL") else "topic"
     if mode == "inprocess" and not os.environ.get("DEEPSPATIAL_MODEL"):
@@ -155,6 +315,8 @@ def main(argv=None) -> int:
     overrides: dict = {"events": {"path": str(tmp / "events.sqlite")}, "api": {"enabled": False}}
     if args.detector_threads:
         overrides["detector"] = {"intra_op_threads": args.detector_threads}
+    if args.recording_flood:
+        overrides.update(_flood_config(args.flood_cameras))
     cfg.write_text(yaml.safe_dump(overrides))
     domain = new_domain_id()
     env = ros_env(domain)
@@ -169,12 +331,23 @@ def main(argv=None) -> int:
         procs["camera"] = RosProcess(["-m", "testbed.ros_camera_publisher", "--loop", "--duration", str(duration),
                                       "--person-speed", "0.3", "--start-range", "6.0", "--end-range", "4.0",
                                       "--wait-subscribers", "60"], env, "camera")
-    bench = Bench(domain, feed_tracks=(mode == "topic"))
+    if args.recording_flood:
+        topics = [c["color_topic"] for c in overrides["cameras"].values()]
+        procs["cameras"] = RosProcess(["-m", "benchmarks.gate_latency", "--image-publisher", *topics,
+                                       "--flood-width", str(args.flood_width), "--flood-height",
+                                       str(args.flood_height), "--flood-rate", str(args.flood_rate)], env, "cameras")
+    bench = Bench(domain, feed_tracks=(mode == "topic"), flood_episode_s=args.flood_episode_s)
     result: dict = {"mode": mode, "rate_hz": args.rate, "seconds": args.seconds,
                     "detector_threads": args.detector_threads, "executor": args.executor}
     try:
         wait_until(lambda: bench.state == "clear", 90.0, interval_s=0.05,
                    what="the supervisor to be clear: " + procs["supervisor"].output(20))
+        if args.recording_flood:
+            wait_until(lambda: bench.recording.get("recording_process_running") == "True", 60.0, interval_s=0.1,
+                       what="the recorder process: " + procs["supervisor"].output(20))
+            result.update(_flood_run(bench, args, procs, after_s=5.0))
+            result.update({"cpus": os.cpu_count(), "machine": platform.processor() or platform.machine()})
+            return _print(result)
         period = 1.0 / args.rate
         n_warm, n = int(args.warmup * args.rate), int(args.seconds * args.rate)
         load0 = os.getloadavg()
@@ -210,6 +383,10 @@ def main(argv=None) -> int:
         bench.close()
         for proc in procs.values():
             proc.stop()
+    return _print(result)
+
+
+def _print(result: dict) -> int:
     print(json.dumps(result, indent=2))
     return 0
 
