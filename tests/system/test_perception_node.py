@@ -174,11 +174,11 @@ def test_a_30hz_camera_with_the_detector_capped_at_15hz_coasts_every_other_frame
     coasted = [f for f in frames if not f.detected]
     detected = [f for f in frames if f.detected]
     # how many frames coast depends on how busy the machine is (a slow detector lets frames be superseded);
-    # what must hold on any machine: both kinds occur, and detections never come faster than the 15 Hz cap
+    # what must hold on any machine: both kinds occur, and on average detections do not beat the 15 Hz cap
+    # (one may follow a late one by half a period: DetectionRate keeps the average, not each gap)
     assert len(coasted) >= 5 and len(detected) >= 5, (len(coasted), len(detected), len(frames))
-    gaps = [b.stamp_s - a.stamp_s for a, b in zip(detected, detected[1:])]
-    assert min(gaps) >= 0.75 / 15.0 - 0.005, sorted(gaps)[:5]      # DetectionRate.EARLY: a quarter period
-    assert sum(gaps) / len(gaps) >= 0.95 / 15.0, gaps
+    span_s = detected[-1].stamp_s - detected[0].stamp_s
+    assert (len(detected) - 1) / span_s <= 15.0 * 1.05, (len(detected), span_s)
     assert all(set(f.timings_ms) == {"coast", "prediction"} and f.tokens == () for f in coasted)
     late = [f for f in coasted if f.stamp_s - start["t0"] > 1.5]    # the track confirmed and at speed
     assert late
