@@ -7,6 +7,16 @@ Python that tests drive without a ROS graph. A frame this cannot use is *dropped
 odometry history cannot be put in the odom frame, so it is dropped, and the node says so in its
 diagnostics.
 
+Several cameras (``cameras``): each has its own mount, depth unit, range and detection cap, its frames are
+put in odom through the one odometry history at their own stamps, and their tokens join the one tracker
+(a person seen by two cameras is one track). A camera's frame counts misses only for the tracks inside
+the ground sector it saw (``CameraView``; the tracker's ``visible``): a track behind the front camera is
+the rear camera's to measure. Frames of two cameras come interleaved and a little out of stamp order, so:
+a frame must be newer than its own camera's previous one (else ``out_of_order``); one up to
+``REORDER_S`` older than the tracker's last update (another camera's) is applied at that last stamp (its
+tokens are placed with the pose at their own stamp; the tracker predicts no further), one older still is
+dropped as ``out_of_order``. With one camera this is the old rule: a frame not after the previous is dropped.
+
 Odometry arrives on another thread (``on_odom``); a teleport, a clock going backwards or a long silence
 restarts the egomotion history and schedules a tracker reset, applied at the start of the next frame so
 the odometry callback never waits for a frame being processed.
@@ -18,14 +28,14 @@ import math
 import threading
 import time
 from dataclasses import dataclass, replace
-from typing import Callable, Optional, Protocol
+from typing import Callable, Optional, Protocol, Sequence
 
 import numpy as np
 
-from perception.egomotion import Egomotion, OdomStatus
+from perception.egomotion import CameraExtrinsic, Egomotion, OdomStatus, base_to_odom, wrap_angle
 from perception.lexical import LexicalParams, tokens_for_frame
 from perception.pipeline import Pipeline
-from perception.types import Detection, Frame, Intrinsics, OdomSample
+from perception.types import CameraView, Detection, Frame, Intrinsics, OdomSample, RobotState
 
 
 class FrameDetector(Protocol):
@@ -88,6 +98,34 @@ def check_images(rgb: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics) -> 
     return None
 
 
+@dataclass(frozen=True)
+class Camera:
+    """One camera of a processor: its name, mounting in base_link, lexical parameters (its depth unit and
+    range) and how far its view reaches (``CameraView.range_m``: the far end of its depth range)."""
+
+    name: str
+    extrinsic: CameraExtrinsic
+    lexical: LexicalParams
+
+    def view(self, pose: RobotState, intrinsics: Intrinsics, stamp_s: float) -> CameraView:
+        """The ground sector this camera saw at ``stamp_s`` from the base ``pose``: apex at the camera, its
+        heading, half the horizontal field of view atan(w / 2 fx) and the far depth limit."""
+        t = self.extrinsic.translation_m
+        x, y, _ = base_to_odom(np.array([float(t[0]), float(t[1]), float(t[2])]), pose)
+        width = intrinsics.width or 2.0 * intrinsics.cx
+        return CameraView(camera=self.name, stamp_s=stamp_s, x=float(x), y=float(y),
+                          yaw=wrap_angle(pose.yaw + float(self.extrinsic.rpy_rad[2])),
+                          half_fov_rad=math.atan(width / (2.0 * intrinsics.fx)), range_m=self.lexical.max_range_m)
+
+
+def view_contains(view: CameraView, x: float, y: float) -> bool:
+    """Is the odom point (x, y) inside the sector ``view`` saw (within range and the horizontal FOV)?"""
+    dx, dy = x - view.x, y - view.y
+    if dx * dx + dy * dy > view.range_m * view.range_m:
+        return False
+    return abs(wrap_angle(math.atan2(dy, dx) - view.yaw)) <= view.half_fov_rad
+
+
 class FrameProcessor:
     """``process(rgb, depth, intrinsics, stamp_s) -> Frame | None``; ``on_odom(sample) -> OdomStatus``.
 
@@ -97,21 +135,33 @@ class FrameProcessor:
     not due on (``Pipeline.detect_due``, the pipeline's ``max_detect_hz``) is coasted: ``Frame.detected`` False,
     timings ``coast`` and ``prediction`` only, so ``total`` is always a detected frame's.
     ``process`` is called from one thread at a time; ``on_odom`` may be called concurrently from another.
+    ``cameras``: every camera by name (module docstring); none: the one camera ``front`` with ``lexical``
+    and ``egomotion.extrinsic``. Every frame carries its camera's ``view``.
     """
+
+    #: a frame this much older than the tracker's last update (another camera's) is applied at that stamp
+    REORDER_S = 0.05
 
     def __init__(self, detector: FrameDetector, egomotion: Egomotion, pipeline: Pipeline,
                  lexical: LexicalParams = LexicalParams(),
-                 clock: Callable[[], float] = time.perf_counter) -> None:
-        if lexical.bgr:
+                 clock: Callable[[], float] = time.perf_counter, cameras: Sequence[Camera] = ()) -> None:
+        cameras = tuple(cameras) or (Camera("front", egomotion.extrinsic, lexical),)
+        if any(c.lexical.bgr for c in cameras) or lexical.bgr:
             raise ValueError("FrameProcessor takes RGB images; convert BGR before (LexicalParams.bgr=False)")
+        if len({c.name for c in cameras}) != len(cameras):
+            raise ValueError(f"camera names must differ, got {[c.name for c in cameras]}")
         self.detector = detector
         self.egomotion = egomotion
         self.pipeline = pipeline
         self.lexical = lexical
+        self.cameras: dict[str, Camera] = {c.name: c for c in cameras}
+        self._first_camera = cameras[0].name
+        self._several = len(cameras) > 1
         self._clock = clock
         self._lock = threading.Lock()
         self._reset_pending = False
-        self._last_stamp_s: Optional[float] = None
+        self._last_stamp_s: Optional[float] = None            # the tracker's last update
+        self._camera_last_s: dict[str, float] = {}            # each camera's last frame
         self.last_drop: Optional[Drop] = None
         self.resets = 0
 
@@ -149,14 +199,19 @@ class FrameProcessor:
                         f"({newest:.3f} s)", stamp_s)
         return None
 
-    def process(self, rgb: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics, stamp_s: float) -> Optional[Frame]:
+    def process(self, rgb: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics, stamp_s: float,
+                camera: Optional[str] = None) -> Optional[Frame]:
         """The frame's tokens, tracks and forecasts, or None with ``last_drop`` saying why.
 
-        ``rgb`` is HxWx3 uint8 RGB; ``depth`` the aligned HxW depth (uint16 counts of
-        ``lexical.depth_unit_m``, or float metres); ``stamp_s`` the colour image's stamp.
+        ``rgb`` is HxWx3 uint8 RGB; ``depth`` the aligned HxW depth (uint16 counts of the camera's
+        ``depth_unit_m``, or float metres); ``stamp_s`` the colour image's stamp; ``camera`` its name
+        (default: the first camera).
         """
         t0 = self._clock()
         self.last_drop = None
+        cam = self.cameras.get(self._first_camera if camera is None else camera)
+        if cam is None:
+            raise ValueError(f"unknown camera {camera!r} (cameras: {', '.join(self.cameras)})")
         problem = check_images(rgb, depth, intrinsics)
         if problem:
             return self._drop(DropReason.SIZE_MISMATCH, problem, stamp_s)
@@ -167,13 +222,16 @@ class FrameProcessor:
             self.last_drop = drop or self.check_stamp(stamp_s) or \
                 Drop(DropReason.BEFORE_ODOMETRY, "the odometry history restarted", stamp_s)
             return None
-        if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
-            return self._drop(DropReason.OUT_OF_ORDER, f"image at {stamp_s:.3f} s is not after the previous "
-                                                       f"frame at {self._last_stamp_s:.3f} s", stamp_s)
-        if not self.pipeline.detect_due(stamp_s):
-            frame = self.pipeline.coast(stamp_s, pose)
-            self._last_stamp_s = stamp_s
-            return frame
+        at_s = self._applied_stamp(cam.name, stamp_s)
+        if at_s is None:
+            return None
+        # the robot where the tracks are (the tracker's stamp); the tokens and the view where the camera was
+        robot = pose if at_s == stamp_s else (self.egomotion.pose_at(at_s) or replace(pose, stamp_s=at_s))
+        view = cam.view(pose, intrinsics, stamp_s)
+        if not self.pipeline.detect_due(stamp_s, cam.name):
+            frame = self.pipeline.coast(at_s, robot)
+            self._stepped(cam.name, stamp_s, at_s)
+            return replace(frame, view=view)
         td = self._clock()
         try:
             detections = self.detector.detect(rgb)
@@ -181,19 +239,40 @@ class FrameProcessor:
             return self._drop(DropReason.DETECTOR_FAILED, f"{type(err).__name__}: {err}", stamp_s)
         t1 = self._clock()
         try:
-            tokens = tokens_for_frame(detections, depth, intrinsics, stamp_s, colour=rgb, params=self.lexical,
-                                      pose=pose, extrinsic=self.egomotion.extrinsic, skip_invalid=True)
+            tokens = tokens_for_frame(detections, depth, intrinsics, stamp_s, colour=rgb, params=cam.lexical,
+                                      pose=pose, extrinsic=cam.extrinsic, skip_invalid=True)
         except ValueError as err:
             return self._drop(DropReason.LEXICAL_FAILED, str(err), stamp_s)
         t2 = self._clock()
-        frame = self.pipeline.step(tokens, stamp_s, pose)
+        visible = (lambda x, y: view_contains(view, x, y)) if self._several else None
+        frame = self.pipeline.step(tokens, at_s, robot, visible=visible, camera=cam.name,
+                                   seen_s=None if at_s == stamp_s else stamp_s)
         t3 = self._clock()
-        self._last_stamp_s = stamp_s
+        self._stepped(cam.name, stamp_s, at_s)
         timings = {**getattr(self.detector, "last_timings_ms", {}),
                    "detector": (t1 - td) * 1e3, "lexical": (t2 - t1) * 1e3,
                    "tracking": frame.timings_ms.get("tracking", 0.0),
                    "prediction": frame.timings_ms.get("prediction", 0.0), "total": (t3 - t0) * 1e3}
-        return replace(frame, timings_ms=timings)
+        return replace(frame, timings_ms=timings, view=view)
+
+    def _applied_stamp(self, camera: str, stamp_s: float) -> Optional[float]:
+        """The stamp the tracker takes this frame at (the reorder rule, module docstring), or None: dropped."""
+        own = self._camera_last_s.get(camera)
+        if own is not None and stamp_s <= own:
+            return self._drop(DropReason.OUT_OF_ORDER, f"image at {stamp_s:.3f} s is not after the previous "
+                                                       f"frame at {own:.3f} s", stamp_s)
+        last = self._last_stamp_s
+        if last is None or stamp_s >= last:
+            return stamp_s
+        if last - stamp_s <= self.REORDER_S:
+            return last
+        return self._drop(DropReason.OUT_OF_ORDER, f"image of {camera} at {stamp_s:.3f} s is {last - stamp_s:.3f} s "
+                                                   f"older than the last frame at {last:.3f} s (more than "
+                                                   f"{self.REORDER_S:g} s)", stamp_s)
+
+    def _stepped(self, camera: str, stamp_s: float, at_s: float) -> None:
+        self._camera_last_s[camera] = stamp_s
+        self._last_stamp_s = at_s
 
     def _apply_pending_reset(self) -> None:
         with self._lock:
@@ -201,6 +280,7 @@ class FrameProcessor:
         if pending:
             self.pipeline.reset()
             self._last_stamp_s = None
+            self._camera_last_s.clear()
 
     def _drop(self, reason: DropReason, detail: str, stamp_s: float) -> None:
         self.last_drop = Drop(reason, detail, stamp_s)

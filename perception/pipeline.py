@@ -64,7 +64,9 @@ class Pipeline:
         self.tracker = tracker
         self.forecaster = forecaster
         self._clock = clock
+        self._max_detect_hz = max_detect_hz
         self._rate = DetectionRate(max_detect_hz)
+        self._rates: dict[str, DetectionRate] = {"": self._rate}   # each camera's own cap, by name
         self._last: Optional[tuple[float, tuple[Track, ...]]] = None  # the last step's stamp and tracks
 
     @classmethod
@@ -75,26 +77,39 @@ class Pipeline:
     def reset(self) -> None:
         self.tracker.reset()
         self.forecaster.reset()
-        self._rate.reset()
+        for rate in self._rates.values():
+            rate.reset()
         self._last = None
 
-    def detect_due(self, stamp_s: float) -> bool:
+    def detect_due(self, stamp_s: float, camera: str = "") -> bool:
         """Should the frame at ``stamp_s`` get the detector and ``step``? False: ``coast`` it. Always True
-        before a first ``step`` (nothing to coast) and with no cap."""
-        return self._last is None or self._rate.due(stamp_s)
+        before a first ``step`` (nothing to coast) and with no cap. Each ``camera`` has its own cap."""
+        return self._last is None or self._rate_of(camera).due(stamp_s)
+
+    def _rate_of(self, camera: str) -> DetectionRate:
+        rate = self._rates.get(camera)
+        if rate is None:
+            rate = self._rates[camera] = DetectionRate(self._max_detect_hz)
+        return rate
 
     def set_forecaster(self, forecaster: Forecaster) -> None:
         """Swap horizons, predictor or collision thresholds live; the next ``step`` uses the new one."""
         self.forecaster = forecaster  # one attribute store: a step in flight keeps the one it read
 
-    def step(self, tokens: Sequence[Token], stamp_s: float, robot: RobotState) -> Frame:
+    def step(self, tokens: Sequence[Token], stamp_s: float, robot: RobotState,
+             visible: Optional[Callable[[float, float], bool]] = None, camera: str = "",
+             seen_s: Optional[float] = None) -> Frame:
+        """Tracks and forecasts at ``stamp_s``. With several cameras: ``visible`` (the tracker's rule: a
+        track the camera cannot see is not missed), ``camera`` whose cap the detection counts against, and
+        ``seen_s`` its own stamp when that is a little before ``stamp_s`` (FrameProcessor's reorder rule)."""
         t0 = self._clock()
-        tracks = self.tracker.update(tokens, stamp_s)
+        tracks = self.tracker.update(tokens, stamp_s) if visible is None else \
+            self.tracker.update(tokens, stamp_s, visible=visible)
         t1 = self._clock()
         forecasts = self.forecaster.forecast(tracks, robot, stamp_s)
         t2 = self._clock()
         self._last = (stamp_s, tuple(tracks))
-        self._rate.detected(stamp_s)
+        self._rate_of(camera).detected(stamp_s if seen_s is None else seen_s)
         return Frame(stamp_s=stamp_s, tokens=tuple(tokens), tracks=tuple(tracks), forecasts=tuple(forecasts),
                      robot=robot, timings_ms={"tracking": (t1 - t0) * 1e3, "prediction": (t2 - t1) * 1e3,
                                               "total": (t2 - t0) * 1e3})

@@ -278,7 +278,12 @@ class KalmanTracker:
         self._stamp_s: Optional[float] = None
         self.assignment: tuple[Optional[int], ...] = ()
 
-    def update(self, tokens: Sequence[Token], stamp_s: float) -> list[Track]:
+    def update(self, tokens: Sequence[Token], stamp_s: float,
+               visible: Optional[Callable[[float, float], bool]] = None) -> list[Track]:
+        """Tracks at ``stamp_s`` after measuring ``tokens``. ``visible(x, y)``: could the camera that took
+        the tokens see that odom point? A track it could not see (behind it, another camera's) is predicted
+        but not missed: no camera looked for it (only ``max_coast_s`` without a measurement forgets it).
+        None: every track was looked for (one camera)."""
         if not math.isfinite(stamp_s):
             raise ValueError(f"stamp_s must be finite, got {stamp_s!r}")
         if self._stamp_s is not None and stamp_s < self._stamp_s:
@@ -311,7 +316,7 @@ class KalmanTracker:
         matched = set(rows)
         survivors = []
         for r, t in enumerate(self._tracks):
-            if r not in matched:
+            if r not in matched and (visible is None or visible(float(self._x[r, 0]), float(self._x[r, 1]))):
                 t.misses += 1
                 if t.state is TrackState.TENTATIVE:
                     continue

@@ -22,6 +22,7 @@ forecaster still forecasts it, at its present position (``PipelineParams.make_fo
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -68,6 +69,8 @@ class _Past:
     speed_mps: float
     first_stamp_s: float
     hits: int
+    stamp_s: float        # when this token was seen (one camera: the previous frame's stamp)
+    track: Track          # what it was reported as (carried on while another camera cannot see it)
 
 
 class PaperTracker:
@@ -107,14 +110,17 @@ class PaperTracker:
                     same_token.append((i, j))
         return same_token
 
-    def update(self, tokens: Sequence[Token], stamp_s: float) -> list[Track]:
+    def update(self, tokens: Sequence[Token], stamp_s: float,
+               visible: Optional[Callable[[float, float], bool]] = None) -> list[Track]:
+        """The tracks of ``tokens``. ``visible(x, y)``: could this frame's camera see that odom point? A
+        previous token it could not see (another camera's) is carried on as it was, to be compared with the
+        next frame that can see it; None: one camera, the papers' frame-to-frame rule."""
         if not math.isfinite(stamp_s):
             raise ValueError(f"stamp_s must be finite, got {stamp_s!r}")
         if self._past_stamp_s is not None and stamp_s < self._past_stamp_s:
             raise ValueError(f"stamp went backwards ({stamp_s} < {self._past_stamp_s}); call reset() first")
         p = self.params
-        dt = None if self._past_stamp_s is None else stamp_s - self._past_stamp_s
-        past = self._past if dt is not None and 0 < dt <= p.max_gap_s else []
+        past = [old for old in self._past if 0 < stamp_s - old.stamp_s <= p.max_gap_s]
 
         idx = [i for i, t in enumerate(tokens) if t.position is not None
                and math.isfinite(t.position[0]) and math.isfinite(t.position[1])]
@@ -136,6 +142,7 @@ class PaperTracker:
             j = match.get(i)
             if j is not None:
                 old = past[j]
+                dt = stamp_s - old.stamp_s
                 dx, dy = x - old.x, y - old.y
                 speed = math.dist((x, y, z), (old.x, old.y, old.z)) / dt   # Algorithm 4, eq. 6: 3-D
                 heading = math.atan2(dy, dx)                        # Algorithm 3 (without I3P's +pi)
@@ -148,14 +155,22 @@ class PaperTracker:
             claimed.add(tid)
             assigned[idx[i]] = tid
             c, s = math.cos(heading), math.sin(heading)
-            tracks.append(Track(
+            track = Track(
                 id=tid, class_name=tok.class_name, dynamic=dyn[i], alive=self.classes.is_alive(tok.class_name),
                 state=TrackState.CONFIRMED if j is not None else TrackState.TENTATIVE,
                 position=(x, y), velocity=(speed * c, speed * s), accel=(accel * c, accel * s),
                 covariance=(0.0, 0.0, 0.0, 0.0), hits=hits, misses=0, age_s=stamp_s - first,
                 last_stamp_s=stamp_s, hist_peak=int(tok.hist_peak), z_m=float(tok.position[2]), measured=(x, y),
-            ))
-            new_past.append(_Past(tid, keys[i], dyn[i], x, y, z, int(tok.hist_peak), speed, first, hits))
+            )
+            tracks.append(track)
+            new_past.append(_Past(tid, keys[i], dyn[i], x, y, z, int(tok.hist_peak), speed, first, hits, stamp_s,
+                                  track))
+        if visible is not None:   # what this camera could not see goes on as it was
+            for old in self._past:
+                if old.id not in claimed and stamp_s - old.stamp_s <= p.max_gap_s and not visible(old.x, old.y):
+                    claimed.add(old.id)
+                    tracks.append(dataclasses.replace(old.track, age_s=stamp_s - old.first_stamp_s))
+                    new_past.append(old)
         self._past = new_past
         self._past_stamp_s = stamp_s
         self.assignment = tuple(assigned)

@@ -169,8 +169,9 @@ class Forecast:
 class Tracker(Protocol):
     """Turns the tokens of one frame into the current tracks. Implementations: ``paper``, ``kalman``."""
 
-    def update(self, tokens: Sequence[Token], stamp_s: float) -> list[Track]:
-        """Consume one frame's tokens (odom frame) and return the live tracks."""
+    def update(self, tokens: Sequence[Token], stamp_s: float, visible=None) -> list[Track]:
+        """Consume one frame's tokens (odom frame) and return the live tracks. ``visible(x, y) -> bool``
+        (several cameras): a track where this frame's camera could not look is not counted missed."""
 
     def reset(self) -> None:
         """Forget every track (odometry jump, clock going backwards)."""

@@ -8,10 +8,10 @@ from __future__ import annotations
 from typing import Callable, Optional
 
 from perception.egomotion import Egomotion
-from perception.frame_processor import FrameDetector, FrameProcessor
+from perception.frame_processor import Camera, FrameDetector, FrameProcessor
 from perception.lexical import LexicalParams
 from perception.pipeline import Pipeline, PipelineParams
-from supervisor.config import Config
+from supervisor.config import CameraConfig, Config
 
 
 def pipeline_params(cfg: Config) -> PipelineParams:
@@ -43,17 +43,27 @@ def follow_config(service, pipeline: Pipeline) -> None:
     service.add_config_listener(prepare)
 
 
-def lexical_params(cfg: Config) -> LexicalParams:
-    """Box -> 3D point parameters: ``cfg.lexical`` plus the camera's depth range and depth unit (RGB in)."""
-    return LexicalParams.of(cfg.lexical, cfg.camera, depth_unit_m=cfg.camera.depth_unit_m)
+def lexical_params(cfg: Config, camera: Optional[CameraConfig] = None) -> LexicalParams:
+    """Box -> 3D point parameters: ``cfg.lexical`` plus the camera's depth range and depth unit (RGB in);
+    ``camera`` default: the first of ``cfg.camera_sources()``."""
+    camera = camera if camera is not None else cfg.camera_sources()[0]
+    return LexicalParams.of(cfg.lexical, camera, depth_unit_m=camera.depth_unit_m)
+
+
+def build_cameras(cfg: Config) -> tuple[Camera, ...]:
+    """Every camera of ``cfg.camera_sources()`` as the processor takes it: name, mount, lexical parameters."""
+    return tuple(Camera(src.name, src, lexical_params(cfg, src)) for src in cfg.camera_sources())
 
 
 def build_egomotion(cfg: Config) -> Egomotion:
-    """The odometry history (``ros.odom_history_s``) with the camera mounting of ``cfg.camera``."""
-    return Egomotion(cfg.camera, history_s=cfg.ros.odom_history_s)
+    """The one odometry history (``ros.odom_history_s``) every camera's frames are placed through; its
+    extrinsic is the first camera's mounting."""
+    return Egomotion(cfg.camera_sources()[0], history_s=cfg.ros.odom_history_s)
 
 
 def build_frame_processor(cfg: Config, detector: FrameDetector,
                           ids: Optional[Callable[[], int]] = None) -> FrameProcessor:
-    """Detector + lexical + egomotion + pipeline for one synchronised frame, as configured."""
-    return FrameProcessor(detector, build_egomotion(cfg), build_pipeline(cfg, ids), lexical_params(cfg))
+    """Detector + lexical + egomotion + pipeline for one synchronised frame of any camera, as configured."""
+    cameras = build_cameras(cfg)
+    return FrameProcessor(detector, build_egomotion(cfg), build_pipeline(cfg, ids), cameras[0].lexical,
+                          cameras=cameras)
