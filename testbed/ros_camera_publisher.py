@@ -25,6 +25,10 @@ yuv422 colour, depth of another size, truncated colour data, 8UC1 depth, stamps 
 odometry history), then good frames (bgr8 + 32FC1). Progress is printed as JSON lines:
 ``{"event": "ready"|"start"|"phase"|"done", ...}``.
 
+``--extra-camera PREFIX`` (repeatable, walk only): the same frames, with the same stamps (hardware-synchronised
+cameras), also on ``PREFIX/color/image_raw``, ``PREFIX/aligned_depth_to_color/image_raw`` and
+``PREFIX/color/camera_info``: several cameras looking at the same person, one odometry.
+
 Run: ``python -m testbed.ros_camera_publisher [--scenario walk|malformed] [--rate 15] ...``
 """
 from __future__ import annotations
@@ -110,10 +114,15 @@ class Publisher:
         self.depth = node.create_publisher(Image, args.depth_topic, ros_io.SENSOR_QOS)
         self.info = node.create_publisher(CameraInfo, args.info_topic, ros_io.SENSOR_QOS)
         self.odom = node.create_publisher(Odometry, args.odom_topic, ros_io.SENSOR_QOS)
+        #: (colour, depth, camera info) publishers of every --extra-camera
+        self.extra = [tuple(node.create_publisher(kind, f"{prefix}/{name}", ros_io.SENSOR_QOS) for kind, name in
+                            ((Image, "color/image_raw"), (Image, "aligned_depth_to_color/image_raw"),
+                             (CameraInfo, "color/camera_info"))) for prefix in args.extra_camera]
         self.depth_frame_id, self.odom_child_frame_id = args.depth_frame_id, args.odom_child_frame_id
 
     def matched(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in (self.color, self.depth, self.info, self.odom))
+        return all(p.get_subscription_count() > 0 for p in (self.color, self.depth, self.info, self.odom,
+                                                              *(q for e in self.extra for q in e)))
 
     def image(self, array: np.ndarray, encoding: str, stamp_s: float, frame_id: str = "camera_color_optical_frame"):
         msg = self.Image()
@@ -122,7 +131,7 @@ class Publisher:
         msg.header.frame_id = frame_id
         return msg
 
-    def publish_info(self, intrinsics, stamp_s: float) -> None:
+    def publish_info(self, intrinsics, stamp_s: float, publisher=None) -> None:
         k = intrinsics
         msg = self.CameraInfo(width=k.width, height=k.height, distortion_model="plumb_bob",
                               k=[k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
@@ -130,7 +139,7 @@ class Publisher:
                               r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], d=[0.0] * 5)
         self.ros_io.s_to_stamp(stamp_s, msg.header.stamp)
         msg.header.frame_id = "camera_color_optical_frame"
-        self.info.publish(msg)
+        (publisher or self.info).publish(msg)
 
     def publish_odom(self, stamp_s: float, x: float, v_mps: float) -> None:
         msg = self.Odometry()
@@ -266,6 +275,10 @@ def run(args) -> int:
                 pub.color.publish(color)
                 if mode != "no_depth":
                     pub.depth.publish(depth)
+                for extra_color, extra_depth, extra_info in pub.extra:
+                    pub.publish_info(frame.intrinsics, stamp, extra_info)
+                    extra_color.publish(color)
+                    extra_depth.publish(depth)
                 sent_frames += 1
         # one more odometry sample so the last frame is inside the history, then linger for late readers
         pub.publish_odom(t0 + n_publish * period, walk.robot_x(n_publish * period), walk.robot_speed_mps)
@@ -316,6 +329,8 @@ def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--depth-topic", default="/camera/camera/aligned_depth_to_color/image_raw")
     p.add_argument("--info-topic", default="/camera/camera/color/camera_info")
     p.add_argument("--odom-topic", default="/odom")
+    p.add_argument("--extra-camera", action="append", default=[], metavar="PREFIX",
+                   help="also publish the frames under this topic prefix (repeatable; see above)")
     p.add_argument("--mode-topic", default="/standin/camera_mode", help="fault injection (see above)")
     p.add_argument("--teleport-m", type=float, default=1.0, help="teleport: odometry x jump, m")
     p.add_argument("--clock-back-s", type=float, default=30.0, help="clock_back: stamps this much earlier, s")

@@ -41,3 +41,42 @@ class LatestSlot(Generic[T]):
     @property
     def closed(self) -> bool:
         return self._closed
+
+
+class OldestOfLatest(Generic[T]):
+    """One newest-wins slot per key (a camera), handed over oldest stamp first: the perception worker serves
+    several cameras in stamp order, and a camera whose pair waits is never starved by a faster one.
+
+    ``put(key, stamp_s, item)`` replaces (and returns) that key's untaken item; ``take`` waits for any and
+    returns the one with the oldest stamp."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._items: dict[str, tuple[float, T]] = {}
+        self._closed = False
+
+    def put(self, key: str, stamp_s: float, item: T) -> Optional[T]:
+        with self._cond:
+            old = self._items.get(key)
+            self._items[key] = (stamp_s, item)
+            self._cond.notify_all()
+            return None if old is None else old[1]
+
+    def take(self, timeout_s: Optional[float] = None) -> Optional[T]:
+        """The pending item with the oldest stamp (removing it), or None after ``timeout_s`` or once closed."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._items or self._closed, timeout_s)
+            if not self._items:
+                return None
+            key = min(self._items, key=lambda k: self._items[k][0])
+            return self._items.pop(key)[1]
+
+    def clear(self) -> None:
+        with self._cond:
+            self._items.clear()
+
+    def close(self) -> None:
+        """Wake every waiting ``take``; later takes return what is left, then None at once."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()

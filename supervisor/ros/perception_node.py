@@ -5,8 +5,14 @@ through ``perception.frame_processor.FrameProcessor`` and the results encoded by
 every decision lives in those pure modules. Colour, depth and camera info use sensor-data QoS; a
 colour/depth pair matches when the stamps agree within ``camera.sync_slop_s``.
 
-Threads: the executor thread only receives messages (cheap: push into the pairer, feed odometry) and
-publishes diagnostics; one worker thread takes the *newest* pair and runs detector -> lexical ->
+Several cameras (``cameras:``, ``Config.camera_sources()``): each is subscribed on its own topics with
+its own pairing and camera info; their frames go through the one processor (one tracker, one odometry
+history) and every tracks message says which camera took it and the ground it saw (``view``). With one
+camera (no ``cameras:``) the topics are ``ros.*_topic`` as before.
+
+Threads: the executor thread only receives messages (cheap: read the serialized image's header, push into
+the pairer, feed odometry) and publishes diagnostics; one worker thread takes, across cameras, the
+oldest-stamped of each camera's *newest* pair and runs detector -> lexical ->
 tracker -> prediction, so odometry keeps flowing while a frame is processed. A pair replaced before the
 worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
 waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other
@@ -14,7 +20,8 @@ than rgb8/bgr8/rgba8/bgra8/mono8, depth other than 16UC1/mono16 (counts of ``cam
 32FC1 (metres), truncated data, colour/depth/camera-info size mismatch, no camera info, a stamp outside
 the odometry history or more than ``ros.max_future_stamp_s`` ahead of the node clock, a failing model)
 is dropped, counted under its reason in
-``/diagnostics`` and logged at most once per reason every 5 s — never a crash, never a silent stall.
+``/diagnostics`` (and, with several cameras, under ``camera.NAME.frames_dropped``) and logged at most
+once per reason every 5 s — never a crash, never a silent stall.
 
 Topics (defaults from ``RosConfig``): in ``/camera/camera/color/image_raw``,
 ``/camera/camera/aligned_depth_to_color/image_raw``, ``/camera/camera/color/camera_info``, ``/odom``;
@@ -38,6 +45,7 @@ velocities relative to the ground, angles in radians, stamps in seconds of the c
                     "predictions": [{"track_id", "horizon_s", "position": [x, y], "sigma_m",
                                      "robot_position": [x, y], "distance_m", "collision"}]}],
      "timings_ms": {"detector", "lexical", "tracking", "prediction", "total"},
+     "view": {"camera", "stamp_s", "x", "y", "yaw", "half_fov_rad", "range_m"},   # the camera, its sector
      "detected": true}      # false: coasted, the detector skipped it (detector.max_rate_hz): no tokens message,
                             # timings {"coast", "prediction"}, tracks moved on from the last detected frame
 
@@ -71,9 +79,9 @@ from perception.frame_processor import Drop, DropReason, FrameProcessor
 from perception.types import Intrinsics, OdomSample
 from supervisor.ros import ros_clock, ros_io
 from supervisor.ros.frame_ids import FrameIdCheck
-from supervisor.config import Config
+from supervisor.config import CameraSource, Config
 from supervisor.ros.frame_sync import FrameSync, Pair
-from supervisor.ros.latest import LatestSlot
+from supervisor.ros.latest import OldestOfLatest
 from supervisor.ros.markers import build_markers
 from supervisor.ros.perception_stats import PerceptionStats
 
@@ -84,8 +92,28 @@ ODOM_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT, histo
 _WAIT_FOR = (DropReason.NO_ODOMETRY, DropReason.AFTER_ODOMETRY)   # odometry may still come for these
 
 
+class _CameraInput:
+    """One camera's receiving side: its topics (``CameraSource``), colour/depth pairing, and the intrinsics
+    of its latest valid CameraInfo (or why there are none)."""
+
+    def __init__(self, source: CameraSource) -> None:
+        self.source = source
+        self.name = source.name
+        self.sync = FrameSync(source.sync_slop_s)
+        self.intrinsics: Optional[Intrinsics] = None
+        self.info_problem = f"no CameraInfo received on {source.camera_info_topic}"
+        self.info_frame_id: Optional[str] = None
+        self.image_subs: list = []
+
+
 class PerceptionNode(Node):
-    """Subscriptions, publishers and the worker thread around one ``FrameProcessor``."""
+    """Subscriptions, publishers and the worker thread around one ``FrameProcessor``, for every camera of
+    ``cfg.camera_sources()``: each camera its own pairing, camera info and pending pair; ONE worker takes the
+    oldest-stamped pending pair across cameras, so the tracker sees the cameras' frames in stamp order.
+
+    Cheap per frame: images are received serialized (``raw=True``) and read in place
+    (``ros_io.image_from_cdr``: no Python message, no copy of the pixels); tokens and markers are built
+    and published only while someone subscribes to them."""
 
     #: A plain node processes from the start; a managed one only while active.
     STARTS_ACTIVE = True
@@ -103,20 +131,18 @@ class PerceptionNode(Node):
         self._max_future_s = cfg.ros.max_future_stamp_s
         self._base_frame_id = cfg.ros.base_frame_id
         self.frame_ids = FrameIdCheck()
-        self._info_frame_id: Optional[str] = None
         self.active = self.STARTS_ACTIVE   # off: images are not paired, so nothing is detected
-        self.stats = PerceptionStats(odom_timeout_s=cfg.supervisor.odom_timeout_s)
-        self._sync = FrameSync(cfg.camera.sync_slop_s)
-        # (pair, received at, the camera's intrinsics when it arrived, or why there were none)
-        self._slot: LatestSlot[tuple[Pair, float, Optional[Intrinsics], str]] = LatestSlot()
+        self.cameras = {src.name: _CameraInput(src) for src in cfg.camera_sources()}
+        self.stats = PerceptionStats(odom_timeout_s=cfg.supervisor.odom_timeout_s, cameras=tuple(self.cameras))
+        # per camera: (camera, pair, received at, its intrinsics when it arrived, or why there were none)
+        self._slot: OldestOfLatest[tuple[_CameraInput, Pair, float, Optional[Intrinsics], str]] = OldestOfLatest()
         self._odom_cond = threading.Condition()
-        self._intrinsics: Optional[Intrinsics] = None
-        self._info_problem = f"no CameraInfo received on {cfg.ros.camera_info_topic}"
         r = cfg.ros
-        self._image_subs: list = []
         if self.active:
             self.subscribe_images(True)
-        self.create_subscription(CameraInfo, r.camera_info_topic, self._on_info, ros_io.SENSOR_QOS)
+        for cam in self.cameras.values():
+            self.create_subscription(CameraInfo, cam.source.camera_info_topic,
+                                     lambda msg, cam=cam: self._on_info(cam, msg), ros_io.SENSOR_QOS)
         self.create_subscription(Odometry, r.odom_topic, self._on_odom, ODOM_QOS)
         self._tokens_pub = self.create_publisher(String, r.tokens_topic, ros_io.DATA_QOS)
         self._tracks_pub = self.create_publisher(String, r.tracks_topic, ros_io.DATA_QOS)
@@ -130,50 +156,59 @@ class PerceptionNode(Node):
     # --- executor thread: receive --------------------------------------------------------------------
 
     def subscribe_images(self, on: bool) -> None:
-        """Colour and depth subscriptions on or off (a managed node off while inactive: no image is even
-        received, so an inactive node costs next to nothing)."""
-        if on and not self._image_subs:
-            r = self.cfg.ros
-            self._image_subs = [self.create_subscription(Image, r.color_topic, self._on_color, ros_io.SENSOR_QOS),
-                                self.create_subscription(Image, r.depth_topic, self._on_depth, ros_io.SENSOR_QOS)]
-        elif not on:
-            for sub in self._image_subs:
-                self.destroy_subscription(sub)
-            self._image_subs = []
+        """Colour and depth subscriptions of every camera on or off (a managed node off while inactive: no
+        image is even received, so an inactive node costs next to nothing)."""
+        for cam in self.cameras.values():
+            if on and not cam.image_subs:
+                src = cam.source
+                cam.image_subs = [
+                    self.create_subscription(Image, src.color_topic, lambda raw, cam=cam: self._on_image(cam, raw, True),
+                                             ros_io.SENSOR_QOS, raw=True),
+                    self.create_subscription(Image, src.depth_topic, lambda raw, cam=cam: self._on_image(cam, raw, False),
+                                             ros_io.SENSOR_QOS, raw=True)]
+            elif not on:
+                for sub in cam.image_subs:
+                    self.destroy_subscription(sub)
+                cam.image_subs = []
 
-    def _on_color(self, msg: Image) -> None:
-        if self.active:
-            self._paired(self._sync.push_color(ros_io.stamp_to_s(msg.header.stamp), msg))
+    def _on_image(self, cam: _CameraInput, raw: bytes, colour: bool) -> None:
+        """A serialized colour or depth image: its header read in place and pushed into the camera's pairing."""
+        if not self.active:
+            return
+        try:
+            image = ros_io.image_from_cdr(raw)
+        except ros_io.MessageError as err:
+            reason = DropReason.BAD_COLOUR if colour else DropReason.BAD_DEPTH
+            return self._drop(Drop(reason, str(err), float("nan")), cam.name)
+        push = cam.sync.push_color if colour else cam.sync.push_depth
+        self._paired(cam, push(image.stamp_s, image))
 
-    def _on_depth(self, msg: Image) -> None:
-        if self.active:
-            self._paired(self._sync.push_depth(ros_io.stamp_to_s(msg.header.stamp), msg))
-
-    def _paired(self, pair: Optional[Pair]) -> None:
+    def _paired(self, cam: _CameraInput, pair: Optional[Pair]) -> None:
         now = self._now()
-        unpaired, self._sync.dropped = self._sync.dropped, 0
+        unpaired, cam.sync.dropped = cam.sync.dropped, 0
         if unpaired:
             self._log(self.stats.dropped(now, Drop(
-                DropReason.UNPAIRED, f"colour or depth image without a partner within {self._sync.slop_s:g} s",
-                float("nan")), unpaired))
+                DropReason.UNPAIRED, f"colour or depth image without a partner within {cam.sync.slop_s:g} s",
+                float("nan")), unpaired, camera=cam.name))
         if pair is None:
             return
-        self.stats.pair_received(now)
+        self.stats.pair_received(now, cam.name)
         # the intrinsics known on arrival go with the frame: a CameraInfo that comes while it waits for the
         # worker must not decide whether it had one
-        old = self._slot.put((pair, now, self._intrinsics, self._info_problem))
+        old = self._slot.put(cam.name, pair.stamp_s, (cam, pair, now, cam.intrinsics, cam.info_problem))
         if old is not None:
             self._log(self.stats.dropped(now, Drop(
-                DropReason.SUPERSEDED, "a newer frame arrived before this one was processed", old[0].stamp_s)))
+                DropReason.SUPERSEDED, "a newer frame arrived before this one was processed", old[1].stamp_s),
+                camera=cam.name))
 
-    def _on_info(self, msg: CameraInfo) -> None:
+    def _on_info(self, cam: _CameraInput, msg: CameraInfo) -> None:
         try:
             fx, fy, cx, cy, w, h = ros_io.camera_info_to_k(msg)
-            self._intrinsics = Intrinsics(fx, fy, cx, cy, w, h)
-            self._info_frame_id = msg.header.frame_id
+            cam.intrinsics = Intrinsics(fx, fy, cx, cy, w, h)
+            cam.info_frame_id = msg.header.frame_id
         except (ros_io.MessageError, ValueError) as err:   # fail closed: no trusted intrinsics, no frames
-            self._intrinsics = None
-            self._info_problem = f"camera info rejected: {err}"
+            cam.intrinsics = None
+            cam.info_problem = f"camera info rejected: {err}"
 
     def _on_odom(self, msg: Odometry) -> None:
         now = self._now()
@@ -199,56 +234,59 @@ class PerceptionNode(Node):
             item = self._slot.take(timeout_s=0.2)
             if item is None or self._stopping.is_set():
                 continue
-            pair, received_s, intrinsics, info_problem = item
+            cam, pair, received_s, intrinsics, info_problem = item
             try:
-                self._handle(pair, received_s, intrinsics, info_problem)
+                self._handle(cam, pair, received_s, intrinsics, info_problem)
             except Exception as err:  # a bug must not stop perception: report it and take the next frame
                 if self._stopping.is_set() or not rclpy.ok(context=self.context):
                     return
-                self._log(self.stats.dropped(self._now(), Drop(
-                    DropReason.INTERNAL_ERROR, f"{type(err).__name__}: {err}", pair.stamp_s)))
+                self._drop(Drop(DropReason.INTERNAL_ERROR, f"{type(err).__name__}: {err}", pair.stamp_s), cam.name)
                 self.get_logger().debug(traceback.format_exc())
 
-    def _handle(self, pair: Pair, received_s: float, intrinsics: Optional[Intrinsics], info_problem: str) -> None:
+    def _handle(self, cam: _CameraInput, pair: Pair, received_s: float, intrinsics: Optional[Intrinsics],
+                info_problem: str) -> None:
         stamp = pair.stamp_s
         ahead_s = stamp - self._now()
         if ahead_s > self._max_future_s:   # a camera clock ahead: no evidence of a fresh scene
             return self._drop(Drop(DropReason.STAMPED_AHEAD, f"colour image stamped {ahead_s:.1f} s ahead of "
-                                   f"this clock (more than {self._max_future_s:g} s)", stamp))
-        self._check_frames(pair)
+                                   f"this clock (more than {self._max_future_s:g} s)", stamp), cam.name)
+        self._check_frames(cam, pair)
         t0 = time.perf_counter()
         try:
             rgb = ros_io.color_to_numpy(pair.color)
         except ros_io.MessageError as err:
-            return self._drop(Drop(DropReason.BAD_COLOUR, str(err), stamp))
+            return self._drop(Drop(DropReason.BAD_COLOUR, str(err), stamp), cam.name)
         try:
             depth = ros_io.depth_to_numpy(pair.depth)
         except ros_io.MessageError as err:
-            return self._drop(Drop(DropReason.BAD_DEPTH, str(err), stamp))
+            return self._drop(Drop(DropReason.BAD_DEPTH, str(err), stamp), cam.name)
         if intrinsics is None:
-            return self._drop(Drop(DropReason.NO_CAMERA_INFO, info_problem, stamp))
+            return self._drop(Drop(DropReason.NO_CAMERA_INFO, info_problem, stamp), cam.name)
         convert_ms = (time.perf_counter() - t0) * 1e3
         self._wait_for_odometry(stamp)
-        frame = self.processor.process(rgb, depth, intrinsics, stamp)
+        frame = self.processor.process(rgb, depth, intrinsics, stamp, camera=cam.name)
         if frame is None:
-            return self._drop(self.processor.last_drop)
+            return self._drop(self.processor.last_drop, cam.name)
         t1 = time.perf_counter()
         self._tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame, self._frame_id))))
         t2 = time.perf_counter()
-        if frame.detected:  # a coasted frame measured nothing: no tokens message rather than an empty one
+        # a coasted frame measured nothing: no tokens message rather than an empty one; tokens and markers
+        # only for someone listening (building them costs as much as the tracks message)
+        if frame.detected and self._tokens_pub.get_subscription_count():
             self._tokens_pub.publish(String(data=json.dumps(codec.encode_tokens(frame, self._frame_id))))
-        self._markers_pub.publish(build_markers(frame.tracks, frame.forecasts, frame.stamp_s, self._frame_id))
+        if self._markers_pub.get_subscription_count():
+            self._markers_pub.publish(build_markers(frame.tracks, frame.forecasts, frame.stamp_s, self._frame_id))
         now = self._now()
         self.stats.frame_processed(now, frame, (now - received_s) * 1e3, {
             "convert": convert_ms, "publish_tracks": (t2 - t1) * 1e3,
-            "publish_tokens_markers": (time.perf_counter() - t2) * 1e3})
+            "publish_tokens_markers": (time.perf_counter() - t2) * 1e3}, camera=cam.name)
 
-    def _check_frames(self, pair: Pair) -> None:
+    def _check_frames(self, cam: _CameraInput, pair: Pair) -> None:
         """Depth aligned to colour and camera info of the colour camera, by their frame ids (a warning)."""
-        colour = pair.color.header.frame_id
-        self._log(self.frame_ids.check("depth image", pair.depth.header.frame_id, colour, "the colour image's"))
-        if self._info_frame_id is not None:
-            self._log(self.frame_ids.check("camera info", self._info_frame_id, colour, "the colour image's"))
+        colour = pair.color.frame_id
+        self._log(self.frame_ids.check("depth image", pair.depth.frame_id, colour, "the colour image's"))
+        if cam.info_frame_id is not None:
+            self._log(self.frame_ids.check("camera info", cam.info_frame_id, colour, "the colour image's"))
 
     def _wait_for_odometry(self, stamp_s: float) -> None:
         """Images usually beat odometry by a few ms: give it ``odom_wait_s`` to cover the stamp."""
@@ -261,8 +299,8 @@ class PerceptionNode(Node):
                     return
                 self._odom_cond.wait(left)
 
-    def _drop(self, drop: Drop) -> None:
-        self._log(self.stats.dropped(self._now(), drop))
+    def _drop(self, drop: Drop, camera: str = "") -> None:
+        self._log(self.stats.dropped(self._now(), drop, camera=camera))
 
     def _log(self, line: Optional[str]) -> None:
         if line:
@@ -309,7 +347,7 @@ class ManagedPerceptionNode(LifecycleNodeMixin, PerceptionNode):
     def _off(self, reason: str) -> TransitionCallbackReturn:
         self.active = False
         self.subscribe_images(False)
-        self._slot.take(timeout_s=0.0)   # a pair waiting for the worker is not processed after this
+        self._slot.clear()   # a pair waiting for the worker is not processed after this
         self.get_logger().info(f"lifecycle: {reason}; not detecting")
         return TransitionCallbackReturn.SUCCESS
 

@@ -46,8 +46,10 @@ class PerceptionStats:
     """Counters and recent samples of one perception node; ``report(now_s)`` -> DiagnosticReport."""
 
     def __init__(self, odom_timeout_s: float, log_period_s: float = 5.0, rate_window_s: float = 2.0,
-                 latency_samples: int = 300) -> None:
-        """``odom_timeout_s``: odometry older than this is reported stale (the supervisor's own timeout)."""
+                 latency_samples: int = 300, cameras: tuple[str, ...] = ()) -> None:
+        """``odom_timeout_s``: odometry older than this is reported stale (the supervisor's own timeout).
+        ``cameras``: with more than one, the report also counts each camera's frames
+        (``camera.NAME.frames_received|frames_processed|frames_dropped``); one camera: the totals say it."""
         self.odom_timeout_s = float(odom_timeout_s)
         self.log_period_s = float(log_period_s)
         self.rate_window_s = float(rate_window_s)
@@ -74,11 +76,19 @@ class PerceptionStats:
         self._last_odom_s: Optional[float] = None
         self._tracks = 0
         self._confirmed = 0
+        self._cameras = tuple(cameras) if len(cameras) > 1 else ()
+        self._per_camera: dict[str, Counter[str]] = {name: Counter() for name in self._cameras}
 
     # --- recording (any thread) ---------------------------------------------------------------------
 
-    def pair_received(self, now_s: float) -> None:
+    def _count(self, camera: str, what: str, n: int = 1) -> None:
+        counter = self._per_camera.get(camera)
+        if counter is not None:
+            counter[what] += n
+
+    def pair_received(self, now_s: float, camera: str = "") -> None:
         with self._lock:
+            self._count(camera, "frames_received")
             self.pairs_received += 1
             self._pair_times.append(now_s)
             self._trim(self._pair_times, now_s)
@@ -92,7 +102,7 @@ class PerceptionStats:
             self.odometry_resets += 1
 
     def frame_processed(self, now_s: float, frame: Frame, latency_ms: Optional[float] = None,
-                        node_stages_ms: Optional[dict[str, float]] = None) -> None:
+                        node_stages_ms: Optional[dict[str, float]] = None, camera: str = "") -> None:
         """A frame published; ``latency_ms`` is pair received -> tracks published (queueing included);
         ``node_stages_ms`` the node's own stages around the processor (message conversion, publishing)."""
         with self._lock:
@@ -102,6 +112,7 @@ class PerceptionStats:
                     samples = self._stage_ms[name] = deque(maxlen=self._latency_samples)
                 samples.append(float(ms))
             self.frames_processed += 1
+            self._count(camera, "frames_processed")
             self.frames_coasted += not frame.detected
             self._frame_times.append(now_s)
             self._trim(self._frame_times, now_s)
@@ -114,9 +125,10 @@ class PerceptionStats:
             self._tracks = len(frame.tracks)
             self._confirmed = sum(1 for t in frame.tracks if t.state is TrackState.CONFIRMED)
 
-    def dropped(self, now_s: float, drop: Drop, count: int = 1) -> Optional[str]:
-        """Count ``count`` frames dropped for ``drop.reason``; the log line to write now, or None."""
+    def dropped(self, now_s: float, drop: Drop, count: int = 1, camera: str = "") -> Optional[str]:
+        """Count ``count`` frames (of ``camera``) dropped for ``drop.reason``; the log line to write now, or None."""
         with self._lock:
+            self._count(camera, "frames_dropped", count)
             key = drop.reason.value
             self.drops[key] += count
             self._dropped_since_report += count
@@ -182,6 +194,8 @@ class PerceptionStats:
                 ("odometry_age_s", "none received" if odom_age is None else f"{odom_age:.3f}"),
                 ("odometry_resets", str(self.odometry_resets)), ("bad_odometry", str(self.bad_odometry)),
                 ("tracks", str(self._tracks)), ("confirmed_tracks", str(self._confirmed)),
+                *((f"camera.{name}.{what}", str(self._per_camera[name][what])) for name in self._cameras
+                  for what in ("frames_received", "frames_processed", "frames_dropped")),
             ]
             if odom_age is None or odom_age > self.odom_timeout_s:
                 level = ERROR

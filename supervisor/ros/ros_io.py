@@ -7,6 +7,8 @@ into a dropped frame plus a diagnostic, never a crash.
 from __future__ import annotations
 
 import math
+import struct
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -39,6 +41,73 @@ def s_to_stamp(t_s: float, stamp) -> None:
     sec = math.floor(t_s)
     stamp.sec = int(sec)
     stamp.nanosec = min(int(round((t_s - sec) * 1e9)), 999_999_999)
+
+
+@dataclass(frozen=True)
+class RawImage:
+    """The fields of a sensor_msgs/Image read straight from its serialized form (``image_from_cdr``): what
+    ``color_to_numpy`` and ``depth_to_numpy`` take, like the message itself; ``data`` a view of the buffer."""
+
+    stamp_s: float
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: int
+    step: int
+    data: memoryview
+
+
+def image_from_cdr(buf: bytes) -> RawImage:
+    """A serialized sensor_msgs/Image (what a ``raw=True`` subscription hands over) -> its fields, without
+    building the Python message (which copies the pixels into an array.array): the pixels stay in ``buf``.
+
+    The layout is CDR (XCDR1): a 4-byte encapsulation header (byte 1: 1 little-endian, 0 big-endian), then
+    header.stamp (int32 sec, uint32 nanosec), header.frame_id (uint32 length with the NUL, bytes), height,
+    width (uint32), encoding (string), is_bigendian (uint8), step (uint32), data (uint32 length, bytes);
+    every uint32 is aligned to 4 bytes from the end of the encapsulation header. A message that ends early
+    or is not CDR is a MessageError."""
+    view = memoryview(buf)
+    if len(view) < 4 or view[0] != 0 or view[1] not in (0, 1):
+        raise MessageError("image message is not CDR (bad encapsulation header)")
+    order = "<" if view[1] == 1 else ">"
+    u32 = struct.Struct(order + "I")
+    pos = 4
+
+    def uint32() -> int:
+        nonlocal pos
+        pos += -(pos - 4) % 4
+        if pos + 4 > len(view):
+            raise MessageError(f"image message truncated at byte {pos} of {len(view)}")
+        value = u32.unpack_from(view, pos)[0]
+        pos += 4
+        return value
+
+    def string() -> str:
+        nonlocal pos
+        n = uint32()
+        if n == 0 or pos + n > len(view):
+            raise MessageError(f"image message truncated or malformed: a string of {n} bytes at byte {pos}")
+        text = bytes(view[pos:pos + n - 1]).decode("utf-8", "replace")
+        pos += n
+        return text
+
+    sec = uint32()
+    sec = sec - (1 << 32) if sec >= 1 << 31 else sec          # int32
+    nanosec = uint32()
+    frame_id = string()
+    height, width = uint32(), uint32()
+    encoding = string()
+    if pos >= len(view):
+        raise MessageError(f"image message truncated at byte {pos} of {len(view)}")
+    is_bigendian = view[pos]
+    pos += 1
+    step = uint32()
+    n = uint32()
+    if pos + n > len(view):
+        raise MessageError(f"image data truncated: {len(view) - pos} bytes in the message, it says {n}")
+    return RawImage(float(sec) + float(nanosec) * 1e-9, frame_id, height, width, encoding, is_bigendian, step,
+                    view[pos:pos + n])
 
 
 def _check_size(msg, channels: int, itemsize: int) -> None:
@@ -77,6 +146,8 @@ def depth_to_numpy(msg) -> np.ndarray:
     _check_size(msg, 1, dtype.itemsize)
     if msg.is_bigendian:
         dtype = dtype.newbyteorder(">")
+    elif msg.step == msg.width * dtype.itemsize:   # the usual case: read in place, no copy
+        return np.frombuffer(msg.data, dtype=dtype, count=msg.height * msg.width).reshape(msg.height, msg.width)
     raw = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * msg.height).reshape(msg.height, msg.step)
     return raw[:, : msg.width * dtype.itemsize].copy().view(dtype).reshape(msg.height, msg.width).astype(dtype.newbyteorder("="))
 

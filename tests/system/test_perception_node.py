@@ -85,8 +85,8 @@ def graph(tmp_path):
     listener = Listener(domain)
     procs = []
 
-    def start(*publisher_args, rate_hz=RATE_HZ, config_extra=""):
-        cfg.write_text(cfg.read_text() + config_extra)
+    def start(*publisher_args, rate_hz=RATE_HZ, config_extra="", config=None):
+        cfg.write_text(config if config is not None else cfg.read_text() + config_extra)
         node = RosProcess(["-m", "deepspatial.perception_main", "--config", str(cfg)], env, name="perception node")
         procs.append(node)
         # the publisher starts once this process hears the node, so no diagnostics are missed
@@ -238,6 +238,52 @@ def test_malformed_frames_are_dropped_with_reasons_and_good_frames_still_process
         assert logged.count(text) == 1, (text, node.output())
 
 
+TWO_CAMERAS = """cameras:
+  front:
+    translation_m: [0.0, 0.0, 0.5]
+    color_topic: /camera/camera/color/image_raw
+    depth_topic: /camera/camera/aligned_depth_to_color/image_raw
+    camera_info_topic: /camera/camera/color/camera_info
+  side:
+    translation_m: [0.0, 0.05, 0.5]
+    color_topic: /side/color/image_raw
+    depth_topic: /side/aligned_depth_to_color/image_raw
+    camera_info_topic: /side/color/camera_info
+"""
+
+
+@pytest.mark.model
+def test_two_cameras_seeing_one_person_give_one_confirmed_track_and_each_frame_names_its_camera(model, graph):
+    """Two cameras 5 cm apart, both facing the walking person: their tokens join one tracker, so the person is
+    one confirmed track, and every tracks message carries the view of the camera it came from."""
+    listener, start_graph = graph
+    node, pub = start_graph("--person-speed", str(PERSON_SPEED_MPS), "--start-range", "6.0", "--end-range", "3.2",
+                            "--extra-camera", "/side",
+                            config="ros:\n  diagnostics_period_s: 0.25\n" + TWO_CAMERAS)
+    start = _event(pub, "start", 45)
+    done = _event(pub, "done", 20)
+    _last_frame(listener, start, done, node)
+    with listener._lock:
+        frames = [codec.decode_frame(m) for m in listener.tracks if m["stamp_s"] >= start["t0"]]
+    assert all(f.view is not None for f in frames)
+    by_camera = {name: [f for f in frames if f.view.camera == name] for name in ("front", "side")}
+    assert all(len(v) >= 5 for v in by_camera.values()), {k: len(v) for k, v in by_camera.items()}
+    for name, y in (("front", 0.0), ("side", 0.05)):
+        view = by_camera[name][-1].view
+        assert view.y == pytest.approx(y, abs=1e-6) and view.yaw == pytest.approx(0.0, abs=1e-6)
+        assert view.range_m == pytest.approx(6.0) and 0.3 < view.half_fov_rad < 1.2, view
+    late = [f for f in frames if f.stamp_s - start["t0"] > 1.0]
+    assert late
+    for f in late:   # one person, seen by both: one confirmed track, in every frame of either camera
+        confirmed = [t for t in f.tracks if t.state is TrackState.CONFIRMED]
+        assert len(confirmed) == 1, (f.view.camera, f.stamp_s - start["t0"], f.tracks)
+    assert len({t.id for f in late for t in f.tracks if t.state is TrackState.CONFIRMED}) == 1
+    report = wait_until(lambda: next((d for d in reversed(listener.diagnostics)
+                                      if int(d.get("camera.side.frames_processed", 0)) >= 5), None), 5.0,
+                        what="per-camera diagnostics")
+    assert int(report["camera.front.frames_received"]) >= int(report["camera.front.frames_processed"]) >= 5
+
+
 class BlockingDetector:
     """Holds every detect() until released, so the test can feed odometry while a frame is in hand."""
 
@@ -307,7 +353,7 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
 
             def known():
                 pubs["info"].publish(info)
-                return node._intrinsics is not None
+                return node.cameras["front"].intrinsics is not None
             wait_until(known, 10.0, interval_s=0.05, what="the node to hold the camera info")
             for key, arr, enc in (("color", rgb, "rgb8"), ("depth", depth, "16UC1")):
                 m = Image()
