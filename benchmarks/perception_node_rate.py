@@ -10,6 +10,13 @@
    stages, publishing) and the perception process's CPU time over the stream (utime + stime from
    /proc/PID/stat, all its threads: DDS, executor, worker), as a share of one core.
 
+``--cameras N``: N synthetic cameras (the publisher's ``--extra-camera``: the same frames, the same stamps, on
+N topic sets) into the one node (a ``cameras:`` config of N entries); printed for each camera: the pairs the
+node received (% of sent), its tracks messages and its frame -> tracks median / p99 (detected frames, from
+the messages' own timings), then ``total perception CPU N% of one core``, and the in-process pipeline's CPU
+a frame (part 1, at the same rate and detector cap as the node) beside the node's CPU a frame (over every
+tracks message) and their ratio: what DDS, the executor and the copies around the pipeline add.
+
 The machine is shared: the load average is printed before and after. Targets (issue 16, 30 Hz camera):
 at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30 ms, the perception
 process at most 60 % of one core. The node runs with the configured detector (``--input-size``,
@@ -51,18 +58,19 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float) -> None:
+def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float, rate: float = 15.0,
+               max_detect_hz: float = 0.0) -> float:
+    """Part 1; returns the mean process CPU ms a frame (coasted frames included, as the node's are)."""
     from perception.types import OdomSample
     from testbed.ros_camera_publisher import Walk, render_frames
     from supervisor import config, perception_factory
     from deepspatial.model_store import open_detector
 
     cfg = config.merge(config.Config(), {"detector": {"intra_op_threads": threads, "input_size": input_size,
-                                                       "input_aspect": input_aspect}})
+                                                       "input_aspect": input_aspect, "max_rate_hz": max_detect_hz}})
     detector = open_detector(cfg.detector)
     fp = perception_factory.build_frame_processor(cfg, detector)
     walk = Walk(person_speed_mps=1.0, start_range_m=6.0, end_range_m=2.5)
-    rate = 15.0
     frames = render_frames(walk, int(2 * walk.walk_s * rate), rate, 0.5, loop=True)
     stages = {k: [] for k in ("letterbox", "inference", "postprocess", "detector", "lexical", "tracking",
                               "prediction", "total")}
@@ -78,17 +86,36 @@ def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float
             cpu.append((time.process_time() - c0) * 1e3)
         if frame is None:
             raise SystemExit(f"frame dropped: {fp.last_drop}")
-        if k >= warmup:
+        if k >= warmup and frame.detected:
             for name in stages:
                 stages[name].append(frame.timings_ms[name])
-    print(f"in-process, 640x480, {detector!r}, intra_op_threads={threads}")
+    print(f"in-process, 640x480, {detector!r}, intra_op_threads={threads}, {rate:g} Hz stamps, detector capped "
+          f"at {max_detect_hz:g} Hz (0 = none)")
     for name, values in stages.items():
         print(f"  {name:11s} {_q(values)}")
-    print(f"  {'CPU time':11s} {_q(cpu)}  (process CPU per frame, all threads)")
+    print(f"  {'CPU time':11s} {_q(cpu)}  (process CPU per frame, all threads; mean {np.mean(cpu):.2f} ms)")
+    return float(np.mean(cpu))
+
+
+def cameras_yaml(n: int) -> str:
+    """A ``cameras:`` section of ``n`` cameras on the publisher's topics (``front``, then ``cam1``...)."""
+    if n == 1:
+        return ""
+    lines = ["cameras:"]
+    for k in range(n):
+        name, prefix = ("front", None) if k == 0 else (f"cam{k}", f"/cam{k}")
+        topics = (("/camera/camera/color/image_raw", "/camera/camera/aligned_depth_to_color/image_raw",
+                   "/camera/camera/color/camera_info") if prefix is None else
+                  (f"{prefix}/color/image_raw", f"{prefix}/aligned_depth_to_color/image_raw",
+                   f"{prefix}/color/camera_info"))
+        lines += [f"  {name}:", "    translation_m: [0.0, 0.0, 0.5]",
+                  *(f"    {key}: {topic}" for key, topic in zip(("color_topic", "depth_topic", "camera_info_topic"),
+                                                                 topics))]
+    return "\n".join(lines) + "\n"
 
 
 def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int, input_aspect: float,
-                  max_detect_hz: float) -> None:
+                  max_detect_hz: float, cameras: int = 1, in_process_cpu_ms: float | None = None) -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -103,9 +130,17 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("perception_rate_listener", context=ctx)
     stamps: list[float] = []
+    per_camera: dict[str, list[tuple[float, bool, float]]] = {}   # camera -> (view stamp, detected, total ms)
     diags: list[dict] = []
-    subs = [node.create_subscription(String, "/deepspatial/tracks",
-                                     lambda m: stamps.append(json.loads(m.data)["stamp_s"]), ros_io.DATA_QOS)]
+
+    def on_tracks(msg):
+        d = json.loads(msg.data)
+        stamps.append(d["stamp_s"])
+        view = d.get("view") or {}
+        per_camera.setdefault(view.get("camera", "?"), []).append(
+            (view.get("stamp_s", d["stamp_s"]), d.get("detected", True), d["timings_ms"].get("total", 0.0)))
+
+    subs = [node.create_subscription(String, "/deepspatial/tracks", on_tracks, ros_io.DATA_QOS)]
 
     def on_diag(msg):
         for st in msg.status:
@@ -122,7 +157,7 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         cfg.write_text("ros:\n  diagnostics_period_s: 0.5\n"
                        f"detector:\n  intra_op_threads: {threads}\n  input_size: {input_size}\n"
                        f"  input_aspect: {input_aspect}\n"
-                       f"  max_rate_hz: {max_detect_hz}\n")
+                       f"  max_rate_hz: {max_detect_hz}\n" + cameras_yaml(cameras))
         env["ROS_LOG_DIR"] = str(Path(tmp) / "log")
         perc = subprocess.Popen([sys.executable, "-m", "deepspatial.perception_main", "--config", str(cfg)],
                                 cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -133,7 +168,8 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
             time.sleep(0.05)
         pub = subprocess.Popen([sys.executable, "-m", "testbed.ros_camera_publisher", "--loop", "--duration",
                                 str(duration_s), "--rate", str(rate_hz), "--start-range", "6.0", "--end-range", "2.5",
-                                "--linger", "1.0"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                "--linger", "1.0", *(a for k in range(1, cameras) for a in ("--extra-camera", f"/cam{k}"))],
+                               cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         events = {}
         cpu_at = {}
@@ -172,10 +208,24 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
     for name in stages:
         print(f"    stage {name:24s} median {last[f'stage.{name}_ms_median']:>6s} ms  "
               f"p99 {last[f'stage.{name}_ms_p99']:>6s} ms")
+    for name, rows in sorted(per_camera.items()):
+        rows = [r for r in rows if r[0] >= t0]
+        detected = [ms for _, det, ms in rows if det]
+        received = last.get(f"camera.{name}.frames_received", last.get("pairs_received", "?"))
+        share = f"{int(received) / max(sent, 1):.1%}" if str(received).isdigit() else "?"
+        print(f"  camera {name}: frames received {received} of {sent} ({share}), tracks messages {len(rows)}, "
+              f"frame -> tracks {_q(detected) if detected else 'none detected'}")
     if "start" in cpu_at and "done" in cpu_at:
         (w0, c0), (w1, c1) = cpu_at["start"], cpu_at["done"]
+        share = (c1 - c0) / (w1 - w0)
         print(f"  perception process CPU {c1 - c0:.2f} s over {w1 - w0:.2f} s of camera stream: "
-              f"{(c1 - c0) / (w1 - w0):.1%} of one core ({(c1 - c0) / max(sent, 1) * 1e3:.1f} ms per frame sent)")
+              f"{share:.1%} of one core ({(c1 - c0) / max(sent * cameras, 1) * 1e3:.1f} ms per frame sent)")
+        print(f"total perception CPU {share * 100:.0f}% of one core ({cameras} camera{'s' if cameras > 1 else ''} "
+              f"at {rate_hz:g} Hz)")
+        if in_process_cpu_ms and got:
+            node_ms = (c1 - c0) / len(got) * 1e3
+            print(f"CPU a frame: in-process pipeline {in_process_cpu_ms:.2f} ms, node {node_ms:.2f} ms "
+                  f"({len(got)} tracks messages), ratio {node_ms / in_process_cpu_ms:.2f}x")
 
 
 def main() -> None:
@@ -191,6 +241,7 @@ def main() -> None:
                     "(default: config)")
     ap.add_argument("--max-detect-hz", type=float, default=None,
                     help="the node's detector.max_rate_hz, 0: detect every frame (default: config)")
+    ap.add_argument("--cameras", type=int, default=1, help="synthetic cameras into the one node")
     ap.add_argument("--skip-ros", action="store_true")
     ap.add_argument("--skip-in-process", action="store_true")
     args = ap.parse_args()
@@ -204,13 +255,17 @@ def main() -> None:
     node_threads = args.node_threads or default.intra_op_threads
     tried = [int(t) for t in args.threads.split(",")] if args.threads else sorted({default.intra_op_threads, 1},
                                                                                   reverse=True)
+    if args.cameras < 1:
+        raise SystemExit("--cameras must be >= 1")
+    max_detect_hz = default.max_rate_hz if args.max_detect_hz is None else args.max_detect_hz
     print(f"{os.cpu_count()} CPUs, {_load()}")
+    cpu_ms = {}
     for threads in ([] if args.skip_in_process else tried):
-        in_process(args.frames, threads, size, aspect)
+        cpu_ms[threads] = in_process(args.frames, threads, size, aspect, args.rate, max_detect_hz)
         print(_load())
     if not args.skip_ros:
-        cross_process(args.duration, args.rate, node_threads, size, aspect,
-                      default.max_rate_hz if args.max_detect_hz is None else args.max_detect_hz)
+        cross_process(args.duration, args.rate, node_threads, size, aspect, max_detect_hz, args.cameras,
+                      cpu_ms.get(node_threads))
         print(_load())
 
 
