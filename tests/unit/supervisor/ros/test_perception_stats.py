@@ -99,3 +99,33 @@ def test_coasted_frames_are_counted_and_kept_out_of_the_frame_to_tracks_figures(
     report = stats.report(10.0)
     assert report.value("frames_processed") == "20" and report.value("frames_coasted") == "10"
     assert report.value("frame_to_tracks_ms_median") == "20.00" and report.value("stage.coast_ms_median") == "1.00"
+
+
+def test_oldest_of_latest_keeps_each_cameras_newest_and_hands_over_the_oldest_stamp_first():
+    from supervisor.ros.latest import OldestOfLatest
+
+    slots = OldestOfLatest()
+    assert slots.put("front", 2.0, "f2") is None
+    assert slots.put("rear", 1.9, "r1.9") is None
+    assert slots.put("front", 2.1, "f2.1") == "f2"          # superseded: the caller counts it
+    assert slots.take(0.0) == "r1.9" and slots.take(0.0) == "f2.1" and slots.take(0.01) is None
+    slots.put("rear", 3.0, "r3")
+    slots.clear()
+    assert slots.take(0.01) is None
+    slots.close()
+    assert slots.take(5.0) is None
+
+
+def test_with_several_cameras_the_report_counts_each_cameras_frames():
+    from perception.frame_processor import Drop, DropReason
+    from supervisor.ros.perception_stats import PerceptionStats
+
+    st = PerceptionStats(odom_timeout_s=0.5, cameras=("front", "rear"))
+    st.pair_received(1.0, "front")
+    st.pair_received(1.0, "rear")
+    st.dropped(1.0, Drop(DropReason.SUPERSEDED, "newer", 1.0), camera="rear")
+    r = st.report(1.1)
+    assert (r.value("camera.front.frames_received"), r.value("camera.rear.frames_received"),
+            r.value("camera.rear.frames_dropped"), r.value("camera.front.frames_dropped")) == ("1", "1", "1", "0")
+    assert PerceptionStats(odom_timeout_s=0.5, cameras=("front",)).report(0.0).value(
+        "camera.front.frames_received") is None                   # one camera: the keys as before

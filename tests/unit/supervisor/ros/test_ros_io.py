@@ -100,3 +100,44 @@ def test_stamp_conversion():
     assert t.sec in (12, 13) and 0 <= t.nanosec <= 999_999_999
     ros_io.s_to_stamp(7.25, t)
     assert ros_io.stamp_to_s(t) == 7.25
+
+
+@pytest.mark.parametrize("array, enc, frame_id", [
+    (np.random.default_rng(1).integers(0, 255, (5, 7, 3), dtype=np.uint8), "rgb8", "camera_color_optical_frame"),
+    (np.random.default_rng(2).integers(0, 255, (3, 5, 4), dtype=np.uint8), "bgra8", ""),
+    (np.arange(35, dtype=np.uint16).reshape(5, 7), "16UC1", "a"),
+    (np.linspace(0, 5, 12, dtype=np.float32).reshape(3, 4), "32FC1", "abc")])
+def test_a_serialized_image_read_in_place_decodes_as_the_message_does(array, enc, frame_id):
+    """raw=True subscriptions: the CDR read straight into numpy gives the same stamp, frame and pixels."""
+    from rclpy.serialization import serialize_message
+
+    msg = Image()
+    ros_io.numpy_to_image(array, enc, msg)
+    msg.header.frame_id = frame_id
+    ros_io.s_to_stamp(1234.5678, msg.header.stamp)
+    raw = ros_io.image_from_cdr(serialize_message(msg))
+    assert (raw.frame_id, raw.height, raw.width, raw.encoding, raw.step) == \
+        (frame_id, msg.height, msg.width, enc, msg.step)
+    assert raw.stamp_s == pytest.approx(1234.5678, abs=1e-9)
+    decode = ros_io.color_to_numpy if enc in ("rgb8", "bgra8") else ros_io.depth_to_numpy
+    assert np.array_equal(decode(raw), decode(msg))
+
+
+def test_a_truncated_or_foreign_serialized_image_is_a_message_error_and_bad_pixels_are_still_refused():
+    from rclpy.serialization import serialize_message
+
+    msg = Image()
+    ros_io.numpy_to_image(np.zeros((4, 6, 3), np.uint8), "rgb8", msg)
+    msg.header.frame_id = "cam"
+    data = serialize_message(msg)
+    for cut in (0, 3, 9, 20, 40, len(data) - 1):
+        with pytest.raises(ros_io.MessageError):
+            ros_io.image_from_cdr(data[:cut])
+    with pytest.raises(ros_io.MessageError, match="not CDR"):
+        ros_io.image_from_cdr(b"\x07\x07" + data[2:])
+    msg.encoding = "yuv422"
+    with pytest.raises(ros_io.MessageError, match="unsupported colour encoding"):
+        ros_io.color_to_numpy(ros_io.image_from_cdr(serialize_message(msg)))
+    msg.encoding, msg.data = "rgb8", bytes(10)
+    with pytest.raises(ros_io.MessageError, match="image data truncated"):
+        ros_io.color_to_numpy(ros_io.image_from_cdr(serialize_message(msg)))
