@@ -13,9 +13,10 @@ put in odom through the one odometry history at their own stamps, and their toke
 the ground sector it saw (``CameraView``; the tracker's ``visible``): a track behind the front camera is
 the rear camera's to measure. Frames of two cameras come interleaved and a little out of stamp order, so:
 a frame must be newer than its own camera's previous one (else ``out_of_order``); one up to
-``REORDER_S`` older than the tracker's last update (another camera's) is applied at that last stamp (its
-tokens are placed with the pose at their own stamp; the tracker predicts no further), one older still is
-dropped as ``out_of_order``. With one camera this is the old rule: a frame not after the previous is dropped.
+``REORDER_S`` older than the tracker's last update, or as old (another camera's, or synchronised cameras'
+equal stamps), is applied just after that last stamp (``TICK_S``, 1 us: the frames' stamps stay strictly
+increasing, as the supervisor wants; its tokens are placed with the pose at their own stamp, and
+``view.stamp_s`` is its own), one older still is dropped as ``out_of_order``. With one camera this is the old rule: a frame not after the previous is dropped.
 
 Odometry arrives on another thread (``on_odom``); a teleport, a clock going backwards or a long silence
 restarts the egomotion history and schedules a tracker reset, applied at the start of the next frame so
@@ -141,6 +142,8 @@ class FrameProcessor:
 
     #: a frame this much older than the tracker's last update (another camera's) is applied at that stamp
     REORDER_S = 0.05
+    #: ... plus this, so every published frame is newer than the last (the supervisor drops a repeated stamp)
+    TICK_S = 1e-6
 
     def __init__(self, detector: FrameDetector, egomotion: Egomotion, pipeline: Pipeline,
                  lexical: LexicalParams = LexicalParams(),
@@ -262,10 +265,10 @@ class FrameProcessor:
             return self._drop(DropReason.OUT_OF_ORDER, f"image at {stamp_s:.3f} s is not after the previous "
                                                        f"frame at {own:.3f} s", stamp_s)
         last = self._last_stamp_s
-        if last is None or stamp_s >= last:
+        if last is None or stamp_s > last:
             return stamp_s
-        if last - stamp_s <= self.REORDER_S:
-            return last
+        if last - stamp_s <= self.REORDER_S:   # just after the last: the tracks messages' stamps keep rising
+            return last + self.TICK_S
         return self._drop(DropReason.OUT_OF_ORDER, f"image of {camera} at {stamp_s:.3f} s is {last - stamp_s:.3f} s "
                                                    f"older than the last frame at {last:.3f} s (more than "
                                                    f"{self.REORDER_S:g} s)", stamp_s)

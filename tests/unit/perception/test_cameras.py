@@ -104,11 +104,14 @@ def test_interleaved_frames_a_little_out_of_order_are_applied_at_the_last_stamp_
     assert fp.process(rgb, depth, K, 10.9, camera="rear") is None    # 100 ms older than the tracker: dropped
     assert fp.last_drop.reason is DropReason.OUT_OF_ORDER and "more than 0.05 s" in fp.last_drop.detail
     late = fp.process(rgb, depth, K, 10.97, camera="rear")          # 30 ms older: applied at the last stamp
-    assert late.stamp_s == 11.0 and late.view.stamp_s == 10.97 and late.view.camera == "rear"
+    assert late.stamp_s == pytest.approx(11.0 + 1e-6, abs=1e-9)                # just after, so still newer
+    assert late.view.stamp_s == 10.97 and late.view.camera == "rear"
     assert fp.process(rgb, depth, K, 10.96, camera="rear") is None   # not after its own camera's last
     assert fp.last_drop.reason is DropReason.OUT_OF_ORDER and "previous frame at 10.970" in fp.last_drop.detail
     assert fp.process(rgb, depth, K, 11.0, camera="front") is None   # one camera: not after the previous
-    assert fp.process(rgb, depth, K, 11.0, camera="rear").stamp_s == 11.0   # same stamp as the other camera
+    assert fp.process(rgb, depth, K, 11.1, camera="front").stamp_s == 11.1
+    same = fp.process(rgb, depth, K, 11.1, camera="rear")            # synchronised cameras: the same stamp
+    assert same.stamp_s == pytest.approx(11.1 + 1e-6, abs=1e-9) and same.view.stamp_s == 11.1
     with pytest.raises(ValueError, match="unknown camera"):
         fp.process(rgb, depth, K, 11.1, camera="left")
 
