@@ -276,7 +276,7 @@ def _cmd_events(sub) -> None:
     window.add_argument("--track", type=int, default=None, help="only this track id")
     rows = _Parser(add_help=False)
     rows.add_argument("--kind", default=None, help="collision | transition | fault | config | command | reset | "
-                                                   "clock | lifecycle | retention")
+                                                   "clock | lifecycle | retention | unseen_ground")
     rows.add_argument("--horizon", type=float, default=None, help="horizon in seconds (0 = now)")
     rows.add_argument("--after-id", type=int, default=None, help="events after this id (paging)")
     rows.add_argument("--limit", type=int, default=None, help="at most this many events")

@@ -162,6 +162,39 @@ class FleetConfig(_Model):
         return self
 
 
+class RobotConfig(_Model):
+    """The robot's footprint in base_link: a circle of ``radius_m`` about its centre, or ``polygon`` (x, y
+    corners in order, metres) when given. The simulator's base has this radius (sim/world/world.py)."""
+
+    radius_m: float = Field(0.3, gt=0.0, le=5.0)
+    polygon: Optional[list[tuple[float, float]]] = Field(None, min_length=3, max_length=32)
+
+    @field_validator("polygon")
+    @classmethod
+    def _a_real_polygon(cls, v: Optional[list[tuple[float, float]]]) -> Optional[list[tuple[float, float]]]:
+        if v is None:
+            return v
+        area2 = sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(v, v[1:] + v[:1]))
+        if abs(area2) < 1e-6 or max(abs(c) for p in v for c in p) > 5.0:
+            raise ValueError("the polygon must enclose an area, its corners within 5 m of base_link")
+        return v
+
+
+class CoverageConfig(_Model):
+    """Where no camera sees (supervisor/coverage.py): a command whose footprint sweep over ``horizon_s``
+    enters ground no camera saw within ``max_age_s`` is slowed (to ``unseen_speed_mps`` at the footprint's
+    fastest point), stopped, or allowed (only logged)."""
+
+    horizon_s: float = Field(1.0, gt=0.0, le=10.0)
+    # one second: 15-30 frames of every camera, twice the perception timeout (a longer gap faults anyway),
+    # and a walking person (1.4 m/s) crosses 1.4 m in it: older ground is no evidence it is still clear
+    max_age_s: float = Field(1.0, gt=0.0, le=10.0)
+    unseen: Literal["slow", "stop", "allow"] = "slow"
+    unseen_speed_mps: float = Field(0.1, ge=0.0, le=2.0)
+    # the blind ring beside and below a camera: ground this near the footprint in front of a camera counts as seen
+    near_m: float = Field(0.3, ge=0.0, le=2.0)
+
+
 class RosConfig(_Model):
     # relative names: `--ros-args -r __ns:=/robot1` moves every topic the nodes own (`/diagnostics` stays
     # absolute, as the ROS convention wants); without a namespace they resolve to /odom, /deepspatial/... as before
@@ -210,6 +243,8 @@ class Config(_Model):
     api: ApiSettings = Field(default_factory=ApiSettings)
     ros: RosConfig = Field(default_factory=RosConfig)
     fleet: FleetConfig = Field(default_factory=FleetConfig)
+    robot: RobotConfig = Field(default_factory=RobotConfig)
+    coverage: CoverageConfig = Field(default_factory=CoverageConfig)
 
     @model_validator(mode="after")
     def _one_way_to_name_cameras(self) -> "Config":
@@ -314,6 +349,7 @@ class Liveness:
     live: bool                        # applied live with an observable effect; False: refused, needs a restart
     safer: Optional[str] = None       # "lower" / "higher": the direction that never weakens supervision
     weakening: tuple[Any, ...] = ()   # or: the values that weaken it (policy.kind none, closest_approach off)
+    order: tuple[Any, ...] = ()       # or: the values from weakest to strongest (coverage.unseen)
 
     @property
     def tunable(self) -> bool:
@@ -323,6 +359,8 @@ class Liveness:
     def weakens(self, old: Any, new: Any) -> bool:
         if new in self.weakening and old not in self.weakening:
             return True
+        if self.order:
+            return self.order.index(new) < self.order.index(old)
         if self.safer == "lower":
             return new > old
         return self.safer == "higher" and new < old
@@ -370,6 +408,12 @@ LIVENESS: dict[str, Liveness] = {
     "recording.jpeg_quality": HIGHER_IS_SAFER, "recording.quota_mb": HIGHER_IS_SAFER,
     "recording.queue_size": HIGHER_IS_SAFER, "recording.buffer_mb": HIGHER_IS_SAFER,
     "recording.isolation": RESTART, "recording.nice": RESTART,
+    "robot": RESTART,                          # a footprint has no one safe direction (a polygon)
+    "coverage.horizon_s": HIGHER_IS_SAFER,     # a longer look ahead checks more ground
+    "coverage.max_age_s": LOWER_IS_SAFER,      # older views count as seen: weaker
+    "coverage.unseen": Liveness(live=True, order=("allow", "slow", "stop")),
+    "coverage.unseen_speed_mps": LOWER_IS_SAFER,
+    "coverage.near_m": LOWER_IS_SAFER,
 }
 
 
@@ -417,6 +461,8 @@ def _describe(meta: Liveness) -> tuple[str, str]:
         return "restart", ""
     if meta.weakening:
         return "live", "to " + " or ".join(f"`{yaml.safe_dump(v).splitlines()[0]}`" for v in meta.weakening)
+    if meta.order:
+        return "live", "to a weaker of `" + "` < `".join(meta.order) + "`"
     return "live", "larger" if meta.safer == "lower" else "smaller"
 
 

@@ -17,10 +17,11 @@ import time
 from typing import Callable, Optional, Sequence
 
 from perception.codec import encode_scene
-from perception.types import Forecast, RobotState, Track
+from perception.types import CameraView, Forecast, RobotState, Track
 from policies.base import Action, Decision, Policy, predicted_collisions
 from policies.registry import make_policy
 from supervisor.config import Config, merge
+from supervisor.coverage import Coverage, Verdict, view_from_mount
 from supervisor.episodes import EpisodeTracker
 from supervisor.events.reader import EventReader
 from supervisor.events.records import EpisodeOpen, LogEvent
@@ -72,6 +73,9 @@ class SupervisorService:
         self._invalid_commands = 0
         self._cmd_was_invalid = False
         self._old_timeline_from_s: Optional[float] = None   # set when the clock goes back
+        self._coverage = Coverage(cfg.coverage, cfg.robot)
+        self._unseen_run = False          # the last command's sweep entered unseen ground (one event per run)
+        self._unseen_commands = 0
 
     # ---- lifecycle -------------------------------------------------------------------------------------------
 
@@ -90,8 +94,9 @@ class SupervisorService:
     # ---- inputs ----------------------------------------------------------------------------------------------
 
     def on_frame(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState, stamp_s: float,
-                 timings_ms: Optional[dict] = None) -> Decision:
-        """One perception cycle: decide, step the machine, log episodes. Returns the policy's decision."""
+                 timings_ms: Optional[dict] = None, view: Optional[CameraView] = None) -> Decision:
+        """One perception cycle: decide, step the machine, log episodes, remember the ground the camera saw
+        (``view``; None with one camera: its mount from the frame's robot pose). Returns the policy's decision."""
         t0 = time.perf_counter()
         with self._lock:
             cam = self._inputs["camera"]
@@ -113,6 +118,7 @@ class SupervisorService:
                 candidates = predicted_collisions(tracks, forecasts, robot, self._config.collision.threshold_m)
                 self._failure = f"policy {self._policy.name} raised {type(err).__name__}: {err}"
             self._decision_counts[decision.action.value] += 1
+            self._record_view(view, robot, stamp_s)
             self._machine.step(decision, *self._ages(), failure=self._input_failure(), stamp_s=stamp_s)
             state = self._machine.state.value
             self._window.add_scene(stamp_s, tracks, forecasts, robot)
@@ -171,7 +177,7 @@ class SupervisorService:
             self._inputs["commands"].seen(stamp_s)
             self._zeroed_since_cmd = False
             self._machine.tick(*self._ages(), failure=self._input_failure())
-            out = gate(self._machine.state, self._machine.gate_decision, cmd)
+            out = self._cover(cmd, gate(self._machine.state, self._machine.gate_decision, cmd), stamp_s)
             if not cmd.is_finite():
                 self._invalid_commands += 1
                 if not self._cmd_was_invalid:  # one event per run of bad commands, not one per message
@@ -182,6 +188,48 @@ class SupervisorService:
                 self._cmd_was_invalid = False
             self._window.add_command(stamp_s, cmd.as_tuple(), out.as_tuple())
             return out
+
+    def _record_view(self, view: Optional[CameraView], robot: Optional[RobotState], stamp_s: float) -> None:
+        """(Under the lock.) A frame's view; a view-less frame is the one camera's, seen from its mount."""
+        sources = self._config.camera_sources()
+        if view is None and len(sources) == 1 and robot is not None:
+            try:
+                view = view_from_mount(sources[0], robot, stamp_s)
+            except (TypeError, ValueError, AttributeError):
+                view = None
+        if view is not None:
+            self._coverage.record(view)
+
+    def _cover(self, cmd: Command, gated: Command, stamp_s: float) -> Command:
+        """(Under the lock.) The coverage limit on the gated command (supervisor/coverage.py), never faster
+        than ``gated``; an error zeroes it. The first limited command of a run is an ``unseen_ground`` event."""
+        if gated == ZERO:
+            self._unseen_run = False
+            return gated
+        r = self._robot
+        pose = RobotState(r["x"], r["y"], r["yaw"]) if r is not None else None
+        try:
+            verdict = self._coverage.check(gated, pose, self._clock())
+        except Exception as err:  # noqa: BLE001 - fail closed: a broken check sends zero
+            verdict = Verdict(True, ZERO, f"check failed: {type(err).__name__}")
+        out = verdict.out
+        if any(abs(o) > abs(g) or o * g < 0 for o, g in zip(out.as_tuple(), gated.as_tuple())):
+            out = ZERO   # never faster than the gate, never the other way
+        if verdict.unseen:
+            self._unseen_commands += 1
+            if not self._unseen_run:
+                mode = self._config.coverage.unseen
+                self.events.record(LogEvent(
+                    "unseen_ground", stamp_s,
+                    f"command enters ground no camera saw within {self._config.coverage.max_age_s:g} s "
+                    f"({verdict.direction}): {mode}",
+                    {"in": cmd.as_dict(), "gated": gated.as_dict(), "out": out.as_dict(), "mode": mode,
+                     "direction": verdict.direction, "unseen_points": verdict.unseen_points,
+                     "swept_points": verdict.swept_points, "fastest_mps": verdict.fastest_mps,
+                     "view_ages_s": self._coverage.ages(self._clock())},
+                    state=self._machine.state.value))
+        self._unseen_run = verdict.unseen
+        return out
 
     def tick(self, stamp_s: Optional[float] = None) -> Optional[Command]:
         """The watchdog: re-check input ages; ZERO to publish when inputs are stale or commands stopped.
@@ -228,6 +276,7 @@ class SupervisorService:
             # messages of the old timeline still in flight are not fresh inputs: halfway between the two
             # timelines is the line, until the new clock reaches it
             self._old_timeline_from_s = now + max(0.0, newest - now) / 2
+            self._coverage.reset()
             self._forget_inputs("clock", reason)
 
     def resume(self, reason: str) -> None:
@@ -297,7 +346,16 @@ class SupervisorService:
                 last_transition=last.as_dict() if last is not None else None,
                 events=self.events.health(),
                 recordings=self.recorder.health(),
+                coverage=self._coverage_status(now),
             )
+
+    def _coverage_status(self, now: float) -> dict:
+        """(Under the lock.) The mode, whether the last command was limited, and each camera's view age."""
+        cov = self._config.coverage
+        return {"mode": cov.unseen, "limiting": self._unseen_run, "unseen_commands": self._unseen_commands,
+                "refused_views": self._coverage.refused_views,
+                "cameras": {name: {"view_age_s": age, "fresh": age <= cov.max_age_s}
+                            for name, age in self._coverage.ages(now).items()}}
 
     def tracks(self) -> list[dict]:
         """The latest tracks (perception.codec form), each with its ``forecast`` (or None)."""
@@ -339,6 +397,7 @@ class SupervisorService:
             self._config, self._policy = new, policy
             commit()
             self._machine.configure(new.supervisor)
+            self._coverage.configure(new.coverage)
             self._window.configure(snapshot_s=new.events.snapshot_s)
             self.recorder.configure(new.recording)
             self.events.retention_days, self.events.max_size_mb = new.events.retention_days, new.events.max_size_mb

@@ -48,6 +48,7 @@ class Status:
     last_transition: Optional[dict] = None    # supervisor.machine.Transition.as_dict()
     events: dict[str, Any] = field(default_factory=dict)       # the event log's health
     recordings: dict[str, Any] = field(default_factory=dict)   # the episode recorder's health
+    coverage: dict[str, Any] = field(default_factory=dict)     # where no camera sees (supervisor/coverage.py)
     #: Age of the snapshot served, where the API serves from its own process (api/child.py); None in-process.
     snapshot_age_s: Optional[float] = None
 
@@ -69,7 +70,8 @@ def status_json(st: Status) -> dict:
                inputs={k: dataclasses.asdict(v) for k, v in st.inputs.items()},
                egomotion=dict(st.egomotion), frame_timings_ms=dict(st.frame_timings_ms),
                last_transition=dict(st.last_transition) if st.last_transition is not None else None,
-               events=dict(st.events), recordings=dict(st.recordings))
+               events=dict(st.events), recordings=dict(st.recordings),
+               coverage={**st.coverage, "cameras": {k: dict(v) for k, v in st.coverage.get("cameras", {}).items()}})
     if st.snapshot_age_s is None:
         del out["snapshot_age_s"]
     return out

@@ -56,7 +56,8 @@ class EpisodeClose:
 
 
 #: Kinds of ``LogEvent`` (the event log's ``kind`` column; ``collision`` is the episodes').
-KINDS = ("collision", "transition", "fault", "config", "command", "reset", "clock", "lifecycle", "retention")
+KINDS = ("collision", "transition", "fault", "config", "command", "reset", "clock", "lifecycle", "retention",
+         "unseen_ground")
 
 
 @dataclass(frozen=True)

@@ -250,7 +250,7 @@ class SupervisorNode(Node):
         if frame.robot is None:
             self._problem("malformed_tracks", "a frame without a robot state")
             return
-        self.service.on_frame(frame.tracks, frame.forecasts, frame.robot, frame.stamp_s, frame.timings_ms)
+        self.service.on_frame(frame.tracks, frame.forecasts, frame.robot, frame.stamp_s, frame.timings_ms, frame.view)
         if self.service.state is not self._last_state:
             self._publish_state()
 

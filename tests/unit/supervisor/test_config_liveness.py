@@ -28,7 +28,7 @@ def test_every_key_of_the_model_is_live_or_restart():
         meta = liveness(key)                       # KeyError: a setting nobody classified
         assert meta.live in (True, False), key
         if meta.live:                              # a live setting says which way is safe, one by one
-            assert key in LIVENESS and (meta.safer in ("lower", "higher") or meta.weakening), key
+            assert key in LIVENESS and (meta.safer in ("lower", "higher") or meta.weakening or meta.order), key
     sections = set(Config.model_fields)
     for entry in LIVENESS:                         # no metadata for a key that does not exist
         assert entry in sections or entry in keys, entry

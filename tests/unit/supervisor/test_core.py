@@ -177,7 +177,7 @@ def test_status_tracks_and_policy_failure(rig):
     assert list(body) == ["state", "state_since_s", "time_in_state_s", "robot", "latched", "policy", "decision",
                           "decision_counts", "inputs_fresh", "failure", "inputs", "egomotion", "frame_timings_ms",
                           "dropped_frames", "invalid_commands", "open_episodes", "last_transition", "events",
-                          "recordings"]
+                          "recordings", "coverage"]
     assert body["decision"] == st.decision.as_dict() and body["inputs"]["camera"]["count"] == 5
     assert body["last_transition"]["to"] == "clear" and json.loads(json.dumps(body)) == body
     tr = rig.svc.tracks()

@@ -1,0 +1,238 @@
+"""Where no camera sees: a command that moves the robot into ground no camera has looked at lately is limited.
+
+``Coverage`` remembers the ground sector each camera saw on each frame (``perception.types.CameraView``, odom
+frame) for ``coverage.max_age_s``. For a command (vx, vy, w) and the robot's pose now it samples the ground the
+footprint (``robot.radius_m``, or ``robot.polygon`` in base_link) sweeps over ``coverage.horizon_s`` at that
+constant twist (the unicycle arc; a holonomic vy too), minus the footprint now: boundary points every
+``_STEP_M``, poses every ``_STEP_M`` of the fastest point's path. Turning in place a circle sweeps nothing new; a
+polygon's corners do. Each sampled point must lie in a recent view's sector (apex, heading, half-angle, reach);
+if one does not, ``coverage.unseen`` says what happens: ``slow`` scales the whole command by one factor
+(direction kept) so the footprint's fastest point moves at ``unseen_speed_mps``; ``stop`` zeroes it; ``allow``
+passes it (the service still logs it).
+
+The near zone: a camera sees nothing below the lower edge of its image nor nearer than its depth range, and a
+front camera at the robot's centre does not see the ground right beside the footprint that a forward move
+brushes. Ground within ``coverage.near_m`` of the footprint now counts as seen when it lies in front of the
+newest view of some camera (the half-plane ahead of the robot's centre along that camera's heading): what stands
+there in the front half was, in the usual case, seen crossing the sector on its way in. So a robot with a front
+camera only may drive forward from a standstill; reversing, or a polygon's rear corners turning, may not.
+
+Not modelled (say so in the README): occlusion (a view is its whole sector, even behind a box or a wall), the
+ground's height (a sector is flat), a person who walks into the near zone from the side unseen, and the motion
+of the robot between now and the command's effect (the pose now is the latest odometry).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from perception.types import CameraView, RobotState
+from supervisor.config import CameraSource, CoverageConfig, RobotConfig
+from supervisor.gate import Command, ZERO
+
+_STEP_M = 0.1          # sampling of the footprint's boundary and of its path over the horizon
+_MAX_POSES = 30        # poses sampled along the horizon at most (a fast command is sampled coarser)
+_MAX_VIEWS = 512       # views held at most, all cameras together (60 Hz of frames for 8 s)
+_MAX_RANGE_M = 1000.0
+#: A view-less frame's sector when only one camera is known: half the D435 colour stream's 69 deg (its narrower
+#: one), until the perception node sends each frame's view from camera_info.
+DEFAULT_HALF_FOV_RAD = math.radians(69.0) / 2.0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One command's check: ``unseen`` when its sweep enters unseen ground; ``out`` is the command to send."""
+
+    unseen: bool
+    out: Command
+    direction: str = ""               # where the unseen ground is, in base_link: ahead, behind, left, right
+    unseen_points: int = 0
+    swept_points: int = 0
+    fastest_mps: float = 0.0          # the footprint's fastest point at the command asked
+
+
+def valid_view(view: CameraView) -> bool:
+    """A view whose numbers make a sector (finite, 0 < half-angle <= pi, 0 < reach <= 1000 m, a named camera)."""
+    nums = (view.stamp_s, view.x, view.y, view.yaw, view.half_fov_rad, view.range_m)
+    return (isinstance(view.camera, str) and bool(view.camera)
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in nums)
+            and 0.0 < view.half_fov_rad <= math.pi and 0.0 < view.range_m <= _MAX_RANGE_M)
+
+
+def view_from_mount(source: CameraSource, robot: RobotState, stamp_s: float,
+                    half_fov_rad: float = DEFAULT_HALF_FOV_RAD) -> CameraView:
+    """The sector a camera on its mount saw from the robot's pose at a frame (frames that carry no view)."""
+    tx, ty, _ = source.translation_m
+    c, s = math.cos(robot.yaw), math.sin(robot.yaw)
+    return CameraView(source.name, float(stamp_s), robot.x + c * tx - s * ty, robot.y + s * tx + c * ty,
+                      robot.yaw + source.rpy_rad[2], half_fov_rad, source.max_range_m)
+
+
+class Footprint:
+    """The robot's outline in base_link: boundary samples, the fastest point of a twist, and inside tests."""
+
+    def __init__(self, robot: RobotConfig) -> None:
+        self.polygon = np.asarray(robot.polygon, dtype=float) if robot.polygon else None
+        if self.polygon is None:
+            self.radius_m = robot.radius_m
+            n = max(16, math.ceil(2 * math.pi * robot.radius_m / _STEP_M))
+            a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+            self.boundary = robot.radius_m * np.stack([np.cos(a), np.sin(a)], axis=1)
+        else:
+            self.radius_m = float(np.max(np.hypot(self.polygon[:, 0], self.polygon[:, 1])))
+            pts = []
+            for p, q in zip(self.polygon, np.roll(self.polygon, -1, axis=0)):
+                k = max(1, math.ceil(float(np.hypot(*(q - p))) / _STEP_M))
+                pts.extend(p + (q - p) * (i / k) for i in range(k))
+            self.boundary = np.asarray(pts)
+
+    def fastest_mps(self, vx: float, vy: float, w: float) -> float:
+        """The speed of the footprint's fastest point under the body twist (its corners, or the circle's rim)."""
+        if self.polygon is None:
+            return math.hypot(vx, vy) + abs(w) * self.radius_m
+        px, py = self.polygon[:, 0], self.polygon[:, 1]
+        return float(np.max(np.hypot(vx - w * py, vy + w * px)))
+
+    def inside(self, pts: np.ndarray, margin_m: float = 1e-6) -> np.ndarray:
+        """Which base_link points lie in the footprint, its outline included (within ``margin_m``)."""
+        if self.polygon is None:
+            return np.hypot(pts[:, 0], pts[:, 1]) <= self.radius_m + margin_m
+        x, y = pts[:, 0:1], pts[:, 1:2]
+        x0, y0 = self.polygon[:, 0], self.polygon[:, 1]
+        x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+        crosses = ((y0 > y) != (y1 > y)) & (x < (x1 - x0) * (y - y0) / np.where(y1 == y0, 1e-12, y1 - y0) + x0)
+        inside = np.count_nonzero(crosses, axis=1) % 2 == 1
+        return inside | (self.distance(pts) <= margin_m)
+
+    def distance(self, pts: np.ndarray) -> np.ndarray:
+        """Distance of base_link points to the footprint's outline (its boundary samples)."""
+        if self.polygon is None:
+            return np.abs(np.hypot(pts[:, 0], pts[:, 1]) - self.radius_m)
+        d = pts[:, None, :] - self.boundary[None, :, :]
+        return np.min(np.hypot(d[..., 0], d[..., 1]), axis=1)
+
+
+def swept_points(footprint: Footprint, vx: float, vy: float, w: float, horizon_s: float) -> np.ndarray:
+    """Base_link points (now) of the ground the footprint sweeps over the horizon at the constant twist, minus
+    the footprint now: its boundary carried along the exact SE(2) motion, sampled."""
+    path_m = footprint.fastest_mps(vx, vy, w) * horizon_s
+    if path_m < 1e-6:
+        return np.empty((0, 2))
+    n = min(_MAX_POSES, max(1, math.ceil(path_m / _STEP_M)))
+    t = horizon_s * np.arange(1, n + 1) / n
+    th = w * t
+    small = np.abs(th) < 1e-9
+    w_safe = np.where(small, 1.0, w)
+    sin_over = np.where(small, t, np.sin(th) / w_safe)
+    cos_over = np.where(small, 0.0, (1.0 - np.cos(th)) / w_safe)
+    dx, dy = vx * sin_over - vy * cos_over, vx * cos_over + vy * sin_over
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    bx, by = footprint.boundary[None, :, 0], footprint.boundary[None, :, 1]
+    pts = np.stack([c * bx - s * by + dx[:, None], s * bx + c * by + dy[:, None]], axis=-1).reshape(-1, 2)
+    return pts[~footprint.inside(pts)]
+
+
+class Coverage:
+    """The recent views and the check of a command against them (module docstring). Not thread-safe: the
+    service calls it under its lock."""
+
+    def __init__(self, params: CoverageConfig, robot: RobotConfig) -> None:
+        self.params = params
+        self.footprint = Footprint(robot)
+        self._views: deque[CameraView] = deque(maxlen=_MAX_VIEWS)
+        self._newest: dict[str, CameraView] = {}
+        self.refused_views = 0
+
+    def configure(self, params: CoverageConfig) -> None:
+        self.params = params
+
+    def reset(self) -> None:
+        """Forget every view (the clock went back: their stamps are of another timeline)."""
+        self._views.clear()
+        self._newest.clear()
+
+    def record(self, view: CameraView) -> bool:
+        """Remember one frame's view; False (and counted) when it is not a sector or is older than the newest
+        of its camera."""
+        newest = self._newest.get(getattr(view, "camera", None))
+        if not valid_view(view) or (newest is not None and view.stamp_s <= newest.stamp_s):
+            self.refused_views += 1
+            return False
+        self._views.append(view)
+        self._newest[view.camera] = view
+        return True
+
+    def ages(self, now_s: float) -> dict[str, float]:
+        """Each camera's age of its newest view."""
+        return {name: now_s - v.stamp_s for name, v in sorted(self._newest.items())}
+
+    def _recent(self, now_s: float) -> list[CameraView]:
+        oldest = now_s - self.params.max_age_s
+        return [v for v in self._views if v.stamp_s >= oldest]
+
+    def seen(self, pts_odom: np.ndarray, robot: RobotState, now_s: float) -> np.ndarray:
+        """Which odom-frame points lie in a recent view's sector, or in the near zone in front of a camera."""
+        recent = self._recent(now_s)
+        ok = np.zeros(len(pts_odom), dtype=bool)
+        if not recent or not len(pts_odom):
+            return ok
+        v = np.array([(r.x, r.y, r.yaw, r.half_fov_rad, r.range_m) for r in recent])
+        dx = pts_odom[:, None, 0] - v[None, :, 0]
+        dy = pts_odom[:, None, 1] - v[None, :, 1]
+        bearing = np.arctan2(dy, dx) - v[None, :, 2]
+        off = np.abs(np.arctan2(np.sin(bearing), np.cos(bearing)))
+        ok = np.any((np.hypot(dx, dy) <= v[None, :, 4]) & (off <= v[None, :, 3]), axis=1)
+        newest = [n for n in self._newest.values() if n in recent]
+        if newest and self.params.near_m > 0:
+            c, s = math.cos(robot.yaw), math.sin(robot.yaw)
+            rel = pts_odom - (robot.x, robot.y)
+            body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1)
+            near = self.footprint.distance(body) <= self.params.near_m
+            heads = np.array([(math.cos(n.yaw), math.sin(n.yaw)) for n in newest])
+            ahead = np.any(rel @ heads.T >= 0.0, axis=1)
+            ok |= near & ahead
+        return ok
+
+    def check(self, cmd: Command, robot: Optional[RobotState], now_s: float) -> Verdict:
+        """The command to send for ``cmd`` (already gated) from the pose ``robot`` now (None: unknown, so every
+        swept point is unseen)."""
+        if not cmd.is_finite():
+            return Verdict(True, ZERO, "unknown")
+        vx, vy, w = cmd.linear_x, cmd.linear_y, cmd.angular_z
+        local = swept_points(self.footprint, vx, vy, w, self.params.horizon_s)
+        fastest = self.footprint.fastest_mps(vx, vy, w)
+        if not len(local):
+            return Verdict(False, cmd, swept_points=0, fastest_mps=fastest)
+        if robot is None:
+            unseen = np.ones(len(local), dtype=bool)
+        else:
+            c, s = math.cos(robot.yaw), math.sin(robot.yaw)
+            odom = np.stack([robot.x + c * local[:, 0] - s * local[:, 1],
+                             robot.y + s * local[:, 0] + c * local[:, 1]], axis=1)
+            unseen = ~self.seen(odom, robot, now_s)
+        n_unseen = int(np.count_nonzero(unseen))
+        if not n_unseen:
+            return Verdict(False, cmd, swept_points=len(local), fastest_mps=fastest)
+        mx, my = np.mean(local[unseen], axis=0)
+        return Verdict(True, self._limited(cmd, fastest), _direction(float(mx), float(my)), n_unseen, len(local),
+                       fastest)
+
+    def _limited(self, cmd: Command, fastest_mps: float) -> Command:
+        mode = self.params.unseen
+        if mode == "allow":
+            return cmd
+        if mode == "stop" or not fastest_mps > 0.0:
+            return ZERO
+        scale = min(1.0, self.params.unseen_speed_mps / fastest_mps)
+        return Command(*(v * scale for v in cmd.as_tuple())) if scale < 1.0 else cmd
+
+
+def _direction(x: float, y: float) -> str:
+    """The side of base_link a point lies on: ahead, behind, left or right (by its larger coordinate)."""
+    if abs(x) >= abs(y):
+        return "ahead" if x >= 0 else "behind"
+    return "left" if y > 0 else "right"
