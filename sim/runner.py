@@ -25,7 +25,6 @@ import numpy as np
 from perception.types import OdomSample
 from sim.runlog import RunLog
 from sim.sensors.token_sensor import CameraMount, SensorNoise, TokenFrame, TokenSensor
-from sim.world.navigator import Navigator
 from sim.world.odometry import Odometry, OdometryNoise
 from sim.world.scenarios import Scenario
 from sim.world.world import Cmd, World
@@ -46,6 +45,9 @@ class RunConfig:
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
     mount: CameraMount = field(default_factory=CameraMount)
     sensor: SensorNoise = field(default_factory=SensorNoise)
+    #: a second camera (``CameraMount.facing_back``): its tokens ride in the same frame as ``more``
+    rear_mount: Optional[CameraMount] = None
+    rear_name: str = "rear"
 
     def __post_init__(self) -> None:
         for name in ("dt_s", "camera_hz", "odom_hz"):
@@ -77,11 +79,14 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
     ``sensor`` defaults to a ``TokenSensor``; anything with the same ``observe(truth, odom, actors,
     stamp_s) -> tuple[Token, ...]`` (the synthetic camera + real detector pipeline) plugs in instead.
     """
-    seeds = np.random.SeedSequence(config.seed).spawn(2)
+    seeds = np.random.SeedSequence(config.seed).spawn(2 if config.rear_mount is None else 3)
     world = World(scenario.limits, scenario.start, scenario.actors)
-    nav = Navigator(scenario.route, scenario.navigator, scenario.limits)
+    nav = scenario.make_navigator()
     odometry = Odometry(scenario.start, config.odometry, np.random.default_rng(seeds[0]))
     sensor = sensor if sensor is not None else TokenSensor(config.mount, config.sensor, np.random.default_rng(seeds[1]))
+    rear = None if config.rear_mount is None else \
+        TokenSensor(config.rear_mount, config.sensor, np.random.default_rng(seeds[2]))
+    mounts = (config.mount,) if rear is None else (config.mount, config.rear_mount)
     duration = config.duration_s if config.duration_s is not None else scenario.duration_s
     camera, odom_clock = _Every(config.camera_hz, config.dt_s), _Every(config.odom_hz, config.dt_s)
     in_flight: deque[tuple[float, TokenFrame]] = deque()
@@ -96,12 +101,13 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
         odom = sample if odom_clock.due(t) else None
         actors = world.actors_at(t)
         if camera.due(t):
-            in_flight.append((t + config.latency_s, TokenFrame(t, tuple(sensor.observe(truth, sample, actors, t)))))
+            more = () if rear is None else ((config.rear_name, tuple(rear.observe(truth, sample, actors, t))),)
+            in_flight.append((t + config.latency_s, TokenFrame(t, tuple(sensor.observe(truth, sample, actors, t)), more)))
         frame = None
         while in_flight and in_flight[0][0] <= t + 1e-9:
             frame = in_flight.popleft()[1]  # frames arrive in order; one per step at most at sane rates
             frame_t.append(t)
-            frame_n.append(len(frame.tokens))
+            frame_n.append(len(frame.tokens) + sum(len(toks) for _, toks in frame.more))
         requested = nav.command(truth)
         gated = supervise(requested, frame, odom, t)
         if not isinstance(gated, Cmd):
@@ -115,7 +121,7 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
         by_name = {a.name: a for a in actors}
         rec_pos.append([by_name[n].position if n in by_name else (math.nan, math.nan) for n in names])
         rec_vel.append([by_name[n].velocity if n in by_name else (math.nan, math.nan) for n in names])
-        rec_view.append([n in by_name and config.mount.in_view(truth, by_name[n]) for n in names])
+        rec_view.append([n in by_name and any(m.in_view(truth, by_name[n]) for m in mounts) for n in names])
         if nav.finished:
             break
         world.step(gated, config.dt_s)

@@ -4,18 +4,24 @@ A thin adapter, the same wiring the ROS nodes do, minus ROS: odometry goes to th
 and to ``SupervisorService.on_odom``; a frame's tokens are put into the odom frame through the pose
 interpolated at the image stamp (their camera-frame point is what the lexical step measured), run
 through ``Pipeline.step`` (or coasted, ``Pipeline.coast``, on a frame the detector is not due on:
-``detector.max_rate_hz``, as the perception node does) and handed to ``on_frame``; the navigator's command goes through
+``detector.max_rate_hz``, as the perception node does) and handed to ``on_frame``. With two cameras (the config's
+``cameras:``, the run's ``rear_mount``) both cameras' tokens of an instant go to the tracker in one update (the
+sim's cameras are synchronised), each through its own mount, and the service gets each camera's view of that
+frame (coverage, supervisor/coverage.py); a coasted frame gives none (the detector did not look). The
+navigator's command goes through
 ``on_command`` and the watchdog ``tick``. The service's clock is the simulated time, so timeouts,
 holds and event stamps all run at simulated time.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Optional
 
 
-from perception.types import OdomSample
+from perception.egomotion import CameraExtrinsic
+from perception.types import CameraView, OdomSample
 from sim.sensors.token_sensor import CameraMount, TokenFrame
 from sim.world.world import Cmd
 from supervisor.build import build_service
@@ -45,6 +51,8 @@ class StackSupervisor:
         self.pipeline = build_pipeline(cfg)
         follow_config(self.service, self.pipeline)  # the demo's PATCH /config reaches the forecaster
         self.egomotion = build_egomotion(cfg)
+        self.sources = {c.name: c for c in cfg.camera_sources()}
+        self._extrinsics = {n: CameraExtrinsic(tuple(c.translation_m), tuple(c.rpy_rad)) for n, c in self.sources.items()}
         self.dropped_frames = 0
         self.frames = 0
         self.last_frame = None
@@ -52,9 +60,30 @@ class StackSupervisor:
     def _clock(self) -> float:
         return self.now_s
 
-    def mount(self, **overrides) -> CameraMount:
-        """The simulated camera mount matching this config's camera extrinsic and range."""
-        return CameraMount.from_config(self.config.camera, **overrides)
+    def mount(self, name: Optional[str] = None, **overrides) -> CameraMount:
+        """The simulated camera mount matching this config's camera (the first, or ``name``): extrinsic, range."""
+        source = self.sources[name] if name is not None else next(iter(self.sources.values()))
+        return CameraMount.from_config(source, **overrides)
+
+    def rear_name(self) -> Optional[str]:
+        """The second camera's name (None with one camera): the run's ``rear_mount`` is ``mount(rear_name())``."""
+        return list(self.sources)[1] if len(self.sources) > 1 else None
+
+    def _views(self, frame: TokenFrame, robot) -> list[CameraView]:
+        """Each camera's ground sector at the frame, from its mount and the pose at the image stamp."""
+        out = []
+        for name, src in self.sources.items():
+            if name != self._first and all(name != n for n, _ in frame.more):
+                continue   # that camera sent nothing this frame
+            tx, ty, _ = src.translation_m
+            c, s = math.cos(robot.yaw), math.sin(robot.yaw)
+            out.append(CameraView(name, frame.stamp_s, robot.x + c * tx - s * ty, robot.y + s * tx + c * ty,
+                                  robot.yaw + src.rpy_rad[2], self.mount(name).half_fov_rad, src.max_range_m))
+        return out
+
+    @property
+    def _first(self) -> str:
+        return next(iter(self.sources))
 
     @property
     def state(self) -> str:
@@ -79,18 +108,26 @@ class StackSupervisor:
             self.service.note_dropped_frames(1)
             return
         if not self.pipeline.detect_due(frame.stamp_s):
-            self._publish(self.pipeline.coast(frame.stamp_s, robot), robot, frame.stamp_s)
+            self._publish(self.pipeline.coast(frame.stamp_s, robot), robot, frame.stamp_s, [])
             return
         tokens = []
-        for tok in frame.tokens:
-            if tok.position_cam is not None:
-                (p,) = self.egomotion.extrinsic.optical_to_odom([tok.position_cam], robot)
-                tok = dataclasses.replace(tok, position=(float(p[0]), float(p[1]), float(p[2])))
-            tokens.append(tok)
-        self._publish(self.pipeline.step(tokens, frame.stamp_s, robot), robot, frame.stamp_s)
+        for name, toks in ((self._first, frame.tokens), *frame.more):
+            extrinsic = self._extrinsics[name] if name in self._extrinsics else None
+            for tok in toks:
+                if extrinsic is None:
+                    continue   # a camera the config does not know: its tokens cannot be placed
+                if tok.position_cam is not None:
+                    (p,) = extrinsic.optical_to_odom([tok.position_cam], robot)
+                    tok = dataclasses.replace(tok, position=(float(p[0]), float(p[1]), float(p[2])))
+                tokens.append(tok)
+        self._publish(self.pipeline.step(tokens, frame.stamp_s, robot), robot, frame.stamp_s,
+                      self._views(frame, robot))
 
-    def _publish(self, result, robot, stamp_s: float) -> None:
-        self.service.on_frame(result.tracks, result.forecasts, robot, stamp_s, result.timings_ms)
+    def _publish(self, result, robot, stamp_s: float, views: list[CameraView]) -> None:
+        self.service.on_frame(result.tracks, result.forecasts, robot, stamp_s, result.timings_ms,
+                              views[0] if views else None)
+        for view in views[1:]:
+            self.service.on_view(view)
         self.frames += 1
         self.last_frame = result
 

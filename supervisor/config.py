@@ -256,8 +256,12 @@ class Config(_Model):
         topics = [t for c in self.cameras.values() for t in (c.color_topic, c.depth_topic, c.camera_info_topic)]
         if len(set(topics)) != len(topics):
             raise ValueError("cameras: two cameras share a topic; give each its own color, depth and info topics")
-        given = [f"camera.{k}" for k in sorted(self.camera.model_fields_set)] + \
-                [f"ros.{k}" for k in sorted(self.ros.model_fields_set & set(_CAMERA_TOPICS))]
+        # a value other than the default (merge() dumps every field, so "set" alone would refuse every patch)
+        camera, ros = CameraConfig(), RosConfig()
+        given = [f"camera.{k}" for k in sorted(self.camera.model_fields_set)
+                 if getattr(self.camera, k) != getattr(camera, k)] + \
+                [f"ros.{k}" for k in sorted(self.ros.model_fields_set & set(_CAMERA_TOPICS))
+                 if getattr(self.ros, k) != getattr(ros, k)]
         if given:
             raise ValueError(f"cameras: given with {', '.join(given)}; put those in each camera's entry")
         return self

@@ -103,6 +103,8 @@ class SupervisorService:
             if not math.isfinite(stamp_s) or (cam.last_s is not None and stamp_s <= cam.last_s) \
                     or self._from_old_timeline(stamp_s):
                 self._dropped_frames += 1  # out of order or repeated: the newer frame already decided
+                if view is not None and math.isfinite(stamp_s) and not self._from_old_timeline(stamp_s):
+                    self._record_view(view, robot, stamp_s)   # another camera's frame of the same instant
                 return self._machine.decision
             if not cam.seen(stamp_s, self._clock()):
                 # stamped ahead of this clock: no evidence of a fresh scene; the machine faults on it
@@ -134,6 +136,14 @@ class SupervisorService:
             self._forecasts = {f.track_id: f for f in forecasts}
             self._timings_ms = {**(timings_ms or {}), "decision_ms": (time.perf_counter() - t0) * 1e3}
             return decision
+
+    def on_view(self, view: CameraView) -> bool:
+        """The ground one more camera saw at a frame whose tracks already came (cameras synchronised into one
+        tracker update, as in the simulator). False when it is not a sector (counted in status)."""
+        with self._lock:
+            before = self._coverage.refused_views
+            self._record_view(view, None, view.stamp_s)
+            return self._coverage.refused_views == before
 
     def add_episode_listener(self, on_open: Callable[[EpisodeOpen], None]) -> None:
         """Call ``on_open(op)`` for every collision episode as it opens (the ROS node's collision alert).
@@ -197,8 +207,10 @@ class SupervisorService:
                 view = view_from_mount(sources[0], robot, stamp_s)
             except (TypeError, ValueError, AttributeError):
                 view = None
-        if view is not None:
-            self._coverage.record(view)
+        if view is not None and view.stamp_s <= self._clock() + self._config.ros.max_future_stamp_s:
+            self._coverage.record(view)   # a view from ahead of this clock is no evidence (counted as refused)
+        elif view is not None:
+            self._coverage.refused_views += 1
 
     def _cover(self, cmd: Command, gated: Command, stamp_s: float) -> Command:
         """(Under the lock.) The coverage limit on the gated command (supervisor/coverage.py), never faster

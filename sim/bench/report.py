@@ -93,7 +93,9 @@ def terminal_report(result: dict, folder: Optional[Path] = None) -> str:
         lines.append(f"every table (per scenario, targets, three onsets): {Path(folder) / 'bench.md'}")
         lines.append(f"wrote {Path(folder)}/: bench.json, bench.md, bench.png")
     head, tail = lines[:3], lines[3:]
-    return "\n".join([_wrap(line) for line in head] + [terminal_table(result), ""] + [_wrap(line) for line in tail])
+    cover = coverage_table(result)
+    return "\n".join([_wrap(line) for line in head] + [terminal_table(result), ""] + [_wrap(line) for line in tail]
+                     + (["", "where no camera sees:", cover] if cover else []))
 
 
 def _wrap(line: str) -> str:
@@ -182,6 +184,21 @@ def targets_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def coverage_table(result: dict) -> str:
+    """Where no camera sees: per coverage scenario, no supervisor / the default with one camera / with two."""
+    totals = (result.get("coverage") or {}).get("totals") or []
+    if not totals:
+        return ""
+    label = {0: "no supervisor", 1: "default, front camera", 2: "default, front + rear"}
+    lines = [_line(["scenario", "cameras", "runs", "collisions", "fastest contact m/s", "min clearance m",
+                    "unseen-ground events"]), _line(["---"] * 7)]
+    for t in totals:
+        lines.append(_line([t["scenario"], label.get(t["cameras"], t["cameras"]), t["runs"], t["collisions"],
+                            _f(t["max_contact_speed_mps"]), _f(t["min_clearance_m"]),
+                            "-" if t["unseen_events"] is None else t["unseen_events"]]))
+    return "\n".join(lines)
+
+
 def report(result: dict) -> str:
     """bench.md: the setting, the full suite table, per scenario, the circle sweep and the targets."""
     tuned = result.get("tuned_circle")
@@ -193,7 +210,9 @@ def report(result: dict) -> str:
     return (f"# {_setting(result)}\n\n{_radii(result)}. The metrics are defined in docs/bench.md.\n\n"
             f"## Suite totals\n\n{suite_table(result)}\n\n"
             f"## Per scenario: collisions / unnecessary stops / route time (s), over all seeds\n\n"
-            f"{scenario_table(result)}{sweep}\n\n## Targets\n\n{targets_table(result)}")
+            f"{scenario_table(result)}{sweep}\n\n## Targets\n\n{targets_table(result)}"
+            + (f"\n\n## Where no camera sees (coverage.unseen: slow)\n\n{coverage_table(result)}"
+               if coverage_table(result) else ""))
 
 
 #: One colour per policy key in the figure: greys and oranges for the baselines, blues for the papers' method,

@@ -32,7 +32,8 @@ from sim.runlog import RunLog
 from sim.runner import RunConfig, run
 from sim.stack import StackSupervisor
 from sim.world import scenarios
-from supervisor.config import Config, load, merge
+from sim.sensors.token_sensor import CameraMount
+from supervisor.config import Config, load, merge, validate
 
 
 #: The scenarios of ``--quick``: the two built to collide, one crossing ahead, the static objects.
@@ -52,6 +53,8 @@ class BenchConfig:
     radii_m: tuple[float, ...] = DEFAULT_RADII_M
     sweep: bool = True
     run: RunConfig = RunConfig()
+    #: where no camera sees: run with the default policy, one camera and two (``coverage_rows``)
+    coverage: tuple[str, ...] = tuple(scenarios.COVERAGE)
 
     def __post_init__(self) -> None:
         if self.seeds < 1:
@@ -81,6 +84,22 @@ def policy_config(base: Config, policy: str, radius_m: Optional[float] = None) -
     return cfg
 
 
+def with_rear_camera(base: Config) -> Config:
+    """``base`` with two cameras: its one camera as ``front`` and the same camera facing back as ``rear``
+    (``CameraMount.facing_back``), on topics of their own."""
+    data = base.model_dump(exclude_unset=True)
+    front = {**base.camera.model_dump(), **{k: getattr(base.ros, k) for k in _CAMERA_TOPICS}}
+    back = CameraMount.from_config(base.camera).facing_back()
+    rear = {**front, "translation_m": list(back.translation_m), "rpy_rad": list(back.rpy_rad),
+            **{k: f"rear/{k}" for k in _CAMERA_TOPICS}}
+    data.pop("camera", None)
+    data["ros"] = {k: v for k, v in data.get("ros", {}).items() if k not in _CAMERA_TOPICS}
+    return validate({**data, "cameras": {"front": front, "rear": rear}})
+
+
+_CAMERA_TOPICS = ("color_topic", "depth_topic", "camera_info_topic")
+
+
 def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, run_config: RunConfig = RunConfig(),
             radius_m: Optional[float] = None) -> dict:
     """One run: its SPEC 9.3 metrics as a dict, plus policy, radius, logged collision episodes and wall time."""
@@ -100,15 +119,74 @@ def run_one(scenario: str, policy: str, seed: int, base: Config, tmp_dir: Path, 
     return out
 
 
+def coverage_row(scenario: str, cameras: int, seed: int, base: Config, tmp_dir: Path,
+                 run_config: RunConfig = RunConfig()) -> dict:
+    """One run of a coverage scenario with the default policy and ``cameras`` (1: the front one; 2: and the
+    same facing back; 0: no supervisor): collisions, the fastest contact, the unseen-ground events."""
+    sc = scenarios.get(scenario)
+    run_config = dataclasses.replace(run_config, seed=seed)
+    t0, events, unseen = time.perf_counter(), None, None
+    if cameras == 0:
+        log = run(sc, PassThrough(), run_config)
+    else:
+        cfg = policy_config(base if cameras == 1 else with_rear_camera(base), "default")
+        log, events, unseen = _run_stack(sc, cfg, tmp_dir / f"coverage_{cameras}_{scenario}_{seed}.sqlite", run_config)
+    contacts = metrics.collisions(log)
+    return {"scenario": scenario, "cameras": cameras, "seed": seed, "collisions": len(contacts),
+            "contact_speed_mps": max((c.robot_speed_mps for c in contacts), default=None),
+            "max_speed_mps": float(abs(log.robot[:, 3]).max()), "unseen_events": unseen, "events": events,
+            "min_clearance_m": metrics.min_separation(log)[0], "wall_s": time.perf_counter() - t0}
+
+
+def coverage_rows(names: Sequence[str], seeds: int, base: Config, tmp_dir: Path, run_config: RunConfig = RunConfig(),
+                  progress: Progress = lambda s: None) -> list[dict]:
+    """Every coverage scenario x (no supervisor, one camera, two cameras) x seed."""
+    out = []
+    for name in names:
+        for cameras in (0, 1, 2):
+            for seed in range(seeds):
+                r = coverage_row(name, cameras, seed, base, tmp_dir, run_config)
+                out.append(r)
+                progress(f"[coverage] {name:28s} {cameras} camera(s) seed {seed}: {r['collisions']} collision(s)"
+                         + (f" at {r['contact_speed_mps']:.2f} m/s" if r["collisions"] else "")
+                         + f" ({r['wall_s']:.1f} s)")
+    return out
+
+
+def coverage_totals(rows: Sequence[dict]) -> list[dict]:
+    """Per scenario and camera count, over the seeds: collisions, fastest contact, unseen-ground events."""
+    keys = sorted({(r["scenario"], r["cameras"]) for r in rows}, key=lambda k: (list(scenarios.COVERAGE).index(k[0])
+                                                                               if k[0] in scenarios.COVERAGE else 99, k))
+    out = []
+    for name, cams in keys:
+        rs = [r for r in rows if (r["scenario"], r["cameras"]) == (name, cams)]
+        speeds = [r["contact_speed_mps"] for r in rs if r["contact_speed_mps"] is not None]
+        out.append({"scenario": name, "cameras": cams, "runs": len(rs), "collisions": sum(r["collisions"] for r in rs),
+                    "max_contact_speed_mps": max(speeds, default=None),
+                    "min_clearance_m": min(r["min_clearance_m"] for r in rs),
+                    "unseen_events": None if cams == 0 else sum(r["unseen_events"] or 0 for r in rs)})
+    return out
+
+
 def run_stack(sc: scenarios.Scenario, cfg: Config, db: Path, run_config: RunConfig) -> tuple[RunLog, int]:
     """``sc`` through the real stack configured by ``cfg`` (its event log at ``db``; the camera mount is the
-    config's): the run's log and how many collision episodes it logged."""
+    config's, and a second camera's the run's rear camera): the run's log and how many collision episodes it
+    logged."""
+    log, episodes, _ = _run_stack(sc, cfg, db, run_config)
+    return log, episodes
+
+
+def _run_stack(sc: scenarios.Scenario, cfg: Config, db: Path, run_config: RunConfig) -> tuple[RunLog, int, int]:
+    """``run_stack``, and the number of unseen-ground events logged."""
     sup = StackSupervisor(cfg, db)
+    rear = sup.rear_name()   # a second camera in the config: the run's rear camera is that one
     try:
-        log = run(sc, sup, dataclasses.replace(run_config, mount=sup.mount()))
+        log = run(sc, sup, dataclasses.replace(run_config, mount=sup.mount(), rear_name=rear or "rear",
+                                               rear_mount=sup.mount(rear) if rear else None))
     finally:
         sup.close()
-    return log, len(sup.history.query(kind="collision", limit=10000))
+    return (log, len(sup.history.query(kind="collision", limit=10000)),
+            len(sup.history.query(kind="unseen_ground", limit=10000)))
 
 
 def _median(xs: Sequence[float]) -> Optional[float]:
@@ -223,6 +301,7 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
                              f"collision(s), {res['stop_count']} stop(s) ({res['wall_s']:.1f} s)")
         tuned = tune_circle(bc.scenarios, bc.seeds, base, Path(tmp), bc.radii_m, bc.run, progress) \
             if bc.sweep else None
+        coverage = coverage_rows(bc.coverage, bc.seeds, base, Path(tmp), bc.run, progress)
     by_policy = {p: aggregate([r for r in runs if r["policy"] == p]) for p in POLICIES}
     by_scenario = {p: {n: aggregate([r for r in runs if r["policy"] == p and r["scenario"] == n])
                        for n in bc.scenarios} for p in POLICIES}
@@ -242,6 +321,7 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
                                "no radius in the grid is collision-free" if bc.sweep else "sweep skipped")
                     for p in ("default", "paper")},
         "runs": runs + ([] if tuned is None else [{**r, "policy": "stop_circle_tuned"} for r in tuned["runs"]]),
+        "coverage": {"totals": coverage_totals(coverage), "runs": coverage},
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -254,8 +334,12 @@ def main(scenario_names: Optional[Sequence[str]], seeds: int, quick: bool, out_d
     from sim.bench import report  # matplotlib only when a figure is drawn
 
     names = tuple(scenario_names) if scenario_names else (QUICK_SCENARIOS if quick else tuple(scenarios.SCENARIOS))
+    # the coverage rows: all of them with the whole suite; with --scenarios, those named (none with --quick)
+    coverage = tuple(scenarios.COVERAGE) if not (scenario_names or quick) else \
+        tuple(n for n in names if n in scenarios.COVERAGE)
+    names = tuple(n for n in names if n not in scenarios.COVERAGE) or names
     bc = BenchConfig(scenarios=names, seeds=1 if quick else seeds, radii_m=tuple(radii_m or DEFAULT_RADII_M),
-                     sweep=sweep, run=RunConfig() if camera_hz is None else RunConfig(camera_hz=camera_hz))
+                     sweep=sweep, coverage=coverage, run=RunConfig() if camera_hz is None else RunConfig(camera_hz=camera_hz))
     result = run_bench(bc, load(config_path), progress)
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     out.mkdir(parents=True, exist_ok=True)

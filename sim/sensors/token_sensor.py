@@ -58,6 +58,8 @@ class TokenFrame:
 
     stamp_s: float
     tokens: tuple[Token, ...] = ()
+    #: the other cameras' tokens of the same instant, by camera name (the sim's cameras are synchronised)
+    more: tuple[tuple[str, tuple[Token, ...]], ...] = ()
 
 
 class CameraMount(CameraExtrinsic, DepthRange):
@@ -74,6 +76,19 @@ class CameraMount(CameraExtrinsic, DepthRange):
         """From the config's camera section (mounting and range), the optics as given."""
         return cls(translation_m=tuple(camera.translation_m), rpy_rad=tuple(camera.rpy_rad),
                    min_range_m=camera.min_range_m, max_range_m=camera.max_range_m, **overrides)
+
+    def facing_back(self) -> "CameraMount":
+        """The same camera at the back of the robot, looking backwards (x mirrored, yaw turned by pi)."""
+        tx, ty, tz = self.translation_m
+        roll, pitch, yaw = self.rpy_rad
+        return self.model_copy(update={"translation_m": (-tx, -ty, tz),
+                                       "rpy_rad": (roll, pitch, math.atan2(math.sin(yaw + math.pi),
+                                                                           math.cos(yaw + math.pi)))})
+
+    @property
+    def half_fov_rad(self) -> float:
+        """Half the horizontal field of view: the ground sector's half-angle (perception.types.CameraView)."""
+        return math.radians(self.hfov_deg) / 2.0
 
     @property
     def intrinsics(self) -> Intrinsics:

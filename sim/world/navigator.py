@@ -134,3 +134,66 @@ class Navigator:
             v *= cfg.max_yaw_rate_radps / abs(w)
             w = math.copysign(cfg.max_yaw_rate_radps, w)
         return Cmd(v, w)
+
+
+@dataclass(frozen=True)
+class Behaviour:
+    """One of Nav2's behaviours as a constant twist held until the robot has moved ``distance_m`` (BackUp,
+    DriveOnHeading) or turned ``angle_rad`` (Spin), measured on the true pose from where it began."""
+
+    v_mps: float = 0.0
+    w_radps: float = 0.0
+    distance_m: float = 0.0
+    angle_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(x) for x in vars(self).values()) or (self.distance_m <= 0) == (self.angle_rad <= 0):
+            raise ValueError("a behaviour moves a positive distance_m or turns a positive angle_rad, one of the two")
+
+
+def back_up(distance_m: float, speed_mps: float) -> Behaviour:
+    return Behaviour(v_mps=-abs(speed_mps), distance_m=distance_m)
+
+
+def spin(angle_rad: float, w_radps: float) -> Behaviour:
+    return Behaviour(w_radps=math.copysign(abs(w_radps), angle_rad), angle_rad=abs(angle_rad))
+
+
+def drive_on_heading(distance_m: float, speed_mps: float) -> Behaviour:
+    return Behaviour(v_mps=abs(speed_mps), distance_m=distance_m)
+
+
+class Scripted:
+    """Nav2's behaviour server in place of the route follower: the behaviours in turn, then zero for ever.
+    Same face as ``Navigator`` (``command``, ``finished``, ``finished_t_s``, ``s_m``: metres travelled)."""
+
+    def __init__(self, behaviours: Sequence[Behaviour]) -> None:
+        if not behaviours:
+            raise ValueError("a script needs at least one behaviour")
+        self.behaviours = tuple(behaviours)
+        self._i, self._from = 0, None
+        self._turned, self._last_yaw = 0.0, None
+        self.s_m = 0.0
+        self.finished_t_s: float | None = None
+
+    @property
+    def finished(self) -> bool:
+        return self.finished_t_s is not None
+
+    def command(self, pose: RobotTruth) -> Cmd:
+        if self.finished:
+            return ZERO
+        if self._from is None:
+            self._from, self._turned, self._last_yaw = (pose.x, pose.y), 0.0, pose.yaw
+        b = self.behaviours[self._i]
+        self._turned += abs(wrap_angle(pose.yaw - self._last_yaw))
+        self._last_yaw = pose.yaw
+        moved = math.hypot(pose.x - self._from[0], pose.y - self._from[1])
+        if (b.distance_m > 0 and moved >= b.distance_m) or (b.angle_rad > 0 and self._turned >= b.angle_rad):
+            self.s_m += moved
+            self._i, self._from = self._i + 1, None
+            if self._i == len(self.behaviours):
+                self.finished_t_s = pose.t_s
+                return ZERO
+            return self.command(pose)
+        return Cmd(b.v_mps, b.w_radps)

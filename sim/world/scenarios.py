@@ -20,7 +20,8 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from sim.world.actors import Actor, PathActor, StaticObject, walk
-from sim.world.navigator import OFFICE_LOOP, Navigator, NavigatorConfig, Route
+from sim.world.navigator import (OFFICE_LOOP, Behaviour, Navigator, NavigatorConfig, Route, Scripted, back_up,
+                                 drive_on_heading, spin)
 from sim.world.trajectories import load_trajectories, place_crossing, replay_actor
 from sim.world.world import RobotLimits, RobotTruth, Unicycle, start_pose
 
@@ -38,6 +39,14 @@ class Scenario:
     duration_s: float = 60.0
     navigator: NavigatorConfig = field(default_factory=NavigatorConfig)
     limits: RobotLimits = field(default_factory=RobotLimits)
+    #: Nav2 behaviours (BackUp, Spin, ...) driven in place of the route (empty: follow the route)
+    behaviours: tuple[Behaviour, ...] = ()
+
+    def make_navigator(self) -> "Navigator | Scripted":
+        """What publishes the requested command in a run: the behaviours when given, else the route follower."""
+        if self.behaviours:
+            return Scripted(self.behaviours)
+        return Navigator(self.route, self.navigator, self.limits)
 
 
 class Schedule:
@@ -265,6 +274,24 @@ def office_loop() -> Scenario:
                     route=route, duration_s=150.0)
 
 
+def reverse_into_person() -> Scenario:
+    """Nav2's BackUp (a recovery, undocking) at 0.15 m/s for 2.5 m, a person standing 2.0 m behind: a front
+    camera cannot see them (coverage slows the reverse), a rear one can (the policy stops)."""
+    return Scenario("reverse_into_person", "Nav2's BackUp at 0.15 m/s for 2.5 m towards a person standing 2.0 m "
+                    "behind the robot: collides without supervisor; only a rear camera sees them.", True,
+                    (StaticObject("person", "person", (-2.0, 0.0)),), duration_s=30.0,
+                    behaviours=(back_up(2.5, 0.15),))
+
+
+def turn_in_place_beside_person() -> Scenario:
+    """Nav2's Spin, 90 deg left at 0.5 rad/s, a person standing 1.2 m to the robot's left, then DriveOnHeading
+    0.3 m/s for 1.5 m towards them: the spin of a round base sweeps no new ground; the drive must stop."""
+    return Scenario("turn_in_place_beside_person", "Spins 90 deg left in place (0.5 rad/s) beside a person standing "
+                    "1.2 m to its left, then drives 1.5 m at 0.3 m/s towards them: collides without supervisor.",
+                    True, (StaticObject("person", "person", (0.0, 1.2)),), duration_s=30.0,
+                    behaviours=(spin(math.pi / 2, 0.5), drive_on_heading(1.5, 0.3)))
+
+
 def replay_crossing(path: str | Path, frame_rate_hz: float, ped_id: Optional[int] = None, at_s: float = 6.0,
                     lead_s: float = 0.0, name: str = "replay") -> Scenario:
     """A recorded pedestrian (SPEC 9.1 file) placed so that its middle annotation is on the robot's
@@ -303,9 +330,16 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 }
 
 
+#: Where no camera sees (supervisor/coverage.py): the bench runs these with one camera and with two.
+COVERAGE: dict[str, Callable[[], Scenario]] = {
+    "reverse_into_person": reverse_into_person,
+    "turn_in_place_beside_person": turn_in_place_beside_person,
+}
+
 #: Scenarios outside the suite: built to show a limit rather than to be passed.
 EXTRA: dict[str, Callable[[], Scenario]] = {
     "crossing_blind": crossing_blind,
+    **COVERAGE,
 }
 
 
