@@ -193,6 +193,9 @@ class CoverageConfig(_Model):
     unseen_speed_mps: float = Field(0.1, ge=0.0, le=2.0)
     # the blind ring beside and below a camera: ground this near the footprint in front of a camera counts as seen
     near_m: float = Field(0.3, ge=0.0, le=2.0)
+    # ground a camera, turning and moving with the robot on the command's arc, has in view this long before the
+    # footprint reaches it counts as seen (the check runs again on every command); >= horizon_s: never
+    lead_s: float = Field(0.5, ge=0.0, le=10.0)
 
 
 class RosConfig(_Model):
@@ -418,6 +421,7 @@ LIVENESS: dict[str, Liveness] = {
     "coverage.unseen": Liveness(live=True, order=("allow", "slow", "stop")),
     "coverage.unseen_speed_mps": LOWER_IS_SAFER,
     "coverage.near_m": LOWER_IS_SAFER,
+    "coverage.lead_s": HIGHER_IS_SAFER,         # a shorter lead credits more of what a camera will see
 }
 
 

@@ -5,8 +5,12 @@ frame) for ``coverage.max_age_s``. For a command (vx, vy, w) and the robot's pos
 footprint (``robot.radius_m``, or ``robot.polygon`` in base_link) sweeps over ``coverage.horizon_s`` at that
 constant twist (the unicycle arc; a holonomic vy too), minus the footprint now: boundary points every
 ``_STEP_M``, poses every ``_STEP_M`` of the fastest point's path. Turning in place a circle sweeps nothing new; a
-polygon's corners do. Each sampled point must lie in a recent view's sector (apex, heading, half-angle, reach);
-if one does not, ``coverage.unseen`` says what happens: ``slow`` scales the whole command by one factor
+polygon's corners do. Each sampled point must lie in a recent view's sector (apex, heading, half-angle, reach),
+or in the sector (or near zone, below) of a camera carried along the command's own motion from a pose at least
+``coverage.lead_s`` before the footprint reaches that point: the cameras turn with the robot and the check runs
+again on every command, so on a forward arc the ground round the bend counts once a camera will have looked at
+it ``lead_s`` ahead (a perception stall faults within ``supervisor.perception_timeout_s`` anyway; ``lead_s`` >=
+``horizon_s`` turns the credit off). If a point is in none, ``coverage.unseen`` says what happens: ``slow`` scales the whole command by one factor
 (direction kept) so the footprint's fastest point moves at ``unseen_speed_mps``; ``stop`` zeroes it; ``allow``
 passes it (the service still logs it).
 
@@ -38,6 +42,7 @@ _STEP_M = 0.1          # sampling of the footprint's boundary and of its path ov
 _MAX_POSES = 30        # poses sampled along the horizon at most (a fast command is sampled coarser)
 _MAX_VIEWS = 512       # views held at most, all cameras together (60 Hz of frames for 8 s)
 _MAX_RANGE_M = 1000.0
+_KEEP_S = 10.0         # views older than the newest by this are dropped (coverage.max_age_s <= 10)
 #: A view-less frame's sector when only one camera is known: half the D435 colour stream's 69 deg (its narrower
 #: one), until the perception node sends each frame's view from camera_info.
 DEFAULT_HALF_FOV_RAD = math.radians(69.0) / 2.0
@@ -116,12 +121,23 @@ class Footprint:
         return np.min(np.hypot(d[..., 0], d[..., 1]), axis=1)
 
 
-def swept_points(footprint: Footprint, vx: float, vy: float, w: float, horizon_s: float) -> np.ndarray:
-    """Base_link points (now) of the ground the footprint sweeps over the horizon at the constant twist, minus
-    the footprint now: its boundary carried along the exact SE(2) motion, sampled."""
+@dataclass(frozen=True)
+class Sweep:
+    """The sampled sweep of one command: base_link points (now) outside the footprint now, the pose index
+    each was reached at (1..n), and the n poses (x, y, heading) along the motion, base_link now."""
+
+    points: np.ndarray
+    step: np.ndarray
+    poses: np.ndarray
+    dt_s: float
+
+
+def sweep(footprint: Footprint, vx: float, vy: float, w: float, horizon_s: float) -> Sweep:
+    """The ground the footprint sweeps over the horizon at the constant twist, minus the footprint now: its
+    boundary carried along the exact SE(2) motion, sampled."""
     path_m = footprint.fastest_mps(vx, vy, w) * horizon_s
     if path_m < 1e-6:
-        return np.empty((0, 2))
+        return Sweep(np.empty((0, 2)), np.empty(0, dtype=int), np.empty((0, 3)), horizon_s)
     n = min(_MAX_POSES, max(1, math.ceil(path_m / _STEP_M)))
     t = horizon_s * np.arange(1, n + 1) / n
     th = w * t
@@ -133,7 +149,28 @@ def swept_points(footprint: Footprint, vx: float, vy: float, w: float, horizon_s
     c, s = np.cos(th)[:, None], np.sin(th)[:, None]
     bx, by = footprint.boundary[None, :, 0], footprint.boundary[None, :, 1]
     pts = np.stack([c * bx - s * by + dx[:, None], s * bx + c * by + dy[:, None]], axis=-1).reshape(-1, 2)
-    return pts[~footprint.inside(pts)]
+    step = np.repeat(np.arange(1, n + 1), len(footprint.boundary))
+    keep = ~footprint.inside(pts)
+    return Sweep(pts[keep], step[keep], np.stack([dx, dy, th], axis=1), horizon_s / n)
+
+
+def swept_points(footprint: Footprint, vx: float, vy: float, w: float, horizon_s: float) -> np.ndarray:
+    """Only the points of ``sweep``."""
+    return sweep(footprint, vx, vy, w, horizon_s).points
+
+
+def _sectors(views) -> np.ndarray:
+    return np.array([(r.x, r.y, r.yaw, r.half_fov_rad, r.range_m) for r in views], dtype=float).reshape(-1, 5)
+
+
+def _in_sectors(pts: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(N, V) bool: point n in sector v; ``v`` rows are (apex x, apex y, heading, half-angle, reach)."""
+    dx = pts[:, None, 0] - v[None, :, 0]
+    dy = pts[:, None, 1] - v[None, :, 1]
+    dist = np.hypot(dx, dy)
+    # within the half-angle of the heading: d . h >= |d| cos(half) (any half-angle up to pi)
+    along = dx * np.cos(v[None, :, 2]) + dy * np.sin(v[None, :, 2])
+    return (dist <= v[None, :, 4]) & (along >= dist * np.cos(v[None, :, 3]) - 1e-12)
 
 
 class Coverage:
@@ -164,6 +201,8 @@ class Coverage:
             return False
         self._views.append(view)
         self._newest[view.camera] = view
+        while self._views[0].stamp_s < view.stamp_s - _KEEP_S:   # older than any max_age_s may ask
+            self._views.popleft()
         return True
 
     def ages(self, now_s: float) -> dict[str, float]:
@@ -180,13 +219,13 @@ class Coverage:
         ok = np.zeros(len(pts_odom), dtype=bool)
         if not recent or not len(pts_odom):
             return ok
-        v = np.array([(r.x, r.y, r.yaw, r.half_fov_rad, r.range_m) for r in recent])
-        dx = pts_odom[:, None, 0] - v[None, :, 0]
-        dy = pts_odom[:, None, 1] - v[None, :, 1]
-        bearing = np.arctan2(dy, dx) - v[None, :, 2]
-        off = np.abs(np.arctan2(np.sin(bearing), np.cos(bearing)))
-        ok = np.any((np.hypot(dx, dy) <= v[None, :, 4]) & (off <= v[None, :, 3]), axis=1)
-        newest = [n for n in self._newest.values() if n in recent]
+        newest = self._newest_recent(now_s)
+        # the newest view of each camera first (it covers most), then the rest for what is left
+        ok = np.any(_in_sectors(pts_odom, _sectors(newest)), axis=1)
+        rest = [r for r in recent if r not in newest]
+        if rest and not ok.all():
+            left = np.flatnonzero(~ok)
+            ok[left] = np.any(_in_sectors(pts_odom[left], _sectors(rest)), axis=1)
         if newest and self.params.near_m > 0:
             c, s = math.cos(robot.yaw), math.sin(robot.yaw)
             rel = pts_odom - (robot.x, robot.y)
@@ -197,13 +236,51 @@ class Coverage:
             ok |= near & ahead
         return ok
 
+    def _newest_recent(self, now_s: float) -> list[CameraView]:
+        oldest = now_s - self.params.max_age_s
+        return [n for n in self._newest.values() if n.stamp_s >= oldest]
+
+    def seen_ahead(self, sw: Sweep, robot: RobotState, now_s: float) -> np.ndarray:
+        """Which swept points each camera (its newest view, carried along the motion with the robot) will have
+        in its sector at least ``lead_s`` before the footprint reaches them."""
+        newest = self._newest_recent(now_s)
+        lead = max(1, math.ceil(self.params.lead_s / sw.dt_s - 1e-9))
+        ok = np.zeros(len(sw.points), dtype=bool)
+        if not newest or lead >= len(sw.poses):
+            return ok
+        c, s = math.cos(robot.yaw), math.sin(robot.yaw)
+        cams = []
+        for n in newest:   # each camera's sector in base_link now
+            rx, ry = n.x - robot.x, n.y - robot.y
+            cams.append((c * rx + s * ry, -s * rx + c * ry, n.yaw - robot.yaw, n.half_fov_rad, n.range_m))
+        cam = np.array(cams)
+        px, py, pth = sw.poses[:, 0:1], sw.poses[:, 1:2], sw.poses[:, 2:3]
+        moved = np.stack([px + np.cos(pth) * cam[None, :, 0] - np.sin(pth) * cam[None, :, 1],
+                          py + np.sin(pth) * cam[None, :, 0] + np.cos(pth) * cam[None, :, 1],
+                          pth + cam[None, :, 2], np.broadcast_to(cam[None, :, 3], (len(sw.poses), len(cam))),
+                          np.broadcast_to(cam[None, :, 4], (len(sw.poses), len(cam)))], axis=-1)
+        inside = _in_sectors(sw.points, moved.reshape(-1, 5)).reshape(len(sw.points), len(sw.poses), len(cam))
+        seen = inside.any(axis=2)
+        if self.params.near_m > 0:   # and the near zone, carried the same way
+            rx, ry = sw.points[:, None, 0] - px[None, :, 0], sw.points[:, None, 1] - py[None, :, 0]
+            ck, sk = np.cos(pth[None, :, 0]), np.sin(pth[None, :, 0])
+            body = np.stack([ck * rx + sk * ry, -sk * rx + ck * ry], axis=-1).reshape(-1, 2)
+            near = (self.footprint.distance(body) <= self.params.near_m).reshape(len(sw.points), len(sw.poses))
+            heads = moved[..., 2]
+            ahead = np.any(rx[..., None] * np.cos(heads)[None] + ry[..., None] * np.sin(heads)[None] >= 0.0, axis=2)
+            seen |= near & ahead
+        pose_step = np.arange(1, len(sw.poses) + 1)
+        early = pose_step[None, :] <= (sw.step[:, None] - lead)     # the camera's pose lead_s before
+        return np.any(seen & early, axis=1)
+
     def check(self, cmd: Command, robot: Optional[RobotState], now_s: float) -> Verdict:
         """The command to send for ``cmd`` (already gated) from the pose ``robot`` now (None: unknown, so every
         swept point is unseen)."""
         if not cmd.is_finite():
             return Verdict(True, ZERO, "unknown")
         vx, vy, w = cmd.linear_x, cmd.linear_y, cmd.angular_z
-        local = swept_points(self.footprint, vx, vy, w, self.params.horizon_s)
+        sw = sweep(self.footprint, vx, vy, w, self.params.horizon_s)
+        local = sw.points
         fastest = self.footprint.fastest_mps(vx, vy, w)
         if not len(local):
             return Verdict(False, cmd, swept_points=0, fastest_mps=fastest)
@@ -214,6 +291,8 @@ class Coverage:
             odom = np.stack([robot.x + c * local[:, 0] - s * local[:, 1],
                              robot.y + s * local[:, 0] + c * local[:, 1]], axis=1)
             unseen = ~self.seen(odom, robot, now_s)
+            if unseen.any():
+                unseen &= ~self.seen_ahead(sw, robot, now_s)
         n_unseen = int(np.count_nonzero(unseen))
         if not n_unseen:
             return Verdict(False, cmd, swept_points=len(local), fastest_mps=fastest)

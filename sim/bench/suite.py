@@ -40,6 +40,8 @@ from supervisor.config import Config, load, merge, validate
 QUICK_SCENARIOS = ("head_on", "turning_person", "crossing_ahead", "static_objects")
 #: Stop-circle radii tried by the tuning sweep (m), ascending.
 DEFAULT_RADII_M = tuple(round(0.6 + 0.1 * i, 2) for i in range(20))
+#: Where no camera sees: run with one camera and with two (``coverage_rows``).
+COVERAGE_SCENARIOS = tuple(scenarios.COVERAGE)
 #: The route-time target: at most this much longer than without a supervisor.
 ROUTE_TIME_MARGIN = 0.25
 
@@ -54,7 +56,7 @@ class BenchConfig:
     sweep: bool = True
     run: RunConfig = RunConfig()
     #: where no camera sees: run with the default policy, one camera and two (``coverage_rows``)
-    coverage: tuple[str, ...] = tuple(scenarios.COVERAGE)
+    coverage: tuple[str, ...] = COVERAGE_SCENARIOS
 
     def __post_init__(self) -> None:
         if self.seeds < 1:

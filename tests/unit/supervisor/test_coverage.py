@@ -40,6 +40,14 @@ def test_forward_with_a_front_camera_from_a_standstill_passes():
         assert not v.unseen and v.out == cmd and v.swept_points > 10
 
 
+def test_a_forward_arc_counts_the_ground_a_turning_camera_will_see_lead_s_ahead():
+    bend = Command(0.5, angular_z=0.8)                        # a corner of the bench's corridor
+    assert not cover(front()).check(bend, HERE, 0.05).unseen
+    strict = cover(front(), lead_s=1.0).check(bend, HERE, 0.05)   # no credit: the ground round the bend is unseen
+    assert strict.unseen and strict.direction in ("left", "ahead")
+    assert cover(front()).check(Command(-0.3, angular_z=0.8), HERE, 0.05).unseen   # backwards: never
+
+
 def test_reverse_with_a_front_camera_only_is_slowed_to_the_unseen_speed():
     c = cover(front())
     v = c.check(Command(-0.15), HERE, 0.05)
