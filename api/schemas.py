@@ -61,6 +61,7 @@ class StatusOut(_Open):
     last_transition: Optional[dict[str, Any]] = None
     events: Optional[dict[str, Any]] = None
     robot: Optional[dict[str, Any]] = None
+    coverage: Optional[dict[str, Any]] = Field(None, description="where no camera sees: mode, limiting, view ages")
     snapshot_age_s: Optional[float] = Field(None, description="age of the snapshot served (API in its own process)")
 
 

@@ -189,9 +189,9 @@ def coverage_table(result: dict) -> str:
     totals = (result.get("coverage") or {}).get("totals") or []
     if not totals:
         return ""
-    label = {0: "no supervisor", 1: "default, front camera", 2: "default, front + rear"}
-    lines = [_line(["scenario", "cameras", "runs", "collisions", "fastest contact m/s", "min clearance m",
-                    "unseen-ground events"]), _line(["---"] * 7)]
+    label = {0: "no supervisor", 1: "front", 2: "front + rear"}
+    lines = [_line(["scenario", "cameras", "runs", "collisions", "contact m/s", "clearance m", "unseen events"]),
+             _line(["---"] * 7)]
     for t in totals:
         lines.append(_line([t["scenario"], label.get(t["cameras"], t["cameras"]), t["runs"], t["collisions"],
                             _f(t["max_contact_speed_mps"]), _f(t["min_clearance_m"]),

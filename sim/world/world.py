@@ -12,6 +12,9 @@ from dataclasses import dataclass
 from typing import Iterable
 
 from sim.world.actors import Actor, ActorState
+from supervisor.config import RobotConfig
+
+ROBOT_RADIUS_M = RobotConfig.model_fields["radius_m"].default
 
 
 @dataclass(frozen=True)
@@ -42,7 +45,7 @@ class RobotLimits:
     max_accel_mps2: float = 0.8
     max_decel_mps2: float = 1.5
     max_yaw_accel_radps2: float = 3.0
-    radius_m: float = 0.3
+    radius_m: float = ROBOT_RADIUS_M   # the config's robot.radius_m: what the supervisor believes is what it is
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():

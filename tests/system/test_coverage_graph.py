@@ -3,10 +3,12 @@ the navigation stand-in reversing at 0.3 m/s, the base stand-in recording ``cmd_
 tracks messages (no track) that carry each frame's camera view, odometry at 50 Hz.
 
 With the front camera's view only, the reverse comes out scaled to ``coverage.unseen_speed_mps`` (0.1 m/s) and one
-``unseen_ground`` row is in the SQLite log; once a rear camera's view (clear) comes too, the reverse passes as asked.
+``unseen_ground`` row is in the SQLite log; once a rear camera's view (clear) comes too, the reverse passes as asked;
+then a person stands 1 m behind (tokens through the real tracker and predictor, the robot reversing): it stops.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import threading
@@ -23,7 +25,9 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from perception import codec  # noqa: E402
-from perception.types import CameraView, Frame, RobotState  # noqa: E402
+from perception.types import Box, CameraView, Frame, RobotState, Token  # noqa: E402
+from supervisor.config import Config  # noqa: E402
+from supervisor.perception_factory import build_pipeline  # noqa: E402
 from supervisor.ros import ros_io  # noqa: E402
 from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
 from tests.system.test_supervisor_node import _rows, _wait_rows  # noqa: E402
@@ -39,6 +43,8 @@ class Perception:
         self._bg = BackgroundNode("coverage_driver", domain)
         n = self._bg.node
         self.rear_on = False
+        self.person_behind = False
+        self.pipeline = build_pipeline(Config())
         self.states: list[dict] = []
         self._lock = threading.Lock()
         self._tick = 0
@@ -61,7 +67,11 @@ class Perception:
         rear = self.rear_on and self._tick % 2 == 0
         t = time.time()
         view = CameraView("rear" if rear else "front", t, 0.0, 0.0, math.pi if rear else 0.0, HALF_FOV, 6.0)
-        frame = Frame(t, (), (), (), RobotState(0.0, 0.0, 0.0, 0.0, 0.0, t), {}, view=view)
+        # the robot reversing at the asked speed; a person 1 m behind it when ``person_behind``
+        tokens = [Token("person", 0.9, Box(320, 240, 80, 200), t, position_cam=(0.0, 0.0, 1.0),
+                        position=(-1.0, 0.0, 0.9))] if self.person_behind else []
+        frame = self.pipeline.step(tokens, t, RobotState(0.0, 0.0, 0.0, VX, 0.0, t))
+        frame = dataclasses.replace(frame, view=view)
         self.tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame))))
 
     def _publish_odom(self) -> None:
@@ -122,6 +132,14 @@ def test_a_reverse_unseen_by_any_camera_is_slowed_and_logged_and_passes_once_a_r
         first = next(i for i, x in enumerate(settled) if x < -0.29)
         assert all(x == pytest.approx(VX, abs=1e-3) for x in settled[first:]), settled[first:]
         assert len(_rows(db, "unseen_ground")) == len(rows)   # one event a run of limited commands: none since
+
+        # a person stands 1 m behind, seen by the rear camera: the predicted collision stops the reverse
+        drv.person_behind = True
+        wait_until(lambda: drv.state_now() == "stopped", 10.0, interval_s=0.05, what="stopped for the person behind")
+        t_stop = time.time()
+        wait_until(lambda: len(_outputs(procs["base"], t_stop + 0.2)) >= 5, 10.0, interval_s=0.05,
+                   what="outputs while stopped")
+        assert all(x == 0.0 for x in _outputs(procs["base"], t_stop + 0.2)) and drv.state_now() == "stopped"
     finally:
         drv.close()
         for p in procs.values():
