@@ -53,6 +53,7 @@ class StackSupervisor:
         self.egomotion = build_egomotion(cfg)
         self.sources = {c.name: c for c in cfg.camera_sources()}
         self._extrinsics = {n: CameraExtrinsic(tuple(c.translation_m), tuple(c.rpy_rad)) for n, c in self.sources.items()}
+        self._half_fov: dict[str, float] = {}
         self.dropped_frames = 0
         self.frames = 0
         self.last_frame = None
@@ -63,7 +64,9 @@ class StackSupervisor:
     def mount(self, name: Optional[str] = None, **overrides) -> CameraMount:
         """The simulated camera mount matching this config's camera (the first, or ``name``): extrinsic, range."""
         source = self.sources[name] if name is not None else next(iter(self.sources.values()))
-        return CameraMount.from_config(source, **overrides)
+        mount = CameraMount.from_config(source, **overrides)
+        self._half_fov[source.name] = mount.half_fov_rad   # the views say what the simulated optics see
+        return mount
 
     def rear_name(self) -> Optional[str]:
         """The second camera's name (None with one camera): the run's ``rear_mount`` is ``mount(rear_name())``."""
@@ -78,8 +81,13 @@ class StackSupervisor:
             tx, ty, _ = src.translation_m
             c, s = math.cos(robot.yaw), math.sin(robot.yaw)
             out.append(CameraView(name, frame.stamp_s, robot.x + c * tx - s * ty, robot.y + s * tx + c * ty,
-                                  robot.yaw + src.rpy_rad[2], self.mount(name).half_fov_rad, src.max_range_m))
+                                  robot.yaw + src.rpy_rad[2], self._half_fov_of(name), src.max_range_m))
         return out
+
+    def _half_fov_of(self, name: str) -> float:
+        if name not in self._half_fov:
+            self.mount(name)
+        return self._half_fov[name]
 
     @property
     def _first(self) -> str:
