@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import sys
@@ -64,7 +65,8 @@ def _stats(xs_ms: list[float]) -> dict:
 class Bench:
     """This process's node: both command paths, the state and diagnostics, and (topic mode) perception."""
 
-    def __init__(self, domain: int, feed_tracks: bool, flood_episode_s: float = 1.0) -> None:
+    def __init__(self, domain: int, feed_tracks: bool, flood_episode_s: float = 1.0,
+                 cameras: tuple[str, ...] = ("front",)) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
@@ -87,6 +89,7 @@ class Bench:
         self.flood_episode_s = flood_episode_s
         self.episodes = 0
         self._last_episode_s = 0.0
+        self.cameras, self._frames = cameras, 0
         self._lock = threading.Lock()
         q = ros_io.COMMAND_QOS
         self.pub = {"supervisor": n.create_publisher(Twist, "cmd_vel_smoothed", q),
@@ -133,8 +136,14 @@ class Bench:
             self._last_episode_s = t
             self.episodes += 1
             tracks = [_close_person(self.episodes, t)]
+        # each message one camera's view, in turn, facing every way between them: the ground all round is seen
+        # (coverage checks every command, and passes it), as with cameras that watch every way the robot goes
+        k, n = self._frames, len(self.cameras)
+        self._frames += 1
+        view = {"camera": self.cameras[k % n], "stamp_s": t, "x": 0.0, "y": 0.0, "yaw": 2 * math.pi * (k % n) / n,
+                "half_fov_rad": math.pi, "range_m": 6.0}
         body = {"stamp_s": t, "frame_id": "odom", "tracks": tracks, "forecasts": [], "timings_ms": {},
-                "robot": {"x": 0.0, "y": 0.0, "yaw": 0.0, "v_mps": 0.0, "w_radps": 0.0, "stamp_s": t}}
+                "robot": {"x": 0.0, "y": 0.0, "yaw": 0.0, "v_mps": 0.0, "w_radps": 0.0, "stamp_s": t}, "view": view}
         self.tracks_pub.publish(self.String(data=json.dumps(body)))
 
     def _odom(self) -> None:
@@ -336,7 +345,8 @@ def main(argv=None) -> int:
         procs["cameras"] = RosProcess(["-m", "benchmarks.gate_latency", "--image-publisher", *topics,
                                        "--flood-width", str(args.flood_width), "--flood-height",
                                        str(args.flood_height), "--flood-rate", str(args.flood_rate)], env, "cameras")
-    bench = Bench(domain, feed_tracks=(mode == "topic"), flood_episode_s=args.flood_episode_s)
+    cameras = tuple(overrides["cameras"]) if "cameras" in overrides else ("front",)
+    bench = Bench(domain, feed_tracks=(mode == "topic"), flood_episode_s=args.flood_episode_s, cameras=cameras)
     result: dict = {"mode": mode, "rate_hz": args.rate, "seconds": args.seconds,
                     "detector_threads": args.detector_threads, "executor": args.executor}
     try:
