@@ -224,3 +224,12 @@
       max_recording_mb: 256.0
       recording_wait_s: 60.0
       nice: 10
+    robot:
+      radius_m: 0.3
+    coverage:
+      horizon_s: 1.0
+      max_age_s: 1.0
+      unseen: slow
+      unseen_speed_mps: 0.1
+      near_m: 0.3
+      lead_s: 0.5
