@@ -146,6 +146,15 @@ supervisor:
   latch_faults: false
   watchdog_hz: 20.0
   stop_pub_timeout_s: 2.0   # zeros this long after the last command, then silence
+robot:
+  radius_m: 0.3             # the footprint (or polygon: [[x, y], ...] corners in base_link)
+coverage:                   # a command into ground no camera saw within max_age_s (README: Where no camera sees)
+  horizon_s: 1.0
+  max_age_s: 1.0
+  unseen: slow              # slow | stop | allow (allow only logs)
+  unseen_speed_mps: 0.1
+  near_m: 0.3
+  lead_s: 0.5
 events:
   path: deepspatial_events.sqlite
   queue_size: 10000
