@@ -42,6 +42,7 @@ _STEP_M = 0.1          # sampling of the footprint's boundary and of its path ov
 _MAX_POSES = 30        # poses sampled along the horizon at most (a fast command is sampled coarser)
 _MAX_VIEWS = 512       # views held at most, all cameras together (60 Hz of frames for 8 s)
 _MAX_RANGE_M = 1000.0
+_CACHED_SWEEPS = 32    # the sweeps of the last distinct twists (oldest out first)
 _KEEP_S = 10.0         # views older than the newest by this are dropped (coverage.max_age_s <= 10)
 #: A view-less frame's sector when only one camera is known: half the D435 colour stream's 69 deg (its narrower
 #: one), until the perception node sends each frame's view from camera_info.
@@ -182,10 +183,24 @@ class Coverage:
         self.footprint = Footprint(robot)
         self._views: deque[CameraView] = deque(maxlen=_MAX_VIEWS)
         self._newest: dict[str, CameraView] = {}
+        self._sweeps: dict[tuple[float, float, float], Sweep] = {}
         self.refused_views = 0
 
     def configure(self, params: CoverageConfig) -> None:
         self.params = params
+        self._sweeps.clear()
+
+    def _sweep(self, vx: float, vy: float, w: float) -> Sweep:
+        """``sweep`` of this footprint over the horizon, kept for the last few twists: a navigation stack
+        repeats the same command for many cycles (cruise, a spin), and the sweep is half the check's cost."""
+        key = (vx, vy, w)
+        sw = self._sweeps.get(key)
+        if sw is None:
+            sw = sweep(self.footprint, vx, vy, w, self.params.horizon_s)
+            if len(self._sweeps) >= _CACHED_SWEEPS:
+                self._sweeps.pop(next(iter(self._sweeps)))
+            self._sweeps[key] = sw
+        return sw
 
     def reset(self) -> None:
         """Forget every view (the clock went back: their stamps are of another timeline)."""
@@ -222,11 +237,14 @@ class Coverage:
         newest = self._newest_recent(now_s)
         # the newest view of each camera first (it covers most), then the rest for what is left
         ok = np.any(_in_sectors(pts_odom, _sectors(newest)), axis=1)
-        rest = [r for r in recent if r not in newest]
-        if rest and not ok.all():
+        if ok.all():
+            return ok
+        newest_ids = {id(n) for n in newest}
+        rest = [r for r in recent if id(r) not in newest_ids]
+        if rest:
             left = np.flatnonzero(~ok)
             ok[left] = np.any(_in_sectors(pts_odom[left], _sectors(rest)), axis=1)
-        if newest and self.params.near_m > 0:
+        if newest and self.params.near_m > 0 and not ok.all():
             c, s = math.cos(robot.yaw), math.sin(robot.yaw)
             rel = pts_odom - (robot.x, robot.y)
             body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1)
@@ -279,7 +297,7 @@ class Coverage:
         if not cmd.is_finite():
             return Verdict(True, ZERO, "unknown")
         vx, vy, w = cmd.linear_x, cmd.linear_y, cmd.angular_z
-        sw = sweep(self.footprint, vx, vy, w, self.params.horizon_s)
+        sw = self._sweep(vx, vy, w)
         local = sw.points
         fastest = self.footprint.fastest_mps(vx, vy, w)
         if not len(local):

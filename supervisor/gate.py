@@ -9,7 +9,7 @@ comparison (Nav2's ``safe_vel < req_vel``), so the output never exceeds the inpu
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Sequence
 
 from policies.base import Action, Decision
@@ -34,14 +34,15 @@ class Command:
         return cls(*(float(v) for v in values))
 
     def as_tuple(self) -> tuple[float, ...]:
-        return astuple(self)
+        # by hand: dataclasses.astuple deep-copies every field, 15 us a call on the gate's path
+        return (self.linear_x, self.linear_y, self.linear_z, self.angular_x, self.angular_y, self.angular_z)
 
     def is_finite(self) -> bool:
-        return all(math.isfinite(v) for v in astuple(self))
+        return all(math.isfinite(v) for v in self.as_tuple())
 
     def as_dict(self) -> dict:
         """JSON-ready: non-finite components become None (JSON has no NaN)."""
-        return {f.name: (v if math.isfinite(v) else None) for f, v in zip(fields(self), astuple(self))}
+        return {f.name: (v if math.isfinite(v) else None) for f, v in zip(fields(self), self.as_tuple())}
 
 
 ZERO = Command()
@@ -68,7 +69,7 @@ def gate(state: State, decision: Decision, cmd: Command) -> Command:
     if s == 0.0:
         return ZERO
     out = []
-    for v in astuple(cmd):
+    for v in cmd.as_tuple():
         limited = v * s
         # most restrictive wins: one comparison of magnitudes
         out.append(limited if abs(limited) < abs(v) else v)
