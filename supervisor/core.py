@@ -73,6 +73,7 @@ class SupervisorService:
         self._invalid_commands = 0
         self._cmd_was_invalid = False
         self._old_timeline_from_s: Optional[float] = None   # set when the clock goes back
+        self._sources: tuple = (None, ())                   # (the config, its camera_sources())
         self._coverage = Coverage(cfg.coverage, cfg.robot)
         self._unseen_run = False          # the last command's sweep entered unseen ground (one event per run)
         self._unseen_commands = 0
@@ -201,7 +202,9 @@ class SupervisorService:
 
     def _record_view(self, view: Optional[CameraView], robot: Optional[RobotState], stamp_s: float) -> None:
         """(Under the lock.) A frame's view; a view-less frame is the one camera's, seen from its mount."""
-        sources = self._config.camera_sources()
+        if self._sources[0] is not self._config:   # built once per config (pydantic models: 150 us a frame)
+            self._sources = (self._config, self._config.camera_sources())
+        sources = self._sources[1]
         if view is None and len(sources) == 1 and robot is not None:
             try:
                 view = view_from_mount(sources[0], robot, stamp_s)
