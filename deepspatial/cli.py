@@ -529,7 +529,10 @@ def _cmd_run(sub) -> None:
             cfg = merge(cfg, {"api": {"port": args.port}})
         if (cfg.api.enabled if args.api is None else args.api) and args.only != "perception":
             check_port_free(cfg.api.host, cfg.api.port)
-        log_intent(cfg, args.only, args.api, args.config, args.log_level)  # first: ROS takes a second to import
+        missing = ros_missing(quick=True)   # no ROS at all: only the one line that says what to source
+        if missing:
+            raise CliError(missing, 2)
+        log_intent(cfg, args.only, args.api, args.config, args.log_level)  # then: ROS takes a second to import
         missing = ros_missing()
         if missing:
             raise CliError(missing, 2)

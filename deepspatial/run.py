@@ -72,8 +72,14 @@ def _spin_quietly(executor) -> None:
         pass
 
 
-def ros_missing() -> Optional[str]:
-    """None when rclpy imports; else the one line that says what to source or install."""
+def ros_missing(quick: bool = False) -> Optional[str]:
+    """None when rclpy imports; else the one line that says what to source or install. ``quick``: only look
+    for the packages, without importing them (rclpy alone takes most of a second)."""
+    if quick:
+        import importlib.util
+
+        if all(importlib.util.find_spec(name) is not None for name in ("rclpy", "lifecycle_msgs", "rosgraph_msgs")):
+            return None
     try:
         import rclpy  # noqa: F401
         import lifecycle_msgs.msg  # noqa: F401

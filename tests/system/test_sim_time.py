@@ -23,12 +23,13 @@ from testbed.ros_harness import RosProcess, new_domain_id, ros_env, stale_age_s,
 SLACK_SIM_S = 1.0   # scheduling allowance on a shared 2-core machine, in simulated seconds
 
 
-def _supervisor(tmp_path: Path, domain: int) -> RosProcess:
+def _supervisor(tmp_path: Path, domain: int, perception_timeout_s: float = 0.5) -> RosProcess:
     cfg = tmp_path / "config.yaml"
     # under simulated time the node clock lags the publishers' by /clock's period and delivery (x the rate):
     # the README says to allow for it in ros.max_future_stamp_s, as this does for a loaded 2-core machine
     cfg.write_text(yaml.safe_dump({"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False},
-                                   "ros": {"max_future_stamp_s": 1.0}}))
+                                   "ros": {"max_future_stamp_s": 1.0},
+                                   "supervisor": {"perception_timeout_s": perception_timeout_s}}))
     return RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api", "--config", str(cfg),
                        "--ros-args", "-p", "use_sim_time:=true"], ros_env(domain), "supervisor")
 
@@ -38,7 +39,9 @@ def test_supervisor_runs_on_simulated_time(tmp_path, rate):
     timeout_s = Config().supervisor.odom_timeout_s
     domain = new_domain_id()
     robot = FakeRobot(domain, sim_rate=rate)
-    sup = _supervisor(tmp_path, domain)
+    # perception's timeout long, so only the input this stops (odometry) can fault it: at 2x, 0.5 s is 0.25 s of
+    # wall time, which a busy machine's scheduling once opened between two tracks messages
+    sup = _supervisor(tmp_path, domain, perception_timeout_s=2.0)
     try:
         _, clear = robot.state("clear", timeout_s=40.0)
         assert 1000.0 <= clear["since_s"] <= robot.now(), clear   # on the simulated timeline, not the epoch
