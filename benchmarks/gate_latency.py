@@ -358,32 +358,13 @@ def main(argv=None) -> int:
             result.update(_flood_run(bench, args, procs, after_s=5.0))
             result.update({"cpus": os.cpu_count(), "machine": platform.processor() or platform.machine()})
             return _print(result)
-        period = 1.0 / args.rate
-        n_warm, n = int(args.warmup * args.rate), int(args.seconds * args.rate)
-        load0 = os.getloadavg()
-        t_next = time.perf_counter()
-        for i in range(n_warm + n):
-            if i == n_warm:
-                with bench._lock:
-                    bench.lat_ms = {"supervisor": [], "relay": []}
-                    bench.zeroed, bench.first_id = 0, n_warm
-            for k, path in enumerate(("supervisor", "relay")):
-                t_due = t_next + k * period / 2
-                while (left := t_due - time.perf_counter()) > 0:
-                    time.sleep(left)
-                bench.send(path, i)
-            t_next += period
-        time.sleep(0.2)   # let the last answers arrive (not part of any figure)
-        load1 = os.getloadavg()
-        with bench._lock:
-            sup, rel = _stats(bench.lat_ms["supervisor"]), _stats(bench.lat_ms["relay"])
-            zeroed = bench.zeroed
+        measured = _measure(bench, args.rate, args.warmup, args.seconds)
+        sup, rel = measured["supervisor"], measured["relay"]
         hz = [h for h in bench.perception_hz if h > 0]
         result.update({
-            "supervisor": sup, "relay": rel, "zeroed": zeroed, "sent_per_path": n,
+            **measured,
             "median_added_ms": None if sup["n"] == 0 else round(sup["median_ms"] - rel["median_ms"], 3),
             "perception_rate_hz": round(float(np.median(hz)), 2) if hz else None,
-            "loadavg_1min_before_after": [round(load0[0], 2), round(load1[0], 2)],
             "cpus": os.cpu_count(), "machine": platform.processor() or platform.machine(),
         })
         if sup["n"]:
