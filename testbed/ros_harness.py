@@ -66,6 +66,46 @@ def wait_until(condition: Callable[[], object], timeout_s: float, interval_s: fl
         time.sleep(interval_s)
 
 
+def call_service(client, request, timeout_s: float = 10.0, resend_s: Optional[float] = 2.0, what: str = ""):
+    """One answered service call, the answer returned.
+
+    ``service_is_ready`` only says the request channel has matched: Fast DDS drops the reply when the server's
+    reply writer has not yet matched this client's reader (rmw_fastrtps#842, the race Nav2's lifecycle
+    manager meets at bring-up). A request that may be repeated is sent again every ``resend_s`` until one is
+    answered; ``resend_s=None`` sends once (a ChangeState: a second one would ask for a second transition).
+    """
+    futures = [client.call_async(request)]
+    deadline = time.monotonic() + timeout_s
+    sent = time.monotonic()
+    while True:
+        done = next((f for f in futures if f.done()), None)
+        if done is not None:
+            return done.result()
+        now = time.monotonic()
+        if now > deadline:
+            raise TimeoutError(f"timed out after {timeout_s} s waiting for {what or client.srv_name} to answer "
+                               f"({len(futures)} request(s) sent)")
+        if resend_s is not None and now - sent > resend_s:
+            futures.append(client.call_async(request))
+            sent = now
+        time.sleep(0.01)
+
+
+def change_state(change_client, get_client, transition: int, target: str, timeout_s: float = 10.0) -> bool:
+    """One lifecycle transition as nav2_lifecycle_manager asks for it: a ChangeState, then a GetState that
+    must show ``target``. A ChangeState whose reply is lost (see ``call_service``) is not sent again: the
+    GetState alone says whether the transition happened."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    try:
+        ok = call_service(change_client, ChangeState.Request(transition=Transition(id=transition)), timeout_s,
+                          resend_s=None).success
+    except TimeoutError:
+        ok = True
+    return ok and call_service(get_client, GetState.Request(), timeout_s).current_state.label == target
+
+
 class BackgroundNode:
     """This process's own node on the graph: its own rclpy context and domain, spun by a daemon thread.
 
@@ -169,9 +209,7 @@ class ParamClient:
             wait_until(lambda c=c: c.service_is_ready(), 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
 
     def _call(self, client, request):
-        future = client.call_async(request)
-        wait_until(future.done, 10.0, what=f"{client.srv_name} answered")
-        return future.result()
+        return call_service(client, request)
 
     def get(self, *names: str) -> list:
         from rclpy.parameter import parameter_value_to_python

@@ -22,8 +22,11 @@ from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
-from testbed.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import RosProcess, call_service, change_state, new_domain_id, ros_env, wait_until  # noqa: E402
 
+TARGET = {Transition.TRANSITION_CONFIGURE: "inactive", Transition.TRANSITION_ACTIVATE: "active",
+          Transition.TRANSITION_DEACTIVATE: "inactive", Transition.TRANSITION_CLEANUP: "unconfigured",
+          Transition.TRANSITION_UNCONFIGURED_SHUTDOWN: "finalized"}
 QUIET_S = 1.5   # how long "then nothing" is watched (30 commands at 20 Hz)
 
 
@@ -36,16 +39,11 @@ class Manager:
         for c in (self._change, self._get):
             wait_until(c.service_is_ready, 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
 
-    def _call(self, client, request):
-        future = client.call_async(request)
-        wait_until(future.done, 10.0, what=f"{client.srv_name} answered")
-        return future.result()
-
     def change(self, transition: int) -> bool:
-        return self._call(self._change, ChangeState.Request(transition=Transition(id=transition))).success
+        return change_state(self._change, self._get, transition, TARGET[transition])
 
     def state(self) -> str:
-        return self._call(self._get, GetState.Request()).current_state.label
+        return call_service(self._get, GetState.Request()).current_state.label
 
 
 def _quiet(robot: FakeRobot, since: float) -> list[float]:

@@ -34,7 +34,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from supervisor.ros import ros_io  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
-from testbed.ros_harness import RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import RosProcess, change_state, new_domain_id, ros_env, wait_until  # noqa: E402
 
 NODE_NAMES = ["deepspatial_perception", "deepspatial_supervisor"]   # config/nav2_lifecycle.yaml's order
 TARGET = {Transition.TRANSITION_CONFIGURE: "inactive", Transition.TRANSITION_ACTIVATE: "active",
@@ -49,7 +49,7 @@ class Nav2LifecycleManager:
 
     def __init__(self, node, names: list[str]) -> None:
         self.names = names
-        self.calls: list[tuple[str, str, str]] = []   # (node, transition label, state after)
+        self.calls: list[tuple[str, str, bool]] = []   # (node, target state, reached)
         self._clients = {}
         for name in names:
             change = node.create_client(ChangeState, f"/{name}/change_state")
@@ -58,18 +58,11 @@ class Nav2LifecycleManager:
                 wait_until(c.service_is_ready, 150.0, interval_s=0.05, what=f"{c.srv_name} ready")   # model load, busy CPUs
             self._clients[name] = (change, get)
 
-    @staticmethod
-    def _call(client, request):
-        future = client.call_async(request)
-        wait_until(future.done, 15.0, what=f"{client.srv_name} answered")
-        return future.result()
-
     def change_state_for_node(self, name: str, transition: int) -> bool:
         change, get = self._clients[name]
-        ok = self._call(change, ChangeState.Request(transition=Transition(id=transition))).success
-        state = self._call(get, GetState.Request()).current_state.label
-        self.calls.append((name, TARGET[transition], state))
-        return ok and state == TARGET[transition]
+        ok = change_state(change, get, transition, TARGET[transition], timeout_s=15.0)
+        self.calls.append((name, TARGET[transition], ok))
+        return ok
 
     def change_state_for_all(self, transition: int) -> bool:
         order = self.names if transition in FORWARD else list(reversed(self.names))
@@ -193,7 +186,7 @@ def test_nav2_lifecycle_manager_startup_pause_resume_reset_shutdown(tmp_path: Pa
         assert [c[:2] for c in mgr.calls[n:]] == ([(nm, "inactive") for nm in reversed(NODE_NAMES)]
                                                   + [(nm, "unconfigured") for nm in reversed(NODE_NAMES)]
                                                   + [(nm, "finalized") for nm in reversed(NODE_NAMES)])
-        assert all(c[1] == c[2] for c in mgr.calls), mgr.calls
+        assert all(c[2] for c in mgr.calls), mgr.calls
         gate_off_window(time.monotonic())
         assert sup.proc.wait(20) == 0, sup.output()      # finalized: each process ends by itself
         assert perc.proc.wait(20) == 0, perc.output()

@@ -45,7 +45,7 @@ def test_the_launch_command_runs_a_managed_node_in_its_namespace(tmp_path):
     pytest.importorskip("rclpy")
     from lifecycle_msgs.srv import GetState
 
-    from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until
+    from testbed.ros_harness import BackgroundNode, RosProcess, call_service, new_domain_id, ros_env, wait_until
 
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
@@ -60,9 +60,7 @@ def test_the_launch_command_runs_a_managed_node_in_its_namespace(tmp_path):
     try:
         client = bg.node.create_client(GetState, "/robot1/deepspatial_supervisor/get_state")
         wait_until(client.service_is_ready, 60.0, interval_s=0.05, what="/robot1/deepspatial_supervisor/get_state")
-        future = client.call_async(GetState.Request())
-        wait_until(future.done, 10.0, what="GetState answered")
-        assert future.result().current_state.label == "unconfigured"
+        assert call_service(client, GetState.Request()).current_state.label == "unconfigured"
         proc.wait_for_line(lambda s: "[DEBUG]" in s, 20.0)
     finally:
         bg.close()

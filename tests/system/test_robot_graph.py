@@ -28,7 +28,7 @@ from supervisor.config import CONFIG_DIR, load  # noqa: E402
 from supervisor.params_file import dump  # noqa: E402
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
-from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import BackgroundNode, RosProcess, call_service, new_domain_id, ros_env, wait_until  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 ROS_OWN = {"/rosout", "/parameter_events", "/diagnostics"}
@@ -110,9 +110,7 @@ def _get_parameters(domain: int, names: list[str]) -> list:
     try:
         client = bg.node.create_client(GetParameters, f"/{NODE_NAME}/get_parameters")
         wait_until(client.service_is_ready, 30.0, interval_s=0.05, what="get_parameters ready")
-        future = client.call_async(GetParameters.Request(names=names))
-        wait_until(future.done, 10.0, what="get_parameters answered")
-        return [parameter_value_to_python(v) for v in future.result().values]
+        return [parameter_value_to_python(v) for v in call_service(client, GetParameters.Request(names=names)).values]
     finally:
         bg.close()
 
