@@ -73,6 +73,15 @@ class _Past:
     track: Track          # what it was reported as (carried on while another camera cannot see it)
 
 
+def _motion(old: _Past, x: float, y: float, z: float, stamp_s: float) -> tuple[float, float, float]:
+    """Speed, heading and acceleration of a token matched to ``old`` (Algorithms 3-5)."""
+    dt = stamp_s - old.stamp_s
+    speed = math.dist((x, y, z), (old.x, old.y, old.z)) / dt   # Algorithm 4, eq. 6: 3-D
+    heading = math.atan2(y - old.y, x - old.x)                  # Algorithm 3 (without I3P's +pi)
+    accel = (speed - old.speed_mps) / dt if speed != 0.0 and old.speed_mps != 0.0 else 0.0   # Algorithm 5
+    return speed, heading, accel
+
+
 class PaperTracker:
     """The papers' greedy frame-to-frame association and differencing, behind the ``Tracker`` protocol.
 
@@ -110,6 +119,11 @@ class PaperTracker:
                     same_token.append((i, j))
         return same_token
 
+    def _unseen(self, stamp_s: float, visible: Callable[[float, float], bool], claimed: set[int]) -> list[_Past]:
+        """The previous tokens, not matched in this frame, that this frame's camera could not have seen."""
+        return [old for old in self._past if old.id not in claimed and stamp_s - old.stamp_s <= self.params.max_gap_s
+                and not visible(old.x, old.y)]
+
     def update(self, tokens: Sequence[Token], stamp_s: float,
                visible: Optional[Callable[[float, float], bool]] = None) -> list[Track]:
         """The tracks of ``tokens``. ``visible(x, y)``: could this frame's camera see that odom point? A
@@ -138,16 +152,8 @@ class PaperTracker:
         assigned: list[Optional[int]] = [None] * len(tokens)
         for i, tok in enumerate(cur):
             x, y, z = float(tok.position[0]), float(tok.position[1]), float(tok.position[2])
-            speed = accel = heading = 0.0
             j = match.get(i)
-            if j is not None:
-                old = past[j]
-                dt = stamp_s - old.stamp_s
-                dx, dy = x - old.x, y - old.y
-                speed = math.dist((x, y, z), (old.x, old.y, old.z)) / dt   # Algorithm 4, eq. 6: 3-D
-                heading = math.atan2(dy, dx)                        # Algorithm 3 (without I3P's +pi)
-                if speed != 0.0 and old.speed_mps != 0.0:           # Algorithm 5
-                    accel = (speed - old.speed_mps) / dt
+            speed, heading, accel = (0.0, 0.0, 0.0) if j is None else _motion(past[j], x, y, z, stamp_s)
             if j is not None and past[j].id not in claimed:
                 tid, first, hits = past[j].id, past[j].first_stamp_s, past[j].hits + 1
             else:
@@ -166,11 +172,9 @@ class PaperTracker:
             new_past.append(_Past(tid, keys[i], dyn[i], x, y, z, int(tok.hist_peak), speed, first, hits, stamp_s,
                                   track))
         if visible is not None:   # what this camera could not see goes on as it was
-            for old in self._past:
-                if old.id not in claimed and stamp_s - old.stamp_s <= p.max_gap_s and not visible(old.x, old.y):
-                    claimed.add(old.id)
-                    tracks.append(dataclasses.replace(old.track, age_s=stamp_s - old.first_stamp_s))
-                    new_past.append(old)
+            carried = self._unseen(stamp_s, visible, claimed)
+            tracks += [dataclasses.replace(old.track, age_s=stamp_s - old.first_stamp_s) for old in carried]
+            new_past += carried
         self._past = new_past
         self._past_stamp_s = stamp_s
         self.assignment = tuple(assigned)

@@ -78,6 +78,9 @@ def run(scenario: Scenario, supervise: Supervise, config: RunConfig = RunConfig(
 
     ``sensor`` defaults to a ``TokenSensor``; anything with the same ``observe(truth, odom, actors,
     stamp_s) -> tuple[Token, ...]`` (the synthetic camera + real detector pipeline) plugs in instead.
+
+    Long on purpose: one simulation step reads top to bottom (sense, deliver late frames, command, gate, record,
+    move), and the recorded columns sit beside the loop that fills them.
     """
     seeds = np.random.SeedSequence(config.seed).spawn(2 if config.rear_mount is None else 3)
     world = World(scenario.limits, scenario.start, scenario.actors)

@@ -93,7 +93,19 @@ class NavigatorConfig:
                 raise ValueError(f"NavigatorConfig.{name} must be positive, got {value!r}")
 
 
-class Navigator:
+class _Driver:
+    """What the runner reads of any driver: metres travelled (``s_m``) and when it finished (then zero for ever)."""
+
+    def __init__(self) -> None:
+        self.s_m = 0.0
+        self.finished_t_s: float | None = None
+
+    @property
+    def finished(self) -> bool:
+        return self.finished_t_s is not None
+
+
+class Navigator(_Driver):
     """Pure pursuit along the route: steer at a look-ahead point, cruise, slow on sharp turns and
     towards the goal, then request zero for ever once the goal is reached."""
 
@@ -101,13 +113,8 @@ class Navigator:
                  limits: RobotLimits = RobotLimits()) -> None:
         if config.cruise_mps > limits.max_speed_mps:
             raise ValueError(f"cruise {config.cruise_mps} m/s exceeds the robot's {limits.max_speed_mps} m/s")
+        super().__init__()
         self.route, self.config = route, config
-        self.s_m = 0.0
-        self.finished_t_s: float | None = None
-
-    @property
-    def finished(self) -> bool:
-        return self.finished_t_s is not None
 
     def command(self, pose: RobotTruth) -> Cmd:
         """The requested command for the robot at ``pose`` (localisation = true pose)."""
@@ -163,22 +170,17 @@ def drive_on_heading(distance_m: float, speed_mps: float) -> Behaviour:
     return Behaviour(v_mps=abs(speed_mps), distance_m=distance_m)
 
 
-class Scripted:
+class Scripted(_Driver):
     """Nav2's behaviour server in place of the route follower: the behaviours in turn, then zero for ever.
-    Same face as ``Navigator`` (``command``, ``finished``, ``finished_t_s``, ``s_m``: metres travelled)."""
+    Same face as ``Navigator``: ``command`` and the ``_Driver`` fields."""
 
     def __init__(self, behaviours: Sequence[Behaviour]) -> None:
         if not behaviours:
             raise ValueError("a script needs at least one behaviour")
+        super().__init__()
         self.behaviours = tuple(behaviours)
         self._i, self._from = 0, None
         self._turned, self._last_yaw = 0.0, None
-        self.s_m = 0.0
-        self.finished_t_s: float | None = None
-
-    @property
-    def finished(self) -> bool:
-        return self.finished_t_s is not None
 
     def command(self, pose: RobotTruth) -> Cmd:
         if self.finished:

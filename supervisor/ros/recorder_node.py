@@ -49,6 +49,48 @@ class _Frames:
         return on_image
 
 
+class _Orders:
+    """The parent's orders applied to the recorder: samples wait until a WRITE releases them up to its end."""
+
+    def __init__(self, recorder, window) -> None:
+        self.recorder = recorder
+        self.window = window
+        self.released = -math.inf   # the recorder's clock: see the module docstring
+        self._pending: list = []
+
+    def apply(self, kind: Down, value) -> None:
+        if kind == Down.OPEN:
+            self.recorder.episode_opened(*value)
+        elif kind == Down.SAMPLES:
+            self._pending.extend(value)
+        elif kind == Down.WRITE:
+            opened_s, key, end_s = value
+            if not self.recorder.has_plan(opened_s, key):  # opened before this child was up
+                self.recorder.episode_opened(opened_s, key)
+            self.window.add_samples(self._pending)
+            self._pending = []
+            self.released = max(self.released, end_s + 1e-6)
+            self.recorder.poll()
+        elif kind == Down.CONFIGURE:
+            self.recorder.configure(value)
+
+
+def _follow(conn: Connection, orders: _Orders, frames: _Frames) -> None:
+    """Apply the parent's orders until STOP or its end of the socket closes; health between orders."""
+    while True:
+        try:
+            if not conn.poll(HEALTH_PERIOD_S):
+                conn.send((Up.HEALTH, {**orders.recorder.health(), "frames_received": frames.received,
+                                       "bad_images": frames.bad}))
+                continue
+            kind, value = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
+        if kind == Down.STOP:
+            return
+        orders.apply(kind, value)
+
+
 def serve(conn: Connection) -> int:
     """Run until STOP or the parent's end of the socket closes (see the module docstring)."""
     kind, init = conn.recv()
@@ -61,10 +103,11 @@ def serve(conn: Connection) -> int:
     from supervisor.recording.recorder import EpisodeRecorder
     from supervisor.recording.window import NavigationWindow
 
-    released = [-math.inf]   # the recorder's clock: see the module docstring
     window = NavigationWindow(snapshot_s=1.0)
-    recorder = EpisodeRecorder(init["cfg"], init["dir"], window, ros=init["ros"], clock=lambda: released[0],
+    orders = _Orders(None, window)
+    recorder = EpisodeRecorder(init["cfg"], init["dir"], window, ros=init["ros"], clock=lambda: orders.released,
                                cameras=init["cameras"])
+    orders.recorder = recorder
     try:
         rclpy.init(args=["deepspatial_recorder", "--ros-args", *init["ros_args"]])
         node = rclpy.create_node("deepspatial_recorder")
@@ -84,33 +127,8 @@ def serve(conn: Connection) -> int:
 
     threading.Thread(target=spin, name="recorder-executor", daemon=True).start()
     conn.send((Up.READY, os.getpid()))
-    pending: list = []
     try:
-        while True:
-            try:
-                if not conn.poll(HEALTH_PERIOD_S):
-                    conn.send((Up.HEALTH, {**recorder.health(), "frames_received": frames.received,
-                                           "bad_images": frames.bad}))
-                    continue
-                kind, value = conn.recv()
-            except (EOFError, OSError):
-                break  # the parent is gone
-            if kind == Down.STOP:
-                break
-            if kind == Down.OPEN:
-                recorder.episode_opened(*value)
-            elif kind == Down.SAMPLES:
-                pending.extend(value)
-            elif kind == Down.WRITE:
-                opened_s, key, end_s = value
-                if not recorder.has_plan(opened_s, key):  # opened before this child was up
-                    recorder.episode_opened(opened_s, key)
-                window.add_samples(pending)
-                pending = []
-                released[0] = max(released[0], end_s + 1e-6)
-                recorder.poll()
-            elif kind == Down.CONFIGURE:
-                recorder.configure(value)
+        _follow(conn, orders, frames)
     finally:
         recorder.close()
         executor.shutdown(timeout_sec=2.0)

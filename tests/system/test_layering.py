@@ -131,3 +131,21 @@ def test_benchmarks_and_testbed_import_nothing_from_tests(path):
     from_tests = sorted(m for m in _imports(path) if m.split(".")[0] == "tests")
     assert not from_tests, f"{path.relative_to(ROOT)} imports {from_tests}: shared helpers belong in testbed/"
     assert not _patches_sys_path(path), f"{path.relative_to(ROOT)} patches sys.path: run it with python -m"
+
+
+def _long_functions(limit: int = 60) -> dict[str, str]:
+    """Every product function over ``limit`` lines -> its docstring."""
+    out = {}
+    for module, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > limit:
+                out[f"{module}:{node.lineno} {node.name}"] = ast.get_docstring(node) or ""
+    return out
+
+
+def test_at_most_five_long_functions_each_saying_why():
+    """Issue 23: no product function over 60 lines but where splitting would hide the flow, each saying so."""
+    long = _long_functions()
+    assert len(long) <= 5, sorted(long)
+    silent = [name for name, doc in long.items() if not any(w in doc.lower() for w in ("long", "60 lines"))]
+    assert not silent, f"over 60 lines without saying why in the docstring: {silent}"
