@@ -29,13 +29,14 @@ async function main() {
   const id = Number(new URLSearchParams(location.search).get("id"));
   const status = document.getElementById("event-status");
   try {
-    const r = await fetch(`${API}/events/${id}`);
-    if (!r.ok) throw new Error(`event ${id}: HTTP ${r.status}`);
-    show(id, await r.json());
+    // the three requests at once: the picture and the frame list do not wait for the fields
     const img = document.getElementById("event-plot");
     img.onload = () => { img.dataset.loaded = "true"; };
     img.src = `${API}/events/${id}/plot.png`;
-    const frames = await (await fetch(`${API}/events/${id}/frames`)).json();
+    const [r, listed] = await Promise.all([fetch(`${API}/events/${id}`), fetch(`${API}/events/${id}/frames`)]);
+    if (!r.ok) throw new Error(`event ${id}: HTTP ${r.status}`);
+    show(id, await r.json());
+    const frames = listed.ok ? await listed.json() : { items: [], available: false };
     const box = document.getElementById("event-frames");
     box.replaceChildren(...(frames.items || []).map((f) => {
       const fig = document.createElement("figure");

@@ -1,6 +1,7 @@
 """A finished demo's log, reviewed after the run: `events show` fits a screen, and `events serve` brings the
 dashboard's event page up over it (headless Chromium) with its plot and frames in well under the seconds a
-cold recording read costs. The page-load figure is printed (pytest -s) for the issue's one-second target."""
+cold recording read costs. The page-load figure is printed (pytest -s) for the issue's one-second target:
+the browser's own (Resource Timing), and the wall time with the test's round trips to the page."""
 from __future__ import annotations
 
 import os
@@ -90,7 +91,13 @@ def test_events_serve_shows_a_finished_episode_page_at_once(demo_log):
                                        "[...document.querySelectorAll('#event-frames img')].every(i => i.complete "
                                        "&& i.naturalWidth > 0)", timeout=15_000)
                 took = time.monotonic() - t0
-                print(f"event page with plot and frames: {took:.3f} s")
+                # the browser's own clock: from the navigation's start to the last picture's last byte (the
+                # wall figure above adds Playwright's round trips to the page, ~0.1 s each here)
+                filled_s = page.evaluate("Math.max(...performance.getEntriesByType('resource').filter(e => "
+                                         "/plot[.]png|frames[/][0-9]+$/.test(e.name)).map(e => e.responseEnd))") / 1000
+                print(f"event page with plot and frames: {filled_s:.3f} s by the browser's clock, {took:.3f} s "
+                      "with the test's round trips")
+                assert 0 < filled_s <= took, (filled_s, took)
                 assert page.eval_on_selector("#event-plot", "e => e.naturalWidth") >= 600
                 assert took < 5.0, took  # the target is 1 s; the bound is generous for a busy machine
                 assert not errors, errors
