@@ -23,8 +23,12 @@ _domains = itertools.count()
 
 
 def new_domain_id() -> int:
-    """A ROS_DOMAIN_ID unlikely to collide with another test run on this machine (1..100)."""
-    return 1 + (os.getpid() * 7 + next(_domains)) % 100
+    """A ROS_DOMAIN_ID unlikely to collide with another test run on this machine (1..100). Under pytest-xdist
+    each worker draws from its own share of the range, so two tests running at once never share a graph."""
+    workers = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0) % workers
+    span = 100 // workers
+    return 1 + worker * span + (os.getpid() * 7 + next(_domains)) % span
 
 
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
