@@ -16,11 +16,15 @@ import yaml
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
 rclpy = pytest.importorskip("rclpy")
 
-from supervisor.config import Config  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
 from testbed.ros_harness import RosProcess, new_domain_id, ros_env, stale_age_s, wait_until  # noqa: E402
 
 SLACK_SIM_S = 1.0   # scheduling allowance on a shared 2-core machine, in simulated seconds
+
+
+#: odometry's timeout in simulated seconds: 0.5 s at 2x is a quarter second of wall time, a gap a busy machine's
+#: scheduling once opened in the stream before the test stopped it
+ODOM_TIMEOUT_S = 1.0
 
 
 def _supervisor(tmp_path: Path, domain: int, perception_timeout_s: float = 0.5) -> RosProcess:
@@ -29,14 +33,15 @@ def _supervisor(tmp_path: Path, domain: int, perception_timeout_s: float = 0.5) 
     # the README says to allow for it in ros.max_future_stamp_s, as this does for a loaded 2-core machine
     cfg.write_text(yaml.safe_dump({"events": {"path": str(tmp_path / "events.sqlite")}, "api": {"enabled": False},
                                    "ros": {"max_future_stamp_s": 1.0},
-                                   "supervisor": {"perception_timeout_s": perception_timeout_s}}))
+                                   "supervisor": {"perception_timeout_s": perception_timeout_s,
+                                                  "odom_timeout_s": ODOM_TIMEOUT_S}}))
     return RosProcess(["-m", "deepspatial.cli", "run", "--only", "supervisor", "--no-api", "--config", str(cfg),
                        "--ros-args", "-p", "use_sim_time:=true"], ros_env(domain), "supervisor")
 
 
 @pytest.mark.parametrize("rate", [0.5, 2.0])
 def test_supervisor_runs_on_simulated_time(tmp_path, rate):
-    timeout_s = Config().supervisor.odom_timeout_s
+    timeout_s = ODOM_TIMEOUT_S
     domain = new_domain_id()
     robot = FakeRobot(domain, sim_rate=rate)
     # perception's timeout long, so only the input this stops (odometry) can fault it: at 2x, 0.5 s is 0.25 s of
