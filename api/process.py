@@ -41,8 +41,9 @@ SNAPSHOT_HZ = 20.0
 #: Wait before the first restart of a dead API process; doubled after each failed start, up to the max.
 RESTART_BACKOFF_S = 1.0
 RESTART_BACKOFF_MAX_S = 30.0
-#: How long a restarted child has to come up (the first start has ``start``'s timeout).
-RESTART_TIMEOUT_S = 10.0
+#: How long a restarted child has to come up, as long as the first start has: on a loaded robot its imports
+#: alone can take ten seconds, and a deadline shorter than that would kill every try before it answers.
+RESTART_TIMEOUT_S = 30.0
 
 log = logging.getLogger(__name__)
 

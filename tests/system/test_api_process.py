@@ -105,7 +105,8 @@ def test_a_killed_api_process_is_started_again_on_its_port(served):
     url, first_pid = server.url, server.pid
     os.kill(first_pid, signal.SIGKILL)
     wait_for(lambda: not server.running, 10.0, what="the dead API process noticed")
-    wait_for(lambda: server.running and server.restarts == 1, 15.0, what="the API process started again")
+    # a new Python process's imports: seconds on a quiet machine, tens of seconds beside two CPU hogs
+    wait_for(lambda: server.running and server.restarts == 1, 60.0, what="the API process started again")
     assert server.url == url and server.pid != first_pid and _alive(server.pid) and not _alive(first_pid)
     assert client.get("/api/v1/status").json()["state"] == service.state.value
     r = client.patch("/api/v1/config", json={"collision": {"threshold_m": 0.55}}, headers=AUTH)

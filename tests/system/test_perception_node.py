@@ -160,12 +160,17 @@ def test_walking_person_is_one_confirmed_track_at_its_true_speed_with_prediction
     assert any("perception node stopped" in line for line in node.lines), node.output()
 
 
+#: The detector's cap in the coasting test: well below the frames a loaded machine still gets through at 30 Hz
+#: (12 a second beside two CPU hogs and another test file), so frames between detections occur on any machine.
+DETECTOR_CAP_HZ = 7.5
+
+
 @pytest.mark.model
-def test_a_30hz_camera_with_the_detector_capped_at_15hz_coasts_every_other_frame_on_the_person(model, graph):
+def test_a_30hz_camera_with_the_detector_capped_coasts_the_frames_between_detections_on_the_person(model, graph):
     """Coasted frames carry the person on at its speed between detections; they are counted apart."""
     listener, start_graph = graph
     node, pub = start_graph("--person-speed", str(PERSON_SPEED_MPS), "--start-range", "6.0", "--end-range", "3.5",
-                            rate_hz=30.0, config_extra="detector:\n  max_rate_hz: 15.0\n")
+                            rate_hz=30.0, config_extra=f"detector:\n  max_rate_hz: {DETECTOR_CAP_HZ}\n")
     start = _event(pub, "start", 45)
     done = _event(pub, "done", 20)
     _last_frame(listener, start, done, node)
@@ -173,12 +178,12 @@ def test_a_30hz_camera_with_the_detector_capped_at_15hz_coasts_every_other_frame
         frames = [codec.decode_frame(m) for m in listener.tracks if m["stamp_s"] >= start["t0"]]
     coasted = [f for f in frames if not f.detected]
     detected = [f for f in frames if f.detected]
-    # how many frames coast depends on how busy the machine is (a slow detector lets frames be superseded);
-    # what must hold on any machine: both kinds occur, and on average detections do not beat the 15 Hz cap
+    # how many frames coast depends on how busy the machine is (a slow node lets frames be superseded); what
+    # must hold on any machine: both kinds occur, and on average detections do not beat the cap
     # (one may follow a late one by half a period: DetectionRate keeps the average, not each gap)
     assert len(coasted) >= 5 and len(detected) >= 5, (len(coasted), len(detected), len(frames))
     span_s = detected[-1].stamp_s - detected[0].stamp_s
-    assert (len(detected) - 1) / span_s <= 15.0 * 1.05, (len(detected), span_s)
+    assert (len(detected) - 1) / span_s <= DETECTOR_CAP_HZ * 1.05, (len(detected), span_s)
     assert all(set(f.timings_ms) == {"coast", "prediction"} and f.tokens == () for f in coasted)
     late = [f for f in coasted if f.stamp_s - start["t0"] > 1.5]    # the track confirmed and at speed
     assert late
