@@ -46,6 +46,19 @@ class Manager:
         return call_service(self._get, GetState.Request()).current_state.label
 
 
+def _settled(outs: list, quiet_s: float = 0.3, timeout_s: float = 5.0) -> int:
+    """How many outputs there are once none has come for ``quiet_s`` (at most ``timeout_s``)."""
+    state = {"n": len(outs), "since": time.monotonic()}
+
+    def still() -> bool:
+        if len(outs) != state["n"]:
+            state["n"], state["since"] = len(outs), time.monotonic()
+        return time.monotonic() - state["since"] >= quiet_s
+
+    wait_until(still, timeout_s, interval_s=0.02, what="outputs settled")
+    return state["n"]
+
+
 def _quiet(robot: FakeRobot, since: float) -> list[float]:
     """Outputs from ``since`` to ``QUIET_S`` later (commands keep coming)."""
     time.sleep(QUIET_S)   # a window watched on purpose: nothing may come in it
@@ -151,7 +164,10 @@ def test_a_transition_the_log_cannot_commit_goes_through_errorprocessing_to_zero
         # first arrives on a busy machine: wait for both before watching for silence)
         wait_until(lambda: len(outs) >= n + 2, 5.0, what="a zero from deactivate and one from ErrorProcessing")
         assert set(outs[n:]) == {0.0}
-        m = len(outs)
+        # a watchdog zero published while still active may still be in flight on a busy machine: the count is
+        # taken once nothing has come for a while (bounded), then commands are sent and nothing may answer them
+        m = _settled(outs)
+        assert set(outs) == {0.0}
         for _ in range(10):
             cmd.publish(Twist())
         time.sleep(QUIET_S)   # a window watched on purpose: nothing may come in it
