@@ -83,7 +83,9 @@ def test_clock_jumping_back_faults_until_inputs_are_fresh(tmp_path):
         i, _ = robot.state("clear", timeout_s=40.0)
         robot.clock._start_s -= 30.0          # a bag restarting 30 s earlier: every stamp follows the clock
         j, fault = robot.state("fault", start=i, timeout_s=10.0)
-        assert "clock went back" in fault["reason"], fault
+        # the jump callback, or a message of the old timeline judged on the new clock first (30 s ahead of it):
+        # whichever the executor runs first names the fault; both are the jump
+        assert "clock went back" in fault["reason"] or "s ahead of this clock" in fault["reason"], fault
         _, clear = robot.state("clear", start=j, timeout_s=20.0)   # inputs on the new timeline are not dropped
         assert clear["since_s"] < fault["since_s"] + 5.0
     finally:
