@@ -79,20 +79,16 @@ def call_service(client, request, timeout_s: float = 10.0, resend_s: Optional[fl
     answered; ``resend_s=None`` sends once (a ChangeState: a second one would ask for a second transition).
     """
     futures = [client.call_async(request)]
-    deadline = time.monotonic() + timeout_s
-    sent = time.monotonic()
-    while True:
+    sent = [time.monotonic()]
+
+    def answered():
         done = next((f for f in futures if f.done()), None)
-        if done is not None:
-            return done.result()
-        now = time.monotonic()
-        if now > deadline:
-            raise TimeoutError(f"timed out after {timeout_s} s waiting for {what or client.srv_name} to answer "
-                               f"({len(futures)} request(s) sent)")
-        if resend_s is not None and now - sent > resend_s:
+        if done is None and resend_s is not None and time.monotonic() - sent[0] > resend_s:
             futures.append(client.call_async(request))
-            sent = now
-        time.sleep(0.01)
+            sent[0] = time.monotonic()
+        return done
+
+    return wait_until(answered, timeout_s, what=f"{what or client.srv_name} to answer").result()
 
 
 def change_state(change_client, get_client, transition: int, target: str, timeout_s: float = 10.0) -> bool:
