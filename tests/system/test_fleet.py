@@ -221,19 +221,29 @@ def test_a_recording_over_the_quota_is_skipped_with_a_row_that_says_so(pg, s3, b
 def test_the_shipper_killed_20_times_mid_ship_and_restarted_lands_every_row_once(pg, s3, big_log):
     rng = random.Random(11)
     kills, seen = 0, 0
-    while kills < 20:
-        proc = subprocess.Popen(SHIP_CHILD + [pg.ship_url, str(big_log), s3.url, "robot-kill", "7"], cwd=ROOT,
-                                env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 60.0
-        while proc.poll() is None and _count(pg, "robot-kill") <= seen and time.monotonic() < deadline:
-            time.sleep(0.01)  # until this run has committed something: then kill it at a random point
-        time.sleep(rng.uniform(0.0, 0.15))
-        if proc.poll() is not None:
-            break  # it finished the whole ship before the kill
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
-        kills += 1
-        seen = _count(pg, "robot-kill")
+    # the kill point is counted in rows, not seconds: CI's faster machine shipped the whole log in 18 timed
+    # kills; 1 to 4 batches past the last kill, then up to 10 ms more, lands inside some later batch
+    with psycopg.connect(pg.url("admin", "admin-secret"), autocommit=True, connect_timeout=2) as conn:
+        def count() -> int:
+            try:
+                return conn.execute("SELECT count(*) FROM fleet.events WHERE robot = 'robot-kill'").fetchone()[0]
+            except psycopg.errors.UndefinedTable:
+                return 0  # the first shipper has not made the schema yet
+
+        while kills < 20:
+            proc = subprocess.Popen(SHIP_CHILD + [pg.ship_url, str(big_log), s3.url, "robot-kill", "7"], cwd=ROOT,
+                                    env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            target = seen + rng.randint(1, 28)
+            deadline = time.monotonic() + 60.0
+            while proc.poll() is None and count() < target and time.monotonic() < deadline:
+                time.sleep(0.002)
+            time.sleep(rng.uniform(0.0, 0.01))
+            if proc.poll() is not None:
+                break  # it finished the whole ship before the kill
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(10)
+            kills += 1
+            seen = count()
     assert kills == 20, f"the ship finished after {kills} kills: make the batches smaller"
     assert 0 < seen < 2000
     final = _ship(big_log, pg, s3, "robot-kill")

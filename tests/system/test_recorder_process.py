@@ -106,6 +106,11 @@ def graph(tmp_path_factory):
         drv.state("clear", timeout_s=90.0)
         wait_until(lambda: _status(port).get("recordings", {}).get("process_running"), 60.0, interval_s=0.2,
                    what="the recorder process to run: " + procs["supervisor"].output(20))
+        # READY says the child's subscriptions exist, not that DDS has matched them with these cameras yet
+        # (CI once opened the episode first and got one frame per camera): wait until frames flow to it
+        wait_until(lambda: all(pub.get_subscription_count() >= 1 for pub in drv.images.values())
+                   and _status(port).get("recordings", {}).get("frames_received", 0) >= 2 * len(GREY), 60.0,
+                   interval_s=0.2, what="the recorder process to receive both cameras' frames")
         yield tmp_path, port, drv, Records(procs["nav"], procs["base"]), procs
     finally:
         drv.close()
