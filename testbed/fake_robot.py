@@ -11,6 +11,7 @@ from typing import Callable, Optional
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
@@ -18,6 +19,12 @@ from perception import codec
 from perception.types import Frame, RobotState
 from supervisor.ros import ros_io
 from testbed.ros_harness import BackgroundNode, wait_until
+
+#: The state topic as a monitor that wants every transition reads it: the writer's latched depth 1 (the current
+#: state for a late joiner), but a deep reader history, so a brief state (a fault cleared by the next tick) is
+#: not superseded while this process's executor is starved (two CPU hogs).
+STATE_LOG_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
 
 VX = 0.3
 
@@ -58,7 +65,7 @@ class FakeRobot:
         self.tracks_pub = n.create_publisher(String, p + "deepspatial/tracks", ros_io.DATA_QOS)
         self.cmd_pub = n.create_publisher(Twist, p + "cmd_vel_smoothed", ros_io.COMMAND_QOS)
         n.create_subscription(Twist, p + "cmd_vel", self._on_cmd, ros_io.COMMAND_QOS)
-        n.create_subscription(String, p + "deepspatial/state", self._on_state, ros_io.STATE_QOS)
+        n.create_subscription(String, p + "deepspatial/state", self._on_state, STATE_LOG_QOS)
         n.create_timer(0.02, self._odom)
         n.create_timer(1 / 15, self._tracks)
         n.create_timer(0.05, self._command)

@@ -91,10 +91,19 @@ def call_service(client, request, timeout_s: float = 10.0, resend_s: Optional[fl
     return wait_until(answered, timeout_s, what=f"{what or client.srv_name} to answer").result()
 
 
-def change_state(change_client, get_client, transition: int, target: str, timeout_s: float = 10.0) -> bool:
+#: The state each transition this harness asks for ends in (lifecycle_msgs' transition ids; the names are
+#: the labels GetState answers with).
+TRANSITION_TARGET = {1: "inactive",       # TRANSITION_CONFIGURE
+                     3: "active",         # TRANSITION_ACTIVATE
+                     4: "inactive",       # TRANSITION_DEACTIVATE
+                     2: "unconfigured",   # TRANSITION_CLEANUP
+                     5: "finalized"}      # TRANSITION_UNCONFIGURED_SHUTDOWN
+
+
+def change_state(change_client, get_client, transition: int, timeout_s: float = 10.0) -> bool:
     """One lifecycle transition as nav2_lifecycle_manager asks for it: a ChangeState, then a GetState that
-    must show ``target``. A ChangeState whose reply is lost (see ``call_service``) is not sent again: the
-    GetState alone says whether the transition happened."""
+    must show the transition's target (``TRANSITION_TARGET``). A ChangeState whose reply is lost (see
+    ``call_service``) is not sent again: the GetState alone says whether the transition happened."""
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
 
@@ -103,7 +112,8 @@ def change_state(change_client, get_client, transition: int, target: str, timeou
                           resend_s=None).success
     except TimeoutError:
         ok = True
-    return ok and call_service(get_client, GetState.Request(), timeout_s).current_state.label == target
+    return ok and call_service(get_client, GetState.Request(), timeout_s).current_state.label == \
+        TRANSITION_TARGET[transition]
 
 
 class BackgroundNode:

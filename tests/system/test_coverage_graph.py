@@ -30,6 +30,7 @@ from supervisor.config import Config  # noqa: E402
 from supervisor.perception_factory import build_pipeline  # noqa: E402
 from supervisor.ros import ros_io  # noqa: E402
 from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.fake_robot import STATE_LOG_QOS  # noqa: E402
 from tests.system.test_supervisor_node import _rows, _wait_rows  # noqa: E402
 
 VX = -0.3
@@ -50,7 +51,7 @@ class Perception:
         self._tick = 0
         self.tracks_pub = n.create_publisher(String, "/deepspatial/tracks", ros_io.DATA_QOS)
         self.odom_pub = n.create_publisher(Odometry, "/odom", ros_io.DATA_QOS)
-        n.create_subscription(String, "/deepspatial/state", self._on_state, ros_io.STATE_QOS)
+        n.create_subscription(String, "/deepspatial/state", self._on_state, STATE_LOG_QOS)
         n.create_timer(1 / 30, self._publish_tracks)
         n.create_timer(0.02, self._publish_odom)
 

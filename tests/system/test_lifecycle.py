@@ -24,9 +24,6 @@ from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
 from testbed.ros_harness import RosProcess, call_service, change_state, new_domain_id, ros_env, wait_until  # noqa: E402
 
-TARGET = {Transition.TRANSITION_CONFIGURE: "inactive", Transition.TRANSITION_ACTIVATE: "active",
-          Transition.TRANSITION_DEACTIVATE: "inactive", Transition.TRANSITION_CLEANUP: "unconfigured",
-          Transition.TRANSITION_UNCONFIGURED_SHUTDOWN: "finalized"}
 QUIET_S = 1.5   # how long "then nothing" is watched (30 commands at 20 Hz)
 
 
@@ -40,7 +37,7 @@ class Manager:
             wait_until(c.service_is_ready, 30.0, interval_s=0.05, what=f"{c.srv_name} ready")
 
     def change(self, transition: int) -> bool:
-        return change_state(self._change, self._get, transition, TARGET[transition])
+        return change_state(self._change, self._get, transition)
 
     def state(self) -> str:
         return call_service(self._get, GetState.Request()).current_state.label

@@ -34,12 +34,10 @@ from std_msgs.msg import String  # noqa: E402
 
 from supervisor.ros import ros_io  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
-from testbed.ros_harness import RosProcess, change_state, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.ros_harness import (TRANSITION_TARGET, RosProcess, change_state, new_domain_id, ros_env,  # noqa: E402
+                                 wait_until)
 
 NODE_NAMES = ["deepspatial_perception", "deepspatial_supervisor"]   # config/nav2_lifecycle.yaml's order
-TARGET = {Transition.TRANSITION_CONFIGURE: "inactive", Transition.TRANSITION_ACTIVATE: "active",
-          Transition.TRANSITION_DEACTIVATE: "inactive", Transition.TRANSITION_CLEANUP: "unconfigured",
-          Transition.TRANSITION_UNCONFIGURED_SHUTDOWN: "finalized"}
 FORWARD = (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE)
 CPU_WINDOW_S = 3.0
 
@@ -60,8 +58,8 @@ class Nav2LifecycleManager:
 
     def change_state_for_node(self, name: str, transition: int) -> bool:
         change, get = self._clients[name]
-        ok = change_state(change, get, transition, TARGET[transition], timeout_s=15.0)
-        self.calls.append((name, TARGET[transition], ok))
+        ok = change_state(change, get, transition, timeout_s=15.0)
+        self.calls.append((name, TRANSITION_TARGET[transition], ok))
         return ok
 
     def change_state_for_all(self, transition: int) -> bool:

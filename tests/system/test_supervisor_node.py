@@ -37,6 +37,7 @@ from supervisor.ros import ros_io  # noqa: E402
 from supervisor.config import Config  # noqa: E402
 from supervisor.perception_factory import build_pipeline  # noqa: E402
 from testbed.ros_harness import BackgroundNode, RosProcess, new_domain_id, ros_env, wait_until  # noqa: E402
+from testbed.fake_robot import STATE_LOG_QOS  # noqa: E402
 
 VX, WZ = 0.3, 0.1
 CYCLE_S = 0.05          # the navigation stand-in's period (20 Hz)
@@ -68,7 +69,7 @@ class Driver:
         self.odom_pub = n.create_publisher(Odometry, "/odom", ros_io.DATA_QOS)
         self.mode_pub = n.create_publisher(String, "/standin/nav_mode", ros_io.STATE_QOS)
         n.create_subscription(String, "/deepspatial/state", lambda m: self._add(self.states, json.loads(m.data)),
-                              ros_io.STATE_QOS)
+                              STATE_LOG_QOS)
         n.create_subscription(String, "/deepspatial/collision_alert",
                               lambda m: self._add(self.alerts, json.loads(m.data)), ros_io.DATA_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, ros_io.DATA_QOS)
