@@ -15,6 +15,7 @@ import pytest
 from testbed.ros_harness import new_domain_id, ros_env
 
 pytest.importorskip("rclpy")
+pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[2]
 
 
