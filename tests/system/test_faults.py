@@ -63,7 +63,8 @@ class OdomDriver(Driver):
 
 
 def _status(port: int) -> dict:
-    return httpx.get(f"http://127.0.0.1:{port}/api/v1/status", timeout=2.0).json()
+    # 10 s: under a frame flood beside other tests the answer took over 2 s once (what is checked is its body)
+    return httpx.get(f"http://127.0.0.1:{port}/api/v1/status", timeout=10.0).json()
 
 
 def _traced_since(rec: Records, t0: float, n: int, what: str) -> list[dict]:
