@@ -43,7 +43,7 @@ postgres:
 	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || { $(SUDO) apt-get update -q && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q postgresql; }
 
 test: $(STAMP) browser postgres
-	$(PY) -m pytest -q -p no:cacheprovider -rf --durations=25 -n 2 --dist loadgroup
+	$(PY) -m pytest -q -p no:cacheprovider -rf --durations=25
 
 # Without ../shared (a user's own machine) the model is downloaded once, sha256-checked, into the user cache.
 demo: $(STAMP)

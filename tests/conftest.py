@@ -12,11 +12,10 @@ os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "f
 
 
 def pytest_collection_modifyitems(items):
-    """``make test`` runs two pytest-xdist workers with ``--dist loadgroup``: each test file stays on one worker
-    (its module fixtures are made once: a PostgreSQL cluster, a venv, a browser), and every live-graph test
-    (marker ``ros``) runs on the same worker, one after another. Two DDS graphs side by side on two cores
-    starved each other's executors (live-graph tests failed in every such run); a graph beside unit tests is
-    what a busy robot is."""
+    """Under ``pytest -n 2 --dist loadgroup`` (pytest-xdist; ``make test`` runs one process): each test file
+    stays on one worker (its module fixtures are made once: a PostgreSQL cluster, a venv, a browser), and every
+    live-graph test (marker ``ros``) runs on the same worker, one after another. Two DDS graphs side by side on
+    two cores starved each other's executors (live-graph tests failed in every such run)."""
     for item in items:
         group = "dds_graph" if item.get_closest_marker("ros") is not None else item.nodeid.split("::", 1)[0]
         item.add_marker(pytest.mark.xdist_group(group))
