@@ -176,8 +176,9 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         assert json.loads(line)["alive"] is False
         t_dead = time.time()
         _traced_since(rec, t_dead, 20, "commands pass after the API died")
+        # 60 s: api/process.py gives a restarted API child RESTART_TIMEOUT_S = 30 s to come up on a loaded machine
         wait_until(lambda: any(d.get("api_restarts") == "1" and d.get("api_running") == "True"
-                               for d in drv.diagnostics[n_diag:]), 20.0, what="api_restarts 1 in /diagnostics")
+                               for d in drv.diagnostics[n_diag:]), 60.0, what="api_restarts 1 in /diagnostics")
         assert any(d.get("api_running") == "False" for d in drv.diagnostics[n_diag:]), "no WARN while it was down"
         assert _status(port)["state"] == "clear"
         assert "restarting it" in procs["supervisor"].output()
