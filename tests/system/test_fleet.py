@@ -57,15 +57,28 @@ def _ship(log, pg, s3, robot, *extra, timeout=120):
                           timeout=timeout)
 
 
+def _admin(pg):
+    return psycopg.connect(pg.url("admin", "admin-secret"), autocommit=True, connect_timeout=2)
+
+
 def _central(pg, robot):
-    with psycopg.connect(pg.url("admin", "admin-secret"), autocommit=True) as conn:
+    with _admin(pg) as conn:
         return conn.execute("SELECT local_id, kind, start_s, reason, recording, recording_status FROM fleet.events "
                             "WHERE robot = %s ORDER BY local_id", (robot,)).fetchall()
 
 
-def _count(pg, robot):
-    with psycopg.connect(pg.url("admin", "admin-secret"), autocommit=True, connect_timeout=2) as conn:
+def _shipped(conn, robot) -> int:
+    """The robot's rows in the central table (0 before the first shipper has made the schema)."""
+    try:
         return conn.execute("SELECT count(*) FROM fleet.events WHERE robot = %s", (robot,)).fetchone()[0]
+    except psycopg.errors.UndefinedTable:
+        return 0
+
+
+def _count(pg, robot):
+    """``_shipped`` over a connection of its own (the database may have been restarted since the last call)."""
+    with _admin(pg) as conn:
+        return _shipped(conn, robot)
 
 
 def _assert_same(pg, robot, log):
@@ -223,19 +236,13 @@ def test_the_shipper_killed_20_times_mid_ship_and_restarted_lands_every_row_once
     kills, seen = 0, 0
     # the kill point is counted in rows, not seconds: CI's faster machine shipped the whole log in 18 timed
     # kills; 1 to 4 batches past the last kill, then up to 10 ms more, lands inside some later batch
-    with psycopg.connect(pg.url("admin", "admin-secret"), autocommit=True, connect_timeout=2) as conn:
-        def count() -> int:
-            try:
-                return conn.execute("SELECT count(*) FROM fleet.events WHERE robot = 'robot-kill'").fetchone()[0]
-            except psycopg.errors.UndefinedTable:
-                return 0  # the first shipper has not made the schema yet
-
+    with _admin(pg) as conn:   # one connection, polled every 2 ms
         while kills < 20:
             proc = subprocess.Popen(SHIP_CHILD + [pg.ship_url, str(big_log), s3.url, "robot-kill", "7"], cwd=ROOT,
                                     env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             target = seen + rng.randint(1, 28)
             deadline = time.monotonic() + 60.0
-            while proc.poll() is None and count() < target and time.monotonic() < deadline:
+            while proc.poll() is None and _shipped(conn, "robot-kill") < target and time.monotonic() < deadline:
                 time.sleep(0.002)
             time.sleep(rng.uniform(0.0, 0.01))
             if proc.poll() is not None:
@@ -243,7 +250,7 @@ def test_the_shipper_killed_20_times_mid_ship_and_restarted_lands_every_row_once
             proc.send_signal(signal.SIGKILL)
             proc.wait(10)
             kills += 1
-            seen = count()
+            seen = _shipped(conn, "robot-kill")
     assert kills == 20, f"the ship finished after {kills} kills: make the batches smaller"
     assert 0 < seen < 2000
     final = _ship(big_log, pg, s3, "robot-kill")
