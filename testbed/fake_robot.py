@@ -4,6 +4,7 @@ stamps come from ``now()`` (the wall clock, or a simulated clock the test publis
 """
 from __future__ import annotations
 
+import copy
 import json
 import threading
 import time
@@ -11,7 +12,6 @@ from typing import Callable, Optional
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
@@ -23,8 +23,8 @@ from testbed.ros_harness import BackgroundNode, wait_until
 #: The state topic as a monitor that wants every transition reads it: the writer's latched depth 1 (the current
 #: state for a late joiner), but a deep reader history, so a brief state (a fault cleared by the next tick) is
 #: not superseded while this process's executor is starved (two CPU hogs).
-STATE_LOG_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+STATE_LOG_QOS = copy.copy(ros_io.STATE_QOS)
+STATE_LOG_QOS.depth = 100
 
 VX = 0.3
 
