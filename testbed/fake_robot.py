@@ -58,6 +58,7 @@ class FakeRobot:
         self.last_cmd_s: Optional[float] = None          # wall monotonic of the last command published
         self.last_odom_s: Optional[float] = None
         self.outputs: list[tuple[float, float]] = []   # (wall monotonic, linear.x) of each cmd_vel
+        self.sent: dict[str, list[float]] = {"odometry": [], "tracks": []}   # wall monotonic of each publish
         self.states: list[dict] = []
         self._lock = threading.Lock()
         p = ns.rstrip("/") + "/" if ns else ""
@@ -88,12 +89,14 @@ class FakeRobot:
         m.pose.pose.orientation.w = 1.0
         self.odom_pub.publish(m)
         self.last_odom_s = t
+        self.sent["odometry"].append(time.monotonic())
 
     def _tracks(self) -> None:
         if self.tracks_on:
             t = self.now() + self.tracks_ahead_s
             frame = Frame(stamp_s=t, tokens=(), tracks=(), forecasts=(), robot=RobotState(0.0, 0.0, 0.0, 0.0, 0.0, t))
             self.tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame))))
+            self.sent["tracks"].append(time.monotonic())
 
     def _command(self) -> None:
         if self.cmd_on:
@@ -108,6 +111,12 @@ class FakeRobot:
             with self._lock:
                 return next(((i, s) for i, s in enumerate(self.states) if i >= start and s["state"] == name), None)
         return wait_until(find, timeout_s, what=f"state {name!r}; seen {[s['state'] for s in self.states]}")
+
+    def longest_gap_s(self, stream: str, since_wall_s: float) -> float:
+        """The longest wait between two of this stand-in's own ``stream`` publishes ("odometry" or
+        "tracks") since ``since_wall_s``, up to now: a starved test process shows here, not in the product."""
+        times = [t for t in self.sent[stream] if t >= since_wall_s] + [time.monotonic()]
+        return max((b - a for a, b in zip(times, times[1:])), default=0.0)
 
     def outputs_since(self, wall_s: float) -> list[float]:
         with self._lock:

@@ -24,13 +24,15 @@ rclpy = pytest.importorskip("rclpy")
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.parameter import parameter_value_to_python  # noqa: E402
 
-from supervisor.config import CONFIG_DIR, load  # noqa: E402
+from supervisor.config import CONFIG_DIR, Config, load  # noqa: E402
 from supervisor.params_file import dump  # noqa: E402
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
 from testbed.ros_harness import BackgroundNode, RosProcess, call_service, new_domain_id, ros_env, wait_until  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
+TIMEOUT_S = {"odometry stale": Config().supervisor.odom_timeout_s,        # the reasons' prefixes
+             "perception stale": Config().supervisor.perception_timeout_s}
 ROS_OWN = {"/rosout", "/parameter_events", "/diagnostics"}
 SUPERVISOR_PUBS = {"cmd_vel", "deepspatial/state", "deepspatial/collision_alert"}
 SUPERVISOR_SUBS = {"cmd_vel_smoothed", "odom", "deepspatial/tracks"}
@@ -82,16 +84,21 @@ def test_a_namespace_moves_every_owned_topic_and_two_robots_do_not_mix(tmp_path)
         assert not {t for t, _ in node.get_topic_names_and_types()} & {"/odom", "/cmd_vel", "/deepspatial/state"}
 
         # robot2 loses odometry: robot2 faults and outputs zero; robot1 does not notice. robot1's states are
-        # watched from here on: both stand-ins share this process, and beside other tests robot1 once showed a
-        # brief fault somewhere between its clear and robot2's fault (its reason was cut from the report)
+        # watched from here on. Both stand-ins share this process: a robot1 fault is allowed only when robot1's
+        # own stand-in was starved (it went without publishing that input for most of the input's timeout), the
+        # product then doing its job; any other robot1 fault fails, with every state's reason and the gaps
         r2.odom_on = False
-        j1 = len(r1.states)
+        j1, watch_s = len(r1.states), time.monotonic()
         r2.state("fault", start=i2, timeout_s=15.0)
         t = time.monotonic()
         wait_until(lambda: len(r1.outputs_since(t)) >= 10 and len(r2.outputs_since(t)) >= 10, 10.0,
                    what="outputs on both robots")
         assert set(r1.outputs_since(t)) == {VX} and set(r2.outputs_since(t)) == {0.0}
-        assert all(s["state"] != "fault" for s in r1.states[j1:]), [(s["state"], s["reason"]) for s in r1.states]
+        gaps = {stream: r1.longest_gap_s(stream, watch_s - 1.0) for stream in ("odometry", "tracks")}
+        starved = {"odometry stale": gaps["odometry"], "perception stale": gaps["tracks"]}
+        unexplained = [s["reason"] for s in r1.states[j1:] if s["state"] == "fault" and not any(
+            s["reason"].startswith(k) and gap >= 0.8 * TIMEOUT_S[k] for k, gap in starved.items())]
+        assert not unexplained, (unexplained, gaps, [(s["state"], s["reason"]) for s in r1.states])
     finally:
         r1.close()
         r2.close()
