@@ -52,10 +52,23 @@ def _load() -> str:
     return "load average %.2f %.2f %.2f" % os.getloadavg()
 
 
-def proc_cpu_s(pid: int) -> float:
-    """CPU seconds (user + system, all threads) the process has used so far, from /proc/PID/stat."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+def proc_cpu_s(pid: int, where: Path | None = None) -> float:
+    """CPU seconds (user + system, all threads) the process has used so far, from /proc/PID/stat (or one
+    thread's, from ``where`` = /proc/PID/task/TID)."""
+    fields = ((where or Path(f"/proc/{pid}")) / "stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds so far of each of the process's threads, summed by the kernel's thread name."""
+    out: dict[str, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            out[name] = out.get(name, 0.0) + proc_cpu_s(int(task.name), task)
+        except (OSError, ValueError):   # the thread ended meanwhile
+            pass
+    return out
 
 
 def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float, rate: float = 15.0,
@@ -172,12 +185,13 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
                                cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         events = {}
-        cpu_at = {}
+        cpu_at, threads_at = {}, {}
         for line in pub.stdout:
             if line.startswith("{"):
                 ev = json.loads(line)
                 events[ev["event"]] = ev
                 cpu_at[ev["event"]] = (time.monotonic(), proc_cpu_s(perc.pid))
+                threads_at[ev["event"]] = thread_cpu_s(perc.pid)
         pub.wait(30)
         time.sleep(1.5)  # let the last tracks and one more diagnostics report arrive (benchmark, not a test)
         perc.terminate()
@@ -220,6 +234,9 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         share = (c1 - c0) / (w1 - w0)
         print(f"  perception process CPU {c1 - c0:.2f} s over {w1 - w0:.2f} s of camera stream: "
               f"{share:.1%} of one core ({(c1 - c0) / max(sent * cameras, 1) * 1e3:.1f} ms per frame sent)")
+        before, after = threads_at["start"], threads_at["done"]
+        by_thread = sorted(((after[k] - before.get(k, 0.0)) / (w1 - w0), k) for k in after)
+        print("  by thread (% of one core): " + ", ".join(f"{k} {v:.1%}" for v, k in reversed(by_thread) if v >= 0.005))
         print(f"total perception CPU {share * 100:.0f}% of one core ({cameras} camera{'s' if cameras > 1 else ''} "
               f"at {rate_hz:g} Hz)")
         if in_process_cpu_ms and got:

@@ -10,8 +10,13 @@ its own pairing and camera info; their frames go through the one processor (one 
 history) and every tracks message says which camera took it and the ground it saw (``view``). With one
 camera (no ``cameras:``) the topics are ``ros.*_topic`` as before.
 
-Threads: the executor thread only receives messages (cheap: read the serialized image's header, push into
-the pairer, feed odometry) and publishes diagnostics; one worker thread takes, across cameras, the
+Nodes and threads: the images, camera info and odometry are received by a node of their own,
+``deepspatial_perception_input`` (``InputNode``: no services, no timers, no /rosout), spun by an executor of its
+own on a thread of its own. rclpy's executor rebuilds its wait set in Python over every entity of its nodes
+at each wake-up, and this node (with its parameter and lifecycle services) would make each of the ~150
+messages a second per camera cost that. The input thread only receives (cheap: read the serialized
+image's header, push into the pairer, feed odometry); the node's own executor serves its services and
+publishes diagnostics; one worker thread takes, across cameras, the
 oldest-stamped of each camera's *newest* pair and runs detector -> lexical ->
 tracker -> prediction, so odometry keeps flowing while a frame is processed. A pair replaced before the
 worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
@@ -67,9 +72,12 @@ from typing import Callable, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.parameter import Parameter
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -84,8 +92,10 @@ from supervisor.ros.frame_sync import FrameSync, Pair
 from supervisor.ros.latest import OldestOfLatest
 from supervisor.ros.markers import build_markers
 from supervisor.ros.perception_stats import PerceptionStats
+from supervisor.process_tuning import name_os_thread
 
 NODE_NAME = "deepspatial_perception"
+INPUT_NODE_NAME = NODE_NAME + "_input"
 # Odometry comes at 50-200 Hz: a deeper best-effort queue than the sensor profile's 5 so a busy moment
 # does not lose samples (best effort matches both reliable and best-effort publishers).
 ODOM_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
@@ -104,6 +114,51 @@ class _CameraInput:
         self.info_problem = f"no CameraInfo received on {source.camera_info_topic}"
         self.info_frame_id: Optional[str] = None
         self.image_subs: list = []
+
+
+class InputNode:
+    """The perception's receiving side on the graph: a plain node that holds only subscriptions, spun by a
+    single-threaded executor on a thread of its own until ``close``. It is its parent's namespace and context
+    and takes the process's remappings; it has no parameter, type-description or logger services, no /rosout
+    and always the system clock (its callbacks read the parent's), so each wake-up's wait set is just its
+    subscriptions and the executor's two guard conditions."""
+
+    def __init__(self, parent: Node) -> None:
+        self.node = Node(INPUT_NODE_NAME, namespace=parent.get_namespace(), context=parent.context,
+                         start_parameter_services=False, enable_rosout=False,
+                         parameter_overrides=[Parameter("use_sim_time", value=False),
+                                              Parameter("start_type_description_service", value=False)])
+        self._parent_logger = parent.get_logger()
+        self._executor = SingleThreadedExecutor(context=parent.context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="perception-input", daemon=True)
+        self._thread.start()
+
+    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
+        """A subscription whose only event handler is a warning for a publisher of another type: each
+        handler is one more waitable that every wake-up walks, and a best-effort volatile reader (all of
+        these) is compatible with any publisher's QoS, so rclpy's default incompatible-QoS handler is dropped."""
+        logger = self._parent_logger
+
+        def wrong_type(_info) -> None:
+            logger.warning(f"a publisher on {topic} offers a type other than {msg_type.__name__}: "
+                           "nothing from it is received")
+
+        can_clash = (qos.reliability == ReliabilityPolicy.RELIABLE or qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+        events = SubscriptionEventCallbacks(incompatible_type=wrong_type, use_default_callbacks=can_clash)
+        return self.node.create_subscription(msg_type, topic, callback, qos, raw=raw, event_callbacks=events)
+
+    def _spin(self) -> None:
+        name_os_thread("ds-perc-input")
+        try:
+            self._executor.spin()   # no timeout: no timer made and destroyed at every wake-up
+        except Exception:  # noqa: BLE001 - the context shut down under it (SIGINT, end of a test)
+            pass
+
+    def close(self) -> None:
+        self._executor.shutdown(timeout_sec=2.0)
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
 
 
 class PerceptionNode(Node):
@@ -138,12 +193,13 @@ class PerceptionNode(Node):
         self._slot: OldestOfLatest[tuple[_CameraInput, Pair, float, Optional[Intrinsics], str]] = OldestOfLatest()
         self._odom_cond = threading.Condition()
         r = cfg.ros
+        self.input = InputNode(self)
         if self.active:
             self.subscribe_images(True)
         for cam in self.cameras.values():
-            self.create_subscription(CameraInfo, cam.source.camera_info_topic,
-                                     lambda msg, cam=cam: self._on_info(cam, msg), ros_io.SENSOR_QOS)
-        self.create_subscription(Odometry, r.odom_topic, self._on_odom, ODOM_QOS)
+            self.input.subscribe(CameraInfo, cam.source.camera_info_topic, lambda msg, cam=cam: self._on_info(cam, msg),
+                                 ros_io.SENSOR_QOS)
+        self.input.subscribe(Odometry, r.odom_topic, self._on_odom, ODOM_QOS)
         self._tokens_pub = self.create_publisher(String, r.tokens_topic, ros_io.DATA_QOS)
         self._tracks_pub = self.create_publisher(String, r.tracks_topic, ros_io.DATA_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, r.markers_topic, ros_io.DATA_QOS)
@@ -162,13 +218,13 @@ class PerceptionNode(Node):
             if on and not cam.image_subs:
                 src = cam.source
                 cam.image_subs = [
-                    self.create_subscription(Image, src.color_topic, lambda raw, cam=cam: self._on_image(cam, raw, True),
-                                             ros_io.SENSOR_QOS, raw=True),
-                    self.create_subscription(Image, src.depth_topic, lambda raw, cam=cam: self._on_image(cam, raw, False),
-                                             ros_io.SENSOR_QOS, raw=True)]
+                    self.input.subscribe(Image, src.color_topic, lambda raw, cam=cam: self._on_image(cam, raw, True),
+                                         ros_io.SENSOR_QOS, raw=True),
+                    self.input.subscribe(Image, src.depth_topic, lambda raw, cam=cam: self._on_image(cam, raw, False),
+                                         ros_io.SENSOR_QOS, raw=True)]
             elif not on:
                 for sub in cam.image_subs:
-                    self.destroy_subscription(sub)
+                    self.input.node.destroy_subscription(sub)
                 cam.image_subs = []
 
     def _on_image(self, cam: _CameraInput, raw: bytes, colour: bool) -> None:
@@ -230,6 +286,7 @@ class PerceptionNode(Node):
     # --- worker thread: process ----------------------------------------------------------------------
 
     def _work(self) -> None:
+        name_os_thread("ds-perc-worker")
         while not self._stopping.is_set():
             item = self._slot.take(timeout_s=0.2)
             if item is None or self._stopping.is_set():
@@ -322,8 +379,9 @@ class PerceptionNode(Node):
         return []
 
     def close(self) -> None:
-        """Stop the worker (it finishes the frame in hand); call before destroying the node."""
+        """Stop receiving and the worker (it finishes the frame in hand); call before destroying the node."""
         self._stopping.set()
+        self.input.close()
         self._slot.close()
         with self._odom_cond:
             self._odom_cond.notify_all()

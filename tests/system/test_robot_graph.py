@@ -26,6 +26,7 @@ from rclpy.parameter import parameter_value_to_python  # noqa: E402
 
 from supervisor.config import CONFIG_DIR, Config, load  # noqa: E402
 from supervisor.params_file import dump  # noqa: E402
+from supervisor.ros.perception_node import INPUT_NODE_NAME  # noqa: E402
 from supervisor.ros.supervisor_node import NODE_NAME  # noqa: E402
 from testbed.fake_robot import VX, FakeRobot  # noqa: E402
 from testbed.ros_harness import BackgroundNode, RosProcess, call_service, new_domain_id, ros_env, wait_until  # noqa: E402
@@ -72,7 +73,8 @@ def test_a_namespace_moves_every_owned_topic_and_two_robots_do_not_mix(tmp_path)
         expected = [("deepspatial_supervisor", "/robot1", SUPERVISOR_PUBS, SUPERVISOR_SUBS),
                     ("deepspatial_supervisor", "/robot2", SUPERVISOR_PUBS, SUPERVISOR_SUBS)]
         if with_perception:
-            expected.append(("deepspatial_perception", "/robot1", PERCEPTION_PUBS, PERCEPTION_SUBS))
+            expected += [("deepspatial_perception", "/robot1", PERCEPTION_PUBS, set()),
+                         (INPUT_NODE_NAME, "/robot1", set(), PERCEPTION_SUBS)]   # it receives (perception_node.py)
         for name, ns, want_pubs, want_subs in expected:
             def seen(name=name, ns=ns, want_pubs=want_pubs, want_subs=want_subs):
                 pubs, subs = _topics_of(node, name, ns)
@@ -90,7 +92,10 @@ def test_a_namespace_moves_every_owned_topic_and_two_robots_do_not_mix(tmp_path)
         r2.odom_on = False
         j1, watch_s = len(r1.states), time.monotonic()
         r2.state("fault", start=i2, timeout_s=15.0)
-        t = time.monotonic()
+        # from robot2's first zero on: its output and state topics are not ordered with each other, so a
+        # command gated before the fault may land just after the fault's state message
+        t = wait_until(lambda: next((w for w, v in list(r2.outputs) if w >= watch_s and v == 0.0), None), 10.0,
+                       what="robot2's first zero")
         wait_until(lambda: len(r1.outputs_since(t)) >= 10 and len(r2.outputs_since(t)) >= 10, 10.0,
                    what="outputs on both robots")
         assert set(r1.outputs_since(t)) == {VX} and set(r2.outputs_since(t)) == {0.0}
