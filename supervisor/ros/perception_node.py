@@ -72,11 +72,11 @@ from typing import Callable, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
@@ -152,8 +152,10 @@ class InputNode:
         name_os_thread("ds-perc-input")
         try:
             self._executor.spin()   # no timeout: no timer made and destroyed at every wake-up
-        except Exception:  # noqa: BLE001 - the context shut down under it (SIGINT, end of a test)
+        except ExternalShutdownException:   # the context shut down under it (SIGINT)
             pass
+        except Exception:   # a bug in a callback: said loudly; no more frames, so the supervisor faults
+            self._parent_logger.error("perception input stopped receiving:\n" + traceback.format_exc())
 
     def close(self) -> None:
         self._executor.shutdown(timeout_sec=2.0)
