@@ -128,25 +128,21 @@ class InputNode:
                          start_parameter_services=False, enable_rosout=False,
                          parameter_overrides=[Parameter("use_sim_time", value=False),
                                               Parameter("start_type_description_service", value=False)])
-        self._parent_logger = parent.get_logger()
+        self._logger = parent.get_logger()
         self._executor = SingleThreadedExecutor(context=parent.context)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="perception-input", daemon=True)
         self._thread.start()
 
     def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
-        """A subscription whose only event handler is a warning for a publisher of another type: each
-        handler is one more waitable that every wake-up walks, and a best-effort volatile reader (all of
-        these) is compatible with any publisher's QoS, so rclpy's default incompatible-QoS handler is dropped."""
-        logger = self._parent_logger
-
-        def wrong_type(_info) -> None:
-            logger.warning(f"a publisher on {topic} offers a type other than {msg_type.__name__}: "
-                           "nothing from it is received")
-
-        can_clash = (qos.reliability == ReliabilityPolicy.RELIABLE or qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
-        events = SubscriptionEventCallbacks(incompatible_type=wrong_type, use_default_callbacks=can_clash)
-        return self.node.create_subscription(msg_type, topic, callback, qos, raw=raw, event_callbacks=events)
+        """A subscription with no event handler. rclpy gives each two (incompatible QoS, incompatible type),
+        each a waitable that every wake-up walks, 0.18 ms a message here. These readers are best effort and
+        volatile, which any publisher's QoS matches, and Fast DDS does not raise the incompatible-type event
+        (a String publisher on an image topic: nothing, measured); a camera that delivers nothing shows in the
+        diagnostics as no frames received."""
+        assert qos.reliability == ReliabilityPolicy.BEST_EFFORT and qos.durability == DurabilityPolicy.VOLATILE
+        return self.node.create_subscription(msg_type, topic, callback, qos, raw=raw,
+                                             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def _spin(self) -> None:
         name_os_thread("ds-perc-input")
@@ -155,7 +151,7 @@ class InputNode:
         except ExternalShutdownException:   # the context shut down under it (SIGINT)
             pass
         except Exception:   # a bug in a callback: said loudly; no more frames, so the supervisor faults
-            self._parent_logger.error("perception input stopped receiving:\n" + traceback.format_exc())
+            self._logger.error("perception input stopped receiving:\n" + traceback.format_exc())
 
     def close(self) -> None:
         self._executor.shutdown(timeout_sec=2.0)
@@ -368,7 +364,7 @@ class PerceptionNode(Node):
     # --- diagnostics ----------------------------------------------------------------------------------
 
     def _publish_diagnostics(self) -> None:
-        report = self.stats.report(self._now())
+        report = self.stats.report(self._now(), expecting_frames=self.active)
         values = [*report.values, ("frame_id_warning", self.frame_ids.last_warning), *self._extra_values()]
         status = DiagnosticStatus(level=bytes([report.level]), name=self.get_fully_qualified_name(),
                                   message=report.message, hardware_id=self.cfg.ros.color_topic,

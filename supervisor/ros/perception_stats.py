@@ -165,8 +165,9 @@ class PerceptionStats:
         with self._lock:
             return None if self._last_odom_s is None else now_s - self._last_odom_s
 
-    def report(self, now_s: float) -> DiagnosticReport:
-        """The current status; resets the "dropped since the last report" figure."""
+    def report(self, now_s: float, expecting_frames: bool = True) -> DiagnosticReport:
+        """The current status; resets the "dropped since the last report" figure. ``expecting_frames``
+        (false for a managed node while inactive): no pair received in the window is a warning."""
         with self._lock:
             self._trim(self._frame_times, now_s)
             self._trim(self._pair_times, now_s)
@@ -203,6 +204,9 @@ class PerceptionStats:
             elif in_hz > 0 and rate_hz == 0:
                 level = ERROR
                 message = f"frames arriving at {in_hz:.1f} Hz but none processed; last drop: {self.last_drop}"
+            elif expecting_frames and in_hz == 0:
+                level = WARN
+                message = f"no colour/depth pair received in the last {self.rate_window_s:g} s"
             elif recent_drops:
                 level = WARN
                 message = f"{recent_drops} frames dropped since the last report; last: {self.last_drop}"

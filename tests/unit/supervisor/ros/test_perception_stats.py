@@ -52,6 +52,17 @@ def test_report_levels_follow_odometry_drops_and_progress():
     assert st.report(2.0).level == ERROR and "odometry silent for 1.00 s" in st.report(2.0).message
 
 
+def test_no_pair_in_the_window_is_a_warning_unless_no_frames_are_expected():
+    st = PerceptionStats(odom_timeout_s=0.5, rate_window_s=1.0)
+    st.odom_received(10.0)
+    r = st.report(10.1)
+    assert r.level == WARN and r.message == "no colour/depth pair received in the last 1 s", r.message
+    assert st.report(10.1, expecting_frames=False).level == OK      # a managed node, inactive
+    st.pair_received(10.05)
+    st.frame_processed(10.05, _frame(detector_ms=5.0), latency_ms=20.0)
+    assert st.report(10.1).level == OK
+
+
 def test_frames_arriving_but_none_processed_is_an_error_naming_the_last_drop():
     st = PerceptionStats(odom_timeout_s=0.5, rate_window_s=1.0)
     for k in range(5):
