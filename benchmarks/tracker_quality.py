@@ -2,6 +2,7 @@
 
     python -m benchmarks.tracker_quality [--sets smooth,turn3,turn6,instant] [--rates 15,30]
         [--people 10,50,100] [--seeds 2] [--duration 20] [--ucy DIR] [--no-synthetic] [--json FILE]
+        [--tracker KEY=VALUE ...]   # a tracker setting other than its default, e.g. kalman.manoeuvre_cost=2
 
 Both trackers get the same points. Synthetic walkers in the odom plane (density 0.1 people per m^2, speeds
 1.0-1.6 m/s, 20 s by default, 3 cm Gaussian noise per axis, 5 % of detections missed at random): ``smooth`` walkers
@@ -202,6 +203,9 @@ def forecast_samples(truth, turn_ends, straight, hz):
     return out
 
 
+PARAMS = PipelineParams()   # --tracker overrides these
+
+
 def synthetic(kind, n, hz, seed):
     truth, turn_ends, straight = walkers(kind, n, hz, seed)
     frames = detections(truth, seed)
@@ -209,7 +213,7 @@ def synthetic(kind, n, hz, seed):
     ids = [np.arange(n)] * len(truth)
     fa = forecast_samples(truth, turn_ends, straight, hz) if kind != "smooth" else None
     return {
-        "project": score(lambda: Project(hz), frames, stamps, ids, list(truth), fa),
+        "project": score(lambda: Project(hz, PARAMS), frames, stamps, ids, list(truth), fa),
         "norfair": score(lambda: Norfair(hz), frames, stamps, ids, list(truth)),
     }
 
@@ -225,7 +229,7 @@ def ucy(path: Path):
         ids.append(rows[:, 1].astype(int))
         pts.append(rows[:, 2:4])
         stamps.append(float(fno) / 25.0)
-    out = {"project": score(lambda: Project(2.5), frames, stamps, ids, pts)}
+    out = {"project": score(lambda: Project(2.5, PARAMS), frames, stamps, ids, pts)}
     best = None
     for gate in (0.5, 0.75, 1.0, 1.5):
         r = score(lambda: Norfair(2.5, gate), frames, stamps, ids, pts)
@@ -253,9 +257,22 @@ def main() -> None:
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--json", default="")
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of synthetic walking (default 20)")
+    ap.add_argument("--tracker", action="append", default=[], metavar="KEY=VALUE",
+                    help="a tracker setting (perception.tracking.TrackerParams), checked by its model")
     a = ap.parse_args()
-    global DURATION_S
+    global DURATION_S, PARAMS
     DURATION_S = a.duration
+    tracker = PARAMS.tracker.model_dump()
+    for kv in a.tracker:   # "kalman.manoeuvre_cost=2": a dotted path into the tracker section
+        path, value = kv.split("=", 1)
+        *parents, leaf = path.split(".")
+        node = tracker
+        for key in parents:
+            node = node[key]
+        node[leaf] = value
+    PARAMS = PipelineParams(tracker=PARAMS.tracker.model_validate(tracker))
+    if a.tracker:
+        print(f"tracker settings: {', '.join(a.tracker)}")
     results = {}
     if not a.no_synthetic:
         for kind in a.sets.split(","):
