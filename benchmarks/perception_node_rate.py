@@ -8,7 +8,8 @@
    -> this process listening on the tracks topic: frames published vs tracks messages received, the
    node's drops by reason, every stage it times (its /diagnostics: message conversion, the processor's
    stages, publishing) and the perception process's CPU time over the stream (utime + stime from
-   /proc/PID/stat, all its threads: DDS, executor, worker), as a share of one core.
+   /proc/PID/stat, all its threads: DDS, executor, worker), as a share of one core, and each thread's share
+   by its kernel name (``ds-perc-worker``, ``ds-perc-input``, Fast DDS's ``dds.*``, the main thread).
 
 ``--cameras N``: N synthetic cameras (the publisher's ``--extra-camera``: the same frames, the same stamps, on
 N topic sets) into the one node (a ``cameras:`` config of N entries); printed for each camera: the pairs the
