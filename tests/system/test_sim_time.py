@@ -53,9 +53,12 @@ def test_supervisor_runs_on_simulated_time(tmp_path, rate):
         t = time.monotonic()
         wait_until(lambda: robot.outputs_since(t).count(VX) >= 10, 10.0, what="commands passed in clear")
 
+        # the fault this causes, not one before it: beside CPU hogs the stand-in (in this process) once went
+        # 0.8 s without publishing while commands were passing, and the supervisor rightly faulted then
+        j = len(robot.states)
         robot.odom_on = False
         wall_stop = time.monotonic()
-        i, fault = robot.state("fault", timeout_s=15.0)
+        i, fault = robot.state("fault", start=j, timeout_s=15.0)
         wall_s = time.monotonic() - wall_stop
         waited_sim_s = fault["since_s"] - robot.last_odom_s
         age_s = stale_age_s(fault["reason"], "odometry")   # from the newest sample it took (best effort)
