@@ -53,11 +53,15 @@ def _load() -> str:
     return "load average %.2f %.2f %.2f" % os.getloadavg()
 
 
-def proc_cpu_s(pid: int, where: Path | None = None) -> float:
-    """CPU seconds (user + system, all threads) the process has used so far, from /proc/PID/stat (or one
-    thread's, from ``where`` = /proc/PID/task/TID)."""
-    fields = ((where or Path(f"/proc/{pid}")) / "stat").read_text().rsplit(")", 1)[1].split()
+def _stat_cpu_s(stat_dir: Path) -> float:
+    """User + system CPU seconds from ``stat_dir``/stat (a process's /proc/PID or one thread's /proc/PID/task/TID)."""
+    fields = (stat_dir / "stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def proc_cpu_s(pid: int) -> float:
+    """CPU seconds (user + system, all threads) the process has used so far, from /proc/PID/stat."""
+    return _stat_cpu_s(Path(f"/proc/{pid}"))
 
 
 def thread_cpu_s(pid: int) -> dict[str, float]:
@@ -66,7 +70,7 @@ def thread_cpu_s(pid: int) -> dict[str, float]:
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
             name = (task / "comm").read_text().strip()
-            out[name] = out.get(name, 0.0) + proc_cpu_s(int(task.name), task)
+            out[name] = out.get(name, 0.0) + _stat_cpu_s(task)
         except (OSError, ValueError):   # the thread ended meanwhile
             pass
     return out

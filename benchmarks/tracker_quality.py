@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from perception.pipeline import PipelineParams
+from supervisor.config import Config, merge, unflatten
+from supervisor.perception_factory import pipeline_params
 from perception.types import Box, Token, TrackState
 
 SETS = ("smooth", "turn3", "turn6", "instant")
@@ -258,19 +260,12 @@ def main() -> None:
     ap.add_argument("--json", default="")
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of synthetic walking (default 20)")
     ap.add_argument("--tracker", action="append", default=[], metavar="KEY=VALUE",
-                    help="a tracker setting (perception.tracking.TrackerParams), checked by its model")
+                    help="a tracker setting (tracker.* of the config), checked by the config model")
     a = ap.parse_args()
     global DURATION_S, PARAMS
     DURATION_S = a.duration
-    tracker = PARAMS.tracker.model_dump()
-    for kv in a.tracker:   # "kalman.manoeuvre_cost=2": a dotted path into the tracker section
-        path, value = kv.split("=", 1)
-        *parents, leaf = path.split(".")
-        node = tracker
-        for key in parents:
-            node = node[key]
-        node[leaf] = value
-    PARAMS = PipelineParams(tracker=PARAMS.tracker.model_validate(tracker))
+    if a.tracker:   # "kalman.manoeuvre_cost=2": dotted keys of the tracker section, through the one config model
+        PARAMS = pipeline_params(merge(Config(), {"tracker": unflatten(dict(kv.split("=", 1) for kv in a.tracker))}))
     if a.tracker:
         print(f"tracker settings: {', '.join(a.tracker)}")
     results = {}
