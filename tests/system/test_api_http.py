@@ -381,11 +381,20 @@ def test_metrics_follow_the_scene(client, service):
         scene.approach()
         wait_for(lambda: service.state.value == "stopped", 15.0, what="the stop")
         assert service.events.flush(5.0)
-        families = {f.name: f for f in text_string_to_metric_families(client.get("/api/v1/metrics").text)}
+        # The person halts at 1.2 m, so the stop may clear into holding while this runs (it did on a busy CI
+        # machine): read the gauge between two equal readings of the service's state and compare with that.
+        for _ in range(20):
+            before = service.state.value
+            families = {f.name: f for f in text_string_to_metric_families(client.get("/api/v1/metrics").text)}
+            if service.state.value == before:
+                break
+        else:
+            raise AssertionError("the state changed during every one of 20 metrics reads")
+    assert before in ("stopped", "holding"), before
     decisions = {s.labels["action"]: s.value for s in families["deepspatial_decisions"].samples
                  if s.name == "deepspatial_decisions_total"}
     assert decisions["stop"] >= 1 and decisions["continue"] >= 1
-    assert [s.labels["state"] for s in families["deepspatial_state"].samples] == ["stopped"]
+    assert [s.labels["state"] for s in families["deepspatial_state"].samples] == [before]
     rates = {s.labels["input"]: s.value for s in families["deepspatial_input_rate_hz"].samples}
     assert set(rates) == {"camera", "odom", "commands"} and all(r > 0 for r in rates.values())
     episodes = [s for s in families["deepspatial_collision_episodes"].samples if s.name.endswith("_total")]
