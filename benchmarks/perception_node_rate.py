@@ -9,14 +9,17 @@
    node's drops by reason, every stage it times (its /diagnostics: message conversion, the processor's
    stages, publishing) and the perception process's CPU time over the stream (utime + stime from
    /proc/PID/stat, all its threads: DDS, executor, worker), as a share of one core, and each thread's share
-   by its kernel name (``ds-perc-worker``, ``ds-perc-input``, Fast DDS's ``dds.*``, the main thread).
+   by its kernel name (``ds-perc-worker``, ``ds-perc-input``, Fast DDS's ``dds.*``, the main thread) with
+   its minor page faults per frame sent.
 
 ``--cameras N``: N synthetic cameras (the publisher's ``--extra-camera``: the same frames, the same stamps, on
 N topic sets) into the one node (a ``cameras:`` config of N entries); printed for each camera: the pairs the
 node received (% of sent), its tracks messages and its frame -> tracks median / p99 (detected frames, from
 the messages' own timings), then ``total perception CPU N% of one core``, and the in-process pipeline's CPU
-a frame (part 1, at the same rate and detector cap as the node) beside the node's CPU a frame (over every
-tracks message) and their ratio: what DDS, the executor and the copies around the pipeline add.
+a frame (part 1, at the same rate and detector cap as the node, run again after the node since the host's
+speed drifts) beside the node's CPU a frame (over every tracks message) and their ratio to the mean of the
+two in-process figures: what DDS, the receiving and the copies around the pipeline add. This process
+keeps freed memory as the node's does (``supervisor.process_tuning.keep_freed_memory``).
 
 The machine is shared: the load average is printed before and after. Targets (issue 16, 30 Hz camera):
 at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30 ms, the perception
@@ -53,32 +56,37 @@ def _load() -> str:
     return "load average %.2f %.2f %.2f" % os.getloadavg()
 
 
-def _stat_cpu_s(stat_dir: Path) -> float:
-    """User + system CPU seconds from ``stat_dir``/stat (a process's /proc/PID or one thread's /proc/PID/task/TID)."""
+def _stat(stat_dir: Path) -> tuple[float, int]:
+    """User + system CPU seconds and minor page faults from ``stat_dir``/stat (a process's /proc/PID or one
+    thread's /proc/PID/task/TID)."""
     fields = (stat_dir / "stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"), int(fields[7])
 
 
 def proc_cpu_s(pid: int) -> float:
     """CPU seconds (user + system, all threads) the process has used so far, from /proc/PID/stat."""
-    return _stat_cpu_s(Path(f"/proc/{pid}"))
+    return _stat(Path(f"/proc/{pid}"))[0]
 
 
-def thread_cpu_s(pid: int) -> dict[str, float]:
-    """CPU seconds so far of each of the process's threads, summed by the kernel's thread name."""
-    out: dict[str, float] = {}
+def thread_stats(pid: int) -> dict[str, tuple[float, int]]:
+    """CPU seconds and minor page faults so far of each of the process's threads, summed by the kernel's
+    thread name."""
+    out: dict[str, tuple[float, int]] = {}
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
             name = (task / "comm").read_text().strip()
-            out[name] = out.get(name, 0.0) + _stat_cpu_s(task)
+            cpu, faults = _stat(task)
+            had = out.get(name, (0.0, 0))
+            out[name] = (had[0] + cpu, had[1] + faults)
         except (OSError, ValueError):   # the thread ended meanwhile
             pass
     return out
 
 
 def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float, rate: float = 15.0,
-               max_detect_hz: float = 0.0) -> float:
-    """Part 1; returns the mean process CPU ms a frame (coasted frames included, as the node's are)."""
+               max_detect_hz: float = 0.0, quiet: bool = False) -> float:
+    """Part 1; returns the mean process CPU ms a frame (coasted frames included, as the node's are); ``quiet``:
+    print nothing."""
     from perception.types import OdomSample
     from testbed.ros_camera_publisher import Walk, render_frames
     from supervisor import config, perception_factory
@@ -107,6 +115,8 @@ def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float
         if k >= warmup and frame.detected:
             for name in stages:
                 stages[name].append(frame.timings_ms[name])
+    if quiet:
+        return float(np.mean(cpu))
     print(f"in-process, 640x480, {detector!r}, intra_op_threads={threads}, {rate:g} Hz stamps, detector capped "
           f"at {max_detect_hz:g} Hz (0 = none)")
     for name, values in stages.items():
@@ -133,7 +143,8 @@ def cameras_yaml(n: int) -> str:
 
 
 def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int, input_aspect: float,
-                  max_detect_hz: float, cameras: int = 1, in_process_cpu_ms: float | None = None) -> None:
+                  max_detect_hz: float, cameras: int = 1) -> float | None:
+    """Part 2; returns the node's CPU ms a tracks message (None if it sent none)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -196,7 +207,7 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
                 ev = json.loads(line)
                 events[ev["event"]] = ev
                 cpu_at[ev["event"]] = (time.monotonic(), proc_cpu_s(perc.pid))
-                threads_at[ev["event"]] = thread_cpu_s(perc.pid)
+                threads_at[ev["event"]] = thread_stats(perc.pid)
         pub.wait(30)
         time.sleep(1.5)  # let the last tracks and one more diagnostics report arrive (benchmark, not a test)
         perc.terminate()
@@ -240,14 +251,15 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         print(f"  perception process CPU {c1 - c0:.2f} s over {w1 - w0:.2f} s of camera stream: "
               f"{share:.1%} of one core ({(c1 - c0) / max(sent * cameras, 1) * 1e3:.1f} ms per frame sent)")
         before, after = threads_at["start"], threads_at["done"]
-        by_thread = sorted(((after[k] - before.get(k, 0.0)) / (w1 - w0), k) for k in after)
-        print("  by thread (% of one core): " + ", ".join(f"{k} {v:.1%}" for v, k in reversed(by_thread) if v >= 0.005))
+        by_thread = sorted(((after[k][0] - before.get(k, (0.0, 0))[0]) / (w1 - w0),
+                            (after[k][1] - before.get(k, (0.0, 0))[1]) / max(sent * cameras, 1), k) for k in after)
+        print("  by thread (% of one core, minor page faults per frame sent): " + ", ".join(
+            f"{k} {v:.1%} {f:.0f}" for v, f, k in reversed(by_thread) if v >= 0.005))
         print(f"total perception CPU {share * 100:.0f}% of one core ({cameras} camera{'s' if cameras > 1 else ''} "
               f"at {rate_hz:g} Hz)")
-        if in_process_cpu_ms and got:
-            node_ms = (c1 - c0) / len(got) * 1e3
-            print(f"CPU a frame: in-process pipeline {in_process_cpu_ms:.2f} ms, node {node_ms:.2f} ms "
-                  f"({len(got)} tracks messages), ratio {node_ms / in_process_cpu_ms:.2f}x")
+        if got:
+            return (c1 - c0) / len(got) * 1e3
+    return None
 
 
 def main() -> None:
@@ -280,15 +292,24 @@ def main() -> None:
     if args.cameras < 1:
         raise SystemExit("--cameras must be >= 1")
     max_detect_hz = default.max_rate_hz if args.max_detect_hz is None else args.max_detect_hz
-    print(f"{os.cpu_count()} CPUs, {_load()}")
+    from supervisor.process_tuning import keep_freed_memory
+
+    # the node's process tuning here too, so the in-process pipeline is measured as the node runs it
+    print(f"{os.cpu_count()} CPUs, {_load()}, freed memory kept for reuse: {keep_freed_memory()}")
     cpu_ms = {}
     for threads in ([] if args.skip_in_process else tried):
         cpu_ms[threads] = in_process(args.frames, threads, size, aspect, args.rate, max_detect_hz)
         print(_load())
     if not args.skip_ros:
-        cross_process(args.duration, args.rate, node_threads, size, aspect, max_detect_hz, args.cameras,
-                      cpu_ms.get(node_threads))
+        node_ms = cross_process(args.duration, args.rate, node_threads, size, aspect, max_detect_hz, args.cameras)
         print(_load())
+        if node_ms is not None and node_threads in cpu_ms:
+            # the host's speed drifts (CPU steal): the in-process pipeline once more after the node, and the
+            # ratio against the mean of both
+            after = in_process(args.frames, node_threads, size, aspect, args.rate, max_detect_hz, quiet=True)
+            mean = (cpu_ms[node_threads] + after) / 2
+            print(f"CPU a frame: in-process pipeline {cpu_ms[node_threads]:.2f} ms before the node and {after:.2f} ms "
+                  f"after, node {node_ms:.2f} ms, ratio {node_ms / mean:.2f}x")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from deepspatial.model_store import open_detector
 from supervisor.config import FASTDDS_PROFILE
-from supervisor.process_tuning import freeze_startup_heap
+from supervisor.process_tuning import freeze_startup_heap, keep_freed_memory
 from supervisor.ros.perception_node import NODE_NAME, PerceptionNode
 from supervisor.ros.ros_params import ConfigParameters, config_with_overrides
 
@@ -34,6 +34,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     """Load config and model (clear error, exit 2, if either is bad), then spin until SIGINT/SIGTERM."""
     # before rclpy.init creates the DDS participant
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
+    keep_freed_memory()   # received images reuse memory instead of page-faulting: supervisor/process_tuning.py
     args, ros_args = _parse(sys.argv[1:] if argv is None else argv)
     from perception.detector import DetectorError
     from supervisor import config as config_mod

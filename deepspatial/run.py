@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from supervisor.config import FASTDDS_PROFILE
-from supervisor.process_tuning import freeze_startup_heap, shorten_gil_switch
+from supervisor.process_tuning import freeze_startup_heap, keep_freed_memory, shorten_gil_switch
 
 SIDES = ("perception", "supervisor")
 
@@ -344,6 +344,7 @@ def run(cfg, only: Optional[str] = None, api: Optional[bool] = None, ros_args: O
     if only not in (None, *SIDES):
         raise ValueError(f"only must be one of {SIDES}, got {only!r}")
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # before rclpy.init
+    keep_freed_memory()   # received images reuse memory instead of page-faulting: supervisor/process_tuning.py
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 

@@ -1,4 +1,5 @@
-"""Two CPython settings for a process whose job is to answer a command within milliseconds, and thread names.
+"""Process settings for a process whose job is to answer within milliseconds: two of CPython's, one of the C
+allocator's, and thread names.
 
 - ``freeze_startup_heap()``: a running node holds ~110k long-lived objects from its imports (rclpy, numpy,
   onnxruntime, pydantic) and start-up. A full (generation 2) garbage collection walks all of them and
@@ -9,6 +10,13 @@
 - ``shorten_gil_switch()``: a thread that wants the interpreter lock waits up to ``sys.getswitchinterval()``
   (5 ms by default) for the thread holding it, e.g. the one parsing a 50-track message. 1 ms bounds that
   wait for the command callback at the cost of more frequent switches for the others.
+
+- ``keep_freed_memory()``: glibc serves an allocation above 128 kB with a fresh ``mmap`` and gives it back on
+  free, and trims a thread arena's free top back to the kernel; either way the next allocation of that size
+  page-faults in every 4 kB page again. A 640x480 image is 0.9 MB and every received one is copied twice
+  (DDS to rmw, rmw to a Python ``bytes``): measured here 600 minor page faults and 2.5 ms of CPU per
+  received image, 0.6 ms with freed memory kept for reuse (allocations up to 32 MB from the heap, trimmed
+  only above 64 MB free). The process keeps its peak heap, a few frames' worth.
 
 - ``name_os_thread(name)``: the kernel's name of the calling thread (``/proc/PID/task/TID/comm``, ``top -H``),
   so that a benchmark or an operator sees which thread spends the CPU; Python's thread names stay inside Python.
@@ -34,6 +42,21 @@ def freeze_startup_heap() -> int:
 
 def shorten_gil_switch(interval_s: float = GIL_SWITCH_S) -> None:
     sys.setswitchinterval(interval_s)
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3       # mallopt parameters (malloc.h)
+MMAP_THRESHOLD_BYTES = 32 << 20                     # glibc's largest allowed value on 64-bit
+TRIM_THRESHOLD_BYTES = 64 << 20
+
+
+def keep_freed_memory() -> bool:
+    """Keep freed memory in the process for reuse (glibc; elsewhere nothing happens). True if set."""
+    try:
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+                    and libc.mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES))
+    except (OSError, AttributeError):
+        return False
 
 
 _PR_SET_NAME = 15

@@ -11,13 +11,12 @@ history) and every tracks message says which camera took it and the ground it sa
 camera (no ``cameras:``) the topics are ``ros.*_topic`` as before.
 
 Nodes and threads: the images, camera info and odometry are received by a node of their own,
-``deepspatial_perception_input`` (``InputNode``: no services, no timers, no /rosout), spun by an executor of its
-own on a thread of its own. rclpy's executor rebuilds its wait set in Python over every entity of its nodes
-at each wake-up, and this node (with its parameter and lifecycle services) would make each of the ~150
-messages a second per camera cost that. The input thread only receives (cheap: read the serialized
-image's header, push into the pairer, feed odometry); the node's own executor serves its services and
-publishes diagnostics; one worker thread takes, across cameras, the
-oldest-stamped of each camera's *newest* pair and runs detector -> lexical ->
+``deepspatial_perception_input`` (``supervisor.ros.input_node.InputNode``: no services, no timers, no
+/rosout), served by a wait loop on a thread of its own instead of an rclpy executor, whose Python
+bookkeeping at each wake-up would be most of the cost of the ~150 messages a second per camera. The input
+thread only receives (cheap: read the serialized image's header, push into the pairer, feed odometry); the
+node's own executor serves its services and publishes diagnostics; one worker thread takes, across
+cameras, the oldest-stamped of each camera's *newest* pair and runs detector -> lexical ->
 tracker -> prediction, so odometry keeps flowing while a frame is processed. A pair replaced before the
 worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
 waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other
@@ -72,12 +71,10 @@ from typing import Callable, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -89,6 +86,7 @@ from supervisor.ros import ros_clock, ros_io
 from supervisor.ros.frame_ids import FrameIdCheck
 from supervisor.config import CameraSource, Config
 from supervisor.ros.frame_sync import FrameSync, Pair
+from supervisor.ros.input_node import InputNode
 from supervisor.ros.latest import OldestOfLatest
 from supervisor.ros.markers import build_markers
 from supervisor.ros.perception_stats import PerceptionStats
@@ -99,6 +97,7 @@ INPUT_NODE_NAME = NODE_NAME + "_input"
 # Odometry comes at 50-200 Hz: a deeper best-effort queue than the sensor profile's 5 so a busy moment
 # does not lose samples (best effort matches both reliable and best-effort publishers).
 ODOM_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+_CAMERA_INFO_BODY = 12   # a serialized CameraInfo: 4 bytes of CDR header, then the stamp's 8
 _WAIT_FOR = (DropReason.NO_ODOMETRY, DropReason.AFTER_ODOMETRY)   # odometry may still come for these
 
 
@@ -113,50 +112,8 @@ class _CameraInput:
         self.intrinsics: Optional[Intrinsics] = None
         self.info_problem = f"no CameraInfo received on {source.camera_info_topic}"
         self.info_frame_id: Optional[str] = None
+        self.info_body: Optional[bytes] = None   # the last CameraInfo's bytes after its stamp
         self.image_subs: list = []
-
-
-class InputNode:
-    """The perception's receiving side on the graph: a plain node that holds only subscriptions, spun by a
-    single-threaded executor on a thread of its own until ``close``. It is its parent's namespace and context
-    and takes the process's remappings; it has no parameter, type-description or logger services, no /rosout
-    and always the system clock (its callbacks read the parent's), so each wake-up's wait set is just its
-    subscriptions and the executor's two guard conditions."""
-
-    def __init__(self, parent: Node) -> None:
-        self.node = Node(INPUT_NODE_NAME, namespace=parent.get_namespace(), context=parent.context,
-                         start_parameter_services=False, enable_rosout=False,
-                         parameter_overrides=[Parameter("use_sim_time", value=False),
-                                              Parameter("start_type_description_service", value=False)])
-        self._logger = parent.get_logger()
-        self._executor = SingleThreadedExecutor(context=parent.context)
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, name="perception-input", daemon=True)
-        self._thread.start()
-
-    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
-        """A subscription with no event handler. rclpy gives each two (incompatible QoS, incompatible type),
-        each a waitable that every wake-up walks, 0.18 ms a message here. These readers are best effort and
-        volatile, which any publisher's QoS matches, and Fast DDS does not raise the incompatible-type event
-        (a String publisher on an image topic: nothing, measured); a camera that delivers nothing shows in the
-        diagnostics as no frames received."""
-        assert qos.reliability == ReliabilityPolicy.BEST_EFFORT and qos.durability == DurabilityPolicy.VOLATILE
-        return self.node.create_subscription(msg_type, topic, callback, qos, raw=raw,
-                                             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-
-    def _spin(self) -> None:
-        name_os_thread("ds-perc-input")
-        try:
-            self._executor.spin()   # no timeout: no timer made and destroyed at every wake-up
-        except ExternalShutdownException:   # the context shut down under it (SIGINT)
-            pass
-        except Exception:   # a bug in a callback: said loudly; no more frames, so the supervisor faults
-            self._logger.error("perception input stopped receiving:\n" + traceback.format_exc())
-
-    def close(self) -> None:
-        self._executor.shutdown(timeout_sec=2.0)
-        self._thread.join(timeout=5.0)
-        self.node.destroy_node()
 
 
 class PerceptionNode(Node):
@@ -164,9 +121,10 @@ class PerceptionNode(Node):
     ``cfg.camera_sources()``: each camera its own pairing, camera info and pending pair; ONE worker takes the
     oldest-stamped pending pair across cameras, so the tracker sees the cameras' frames in stamp order.
 
-    Cheap per frame: images are received serialized (``raw=True``) and read in place
-    (``ros_io.image_from_cdr``: no Python message, no copy of the pixels); tokens and markers are built
-    and published only while someone subscribes to them."""
+    Cheap per frame: every input is received serialized (``raw=True``): images and odometry are read in
+    place (``ros_io.image_from_cdr``, ``ros_io.odometry_from_cdr``: no Python message, no copy of the
+    pixels), camera info is decoded only when it changes; tokens and markers are built and published only
+    while someone subscribes to them."""
 
     #: A plain node processes from the start; a managed one only while active.
     STARTS_ACTIVE = True
@@ -191,13 +149,13 @@ class PerceptionNode(Node):
         self._slot: OldestOfLatest[tuple[_CameraInput, Pair, float, Optional[Intrinsics], str]] = OldestOfLatest()
         self._odom_cond = threading.Condition()
         r = cfg.ros
-        self.input = InputNode(self)
+        self.input = InputNode(self, INPUT_NODE_NAME, "ds-perc-input")
         if self.active:
             self.subscribe_images(True)
         for cam in self.cameras.values():
-            self.input.subscribe(CameraInfo, cam.source.camera_info_topic, lambda msg, cam=cam: self._on_info(cam, msg),
-                                 ros_io.SENSOR_QOS)
-        self.input.subscribe(Odometry, r.odom_topic, self._on_odom, ODOM_QOS)
+            self.input.subscribe(CameraInfo, cam.source.camera_info_topic, lambda raw, cam=cam: self._on_info(cam, raw),
+                                 ros_io.SENSOR_QOS, raw=True)
+        self.input.subscribe(Odometry, r.odom_topic, self._on_odom, ODOM_QOS, raw=True)
         self._tokens_pub = self.create_publisher(String, r.tokens_topic, ros_io.DATA_QOS)
         self._tracks_pub = self.create_publisher(String, r.tracks_topic, ros_io.DATA_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, r.markers_topic, ros_io.DATA_QOS)
@@ -222,7 +180,7 @@ class PerceptionNode(Node):
                                          ros_io.SENSOR_QOS, raw=True)]
             elif not on:
                 for sub in cam.image_subs:
-                    self.input.node.destroy_subscription(sub)
+                    self.input.unsubscribe(sub)
                 cam.image_subs = []
 
     def _on_image(self, cam: _CameraInput, raw: bytes, colour: bool) -> None:
@@ -255,24 +213,31 @@ class PerceptionNode(Node):
                 DropReason.SUPERSEDED, "a newer frame arrived before this one was processed", old[1].stamp_s),
                 camera=cam.name))
 
-    def _on_info(self, cam: _CameraInput, msg: CameraInfo) -> None:
+    def _on_info(self, cam: _CameraInput, raw: bytes) -> None:
+        """A serialized CameraInfo. A camera sends the same calibration with every frame and only the stamp
+        changes, so it is decoded only when what follows the stamp changes."""
+        body = raw[_CAMERA_INFO_BODY:]
+        if body == cam.info_body:
+            return
+        cam.info_body = body
         try:
+            msg = deserialize_message(raw, CameraInfo)
             fx, fy, cx, cy, w, h = ros_io.camera_info_to_k(msg)
             cam.intrinsics = Intrinsics(fx, fy, cx, cy, w, h)
             cam.info_frame_id = msg.header.frame_id
-        except (ros_io.MessageError, ValueError) as err:   # fail closed: no trusted intrinsics, no frames
+        except Exception as err:   # fail closed: no trusted intrinsics, no frames
             cam.intrinsics = None
             cam.info_problem = f"camera info rejected: {err}"
 
-    def _on_odom(self, msg: Odometry) -> None:
+    def _on_odom(self, raw: bytes) -> None:
         now = self._now()
         try:
-            t, x, y, yaw, v, w = ros_io.odometry_to_tuple(msg)
+            (t, x, y, yaw, v, w), child_frame_id = ros_io.odometry_from_cdr(raw)
             status = self.processor.on_odom(OdomSample(t, x, y, yaw, v, w))
         except ValueError as err:   # MessageError is one
             self._log(self.stats.note(now, "bad_odometry", f"odometry rejected: {err}"))
             return
-        self._log(self.frame_ids.check("odometry", msg.child_frame_id, self._base_frame_id, "ros.base_frame_id"))
+        self._log(self.frame_ids.check("odometry", child_frame_id, self._base_frame_id, "ros.base_frame_id"))
         self.stats.odom_received(now)
         if status.reset_needed:
             self.stats.odom_reset()

@@ -58,56 +58,93 @@ class RawImage:
     data: memoryview
 
 
-def image_from_cdr(buf: bytes) -> RawImage:
-    """A serialized sensor_msgs/Image (what a ``raw=True`` subscription hands over) -> its fields, without
-    building the Python message (which copies the pixels into an array.array): the pixels stay in ``buf``.
+class _Cdr:
+    """A reader of one serialized message (CDR, XCDR1, what ``raw=True`` subscriptions hand over): a 4-byte
+    encapsulation header (byte 1: 1 little-endian, 0 big-endian), then the fields in order, each aligned to
+    its own size (at most 8) counted from the end of the header. Reading past the end is a MessageError
+    naming ``what``."""
 
-    The layout is CDR (XCDR1): a 4-byte encapsulation header (byte 1: 1 little-endian, 0 big-endian), then
-    header.stamp (int32 sec, uint32 nanosec), header.frame_id (uint32 length with the NUL, bytes), height,
-    width (uint32), encoding (string), is_bigendian (uint8), step (uint32), data (uint32 length, bytes);
-    every uint32 is aligned to 4 bytes from the end of the encapsulation header. A message that ends early
-    or is not CDR is a MessageError."""
-    view = memoryview(buf)
-    if len(view) < 4 or view[0] != 0 or view[1] not in (0, 1):
-        raise MessageError("image message is not CDR (bad encapsulation header)")
-    order = "<" if view[1] == 1 else ">"
-    u32 = struct.Struct(order + "I")
-    pos = 4
+    def __init__(self, buf, what: str) -> None:
+        self.view, self.what = memoryview(buf), what
+        if len(self.view) < 4 or self.view[0] != 0 or self.view[1] not in (0, 1):
+            raise MessageError(f"{what} message is not CDR (bad encapsulation header)")
+        self.order = "<" if self.view[1] == 1 else ">"
+        self._u32 = struct.Struct(self.order + "I")
+        self.pos = 4
 
-    def uint32() -> int:
-        nonlocal pos
-        pos += -(pos - 4) % 4
-        if pos + 4 > len(view):
-            raise MessageError(f"image message truncated at byte {pos} of {len(view)}")
-        value = u32.unpack_from(view, pos)[0]
-        pos += 4
-        return value
+    def _take(self, size: int, align: int) -> int:
+        self.pos += -(self.pos - 4) % align
+        at = self.pos
+        if at + size > len(self.view):
+            raise MessageError(f"{self.what} message truncated at byte {at} of {len(self.view)}")
+        self.pos += size
+        return at
 
-    def string() -> str:
-        nonlocal pos
-        n = uint32()
-        if n == 0 or pos + n > len(view):
-            raise MessageError(f"image message truncated or malformed: a string of {n} bytes at byte {pos}")
-        text = bytes(view[pos:pos + n - 1]).decode("utf-8", "replace")
-        pos += n
+    def uint32(self) -> int:
+        return self._u32.unpack_from(self.view, self._take(4, 4))[0]
+
+    def int32(self) -> int:
+        value = self.uint32()
+        return value - (1 << 32) if value >= 1 << 31 else value
+
+    def uint8(self) -> int:
+        return self.view[self._take(1, 1)]
+
+    def stamp_s(self) -> float:
+        sec = self.int32()
+        return float(sec) + float(self.uint32()) * 1e-9
+
+    def string(self) -> str:
+        n = self.uint32()
+        if n == 0 or self.pos + n > len(self.view):
+            raise MessageError(f"{self.what} message truncated or malformed: a string of {n} bytes at byte {self.pos}")
+        text = bytes(self.view[self.pos:self.pos + n - 1]).decode("utf-8", "replace")
+        self.pos += n
         return text
 
-    sec = uint32()
-    sec = sec - (1 << 32) if sec >= 1 << 31 else sec          # int32
-    nanosec = uint32()
-    frame_id = string()
-    height, width = uint32(), uint32()
-    encoding = string()
-    if pos >= len(view):
-        raise MessageError(f"image message truncated at byte {pos} of {len(view)}")
-    is_bigendian = view[pos]
-    pos += 1
-    step = uint32()
-    n = uint32()
-    if pos + n > len(view):
-        raise MessageError(f"image data truncated: {len(view) - pos} bytes in the message, it says {n}")
-    return RawImage(float(sec) + float(nanosec) * 1e-9, frame_id, height, width, encoding, is_bigendian, step,
-                    view[pos:pos + n])
+    def float64s(self, n: int) -> tuple[float, ...]:
+        return struct.unpack_from(f"{self.order}{n}d", self.view, self._take(8 * n, 8))
+
+    def skip_float64s(self, n: int) -> None:
+        self._take(8 * n, 8)
+
+    def octets(self) -> memoryview:
+        """A uint8[] (or byte[]) sequence: a view of the buffer, not a copy."""
+        n = self.uint32()
+        if self.pos + n > len(self.view):
+            raise MessageError(f"{self.what} data truncated: {len(self.view) - self.pos} bytes in the message, "
+                               f"it says {n}")
+        self.pos += n
+        return self.view[self.pos - n:self.pos]
+
+
+def image_from_cdr(buf: bytes) -> RawImage:
+    """A serialized sensor_msgs/Image -> its fields, without building the Python message (which copies the
+    pixels into an array.array): the pixels stay in ``buf``. The fields: header.stamp (int32 sec, uint32
+    nanosec), header.frame_id, height, width (uint32), encoding, is_bigendian (uint8), step (uint32), data.
+    A message that ends early or is not CDR is a MessageError."""
+    cdr = _Cdr(buf, "image")
+    stamp_s, frame_id = cdr.stamp_s(), cdr.string()
+    height, width, encoding = cdr.uint32(), cdr.uint32(), cdr.string()
+    is_bigendian, step = cdr.uint8(), cdr.uint32()
+    return RawImage(stamp_s, frame_id, height, width, encoding, is_bigendian, step, cdr.octets())
+
+
+def odometry_from_cdr(buf: bytes) -> tuple[tuple[float, float, float, float, float, float], str]:
+    """A serialized nav_msgs/Odometry -> ((stamp_s, x, y, yaw, v_mps, w_radps), child_frame_id), validated as
+    ``odometry_to_tuple`` does, without building the Python message (five nested messages and two 36-value
+    covariance arrays: 0.19 ms here, most of receiving it). The fields: header (stamp, frame_id),
+    child_frame_id, pose (position xyz, orientation xyzw, covariance[36]), twist (linear xyz, angular xyz,
+    covariance[36])."""
+    cdr = _Cdr(buf, "odometry")
+    stamp_s = cdr.stamp_s()
+    cdr.string()                       # header.frame_id: the odom frame, not checked here
+    child_frame_id = cdr.string()
+    px, py, _, qx, qy, qz, qw = cdr.float64s(7)
+    cdr.skip_float64s(36)
+    vx, _, _, _, _, wz = cdr.float64s(6)
+    cdr.skip_float64s(36)
+    return _planar_odometry(stamp_s, px, py, (qx, qy, qz, qw), vx, wz), child_frame_id
 
 
 def _check_size(msg, channels: int, itemsize: int) -> None:
@@ -185,16 +222,20 @@ def odometry_to_tuple(msg) -> tuple[float, float, float, float, float, float]:
     """nav_msgs/Odometry -> (stamp_s, x, y, yaw, v_mps, w_radps); planar, validated finite."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     tw = msg.twist.twist
-    quat = (q.x, q.y, q.z, q.w)
+    return _planar_odometry(stamp_to_s(msg.header.stamp), p.x, p.y, (q.x, q.y, q.z, q.w), tw.linear.x, tw.angular.z)
+
+
+def _planar_odometry(stamp_s: float, x: float, y: float, quat: tuple[float, float, float, float], vx: float,
+                     wz: float) -> tuple[float, float, float, float, float, float]:
     # every field read must be finite: atan2 can turn an infinite quaternion component into a finite yaw
-    if not all(math.isfinite(v) for v in (p.x, p.y, tw.linear.x, tw.angular.z, *quat)):
+    if not all(math.isfinite(f) for f in (x, y, vx, wz, *quat)):
         raise MessageError("odometry has a non-finite field")
     if math.fsum(c * c for c in quat) < 1e-12:
         raise MessageError("odometry orientation is a zero quaternion")
-    values = (stamp_to_s(msg.header.stamp), p.x, p.y, yaw_from_quaternion(*quat), tw.linear.x, tw.angular.z)
-    if not all(math.isfinite(v) for v in values):
+    values = (stamp_s, x, y, yaw_from_quaternion(*quat), vx, wz)
+    if not all(math.isfinite(f) for f in values):
         raise MessageError("odometry has a non-finite field")
-    return tuple(float(v) for v in values)  # type: ignore[return-value]
+    return tuple(float(f) for f in values)  # type: ignore[return-value]
 
 
 def twist_to_tuple(msg) -> tuple[float, float, float, float, float, float]:

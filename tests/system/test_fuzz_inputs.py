@@ -27,6 +27,7 @@ from supervisor.ros.frame_sync import FrameSync
 pytest.importorskip("rclpy")
 from geometry_msgs.msg import Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 
 from supervisor.ros import ros_io  # noqa: E402
@@ -140,8 +141,11 @@ def test_odometry_decoder_rejects_every_non_finite_field(values, sec, nanosec):
         _set(msg, f, v)
     try:
         out = ros_io.odometry_to_tuple(msg)
-    except ros_io.MessageError:
+    except ros_io.MessageError as err:   # the serialized form (the perception node's raw read) refuses it too
+        with pytest.raises(ros_io.MessageError, match=str(err)):
+            ros_io.odometry_from_cdr(serialize_message(msg))
         return
+    assert ros_io.odometry_from_cdr(serialize_message(msg))[0] == out
     assert all(math.isfinite(values[f]) for f in READ_FIELDS), "a non-finite field was accepted"
     assert len(out) == 6 and all(math.isfinite(v) for v in out)
     assert -math.pi <= out[3] <= math.pi
@@ -156,6 +160,24 @@ def test_odometry_each_field_non_finite_is_rejected(field, bad):
     _set(msg, field, bad)
     with pytest.raises(ros_io.MessageError, match="non-finite"):
         ros_io.odometry_to_tuple(msg)
+
+
+@FUZZ
+@given(st.binary(max_size=64), st.integers(0, 800), st.integers(0, 800), st.booleans())
+def test_serialized_odometry_of_any_bytes_raises_only_message_error(noise, at, cut, big_endian):
+    """Bytes as a raw subscription could hand them over: a real message overwritten, cut or re-flagged."""
+    msg = Odometry()
+    msg.child_frame_id, msg.pose.pose.orientation.w = "base_link", 1.0
+    data = bytearray(serialize_message(msg))
+    data[at:at + len(noise)] = noise
+    data = data[:cut] if cut < len(data) else data
+    if big_endian and len(data) > 1:
+        data[1] = 0
+    try:
+        out, child = ros_io.odometry_from_cdr(bytes(data))
+    except ros_io.MessageError:
+        return
+    assert len(out) == 6 and all(math.isfinite(v) for v in out) and isinstance(child, str)
 
 
 def test_odometry_zero_quaternion_is_rejected():

@@ -388,6 +388,16 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
         assert len(last["tracks"]) == 1 and last["tracks"][0]["position"][0] == pytest.approx(3.0, abs=0.01)
         assert got["tokens"][0]["tokens"][0]["class_name"] == "person"
         assert got["markers"][-1].markers[0].action == Marker.DELETEALL and len(got["markers"][-1].markers) >= 2
+        # camera info is decoded only when it changes: a new calibration, then a bad one, then a good one again
+        front = node.cameras["front"]
+        for k, check in (([60.0, 0, 32, 0, 60.0, 24, 0, 0, 1], lambda: front.intrinsics and front.intrinsics.fx == 60.0),
+                         ([0.0, 0, 32, 0, 60.0, 24, 0, 0, 1],
+                          lambda: front.intrinsics is None and "camera info rejected" in front.info_problem),
+                         ([50.0, 0, 32, 0, 50.0, 24, 0, 0, 1], lambda: front.intrinsics and front.intrinsics.fx == 50.0)):
+            def published_and_seen(k=k, check=check):
+                pubs["info"].publish(CameraInfo(width=64, height=48, k=k))
+                return check()
+            wait_until(published_and_seen, 10.0, interval_s=0.05, what=f"the node to take camera info K={k}")
     finally:
         detector.release.set()
         node.close()

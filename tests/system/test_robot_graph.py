@@ -98,12 +98,16 @@ def test_a_namespace_moves_every_owned_topic_and_two_robots_do_not_mix(tmp_path)
                        what="robot2's first zero")
         wait_until(lambda: len(r1.outputs_since(t)) >= 10 and len(r2.outputs_since(t)) >= 10, 10.0,
                    what="outputs on both robots")
-        assert set(r1.outputs_since(t)) == {VX} and set(r2.outputs_since(t)) == {0.0}
         gaps = {stream: r1.longest_gap_s(stream, watch_s - 1.0) for stream in ("odometry", "tracks")}
         starved = {"odometry stale": gaps["odometry"], "perception stale": gaps["tracks"]}
-        unexplained = [s["reason"] for s in r1.states[j1:] if s["state"] == "fault" and not any(
-            s["reason"].startswith(k) and gap >= 0.8 * TIMEOUT_S[k] for k, gap in starved.items())]
+        faults = [s["reason"] for s in r1.states[j1:] if s["state"] == "fault"]
+        unexplained = [r for r in faults if not any(
+            r.startswith(k) and gap >= 0.8 * TIMEOUT_S[k] for k, gap in starved.items())]
         assert not unexplained, (unexplained, gaps, [(s["state"], s["reason"]) for s in r1.states])
+        # robot1 drives on, or outputs zero while its own starved stand-in faults it (explained above)
+        assert set(r1.outputs_since(t)) <= ({VX, 0.0} if faults else {VX}), (
+            set(r1.outputs_since(t)), gaps, [(s["state"], s["reason"]) for s in r1.states])
+        assert VX in set(r1.outputs_since(t)) and set(r2.outputs_since(t)) == {0.0}
     finally:
         r1.close()
         r2.close()

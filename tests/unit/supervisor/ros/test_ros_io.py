@@ -141,3 +141,32 @@ def test_a_truncated_or_foreign_serialized_image_is_a_message_error_and_bad_pixe
     msg.encoding, msg.data = "rgb8", bytes(10)
     with pytest.raises(ros_io.MessageError, match="image data truncated"):
         ros_io.color_to_numpy(ros_io.image_from_cdr(serialize_message(msg)))
+
+
+@pytest.mark.parametrize("child", ["base_link", "", "a_rather_long_child_frame_id"])
+def test_serialized_odometry_reads_as_the_message_does_and_bad_fields_are_refused(child):
+    """raw=True odometry: the CDR read in place gives what odometry_to_tuple gives the message, for any
+    string lengths (the doubles' alignment depends on them), and the same refusals."""
+    from rclpy.serialization import serialize_message
+
+    odom = Odometry()
+    odom.header.stamp.sec, odom.header.stamp.nanosec = 1734567890, 250_000_000
+    odom.header.frame_id, odom.child_frame_id = "odom", child
+    odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = 1.5, -2.25, 9.0
+    odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = math.sin(0.4), math.cos(0.4)
+    odom.pose.covariance = [float(i) for i in range(36)]
+    odom.twist.twist.linear.x, odom.twist.twist.linear.y, odom.twist.twist.angular.z = 0.6, 7.0, -0.3
+    odom.twist.covariance = [-float(i) for i in range(36)]
+    values, child_frame_id = ros_io.odometry_from_cdr(serialize_message(odom))
+    assert values == ros_io.odometry_to_tuple(odom) and child_frame_id == child
+    assert values[1:3] == (1.5, -2.25) and (values[4], values[5]) == (0.6, -0.3) and math.isclose(values[3], 0.8)
+    data = serialize_message(odom)
+    for cut in (0, 3, 11, 30, len(data) - 1):
+        with pytest.raises(ros_io.MessageError, match="odometry"):
+            ros_io.odometry_from_cdr(data[:cut])
+    odom.twist.twist.angular.z = float("inf")
+    with pytest.raises(ros_io.MessageError, match="non-finite"):
+        ros_io.odometry_from_cdr(serialize_message(odom))
+    odom.twist.twist.angular.z, odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = 0.0, 0.0, 0.0
+    with pytest.raises(ros_io.MessageError, match="zero quaternion"):
+        ros_io.odometry_from_cdr(serialize_message(odom))
