@@ -2,7 +2,8 @@
 
 The same node as ``deepspatial run --only perception``; kept as a module of its own for launch files and the
 cross-process tests. Config and model are loaded first (a clear error, exit 2, if either is bad); SIGINT and
-SIGTERM set a flag the loop polls (rclpy's own handler would shut the context down under the executor).
+SIGTERM set a flag the main thread waits on while the executor spins on a thread of its own (rclpy's own
+handler would shut the context down under the executor).
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import os
 import signal
 import sys
 import threading
+import traceback
 from typing import Optional
 
 import rclpy
@@ -19,7 +21,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from deepspatial.model_store import open_detector
 from supervisor.config import FASTDDS_PROFILE
-from supervisor.process_tuning import freeze_startup_heap, keep_freed_memory
+from supervisor.process_tuning import freeze_startup_heap, keep_freed_memory, name_os_thread
 from supervisor.ros.perception_node import NODE_NAME, PerceptionNode
 from supervisor.ros.ros_params import ConfigParameters, config_with_overrides
 
@@ -28,6 +30,18 @@ def _parse(argv: Optional[list[str]]) -> tuple[argparse.Namespace, list[str]]:
     parser = argparse.ArgumentParser(prog="python -m deepspatial.perception_main", description=__doc__.split("\n")[0])
     parser.add_argument("--config", help="YAML config file (default: config/default.yaml)")
     return parser.parse_known_args(argv)
+
+
+def _spin(executor, stopping: threading.Event, failed: list[str]) -> None:
+    name_os_thread("ds-perc-ros")
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+    except Exception:   # a bug in a service or timer callback: the process ends, saying why
+        failed.append(traceback.format_exc())
+    finally:
+        stopping.set()
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -59,13 +73,18 @@ def main(argv: Optional[list[str]] = None) -> int:
                            f"depth {cfg.ros.depth_topic}, odometry {cfg.ros.odom_topic} -> {cfg.ros.tracks_topic}")
     # Our handler, not rclpy's: it only sets a flag, so the context outlives the spin and cleanup runs on it.
     # (rclpy's handler shuts the context down under a spinning executor: "context is not valid", exit 1.)
+    # The executor spins on a thread of its own without a timeout (a spin_once timeout makes a timer and
+    # rebuilds the wait set ten times a second); this thread waits for the flag.
     stopping = threading.Event()
+    failed: list[str] = []
     previous = {sig: signal.signal(sig, lambda *_: stopping.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    spinner = threading.Thread(target=_spin, args=(executor, stopping, failed), name="perception-ros", daemon=True)
     freeze_startup_heap()  # GC pauses would delay frames: see supervisor/process_tuning.py
+    spinner.start()
     try:
-        while not stopping.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stopping.wait(1.0):
+            pass
+    except KeyboardInterrupt:
         pass
     finally:
         node.close()
@@ -73,10 +92,14 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f"perception node stopped: {node.stats.frames_processed} frames processed, "
               f"drops {dict(node.stats.drops)}", flush=True)
         executor.shutdown()
+        spinner.join(5.0)
         node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if failed:
+        print(f"perception node: its executor stopped on an error:\n{failed[0]}", file=sys.stderr)
+        return 1
     return 0
 
 
