@@ -69,8 +69,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     ConfigParameters(node, live)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    node.get_logger().info(f"perception node ready: {detector!r}; colour {cfg.ros.color_topic}, "
-                           f"depth {cfg.ros.depth_topic}, odometry {cfg.ros.odom_topic} -> {cfg.ros.tracks_topic}")
+    cameras = "; ".join(f"camera {c.name}: colour {c.color_topic}, depth {c.depth_topic}" for c in cfg.camera_sources())
+    node.get_logger().info(f"perception node ready: {detector!r}; {cameras}; odometry {cfg.ros.odom_topic} -> "
+                           f"{cfg.ros.tracks_topic}")
     # Our handler, not rclpy's: it only sets a flag, so the context outlives the spin and cleanup runs on it.
     # (rclpy's handler shuts the context down under a spinning executor: "context is not valid", exit 1.)
     # The executor spins on a thread of its own without a timeout (a spin_once timeout makes a timer and

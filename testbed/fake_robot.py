@@ -89,14 +89,16 @@ class FakeRobot:
         m.pose.pose.orientation.w = 1.0
         self.odom_pub.publish(m)
         self.last_odom_s = t
-        self.sent["odometry"].append(time.monotonic())
+        with self._lock:
+            self.sent["odometry"].append(time.monotonic())
 
     def _tracks(self) -> None:
         if self.tracks_on:
             t = self.now() + self.tracks_ahead_s
             frame = Frame(stamp_s=t, tokens=(), tracks=(), forecasts=(), robot=RobotState(0.0, 0.0, 0.0, 0.0, 0.0, t))
             self.tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame))))
-            self.sent["tracks"].append(time.monotonic())
+            with self._lock:
+                self.sent["tracks"].append(time.monotonic())
 
     def _command(self) -> None:
         if self.cmd_on:
@@ -115,12 +117,18 @@ class FakeRobot:
     def longest_gap_s(self, stream: str, since_wall_s: float) -> float:
         """The longest wait between two of this stand-in's own ``stream`` publishes ("odometry" or
         "tracks") since ``since_wall_s``, up to now: a starved test process shows here, not in the product."""
-        times = [t for t in self.sent[stream] if t >= since_wall_s] + [time.monotonic()]
+        with self._lock:
+            times = [t for t in self.sent[stream] if t >= since_wall_s] + [time.monotonic()]
         return max((b - a for a, b in zip(times, times[1:])), default=0.0)
 
     def outputs_since(self, wall_s: float) -> list[float]:
         with self._lock:
             return [v for t, v in self.outputs if t >= wall_s]
+
+    def first_output_since(self, wall_s: float, value: float) -> Optional[float]:
+        """When (wall monotonic) the first ``value`` on cmd_vel arrived at or after ``wall_s``; None if none yet."""
+        with self._lock:
+            return next((t for t, v in self.outputs if t >= wall_s and v == value), None)
 
     def close(self) -> None:
         self._bg.close()

@@ -94,8 +94,7 @@ def test_a_namespace_moves_every_owned_topic_and_two_robots_do_not_mix(tmp_path)
         r2.state("fault", start=i2, timeout_s=15.0)
         # from robot2's first zero on: its output and state topics are not ordered with each other, so a
         # command gated before the fault may land just after the fault's state message
-        t = wait_until(lambda: next((w for w, v in list(r2.outputs) if w >= watch_s and v == 0.0), None), 10.0,
-                       what="robot2's first zero")
+        t = wait_until(lambda: r2.first_output_since(watch_s, 0.0), 10.0, what="robot2's first zero")
         wait_until(lambda: len(r1.outputs_since(t)) >= 10 and len(r2.outputs_since(t)) >= 10, 10.0,
                    what="outputs on both robots")
         gaps = {stream: r1.longest_gap_s(stream, watch_s - 1.0) for stream in ("odometry", "tracks")}
