@@ -4,7 +4,7 @@ Why not an rclpy executor: at ~150 messages a second per camera (colour, depth, 
 twice the frame rate) the executor's Python bookkeeping is most of the cost of receiving. For every message
 it rebuilds the wait set from every entity of its nodes, wraps the callback in a Task and coroutine, and
 triggers its own guard condition twice, which wakes it a second time. Measured here on small raw messages
-from another process at 150 Hz: 0.9 ms of CPU a message on the spinning thread, against 0.24 ms with this
+from another process at 150 Hz: 0.9 ms of CPU a message on the spinning thread, against 0.16 ms with this
 loop (``benchmarks/perception_node_rate.py`` shows the effect on the whole node).
 
 The loop is what the executor does underneath, with nothing else: one ``rcl`` wait set over these
