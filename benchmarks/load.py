@@ -11,7 +11,9 @@ the supervisor; odometry at 50 Hz) and an HTTP client (``api`` below: open-loop 
 state stays clear and every command must come back with its own sequence number.
 
 Two phases: ``--idle`` s with empty frames and no API traffic (the baseline), then ``--duration`` s of
-full load. Figures: missed commands (inputs with no traced answer, the last second excluded), the
+full load. Figures: missed commands (inputs with no traced answer, no zero and no newer command answered
+within 0.5 s, the last second excluded; the command topics keep the last 5, so a process stalled for five
+periods loses the oldest and the base gets the newer ones: counted as superseded), the
 command's latency nav -> supervisor -> base (p50/p99/max, idle vs load), the supervisor's RSS (VmRSS from
 /proc every second: start, end, growth), its CPU (% of one core, from /proc/PID/stat), the same two for
 the API process (``api.isolation: process``), the API's replies and the event log's row counts.
@@ -235,8 +237,13 @@ def _latency(nav_lines, base_lines, t0: float, t1: float, vx: float, seq_step: f
     zeros.sort()
     untraced = sorted(set(pub) - set(got))
     by_zero = [s for s in untraced if _any_between(zeros, pub[s], pub[s] + 0.5)]
-    missed = sorted(set(untraced) - set(by_zero))
-    return {"sent": len(pub), "answered": len(got), "answered_zero": len(by_zero), "missed": len(missed),
+    # the command topics keep the last 5 (ros_io.COMMAND_QOS): a process stalled for 5 periods loses the oldest,
+    # and the base gets the newer ones; superseded = a newer command answered within 0.5 s of this one's publish
+    superseded = [s for s in untraced if s not in by_zero
+                  and any(k > s and pub[s] <= pub[k] + d <= pub[s] + 0.5 for k, d in got.items())]
+    missed = sorted(set(untraced) - set(by_zero) - set(superseded))
+    return {"sent": len(pub), "answered": len(got), "answered_zero": len(by_zero),
+            "superseded": len(superseded), "missed": len(missed),
             "missed_seqs": missed[:20], "p50_ms": nearest_rank(lat, 50) * 1e3, "p99_ms": nearest_rank(lat, 99) * 1e3,
             "max_ms": (lat[-1] * 1e3) if lat else math.nan}
 
@@ -388,7 +395,7 @@ def _print(r: dict) -> None:
           f"{r['cmd_hz']:g} Hz commands, {r['api_rate']:g} API req/s")
     for name, p in (("idle", i), ("load", lo)):
         print(f"gate {name}: {p['answered']}/{p['sent']} answered, {p['answered_zero']} answered zero (fault), "
-              f"{p['missed']} missed, "
+              f"{p['superseded']} superseded (a newer one answered within 0.5 s), {p['missed']} missed, "
               f"p50 {p['p50_ms']:.2f} ms p99 {p['p99_ms']:.2f} ms max {p['max_ms']:.2f} ms (nav -> supervisor -> base)")
     print(f"p99 load/idle = {r['p99_ratio']:.2f}x (target <= 2x)")
     a = r["api"]

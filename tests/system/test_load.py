@@ -3,7 +3,8 @@
 50 tracked objects at 15 Hz on the tracks topic (the real tracker's output, replayed with fresh stamps),
 commands at 20 Hz from the navigation stand-in and 200 API requests/s into ``deepspatial run --only
 supervisor``. Checked: no command missed (every sequence number sent comes back traced, or, while the
-gate is in fault, a zero follows within 0.5 s), idle and under load; every API request answered 200, the supervisor's and the API process's RSS flat over the run, a clean exit with zero as
+gate is in fault, a zero follows within 0.5 s, or a newer command is answered within 0.5 s: the command
+topics keep the last 5, so a process stalled for five periods loses the oldest), idle and under load; every API request answered 200, the supervisor's and the API process's RSS flat over the run, a clean exit with zero as
 the last word. The gate's p99 (nav -> supervisor -> base) must stay within 2x of idle where the HTTP client
 has cores of its own (>= 4); on a smaller machine client and supervisor share the cores, so there the
 bound is the one the robot feels: the p99 answer well before the command timeout (``cmd_timeout_s``),
