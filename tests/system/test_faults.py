@@ -204,7 +204,10 @@ def test_supervisor_faults_odometry_starvation_api_death_and_sigterm(tmp_path):
         conn.close()
     path = [(d["from"], d["to"]) for d in (json.loads(r["detail"]) for r in _rows(db, "transition"))]
     topic = [(s["from"], s["state"]) for s in drv.states if s["from"] is not None]
-    assert path[-len(topic):] == topic, (path, topic)
+    # the state topic keeps the last one (ros_io.STATE_QOS, depth 1): a subscriber starved here misses a change
+    # that came and went, so every change it did receive is a row, in the same order
+    rows = iter(path)
+    assert topic and all(change in rows for change in topic), (path, topic)
     assert path.count(("clear", "fault")) >= 2, path
 
 
