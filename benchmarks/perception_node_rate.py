@@ -14,8 +14,9 @@
 
 ``--cameras N``: N synthetic cameras (the publisher's ``--extra-camera``: the same frames, the same stamps, on
 N topic sets) into the one node (a ``cameras:`` config of N entries); printed for each camera: the pairs the
-node received (% of sent), its tracks messages and its frame -> tracks median / p99 (detected frames, from
-the messages' own timings), then ``total perception CPU N% of one core``, and the in-process pipeline's CPU
+node took out of DDS (% of sent: the node holds its images in the readers while its worker is busy, so the
+others were replaced there unread), its tracks messages (% of sent: the frames processed) and its frame ->
+tracks median / p99 (detected frames, from the messages' own timings), then ``total perception CPU N% of one core``, and the in-process pipeline's CPU
 a frame (part 1, at the same rate and detector cap as the node, run again after the node since the host's
 speed drifts) beside the node's CPU a frame (over every tracks message) and their ratio to the mean of the
 two in-process figures: what DDS, the receiving and the copies around the pipeline add. This process
@@ -243,8 +244,9 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         detected = [ms for _, det, ms in rows if det]
         received = last.get(f"camera.{name}.frames_received", last.get("pairs_received", "?"))
         share = f"{int(received) / max(sent, 1):.1%}" if str(received).isdigit() else "?"
-        print(f"  camera {name}: frames received {received} of {sent} ({share}), tracks messages {len(rows)}, "
-              f"frame -> tracks {_q(detected) if detected else 'none detected'}")
+        print(f"  camera {name}: pairs taken {received} of {sent} sent ({share}), tracks messages {len(rows)} "
+              f"({len(rows) / max(sent, 1):.1%} of sent), frame -> tracks "
+              f"{_q(detected) if detected else 'none detected'}")
     if "start" in cpu_at and "done" in cpu_at:
         (w0, c0), (w1, c1) = cpu_at["start"], cpu_at["done"]
         share = (c1 - c0) / (w1 - w0)

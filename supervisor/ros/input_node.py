@@ -9,7 +9,10 @@ loop (``benchmarks/perception_node_rate.py`` shows the effect on the whole node)
 
 The loop is what the executor does underneath, with nothing else: one ``rcl`` wait set over these
 subscriptions and one guard condition, wait, then take every message each ready subscription holds and call
-its callback. It uses rclpy's own binding of ``rcl_wait_set_t`` (``rclpy.impl.implementation_singleton``,
+its callback. A subscription may be *held* (``subscribe(..., when=...)``): left out of the wait set while
+``when()`` is false, its messages wait in the DDS reader, where a newer one replaces an older one with no copy
+to Python; ``poll`` takes what the held ones have once they are let go. The perception node holds its images
+while its worker is busy, so a frame the worker would never process is never copied out. It uses rclpy's own binding of ``rcl_wait_set_t`` (``rclpy.impl.implementation_singleton``,
 the module rclpy's executors use); the subscriptions themselves are ordinary ones made by
 ``Node.create_subscription``, so names, namespaces, remappings and QoS are rclpy's.
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 import threading
 import traceback
 from contextlib import ExitStack
+from typing import Callable, Optional
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.guard_condition import GuardCondition
@@ -51,34 +55,55 @@ class InputNode:
         self._context = parent.context
         self._lock = threading.Lock()          # subscribe / unsubscribe against the loop's list of them
         self._subscriptions: tuple = ()
+        self._when: dict = {}                  # subscription -> its predicate, for the held ones
+        self._polled = threading.Condition()   # poll() against the loop's passes
+        self._poll_wanted = False
+        self._polls_done = 0
         self._stopping = threading.Event()
         self._wake = GuardCondition(None, None, context=self._context)
-        self._context.on_shutdown(self._wake_up)
+        self._context.on_shutdown(self.wake)
         self._thread = threading.Thread(target=self._loop, name=thread_name, daemon=True)
         self._thread.start()
 
-    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
+    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False,
+                  when: Optional[Callable[[], bool]] = None):
         """A subscription with no event handler. rclpy gives each two (incompatible QoS, incompatible type),
         each a waitable to poll. These readers are best effort and volatile, which any publisher's QoS
         matches, and Fast DDS does not raise the incompatible-type event (a String publisher on an image
         topic: nothing, measured); a camera that delivers nothing shows in the diagnostics as no frames
-        received."""
+        received. ``when``: the subscription is waited on only while ``when()`` is true (read at each wake-up;
+        call ``wake`` or ``poll`` after it turns true)."""
         assert qos.reliability == ReliabilityPolicy.BEST_EFFORT and qos.durability == DurabilityPolicy.VOLATILE
         sub = self.node.create_subscription(msg_type, topic, callback, qos, raw=raw,
                                             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         with self._lock:
+            if when is not None:
+                self._when[sub] = when
             self._subscriptions = self._subscriptions + (sub,)
-        self._wake_up()
+        self.wake()
         return sub
 
     def unsubscribe(self, sub) -> None:
         """Stop receiving on ``sub`` and destroy it (once the loop has let go of it)."""
         with self._lock:
             self._subscriptions = tuple(s for s in self._subscriptions if s is not sub)
-        self._wake_up()
+            self._when.pop(sub, None)
+        self.wake()
         self.node.destroy_subscription(sub)
 
-    def _wake_up(self) -> None:
+    def poll(self, timeout_s: float) -> bool:
+        """Wake the loop and wait until it has taken, without waiting for more, every message its
+        subscriptions hold, the held ones included whose ``when()`` is true now. False if that did not happen
+        within ``timeout_s`` (the loop stopped, or a callback is slow)."""
+        with self._polled:
+            target = self._polls_done + 1
+            self._poll_wanted = True
+            self.wake()
+            return self._polled.wait_for(lambda: self._polls_done >= target or not self._thread.is_alive(),
+                                         timeout_s) and self._polls_done >= target
+
+    def wake(self) -> None:
+        """Make the loop look again at its subscriptions and their ``when``."""
         try:
             self._wake.trigger()
         except Exception:   # already destroyed by close: nothing to wake
@@ -108,21 +133,29 @@ class InputNode:
             for handle in (self._context.handle, wake, *handles):
                 in_use.enter_context(handle)
             by_pointer = {h.pointer: (h, sub.msg_type, sub.raw, sub.callback) for h, sub in zip(handles, subscriptions)}
+            held = [(h, self._when.get(sub)) for h, sub in zip(handles, subscriptions)]
             wait_set = _rclpy.WaitSet(len(handles), 1, 0, 0, 0, 0, self._context.handle)
             while self._subscriptions is subscriptions and self._running():
+                with self._polled:   # read before the predicates: a poll sees what its caller let go
+                    polling, self._poll_wanted = self._poll_wanted, False
                 wait_set.clear_entities()
-                for handle in handles:
-                    wait_set.add_subscription(handle)
+                for handle, when in held:
+                    if when is None or when():
+                        wait_set.add_subscription(handle)
                 wait_set.add_guard_condition(wake)
-                wait_set.wait(_WAIT_NS)
+                wait_set.wait(0 if polling else _WAIT_NS)
                 for pointer in wait_set.get_ready_entities("subscription"):
                     handle, msg_type, raw, callback = by_pointer[pointer]
                     while (taken := handle.take_message(msg_type, raw)) is not None:   # all it holds, oldest first
                         callback(taken[0])
+                if polling:
+                    with self._polled:
+                        self._polls_done += 1
+                        self._polled.notify_all()
 
     def close(self) -> None:
         self._stopping.set()
-        self._wake_up()
+        self.wake()
         self._thread.join(timeout=5.0)
         self._wake.destroy()
         self.node.destroy_node()

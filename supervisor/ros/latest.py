@@ -62,14 +62,19 @@ class OldestOfLatest(Generic[T]):
             self._cond.notify_all()
             return None if old is None else old[1]
 
-    def take(self, timeout_s: Optional[float] = None) -> Optional[T]:
-        """The pending item with the oldest stamp (removing it), or None after ``timeout_s`` or once closed."""
+    def take(self, timeout_s: Optional[float] = None, key: Optional[str] = None) -> Optional[T]:
+        """The pending item with the oldest stamp, or ``key``'s (removing it), or None after ``timeout_s`` or
+        once closed."""
         with self._cond:
-            self._cond.wait_for(lambda: self._items or self._closed, timeout_s)
+            self._cond.wait_for(lambda: (key in self._items if key is not None else self._items) or self._closed,
+                                timeout_s)
+            if key is not None:
+                found = self._items.pop(key, None)
+                return None if found is None else found[1]
             if not self._items:
                 return None
-            key = min(self._items, key=lambda k: self._items[k][0])
-            return self._items.pop(key)[1]
+            oldest = min(self._items, key=lambda k: self._items[k][0])
+            return self._items.pop(oldest)[1]
 
     def clear(self) -> None:
         with self._cond:

@@ -15,10 +15,15 @@ Nodes and threads: the images, camera info and odometry are received by a node o
 /rosout), served by a wait loop on a thread of its own instead of an rclpy executor, whose Python
 bookkeeping at each wake-up would be most of the cost of the ~150 messages a second per camera. The input
 thread only receives (cheap: read the serialized image's header, push into the pairer, feed odometry); the
-node's own executor serves its services and publishes diagnostics; one worker thread takes, across
-cameras, the oldest-stamped of each camera's *newest* pair and runs detector -> lexical ->
-tracker -> prediction, so odometry keeps flowing while a frame is processed. A pair replaced before the
-worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
+node's own executor serves its services and publishes diagnostics; one worker thread runs detector ->
+lexical -> tracker -> prediction on one camera's pair at a time, so odometry keeps flowing while a frame is
+processed. While it processes, the images are *held*: the input loop leaves them in their DDS readers
+(depth 1: the newest replaces the one before it), so a frame the worker would never get to is never copied
+out. When it is done it serves the camera it served longest ago: that camera's images are let go and the
+newest pair its readers hold is taken (a camera with no whole pair then: every camera's images are let go,
+and the first pair to complete, or the oldest-stamped waiting, is taken). Frames replaced in a reader are
+not seen by the node and not counted (the frames a camera sent, less the pairs received, is that figure); a
+pair replaced in the node before the worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
 waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other
 than rgb8/bgr8/rgba8/bgra8/mono8, depth other than 16UC1/mono16 (counts of ``camera.depth_unit_m``) and
 32FC1 (metres), truncated data, colour/depth/camera-info size mismatch, no camera info, a stamp outside
@@ -97,6 +102,9 @@ INPUT_NODE_NAME = NODE_NAME + "_input"
 # Odometry comes at 50-200 Hz: a deeper best-effort queue than the sensor profile's 5 so a busy moment
 # does not lose samples (best effort matches both reliable and best-effort publishers).
 ODOM_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+#: Sensor-data QoS with one image kept: while the worker is busy the images are held in the reader, and the
+#: newest replaces the one before it there, not copied out to be dropped as superseded.
+IMAGE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 _CAMERA_INFO_BODY = 12   # a serialized CameraInfo: 4 bytes of CDR header, then the stamp's 8
 _WAIT_FOR = (DropReason.NO_ODOMETRY, DropReason.AFTER_ODOMETRY)   # odometry may still come for these
 
@@ -114,6 +122,9 @@ class _CameraInput:
         self.info_frame_id: Optional[str] = None
         self.info_body: Optional[bytes] = None   # the last CameraInfo's bytes after its stamp
         self.image_subs: list = []
+        # the worker held the images since this camera's last pair: the first image left without a partner
+        # then is one whose partner was replaced in its reader (superseded), not a camera missing a stream
+        self.held_since_pair = False
 
 
 class PerceptionNode(Node):
@@ -149,6 +160,9 @@ class PerceptionNode(Node):
         self._slot: OldestOfLatest[tuple[_CameraInput, Pair, float, Optional[Intrinsics], str]] = OldestOfLatest()
         self._odom_cond = threading.Condition()
         r = cfg.ros
+        # the cameras whose images the input loop takes now: none while the worker processes (held in DDS)
+        self._images_for: frozenset[str] = frozenset(self.cameras)
+        self._turns = list(self.cameras)   # the worker's order of service: the camera served longest ago first
         self.input = InputNode(self, INPUT_NODE_NAME, "ds-perc-input")
         if self.active:
             self.subscribe_images(True)
@@ -175,9 +189,9 @@ class PerceptionNode(Node):
                 src = cam.source
                 cam.image_subs = [
                     self.input.subscribe(Image, src.color_topic, lambda raw, cam=cam: self._on_image(cam, raw, True),
-                                         ros_io.SENSOR_QOS, raw=True),
+                                         IMAGE_QOS, raw=True, when=lambda name=cam.name: name in self._images_for),
                     self.input.subscribe(Image, src.depth_topic, lambda raw, cam=cam: self._on_image(cam, raw, False),
-                                         ros_io.SENSOR_QOS, raw=True)]
+                                         IMAGE_QOS, raw=True, when=lambda name=cam.name: name in self._images_for)]
             elif not on:
                 for sub in cam.image_subs:
                     self.input.unsubscribe(sub)
@@ -198,12 +212,18 @@ class PerceptionNode(Node):
     def _paired(self, cam: _CameraInput, pair: Optional[Pair]) -> None:
         now = self._now()
         unpaired, cam.sync.dropped = cam.sync.dropped, 0
-        if unpaired:
+        if unpaired and cam.held_since_pair:   # its partner was replaced in the reader while the worker was busy
+            cam.held_since_pair = False         # once: a camera whose depth stops still shows as unpaired
+            self._log(self.stats.dropped(now, Drop(
+                DropReason.SUPERSEDED, "an image whose partner was replaced by a newer one while the worker was "
+                "busy", float("nan")), unpaired, camera=cam.name))
+        elif unpaired:
             self._log(self.stats.dropped(now, Drop(
                 DropReason.UNPAIRED, f"colour or depth image without a partner within {cam.sync.slop_s:g} s",
                 float("nan")), unpaired, camera=cam.name))
         if pair is None:
             return
+        cam.held_since_pair = False
         self.stats.pair_received(now, cam.name)
         # the intrinsics known on arrival go with the frame: a CameraInfo that comes while it waits for the
         # worker must not decide whether it had one
@@ -251,10 +271,13 @@ class PerceptionNode(Node):
     def _work(self) -> None:
         name_os_thread("ds-perc-worker")
         while not self._stopping.is_set():
-            item = self._slot.take(timeout_s=0.2)
+            item = self._next_pair()
             if item is None or self._stopping.is_set():
                 continue
             cam, pair, received_s, intrinsics, info_problem = item
+            self._hold_images()
+            self._turns.remove(cam.name)   # served: last in turn
+            self._turns.append(cam.name)
             try:
                 self._handle(cam, pair, received_s, intrinsics, info_problem)
             except Exception as err:  # a bug must not stop perception: report it and take the next frame
@@ -262,6 +285,27 @@ class PerceptionNode(Node):
                     return
                 self._drop(Drop(DropReason.INTERNAL_ERROR, f"{type(err).__name__}: {err}", pair.stamp_s), cam.name)
                 self.get_logger().debug(traceback.format_exc())
+
+    def _next_pair(self):
+        """The camera served longest ago first: only its images are let go and taken (the newest its readers
+        hold), so the others' stay in their readers uncopied. If it has no whole pair now, every camera's
+        images are let go and the first pair to complete, or the oldest waiting, is taken."""
+        turn = self._turns[0]
+        self._images_for = frozenset((turn,))
+        self.input.poll(timeout_s=0.02)
+        item = self._slot.take(timeout_s=0.0, key=turn)
+        if item is None:
+            self._images_for = frozenset(self.cameras)
+            self.input.wake()
+            item = self._slot.take(timeout_s=0.2)
+        return item
+
+    def _hold_images(self) -> None:
+        """While a frame is processed its successors wait in the readers (one each, the newest): a frame that
+        would be superseded before the worker is free is never copied out of DDS."""
+        self._images_for = frozenset()
+        for cam in self.cameras.values():
+            cam.held_since_pair = True
 
     def _handle(self, cam: _CameraInput, pair: Pair, received_s: float, intrinsics: Optional[Intrinsics],
                 info_problem: str) -> None:

@@ -109,3 +109,25 @@ def test_close_returns_promptly_while_the_loop_waits_and_an_executor_beside_it_i
         ex.shutdown()
         spinner.join(5.0)
     inputs.close = lambda: None   # closed above: the fixture's close has nothing left to do
+
+
+def test_a_held_subscription_is_not_taken_until_let_go_and_then_poll_takes_only_the_newest(graph):
+    """``when`` false: the messages stay in the reader (depth 1: the newest replaces the others there) while
+    an ordinary subscription on the same topic gets every one; once ``when`` is true, ``poll`` returns after
+    the loop took what the held reader has."""
+    _, _, io, inputs, _ = graph
+    depth_1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    wanted = threading.Event()
+    held, every = [], []
+    inputs.subscribe(String, "/h", lambda raw: held.append(deserialize_message(raw, String).data), depth_1,
+                     raw=True, when=wanted.is_set)
+    inputs.subscribe(String, "/h", lambda raw: every.append(deserialize_message(raw, String).data), QOS, raw=True)
+    pub = io.create_publisher(String, "/h", QOS)
+    wait_until(lambda: pub.get_subscription_count() == 2, 10.0, what="/h subscribed twice")
+    for k in (1, 2, 3):
+        pub.publish(String(data=str(k)))
+    wait_until(lambda: every == ["1", "2", "3"], 10.0, what="the ordinary subscription to get all three")
+    assert inputs.poll(5.0) and held == []   # polled while held: still nothing taken
+    wanted.set()
+    assert inputs.poll(5.0)
+    assert held == ["3"]

@@ -309,7 +309,8 @@ class BlockingDetector:
 
 def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins():
     """In one process, no model: the node's worker holds a frame in the detector; odometry still lands,
-    two more frames arrive (the older is superseded), and after release tokens, tracks and markers flow."""
+    two more frames arrive and wait in their readers (the newer replaces the older there, no copy), and after
+    release the newest is processed and tokens, tracks and markers flow."""
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import CameraInfo, Image
     from visualization_msgs.msg import Marker, MarkerArray
@@ -376,14 +377,18 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
         wait_until(lambda: node.processor.egomotion.span_s[1] == pytest.approx(1.0), 10.0,
                    what="odometry received while the detector is busy")
         frame(0.5)
-        wait_until(lambda: node.stats.pairs_received >= 2, 10.0, what="second frame paired")
         frame(0.9)
-        wait_until(lambda: node.stats.drops["superseded"] == 1, 10.0, what="the 0.5 s frame superseded")
+        odom(1.1)   # served after both frames were in the readers: the images are held, not taken
+        wait_until(lambda: node.processor.egomotion.span_s[1] == pytest.approx(1.1), 10.0,
+                   what="odometry received after the two frames")
+        assert node.stats.pairs_received == 1 and node.input._thread.is_alive()
         detector.release.set()
         wait_until(lambda: len(got["tracks"]) >= 2 and got["markers"] and got["tokens"], 10.0,
                    what="tokens, tracks and markers of the two processed frames")
+        # the 0.5 s frame was replaced in its reader: never copied out, never paired, not a drop of the node's
         assert [m["stamp_s"] for m in got["tracks"][:2]] == [pytest.approx(0.05), pytest.approx(0.9)]
-        assert detector.calls == 2 and node.stats.frames_processed == 2
+        assert detector.calls == 2 and node.stats.frames_processed == 2 and node.stats.pairs_received == 2
+        assert node.stats.drops["superseded"] == 0 and node.stats.drops["unpaired"] == 0
         last = got["tracks"][1]
         assert len(last["tracks"]) == 1 and last["tracks"][0]["position"][0] == pytest.approx(3.0, abs=0.01)
         assert got["tokens"][0]["tokens"][0]["class_name"] == "person"
