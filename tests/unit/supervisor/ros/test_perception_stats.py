@@ -127,6 +127,23 @@ def test_oldest_of_latest_keeps_each_cameras_newest_and_hands_over_the_oldest_st
     assert slots.take(5.0) is None
 
 
+def test_oldest_of_latest_hands_over_a_named_cameras_item_or_none_and_leaves_the_others():
+    """The worker's turn: ``take(key=...)`` returns that camera's pending item even when another's is older,
+    and None (after the timeout) when it has none, taking nothing else."""
+    import threading
+
+    from supervisor.ros.latest import OldestOfLatest
+
+    slots = OldestOfLatest()
+    slots.put("rear", 1.0, "r1")
+    slots.put("front", 2.0, "f2")
+    assert slots.take(0.0, key="front") == "f2"
+    assert slots.take(0.01, key="front") is None
+    threading.Timer(0.05, lambda: slots.put("front", 3.0, "f3")).start()
+    assert slots.take(5.0, key="front") == "f3"    # waits for that camera, not for any
+    assert slots.take(0.0) == "r1"
+
+
 def test_with_several_cameras_the_report_counts_each_cameras_frames():
     from perception.frame_processor import Drop, DropReason
     from supervisor.ros.perception_stats import PerceptionStats
