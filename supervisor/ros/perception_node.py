@@ -23,8 +23,8 @@ out. When it is done it serves the camera it served longest ago: that camera's i
 newest pair its readers hold is taken (a camera with no whole pair then: every camera's images are let go,
 and the first pair to complete, or the oldest-stamped waiting, is taken). Frames replaced in a reader are
 not seen by the node and not counted (the frames a camera sent, less the pairs received, is that figure); a
-pair replaced in the node before the worker took it is dropped as ``superseded`` and counted. An image stamped after the newest odometry
-waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other
+pair replaced in the node before the worker took it is dropped as ``superseded`` and counted. An image
+stamped after the newest odometry waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other
 than rgb8/bgr8/rgba8/bgra8/mono8, depth other than 16UC1/mono16 (counts of ``camera.depth_unit_m``) and
 32FC1 (metres), truncated data, colour/depth/camera-info size mismatch, no camera info, a stamp outside
 the odometry history or more than ``ros.max_future_stamp_s`` ahead of the node clock, a failing model)
@@ -129,8 +129,9 @@ class _CameraInput:
 
 class PerceptionNode(Node):
     """Subscriptions, publishers and the worker thread around one ``FrameProcessor``, for every camera of
-    ``cfg.camera_sources()``: each camera its own pairing, camera info and pending pair; ONE worker takes the
-    oldest-stamped pending pair across cameras, so the tracker sees the cameras' frames in stamp order.
+    ``cfg.camera_sources()``: each camera its own pairing, camera info and pending pair; ONE worker serves the
+    cameras in turn, each time the newest pair of the camera it served longest ago (the processor applies a
+    frame a little older than another camera's last one just after it, ``FrameProcessor.REORDER_S``).
 
     Cheap per frame: every input is received serialized (``raw=True``): images and odometry are read in
     place (``ros_io.image_from_cdr``, ``ros_io.odometry_from_cdr``: no Python message, no copy of the
