@@ -16,11 +16,11 @@
 N topic sets) into the one node (a ``cameras:`` config of N entries); printed for each camera: the pairs the
 node took out of DDS (% of sent: the node holds its images in the readers while its worker is busy, so the
 others were replaced there unread), its tracks messages (% of sent: the frames processed) and its frame ->
-tracks median / p99 (detected frames, from the messages' own timings), then ``total perception CPU N% of one core``, and the in-process pipeline's CPU
-a frame (part 1, at the same rate and detector cap as the node, run again after the node since the host's
-speed drifts) beside the node's CPU a frame (over every tracks message) and their ratio to the mean of the
-two in-process figures: what DDS, the receiving and the copies around the pipeline add. This process
-keeps freed memory as the node's does (``supervisor.process_tuning.keep_freed_memory``).
+tracks median / p99 (detected frames, from the messages' own timings), then ``total perception CPU N% of one
+core``, and the in-process pipeline's CPU a frame (part 1, at the same rate and detector cap as the node, run
+again after the node since the host's speed drifts) beside the node's CPU a frame (over every tracks message)
+and their ratio to the mean of the two in-process figures: what DDS, the receiving and the copies around the
+pipeline add. This process keeps freed memory as the node's does (``supervisor.process_tuning.keep_freed_memory``).
 
 The machine is shared: the load average is printed before and after. Targets (issue 16, 30 Hz camera):
 at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30 ms, the perception
