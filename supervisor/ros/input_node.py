@@ -13,8 +13,9 @@ its callback. A subscription may be *held* (``subscribe(..., when=...)``): left 
 ``when()`` is false, its messages wait in the DDS reader, where a newer one replaces an older one with no copy
 to Python; ``poll`` takes what the held ones have once they are let go. The perception node holds its images
 while its worker is busy, so a frame the worker would never process is never copied out. It uses rclpy's own
-binding of ``rcl_wait_set_t`` (``rclpy.impl.implementation_singleton``, the module rclpy's executors use); the subscriptions themselves are ordinary ones made by
-``Node.create_subscription``, so names, namespaces, remappings and QoS are rclpy's.
+binding of ``rcl_wait_set_t`` (``rclpy.impl.implementation_singleton``, the module rclpy's executors use);
+the subscriptions themselves are ordinary ones made by ``Node.create_subscription``, so names, namespaces,
+remappings and QoS are rclpy's.
 """
 from __future__ import annotations
 
