@@ -4,7 +4,7 @@
 from the seed's sensor noise. This runs the four scenarios that have them (head_on, turning_person,
 crossing_after_turn, office_loop) over ``--seeds`` seeds for each setting: 15 Hz, 30 Hz detecting every
 frame, 30 Hz with ``detector.max_rate_hz`` 15 (every other frame coasted), and prints the median, mean and
-count of the reactions and the collisions. Seeds start at ``--first-seed`` (3: not the bench's 0-2).
+count of the reactions, the collisions and the unnecessary stops. Seeds start at ``--first-seed`` (3: not the bench's 0-2).
 ``--config`` runs another configuration (default: config/default.yaml).
 Usage: ``python -m benchmarks.reaction_by_rate [--seeds 20] [--jobs 2] [--config FILE]``.
 """
@@ -27,7 +27,7 @@ SCENARIOS = ("head_on", "turning_person", "crossing_after_turn", "office_loop")
 SETTINGS = ((15.0, 0.0), (30.0, 0.0), (30.0, 15.0))   # (camera Hz, detector.max_rate_hz)
 
 
-def one_run(job: tuple[config.Config, str, float, float, int]) -> tuple[float, float, list[float], int]:
+def one_run(job: tuple[config.Config, str, float, float, int]) -> tuple[float, float, list[float], int, int]:
     base, name, camera_hz, cap_hz, seed = job
     cfg = config.merge(base, {"detector": {"max_rate_hz": cap_hz}, "recording": {"enabled": False}})
     with tempfile.TemporaryDirectory() as tmp:
@@ -37,7 +37,7 @@ def one_run(job: tuple[config.Config, str, float, float, int]) -> tuple[float, f
         finally:
             sup.close()
     m = metrics.summarize(log)
-    return camera_hz, cap_hz, list(m.seen_reaction_times_s), m.collisions
+    return camera_hz, cap_hz, list(m.seen_reaction_times_s), m.collisions, m.unnecessary_stops
 
 
 def main() -> None:
@@ -52,13 +52,14 @@ def main() -> None:
             for hz, cap in SETTINGS]
     with Pool(args.jobs) as pool:
         results = pool.map(one_run, jobs, chunksize=1)
-    print(f"{len(SCENARIOS)} scenarios x {args.seeds} seeds (from {args.first_seed}), default stack")
-    print(f"{'camera':>7s} {'detector cap':>13s} {'reactions':>10s} {'median s':>9s} {'mean s':>7s} {'collisions':>11s}")
+    print(f"{len(SCENARIOS)} scenarios x {args.seeds} seeds (from {args.first_seed}), {args.config or 'default stack'}")
+    print(f"{'camera':>7s} {'detector cap':>13s} {'reactions':>10s} {'median s':>9s} {'mean s':>7s} {'collisions':>11s} "
+          f"{'unnecessary':>12s}")
     for hz, cap in SETTINGS:
-        rs = [r for h, c, rr, _ in results if (h, c) == (hz, cap) for r in rr]
-        collisions = sum(col for h, c, _, col in results if (h, c) == (hz, cap))
+        mine = [r for r in results if r[:2] == (hz, cap)]
+        rs = [t for r in mine for t in r[2]]
         print(f"{hz:5.0f} Hz {('none' if cap == 0 else f'{cap:g} Hz'):>13s} {len(rs):10d} {np.median(rs):9.3f} "
-              f"{np.mean(rs):7.3f} {collisions:11d}")
+              f"{np.mean(rs):7.3f} {sum(r[3] for r in mine):11d} {sum(r[4] for r in mine):12d}")
 
 
 if __name__ == "__main__":
