@@ -153,6 +153,7 @@
         moving_speed_mps: 0.1
         clear_distance_m: 0.5
         closest_approach: true
+        still_horizon_s: 3.0
       stop_circle:
         radius_m: 1.0
       ttc:

@@ -1,9 +1,9 @@
 """The default policy: DeepSpatial's application rules (SPEC 3.5, paper section IV).
 
-1. A collision predicted now (0 s), at any horizon (1, 3, 5 s) or at the closest point of approach
-   -> STOP, naming the track and the earliest colliding horizon. (The paper's "save the navigation data"
-   is the supervisor's job: it logs the episode with a navigation snapshot.) The closest-approach check
-   is ours (``closest_approach``; off = the paper's horizons only).
+1. A collision predicted now (0 s), at any horizon (1, 3, 5 s; a still object's up to 3 s, see below) or
+   at the closest point of approach -> STOP, naming the track and the earliest colliding horizon. (The
+   paper's "save the navigation data" is the supervisor's job: it logs the episode with a navigation
+   snapshot.) The closest-approach check is ours (``closest_approach``; off = the paper's horizons only).
 2. Every object in motion (ground speed >= ``moving_speed_mps``) is not moving towards the robot (its
    velocity relative to the robot has no positive component along object -> robot) and is farther than
    ``clear_distance_m`` -> CONTINUE (no unnecessary stop).
@@ -19,6 +19,14 @@ of where the object is going now, rule 1 of where both will be.
    object within ``clear_distance_m``, neither starts nor releases a stop.
 
 State: the last decision (initially CONTINUE), so rule 3 can keep it; ``reset()`` forgets it.
+
+Ours: a still object (slower than ``moving_speed_mps``) counts up to ``still_horizon_s`` (3 s) ahead, its
+horizons and its closest approach alike; 5 s keeps the papers' rule. Such an object closes only as fast as
+the robot drives, so what it would meet at 5 s the 3 s horizon meets two seconds later, while the robot needs
+well under that to stop (0.6 s from 0.5 m/s at 0.8 m/s^2). A walker's new track has no speed for its first
+frames and counts as still meanwhile; its 3 s forecast still reaches past the camera's 6 m at 2 m/s closing.
+What it spares: the stop-hold-creep cycle past a bystander standing beside a turn, whose 5 s arc passes
+within the margin.
 
 Deliberate reading where the paper is silent: a static object (below ``moving_speed_mps``) farther than
 ``clear_distance_m`` with no predicted collision does not hold a stop, and an empty scene is clear.
@@ -37,12 +45,13 @@ from policies.base import Candidate, Decision, closing_speed_mps, distance_now_m
 
 
 class PaperRuleParams(Params):
-    """Rule 2's two numbers (what counts as moving, the distance beyond which an object may clear) and
-    whether rule 1 also checks the closest point of approach."""
+    """Rule 2's two numbers (what counts as moving, the distance beyond which an object may clear), whether
+    rule 1 also checks the closest point of approach, and how far ahead a still object's collision counts."""
 
     moving_speed_mps: float = Field(0.1, ge=0.0, le=10.0)
     clear_distance_m: float = Field(0.5, ge=0.0, le=20.0)
     closest_approach: bool = True  # rule 1 also at the closest point of approach (ours; False = the paper's)
+    still_horizon_s: float = Field(3.0, ge=0.0, le=60.0)  # a still object counts this far ahead (5 s = the papers')
 
 
 class PaperPolicy:
@@ -54,6 +63,7 @@ class PaperPolicy:
         self.moving_speed_mps = params.moving_speed_mps
         self.clear_distance_m = params.clear_distance_m
         self.closest_approach = params.closest_approach
+        self.still_horizon_s = params.still_horizon_s
         #: Threshold for an object that comes without a forecast (a forecast carries its own threshold).
         self.threshold_m = threshold_m
         self._last = Decision.go("start: no decision yet")
@@ -73,9 +83,12 @@ class PaperPolicy:
 
     def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
                    robot: RobotState) -> list[Candidate]:
-        """Rule 1's predicted collisions, rule 2 first: an object rule 2 clears has no 0 s candidate."""
-        return predicted_collisions(tracks, forecasts, robot, self.threshold_m, self.closest_approach,
+        """Rule 1's predicted collisions, rule 2 first: an object rule 2 clears has no 0 s candidate, and a
+        still object none beyond ``still_horizon_s``."""
+        hits = predicted_collisions(tracks, forecasts, robot, self.threshold_m, self.closest_approach,
                                     cleared_now=lambda track: self._rule2_clears(track, robot))
+        still = {t.id for t in tracks if t.speed_mps < self.moving_speed_mps}
+        return [h for h in hits if h.horizon_s <= self.still_horizon_s or h.track_id not in still]
 
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
         # Rule 1: the earliest predicted collision over all objects wins.

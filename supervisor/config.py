@@ -390,6 +390,7 @@ LIVENESS: dict[str, Liveness] = {
     "policy.paper.moving_speed_mps": RESTART,  # rule 2 reads it both ways: no safe direction
     "policy.paper.clear_distance_m": HIGHER_IS_SAFER,
     "policy.paper.closest_approach": Liveness(live=True, weakening=(False,)),
+    "policy.paper.still_horizon_s": HIGHER_IS_SAFER,  # a shorter look ahead at still objects stops later
     "policy.stop_circle.radius_m": HIGHER_IS_SAFER,
     "policy.ttc.max_decel_mps2": LOWER_IS_SAFER,
     "policy.ttc.stop_ttc_s": HIGHER_IS_SAFER,

@@ -9,9 +9,10 @@ from typing import Optional
 POLICIES: dict[str, tuple[str, Optional[dict]]] = {
     "none": ("no supervisor", None),
     "stop_circle": ("stop circle", {"policy": {"kind": "stop_circle"}}),
-    # the papers' method only: their tracker, predictor and rules, no closest approach, 0.5 m for everyone
+    # the papers' method only: their tracker, predictor and rules (every horizon for every object), no closest
+    # approach, 0.5 m for everyone
     "paper": ("paper", {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"},
-                        "policy": {"kind": "paper", "paper": {"closest_approach": False}},
+                        "policy": {"kind": "paper", "paper": {"closest_approach": False, "still_horizon_s": 5.0}},
                         "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}},
                         "supervisor": {"trigger_min_s": 0.0}}),   # the papers stop at once
     # the papers' tracker + rules plus our closest-approach check and 0.7 m alive margin

@@ -85,10 +85,16 @@ def test_paper_static_chair_out_of_reach_continues():
 
 
 def test_paper_static_chair_in_the_path_stops_because_the_robot_moves():
-    tr, fc, r = scene([track(pos=(2.0, 0.0), cls="chair")], robot(v=0.5))
+    tr, fc, r = scene([track(pos=(1.8, 0.0), cls="chair")], robot(v=0.5))
     d = paper().decide(tr, fc, r)
-    # 3 s: robot at 1.5 m, 0.5 m is not < 0.5; the closest approach (4 s, 0 m) is the first hit
-    assert d.action is Action.STOP and d.horizon_s == pytest.approx(4.0)
+    # 3 s: robot at 1.5 m, 0.3 m from the chair
+    assert d.action is Action.STOP and d.horizon_s == pytest.approx(3.0)
+    tr, fc, r = scene([track(pos=(2.0, 0.0), cls="chair")], robot(v=0.5))
+    # 3 s: 0.5 m is not < 0.5; the closest approach (4 s, 0 m) is beyond a still object's 3 s: not yet
+    assert paper().decide(tr, fc, r).action is Action.CONTINUE
+    papers = make_policy("paper", {**PARAMS, "paper": {**PARAMS["paper"], "still_horizon_s": 5.0}})
+    d = papers.decide(tr, fc, r)
+    assert d.action is Action.STOP and d.horizon_s == pytest.approx(4.0)   # every horizon: the papers' rule
 
 
 def test_paper_approaching_without_collision_keeps_the_current_decision():
@@ -208,6 +214,25 @@ def test_paper_closest_approach_is_ours_and_can_be_switched_off():
     assert paper().decide(tr, fc, r).action is Action.STOP
     papers_only = make_policy("paper", {**PARAMS, "paper": {**PARAMS["paper"], "closest_approach": False}})
     assert papers_only.decide(tr, fc, r).action is Action.CONTINUE      # rule 3: approaching, keep
+
+
+def test_paper_still_object_counts_up_to_still_horizon_s_a_moving_one_at_every_horizon():
+    # robot at 0.5 m/s; a chair 2.45 m ahead meets it at 5 s only (0 m), a walker meets it at 5 s too
+    def at(still_horizon_s):
+        return make_policy("paper", {**PARAMS, "paper": {**PARAMS["paper"], "still_horizon_s": still_horizon_s,
+                                                         "closest_approach": False}})
+    chair = scene([track(pos=(2.45, 0.0), cls="chair")], robot(v=0.5))
+    assert at(5.0).decide(*chair).action is Action.STOP          # the papers' horizons: 5 s counts
+    assert at(3.0).decide(*chair).action is Action.CONTINUE      # still: 5 s is not yet the robot's concern
+    assert at(3.0).candidates(*chair) == []                      # and no episode opens for it
+    walker = scene([track(pos=(4.95, 0.0), vel=(-0.5, 0.0))], robot(v=0.5))
+    d = at(3.0).decide(*walker)
+    assert d.action is Action.STOP and d.horizon_s == 5.0          # moving: every horizon
+    near = scene([track(pos=(0.9, 0.0))], robot(v=0.5))             # a person standing 0.9 m ahead
+    d = at(3.0).decide(*near)
+    assert d.action is Action.STOP and d.horizon_s == 1.0
+    with_cpa = make_policy("paper", {**PARAMS, "paper": {**PARAMS["paper"], "still_horizon_s": 3.0}})
+    assert with_cpa.candidates(*chair) == []                     # the closest approach (4.9 s) is cut too
 
 
 # ---- ttc ----------------------------------------------------------------------------------------------

@@ -53,7 +53,7 @@ def _drive(svc, clock, seconds, *, collide_at=(), frame=lambda t: np.full((48, 6
             svc.on_image(now, frame(now))
         if i % 2 == 0:
             r = robot(x=0.1 * (now - T0), v=0.1, stamp=now)
-            tracks = [track(tid=(k + 1) if new_track_per_episode else 1, pos=(r.x + 0.7, 0.0), stamp=now)
+            tracks = [track(tid=(k + 1) if new_track_per_episode else 1, pos=(r.x + 0.55, 0.0), stamp=now)
                       for k, t in enumerate(collide_at) if t <= now - T0 < t + 1.0]
             svc.on_frame(tracks, [forecast(t, r) for t in tracks], r, now)
         t0 = time.perf_counter()
