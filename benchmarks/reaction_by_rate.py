@@ -4,7 +4,8 @@
 from the seed's sensor noise. This runs the four scenarios that have them (head_on, turning_person,
 crossing_after_turn, office_loop) over ``--seeds`` seeds for each setting: 15 Hz, 30 Hz detecting every
 frame, 30 Hz with ``detector.max_rate_hz`` 15 (every other frame coasted), and prints the median, mean and
-count of the reactions, the collisions and the unnecessary stops. Seeds start at ``--first-seed`` (3: not the bench's 0-2).
+count of the reactions, the collisions and the unnecessary stops. Seeds start at ``--first-seed`` (3: not
+the bench's 0-2).
 ``--config`` runs another configuration (default: config/default.yaml).
 Usage: ``python -m benchmarks.reaction_by_rate [--seeds 20] [--jobs 2] [--config FILE]``.
 """
@@ -56,10 +57,12 @@ def main() -> None:
     print(f"{'camera':>7s} {'detector cap':>13s} {'reactions':>10s} {'median s':>9s} {'mean s':>7s} {'collisions':>11s} "
           f"{'unnecessary':>12s}")
     for hz, cap in SETTINGS:
-        mine = [r for r in results if r[:2] == (hz, cap)]
-        rs = [t for r in mine for t in r[2]]
+        mine = [(times, col, unneeded) for h, c, times, col, unneeded in results if (h, c) == (hz, cap)]
+        rs = [t for times, _, _ in mine for t in times]
+        collisions = sum(col for _, col, _ in mine)
+        unnecessary = sum(unneeded for _, _, unneeded in mine)
         print(f"{hz:5.0f} Hz {('none' if cap == 0 else f'{cap:g} Hz'):>13s} {len(rs):10d} {np.median(rs):9.3f} "
-              f"{np.mean(rs):7.3f} {sum(r[3] for r in mine):11d} {sum(r[4] for r in mine):12d}")
+              f"{np.mean(rs):7.3f} {collisions:11d} {unnecessary:12d}")
 
 
 if __name__ == "__main__":

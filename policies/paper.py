@@ -76,9 +76,13 @@ class PaperPolicy:
         """Forget the held decision (back to CONTINUE), or carry ``to`` over (e.g. across a config change)."""
         self._last = to if to is not None else Decision.go("reset")
 
+    def _in_motion(self, track: Track) -> bool:
+        """Rule 2's "in motion" (ground speed at least ``moving_speed_mps``); anything slower is still."""
+        return track.speed_mps >= self.moving_speed_mps
+
     def _rule2_clears(self, track: Track, robot: RobotState) -> bool:
         """Rule 2's object: in motion, not moving towards the robot, farther than ``clear_distance_m``."""
-        return (track.speed_mps >= self.moving_speed_mps and closing_speed_mps(track, robot) <= 0.0
+        return (self._in_motion(track) and closing_speed_mps(track, robot) <= 0.0
                 and distance_now_m(track, robot) > self.clear_distance_m)
 
     def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
@@ -87,7 +91,7 @@ class PaperPolicy:
         still object none beyond ``still_horizon_s``."""
         hits = predicted_collisions(tracks, forecasts, robot, self.threshold_m, self.closest_approach,
                                     cleared_now=lambda track: self._rule2_clears(track, robot))
-        still = {t.id for t in tracks if t.speed_mps < self.moving_speed_mps}
+        still = {t.id for t in tracks if not self._in_motion(t)}
         return [h for h in hits if h.horizon_s <= self.still_horizon_s or h.track_id not in still]
 
     def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
@@ -105,7 +109,7 @@ class PaperPolicy:
         for track in tracks:
             if distance_now_m(track, robot) <= self.clear_distance_m:
                 return self._last  # too close to call: keep
-            if track.speed_mps >= self.moving_speed_mps and closing_speed_mps(track, robot) > 0.0:
+            if self._in_motion(track) and closing_speed_mps(track, robot) > 0.0:
                 return self._last  # approaching without a predicted collision: keep
         n = len(tracks)
         self._last = Decision.go("no objects" if n == 0 else f"clear: no collision predicted, {n} object(s) "
