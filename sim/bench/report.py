@@ -92,6 +92,10 @@ def terminal_report(result: dict, folder: Optional[Path] = None) -> str:
     if folder is not None:
         lines.append(f"every table (per scenario, targets, three onsets): {Path(folder) / 'bench.md'}")
         lines.append(f"wrote {Path(folder)}/: bench.json, bench.md, bench.png")
+    two = (result.get("two_cameras") or {}).get("runs") or []
+    if two:
+        lines.append(f"default with a rear camera too, every suite scenario: {sum(r['collisions'] for r in two)} "
+                     f"collision(s), {sum(r['unnecessary_stops'] for r in two)} unnecessary stop(s) in {len(two)} runs")
     head, tail = lines[:3], lines[3:]
     cover = coverage_table(result)
     return "\n".join([_wrap(line) for line in head] + [terminal_table(result), ""] + [_wrap(line) for line in tail]
@@ -177,6 +181,9 @@ def targets_table(result: dict) -> str:
     for i, t in enumerate(result["targets"][pols[0]]):
         cells = [t["target"], _target_bound(t)]
         for p in pols:
+            if i >= len(result["targets"][p]):   # a target of one policy only (the rear camera's: the default's)
+                cells.append("-")
+                continue
             tp = result["targets"][p][i]
             mark = "n/a" if tp["met"] is None else ("met" if tp["met"] else "NOT met")
             cells.append(f"{_target_value(tp)} ({mark})")
@@ -184,17 +191,18 @@ def targets_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def coverage_table(result: dict) -> str:
-    """Where no camera sees: per coverage scenario, no supervisor / the default with one camera / with two."""
-    totals = (result.get("coverage") or {}).get("totals") or []
+def coverage_table(result: dict, section: str = "coverage") -> str:
+    """Per scenario and camera count (no supervisor / the default with the front camera / front and rear):
+    ``coverage``, where no camera sees; ``two_cameras``, every suite scenario with the rear camera too."""
+    totals = (result.get(section) or {}).get("totals") or []
     if not totals:
         return ""
     label = {0: "no supervisor", 1: "front", 2: "front + rear"}
-    lines = [_line(["scenario", "cameras", "runs", "collisions", "contact m/s", "clearance m", "unseen events"]),
-             _line(["---"] * 7)]
+    lines = [_line(["scenario", "cameras", "runs", "collisions", "unnecessary stops", "contact m/s", "clearance m",
+                    "unseen events"]), _line(["---"] * 8)]
     for t in totals:
         lines.append(_line([t["scenario"], label.get(t["cameras"], t["cameras"]), t["runs"], t["collisions"],
-                            _f(t["max_contact_speed_mps"]), _f(t["min_clearance_m"]),
+                            t.get("unnecessary_stops", "-"), _f(t["max_contact_speed_mps"]), _f(t["min_clearance_m"]),
                             "-" if t["unseen_events"] is None else t["unseen_events"]]))
     return "\n".join(lines)
 
@@ -212,7 +220,9 @@ def report(result: dict) -> str:
             f"## Per scenario: collisions / unnecessary stops / route time (s), over all seeds\n\n"
             f"{scenario_table(result)}{sweep}\n\n## Targets\n\n{targets_table(result)}"
             + (f"\n\n## Where no camera sees (coverage.unseen: slow)\n\n{coverage_table(result)}"
-               if coverage_table(result) else ""))
+               if coverage_table(result) else "")
+            + (f"\n\n## Every scenario with a rear camera too (the default)\n\n{coverage_table(result, 'two_cameras')}"
+               if coverage_table(result, "two_cameras") else ""))
 
 
 #: One colour per policy key in the figure: greys and oranges for the baselines, blues for the papers' method,

@@ -57,6 +57,8 @@ class BenchConfig:
     run: RunConfig = RunConfig()
     #: where no camera sees: run with the default policy, one camera and two (``coverage_rows``)
     coverage: tuple[str, ...] = COVERAGE_SCENARIOS
+    #: every suite scenario once more with the default and a rear camera too (``coverage_rows``, two cameras)
+    two_cameras: bool = True
 
     def __post_init__(self) -> None:
         if self.seeds < 1:
@@ -134,18 +136,20 @@ def coverage_row(scenario: str, cameras: int, seed: int, base: Config, tmp_dir: 
         cfg = policy_config(base if cameras == 1 else with_rear_camera(base), "default")
         log, events, unseen = _run_stack(sc, cfg, tmp_dir / f"coverage_{cameras}_{scenario}_{seed}.sqlite", run_config)
     contacts = metrics.collisions(log)
+    unnecessary = metrics.summarize(log, decel_mps2=sc.limits.max_decel_mps2).unnecessary_stops
     return {"scenario": scenario, "cameras": cameras, "seed": seed, "collisions": len(contacts),
+            "unnecessary_stops": unnecessary,
             "contact_speed_mps": max((c.robot_speed_mps for c in contacts), default=None),
             "max_speed_mps": float(abs(log.robot[:, 3]).max()), "unseen_events": unseen, "events": events,
             "min_clearance_m": metrics.min_separation(log)[0], "wall_s": time.perf_counter() - t0}
 
 
 def coverage_rows(names: Sequence[str], seeds: int, base: Config, tmp_dir: Path, run_config: RunConfig = RunConfig(),
-                  progress: Progress = lambda s: None) -> list[dict]:
-    """Every coverage scenario x (no supervisor, one camera, two cameras) x seed."""
+                  progress: Progress = lambda s: None, cameras_tried: Sequence[int] = (0, 1, 2)) -> list[dict]:
+    """Every scenario of ``names`` x camera count (0: no supervisor, 1: front, 2: front and rear) x seed."""
     out = []
     for name in names:
-        for cameras in (0, 1, 2):
+        for cameras in cameras_tried:
             for seed in range(seeds):
                 r = coverage_row(name, cameras, seed, base, tmp_dir, run_config)
                 out.append(r)
@@ -164,6 +168,7 @@ def coverage_totals(rows: Sequence[dict]) -> list[dict]:
         rs = [r for r in rows if (r["scenario"], r["cameras"]) == (name, cams)]
         speeds = [r["contact_speed_mps"] for r in rs if r["contact_speed_mps"] is not None]
         out.append({"scenario": name, "cameras": cams, "runs": len(rs), "collisions": sum(r["collisions"] for r in rs),
+                    "unnecessary_stops": sum(r["unnecessary_stops"] for r in rs),
                     "max_contact_speed_mps": max(speeds, default=None),
                     "min_clearance_m": min(r["min_clearance_m"] for r in rs),
                     "unseen_events": None if cams == 0 else sum(r["unseen_events"] or 0 for r in rs)})
@@ -304,6 +309,8 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
         tuned = tune_circle(bc.scenarios, bc.seeds, base, Path(tmp), bc.radii_m, bc.run, progress) \
             if bc.sweep else None
         coverage = coverage_rows(bc.coverage, bc.seeds, base, Path(tmp), bc.run, progress)
+        two = coverage_rows(bc.scenarios, bc.seeds, base, Path(tmp), bc.run, progress, cameras_tried=(2,)) \
+            if bc.two_cameras else []
     by_policy = {p: aggregate([r for r in runs if r["policy"] == p]) for p in POLICIES}
     by_scenario = {p: {n: aggregate([r for r in runs if r["policy"] == p and r["scenario"] == n])
                        for n in bc.scenarios} for p in POLICIES}
@@ -311,6 +318,13 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
     if tuned is not None and tuned["radius_m"] is not None:
         tuned_agg = {**aggregate(tuned["runs"]), "radius_m": tuned["radius_m"]}
     budget = bc.reaction_budget_s
+    goals = {p: targets(by_policy, tuned_agg, budget, p,
+                        "no radius in the grid is collision-free" if bc.sweep else "sweep skipped")
+             for p in ("default", "paper")}
+    if two:
+        hits = sum(r["collisions"] for r in two)
+        goals["default"].append({"target": "zero collisions with a rear camera too (every suite scenario)",
+                                 "value": hits, "bound": 0, "met": hits == 0})
     return {
         "scenarios": list(bc.scenarios), "seeds": bc.seeds,
         "camera_hz": bc.run.camera_hz, "latency_s": bc.run.latency_s, "reaction_budget_s": budget,
@@ -319,11 +333,10 @@ def run_bench(bc: BenchConfig, base: Config, progress: Progress = lambda s: None
         "by_policy": by_policy, "by_scenario": by_scenario,
         "tuned_circle": None if tuned is None else {"radius_m": tuned["radius_m"], "tried": tuned["tried"],
                                                     "totals": tuned_agg},
-        "targets": {p: targets(by_policy, tuned_agg, budget, p,
-                               "no radius in the grid is collision-free" if bc.sweep else "sweep skipped")
-                    for p in ("default", "paper")},
+        "targets": goals,
         "runs": runs + ([] if tuned is None else [{**r, "policy": "stop_circle_tuned"} for r in tuned["runs"]]),
         "coverage": {"totals": coverage_totals(coverage), "runs": coverage},
+        "two_cameras": {"totals": coverage_totals(two), "runs": two},
         "wall_s": time.perf_counter() - t0,
     }
 

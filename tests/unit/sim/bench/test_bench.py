@@ -129,4 +129,11 @@ def test_deepspatial_bench_prints_the_tables_and_writes_json_and_png(tmp_path, c
     assert default["no_return_missed"] == 0 and default["median_no_return_reaction_s"] < 0
     assert {r["policy"] for r in result["runs"]} == {"none", "stop_circle", "paper", "paper_hybrid", "default",
                                                       "stop_circle_tuned"}
+    # every suite scenario once more with a rear camera too: one row per scenario, in the targets and bench.md
+    (two,) = result["two_cameras"]["totals"]
+    assert (two["scenario"], two["cameras"], two["runs"], two["collisions"]) == ("head_on", 2, 1, 0)
+    assert result["targets"]["default"][-1] == {"target": "zero collisions with a rear camera too (every suite "
+                                                "scenario)", "value": 0, "bound": 0, "met": True}
+    assert "Every scenario with a rear camera too" in full and "| head_on | front + rear | 1 | 0 |" in full
+    assert "default with a rear camera too, every suite scenario: 0 collision(s)" in out
     assert (folder / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
