@@ -111,3 +111,18 @@ def test_a_forecast_without_its_track_still_opens_an_episode(tmp_path, name):
     finally:
         svc.close()
     assert episodes and all(e["class_name"] == "unknown" and e["horizon_s"] > 0.0 for e in episodes)
+
+
+def test_paper_logs_a_still_object_only_within_its_still_reach(tmp_path):
+    # a chair 2.45 m ahead of a robot at 0.5 m/s meets it at 5 s only: the papers' 5 s reach stops and logs
+    # it; the default 3 s reach for a still object neither stops nor logs; a walker is logged at 5 s either way
+    chair = [track(pos=(2.45, 0.0), cls="chair")]
+    decision, episodes = _run(tmp_path / "five", {"kind": "paper", "paper": {"still_horizon_s": 5.0}}, chair,
+                              robot(v=0.5))
+    assert decision.action is Action.STOP and {e["horizon_s"] for e in episodes} >= {5.0}
+    decision, episodes = _run(tmp_path / "three", {"kind": "paper", "paper": {"still_horizon_s": 3.0}}, chair,
+                              robot(v=0.5))
+    assert decision.action is Action.CONTINUE and episodes == []
+    decision, episodes = _run(tmp_path / "walker", {"kind": "paper", "paper": {"still_horizon_s": 3.0}},
+                              [track(pos=(4.95, 0.0), vel=(-0.5, 0.0))], robot(v=0.5))
+    assert decision.action is Action.STOP and 5.0 in {e["horizon_s"] for e in episodes}
