@@ -488,9 +488,15 @@ def test_a_frame_flood_over_dds_fills_the_recorder_drops_are_reported_and_comman
         t1 = time.time()
 
         def answered():
-            """Every input is answered: traced to its own output, or (should a busy machine let perception go
-            stale for a moment) by one of the zeros published meanwhile, which carry no sequence."""
+            """Every input is answered: traced to its own output, superseded (the command topic keeps the last
+            5: a process stalled for five periods loses the oldest, and a newer command is answered within 0.5 s
+            of this one's publish, as tests/system/test_load.py counts it), or (should a busy machine let
+            perception go stale for a moment) by one of the zeros published meanwhile, which carry no sequence."""
             sent, untraced = _answered_in(rec, t0, t1)
+            published = rec.inputs()
+            answered_at = {rec.seq(o): o["t"] for o in rec.outputs(t0) if rec.seq(o) is not None}
+            untraced = [s for s in untraced if not any(
+                k > s and published[s] <= t <= published[s] + 0.5 for k, t in answered_at.items())]
             zeros = [o for o in rec.outputs(t0) if rec.seq(o) is None and o["t"] <= t1 + 0.5]
             return len(sent) if sent and len(untraced) <= len(zeros) else None
 
