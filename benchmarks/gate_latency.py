@@ -18,14 +18,17 @@ process), so both paths pay the same DDS hops and the same executor costs at thi
 a latency. Prints one JSON object: both paths' median / p99 / max / n, the load average seen, the
 perception rate the perception node reported, and whether the targets held.
 
-``--recording-flood`` (topic mode) measures the gate twice in one run, with the same supervisor process and
+``--recording-flood`` (topic mode) measures the gate in one run, with the same supervisor process and
 config (two cameras, ``recording.isolation: process``), while a publisher process sends ``--flood-rate`` Hz
 ``--flood-width`` x ``--flood-height`` noise images on every camera throughout (the recorder process
-receives them and keeps ``recording.frame_hz``): first without episodes, then the flood, an episode opening
-every ``--flood-episode-s`` (a person 0.3 m ahead for one tracks message, so each is a new episode and the
-gate is clear again the next cycle; commands zeroed meanwhile are not timed), so the recorder JPEG-encodes
-and writes a recording per episode. Prints
-both measurements and the supervisor's p50 / p99 differences; target: p50 within +0.2 ms, p99 within +1 ms.
+receives them and keeps ``recording.frame_hz``). Without episodes for half of ``--seconds``; then the flood
+for ``--seconds``, an episode opening every ``--flood-episode-s`` (a person 0.3 m ahead for one tracks
+message, so each is a new episode and the gate is clear again the next cycle; commands zeroed meanwhile are
+not timed), so the recorder JPEG-encodes and writes a recording per episode; then without again for the
+other half, once the flood's last recordings are written. The two halves without are pooled, so a drift of
+the host's speed over the run weighs on both sides alike. Prints both measurements (and each half's), the
+supervisor's p50 / p99 differences (target: p50 within +0.2 ms, p99 within +1 ms) and the same less the
+relay's own differences (what the host's load did to a path that does nothing, in the same moments).
 """
 from __future__ import annotations
 
@@ -56,9 +59,10 @@ ID_STEP = 1e-6
 
 def _stats(xs_ms: list[float]) -> dict:
     if not xs_ms:
-        return {"n": 0, "median_ms": None, "p99_ms": None, "max_ms": None}
+        return {"n": 0, "p10_ms": None, "median_ms": None, "p90_ms": None, "p99_ms": None, "max_ms": None}
     a = np.asarray(xs_ms)
-    return {"n": int(a.size), "median_ms": round(float(np.median(a)), 3),
+    return {"n": int(a.size), "p10_ms": round(float(np.percentile(a, 10)), 3),
+            "median_ms": round(float(np.median(a)), 3), "p90_ms": round(float(np.percentile(a, 90)), 3),
             "p99_ms": round(float(np.percentile(a, 99)), 3), "max_ms": round(float(a.max()), 3)}
 
 
@@ -244,7 +248,17 @@ def _measure(bench: Bench, rate_hz: float, warmup_s: float, seconds: float) -> d
         bench.next_id = start + n_warm + n
         return {"supervisor": _stats(bench.lat_ms["supervisor"]), "relay": _stats(bench.lat_ms["relay"]),
                 "zeroed": bench.zeroed, "sent_per_path": n,
-                "loadavg_1min_before_after": [round(load0[0], 2), round(load1[0], 2)]}
+                "loadavg_1min_before_after": [round(load0[0], 2), round(load1[0], 2)],
+                "_lat_ms": {k: list(v) for k, v in bench.lat_ms.items()}}
+
+
+def _pooled(first: dict, second: dict) -> dict:
+    """Two measurements of one condition as one: their latencies pooled, their counts added."""
+    lat = {k: first["_lat_ms"][k] + second["_lat_ms"][k] for k in ("supervisor", "relay")}
+    return {"supervisor": _stats(lat["supervisor"]), "relay": _stats(lat["relay"]),
+            "zeroed": first["zeroed"] + second["zeroed"], "sent_per_path": first["sent_per_path"] + second["sent_per_path"],
+            "loadavg_1min_before_after": first["loadavg_1min_before_after"] + second["loadavg_1min_before_after"],
+            "segments": [{k: m[k] for k in ("supervisor", "relay")} for m in (first, second)], "_lat_ms": lat}
 
 
 def _flood_config(n_cameras: int) -> dict:
@@ -263,18 +277,25 @@ def _flood_run(bench: Bench, args, procs: dict, after_s: float) -> dict:
 
     switch = bench.node.create_publisher(String, FLOOD_TOPIC, ros_io.STATE_QOS)
     switch.publish(String(data="on"))   # the cameras run in both measurements, as on a robot
-    without = _measure(bench, args.rate, max(args.warmup, 3.0), args.seconds)
+    # without / with / without (half the time each side): the host's drift over the run falls on both alike
+    # each part after a warm-up as long as the others' (the first commands after start-up run slower)
+    before = _measure(bench, args.rate, max(args.warmup, after_s + 2.0), args.seconds / 2)
     written0 = int(bench.recording.get("recording_recordings_written", 0))
     bench.flood = True
     # warm-up: the first recordings are being written (after_s after their episode) before timing starts
     with_flood = _measure(bench, args.rate, max(args.warmup, after_s + 2.0), args.seconds)
     bench.flood = False
+    written1 = int(bench.recording.get("recording_recordings_written", 0))
+    # warm-up: the last episodes' recordings are written (after_s after them) before timing starts again
+    after = _measure(bench, args.rate, max(args.warmup, after_s + 2.0), args.seconds / 2)
+    without = _pooled(before, after)
     switch.publish(String(data="off"))
     time.sleep(1.0)
     rec = dict(bench.recording)
     sup0, sup1 = without["supervisor"], with_flood["supervisor"]
     out = {"without_flood": without, "with_flood": with_flood, "episodes_opened": bench.episodes,
-           "recordings_written_during_flood": int(rec.get("recording_recordings_written", 0)) - written0,
+           "recordings_written_during_flood": written1 - written0,
+           "recordings_written_after_it": int(rec.get("recording_recordings_written", 0)) - written1,
            "recorder": {k[len("recording_"):]: v for k, v in rec.items() if k.split("_", 1)[1] in (
                "frames_received", "frames_dropped", "recordings_dropped", "write_errors", "process_running",
                "buffer_mb")},
@@ -283,9 +304,11 @@ def _flood_run(bench: Bench, args, procs: dict, after_s: float) -> dict:
     if sup0["n"] and sup1["n"]:
         d50 = round(sup1["median_ms"] - sup0["median_ms"], 3)
         d99 = round(sup1["p99_ms"] - sup0["p99_ms"], 3)
-        out["difference_ms"] = {"p50": d50, "p99": d99,
-                                "relay_p50": round(with_flood["relay"]["median_ms"] - without["relay"]["median_ms"], 3),
-                                "relay_p99": round(with_flood["relay"]["p99_ms"] - without["relay"]["p99_ms"], 3)}
+        r50 = round(with_flood["relay"]["median_ms"] - without["relay"]["median_ms"], 3)
+        r99 = round(with_flood["relay"]["p99_ms"] - without["relay"]["p99_ms"], 3)
+        out["difference_ms"] = {"p50": d50, "p99": d99, "relay_p50": r50, "relay_p99": r99}
+        # the relay is timed in the same moments: what the host's load did to both paths, taken out
+        out["difference_less_the_relays_ms"] = {"p50": round(d50 - r50, 3), "p99": round(d99 - r99, 3)}
         out["targets_met"] = {"p50_within_0.2ms": d50 <= 0.2, "p99_within_1ms": d99 <= 1.0}
     return out
 
@@ -378,7 +401,9 @@ def main(argv=None) -> int:
 
 
 def _print(result: dict) -> int:
-    print(json.dumps(result, indent=2))
+    def public(v):   # the raw latencies stay out of the printout
+        return {k: public(x) for k, x in v.items() if not k.startswith("_")} if isinstance(v, dict) else v
+    print(json.dumps(public(result), indent=2))
     return 0
 
 

@@ -17,10 +17,12 @@ N topic sets) into the one node (a ``cameras:`` config of N entries); printed fo
 node took out of DDS (% of sent: the node holds its images in the readers while its worker is busy, so the
 others were replaced there unread), its tracks messages (% of sent: the frames processed) and its frame ->
 tracks median / p99 (detected frames, from the messages' own timings), then ``total perception CPU N% of one
-core``, and the in-process pipeline's CPU a frame (part 1, at the same rate and detector cap as the node, run
-again after the node since the host's speed drifts) beside the node's CPU a frame (over every tracks message)
-and their ratio to the mean of the two in-process figures: what DDS, the receiving and the copies around the
-pipeline add. This process keeps freed memory as the node's does (``supervisor.process_tuning.keep_freed_memory``).
+core``, and the in-process pipeline's CPU a frame (part 1, at the same rate and detector cap as the node) beside
+the node's CPU a frame (over every tracks message) and their ratio: what DDS, the receiving and the copies
+around the pipeline add. The host's speed drifts, so the node's stream is sent in ``--segments`` parts (3) and
+the in-process pipeline is measured again in each pause and after the last, while the node idles; the ratio
+is against the mean of every in-process figure, the node's CPU counted over its streams only. This process
+keeps freed memory as the node's does (``supervisor.process_tuning.keep_freed_memory``).
 
 The machine is shared: the load average is printed before and after. Targets (issue 16, 30 Hz camera):
 at least 99 % of frames processed, frame -> tracks median <= 15 ms and p99 <= 30 ms, the perception
@@ -40,6 +42,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -144,8 +147,11 @@ def cameras_yaml(n: int) -> str:
 
 
 def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: int, input_aspect: float,
-                  max_detect_hz: float, cameras: int = 1) -> float | None:
-    """Part 2; returns the node's CPU ms a tracks message (None if it sent none)."""
+                  max_detect_hz: float, cameras: int = 1, segments: int = 1,
+                  between: Callable[[], None] = lambda: None) -> float | None:
+    """Part 2; returns the node's CPU ms a tracks message (None if it sent none). The stream is sent in
+    ``segments`` runs of the publisher (``duration_s`` in all) into the one node, ``between()`` called in each
+    pause (the node idles: its CPU is counted over the streams only)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -196,20 +202,26 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
             if time.monotonic() > deadline or perc.poll() is not None:
                 raise SystemExit("the perception node never published")
             time.sleep(0.05)
-        pub = subprocess.Popen([sys.executable, "-m", "testbed.ros_camera_publisher", "--loop", "--duration",
-                                str(duration_s), "--rate", str(rate_hz), "--start-range", "6.0", "--end-range", "2.5",
-                                "--linger", "1.0", *(a for k in range(1, cameras) for a in ("--extra-camera", f"/cam{k}"))],
-                               cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
-        events = {}
-        cpu_at, threads_at = {}, {}
-        for line in pub.stdout:
-            if line.startswith("{"):
-                ev = json.loads(line)
-                events[ev["event"]] = ev
-                cpu_at[ev["event"]] = (time.monotonic(), proc_cpu_s(perc.pid))
-                threads_at[ev["event"]] = thread_stats(perc.pid)
-        pub.wait(30)
+        runs = []   # each publisher run: its events, and the node's CPU and threads at each of them
+        for k in range(segments):
+            if k:
+                between()
+            pub = subprocess.Popen([sys.executable, "-m", "testbed.ros_camera_publisher", "--loop", "--duration",
+                                    str(duration_s / segments), "--rate", str(rate_hz), "--start-range", "6.0",
+                                    "--end-range", "2.5", "--linger", "1.0",
+                                    *(a for c in range(1, cameras) for a in ("--extra-camera", f"/cam{c}"))],
+                                   cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            events, cpu_at, threads_at = {}, {}, {}
+            for line in pub.stdout:
+                if line.startswith("{"):
+                    ev = json.loads(line)
+                    events[ev["event"]] = ev
+                    cpu_at[ev["event"]] = (time.monotonic(), proc_cpu_s(perc.pid))
+                    threads_at[ev["event"]] = thread_stats(perc.pid)
+            pub.wait(30)
+            runs.append((events, cpu_at, threads_at))
+            if "done" not in events:
+                break
         time.sleep(1.5)  # let the last tracks and one more diagnostics report arrive (benchmark, not a test)
         perc.terminate()
         out, _ = perc.communicate(timeout=20)
@@ -217,17 +229,20 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
     spin.join(5.0)
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-    if "done" not in events:
-        raise SystemExit("publisher did not finish: " + json.dumps(events) + "\nnode output:\n" + out[-3000:])
-    t0, t_end = events["start"]["t0"], events["done"]["t_end"]
-    sent = events["done"]["frames"]
+    for events, _, _ in runs:
+        if "done" not in events or "start" not in events:
+            raise SystemExit("publisher did not finish: " + json.dumps(events) + "\nnode output:\n" + out[-3000:])
+    windows = [(ev["start"]["t0"], ev["done"]["t_end"]) for ev, _, _ in runs]
+    t0 = windows[0][0]
+    sent = sum(ev["done"]["frames"] for ev, _, _ in runs)
+    streamed_s = sum(b - a for a, b in windows)
     got = sorted(s for s in stamps if s >= t0)
-    span = (got[-1] - got[0]) if len(got) > 1 else float("nan")
     last = diags[-1] if diags else {}
     drops = {k[len("dropped."):]: int(v) for k, v in last.items() if k.startswith("dropped.")}
-    print(f"cross-process at {rate_hz:g} Hz for {t_end - t0:.1f} s (Fast DDS, {Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).name})")
+    print(f"cross-process at {rate_hz:g} Hz for {streamed_s:.1f} s in {segments} stream(s) "
+          f"(Fast DDS, {Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).name})")
     print(f"  frames published {sent}, tracks messages received {len(got)} ({len(got) / max(sent, 1):.1%}), "
-          f"sustained {(len(got) - 1) / span:.2f} Hz")
+          f"sustained {len(got) / streamed_s:.2f} Hz over the streams")
     print(f"  node: pairs received {last.get('pairs_received', '?')}, frames processed "
           f"{last.get('frames_processed', '?')} ({last.get('frames_coasted', '?')} coasted: detector capped at "
           f"{max_detect_hz:g} Hz, 0 = none), drops by reason: {drops or 'none'}")
@@ -247,21 +262,25 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         print(f"  camera {name}: pairs taken {received} of {sent} sent ({share}), tracks messages {len(rows)} "
               f"({len(rows) / max(sent, 1):.1%} of sent), frame -> tracks "
               f"{_q(detected) if detected else 'none detected'}")
-    if "start" in cpu_at and "done" in cpu_at:
-        (w0, c0), (w1, c1) = cpu_at["start"], cpu_at["done"]
-        share = (c1 - c0) / (w1 - w0)
-        print(f"  perception process CPU {c1 - c0:.2f} s over {w1 - w0:.2f} s of camera stream: "
-              f"{share:.1%} of one core ({(c1 - c0) / max(sent * cameras, 1) * 1e3:.1f} ms per frame sent)")
-        before, after = threads_at["start"], threads_at["done"]
-        by_thread = sorted(((after[k][0] - before.get(k, (0.0, 0))[0]) / (w1 - w0),
-                            (after[k][1] - before.get(k, (0.0, 0))[1]) / max(sent * cameras, 1), k) for k in after)
-        print("  by thread (% of one core, minor page faults per frame sent): " + ", ".join(
-            f"{k} {v:.1%} {f:.0f}" for v, f, k in reversed(by_thread) if v >= 0.005))
-        print(f"total perception CPU {share * 100:.0f}% of one core ({cameras} camera{'s' if cameras > 1 else ''} "
-              f"at {rate_hz:g} Hz)")
-        if got:
-            return (c1 - c0) / len(got) * 1e3
-    return None
+    # the node's CPU over the streams only (start -> done of each run), not while it idled between them
+    cpu_s = sum(cpu["done"][1] - cpu["start"][1] for _, cpu, _ in runs)
+    wall_s = sum(cpu["done"][0] - cpu["start"][0] for _, cpu, _ in runs)
+    per_thread: dict[str, list[float]] = {}
+    for _, _, th in runs:
+        for name, (c, f) in th["done"].items():
+            c_0, f_0 = th["start"].get(name, (0.0, 0))
+            acc = per_thread.setdefault(name, [0.0, 0.0])
+            acc[0] += c - c_0
+            acc[1] += f - f_0
+    share = cpu_s / wall_s
+    print(f"  perception process CPU {cpu_s:.2f} s over {wall_s:.2f} s of camera stream: "
+          f"{share:.1%} of one core ({cpu_s / max(sent * cameras, 1) * 1e3:.1f} ms per frame sent)")
+    by_thread = sorted((c / wall_s, f / max(sent * cameras, 1), k) for k, (c, f) in per_thread.items())
+    print("  by thread (% of one core, minor page faults per frame sent): " + ", ".join(
+        f"{k} {v:.1%} {f:.0f}" for v, f, k in reversed(by_thread) if v >= 0.005))
+    print(f"total perception CPU {share * 100:.0f}% of one core ({cameras} camera{'s' if cameras > 1 else ''} "
+          f"at {rate_hz:g} Hz)")
+    return cpu_s / len(got) * 1e3 if got else None
 
 
 def main() -> None:
@@ -278,6 +297,8 @@ def main() -> None:
     ap.add_argument("--max-detect-hz", type=float, default=None,
                     help="the node's detector.max_rate_hz, 0: detect every frame (default: config)")
     ap.add_argument("--cameras", type=int, default=1, help="synthetic cameras into the one node")
+    ap.add_argument("--segments", type=int, default=3, help="the node's stream in this many parts, the in-process "
+                    "pipeline measured again between them")
     ap.add_argument("--skip-ros", action="store_true")
     ap.add_argument("--skip-in-process", action="store_true")
     args = ap.parse_args()
@@ -291,8 +312,8 @@ def main() -> None:
     node_threads = args.node_threads or default.intra_op_threads
     tried = [int(t) for t in args.threads.split(",")] if args.threads else sorted({default.intra_op_threads, 1},
                                                                                   reverse=True)
-    if args.cameras < 1:
-        raise SystemExit("--cameras must be >= 1")
+    if args.cameras < 1 or args.segments < 1:
+        raise SystemExit("--cameras and --segments must be >= 1")
     max_detect_hz = default.max_rate_hz if args.max_detect_hz is None else args.max_detect_hz
     from supervisor.process_tuning import keep_freed_memory
 
@@ -303,15 +324,23 @@ def main() -> None:
         cpu_ms[threads] = in_process(args.frames, threads, size, aspect, args.rate, max_detect_hz)
         print(_load())
     if not args.skip_ros:
-        node_ms = cross_process(args.duration, args.rate, node_threads, size, aspect, max_detect_hz, args.cameras)
+        # the host's speed drifts (CPU steal): the node's stream comes in --segments parts with the in-process
+        # pipeline run again between them and after, and the ratio is against the mean of every in-process run
+        pipeline = [cpu_ms[node_threads]] if node_threads in cpu_ms else []
+
+        def again() -> None:
+            if pipeline:
+                pipeline.append(in_process(args.frames, node_threads, size, aspect, args.rate, max_detect_hz,
+                                           quiet=True))
+
+        node_ms = cross_process(args.duration, args.rate, node_threads, size, aspect, max_detect_hz, args.cameras,
+                                segments=args.segments, between=again)
         print(_load())
-        if node_ms is not None and node_threads in cpu_ms:
-            # the host's speed drifts (CPU steal): the in-process pipeline once more after the node, and the
-            # ratio against the mean of both
-            after = in_process(args.frames, node_threads, size, aspect, args.rate, max_detect_hz, quiet=True)
-            mean = (cpu_ms[node_threads] + after) / 2
-            print(f"CPU a frame: in-process pipeline {cpu_ms[node_threads]:.2f} ms before the node and {after:.2f} ms "
-                  f"after, node {node_ms:.2f} ms, ratio {node_ms / mean:.2f}x")
+        if node_ms is not None and pipeline:
+            again()
+            mean = float(np.mean(pipeline))
+            print(f"CPU a frame: in-process pipeline {', '.join(f'{v:.2f}' for v in pipeline)} ms (before, between "
+                  f"and after the node's streams; mean {mean:.2f}), node {node_ms:.2f} ms, ratio {node_ms / mean:.2f}x")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,9 @@ from supervisor.recording.process import HEALTH_PERIOD_S, Down, Up
 
 
 class _Frames:
-    """Every camera's colour images -> the recorder, converted only when its rate wants one."""
+    """Every camera's colour images -> the recorder, converted only when its rate wants one. They arrive
+    serialized: the stamp is read in place, so an image the rate skips (most of them: 30 Hz cameras,
+    ``recording.frame_hz`` of 2-10) is never built into a Python message, which copies its pixels."""
 
     def __init__(self, node, recorder, cameras: dict[str, str]) -> None:
         from sensor_msgs.msg import Image
@@ -31,21 +33,21 @@ class _Frames:
         self.received = 0
         self.bad = 0
         self._ros_io = ros_io
-        self._subs = [node.create_subscription(Image, topic, self._callback(name), ros_io.SENSOR_QOS)
+        self._subs = [node.create_subscription(Image, topic, self._callback(name), ros_io.SENSOR_QOS, raw=True)
                       for name, topic in cameras.items()]
 
     def _callback(self, camera: str):
-        def on_image(msg) -> None:
+        def on_image(raw: bytes) -> None:
             self.received += 1
-            stamp_s = self._ros_io.stamp_to_s(msg.header.stamp)
-            if not math.isfinite(stamp_s) or not self.recorder.wants_frame(camera, stamp_s):
-                return
             try:
-                rgb = self._ros_io.color_to_numpy(msg)
+                image = self._ros_io.image_from_cdr(raw)
+                if not math.isfinite(image.stamp_s) or not self.recorder.wants_frame(camera, image.stamp_s):
+                    return
+                rgb = self._ros_io.color_to_numpy(image)
             except self._ros_io.MessageError:
                 self.bad += 1
                 return
-            self.recorder.add_frame(stamp_s, rgb, camera)
+            self.recorder.add_frame(image.stamp_s, rgb, camera)
         return on_image
 
 
