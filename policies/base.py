@@ -86,8 +86,11 @@ class Policy(Protocol):
 
     name: str
 
-    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
-        """One cycle: the tracks of this frame, their forecasts (matched by track id) and the robot."""
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
+               candidates: Optional[Sequence[Candidate]] = None) -> Decision:
+        """One cycle: the tracks of this frame, their forecasts (matched by track id) and the robot.
+        ``candidates``: this cycle's ``candidates(...)`` when the caller has them already (the service,
+        which logs them as episodes): the decision rests on that very list, not a second computation."""
 
     def candidates(self, tracks: Sequence[Track], forecasts: Sequence[Forecast],
                    robot: RobotState) -> list[Candidate]:

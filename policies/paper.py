@@ -94,9 +94,10 @@ class PaperPolicy:
         still = {t.id for t in tracks if not self._in_motion(t)}
         return [h for h in hits if h.horizon_s <= self.still_horizon_s or h.track_id not in still]
 
-    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
+               candidates: Optional[Sequence[Candidate]] = None) -> Decision:
         # Rule 1: the earliest predicted collision over all objects wins.
-        hits = self.candidates(tracks, forecasts, robot)
+        hits = self.candidates(tracks, forecasts, robot) if candidates is None else candidates
         if hits:
             first = min(hits)
             h, d = first.horizon_s, first.distance_m

@@ -48,8 +48,9 @@ class StopCirclePolicy:
         inside = (Candidate(0.0, distance_now_m(t, robot), t.id, t.class_name) for t in tracks)
         return [c for c in inside if self.contains(c.distance_m)]
 
-    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
-        inside = self.candidates(tracks, forecasts, robot)
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
+               candidates: Optional[Sequence[Candidate]] = None) -> Decision:
+        inside = self.candidates(tracks, forecasts, robot) if candidates is None else candidates
         if inside:
             c = min(inside, key=lambda c: (c.distance_m, c.track_id))
             return Decision.stop(f"track {c.track_id} ({c.class_name}) inside the stop circle: "
@@ -68,5 +69,6 @@ class NoPolicy:
         """It weighs nothing: every object is cleared, so nothing opens an episode."""
         return []
 
-    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
+               candidates: Optional[Sequence[Candidate]] = None) -> Decision:
         return Decision.go("no supervision (policy 'none')")

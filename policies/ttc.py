@@ -12,7 +12,7 @@ collision never slow the robot (that is the paper policy's point too: no unneces
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Optional, Sequence
 
 from pydantic import Field
 
@@ -56,7 +56,10 @@ class TtcPolicy:
         """Every predicted collision: now, at a horizon, at the closest approach (what ``decide`` grades)."""
         return predicted_collisions(tracks, forecasts, robot, self.threshold_m)
 
-    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState) -> Decision:
+    def decide(self, tracks: Sequence[Track], forecasts: Sequence[Forecast], robot: RobotState,
+               candidates: Optional[Sequence[Candidate]] = None) -> Decision:
+        """(Grades each object's earliest collision itself; ``candidates`` lists the same ones and is not
+        needed.)"""
         t_b, d_b = self.braking(robot)
         t_stop, t_slow = self.stop_ttc_s + t_b, self.slow_ttc_s + t_b
         best = Decision.go("no predicted collision")

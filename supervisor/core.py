@@ -112,8 +112,8 @@ class SupervisorService:
                 self._machine.tick(*self._ages(), failure=self._input_failure())
                 return self._machine.decision
             try:
-                decision = self._policy.decide(tracks, forecasts, robot)
                 candidates = self._policy.candidates(tracks, forecasts, robot)
+                decision = self._policy.decide(tracks, forecasts, robot, candidates)
                 self._failure = None
             except Exception as err:  # fail closed: a broken policy is a fault, not a crash
                 decision = Decision.stop(f"policy error: {type(err).__name__}")

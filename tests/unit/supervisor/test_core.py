@@ -189,6 +189,9 @@ def test_status_tracks_and_policy_failure(rig):
     class Broken:
         name = "broken"
 
+        def candidates(self, *a):
+            return []
+
         def decide(self, *a):
             raise ZeroDivisionError("bad maths")
 
