@@ -560,7 +560,7 @@ def _cmd_replay(sub) -> None:
     def run(args) -> int:
         from perception.detector import DetectorError
         from deepspatial.model_store import open_detector
-        from deepspatial.replay import ReplayError, replay
+        from deepspatial.replay import ReplayError, check_bag, replay
         from supervisor.config import load, merge
         from supervisor.events.report import format_summary
 
@@ -581,6 +581,7 @@ def _cmd_replay(sub) -> None:
         db = Path(args.db) if args.db else Path(f"{bag.stem}_replay.sqlite")
         try:
             cfg = merge(load(args.config), {"ros": remap})
+            check_bag(bag, cfg)   # before the model: a wrong path says so even where no model is installed
             result = replay(bag, cfg, open_detector(cfg.detector), db, rate=None if args.fast else args.rate,
                             cmd_hz=args.cmd_hz, constant_cmd_mps=args.constant_cmd, out=sys.stderr)
         except (ReplayError, DetectorError) as err:

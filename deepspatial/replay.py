@@ -121,6 +121,25 @@ class Progress:
             print(file=self.out, flush=True)
 
 
+def _topics(cfg: Config) -> dict[str, str]:
+    r = cfg.ros
+    return {"color": r.color_topic, "depth": r.depth_topic, "info": r.camera_info_topic, "odom": r.odom_topic,
+            "cmd": r.cmd_in_topic}
+
+
+def check_bag(bag: str | Path, cfg: Config) -> None:
+    """``bag`` opens and holds the streams ``cfg`` names, or a ReplayError saying what is wrong: checked before
+    the detector loads, so a wrong path is answered as such and not with a model that is missing too."""
+    bag = Path(bag)
+    reader = _open(bag)
+    try:
+        problem = missing_topics_message(bag, _topics(cfg), {c.topic: c.msgtype for c in reader.connections})
+    finally:
+        reader.close()
+    if problem:
+        raise ReplayError(problem)
+
+
 def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Optional[float] = None,
            cmd_hz: float = 20.0, constant_cmd_mps: float = 0.3, sleep: Callable[[float], None] = time.sleep,
            out=None) -> ReplayResult:
@@ -130,9 +149,7 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
     supervisor: pacing, the constant command, pairing and the odometry wait read top to bottom in that order."""
     bag, db = Path(bag), Path(db)
     cfg = merge(cfg, {"events": {"path": str(db)}, "api": {"enabled": False}})
-    r = cfg.ros
-    topics = {"color": r.color_topic, "depth": r.depth_topic, "info": r.camera_info_topic, "odom": r.odom_topic,
-              "cmd": r.cmd_in_topic}
+    topics = _topics(cfg)
     reader = _open(bag)
     try:
         have = {c.topic: c.msgtype for c in reader.connections}
