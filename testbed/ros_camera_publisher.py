@@ -152,7 +152,9 @@ class Publisher:
 
 
 def _say(event: str, **fields) -> None:
-    print(json.dumps({"event": event, **fields}), flush=True)
+    """One JSON line in one write (``print`` writes the newline apart: a log line on the shared pipe could split it)."""
+    sys.stdout.write(json.dumps({"event": event, **fields}) + "\n")
+    sys.stdout.flush()
 
 
 # (phase name, frames, what goes wrong) for --scenario malformed; the last phase is the good one.

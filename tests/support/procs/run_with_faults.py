@@ -50,6 +50,13 @@ class FaultyDetector:
         return f"FaultyDetector({self._inner!r})"
 
 
+def _say(event: dict) -> None:
+    """One JSON line in one write: stdout and stderr share the test's pipe, and ``print`` writes the text and its
+    newline apart, so a log line from another thread could land between them and spoil the line."""
+    sys.stdout.write(json.dumps(event) + "\n")
+    sys.stdout.flush()
+
+
 def _install() -> None:
     real_start_api, real_open = api.server.start_api, deepspatial.model_store.open_detector
 
@@ -77,7 +84,7 @@ def _install() -> None:
                 s._server.should_exit = True  # isolation: thread
                 if s._thread is not None:
                     s._thread.join(10.0)
-            print(json.dumps({"event": "api_stopped", "alive": any(s.running for s in _servers)}), flush=True)
+            _say({"event": "api_stopped", "alive": any(s.running for s in _servers)})
         threading.Thread(target=stop, daemon=True).start()
 
     def disk_full(signum, frame) -> None:
@@ -85,7 +92,7 @@ def _install() -> None:
         largest = max(os.path.getsize(db + s) for s in ("", "-wal", "-shm") if os.path.exists(db + s))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (largest, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
-        print(json.dumps({"event": "disk_full", "limit_bytes": largest}), flush=True)
+        _say({"event": "disk_full", "limit_bytes": largest})
 
     signal.signal(signal.SIGUSR1, kill_api)
     signal.signal(signal.SIGUSR2, disk_full)
