@@ -34,7 +34,6 @@ Run: ``python -m testbed.ros_camera_publisher [--scenario walk|malformed] [--rat
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -44,6 +43,8 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+
+from testbed.json_lines import say
 
 FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds.xml"
 
@@ -152,9 +153,7 @@ class Publisher:
 
 
 def _say(event: str, **fields) -> None:
-    """One JSON line in one write (``print`` writes the newline apart: a log line on the shared pipe could split it)."""
-    sys.stdout.write(json.dumps({"event": event, **fields}) + "\n")
-    sys.stdout.flush()
+    say(event=event, **fields)
 
 
 # (phase name, frames, what goes wrong) for --scenario malformed; the last phase is the good one.

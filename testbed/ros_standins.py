@@ -13,20 +13,16 @@ Run: ``python -m testbed.ros_standins nav|base|relay [--stamped] ...``; stops on
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from pathlib import Path
 from typing import Optional
 
+from testbed.json_lines import say
+
 FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds.xml"
 SEQ_STEP = 1e-6
-
-
-def _say(**fields) -> None:
-    sys.stdout.write(json.dumps(fields) + "\n")
-    sys.stdout.flush()
 
 
 def _twist_values(msg, stamped: bool) -> list[float]:
@@ -50,7 +46,7 @@ def build(kind: str, args):
 
         def on_mode(m: String) -> None:
             state["mode"] = m.data
-            _say(mode=m.data, t=time.time())
+            say(mode=m.data, t=time.time())
 
         def tick() -> None:
             if state["mode"] == "silent":
@@ -65,7 +61,7 @@ def build(kind: str, args):
                 ros_io.s_to_stamp(now, m.header.stamp)
                 m.header.frame_id = "base_link"
             pub.publish(m)
-            _say(pub=seq, t=now, mode=state["mode"])
+            say(pub=seq, t=now, mode=state["mode"])
 
         node.create_subscription(String, args.mode_topic, on_mode, ros_io.STATE_QOS)
         node.create_timer(1.0 / args.rate, tick)
@@ -73,7 +69,7 @@ def build(kind: str, args):
         def on_cmd(m) -> None:
             now = time.time()
             stamp = ros_io.stamp_to_s(m.header.stamp) if args.stamped else None
-            _say(t=now, v=_twist_values(m, args.stamped), stamp=stamp)
+            say(t=now, v=_twist_values(m, args.stamped), stamp=stamp)
 
         node.create_subscription(msg_type, args.cmd_out, on_cmd, ros_io.COMMAND_QOS)
     elif kind == "relay":
@@ -107,7 +103,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     node = build(args.kind, args)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    _say(event="ready", kind=args.kind)
+    say(event="ready", kind=args.kind)
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

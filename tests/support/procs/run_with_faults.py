@@ -13,7 +13,6 @@ Usage: ``python tests/support/procs/run_with_faults.py [deepspatial run argument
 ``{"event": "api_stopped"}`` once the API thread has ended after SIGUSR1, ``{"event": "disk_full"}`` after
 SIGUSR2.
 """
-import json
 import os
 import resource
 import signal
@@ -28,6 +27,7 @@ import api.server  # noqa: E402
 from api.process import ApiProcess  # noqa: E402
 import deepspatial.model_store  # noqa: E402
 from deepspatial.cli import main  # noqa: E402
+from testbed.json_lines import say  # noqa: E402
 
 _servers = []
 
@@ -48,13 +48,6 @@ class FaultyDetector:
 
     def __repr__(self) -> str:
         return f"FaultyDetector({self._inner!r})"
-
-
-def _say(event: dict) -> None:
-    """One JSON line in one write: stdout and stderr share the test's pipe, and ``print`` writes the text and its
-    newline apart, so a log line from another thread could land between them and spoil the line."""
-    sys.stdout.write(json.dumps(event) + "\n")
-    sys.stdout.flush()
 
 
 def _install() -> None:
@@ -84,7 +77,7 @@ def _install() -> None:
                 s._server.should_exit = True  # isolation: thread
                 if s._thread is not None:
                     s._thread.join(10.0)
-            _say({"event": "api_stopped", "alive": any(s.running for s in _servers)})
+            say(event="api_stopped", alive=any(s.running for s in _servers))
         threading.Thread(target=stop, daemon=True).start()
 
     def disk_full(signum, frame) -> None:
@@ -92,7 +85,7 @@ def _install() -> None:
         largest = max(os.path.getsize(db + s) for s in ("", "-wal", "-shm") if os.path.exists(db + s))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (largest, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
-        _say({"event": "disk_full", "limit_bytes": largest})
+        say(event="disk_full", limit_bytes=largest)
 
     signal.signal(signal.SIGUSR1, kill_api)
     signal.signal(signal.SIGUSR2, disk_full)
