@@ -127,17 +127,21 @@ def _topics(cfg: Config) -> dict[str, str]:
             "cmd": r.cmd_in_topic}
 
 
+def _open_checked(bag: Path, topics: dict[str, str]) -> tuple[AnyReader, dict[str, str]]:
+    """The open reader and its topics (-> type), or a ReplayError (reader closed) when a needed stream is missing."""
+    reader = _open(bag)
+    have = {c.topic: c.msgtype for c in reader.connections}
+    problem = missing_topics_message(bag, topics, have)
+    if problem:
+        reader.close()
+        raise ReplayError(problem)
+    return reader, have
+
+
 def check_bag(bag: str | Path, cfg: Config) -> None:
     """``bag`` opens and holds the streams ``cfg`` names, or a ReplayError saying what is wrong: checked before
     the detector loads, so a wrong path is answered as such and not with a model that is missing too."""
-    bag = Path(bag)
-    reader = _open(bag)
-    try:
-        problem = missing_topics_message(bag, _topics(cfg), {c.topic: c.msgtype for c in reader.connections})
-    finally:
-        reader.close()
-    if problem:
-        raise ReplayError(problem)
+    _open_checked(Path(bag), _topics(cfg))[0].close()
 
 
 def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Optional[float] = None,
@@ -150,13 +154,9 @@ def replay(bag: str | Path, cfg: Config, detector, db: str | Path, *, rate: Opti
     bag, db = Path(bag), Path(db)
     cfg = merge(cfg, {"events": {"path": str(db)}, "api": {"enabled": False}})
     topics = _topics(cfg)
-    reader = _open(bag)
+    reader, have = _open_checked(bag, topics)
     try:
-        have = {c.topic: c.msgtype for c in reader.connections}
         norm = {t: t for t in have} | {t.lstrip("/"): t for t in have}
-        problem = missing_topics_message(bag, topics, have)
-        if problem:
-            raise ReplayError(problem)
         duration_s = reader.duration * 1e-9  # the bag's own span (rosbag2 metadata, MCAP statistics)
         progress = Progress(out if rate is not None else None, duration_s)
         by_kind = {k: norm.get(t.lstrip("/")) for k, t in topics.items()}
