@@ -15,7 +15,7 @@ POLICIES: dict[str, tuple[str, Optional[dict]]] = {
                         "policy": {"kind": "paper", "paper": {"closest_approach": False, "still_horizon_s": 5.0}},
                         "collision": {"alive_threshold_m": 0.5, "class_thresholds_m": {}},
                         "supervisor": {"trigger_min_s": 0.0}}),   # the papers stop at once
-    # the papers' tracker + rules plus our closest-approach check and 0.7 m alive margin
+    # the papers' tracker + rules plus our closest-approach check, 0.7 m alive margin and a still object's 3 s reach
     "paper_hybrid": ("paper hybrid",
                      {"tracker": {"kind": "paper"}, "prediction": {"kind": "paper"}, "policy": {"kind": "paper"}}),
     "default": ("default", {}),
