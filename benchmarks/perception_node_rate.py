@@ -16,7 +16,9 @@
 N topic sets) into the one node (a ``cameras:`` config of N entries); printed for each camera: the pairs the
 node took out of DDS (% of sent: the node holds its images in the readers while its worker is busy, so the
 others were replaced there unread), its tracks messages (% of sent: the frames processed) and its frame ->
-tracks median / p99 (detected frames, from the messages' own timings), then ``total perception CPU N% of one
+tracks median / p99 (detected frames, from the messages' own timings) and how many frames got no tracks
+message within the first second of a stream and later (a start-up stall against a node that cannot keep
+up), then ``total perception CPU N% of one
 core``, and the in-process pipeline's CPU a frame (part 1, at the same rate and detector cap as the node) beside
 the node's CPU a frame (over every tracks message) and their ratio: what DDS, the receiving and the copies
 around the pipeline add. The host's speed drifts, so the node's stream is sent in ``--segments`` parts (3) and
@@ -85,6 +87,19 @@ def thread_stats(pid: int) -> dict[str, tuple[float, int]]:
         except (OSError, ValueError):   # the thread ended meanwhile
             pass
     return out
+
+
+def _missed(windows, sent: list[int], stamps: list[float], rate_hz: float) -> tuple[int, int]:
+    """Frames of each stream (start time, count) with no tracks message of their stamp: (within the stream's
+    first second, later). A start-up stall shows in the first figure, a node that cannot keep up in both."""
+    period = 1.0 / rate_hz
+    early = late = 0
+    for (start, _), n in zip(windows, sent):
+        seen = {round((s - start) / period) for s in stamps if start - period / 2 <= s < start + n * period}
+        missing = [k for k in range(n) if k not in seen]
+        early += sum(1 for k in missing if k < rate_hz)
+        late += sum(1 for k in missing if k >= rate_hz)
+    return early, late
 
 
 def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float, rate: float = 15.0,
@@ -262,6 +277,8 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         print(f"  camera {name}: pairs taken {received} of {sent} sent ({share}), tracks messages {len(rows)} "
               f"({len(rows) / max(sent, 1):.1%} of sent), frame -> tracks "
               f"{_q(detected) if detected else 'none detected'}")
+        early, late = _missed(windows, [ev["done"]["frames"] for ev, _, _ in runs], [r[0] for r in rows], rate_hz)
+        print(f"    frames without a tracks message: {early} in the first second of a stream, {late} later")
     # the node's CPU over the streams only (start -> done of each run), not while it idled between them
     cpu_s = sum(cpu["done"][1] - cpu["start"][1] for _, cpu, _ in runs)
     wall_s = sum(cpu["done"][0] - cpu["start"][0] for _, cpu, _ in runs)

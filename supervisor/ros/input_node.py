@@ -9,12 +9,12 @@ loop (``benchmarks/perception_node_rate.py`` shows the effect on the whole node)
 
 The loop is what the executor does underneath, with nothing else: one ``rcl`` wait set over these
 subscriptions and one guard condition, wait, then take every message each ready subscription holds and call
-its callback. A subscription may be *held* (``subscribe(..., when=...)``): left out of the wait set while
-``when()`` is false, its messages wait in the DDS reader, where a newer one replaces an older one with no copy
-to Python; ``poll`` takes what the held ones have once they are let go. The perception node holds its images
-while its worker is busy, so a frame the worker would never process is never copied out. It uses rclpy's own
-binding of ``rcl_wait_set_t`` (``rclpy.impl.implementation_singleton``, the module rclpy's executors use);
-the subscriptions themselves are ordinary ones made by ``Node.create_subscription``, so names, namespaces,
+its callback. A subscription may instead be left to a thread of the caller's (``subscribe(..., loop=False)``)
+that receives it with a ``Receiver``: the perception worker takes its images itself when it is free for the
+next frame, so while it processes they wait in their DDS readers (depth 1: the newest replaces the one before
+it, no copy to Python), and a frame costs no hand-over between threads. It uses rclpy's own binding of
+``rcl_wait_set_t`` (``rclpy.impl.implementation_singleton``, the module rclpy's executors use); the
+subscriptions themselves are ordinary ones made by ``Node.create_subscription``, so names, namespaces,
 remappings and QoS are rclpy's.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ from __future__ import annotations
 import threading
 import traceback
 from contextlib import ExitStack
-from typing import Callable, Optional
+from typing import Collection, Optional, Sequence
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.guard_condition import GuardCondition
@@ -36,6 +36,15 @@ from supervisor.process_tuning import name_os_thread
 #: Longest wait before the loop looks again at whether it should stop (a guard condition wakes it at once
 #: on ``close`` and on the context's shutdown; this only bounds a missed wake-up).
 _WAIT_NS = 1_000_000_000
+
+
+def _take_all(handle, msg_type, raw: bool, callback) -> int:
+    """Every message ``handle`` holds, oldest first, each to ``callback``; how many."""
+    n = 0
+    while (taken := handle.take_message(msg_type, raw)) is not None:
+        callback(taken[0])
+        n += 1
+    return n
 
 
 class InputNode:
@@ -53,58 +62,40 @@ class InputNode:
                                               Parameter("start_type_description_service", value=False)])
         self._logger = parent.get_logger()
         self._thread_name = thread_name
-        self._context = parent.context
+        self.context = parent.context
         self._lock = threading.Lock()          # subscribe / unsubscribe against the loop's list of them
         self._subscriptions: tuple = ()
-        self._when: dict = {}                  # subscription -> its predicate, for the held ones
-        self._polled = threading.Condition()   # poll() against the loop's passes
-        self._poll_wanted = False
-        self._polls_done = 0
         self._stopping = threading.Event()
-        self._wake = GuardCondition(None, None, context=self._context)
-        self._context.on_shutdown(self.wake)
+        self._wake = GuardCondition(None, None, context=self.context)
+        self.context.on_shutdown(self.wake)
         self._thread = threading.Thread(target=self._loop, name=thread_name, daemon=True)
         self._thread.start()
 
-    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False,
-                  when: Optional[Callable[[], bool]] = None):
+    def subscribe(self, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False, loop: bool = True):
         """A subscription with no event handler. rclpy gives each two (incompatible QoS, incompatible type),
         each a waitable to poll. These readers are best effort and volatile, which any publisher's QoS
         matches, and Fast DDS does not raise the incompatible-type event (a String publisher on an image
         topic: nothing, measured); a camera that delivers nothing shows in the diagnostics as no frames
-        received. ``when``: the subscription is waited on only while ``when()`` is true (read at each wake-up;
-        call ``wake`` or ``poll`` after it turns true)."""
+        received. ``loop=False``: the input loop leaves it alone; a ``Receiver`` takes its messages, on the
+        thread that calls ``receive``."""
         assert qos.reliability == ReliabilityPolicy.BEST_EFFORT and qos.durability == DurabilityPolicy.VOLATILE
         sub = self.node.create_subscription(msg_type, topic, callback, qos, raw=raw,
                                             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-        with self._lock:
-            if when is not None:
-                self._when[sub] = when
-            self._subscriptions = self._subscriptions + (sub,)
-        self.wake()
+        if loop:
+            with self._lock:
+                self._subscriptions = self._subscriptions + (sub,)
+            self.wake()
         return sub
 
     def unsubscribe(self, sub) -> None:
-        """Stop receiving on ``sub`` and destroy it (once the loop has let go of it)."""
+        """Stop receiving on ``sub`` and destroy it (once the loop, or a ``Receiver``, has let go of it)."""
         with self._lock:
             self._subscriptions = tuple(s for s in self._subscriptions if s is not sub)
-            self._when.pop(sub, None)
         self.wake()
         self.node.destroy_subscription(sub)
 
-    def poll(self, timeout_s: float) -> bool:
-        """Wake the loop and wait until it has taken, without waiting for more, every message its
-        subscriptions hold, the held ones included whose ``when()`` is true now. False if that did not happen
-        within ``timeout_s`` (the loop stopped, or a callback is slow)."""
-        with self._polled:
-            target = self._polls_done + 1
-            self._poll_wanted = True
-            self.wake()
-            return self._polled.wait_for(lambda: self._polls_done >= target or not self._thread.is_alive(),
-                                         timeout_s) and self._polls_done >= target
-
     def wake(self) -> None:
-        """Make the loop look again at its subscriptions and their ``when``."""
+        """Make the loop look again at its subscriptions."""
         try:
             self._wake.trigger()
         except Exception:   # already destroyed by close: nothing to wake
@@ -124,35 +115,25 @@ class InputNode:
                                + traceback.format_exc())
 
     def _running(self) -> bool:
-        return not self._stopping.is_set() and self._context.ok()
+        return not self._stopping.is_set() and self.context.ok()
 
     def _serve(self, subscriptions: tuple) -> None:
         """Wait on ``subscriptions`` until the set changes: their handles are held meanwhile, so one destroyed
         (``unsubscribe``) is freed only once this lets go of it."""
         with ExitStack() as in_use:
             wake, handles = self._wake.handle, [sub.handle for sub in subscriptions]
-            for handle in (self._context.handle, wake, *handles):
+            for handle in (self.context.handle, wake, *handles):
                 in_use.enter_context(handle)
             by_pointer = {h.pointer: (h, sub.msg_type, sub.raw, sub.callback) for h, sub in zip(handles, subscriptions)}
-            held = [(h, self._when.get(sub)) for h, sub in zip(handles, subscriptions)]
-            wait_set = _rclpy.WaitSet(len(handles), 1, 0, 0, 0, 0, self._context.handle)
+            wait_set = _rclpy.WaitSet(len(handles), 1, 0, 0, 0, 0, self.context.handle)
             while self._subscriptions is subscriptions and self._running():
-                with self._polled:   # read before the predicates: a poll sees what its caller let go
-                    polling, self._poll_wanted = self._poll_wanted, False
                 wait_set.clear_entities()
-                for handle, when in held:
-                    if when is None or when():
-                        wait_set.add_subscription(handle)
+                for handle in handles:
+                    wait_set.add_subscription(handle)
                 wait_set.add_guard_condition(wake)
-                wait_set.wait(0 if polling else _WAIT_NS)
+                wait_set.wait(_WAIT_NS)
                 for pointer in wait_set.get_ready_entities("subscription"):
-                    handle, msg_type, raw, callback = by_pointer[pointer]
-                    while (taken := handle.take_message(msg_type, raw)) is not None:   # all it holds, oldest first
-                        callback(taken[0])
-                if polling:
-                    with self._polled:
-                        self._polls_done += 1
-                        self._polled.notify_all()
+                    _take_all(*by_pointer[pointer])
 
     def close(self) -> None:
         self._stopping.set()
@@ -160,3 +141,54 @@ class InputNode:
         self._thread.join(timeout=5.0)
         self._wake.destroy()
         self.node.destroy_node()
+
+
+class Receiver:
+    """Receives some of an ``InputNode``'s ``loop=False`` subscriptions on the thread that calls ``receive``:
+    no other thread touches them, so their messages stay in the DDS readers until that thread asks. One
+    receiver per thread (its wait set is its own)."""
+
+    def __init__(self, inputs: InputNode) -> None:
+        self._context = inputs.context
+        self._wake = GuardCondition(None, None, context=self._context)
+        self._wait_sets: dict[int, object] = {}   # by the number of subscriptions waited on
+
+    def receive(self, subscriptions: Sequence, timeout_s: float, wait_on: Optional[Collection] = None) -> int:
+        """Wait up to ``timeout_s`` (0: only look) until one of ``wait_on`` (default: every one of
+        ``subscriptions``) holds a message, or ``wake``; then take every message that the ready ones and
+        the others of ``subscriptions`` hold, in the order of ``subscriptions`` (a camera's info before its
+        images), each to its callback here. How many were taken. A subscription destroyed meanwhile
+        (``InputNode.unsubscribe`` from another thread) is skipped."""
+        with ExitStack() as in_use:
+            live = []
+            for sub in subscriptions:
+                try:
+                    in_use.enter_context(sub.handle)
+                except _rclpy.InvalidHandle:   # destroyed: it has nothing more to give
+                    continue
+                live.append(sub)
+            in_use.enter_context(self._context.handle)
+            in_use.enter_context(self._wake.handle)
+            waited = [sub for sub in live if wait_on is None or sub in wait_on]
+            wait_set = self._wait_sets.get(len(waited))
+            if wait_set is None:
+                wait_set = self._wait_sets[len(waited)] = _rclpy.WaitSet(len(waited), 1, 0, 0, 0, 0,
+                                                                         self._context.handle)
+            wait_set.clear_entities()
+            for sub in waited:
+                wait_set.add_subscription(sub.handle)
+            wait_set.add_guard_condition(self._wake.handle)
+            wait_set.wait(max(0, int(timeout_s * 1e9)))
+            ready = set(wait_set.get_ready_entities("subscription"))
+            return sum(_take_all(sub.handle, sub.msg_type, sub.raw, sub.callback) for sub in live
+                       if sub.handle.pointer in ready or (wait_on is not None and sub not in wait_on))
+
+    def wake(self) -> None:
+        """End a ``receive`` that waits, at once (another thread: unsubscribing, closing)."""
+        try:
+            self._wake.trigger()
+        except Exception:   # already destroyed by close
+            pass
+
+    def close(self) -> None:
+        self._wake.destroy()

@@ -1,7 +1,9 @@
 """Hand the newest item from one thread to another: a slow consumer skips stale items, never queues them.
 
-The perception node's worker takes the newest colour/depth pair; a pair that is replaced before the
-worker gets to it is returned by ``put`` so the caller counts it (dropped as superseded, not lost silently).
+The supervisor node's tracks decoder takes the newest tracks message; the perception worker keeps each camera's
+newest colour/depth pair (it puts and takes them itself; a lifecycle transition clears them from the executor
+thread). An item replaced before it is taken is returned by ``put`` so the caller counts it (dropped as
+superseded, not lost silently).
 """
 from __future__ import annotations
 

@@ -12,23 +12,23 @@ camera (no ``cameras:``) the topics are ``ros.*_topic`` as before.
 
 Nodes and threads: the images, camera info and odometry are received by a node of their own,
 ``deepspatial_perception_input`` (``supervisor.ros.input_node.InputNode``: no services, no timers, no
-/rosout), served by a wait loop on a thread of its own instead of an rclpy executor, whose Python
-bookkeeping at each wake-up would be most of the cost of the ~150 messages a second per camera. The input
-thread only receives (cheap: read the serialized image's header, push into the pairer, feed odometry); the
-node's own executor serves its services and publishes diagnostics; one worker thread runs detector ->
-lexical -> tracker -> prediction on one camera's pair at a time, so odometry keeps flowing while a frame is
-processed. While it processes, the images are *held*: the input loop leaves them in their DDS readers
-(depth 1: the newest replaces the one before it), so a frame the worker would never get to is never copied
-out. When it is done it serves the camera it served longest ago: that camera's images are let go and the
-newest pair its readers hold is taken (a camera with no whole pair then: every camera's images are let go,
-and the first pair to complete, or the oldest-stamped waiting, is taken). Frames replaced in a reader are
-not seen by the node and not counted (the frames a camera sent, less the pairs received, is that figure); a
-pair replaced in the node before the worker took it is dropped as ``superseded`` and counted. An image
-stamped after the newest odometry waits up to ``ros.odom_wait_s`` for odometry to catch up. Any frame that
-cannot be used (colour other than rgb8/bgr8/rgba8/bgra8/mono8, depth other than 16UC1/mono16 (counts of
-``camera.depth_unit_m``) and 32FC1 (metres), truncated data, colour/depth/camera-info size mismatch, no camera
-info, a stamp outside the odometry history or more than ``ros.max_future_stamp_s`` ahead of the node clock, a
-failing model) is dropped, counted under its reason in ``/diagnostics`` (and, with several cameras, under
+/rosout), without an rclpy executor, whose Python bookkeeping at each wake-up would be most of the cost of
+the ~150 messages a second per camera. Its wait loop, on a thread of its own, receives only odometry (read
+in place, fed to the history), so odometry keeps flowing while a frame is processed. One worker thread
+receives the images and camera info itself (``input_node.Receiver``) and runs detector -> lexical ->
+tracker -> prediction on one camera's pair at a time; the node's own executor serves its services and
+publishes diagnostics. The worker takes images only when it is free for the next frame: while it processes,
+they wait in their DDS readers (depth 1: the newest replaces the one before it), so a frame the worker would
+never get to is never copied out, and no frame is handed from thread to thread. When it is done it serves
+the camera it served longest ago: the newest pair that camera's readers hold is taken (a camera with no
+whole pair then: the worker waits on every camera's images and takes the first pair to complete, or the
+oldest-stamped waiting). Frames replaced in a reader are not seen by the node and not counted (the frames a
+camera sent, less the pairs received, is that figure); a pair replaced in the node before the worker took it
+is dropped as ``superseded`` and counted. An image stamped after the newest odometry waits up to
+``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other than
+rgb8/bgr8/rgba8/bgra8/mono8, depth other than 16UC1/mono16 (counts of ``camera.depth_unit_m``) and 32FC1
+(metres), truncated data, colour/depth/camera-info size mismatch, no camera info, a stamp outside the
+odometry history or more than ``ros.max_future_stamp_s`` ahead of the node clock, a failing model) is dropped, counted under its reason in ``/diagnostics`` (and, with several cameras, under
 ``camera.NAME.frames_dropped``) and logged at most once per reason every 5 s — never a crash, never a silent
 stall.
 
@@ -91,7 +91,7 @@ from supervisor.ros import ros_clock, ros_io
 from supervisor.ros.frame_ids import FrameIdCheck
 from supervisor.config import CameraSource, Config
 from supervisor.ros.frame_sync import FrameSync, Pair
-from supervisor.ros.input_node import InputNode
+from supervisor.ros.input_node import InputNode, Receiver
 from supervisor.ros.latest import OldestOfLatest
 from supervisor.ros.markers import build_markers
 from supervisor.ros.perception_stats import PerceptionStats
@@ -121,10 +121,23 @@ class _CameraInput:
         self.info_problem = f"no CameraInfo received on {source.camera_info_topic}"
         self.info_frame_id: Optional[str] = None
         self.info_body: Optional[bytes] = None   # the last CameraInfo's bytes after its stamp
+        self.info_sub = None
         self.image_subs: list = []
-        # the worker held the images since this camera's last pair: the first image left without a partner
-        # then is one whose partner was replaced in its reader (superseded), not a camera missing a stream
+        # the worker left the images in their readers since this camera's last pair: the first image left
+        # without a partner then is one whose partner was replaced there (superseded), not a missing stream
         self.held_since_pair = False
+
+    def inputs(self) -> list:
+        """What the worker receives of this camera: its camera info first (a frame carries the intrinsics
+        known when it arrived), then its images."""
+        return [self.info_sub, *self.image_subs]
+
+    def waited_on(self) -> list:
+        """What a worker waiting for this camera wakes for: its images, and its camera info only while it
+        has no usable one. A camera sends the same calibration with every frame: once one is known, a new
+        one is taken with the next images (it applies from that frame; within 0.2 s without images), not woken
+        for at 30 Hz."""
+        return self.image_subs if self.intrinsics is not None else self.inputs()
 
 
 class PerceptionNode(Node):
@@ -161,15 +174,15 @@ class PerceptionNode(Node):
         self._slot: OldestOfLatest[tuple[_CameraInput, Pair, float, Optional[Intrinsics], str]] = OldestOfLatest()
         self._odom_cond = threading.Condition()
         r = cfg.ros
-        # the cameras whose images the input loop takes now: none while the worker processes (held in DDS)
-        self._images_for: frozenset[str] = frozenset(self.cameras)
         self._turns = list(self.cameras)   # the worker's order of service: the camera served longest ago first
         self.input = InputNode(self, INPUT_NODE_NAME, "ds-perc-input")
+        self._receiver = Receiver(self.input)   # the worker's: images and camera info
         if self.active:
             self.subscribe_images(True)
         for cam in self.cameras.values():
-            self.input.subscribe(CameraInfo, cam.source.camera_info_topic, lambda raw, cam=cam: self._on_info(cam, raw),
-                                 ros_io.SENSOR_QOS, raw=True)
+            cam.info_sub = self.input.subscribe(
+                CameraInfo, cam.source.camera_info_topic, lambda raw, cam=cam: self._on_info(cam, raw),
+                ros_io.SENSOR_QOS, raw=True, loop=False)
         self.input.subscribe(Odometry, r.odom_topic, self._on_odom, ODOM_QOS, raw=True)
         self._tokens_pub = self.create_publisher(String, r.tokens_topic, ros_io.DATA_QOS)
         self._tracks_pub = self.create_publisher(String, r.tracks_topic, ros_io.DATA_QOS)
@@ -180,7 +193,7 @@ class PerceptionNode(Node):
         self._worker = threading.Thread(target=self._work, name="perception-worker", daemon=True)
         self._worker.start()
 
-    # --- executor thread: receive --------------------------------------------------------------------
+    # --- receiving: images and camera info on the worker, odometry on the input thread ----------------
 
     def subscribe_images(self, on: bool) -> None:
         """Colour and depth subscriptions of every camera on or off (a managed node off while inactive: no
@@ -190,13 +203,14 @@ class PerceptionNode(Node):
                 src = cam.source
                 cam.image_subs = [
                     self.input.subscribe(Image, src.color_topic, lambda raw, cam=cam: self._on_image(cam, raw, True),
-                                         IMAGE_QOS, raw=True, when=lambda name=cam.name: name in self._images_for),
+                                         IMAGE_QOS, raw=True, loop=False),
                     self.input.subscribe(Image, src.depth_topic, lambda raw, cam=cam: self._on_image(cam, raw, False),
-                                         IMAGE_QOS, raw=True, when=lambda name=cam.name: name in self._images_for)]
+                                         IMAGE_QOS, raw=True, loop=False)]
             elif not on:
-                for sub in cam.image_subs:
+                subs, cam.image_subs = cam.image_subs, []
+                self._receiver.wake()   # a worker waiting on them lets go at once
+                for sub in subs:
                     self.input.unsubscribe(sub)
-                cam.image_subs = []
 
     def _on_image(self, cam: _CameraInput, raw: bytes, colour: bool) -> None:
         """A serialized colour or depth image: its header read in place and pushed into the camera's pairing."""
@@ -276,7 +290,8 @@ class PerceptionNode(Node):
             if item is None or self._stopping.is_set():
                 continue
             cam, pair, received_s, intrinsics, info_problem = item
-            self._hold_images()
+            for each in self.cameras.values():   # their images wait in the readers while this one is processed
+                each.held_since_pair = True
             self._turns.remove(cam.name)   # served: last in turn
             self._turns.append(cam.name)
             try:
@@ -288,25 +303,19 @@ class PerceptionNode(Node):
                 self.get_logger().debug(traceback.format_exc())
 
     def _next_pair(self):
-        """The camera served longest ago first: only its images are let go and taken (the newest its readers
-        hold), so the others' stay in their readers uncopied. If it has no whole pair now, every camera's
-        images are let go and the first pair to complete, or the oldest waiting, is taken."""
-        turn = self._turns[0]
-        self._images_for = frozenset((turn,))
-        self.input.poll(timeout_s=0.02)
-        item = self._slot.take(timeout_s=0.0, key=turn)
-        if item is None:
-            self._images_for = frozenset(self.cameras)
-            self.input.wake()
-            item = self._slot.take(timeout_s=0.2)
+        """The camera served longest ago first: only its readers are read (the newest images they hold), so
+        the others' stay there uncopied. If it has no whole pair now, the worker waits on every camera and
+        takes the first pair to complete, or the oldest waiting; None after 0.2 s without one."""
+        turn = self.cameras[self._turns[0]]
+        self._receiver.receive(turn.inputs(), 0.0)
+        item = self._slot.take(timeout_s=0.0, key=turn.name)
+        deadline = time.monotonic() + 0.2
+        while item is None and not self._stopping.is_set() and (left := deadline - time.monotonic()) > 0:
+            cameras = self.cameras.values()
+            self._receiver.receive([sub for cam in cameras for sub in cam.inputs()], left,
+                                   wait_on={sub for cam in cameras for sub in cam.waited_on()})
+            item = self._slot.take(timeout_s=0.0)
         return item
-
-    def _hold_images(self) -> None:
-        """While a frame is processed its successors wait in the readers (one each, the newest): a frame that
-        would be superseded before the worker is free is never copied out of DDS."""
-        self._images_for = frozenset()
-        for cam in self.cameras.values():
-            cam.held_since_pair = True
 
     def _handle(self, cam: _CameraInput, pair: Pair, received_s: float, intrinsics: Optional[Intrinsics],
                 info_problem: str) -> None:
@@ -333,12 +342,12 @@ class PerceptionNode(Node):
         if frame is None:
             return self._drop(self.processor.last_drop, cam.name)
         t1 = time.perf_counter()
-        self._tracks_pub.publish(String(data=json.dumps(codec.encode_frame(frame, self._frame_id))))
+        self._tracks_pub.publish(ros_io.string_message(json.dumps(codec.encode_frame(frame, self._frame_id))))
         t2 = time.perf_counter()
         # a coasted frame measured nothing: no tokens message rather than an empty one; tokens and markers
         # only for someone listening (building them costs as much as the tracks message)
         if frame.detected and self._tokens_pub.get_subscription_count():
-            self._tokens_pub.publish(String(data=json.dumps(codec.encode_tokens(frame, self._frame_id))))
+            self._tokens_pub.publish(ros_io.string_message(json.dumps(codec.encode_tokens(frame, self._frame_id))))
         if self._markers_pub.get_subscription_count():
             self._markers_pub.publish(build_markers(frame.tracks, frame.forecasts, frame.stamp_s, self._frame_id))
         now = self._now()
@@ -389,11 +398,13 @@ class PerceptionNode(Node):
     def close(self) -> None:
         """Stop receiving and the worker (it finishes the frame in hand); call before destroying the node."""
         self._stopping.set()
-        self.input.close()
+        self._receiver.wake()
         self._slot.close()
         with self._odom_cond:
             self._odom_cond.notify_all()
         self._worker.join(timeout=10.0)
+        self._receiver.close()
+        self.input.close()
 
 
 class ManagedPerceptionNode(LifecycleNodeMixin, PerceptionNode):

@@ -14,7 +14,6 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Optional
 
-import numpy as np
 
 from perception.frame_processor import Drop
 from perception.types import Frame, TrackState
@@ -36,10 +35,18 @@ class DiagnosticReport:
 
 
 def _quantiles(samples) -> tuple[float, float]:
+    """Median and 99th percentile, interpolated as numpy's default does; by sorting the few hundred samples
+    in Python (a tenth of np.median + np.percentile's cost, and a report has some fifteen of these)."""
     if not samples:
         return float("nan"), float("nan")
-    a = np.fromiter(samples, float)
-    return float(np.median(a)), float(np.percentile(a, 99))
+    ordered = sorted(samples)
+
+    def at(q: float) -> float:
+        pos = q * (len(ordered) - 1)
+        lo = int(pos)
+        hi = min(lo + 1, len(ordered) - 1)
+        return float(ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo))
+    return at(0.5), at(0.99)
 
 
 class PerceptionStats:

@@ -28,6 +28,9 @@ MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1.0e6
 _DEPTH = {"16UC1": np.dtype("<u2"), "mono16": np.dtype("<u2"), "32FC1": np.dtype("<f4")}
 
 
+_STRING_HEADER = b"\x00\x01\x00\x00"   # CDR, little-endian
+
+
 class MessageError(ValueError):
     """A message could not be used; the text says why (shown in diagnostics, rate-limited in the log)."""
 
@@ -128,6 +131,14 @@ def image_from_cdr(buf: bytes) -> RawImage:
     height, width, encoding = cdr.uint32(), cdr.uint32(), cdr.string()
     is_bigendian, step = cdr.uint8(), cdr.uint32()
     return RawImage(stamp_s, frame_id, height, width, encoding, is_bigendian, step, cdr.octets())
+
+
+def string_message(text: str) -> bytes:
+    """A std_msgs/String serialized (CDR, little-endian): what ``Publisher.publish`` takes as bytes. Byte for
+    byte what rclpy's serializer writes, without building the message and converting it (0.1 ms for a
+    tracks message of 2 kB here, half of what publishing it cost)."""
+    data = text.encode("utf-8")
+    return _STRING_HEADER + struct.pack("<I", len(data) + 1) + data + b"\x00"
 
 
 def odometry_from_cdr(buf: bytes) -> tuple[tuple[float, float, float, float, float, float], str]:

@@ -3,6 +3,7 @@ callback in order, subscriptions added and removed while it waits, a callback's 
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -14,7 +15,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from supervisor.ros import ros_io  # noqa: E402
-from supervisor.ros.input_node import InputNode  # noqa: E402
+from supervisor.ros.input_node import InputNode, Receiver  # noqa: E402
 from testbed.ros_harness import new_domain_id, wait_until  # noqa: E402
 
 # best effort, but deep enough that a burst published at once is all delivered in-process
@@ -111,23 +112,74 @@ def test_close_returns_promptly_while_the_loop_waits_and_an_executor_beside_it_i
     inputs.close = lambda: None   # closed above: the fixture's close has nothing left to do
 
 
-def test_a_held_subscription_is_not_taken_until_let_go_and_then_poll_takes_only_the_newest(graph):
-    """``when`` false: the messages stay in the reader (depth 1: the newest replaces the others there) while
-    an ordinary subscription on the same topic gets every one; once ``when`` is true, ``poll`` returns after
-    the loop took what the held reader has."""
+def test_a_subscription_left_to_a_receiver_waits_in_its_reader_until_that_thread_asks(graph):
+    """``loop=False``: the loop never takes it (depth 1: the newest replaces the others in the reader) while
+    an ordinary subscription on the same topic gets every one; ``Receiver.receive`` takes the newest, on the
+    calling thread, and returns 0 after its timeout when nothing is there."""
     _, _, io, inputs, _ = graph
     depth_1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-    wanted = threading.Event()
-    held, every = [], []
-    inputs.subscribe(String, "/h", lambda raw: held.append(deserialize_message(raw, String).data), depth_1,
-                     raw=True, when=wanted.is_set)
+    left, every, threads = [], [], set()
+
+    def on_left(raw):
+        threads.add(threading.current_thread().name)
+        left.append(deserialize_message(raw, String).data)
+    sub = inputs.subscribe(String, "/h", on_left, depth_1, raw=True, loop=False)
     inputs.subscribe(String, "/h", lambda raw: every.append(deserialize_message(raw, String).data), QOS, raw=True)
     pub = io.create_publisher(String, "/h", QOS)
     wait_until(lambda: pub.get_subscription_count() == 2, 10.0, what="/h subscribed twice")
     for k in (1, 2, 3):
         pub.publish(String(data=str(k)))
     wait_until(lambda: every == ["1", "2", "3"], 10.0, what="the ordinary subscription to get all three")
-    assert inputs.poll(5.0) and held == []   # polled while held: still nothing taken
-    wanted.set()
-    assert inputs.poll(5.0)
-    assert held == ["3"]
+    assert left == []
+    receiver = Receiver(inputs)
+    try:
+        assert receiver.receive([sub], 5.0) == 1 and left == ["3"]
+        assert threads == {threading.current_thread().name}
+        assert receiver.receive([sub], 0.05) == 0 and left == ["3"]
+    finally:
+        receiver.close()
+
+
+def test_a_receiver_takes_what_it_does_not_wait_on_with_what_wakes_it_and_skips_a_destroyed_one(graph):
+    """``wait_on``: only those wake the receiver; the others' messages are taken in the same pass, in the
+    order given (a camera's info before its images). A wake from another thread ends a wait at once, and a
+    subscription destroyed meanwhile is skipped."""
+    _, _, io, inputs, _ = graph
+    got = []
+    quiet = inputs.subscribe(String, "/quiet", lambda raw: got.append(("quiet", deserialize_message(raw, String).data)),
+                             QOS, raw=True, loop=False)
+    loud = inputs.subscribe(String, "/loud", lambda raw: got.append(("loud", deserialize_message(raw, String).data)),
+                            QOS, raw=True, loop=False)
+    witness = []   # the loop's own subscription on /quiet: once it has a message, so has the left one
+    inputs.subscribe(String, "/quiet", lambda raw: witness.append(deserialize_message(raw, String).data), QOS,
+                     raw=True)
+    pubs = {name: io.create_publisher(String, f"/{name}", QOS) for name in ("quiet", "loud")}
+    wait_until(lambda: pubs["quiet"].get_subscription_count() == 2 and pubs["loud"].get_subscription_count() == 1,
+               10.0, what="both subscribed")
+    receiver = Receiver(inputs)
+    try:
+        pubs["quiet"].publish(String(data="q1"))
+        wait_until(lambda: witness == ["q1"], 10.0, what="q1 delivered")
+        pubs["loud"].publish(String(data="l1"))
+        wait_until(lambda: receiver.receive([quiet, loud], 1.0, wait_on={loud}) > 0 and len(got) == 2, 10.0,
+                   what="a message on each")
+        assert got == [("quiet", "q1"), ("loud", "l1")]   # in the order given, whichever came first
+        pubs["quiet"].publish(String(data="q2"))
+        wait_until(lambda: witness == ["q1", "q2"], 10.0, what="q2 delivered")
+        t0 = time.monotonic()
+        assert receiver.receive([quiet, loud], 0.5, wait_on={loud}) == 1   # not woken by /quiet: the whole
+        assert time.monotonic() - t0 >= 0.45 and got[-1] == ("quiet", "q2")  # wait, then /quiet's taken
+
+        waker = threading.Timer(0.2, receiver.wake)
+        waker.start()
+        t0 = time.monotonic()
+        assert receiver.receive([quiet, loud], 10.0) == 0
+        assert time.monotonic() - t0 < 5.0   # woken, not timed out
+        waker.join()
+
+        inputs.unsubscribe(quiet)
+        pubs["loud"].publish(String(data="l2"))
+        wait_until(lambda: receiver.receive([quiet, loud], 1.0) > 0, 10.0, what="/loud after /quiet was destroyed")
+        assert got[-1] == ("loud", "l2")
+    finally:
+        receiver.close()

@@ -378,7 +378,7 @@ def test_odometry_keeps_flowing_while_a_frame_is_processed_and_newest_frame_wins
                    what="odometry received while the detector is busy")
         frame(0.5)
         frame(0.9)
-        odom(1.1)   # served after both frames were in the readers: the images are held, not taken
+        odom(1.1)   # received after both frames were in the readers: the images wait there, not taken
         wait_until(lambda: node.processor.egomotion.span_s[1] == pytest.approx(1.1), 10.0,
                    what="odometry received after the two frames")
         assert node.stats.pairs_received == 1 and node.input._thread.is_alive()

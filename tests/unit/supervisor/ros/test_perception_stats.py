@@ -157,3 +157,15 @@ def test_with_several_cameras_the_report_counts_each_cameras_frames():
             r.value("camera.rear.frames_dropped"), r.value("camera.front.frames_dropped")) == ("1", "1", "1", "0")
     assert PerceptionStats(odom_timeout_s=0.5, cameras=("front",)).report(0.0).value(
         "camera.front.frames_received") is None                   # one camera: the keys as before
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 299, 300])
+def test_the_reported_median_and_p99_are_numpys_on_the_same_samples(n):
+    import numpy as np
+
+    from supervisor.ros.perception_stats import _quantiles
+
+    samples = np.random.default_rng(n).gamma(2.0, 5.0, n).tolist()
+    median, p99 = _quantiles(samples)
+    assert median == pytest.approx(np.median(samples), abs=1e-12)
+    assert p99 == pytest.approx(np.percentile(samples, 99), abs=1e-12)

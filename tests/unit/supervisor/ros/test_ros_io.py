@@ -170,3 +170,13 @@ def test_serialized_odometry_reads_as_the_message_does_and_bad_fields_are_refuse
     odom.twist.twist.angular.z, odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = 0.0, 0.0, 0.0
     with pytest.raises(ros_io.MessageError, match="zero quaternion"):
         ros_io.odometry_from_cdr(serialize_message(odom))
+
+
+@pytest.mark.parametrize("text", ["", "a", "abcd", '{"stamp_s": 1.5, "tracks": []}', "héllo ✓"])
+def test_a_string_message_serialized_by_hand_is_what_rclpy_writes_and_reads(text):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import String
+
+    raw = ros_io.string_message(text)
+    assert raw == serialize_message(String(data=text))
+    assert deserialize_message(raw, String).data == text
