@@ -13,9 +13,11 @@
    its minor page faults per frame sent.
 
 ``--cameras N``: N synthetic cameras (the publisher's ``--extra-camera``: the same frames, the same stamps, on
-N topic sets) into the one node (a ``cameras:`` config of N entries); printed for each camera: the pairs the
-node took out of DDS (% of sent: the node holds its images in the readers while its worker is busy, so the
-others were replaced there unread), its tracks messages (% of sent: the frames processed) and its frame ->
+N topic sets) into the one node (a ``cameras:`` config of N entries); each stream is preceded by ``PREROLL_S``
+of uncounted frames (a fresh publisher's start-up, see ``testbed.ros_camera_publisher --preroll``); printed
+for each camera: the pairs the node took out of DDS (of the frames sent and pre-rolled: the node leaves its
+images in the readers while its worker is busy, so the others were replaced there unread), its tracks
+messages (% of sent: the frames processed, stamped in the counted stream) and its frame ->
 tracks median / p99 (detected frames, from the messages' own timings) and how many frames got no tracks
 message within the first second of a stream and later (a start-up stall against a node that cannot keep
 up), then ``total perception CPU N% of one
@@ -49,6 +51,9 @@ from typing import Callable
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+#: Each stream starts with 1 s of the first frame that is not counted (``ros_camera_publisher --preroll``): a
+#: fresh publisher's first sample can take a third of a second to leave, which would cost the node ten frames.
+PREROLL_S = 1.0
 os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "fastdds.xml"))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -222,7 +227,8 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
             if k:
                 between()
             pub = subprocess.Popen([sys.executable, "-m", "testbed.ros_camera_publisher", "--loop", "--duration",
-                                    str(duration_s / segments), "--rate", str(rate_hz), "--start-range", "6.0",
+                                    str(duration_s / segments), "--rate", str(rate_hz), "--preroll", str(PREROLL_S),
+                                    "--start-range", "6.0",
                                     "--end-range", "2.5", "--linger", "1.0",
                                     *(a for c in range(1, cameras) for a in ("--extra-camera", f"/cam{c}"))],
                                    cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -248,10 +254,14 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         if "done" not in events or "start" not in events:
             raise SystemExit("publisher did not finish: " + json.dumps(events) + "\nnode output:\n" + out[-3000:])
     windows = [(ev["start"]["t0"], ev["done"]["t_end"]) for ev, _, _ in runs]
-    t0 = windows[0][0]
+    half = 0.5 / rate_hz
+
+    def counted(stamp: float) -> bool:   # a frame of a stream, not of its pre-roll or of another run
+        return any(a - half <= stamp <= b for a, b in windows)
     sent = sum(ev["done"]["frames"] for ev, _, _ in runs)
+    prerolled = sum(ev.get("preroll", {}).get("frames", 0) for ev, _, _ in runs)
     streamed_s = sum(b - a for a, b in windows)
-    got = sorted(s for s in stamps if s >= t0)
+    got = sorted(s for s in stamps if counted(s))
     last = diags[-1] if diags else {}
     drops = {k[len("dropped."):]: int(v) for k, v in last.items() if k.startswith("dropped.")}
     print(f"cross-process at {rate_hz:g} Hz for {streamed_s:.1f} s in {segments} stream(s) "
@@ -270,11 +280,11 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         print(f"    stage {name:24s} median {last[f'stage.{name}_ms_median']:>6s} ms  "
               f"p99 {last[f'stage.{name}_ms_p99']:>6s} ms")
     for name, rows in sorted(per_camera.items()):
-        rows = [r for r in rows if r[0] >= t0]
+        rows = [r for r in rows if counted(r[0])]
         detected = [ms for _, det, ms in rows if det]
         received = last.get(f"camera.{name}.frames_received", last.get("pairs_received", "?"))
-        share = f"{int(received) / max(sent, 1):.1%}" if str(received).isdigit() else "?"
-        print(f"  camera {name}: pairs taken {received} of {sent} sent ({share}), tracks messages {len(rows)} "
+        print(f"  camera {name}: pairs taken {received} of {sent} sent and {prerolled} pre-rolled, tracks messages "
+              f"{len(rows)} "
               f"({len(rows) / max(sent, 1):.1%} of sent), frame -> tracks "
               f"{_q(detected) if detected else 'none detected'}")
         early, late = _missed(windows, [ev["done"]["frames"] for ev, _, _ in runs], [r[0] for r in rows], rate_hz)

@@ -25,6 +25,11 @@ yuv422 colour, depth of another size, truncated colour data, 8UC1 depth, stamps 
 odometry history), then good frames (bgr8 + 32FC1). Progress is printed as JSON lines:
 ``{"event": "ready"|"start"|"phase"|"done", ...}``.
 
+``--preroll S`` (walk only): S seconds of the first frame and its odometry, stamped before ``t0``, ahead of the
+counted stream (``preroll`` event, then ``start``): a fresh Fast DDS writer's first sample can take a third of
+a second to leave (334 ms measured here, on the odometry writer), and the frames queued behind it reach a
+depth-1 reader as one; a benchmark of the node's rate should not count that start-up.
+
 ``--extra-camera PREFIX`` (repeatable, walk only): the same frames, with the same stamps (hardware-synchronised
 cameras), also on ``PREFIX/color/image_raw``, ``PREFIX/aligned_depth_to_color/image_raw`` and
 ``PREFIX/color/camera_info``: several cameras looking at the same person, one odometry.
@@ -237,13 +242,17 @@ def run(args) -> int:
             rclpy.spin_once(node, timeout_sec=0.05)
         _say("ready", frames=n_publish, rendered=len(frames), render_s=round(render_s, 2))
         period = 1.0 / args.rate
-        t0 = time.time()
-        _say("start", t0=t0, rate_hz=args.rate, person_speed_mps=walk.person_speed_mps,
-             robot_speed_mps=walk.robot_speed_mps, start_range_m=walk.start_range_m,
-             camera_height_m=args.camera_height)
+        preroll = int(round(args.preroll * args.rate)) if args.scenario == "walk" else 0
+        t0 = time.time() + preroll * period
+        if preroll:
+            _say("preroll", frames=preroll, t_begin=t0 - preroll * period)
         sent_frames = sent_odom = 0
         phase = None
-        for k in range(n_publish):
+        for k in range(-preroll, n_publish):
+            if k == 0:   # the counted stream begins: frame 0 is stamped t0
+                _say("start", t0=t0, rate_hz=args.rate, person_speed_mps=walk.person_speed_mps,
+                     robot_speed_mps=walk.robot_speed_mps, start_range_m=walk.start_range_m,
+                     camera_height_m=args.camera_height)
             for half in (0, 1):  # odometry at twice the frame rate, the one at the frame's stamp first
                 ts = t0 + (k + 0.5 * half) * period
                 _spin_until(node, ts)
@@ -253,10 +262,10 @@ def run(args) -> int:
                 if mode != "no_odom":
                     x_jump = args.teleport_m if mode == "teleport" else 0.0
                     pub.publish_odom(ts - back_s, walk.robot_x(t_rel) + x_jump, walk.robot_speed_mps)
-                    sent_odom += 1
+                    sent_odom += k >= 0
                 if half == 1 or mode == "silent":
                     continue
-                frame = frames[_frame_index(k, len(frames), args.loop)]
+                frame = frames[_frame_index(max(k, 0), len(frames), args.loop)]   # the pre-roll: the first frame
                 stamp = t0 + k * period - back_s + (args.ahead_s if mode == "camera_ahead" else 0.0)
                 if args.scenario == "malformed":
                     name = MALFORMED_PHASES[min(k // per_phase, len(MALFORMED_PHASES) - 1)]
@@ -280,7 +289,7 @@ def run(args) -> int:
                     pub.publish_info(frame.intrinsics, stamp, extra_info)
                     extra_color.publish(color)
                     extra_depth.publish(depth)
-                sent_frames += 1
+                sent_frames += k >= 0
         # one more odometry sample so the last frame is inside the history, then linger for late readers
         pub.publish_odom(t0 + n_publish * period, walk.robot_x(n_publish * period), walk.robot_speed_mps)
         _say("done", frames=sent_frames, odom=sent_odom + 1, t_end=time.time())
@@ -326,6 +335,8 @@ def parse(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--wait-subscribers", type=float, default=20.0, help="s to wait for the node's subscriptions")
     p.add_argument("--linger", type=float, default=0.5, help="s to stay up after the last frame")
+    p.add_argument("--preroll", type=float, default=0.0,
+                   help="walk: s of frames (the first one, stamped before t0) before the counted stream")
     p.add_argument("--color-topic", default="/camera/camera/color/image_raw")
     p.add_argument("--depth-topic", default="/camera/camera/aligned_depth_to_color/image_raw")
     p.add_argument("--info-topic", default="/camera/camera/color/camera_info")
