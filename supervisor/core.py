@@ -279,7 +279,12 @@ class SupervisorService:
                 or self._inputs["odom"].ahead_reason("odometry"))
 
     def _ages(self) -> tuple[Optional[float], Optional[float]]:
+        """Perception's and odometry's ages; both None (nothing fresh) while the clock reads 0: under
+        ``use_sim_time`` that is no time yet (no /clock), and inputs stamped on the simulated timeline that
+        came first are kept (``InputStat.arrived``) but are no evidence of freshness until it runs."""
         now = self._clock()
+        if now <= 0.0:
+            return None, None
         return self._inputs["camera"].age_s(now), self._inputs["odom"].age_s(now)
 
     def clock_went_back(self, reason: str) -> None:

@@ -272,3 +272,31 @@ def test_status_carries_the_latest_robot_pose_and_time_in_state(rig):
     st = rig.svc.status()
     assert st.robot == {"stamp_s": 1000.0, "x": 1.5, "y": -0.5, "yaw": 0.25, "v_mps": 0.4, "w_radps": 0.1}
     assert st.time_in_state_s == pytest.approx(rig.clock.t - st.state_since_s)
+
+
+def test_no_input_is_fresh_while_the_clock_reads_zero_as_under_sim_time_before_the_first_clock(tmp_path):
+    """Under ``use_sim_time`` the node's clock reads 0 until the first /clock message. Odometry and frames
+    stamped on the simulated timeline (1000 s) may come first: kept, but no evidence of freshness yet, so the
+    service stays starting and passes nothing, then leaves starting on the simulated timeline once the clock
+    runs (a clean-clone run of test_sim_time caught it in clear with since_s 0.0)."""
+    cfg = merge(Config(), {"events": {"path": str(tmp_path / "ev.sqlite")}})
+    clock = Clock()
+    clock.t = 0.0
+    svc = build_service(cfg, clock=clock)
+    svc.start()
+    try:
+        for k in range(10):
+            stamp = 1000.0 + 0.05 * k
+            svc.on_odom(OdomSample(stamp, 0.0, 0.0, 0.0, 0.0, 0.0))
+            svc.on_frame([], [], robot(v=0.0, stamp=stamp), stamp)
+            assert svc.on_command(CMD, stamp) == ZERO
+            svc.tick()
+        assert svc.state is State.STARTING
+        clock.t = 1000.5   # the first /clock: the inputs are 0.05 s old on it
+        svc.on_odom(OdomSample(1000.5, 0.0, 0.0, 0.0, 0.0, 0.0))
+        svc.on_frame([], [], robot(v=0.0, stamp=1000.5), 1000.5)
+        svc.tick()
+        assert svc.state is State.CLEAR and svc.on_command(CMD, 1000.5) == CMD
+        assert 1000.0 <= svc.status().state_since_s <= 1000.5   # on the simulated timeline, not at 0
+    finally:
+        svc.close()
