@@ -17,11 +17,10 @@ N topic sets) into the one node (a ``cameras:`` config of N entries); each strea
 of uncounted frames (a fresh publisher's start-up, see ``testbed.ros_camera_publisher --preroll``); printed
 for each camera: the pairs the node took out of DDS (of the frames sent and pre-rolled: the node leaves its
 images in the readers while its worker is busy, so the others were replaced there unread), its tracks
-messages (% of sent: the frames processed, stamped in the counted stream) and its frame ->
-tracks median / p99 (detected frames, from the messages' own timings) and how many frames got no tracks
-message within the first second of a stream and later (a start-up stall against a node that cannot keep
-up), then ``total perception CPU N% of one
-core``, and the in-process pipeline's CPU a frame (part 1, at the same rate and detector cap as the node) beside
+messages (% of sent: the frames processed, stamped in the counted stream), its frame -> tracks median /
+p99 (detected frames, from the messages' own timings) and how many frames got no tracks message within the
+first second of a stream and later (a start-up stall against a node that cannot keep up), then
+``total perception CPU N% of one core``, and the in-process pipeline's CPU a frame (part 1, at the same rate and detector cap as the node) beside
 the node's CPU a frame (over every tracks message) and their ratio: what DDS, the receiving and the copies
 around the pipeline add. The host's speed drifts, so the node's stream is sent in ``--segments`` parts (3) and
 the in-process pipeline is measured again in each pause and after the last, while the node idles; the ratio
@@ -94,17 +93,22 @@ def thread_stats(pid: int) -> dict[str, tuple[float, int]]:
     return out
 
 
-def _missed(windows, sent: list[int], stamps: list[float], rate_hz: float) -> tuple[int, int]:
-    """Frames of each stream (start time, count) with no tracks message of their stamp: (within the stream's
-    first second, later). A start-up stall shows in the first figure, a node that cannot keep up in both."""
-    period = 1.0 / rate_hz
-    early = late = 0
-    for (start, _), n in zip(windows, sent):
-        seen = {round((s - start) / period) for s in stamps if start - period / 2 <= s < start + n * period}
-        missing = [k for k in range(n) if k not in seen]
-        early += sum(1 for k in missing if k < rate_hz)
-        late += sum(1 for k in missing if k >= rate_hz)
-    return early, late
+def _frame_of(streams: list[tuple[float, int]], stamp_s: float, rate_hz: float) -> tuple[int, int] | None:
+    """(stream, frame) of a stamp among the streams (first stamp, frames sent), or None: a pre-roll frame (stamped
+    before its stream's first) or none of theirs."""
+    for i, (t0, n) in enumerate(streams):
+        k = round((stamp_s - t0) * rate_hz)
+        if 0 <= k < n:
+            return i, k
+    return None
+
+
+def _missed(streams: list[tuple[float, int]], stamps: list[float], rate_hz: float) -> tuple[int, int]:
+    """Frames of the streams with no tracks message of their stamp: (within a stream's first second, later).
+    A start-up stall shows in the first figure, a node that cannot keep up in both."""
+    seen = {_frame_of(streams, s, rate_hz) for s in stamps}
+    missing = [k for i, (_, n) in enumerate(streams) for k in range(n) if (i, k) not in seen]
+    return sum(1 for k in missing if k < rate_hz), sum(1 for k in missing if k >= rate_hz)
 
 
 def in_process(n_frames: int, threads: int, input_size: int, input_aspect: float, rate: float = 15.0,
@@ -254,10 +258,10 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
         if "done" not in events or "start" not in events:
             raise SystemExit("publisher did not finish: " + json.dumps(events) + "\nnode output:\n" + out[-3000:])
     windows = [(ev["start"]["t0"], ev["done"]["t_end"]) for ev, _, _ in runs]
-    half = 0.5 / rate_hz
+    streams = [(ev["start"]["t0"], ev["done"]["frames"]) for ev, _, _ in runs]
 
     def counted(stamp: float) -> bool:   # a frame of a stream, not of its pre-roll or of another run
-        return any(a - half <= stamp <= b for a, b in windows)
+        return _frame_of(streams, stamp, rate_hz) is not None
     sent = sum(ev["done"]["frames"] for ev, _, _ in runs)
     prerolled = sum(ev.get("preroll", {}).get("frames", 0) for ev, _, _ in runs)
     streamed_s = sum(b - a for a, b in windows)
@@ -287,7 +291,7 @@ def cross_process(duration_s: float, rate_hz: float, threads: int, input_size: i
               f"{len(rows)} "
               f"({len(rows) / max(sent, 1):.1%} of sent), frame -> tracks "
               f"{_q(detected) if detected else 'none detected'}")
-        early, late = _missed(windows, [ev["done"]["frames"] for ev, _, _ in runs], [r[0] for r in rows], rate_hz)
+        early, late = _missed(streams, [r[0] for r in rows], rate_hz)
         print(f"    frames without a tracks message: {early} in the first second of a stream, {late} later")
     # the node's CPU over the streams only (start -> done of each run), not while it idled between them
     cpu_s = sum(cpu["done"][1] - cpu["start"][1] for _, cpu, _ in runs)

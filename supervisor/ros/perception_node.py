@@ -28,9 +28,10 @@ is dropped as ``superseded`` and counted. An image stamped after the newest odom
 ``ros.odom_wait_s`` for odometry to catch up. Any frame that cannot be used (colour other than
 rgb8/bgr8/rgba8/bgra8/mono8, depth other than 16UC1/mono16 (counts of ``camera.depth_unit_m``) and 32FC1
 (metres), truncated data, colour/depth/camera-info size mismatch, no camera info, a stamp outside the
-odometry history or more than ``ros.max_future_stamp_s`` ahead of the node clock, a failing model) is dropped, counted under its reason in ``/diagnostics`` (and, with several cameras, under
-``camera.NAME.frames_dropped``) and logged at most once per reason every 5 s — never a crash, never a silent
-stall.
+odometry history or more than ``ros.max_future_stamp_s`` ahead of the node clock, a failing model) is
+dropped, counted under its reason in ``/diagnostics`` (and, with several cameras, under
+``camera.NAME.frames_dropped``) and logged at most once per reason every 5 s — never a crash, never a
+silent stall.
 
 Topics (defaults from ``RosConfig``): in ``/camera/camera/color/image_raw``,
 ``/camera/camera/aligned_depth_to_color/image_raw``, ``/camera/camera/color/camera_info``, ``/odom``;
