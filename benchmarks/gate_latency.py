@@ -21,12 +21,14 @@ perception rate the perception node reported, and whether the targets held.
 ``--recording-flood`` (topic mode) measures the gate in one run, with the same supervisor process and
 config (two cameras, ``recording.isolation: process``), while a publisher process sends ``--flood-rate`` Hz
 ``--flood-width`` x ``--flood-height`` noise images on every camera throughout (the recorder process
-receives them and keeps ``recording.frame_hz``). Without episodes for half of ``--seconds``; then the flood
-for ``--seconds``, an episode opening every ``--flood-episode-s`` (a person 0.3 m ahead for one tracks
-message, so each is a new episode and the gate is clear again the next cycle; commands zeroed meanwhile are
-not timed), so the recorder JPEG-encodes and writes a recording per episode; then without again for the
-other half, once the flood's last recordings are written. The two halves without are pooled, so a drift of
-the host's speed over the run weighs on both sides alike. Prints both measurements (and each half's), the
+receives them and keeps ``recording.frame_hz``). Without episodes, then the flood, an episode opening every
+``--flood-episode-s`` (a person 0.3 m ahead for one tracks message, so each is a new episode and the gate is
+clear again the next cycle; commands zeroed meanwhile are not timed), so the recorder JPEG-encodes and writes
+a recording per episode; then without again once the flood's last recordings are written. ``--cycles K``
+repeats flood and without K times: each condition is timed for ``--seconds`` in all, the first and last parts
+without half as long as the others, and each condition's parts are pooled, so a drift of the host's speed over
+the run weighs on both sides alike. ``--recorder-niced-only`` runs the recorder process at nice 10 without
+SCHED_IDLE (``recording.idle_priority: false``). Prints both measurements (and each part's), the
 supervisor's p50 / p99 differences (target: p50 within +0.2 ms, p99 within +1 ms) and the same less the
 relay's own differences (what the host's load did to a path that does nothing, in the same moments).
 """
@@ -252,19 +254,20 @@ def _measure(bench: Bench, rate_hz: float, warmup_s: float, seconds: float) -> d
                 "_lat_ms": {k: list(v) for k, v in bench.lat_ms.items()}}
 
 
-def _pooled(first: dict, second: dict) -> dict:
-    """Two measurements of one condition as one: their latencies pooled, their counts added."""
-    lat = {k: first["_lat_ms"][k] + second["_lat_ms"][k] for k in ("supervisor", "relay")}
+def _pooled(parts: list[dict]) -> dict:
+    """Several measurements of one condition as one: their latencies pooled, their counts added."""
+    lat = {k: [x for m in parts for x in m["_lat_ms"][k]] for k in ("supervisor", "relay")}
     return {"supervisor": _stats(lat["supervisor"]), "relay": _stats(lat["relay"]),
-            "zeroed": first["zeroed"] + second["zeroed"], "sent_per_path": first["sent_per_path"] + second["sent_per_path"],
-            "loadavg_1min_before_after": first["loadavg_1min_before_after"] + second["loadavg_1min_before_after"],
-            "segments": [{k: m[k] for k in ("supervisor", "relay")} for m in (first, second)], "_lat_ms": lat}
+            "zeroed": sum(m["zeroed"] for m in parts), "sent_per_path": sum(m["sent_per_path"] for m in parts),
+            "loadavg_1min_before_after": [x for m in parts for x in m["loadavg_1min_before_after"]],
+            "segments": [{k: m[k] for k in ("supervisor", "relay")} for m in parts], "_lat_ms": lat}
 
 
-def _flood_config(n_cameras: int) -> dict:
+def _flood_config(n_cameras: int, idle_priority: bool) -> dict:
     cams = {f"cam{i}": {"color_topic": f"bench/cam{i}/color", "depth_topic": f"bench/cam{i}/depth",
                         "camera_info_topic": f"bench/cam{i}/camera_info"} for i in range(n_cameras)}
-    return {"cameras": cams, "recording": {"isolation": "process", "frame_hz": 10.0, "buffer_mb": 256.0},
+    return {"cameras": cams, "recording": {"isolation": "process", "frame_hz": 10.0, "buffer_mb": 256.0,
+                                           "idle_priority": idle_priority},
             # each episode's stop lasts one tracks cycle: the gate is clear again the next one
             "supervisor": {"resume_hold_s": 0.0, "release_cycles": 1}}
 
@@ -277,28 +280,33 @@ def _flood_run(bench: Bench, args, procs: dict, after_s: float) -> dict:
 
     switch = bench.node.create_publisher(String, FLOOD_TOPIC, ros_io.STATE_QOS)
     switch.publish(String(data="on"))   # the cameras run in both measurements, as on a robot
-    # without / with / without (half the time each side): the host's drift over the run falls on both alike
-    # each part after a warm-up as long as the others' (the first commands after start-up run slower)
-    before = _measure(bench, args.rate, max(args.warmup, after_s + 2.0), args.seconds / 2)
-    written0 = int(bench.recording.get("recording_recordings_written", 0))
-    bench.flood = True
-    # warm-up: the first recordings are being written (after_s after their episode) before timing starts
-    with_flood = _measure(bench, args.rate, max(args.warmup, after_s + 2.0), args.seconds)
+    # without / with / without / ... / without, --cycles times with, the first and last without half as long
+    # as the others: the host's drift over the run falls on both alike. Each part after a warm-up: the first
+    # recordings are being written (after_s after their episode) before a with part is timed, the last
+    # episodes' recordings are written before a without part is (and the first commands after start-up run
+    # slower)
+    warm, part_s = max(args.warmup, after_s + 2.0), args.seconds / args.cycles
+    parts: dict[bool, list[dict]] = {False: [], True: []}
+    written, first = 0, int(bench.recording.get("recording_recordings_written", 0))
+    for k in range(2 * args.cycles + 1):
+        bench.flood = k % 2 == 1
+        last = int(bench.recording.get("recording_recordings_written", 0))
+        parts[bench.flood].append(_measure(bench, args.rate, warm, part_s / (2 if k in (0, 2 * args.cycles) else 1)))
+        if bench.flood:
+            written += int(bench.recording.get("recording_recordings_written", 0)) - last
     bench.flood = False
-    written1 = int(bench.recording.get("recording_recordings_written", 0))
-    # warm-up: the last episodes' recordings are written (after_s after them) before timing starts again
-    after = _measure(bench, args.rate, max(args.warmup, after_s + 2.0), args.seconds / 2)
-    without = _pooled(before, after)
+    without, with_flood = _pooled(parts[False]), _pooled(parts[True])
     switch.publish(String(data="off"))
     time.sleep(1.0)
     rec = dict(bench.recording)
     sup0, sup1 = without["supervisor"], with_flood["supervisor"]
     out = {"without_flood": without, "with_flood": with_flood, "episodes_opened": bench.episodes,
-           "recordings_written_during_flood": written1 - written0,
-           "recordings_written_after_it": int(rec.get("recording_recordings_written", 0)) - written1,
+           "recordings_written_during_flood": written,
+           "recordings_written_in_all": int(rec.get("recording_recordings_written", 0)) - first,
            "recorder": {k[len("recording_"):]: v for k, v in rec.items() if k.split("_", 1)[1] in (
                "frames_received", "frames_dropped", "recordings_dropped", "write_errors", "process_running",
                "buffer_mb")},
+           "recorder_idle_priority": not args.recorder_niced_only,
            "flood": {"cameras": args.flood_cameras, "image": f"{args.flood_width}x{args.flood_height}",
                      "rate_hz": args.flood_rate, "episode_every_s": args.flood_episode_s}}
     if sup0["n"] and sup1["n"]:
@@ -329,7 +337,11 @@ def main(argv=None) -> int:
     p.add_argument("--flood-rate", type=float, default=30.0, help="images per second on every camera")
     p.add_argument("--flood-width", type=int, default=640)
     p.add_argument("--flood-height", type=int, default=480)
+    p.add_argument("--cycles", type=int, default=1,
+                   help="--recording-flood: how many times the flood part alternates with one without")
     p.add_argument("--flood-episode-s", type=float, default=1.0, help="an episode opens this often")
+    p.add_argument("--recorder-niced-only", action="store_true",
+                   help="recording.idle_priority false: the recorder process at nice 10 without SCHED_IDLE")
     p.add_argument("--image-publisher", nargs="+", metavar="TOPIC", help=argparse.SUPPRESS)  # the flood's cameras
     args = p.parse_args(argv)
     if args.image_publisher:
@@ -348,7 +360,7 @@ def main(argv=None) -> int:
     if args.detector_threads:
         overrides["detector"] = {"intra_op_threads": args.detector_threads}
     if args.recording_flood:
-        overrides.update(_flood_config(args.flood_cameras))
+        overrides.update(_flood_config(args.flood_cameras, not args.recorder_niced_only))
     cfg.write_text(yaml.safe_dump(overrides))
     domain = new_domain_id()
     env = ros_env(domain)

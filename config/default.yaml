@@ -175,6 +175,7 @@ recording:  # episode recordings (MCAP): N s before each episode, M s after, a f
   buffer_mb: 64.0
   isolation: process  # deepspatial run: frames, JPEG and MCAP in a child process (thread: in the gate's)
   nice: 10
+  idle_priority: true  # Linux SCHED_IDLE: the recorder only takes CPU time that nothing else wants
 api:
   enabled: true
   host: 127.0.0.1

@@ -190,6 +190,7 @@
       buffer_mb: 64.0
       isolation: process
       nice: 10
+      idle_priority: true
     api:
       enabled: true
       host: 127.0.0.1

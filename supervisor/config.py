@@ -117,6 +117,10 @@ class RecordingConfig(_Model):
     # holds the gate's interpreter lock; "thread": all of it in the gate's process (embedding)
     isolation: Literal["process", "thread"] = "process"
     nice: int = Field(10, ge=0, le=19)  # the recorder process's CPU priority below the gate's
+    # Linux SCHED_IDLE for the recorder process: it runs on CPU time nothing else wants, and a waking gate,
+    # perception or Nav2 thread takes its core at once (a niced process keeps it for the rest of its slice,
+    # up to a few ms); on a saturated machine its buffer fills first and frames_dropped says so
+    idle_priority: bool = True
 
 
 class ApiSettings(_Model):
@@ -416,6 +420,7 @@ LIVENESS: dict[str, Liveness] = {
     "recording.jpeg_quality": HIGHER_IS_SAFER, "recording.quota_mb": HIGHER_IS_SAFER,
     "recording.queue_size": HIGHER_IS_SAFER, "recording.buffer_mb": HIGHER_IS_SAFER,
     "recording.isolation": RESTART, "recording.nice": RESTART,
+    "recording.idle_priority": RESTART,
     "robot": RESTART,                          # a footprint has no one safe direction (a polygon)
     "coverage.horizon_s": HIGHER_IS_SAFER,     # a longer look ahead checks more ground
     "coverage.max_age_s": LOWER_IS_SAFER,      # older views count as seen: weaker

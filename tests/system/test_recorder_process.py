@@ -149,6 +149,19 @@ def test_an_episode_gets_a_recording_with_every_cameras_frames(graph):
           f"{len(recording.odom)} odometry, {len(recording.cmd_in)} commands")
 
 
+def test_every_thread_of_the_recorder_process_runs_at_idle_priority_and_the_gate_does_not(graph):
+    tmp_path, port, drv, rec, procs = graph
+    pid = _status(port)["recordings"]["process_pid"]
+    threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    assert len(threads) > 3   # its Python threads and Fast DDS's, all started after the priority was set
+    assert {os.sched_getscheduler(t) for t in threads} == {os.SCHED_IDLE}
+    gate = int(next(line.split()[1] for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+                    if line.startswith("PPid:")))
+    nice = min(19, os.getpriority(os.PRIO_PROCESS, gate) + 10)   # recording.nice below the gate's
+    assert {os.getpriority(os.PRIO_PROCESS, t) for t in threads} == {nice}
+    assert os.sched_getscheduler(gate) == os.SCHED_OTHER
+
+
 def test_killing_the_recorder_process_leaves_the_gate_gating_and_status_reports_it(graph):
     tmp_path, port, drv, rec, procs = graph
     drv.scene = lambda t: []
