@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import signal
 import sys
 import threading
@@ -21,7 +20,7 @@ from api.pipe import Call, Down, Reply, Up
 from perception.codec import encode_scene
 from supervisor.config import ApiSettings, Config, ConfigError, ConfigRefused
 from supervisor.events.reader import EventReader
-from supervisor.process_tuning import freeze_startup_heap
+from supervisor.process_tuning import freeze_startup_heap, lower_priority
 from supervisor.status import UNKNOWN, Status
 
 #: How long the API process waits for the parent to answer a mutation.
@@ -107,10 +106,7 @@ def _server(snap: Connection, calls: Connection):
     if kind != Down.INIT:
         raise RuntimeError(f"the parent's first message must be {Down.INIT.value!r}, got {kind!r}")
     settings: ApiSettings = init["settings"]
-    try:
-        os.nice(settings.nice)  # before any thread starts: Linux niceness is per thread, inherited
-    except OSError:
-        pass
+    lower_priority(settings.nice)
     remote = RemoteSupervisor(calls, init["events_path"], init.get("recordings_dir"))
     app = create_app(remote, settings, init["token"])
     server = uvicorn.Server(server_config(app, settings.host, settings.port))  # limits against hostile clients

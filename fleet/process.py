@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
-import os
 import signal
 import threading
 from typing import Optional
+
+from supervisor.process_tuning import lower_priority
 
 log = logging.getLogger(__name__)
 
@@ -20,7 +21,7 @@ log = logging.getLogger(__name__)
 def _main(fleet: dict, events_path: str) -> None:
     from fleet.shipper import TRANSIENT, Shipper, ShipError, ShipUnreachable
 
-    os.nice(int(fleet.get("nice", 10)))
+    lower_priority(int(fleet.get("nice", 10)))
     logging.basicConfig(level=logging.INFO, format="deepspatial fleet shipper: %(message)s")
     stop = threading.Event()
     for s in (signal.SIGTERM, signal.SIGINT):

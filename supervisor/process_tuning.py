@@ -18,6 +18,11 @@ allocator's, and thread names.
   received image, 0.6 ms with freed memory kept for reuse (allocations up to 32 MB from the heap, trimmed
   only above 64 MB free). The process keeps its peak heap, a few frames' worth.
 
+- ``lower_priority(nice, idle)``: a background child (recorder, API, fleet shipper) below the gate's process.
+  Linux keeps niceness and scheduling policy per thread and a new thread inherits them, but the threads already
+  running when the child sets them (numpy's from the imports) do not: every one is set. ``idle``: SCHED_IDLE,
+  which a waking normal thread preempts at once, where a niced thread keeps its core for the rest of its slice.
+
 - ``name_os_thread(name)``: the kernel's name of the calling thread (``/proc/PID/task/TID/comm``, ``top -H``),
   so that a benchmark or an operator sees which thread spends the CPU; Python's thread names stay inside Python.
 
@@ -28,6 +33,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import os
 import sys
 
 GIL_SWITCH_S = 0.001
@@ -38,6 +44,20 @@ def freeze_startup_heap() -> int:
     gc.collect()
     gc.freeze()
     return gc.get_freeze_count()
+
+
+def lower_priority(nice: int, idle: bool = False) -> None:
+    """Every thread of this process ``nice`` steps lower (at most 19), and at SCHED_IDLE if ``idle`` (Linux;
+    elsewhere this thread's niceness only)."""
+    tasks = "/proc/self/task"
+    threads = [int(t) for t in os.listdir(tasks)] if os.path.isdir(tasks) else [0]
+    for tid in threads:   # a thread id names one thread on Linux
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+            if idle and hasattr(os, "SCHED_IDLE"):
+                os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+        except ProcessLookupError:
+            pass   # the thread ended meanwhile
 
 
 def shorten_gil_switch(interval_s: float = GIL_SWITCH_S) -> None:

@@ -16,6 +16,7 @@ import sys
 import threading
 from multiprocessing.connection import Connection
 
+from supervisor.process_tuning import lower_priority
 from supervisor.recording.process import HEALTH_PERIOD_S, Down, Up
 
 
@@ -93,23 +94,12 @@ def _follow(conn: Connection, orders: _Orders, frames: _Frames) -> None:
         orders.apply(kind, value)
 
 
-def _lower_priority(cfg) -> None:
-    """Below every other process of the robot. Both settings are per thread: new threads inherit them, and
-    the threads already running (numpy's, from the imports) are set one by one."""
-    threads = [int(t) for t in os.listdir("/proc/self/task")] if os.path.isdir("/proc/self/task") else [0]
-    for tid in threads:
-        # as os.nice(cfg.nice) for each (a thread id names one thread on Linux)
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + cfg.nice))
-        if cfg.idle_priority and hasattr(os, "SCHED_IDLE"):
-            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-
-
 def serve(conn: Connection) -> int:
     """Run until STOP or the parent's end of the socket closes (see the module docstring)."""
     kind, init = conn.recv()
     if kind != Down.INIT:
         return 2
-    _lower_priority(init["cfg"])
+    lower_priority(init["cfg"].nice, idle=init["cfg"].idle_priority)  # before the threads it starts
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
