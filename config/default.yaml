@@ -83,6 +83,7 @@ tracker:
     max_coast_s: 0.5          # a lost track is deleted this long after its last measurement
     manoeuvre_speed_mps: 1.5  # sigma of a velocity change between two measurements (0: off)
     manoeuvre_cost: 4.0
+    manoeuvre_min_s: 0.066    # the manoeuvre may have begun this long ago at least (a 15 Hz frame)
     initial_speed_sigma_mps: 1.5
     # R per token from its camera depth z (stereo: sigma = base + max(k z^2, bearing z)); fixed: measurement_sigma_m
     measurement_model: fixed

@@ -98,6 +98,7 @@
         hist_cost_weight: 1.0
         manoeuvre_speed_mps: 1.5
         manoeuvre_cost: 4.0
+        manoeuvre_min_s: 0.066
         confirm_s: 0.1
         max_coast_s: 0.5
         initial_speed_sigma_mps: 1.5

@@ -12,8 +12,13 @@ Manoeuvres: a person can turn on the spot or reverse, which a constant-velocity 
 reads as noise: its gate loses the person after a frame or two and a new track starts without velocity,
 exactly when someone turns towards the robot. So each (track, token) pair is also tested under a second
 hypothesis, that the velocity changed by ``manoeuvre_speed_mps`` (sigma) at the track's last measurement,
-tau ago: S_m = S + tau^2 sigma^2 I, a gate in metres that grows with the elapsed time (3.7 sigma tau:
-0.37 m at 15 Hz, 0.19 m at 30 Hz). A pair's cost is the lower negative log-likelihood of the two (d^2 +
+tau ago, or ``manoeuvre_min_s`` ago where that is longer: S_m = S + tau^2 sigma^2 I, a gate in metres that
+grows with the elapsed time (3.7 sigma tau: 0.37 m at 15 Hz and at 30 Hz, 0.74 m after a missed 15 Hz frame).
+Why the floor: a velocity change shows in the position only as tau times the change, so at 30 Hz one frame
+after a reversal the person is 0.09 m off the constant-velocity prediction, within noise; the filter then
+explains the turn as noise for several frames, lags, and two walkers near each other swap (tracker_quality
+at 30 Hz, 50 people, 8 seeds: 23 identity switches on instant turns without the floor, 6 with it, norfair 12).
+A pair's cost is the lower negative log-likelihood of the two (d^2 +
 ln det S, plus ``manoeuvre_cost`` for the manoeuvre), so a pair the constant-velocity filter explains costs
 exactly d^2, as before. A pair matched as a manoeuvre is updated with P inflated by that velocity change
 (``_manoeuvre``), so this one update re-learns the velocity instead of the filter's slow drift.
@@ -85,7 +90,8 @@ class KalmanParams(Params):
     off). ``motion_test`` camera: only tracks fed by camera tokens (with a depth point) are tested; all:
     replayed annotations too. ``manoeuvre_speed_mps``: sigma of the velocity change a person may make between
     two measurements (a second gate and update hypothesis, module docstring; 0 = off), ``manoeuvre_cost``
-    what choosing it costs in d^2 units. Life cycle in seconds, so a 15 and a 30 Hz camera behave alike: a
+    what choosing it costs in d^2 units, ``manoeuvre_min_s`` how far back at least the change may have
+    happened (a 15 Hz frame; module docstring). Life cycle in seconds, so a 15 and a 30 Hz camera behave alike: a
     track is confirmed once it has been measured (at least twice) over ``confirm_s``, and deleted
     ``max_coast_s`` after its last measurement (a tentative one at its first miss).
     """
@@ -109,6 +115,7 @@ class KalmanParams(Params):
     hist_cost_weight: float = Field(1.0, ge=0.0, le=100.0)
     manoeuvre_speed_mps: float = Field(1.5, ge=0.0, le=20.0)
     manoeuvre_cost: float = Field(4.0, ge=0.0, le=1000.0)
+    manoeuvre_min_s: float = Field(0.066, ge=0.0, le=1.0)
     confirm_s: float = Field(0.1, ge=0.0, le=10.0)
     max_coast_s: float = Field(0.5, gt=0.0, le=60.0)
     initial_speed_sigma_mps: float = Field(1.5, gt=0.0, le=50.0)
@@ -399,7 +406,7 @@ class KalmanTracker:
         """tau^2 sigma_m^2 per track: the position variance a velocity change of sigma_m at the last measurement
         (tau ago) adds to the prediction."""
         sigma = self.params.manoeuvre_speed_mps
-        tau = stamp_s - np.array([t.last_stamp_s for t in self._tracks])
+        tau = np.maximum(stamp_s - np.array([t.last_stamp_s for t in self._tracks]), self.params.manoeuvre_min_s)
         return (tau * sigma) ** 2
 
     def _manoeuvre(self, rows: list[int], stamp_s: float) -> None:
@@ -407,7 +414,7 @@ class KalmanTracker:
         may have changed by sigma_m since the last measurement, so this update re-learns it."""
         sigma2 = self.params.manoeuvre_speed_mps ** 2
         for r in rows:
-            tau = stamp_s - self._tracks[r].last_stamp_s
+            tau = max(stamp_s - self._tracks[r].last_stamp_s, self.params.manoeuvre_min_s)
             J = np.zeros((self.params.dim_x,) * 2)
             J[:2, :2] = tau * tau * _EYE2
             J[:2, 2:4] = J[2:4, :2] = tau * _EYE2

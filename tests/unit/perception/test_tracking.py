@@ -117,6 +117,29 @@ def test_life_cycle_counts_seconds_so_15_and_30_hz_alike():
         assert 0.4 < k / hz - last <= 0.4 + 1.0 / hz
 
 
+def _reversal_relearned_s(params: KalmanParams, hz: float, seed: int) -> float:
+    """A walker at 1.3 m/s reverses at 1.5 s (3 cm noise): seconds until the one track's velocity is within
+    0.3 m/s of the new one."""
+    rng = np.random.default_rng(seed)
+    tr, v = KalmanTracker(params), 1.3
+    for k in range(int(3.0 * hz)):
+        t = k / hz
+        x = v * t if t <= 1.5 else v * (3.0 - t)
+        (track,) = tr.update([tok(x + rng.normal(0.0, 0.03), rng.normal(0.0, 0.03), t)], t)
+        if t > 1.5 and abs(track.velocity[0] + v) < 0.3:
+            return t - 1.5
+    return math.inf
+
+
+def test_a_reversal_at_30_hz_is_relearned_within_a_few_frames_not_half_a_second():
+    """One frame of a 30 Hz camera shows a reversal as 0.09 m, within noise: without the manoeuvre's floor in
+    time (manoeuvre_min_s) the filter read it as noise and took a median 0.37 s (seeds 0-19) to follow."""
+    relearned = [_reversal_relearned_s(KalmanParams(), 30.0, seed) for seed in range(20)]
+    assert float(np.median(relearned)) <= 0.15, relearned
+    without = [_reversal_relearned_s(KalmanParams(manoeuvre_min_s=0.0), 30.0, seed) for seed in range(20)]
+    assert float(np.median(without)) >= 0.25, without   # what the floor is for (the benchmark's swaps)
+
+
 def test_tentative_track_dies_on_its_first_miss_and_coast_time_limits_a_lost_one():
     tr = KalmanTracker(KalmanParams(confirm_s=0.2, max_coast_s=0.5))
     tr.update([tok(0.0, 0.0, 0.0)], 0.0)
