@@ -119,7 +119,7 @@ class RecordingConfig(_Model):
     nice: int = Field(10, ge=0, le=19)  # the recorder process's CPU priority below the gate's
     # Linux SCHED_IDLE for the recorder process: it runs on CPU time nothing else wants, and a waking gate,
     # perception or Nav2 thread takes its core at once (a niced process keeps it for the rest of its slice,
-    # up to a few ms); on a saturated machine its buffer fills first and frames_dropped says so
+    # up to a few ms); on a machine with no spare CPU it runs last and its recordings may lack frames
     idle_priority: bool = True
 
 
