@@ -2,9 +2,9 @@
 
 Why: JPEG encoding and CDR serialization (rosbags builds every message in Python) hold the interpreter lock,
 so a recorder thread in the gate's process put its writes on the gate's p99. Here a spawned child
-(``python -m supervisor.ros.recorder_node``, at ``recording.nice`` and ``recording.idle_priority``) subscribes every camera's colour topic
-itself (the gate's process never receives or copies an image), keeps the frames in its own ring buffer,
-and encodes and writes each recording, quota included.
+(``python -m supervisor.ros.recorder_node``, at ``recording.nice`` and ``recording.idle_priority``)
+subscribes every camera's colour topic itself (the gate's process never receives or copies an image), keeps
+the frames in its own ring buffer, and encodes and writes each recording, quota included.
 
 The gate's process keeps what it has always kept: the one navigation window (odometry, commands, scenes,
 states; the event snapshot reads it too) and the plans (one file per episode, its path in the episode's row).
