@@ -402,19 +402,23 @@ class KalmanTracker:
             out.append(t.as_track(stamp_s, x, P))
         return out
 
+    def _manoeuvre_tau(self, stamp_s: float) -> np.ndarray:
+        """tau per track: how long ago its velocity may have changed, since its last measurement and at least
+        ``manoeuvre_min_s`` (module docstring)."""
+        return np.maximum(stamp_s - np.array([t.last_stamp_s for t in self._tracks]), self.params.manoeuvre_min_s)
+
     def _manoeuvre_var(self, stamp_s: float) -> np.ndarray:
-        """tau^2 sigma_m^2 per track: the position variance a velocity change of sigma_m at the last measurement
-        (tau ago) adds to the prediction."""
-        sigma = self.params.manoeuvre_speed_mps
-        tau = np.maximum(stamp_s - np.array([t.last_stamp_s for t in self._tracks]), self.params.manoeuvre_min_s)
-        return (tau * sigma) ** 2
+        """tau^2 sigma_m^2 per track: the position variance a velocity change of sigma_m tau ago adds to the
+        prediction."""
+        return (self._manoeuvre_tau(stamp_s) * self.params.manoeuvre_speed_mps) ** 2
 
     def _manoeuvre(self, rows: list[int], stamp_s: float) -> None:
         """P += sigma_m^2 [[tau^2 I, tau I], [tau I, I]] for the tracks a manoeuvre explained: their velocity
-        may have changed by sigma_m since the last measurement, so this update re-learns it."""
+        may have changed by sigma_m tau ago, so this update re-learns it."""
         sigma2 = self.params.manoeuvre_speed_mps ** 2
+        taus = self._manoeuvre_tau(stamp_s).tolist()
         for r in rows:
-            tau = max(stamp_s - self._tracks[r].last_stamp_s, self.params.manoeuvre_min_s)
+            tau = taus[r]
             J = np.zeros((self.params.dim_x,) * 2)
             J[:2, :2] = tau * tau * _EYE2
             J[:2, 2:4] = J[2:4, :2] = tau * _EYE2
